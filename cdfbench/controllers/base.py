@@ -1,0 +1,78 @@
+"""The one controller interface every method implements, and its typed step record."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import ClassVar
+
+import numpy as np
+
+
+class QPStatus(str, Enum):
+    """What happened to the QP of one control step."""
+
+    OPTIMAL = "optimal"  # the QP was solved as posed
+    INFEASIBLE = "infeasible"  # the QP had no solution; the fallback ran
+    SOLVER_ERROR = "solver_error"  # the solver failed on a QP that has a solution
+    NO_QP = "no_qp"  # no QP this step (closed-form controller, local LQR region)
+
+
+@dataclass(frozen=True, slots=True)
+class StepInfo:
+    """The record of one ``control()`` call.
+
+    Attributes:
+        qp_status: see :class:`QPStatus`.
+        solver: QP solver name, or None.
+        build_time: seconds spent evaluating the density and building the QP.
+        solve_time: seconds inside the solver (all solves of the step, fallback included).
+        relaxation: largest slack the fallback needed on a constraint row (0 when the
+            QP was solved as posed), in the units of the rho-normalised row.
+        fallback_used: the returned control is not the solution of the QP as posed.
+        mode: "qp", "local" (linear controller near the target) or "closed_form".
+        violation: largest violation of the constraints the returned solution was
+            solved under (solver accuracy), NaN if no QP was solved.
+        message: why a fallback ran, or the solver's error.
+        design_u: for a heading-law car, the planar control before the mapping.
+    """
+
+    qp_status: QPStatus
+    solver: str | None = None
+    build_time: float = 0.0
+    solve_time: float = 0.0
+    relaxation: float = 0.0
+    fallback_used: bool = False
+    mode: str = "qp"
+    violation: float = math.nan
+    message: str = ""
+    design_u: tuple[float, ...] | None = None
+
+
+class Controller:
+    """Base class: ``reset`` once per run, then one ``control`` call per step.
+
+    Subclasses set ``name`` and override :meth:`applies_to` when they only make sense on
+    some systems; the harness asks before running and records "not applicable". For the
+    Dubins car, :meth:`applies_to` is asked about the planar model the heading law drives,
+    unless ``drives_car_directly``.
+    """
+
+    name: ClassVar[str] = "controller"
+    uses_qp: ClassVar[bool] = False  # True: takes a required ``solver`` argument
+    drives_car_directly: ClassVar[bool] = False  # False: a car gets it through the heading law
+
+    @classmethod
+    def applies_to(cls, system) -> bool:
+        return True
+
+    def reset(self, scenario) -> None:
+        raise NotImplementedError
+
+    def control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, StepInfo]:
+        raise NotImplementedError
+
+    def params(self) -> dict:
+        """The parameters that define this controller (recorded in every result row)."""
+        return {}

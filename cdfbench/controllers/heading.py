@@ -1,0 +1,75 @@
+r"""The paper's heading law: a planar velocity u becomes the car's (v, omega).
+
+v = ||u||, theta~ = atan2(u2, u1), omega = d(theta~)/dt - k wrap(theta - theta~).
+d(theta~)/dt is the backward difference of the unwrapped theta~ (the wrapped increment
+over dt), so crossing +-pi gives no spike; both outputs are saturated.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cdfbench.controllers.base import Controller, StepInfo
+
+
+def wrap_angle(a):
+    """Wrap angles into (-pi, pi]."""
+    a = np.asarray(a, dtype=float)
+    w = np.mod(a + np.pi, 2 * np.pi) - np.pi
+    return np.where(w == -np.pi, np.pi, w) if w.ndim else (np.pi if w == -np.pi else float(w))
+
+
+class HeadingLaw(Controller):
+    """Wraps a controller of the car's planar single integrator.
+
+    Args:
+        inner: a controller for ``SingleIntegrator(2)`` (QP-CDF, CBF-QP, grad rho, ...).
+        k: heading gain (the paper's k = 10).
+        omega_max: |omega| saturation, rad/s.
+        v_max: speed saturation.
+        min_speed: below this ||u|| the heading reference is held (atan2 is undefined at 0).
+    """
+
+    def __init__(
+        self,
+        inner: Controller,
+        k: float = 10.0,
+        omega_max: float = 10.0,
+        v_max: float = 2.0 * math.sqrt(2.0),
+        min_speed: float = 1e-9,
+    ):
+        self.inner = inner
+        self.name = inner.name
+        self.k, self.omega_max, self.v_max, self.min_speed = k, omega_max, v_max, min_speed
+
+    def params(self) -> dict:
+        return {**self.inner.params(), "heading_k": self.k, "omega_max": self.omega_max}
+
+    def reset(self, scenario) -> None:
+        self.dt = scenario.dt
+        self.inner.reset(scenario.design())
+        self._previous_reference: float | None = None
+
+    def control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, StepInfo]:
+        x = np.asarray(x, dtype=float)
+        u, info = self.inner.control(t, x[:2])
+        speed = float(np.hypot(u[0], u[1]))
+        previous = self._previous_reference
+        if speed > self.min_speed:
+            reference = math.atan2(u[1], u[0])
+        else:
+            reference = x[2] if previous is None else previous
+        rate = 0.0 if previous is None else wrap_angle(reference - previous) / self.dt
+        self._previous_reference = reference
+        omega = rate - self.k * wrap_angle(x[2] - reference)
+        omega = float(np.clip(omega, -self.omega_max, self.omega_max))
+        v = min(speed, self.v_max)
+        return np.array([v, omega]), _with_design_u(info, u)
+
+
+def _with_design_u(info: StepInfo, u) -> StepInfo:
+    from dataclasses import replace
+
+    return replace(info, design_u=tuple(float(v) for v in u))

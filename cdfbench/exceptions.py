@@ -1,0 +1,39 @@
+"""Exceptions raised by cdfbench; every one derives from :class:`CdfbenchError`."""
+
+from __future__ import annotations
+
+import difflib
+
+
+class CdfbenchError(Exception):
+    """Root of all errors cdfbench raises on purpose."""
+
+
+class ScenarioError(CdfbenchError):
+    """A scenario (file or object) is malformed: says where and why."""
+
+
+class UnknownName(CdfbenchError, KeyError):
+    """A registry lookup missed; the message lists the known names."""
+
+    def __init__(self, kind: str, name: str, known):
+        known = sorted(known)
+        close = difflib.get_close_matches(name, known, n=1)
+        hint = f" Did you mean '{close[0]}'?" if close else ""
+        self.kind, self.name, self.known = kind, name, known
+        super().__init__(f"{kind} '{name}' not in {known}.{hint}")
+
+    def __str__(self) -> str:  # KeyError would otherwise quote the message
+        return self.args[0]
+
+
+class ControllerError(CdfbenchError):
+    """A controller met input it cannot work with (NaN state, malformed QP)."""
+
+
+class InfeasibleQP(ControllerError):
+    """Raised only by controllers built with ``strict=True``; keeps the evidence."""
+
+    def __init__(self, problem, t: float, x, message: str = "QP infeasible"):
+        self.problem, self.t, self.x = problem, t, x
+        super().__init__(f"{message} at t={t:.4g}, x={list(map(float, x))}")

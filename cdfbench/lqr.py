@@ -1,0 +1,51 @@
+"""The local linear controller of Assumption 2: LQR on the linearisation at the target."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from cdfbench.exceptions import ScenarioError
+
+
+@dataclass(frozen=True)
+class LQR:
+    """u = u_eq - K (x - x_T), from the continuous algebraic Riccati equation.
+
+    Attributes:
+        K: gain (n_u, n_x).
+        P: Riccati solution (n_x, n_x); QP-CDF also uses it in V = e^T P e.
+        target: x_T.
+        u_eq: input that holds x_T (zero for the built-in examples).
+    """
+
+    K: np.ndarray
+    P: np.ndarray
+    target: np.ndarray
+    u_eq: np.ndarray
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.u_eq - self.K @ (np.asarray(x, dtype=float) - self.target)
+
+
+def compute_lqr(system, target, Q=None, R=None) -> LQR:
+    """Solve the CARE of ``system`` linearised at ``target`` (Q = I, R = I by default)."""
+    target = np.asarray(target, dtype=float).reshape(-1)
+    if target.size != system.n_x:
+        raise ScenarioError(f"target has {target.size} entries, {system.name} has {system.n_x}")
+    u_eq = system.equilibrium_input(target)
+    A, B = system.jacobians(target, u_eq)
+    Q = np.eye(system.n_x) if Q is None else np.asarray(Q, dtype=float)
+    R = np.eye(system.n_u) if R is None else np.asarray(R, dtype=float)
+    try:
+        P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ScenarioError(
+            f"no LQR for {system.name} at {target.tolist()}: the linearisation is not "
+            f"stabilisable ({exc})"
+        ) from exc
+    P = 0.5 * (P + P.T)
+    K = np.linalg.solve(R, B.T @ P)
+    return LQR(K=K, P=P, target=target, u_eq=u_eq)

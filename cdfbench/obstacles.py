@@ -1,0 +1,269 @@
+"""Obstacle shapes: the obstacle function c_k, the sensing function b_k, and clearance.
+
+Conventions of the paper: the obstacle is C_k = {c_k <= 0}, the sensing region is
+{b_k <= 0} minus C_k, so b_k < c_k wherever both matter. Every function here takes states
+of shape (..., n_x) and acts on the coordinates ``dims`` of the state (for the Dubins car,
+x1 and x2 only); gradients are returned in the full state space.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from cdfbench.exceptions import ScenarioError
+
+FD_STEP = 1e-6
+
+
+class Obstacle:
+    """Base class: subclasses implement the ``_local`` forms on the position coordinates."""
+
+    dims: tuple[int, ...]
+
+    def _project(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if max(self.dims) >= x.shape[-1]:
+            raise ScenarioError(
+                f"{self!r} acts on state coordinates {self.dims}, but the state has "
+                f"dimension {x.shape[-1]}"
+            )
+        return x[..., list(self.dims)]
+
+    def _embed(self, x: np.ndarray, grad_local: np.ndarray) -> np.ndarray:
+        out = np.zeros(np.shape(x), dtype=float)
+        out[..., list(self.dims)] = grad_local
+        return out
+
+    def c(self, x):
+        """Obstacle function: <= 0 inside the obstacle."""
+        return self._c(self._project(x))
+
+    def b(self, x):
+        """Sensing function: <= 0 inside the sensing region (obstacle included)."""
+        return self._b(self._project(x))
+
+    def grad_c(self, x):
+        return self._embed(x, self._grad_c(self._project(x)))
+
+    def grad_b(self, x):
+        return self._embed(x, self._grad_b(self._project(x)))
+
+    def clearance(self, x):
+        """Signed Euclidean distance from the position to the obstacle surface (< 0 inside)."""
+        return self._clearance(self._project(x))
+
+    def contains(self, x):
+        return self.c(x) <= 0.0
+
+
+def _as_vector(name: str, value, dim: int | None = None) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if dim is not None and arr.size != dim:
+        raise ScenarioError(f"{name} must have {dim} entries, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise ScenarioError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+class Sphere(Obstacle):
+    r"""Circle (n-sphere): c = ||p - o||^2 - r^2, b = ||p - o||^2 - r_s^2 (the paper's forms)."""
+
+    shape = "circle"
+
+    def __init__(
+        self,
+        center: Sequence[float],
+        radius: float,
+        sensing_radius: float,
+        dims: Sequence[int] | None = None,
+    ):
+        self.center = _as_vector("center", center)
+        self.radius = float(radius)
+        self.sensing_radius = float(sensing_radius)
+        if not self.radius > 0:
+            raise ScenarioError(f"radius must be > 0, got {radius}")
+        if not self.sensing_radius > self.radius:
+            raise ScenarioError(
+                f"sensing_radius must be > radius ({self.radius}), got {sensing_radius}"
+            )
+        self.dims = tuple(dims) if dims is not None else tuple(range(self.center.size))
+        if len(self.dims) != self.center.size:
+            raise ScenarioError(f"dims {self.dims} do not match the centre's dimension")
+
+    def _c(self, p):
+        return np.sum((p - self.center) ** 2, axis=-1) - self.radius**2
+
+    def _b(self, p):
+        return np.sum((p - self.center) ** 2, axis=-1) - self.sensing_radius**2
+
+    def _grad_c(self, p):
+        return 2.0 * (p - self.center)
+
+    _grad_b = _grad_c
+
+    def _clearance(self, p):
+        return np.linalg.norm(p - self.center, axis=-1) - self.radius
+
+    def __repr__(self):
+        return (
+            f"Sphere(center={self.center.tolist()}, radius={self.radius}, "
+            f"sensing_radius={self.sensing_radius})"
+        )
+
+
+Circle = Sphere
+
+
+class Ellipse(Obstacle):
+    r"""Ellipse (axis-aligned ellipsoid in n-D, rotated by ``angle`` in 2-D).
+
+    With q = R(angle)^T (p - o): c = sum_i (q_i / a_i)^2 - 1 and b the same with the
+    sensing semi-axes s_i > a_i (``sensing_axes``, or ``axes + sensing_margin``).
+    """
+
+    shape = "ellipse"
+
+    def __init__(
+        self,
+        center: Sequence[float],
+        axes: Sequence[float],
+        angle: float = 0.0,
+        sensing_axes: Sequence[float] | None = None,
+        sensing_margin: float | None = None,
+        dims: Sequence[int] | None = None,
+    ):
+        self.center = _as_vector("center", center)
+        d = self.center.size
+        self.axes = _as_vector("axes", axes, d)
+        if np.any(self.axes <= 0):
+            raise ScenarioError(f"axes must be > 0, got {self.axes.tolist()}")
+        if (sensing_axes is None) == (sensing_margin is None):
+            raise ScenarioError("give exactly one of sensing_axes and sensing_margin")
+        if sensing_axes is None:
+            sensing_axes = self.axes + float(sensing_margin)
+        self.sensing_axes = _as_vector("sensing_axes", sensing_axes, d)
+        if np.any(self.sensing_axes <= self.axes):
+            raise ScenarioError(
+                f"sensing_axes {self.sensing_axes.tolist()} must exceed axes {self.axes.tolist()}"
+            )
+        self.angle = float(angle)
+        if self.angle != 0.0 and d != 2:
+            raise ScenarioError("a rotation angle is supported for 2-D ellipses only")
+        c, s = np.cos(self.angle), np.sin(self.angle)
+        self.R = np.array([[c, -s], [s, c]]) if d == 2 else np.eye(d)
+        self.dims = tuple(dims) if dims is not None else tuple(range(d))
+        if len(self.dims) != d:
+            raise ScenarioError(f"dims {self.dims} do not match the centre's dimension")
+
+    def _q(self, p):
+        return (p - self.center) @ self.R  # R^T (p - o), row-vector form
+
+    def _c(self, p):
+        return np.sum((self._q(p) / self.axes) ** 2, axis=-1) - 1.0
+
+    def _b(self, p):
+        return np.sum((self._q(p) / self.sensing_axes) ** 2, axis=-1) - 1.0
+
+    def _grad_c(self, p):
+        return (2.0 * self._q(p) / self.axes**2) @ self.R.T
+
+    def _grad_b(self, p):
+        return (2.0 * self._q(p) / self.sensing_axes**2) @ self.R.T
+
+    def _clearance(self, p):
+        """Exact signed distance, by bisection on the Lagrange multiplier (vectorised)."""
+        q = self._q(p)
+        a2 = self.axes**2
+        y = np.maximum(np.abs(q), 1e-9 * self.axes)  # off the axes: the root is then unique
+        lo = np.full(q.shape[:-1], -a2.min())
+        hi = np.max(self.axes) * np.linalg.norm(y, axis=-1) + 1.0
+        for _ in range(120):
+            t = 0.5 * (lo + hi)
+            F = np.sum((self.axes * y / (t[..., None] + a2)) ** 2, axis=-1) - 1.0
+            positive = F > 0
+            lo = np.where(positive, t, lo)
+            hi = np.where(positive, hi, t)
+        t = 0.5 * (lo + hi)
+        closest = a2 * y / (t[..., None] + a2)
+        dist = np.linalg.norm(y - closest, axis=-1)
+        return np.where(self._c(p) < 0, -dist, dist)
+
+    def __repr__(self):
+        return (
+            f"Ellipse(center={self.center.tolist()}, axes={self.axes.tolist()}, "
+            f"angle={self.angle}, sensing_axes={self.sensing_axes.tolist()})"
+        )
+
+
+class FunctionObstacle(Obstacle):
+    """An obstacle given by user callables c(x) and b(x) on the full state.
+
+    Gradients default to central differences; ``clearance`` defaults to the first-order
+    distance estimate c / ||grad c|| (exact to first order near the surface).
+    """
+
+    shape = "function"
+
+    def __init__(
+        self,
+        c: Callable[[np.ndarray], float],
+        b: Callable[[np.ndarray], float],
+        n_x: int,
+        grad_c: Callable | None = None,
+        grad_b: Callable | None = None,
+        clearance: Callable | None = None,
+    ):
+        self._cf, self._bf = c, b
+        self._gc, self._gb, self._cl = grad_c, grad_b, clearance
+        self.dims = tuple(range(int(n_x)))
+
+    @staticmethod
+    def _pointwise(fun, x, out_shape=()):
+        x = np.asarray(x, dtype=float)
+        flat = x.reshape(-1, x.shape[-1])
+        vals = np.array([np.asarray(fun(xi), dtype=float) for xi in flat])
+        return vals.reshape(x.shape[:-1] + out_shape)
+
+    @staticmethod
+    def _fd(fun, x):
+        x = np.asarray(x, dtype=float)
+        grad = np.empty(x.shape)
+        for i in range(x.shape[-1]):
+            e = np.zeros(x.shape[-1])
+            e[i] = FD_STEP
+            grad[..., i] = (fun(x + e) - fun(x - e)) / (2 * FD_STEP)
+        return grad
+
+    def _c(self, x):
+        return self._pointwise(self._cf, x)
+
+    def _b(self, x):
+        return self._pointwise(self._bf, x)
+
+    def _grad_c(self, x):
+        if self._gc is not None:
+            return self._pointwise(self._gc, x, (x.shape[-1],))
+        return self._fd(self._c, x)
+
+    def _grad_b(self, x):
+        if self._gb is not None:
+            return self._pointwise(self._gb, x, (x.shape[-1],))
+        return self._fd(self._b, x)
+
+    def _clearance(self, x):
+        if self._cl is not None:
+            return self._pointwise(self._cl, x)
+        return self._c(x) / np.maximum(np.linalg.norm(self._grad_c(x), axis=-1), 1e-12)
+
+    def __repr__(self):
+        return f"FunctionObstacle(c={self._cf!r}, b={self._bf!r})"
+
+
+def min_clearance(obstacles: Sequence[Obstacle], x) -> np.ndarray:
+    """Signed distance to the nearest obstacle surface, shape x.shape[:-1] (inf if none)."""
+    x = np.asarray(x, dtype=float)
+    if not obstacles:
+        return np.full(x.shape[:-1], np.inf)
+    return np.min(np.stack([ob.clearance(x) for ob in obstacles]), axis=0)

@@ -1,0 +1,97 @@
+"""Rollouts: forward Euler with the control held over each step (the paper's scheme) or RK4."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cdfbench.controllers.base import Controller, StepInfo
+from cdfbench.exceptions import CdfbenchError
+
+OUTCOMES = ("reached", "collision", "timeout", "diverged", "error")
+DIVERGED = 1e12  # a state coordinate beyond this counts as diverged (before it overflows)
+
+
+def step_euler(system, x, u, dt):
+    return x + dt * system.dynamics(x, u)
+
+
+def step_rk4(system, x, u, dt):
+    k1 = system.dynamics(x, u)
+    k2 = system.dynamics(x + 0.5 * dt * k1, u)
+    k3 = system.dynamics(x + 0.5 * dt * k2, u)
+    k4 = system.dynamics(x + dt * k3, u)
+    return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+INTEGRATORS = {"euler": step_euler, "rk4": step_rk4}
+
+
+@dataclass
+class Trajectory:
+    """One run: states x[0..N], controls u[0..N-1] (u[k] held on [t_k, t_k+1)), records.
+
+    ``status`` is how the rollout ended: one of :data:`OUTCOMES` (a stall is a property of
+    a finished trajectory, decided by :mod:`cdfbench.metrics`).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    infos: list[StepInfo]
+    status: str
+    message: str = ""
+    wall_time: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+
+def rollout(scenario, controller: Controller, x0, *, integrator: str | None = None) -> Trajectory:
+    """Run ``controller`` on ``scenario`` from ``x0`` until an outcome.
+
+    The run ends when the state is non-finite or beyond :data:`DIVERGED` ("diverged"), inside an obstacle
+    ("collision"), within ``goal_tolerance`` of the target ("reached"), or at the horizon
+    ("timeout"). A :class:`CdfbenchError` raised by the controller or the system ends it
+    with status "error" and the message; other exceptions propagate (they are bugs).
+    """
+    start = time.perf_counter()
+    system = scenario.system
+    stepper = INTEGRATORS[integrator or scenario.integrator]
+    dt = scenario.dt
+    x = np.asarray(x0, dtype=float).copy()
+    xs, us, infos = [x.copy()], [], []
+    status, message = "timeout", ""
+    try:
+        controller.reset(scenario)
+        for k in range(scenario.n_steps + 1):
+            if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > DIVERGED:
+                status = "diverged"
+                break
+            if any(ob.contains(x) for ob in scenario.obstacles):
+                status = "collision"
+                break
+            if scenario.distance_to_goal(x) <= scenario.goal_tolerance:
+                status = "reached"
+                break
+            if k == scenario.n_steps:
+                break
+            u, info = controller.control(k * dt, x)
+            with np.errstate(all="ignore"):
+                x = stepper(system, x, np.asarray(u, dtype=float), dt)
+            us.append(np.asarray(u, dtype=float))
+            infos.append(info)
+            xs.append(x.copy())
+    except CdfbenchError as exc:
+        status, message = "error", f"{type(exc).__name__}: {exc}"
+    n_u = system.n_u
+    u_arr = np.array(us).reshape(len(us), n_u)
+    return Trajectory(
+        t=dt * np.arange(len(xs)),
+        x=np.array(xs),
+        u=u_arr,
+        infos=infos,
+        status=status,
+        message=message,
+        wall_time=time.perf_counter() - start,
+    )

@@ -1,0 +1,22 @@
+"""Shared fixtures: random states away from obstacles and targets, installed solvers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import qpsolvers
+
+SOLVERS = list(qpsolvers.available_solvers)
+
+# Settings under which every installed solver is accurate to ~1e-7 (OSQP's defaults are
+# not: eps 1e-3 without polishing; see ../shared/docs/measurement.md).
+ACCURATE = {
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True, "max_iter": 100000},
+    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+    "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+}
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)

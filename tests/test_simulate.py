@@ -1,0 +1,74 @@
+"""Rollouts: the integrators and every way a run can end."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cdfbench import Scenario, SingleIntegrator, Sphere, UserSystem
+from cdfbench.controllers.base import Controller, QPStatus, StepInfo
+from cdfbench.exceptions import ControllerError
+from cdfbench.simulate import rollout
+
+
+class Constant(Controller):
+    name = "constant"
+
+    def __init__(self, u):
+        self.u = np.asarray(u, dtype=float)
+
+    def reset(self, scenario):
+        pass
+
+    def control(self, t, x):
+        return self.u, StepInfo(QPStatus.NO_QP, mode="closed_form")
+
+
+def scenario(system=None, obstacles=(), **kwargs):
+    defaults = dict(
+        name="t", system=system or SingleIntegrator(2), target=(5.0, 0.0),
+        initial_states=((0.0, 0.0),), obstacles=obstacles, dt=0.01, horizon=1.0,
+    )
+    return Scenario(**{**defaults, **kwargs})
+
+
+@pytest.mark.parametrize("integrator, tol", [("euler", 2e-2), ("rk4", 1e-9)])
+def test_integrators_on_a_linear_system(integrator, tol):
+    system = UserSystem(lambda x: -x, lambda x: np.eye(1), n_x=1, n_u=1)
+    sc = scenario(system, target=(5.0,), initial_states=((1.0,),), integrator=integrator)
+    traj = rollout(sc, Constant([0.0]), sc.initial_states[0])
+    assert traj.status == "timeout"
+    assert traj.x[-1, 0] == pytest.approx(np.exp(-1.0), abs=tol)
+    assert traj.x.shape == (101, 1) and traj.u.shape == (100, 1)
+
+
+def test_euler_is_the_papers_scheme():
+    system = UserSystem(lambda x: -x, lambda x: np.eye(1), n_x=1, n_u=1)
+    sc = scenario(system, target=(5.0,), initial_states=((1.0,),), horizon=0.05)
+    traj = rollout(sc, Constant([0.5]), sc.initial_states[0])
+    x = 1.0
+    for _ in range(5):
+        x = x + 0.01 * (-x + 0.5)
+    assert traj.x[-1, 0] == pytest.approx(x, rel=1e-14)
+
+
+def test_reached_collision_timeout():
+    sc = scenario(horizon=10.0, goal_tolerance=0.05)
+    assert rollout(sc, Constant([1.0, 0.0]), (0.0, 0.0)).status == "reached"
+    sc_obs = scenario(obstacles=(Sphere((2.0, 0.0), 0.5, 0.8),), horizon=10.0)
+    traj = rollout(sc_obs, Constant([1.0, 0.0]), (0.0, 0.0))
+    assert traj.status == "collision" and traj.x[-1, 0] >= 1.5
+    assert rollout(sc, Constant([0.0, 1.0]), (0.0, 0.0)).status == "timeout"
+
+
+def test_diverged_and_error():
+    system = UserSystem(lambda x: x**3, lambda x: np.eye(1), n_x=1, n_u=1)
+    sc = scenario(system, target=(-5.0,), initial_states=((3.0,),), horizon=10.0, dt=0.1)
+    assert rollout(sc, Constant([0.0]), (3.0,)).status == "diverged"
+
+    class Broken(Constant):
+        def control(self, t, x):
+            raise ControllerError("broken on purpose")
+
+    traj = rollout(scenario(), Broken([0, 0]), (0.0, 0.0))
+    assert traj.status == "error" and "broken on purpose" in traj.message

@@ -1,0 +1,79 @@
+"""Divergences and linearisations of the built-in systems against finite differences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cdfbench.lqr import compute_lqr
+from cdfbench.systems import DubinsCar, Duffing, SingleIntegrator, UserSystem
+
+SYSTEMS = {
+    "duffing": Duffing(0.1),
+    "duffing_damped": Duffing(0.7),
+    "single_integrator_3": SingleIntegrator(3),
+    "dubins": DubinsCar(),
+}
+
+
+def as_user_system(system):
+    """The same f and g with no closed forms: the finite-difference path."""
+    return UserSystem(system.f, system.g, system.n_x, system.n_u)
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_divergences_match_finite_differences(name, rng):
+    system = SYSTEMS[name]
+    fd_system = as_user_system(system)
+    for x in rng.uniform(-2, 2, size=(50, system.n_x)):
+        assert system.div_f(x) == pytest.approx(fd_system.div_f(x), abs=1e-6)
+        assert np.allclose(system.div_g(x), fd_system.div_g(x), atol=1e-6)
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_jacobians_match_finite_differences(name, rng):
+    system = SYSTEMS[name]
+    fd_system = as_user_system(system)
+    for x in rng.uniform(-2, 2, size=(20, system.n_x)):
+        u = rng.uniform(-1, 1, size=system.n_u)
+        A, B = system.jacobians(x, u)
+        A_fd, B_fd = fd_system.jacobians(x, u)
+        assert np.allclose(A, A_fd, atol=1e-6)
+        assert np.allclose(B, B_fd)
+
+
+def test_user_system_divergence_is_right():
+    """A field with a known divergence: f = (x0^2, sin x1), g = [(x1, 0), (0, x0 x1)]."""
+    system = UserSystem(
+        lambda x: [x[0] ** 2, np.sin(x[1])],
+        lambda x: [[x[1], 0.0], [0.0, x[0] * x[1]]],
+        n_x=2,
+        n_u=2,
+    )
+    x = np.array([0.7, -0.4])
+    assert system.div_f(x) == pytest.approx(2 * 0.7 + np.cos(-0.4), abs=1e-8)
+    assert np.allclose(system.div_g(x), [0.0, 0.7], atol=1e-8)
+
+
+def test_duffing_lqr_uses_the_true_jacobian():
+    """At x_T = (1, 0): A = [[0, 1], [-2, -0.1]] (the authors' code had -1, a slip)."""
+    system = Duffing(0.1)
+    A, _ = system.jacobians(np.array([1.0, 0.0]), np.zeros(1))
+    assert np.allclose(A, [[0, 1], [-2, -0.1]])
+    lqr = compute_lqr(system, (1.0, 0.0))
+    B = system.g(np.zeros(2))
+    residual = A.T @ lqr.P + lqr.P @ A - lqr.P @ B @ B.T @ lqr.P + np.eye(2)
+    assert np.allclose(residual, 0, atol=1e-9)
+    assert np.all(np.linalg.eigvals(A - B @ lqr.K).real < 0)
+
+
+def test_single_integrator_lqr_is_identity():
+    lqr = compute_lqr(SingleIntegrator(2), (10.0, 0.0))
+    assert np.allclose(lqr.P, np.eye(2)) and np.allclose(lqr.K, np.eye(2))
+
+
+def test_non_equilibrium_target_is_rejected():
+    from cdfbench.exceptions import ScenarioError
+
+    with pytest.raises(ScenarioError, match="not an equilibrium"):
+        compute_lqr(Duffing(0.1), (0.5, 1.0))  # x1' = x2 = 1 cannot be held
