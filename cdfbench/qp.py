@@ -82,3 +82,28 @@ def constraint_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
     if problem.ub is not None:
         worst = max(worst, float(np.max(x - problem.ub)))
     return max(worst, 0.0)
+
+
+def relax_rows(problem: qpsolvers.Problem, rows, weight: float) -> qpsolvers.Problem:
+    """Add a slack sigma_r >= 0 to each inequality row r in ``rows``, cost weight * sigma^2.
+
+    Row r of G w <= h becomes G_r w - sigma_r <= h_r. With the box bounds kept hard, the
+    relaxed QP of every cdfbench controller is feasible by construction.
+    """
+    rows = np.asarray(rows, dtype=int)
+    k, n = rows.size, problem.P.shape[0]
+    G = np.hstack([problem.G, np.zeros((problem.G.shape[0], k))])
+    G[rows, n + np.arange(k)] = -1.0
+    P = np.zeros((n + k, n + k))
+    P[:n, :n] = problem.P
+    P[n:, n:] = 2.0 * weight * np.eye(k)
+    return qpsolvers.Problem(
+        P,
+        np.concatenate([problem.q, np.zeros(k)]),
+        G,
+        problem.h,
+        problem.A,
+        problem.b,
+        None if problem.lb is None else np.concatenate([problem.lb, np.zeros(k)]),
+        None if problem.ub is None else np.concatenate([problem.ub, np.full(k, np.inf)]),
+    )

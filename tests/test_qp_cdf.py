@@ -104,7 +104,7 @@ def test_solutions_satisfy_their_constraints(case, solver, rng):
             continue
         from cdfbench.qp import solve
 
-        result = solve(controller.build_qp(0.0, x), solver, **ACCURATE.get(solver, {}))
+        result = solve(controller.build_qp(0.0, x)[0], solver, **ACCURATE.get(solver, {}))
         check_solution(controller, x, result.x)
         assert np.allclose(result.x[: scenario.system.n_u], u, atol=1e-9)
         assert info.violation <= TOL

@@ -36,6 +36,9 @@ class StepInfo:
             solved under (solver accuracy), NaN if no QP was solved.
         message: why a fallback ran, or the solver's error.
         design_u: for a heading-law car, the planar control before the mapping.
+        uncontrolled_rows: constraint rows the input cannot act on this step (a CBF row
+            with L_g h = 0): the row holds or fails whatever the control.
+        barrier_min: smallest barrier value h_k(x) (CBF controllers), NaN otherwise.
     """
 
     qp_status: QPStatus
@@ -48,6 +51,8 @@ class StepInfo:
     violation: float = math.nan
     message: str = ""
     design_u: tuple[float, ...] | None = None
+    uncontrolled_rows: int = 0
+    barrier_min: float = math.nan
 
 
 class Controller:

@@ -11,8 +11,19 @@ from cdfbench.systems import DubinsCar
 CONTROLLERS: dict[str, type[Controller]] = {"qp_cdf": QPCDF}
 
 
+def _register_baselines() -> None:
+    from baselines.clf_cbf_qp import CBFQPNative, CLFCBFQP
+    from baselines.density_gradient import DensityGradient
+
+    for cls in (CLFCBFQP, CBFQPNative, DensityGradient):
+        CONTROLLERS[cls.name] = cls
+
+
 class NotApplicable(CdfbenchError):
     """The controller is not defined for the scenario's system (recorded, not failed)."""
+
+
+_register_baselines()
 
 
 def register_controller(name: str, cls: type[Controller]) -> type[Controller]:

@@ -1,0 +1,221 @@
+r"""CLF-CBF-QP (Ames et al., IEEE TAC 2017), and a native CBF-QP for the Dubins car.
+
+.. math::
+
+    \min_{u, \delta}\; \tfrac12 \|u - u_{ref}\|^2 + \tfrac12 p\, \delta^2 \quad\text{s.t.}\quad
+    L_f V + L_g V u + c V \le \delta,\quad
+    L_f h_k + L_g h_k u + \gamma h_k \ge 0 \;\forall k,\quad
+    u_{min} \le u \le u_{max},\; \delta \ge 0,
+
+with V = (x - x_T)^T P (x - x_T), h_k = c_k (the obstacle functions QP-CDF uses) and
+u_ref = u_eq - K (x - x_T) from the same LQR as QP-CDF, so both track the same nominal.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import qpsolvers
+
+from cdfbench.controllers.base import QPStatus, StepInfo
+from cdfbench.controllers.heading import HeadingLaw
+from cdfbench.controllers.qp_base import QPController
+from cdfbench.exceptions import ControllerError
+from cdfbench.lqr import compute_lqr
+from cdfbench.systems import DubinsCar, SingleIntegrator
+
+UNCONTROLLED = 1e-9  # ||L_g h|| below this: the CBF row cannot act
+
+
+class CLFCBFQP(QPController):
+    """The CLF-CBF-QP safety filter; the CBF rows are hard, the CLF is relaxed by delta.
+
+    Args:
+        solver: a name in ``qpsolvers.available_solvers``.
+        c: CLF decay rate.
+        p: weight of the CLF relaxation delta.
+        gamma: linear class-K gain of the CBF rows.
+        eta: radius around the target where the LQR is applied directly (as QP-CDF does;
+            0 turns it off).
+        u_min, u_max: input bounds (default: the scenario's).
+        P, Q, R: as for QP-CDF (P defaults to the CARE solution).
+        fallback, relax_weight, strict, solver_settings: see ``QPController``; the CBF rows
+            are the relaxable ones (the CLF row already has its delta).
+    """
+
+    name = "clf_cbf_qp"
+
+    def __init__(self, solver: str, *, c: float = 0.5, p: float = 100.0, gamma: float = 0.5,
+                 eta: float = 0.0, u_min=None, u_max=None, P=None, Q=None, R=None,
+                 **qp_options):
+        super().__init__(solver, **qp_options)
+        if not (c > 0 and p > 0 and gamma > 0 and eta >= 0):
+            raise ValueError("c, p and gamma must be > 0 and eta >= 0")
+        self.c, self.p, self.gamma, self.eta = float(c), float(p), float(gamma), float(eta)
+        self._u_min, self._u_max, self._P, self.Q, self.R = u_min, u_max, P, Q, R
+
+    def params(self) -> dict:
+        return {"c": self.c, "p": self.p, "gamma": self.gamma, "eta": self.eta,
+                "fallback": self.fallback, "relax_weight": self.relax_weight}
+
+    def reset(self, scenario) -> None:
+        system = scenario.system
+        if len(system.goal_dims) != system.n_x:
+            raise ControllerError(f"CLF-CBF-QP needs a full-state target; {system.name} has none")
+        self.scenario, self.system, self.n_u = scenario, system, system.n_u
+        self.target = np.asarray(scenario.target, dtype=float)
+        self.lqr = compute_lqr(system, self.target, self.Q, self.R)
+        self.P = self.lqr.P if self._P is None else np.asarray(self._P, dtype=float)
+        shape = (system.n_u,)
+        self.u_min = np.broadcast_to(np.asarray(
+            scenario.u_min if self._u_min is None else self._u_min, float), shape)
+        self.u_max = np.broadcast_to(np.asarray(
+            scenario.u_max if self._u_max is None else self._u_max, float), shape)
+        self.reset_fallback_state()
+
+    def reference(self, x):
+        return self.lqr(x)
+
+    def build_qp(self, t, x):
+        """Variables [u, delta]; rows: the CLF, then one CBF row per obstacle."""
+        m = self.n_u
+        f, g = self.system.f(x), self.system.g(x)
+        e = x - self.target
+        V = e @ self.P @ e
+        grad_V = 2.0 * self.P @ e
+        rows = [np.concatenate([grad_V @ g, [-1.0]])]
+        rhs = [-(grad_V @ f) - self.c * V]
+        self._uncontrolled, self._barrier_min = 0, math.inf
+        for ob in self.scenario.obstacles:
+            h = float(ob.c(x))
+            grad_h = ob.grad_c(x)
+            Lg_h = grad_h @ g
+            if np.linalg.norm(Lg_h) < UNCONTROLLED:
+                self._uncontrolled += 1
+            rows.append(np.concatenate([-Lg_h, [0.0]]))
+            rhs.append(grad_h @ f + self.gamma * h)
+            self._barrier_min = min(self._barrier_min, h)
+        P = np.diag(np.concatenate([np.ones(m), [self.p]]))
+        q = np.concatenate([-self.lqr(x), [0.0]])
+        lb = np.concatenate([self.u_min, [0.0]])
+        ub = np.concatenate([self.u_max, [np.inf]])
+        problem = qpsolvers.Problem(P, q, np.array(rows), np.array(rhs), lb=lb, ub=ub)
+        return problem, np.arange(1, len(rows))
+
+    def control(self, t, x):
+        x = self.check_state(x, self.system.n_x)
+        if self.eta > 0 and np.linalg.norm(x - self.target) <= self.eta:
+            return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver,
+                                                       mode="local")
+        u, info = self.solve_step(t, x)
+        return u, replace(info, uncontrolled_rows=self._uncontrolled,
+                          barrier_min=self._barrier_min)
+
+
+class CBFQPNative(QPController):
+    r"""A CBF-QP on the Dubins car's own state, with a second-order barrier.
+
+    The car's speed becomes a state of the controller (v_{k+1} = v_k + a dt, 0 <= v <= v_max)
+    and the QP decides the acceleration a and the turn rate omega. With
+    d_k = ||p - o_k||^2 - r_k^2 (= c_k) and B_k = d_k' + gamma0 d_k, the rows are
+    B_k' + gamma1 B_k >= 0, where
+
+        d'' = 2 v^2 + 2 a (p - o).e_theta + 2 v omega (p - o).e_theta_perp.
+
+    The nominal (a_ref, omega_ref) tracks the planar LQR through the same heading law as
+    the other controllers: omega_ref from the law, a_ref = k_v (v_ref - v). There is no CLF:
+    this is a safety filter on that nominal, the car-native row of the comparison.
+    """
+
+    name = "cbf_qp_native"
+    drives_car_directly = True
+
+    @classmethod
+    def applies_to(cls, system) -> bool:
+        return isinstance(system, DubinsCar)
+
+    def __init__(self, solver: str, *, gamma0: float = 1.0, gamma1: float = 1.0,
+                 a_max: float = 4.0, k_v: float = 5.0, k: float = 10.0,
+                 omega_max: float = 10.0, v_max: float = 2.0 * math.sqrt(2.0),
+                 **qp_options):
+        super().__init__(solver, **qp_options)
+        self.gamma0, self.gamma1, self.a_max, self.k_v = gamma0, gamma1, a_max, k_v
+        self.k, self.omega_max, self.v_max = k, omega_max, v_max
+        self.n_u = 2
+
+    def params(self) -> dict:
+        return {"gamma0": self.gamma0, "gamma1": self.gamma1, "a_max": self.a_max,
+                "k_v": self.k_v, "heading_k": self.k, "fallback": self.fallback}
+
+    def reset(self, scenario) -> None:
+        self.scenario, self.dt = scenario, scenario.dt
+        self.planar_lqr = compute_lqr(SingleIntegrator(2), scenario.target)
+        self.heading = HeadingLaw(_Planar(self.planar_lqr, scenario), k=self.k,
+                                  omega_max=self.omega_max, v_max=self.v_max)
+        self.heading.reset(scenario)
+        self.v = 0.0
+        self.u_min = np.array([-self.a_max, -self.omega_max])
+        self.u_max = np.array([self.a_max, self.omega_max])
+        self.reset_fallback_state()
+
+    def reference(self, x):
+        return self._reference
+
+    def build_qp(self, t, x):
+        p, theta, v = x[:2], x[2], self.v
+        e_theta = np.array([math.cos(theta), math.sin(theta)])
+        e_perp = np.array([-math.sin(theta), math.cos(theta)])
+        rows, rhs = [], []
+        self._uncontrolled, self._barrier_min = 0, math.inf
+        for ob in self.scenario.obstacles:
+            r = p - ob.center[:2]
+            d = float(ob.c(x))
+            d_dot = 2.0 * v * (r @ e_theta)
+            coeff = np.array([2.0 * (r @ e_theta), 2.0 * v * (r @ e_perp)])
+            if np.linalg.norm(coeff) < 1e-9:
+                self._uncontrolled += 1
+            # d'' + (gamma0 + gamma1) d' + gamma0 gamma1 d >= 0
+            rows.append(-coeff)
+            rhs.append(2.0 * v**2 + (self.gamma0 + self.gamma1) * d_dot
+                       + self.gamma0 * self.gamma1 * d)
+            self._barrier_min = min(self._barrier_min, d)
+        relaxable = np.arange(len(rows))
+        # keep 0 <= v + a dt <= v_max
+        rows += [np.array([-1.0, 0.0]), np.array([1.0, 0.0])]
+        rhs += [v / self.dt, (self.v_max - v) / self.dt]
+        problem = qpsolvers.Problem(np.eye(2), -self._reference, np.array(rows),
+                                    np.array(rhs), lb=self.u_min, ub=self.u_max)
+        return problem, relaxable
+
+    def control(self, t, x):
+        x = self.check_state(x, 3)
+        (v_ref, omega_ref), _ = self.heading.control(t, x)
+        self._reference = np.array([self.k_v * (v_ref - self.v), omega_ref])
+        (a, omega), info = self.solve_step(t, x)
+        self.v = float(np.clip(self.v + a * self.dt, 0.0, self.v_max))
+        return np.array([self.v, omega]), replace(
+            info, uncontrolled_rows=self._uncontrolled, barrier_min=self._barrier_min,
+            design_u=(float(a), float(omega)))
+
+    def _finish(self, u):
+        u = np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)
+        self._previous_u = u
+        return u
+
+
+class _Planar:
+    """The planar LQR u = -K (p - p_T), clipped to the scenario's bounds (nominal only)."""
+
+    name = "planar_lqr"
+
+    def __init__(self, lqr, scenario):
+        self.lqr, self.u_min, self.u_max = lqr, scenario.u_min, scenario.u_max
+
+    def reset(self, scenario):
+        pass
+
+    def control(self, t, p):
+        u = np.clip(self.lqr(p), self.u_min, self.u_max)
+        return u, StepInfo(QPStatus.NO_QP, mode="closed_form")

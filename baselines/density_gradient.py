@@ -1,0 +1,68 @@
+"""The density-gradient controller of Zheng et al. (RA-L 2023): u = k grad rho."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from cdfbench.controllers.base import Controller, QPStatus, StepInfo
+from cdfbench.density import Density
+from cdfbench.exceptions import ControllerError
+from cdfbench.lqr import compute_lqr
+from cdfbench.systems import SingleIntegrator
+
+
+class DensityGradient(Controller):
+    """u = k grad rho for x' = u, rescaled so that max_i |u_i| <= bound (direction kept).
+
+    The density is QP-CDF's (same obstacles, P from the same LQR, which is the identity for
+    the single integrator, so V = ||x - x_T||^2 as in Zheng et al.). Inside ``goal_radius``
+    the LQR takes over, as in the authors' scripts.
+
+    Args:
+        k: gain.
+        alpha: density exponent.
+        goal_radius: radius of the LQR region.
+        u_bound: bound on max_i |u_i| (default: the scenario's u_max).
+    """
+
+    name = "grad_rho"
+
+    @classmethod
+    def applies_to(cls, system) -> bool:
+        return isinstance(system, SingleIntegrator)
+
+    def __init__(self, *, k: float = 80.0, alpha: float = 0.2, goal_radius: float = 0.1,
+                 u_bound: float | None = None):
+        if not (k > 0 and alpha > 0 and goal_radius >= 0):
+            raise ValueError("k and alpha must be > 0 and goal_radius >= 0")
+        self.k, self.alpha, self.goal_radius, self._u_bound = k, alpha, goal_radius, u_bound
+
+    def params(self) -> dict:
+        return {"k": self.k, "alpha": self.alpha, "goal_radius": self.goal_radius}
+
+    def reset(self, scenario) -> None:
+        if not self.applies_to(scenario.system):
+            raise ControllerError("grad_rho is defined for single integrators only")
+        self.system = scenario.system
+        self.target = np.asarray(scenario.target, dtype=float)
+        self.lqr = compute_lqr(self.system, self.target)
+        self.density = Density(scenario.obstacles, self.target, self.lqr.P, self.alpha)
+        self.u_bound = float(np.min(scenario.u_max) if self._u_bound is None else self._u_bound)
+
+    def control(self, t, x):
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.system.n_x,) or not np.all(np.isfinite(x)):
+            raise ControllerError(f"grad_rho got a state it cannot use: {x}")
+        start = time.perf_counter_ns()
+        if np.linalg.norm(x - self.target) <= self.goal_radius:
+            u, mode = self.lqr(x), "local"
+        else:
+            u, mode = self.k * self.density.grad_rho(x), "closed_form"
+        largest = np.max(np.abs(u))
+        if largest > self.u_bound:
+            u = u * (self.u_bound / largest)
+        elapsed = (time.perf_counter_ns() - start) * 1e-9
+        return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode=mode)
+

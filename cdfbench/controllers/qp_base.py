@@ -1,0 +1,119 @@
+"""What every QP controller shares: solve, classify a failure, fall back, and record it."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from cdfbench.controllers.base import Controller, QPStatus, StepInfo
+from cdfbench.exceptions import ControllerError, InfeasibleQP
+from cdfbench.qp import check_solver, constraint_violation, relax_rows, solve
+
+FALLBACKS = ("relaxed", "zero", "nominal", "hold")
+
+
+class QPController(Controller):
+    """Base of QP controllers. Subclasses implement :meth:`build_qp` and :meth:`reference`.
+
+    When the QP has no solution, the relaxed QP (a slack on each of the rows
+    ``build_qp`` marks as relaxable, weight ``relax_weight``) is solved: its least slack
+    tells an infeasible QP (slack > 0) from a solver failure on a feasible one (slack ~ 0).
+    Then the ``fallback`` policy picks the control:
+
+    - "relaxed": the relaxed QP's solution (least violation; the default);
+    - "zero": u = 0;
+    - "nominal": the controller's reference control (its nominal or LQR), clipped;
+    - "hold": the previous control.
+
+    Args:
+        solver: a name in ``qpsolvers.available_solvers``.
+        fallback: one of :data:`FALLBACKS`.
+        relax_weight: penalty on the squared slacks.
+        strict: raise :class:`InfeasibleQP` instead of falling back.
+        solver_settings: keyword arguments for the solver.
+    """
+
+    uses_qp = True
+
+    def __init__(self, solver: str, *, fallback: str = "relaxed", relax_weight: float = 1e6,
+                 strict: bool = False, solver_settings: dict | None = None):
+        self.solver = check_solver(solver)
+        if fallback not in FALLBACKS:
+            raise ValueError(f"fallback must be one of {FALLBACKS}, got {fallback!r}")
+        self.fallback, self.relax_weight, self.strict = fallback, float(relax_weight), strict
+        self.solver_settings = dict(solver_settings or {})
+
+    # subclasses ------------------------------------------------------------------------
+    n_u: int
+    u_min: np.ndarray
+    u_max: np.ndarray
+
+    def build_qp(self, t: float, x: np.ndarray):
+        """Return (problem, relaxable_rows); the control is the first n_u variables."""
+        raise NotImplementedError
+
+    def reference(self, x: np.ndarray) -> np.ndarray:
+        """The control the "nominal" fallback applies."""
+        raise NotImplementedError
+
+    # shared ------------------------------------------------------------------------------
+    def reset_fallback_state(self) -> None:
+        self._previous_u = np.zeros(self.n_u)
+        self.last_solution: np.ndarray | None = None  # w of the last solve (for tests)
+
+    def check_state(self, x: np.ndarray, n_x: int) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (n_x,) or not np.all(np.isfinite(x)):
+            raise ControllerError(f"{self.name} got a state it cannot use: {x}")
+        return x
+
+    def solve_step(self, t: float, x: np.ndarray, **record) -> tuple[np.ndarray, StepInfo]:
+        """Build, solve, fall back if needed; ``record`` goes into the StepInfo."""
+        start = time.perf_counter_ns()
+        problem, relaxable = self.build_qp(t, x)
+        build_time = (time.perf_counter_ns() - start) * 1e-9
+        result = solve(problem, self.solver, **self.solver_settings)
+        self.last_solution = result.x
+        if result.found:
+            u = self._finish(result.x[: self.n_u])
+            return u, StepInfo(QPStatus.OPTIMAL, self.solver, build_time, result.solve_time,
+                               violation=constraint_violation(problem, result.x), **record)
+
+        start = time.perf_counter_ns()
+        relaxed = relax_rows(problem, relaxable, self.relax_weight)
+        build_time += (time.perf_counter_ns() - start) * 1e-9
+        relaxed_result = solve(relaxed, self.solver, **self.solver_settings)
+        solve_time = result.solve_time + relaxed_result.solve_time
+        n_w = problem.P.shape[0]
+        self.last_solution = relaxed_result.x
+        if relaxed_result.found:
+            relaxation = float(np.max(relaxed_result.x[n_w:], initial=0.0))
+            violation = constraint_violation(relaxed, relaxed_result.x)
+        else:
+            relaxation = violation = float("nan")
+        tol = 1e-7 * (1.0 + float(np.max(np.abs(problem.h), initial=0.0)))
+        infeasible = relaxed_result.found and relaxation > tol
+        if self.strict and infeasible:
+            raise InfeasibleQP(problem, t, x,
+                               f"{self.name} QP infeasible (least slack {relaxation:.3g})")
+        message = f"infeasible, least slack {relaxation:.3g}" if infeasible else result.message
+        if self.fallback == "relaxed" and relaxed_result.found:
+            u = relaxed_result.x[: self.n_u]
+        elif self.fallback == "nominal":
+            u = self.reference(x)
+        elif self.fallback == "hold":
+            u = self._previous_u
+        else:
+            if self.fallback == "relaxed":
+                message += f"; the relaxed QP failed too ({relaxed_result.message}), u = 0"
+            u = np.zeros(self.n_u)
+        status = QPStatus.INFEASIBLE if infeasible else QPStatus.SOLVER_ERROR
+        return self._finish(u), StepInfo(
+            status, self.solver, build_time, solve_time, relaxation=relaxation,
+            fallback_used=True, violation=violation, message=message, **record)
+
+    def _finish(self, u) -> np.ndarray:
+        u = np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)
+        self._previous_u = u
+        return u

@@ -1,0 +1,69 @@
+"""Reproduce the paper's examples: run them and draw Figs. 1-3 under ``reports/figures``."""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from cdfbench.controllers import make_controller
+from cdfbench.obstacles import min_clearance
+from cdfbench.plots import plot_density, plot_dubins_figure, plot_duffing_figure
+from cdfbench.simulate import rollout
+from cdfbench.suites.dubins import dubins_scenario
+from cdfbench.suites.duffing import duffing_scenario
+
+FIGURES = ("fig1_density.png", "fig2_duffing.png", "fig3_dubins.png")
+
+
+def summarise(trajectory, scenario) -> dict:
+    """The numbers docs/reproduction.md reports for one trajectory."""
+    statuses = Counter(info.qp_status.value for info in trajectory.infos)
+    relaxations = [i.relaxation for i in trajectory.infos if i.fallback_used]
+    return {
+        "start": [float(v) for v in trajectory.x[0]],
+        "status": trajectory.status,
+        "time_s": float(trajectory.t[-1]),
+        "min_clearance": float(np.min(min_clearance(scenario.obstacles, trajectory.x))),
+        "steps": len(trajectory.infos),
+        "relaxed_steps": statuses.get("infeasible", 0),
+        "solver_errors": statuses.get("solver_error", 0),
+        "max_relaxation": float(max(relaxations, default=0.0)),
+    }
+
+
+def reproduce_paper(out_dir="reports/figures", solver: str = "piqp") -> dict:
+    """Run the Duffing (7 starts) and Dubins examples with QP-CDF; save the three figures.
+
+    Returns:
+        {"duffing": [summary per start], "dubins": [summary], "figures": [paths]}.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    duffing = duffing_scenario()
+    duffing_runs = [
+        rollout(duffing, make_controller("qp_cdf", duffing, solver=solver), x0)
+        for x0 in duffing.initial_states
+    ]
+    dubins = dubins_scenario()
+    car_run = rollout(dubins, make_controller("qp_cdf", dubins, solver=solver),
+                      dubins.initial_states[0])
+
+    density_duffing = make_controller("qp_cdf", duffing, solver=solver)
+    density_duffing.reset(duffing)
+    fig1 = plot_density(density_duffing.density, (-2, 2), (-2, 2),
+                        title=r"Duffing density $\rho(x)$, target (1, 0)")
+    labels = [f"({x0[0]:g}, {x0[1]:g})" for x0 in duffing.initial_states]
+    fig2 = plot_duffing_figure(duffing_runs, duffing, labels)
+    fig3 = plot_dubins_figure(car_run, dubins)
+    paths = []
+    for fig, name in zip((fig1, fig2, fig3), FIGURES):
+        path = out / name
+        fig.savefig(path, dpi=130)
+        paths.append(str(path))
+    return {
+        "duffing": [summarise(t, duffing) for t in duffing_runs],
+        "dubins": [summarise(car_run, dubins)],
+        "figures": paths,
+    }
