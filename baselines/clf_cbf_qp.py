@@ -47,9 +47,21 @@ class CLFCBFQP(QPController):
 
     name = "clf_cbf_qp"
 
-    def __init__(self, solver: str, *, c: float = 0.5, p: float = 100.0, gamma: float = 0.5,
-                 eta: float = 0.0, u_min=None, u_max=None, P=None, Q=None, R=None,
-                 **qp_options):
+    def __init__(
+        self,
+        solver: str,
+        *,
+        c: float = 0.5,
+        p: float = 100.0,
+        gamma: float = 0.5,
+        eta: float = 0.0,
+        u_min=None,
+        u_max=None,
+        P=None,
+        Q=None,
+        R=None,
+        **qp_options,
+    ):
         super().__init__(solver, **qp_options)
         if not (c > 0 and p > 0 and gamma > 0 and eta >= 0):
             raise ValueError("c, p and gamma must be > 0 and eta >= 0")
@@ -57,8 +69,14 @@ class CLFCBFQP(QPController):
         self._u_min, self._u_max, self._P, self.Q, self.R = u_min, u_max, P, Q, R
 
     def params(self) -> dict:
-        return {"c": self.c, "p": self.p, "gamma": self.gamma, "eta": self.eta,
-                "fallback": self.fallback, "relax_weight": self.relax_weight}
+        return {
+            "c": self.c,
+            "p": self.p,
+            "gamma": self.gamma,
+            "eta": self.eta,
+            "fallback": self.fallback,
+            "relax_weight": self.relax_weight,
+        }
 
     def reset(self, scenario) -> None:
         system = scenario.system
@@ -69,10 +87,12 @@ class CLFCBFQP(QPController):
         self.lqr = compute_lqr(system, self.target, self.Q, self.R)
         self.P = self.lqr.P if self._P is None else np.asarray(self._P, dtype=float)
         shape = (system.n_u,)
-        self.u_min = np.broadcast_to(np.asarray(
-            scenario.u_min if self._u_min is None else self._u_min, float), shape)
-        self.u_max = np.broadcast_to(np.asarray(
-            scenario.u_max if self._u_max is None else self._u_max, float), shape)
+        self.u_min = np.broadcast_to(
+            np.asarray(scenario.u_min if self._u_min is None else self._u_min, float), shape
+        )
+        self.u_max = np.broadcast_to(
+            np.asarray(scenario.u_max if self._u_max is None else self._u_max, float), shape
+        )
         self.reset_fallback_state()
 
     def reference(self, x):
@@ -107,11 +127,9 @@ class CLFCBFQP(QPController):
     def control(self, t, x):
         x = self.check_state(x, self.system.n_x)
         if self.eta > 0 and np.linalg.norm(x - self.target) <= self.eta:
-            return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver,
-                                                       mode="local")
+            return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver, mode="local")
         u, info = self.solve_step(t, x)
-        return u, replace(info, uncontrolled_rows=self._uncontrolled,
-                          barrier_min=self._barrier_min)
+        return u, replace(info, uncontrolled_rows=self._uncontrolled, barrier_min=self._barrier_min)
 
 
 class CBFQPNative(QPController):
@@ -136,24 +154,40 @@ class CBFQPNative(QPController):
     def applies_to(cls, system) -> bool:
         return isinstance(system, DubinsCar)
 
-    def __init__(self, solver: str, *, gamma0: float = 1.0, gamma1: float = 1.0,
-                 a_max: float = 4.0, k_v: float = 5.0, k: float = 10.0,
-                 omega_max: float = 10.0, v_max: float = 2.0 * math.sqrt(2.0),
-                 **qp_options):
+    def __init__(
+        self,
+        solver: str,
+        *,
+        gamma0: float = 1.0,
+        gamma1: float = 1.0,
+        a_max: float = 4.0,
+        k_v: float = 5.0,
+        k: float = 10.0,
+        omega_max: float = 10.0,
+        v_max: float = 2.0 * math.sqrt(2.0),
+        **qp_options,
+    ):
         super().__init__(solver, **qp_options)
         self.gamma0, self.gamma1, self.a_max, self.k_v = gamma0, gamma1, a_max, k_v
         self.k, self.omega_max, self.v_max = k, omega_max, v_max
         self.n_u = 2
 
     def params(self) -> dict:
-        return {"gamma0": self.gamma0, "gamma1": self.gamma1, "a_max": self.a_max,
-                "k_v": self.k_v, "heading_k": self.k, "fallback": self.fallback}
+        return {
+            "gamma0": self.gamma0,
+            "gamma1": self.gamma1,
+            "a_max": self.a_max,
+            "k_v": self.k_v,
+            "heading_k": self.k,
+            "fallback": self.fallback,
+        }
 
     def reset(self, scenario) -> None:
         self.scenario, self.dt = scenario, scenario.dt
         self.planar_lqr = compute_lqr(SingleIntegrator(2), scenario.target)
-        self.heading = HeadingLaw(_Planar(self.planar_lqr, scenario), k=self.k,
-                                  omega_max=self.omega_max, v_max=self.v_max)
+        self.heading = HeadingLaw(
+            _Planar(self.planar_lqr, scenario), k=self.k, omega_max=self.omega_max, v_max=self.v_max
+        )
         self.heading.reset(scenario)
         self.v = 0.0
         self.u_min = np.array([-self.a_max, -self.omega_max])
@@ -178,15 +212,17 @@ class CBFQPNative(QPController):
                 self._uncontrolled += 1
             # d'' + (gamma0 + gamma1) d' + gamma0 gamma1 d >= 0
             rows.append(-coeff)
-            rhs.append(2.0 * v**2 + (self.gamma0 + self.gamma1) * d_dot
-                       + self.gamma0 * self.gamma1 * d)
+            rhs.append(
+                2.0 * v**2 + (self.gamma0 + self.gamma1) * d_dot + self.gamma0 * self.gamma1 * d
+            )
             self._barrier_min = min(self._barrier_min, d)
         relaxable = np.arange(len(rows))
         # keep 0 <= v + a dt <= v_max
         rows += [np.array([-1.0, 0.0]), np.array([1.0, 0.0])]
         rhs += [v / self.dt, (self.v_max - v) / self.dt]
-        problem = qpsolvers.Problem(np.eye(2), -self._reference, np.array(rows),
-                                    np.array(rhs), lb=self.u_min, ub=self.u_max)
+        problem = qpsolvers.Problem(
+            np.eye(2), -self._reference, np.array(rows), np.array(rhs), lb=self.u_min, ub=self.u_max
+        )
         return problem, relaxable
 
     def control(self, t, x):
@@ -196,8 +232,11 @@ class CBFQPNative(QPController):
         (a, omega), info = self.solve_step(t, x)
         self.v = float(np.clip(self.v + a * self.dt, 0.0, self.v_max))
         return np.array([self.v, omega]), replace(
-            info, uncontrolled_rows=self._uncontrolled, barrier_min=self._barrier_min,
-            design_u=(float(a), float(omega)))
+            info,
+            uncontrolled_rows=self._uncontrolled,
+            barrier_min=self._barrier_min,
+            design_u=(float(a), float(omega)),
+        )
 
     def _finish(self, u):
         u = np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)

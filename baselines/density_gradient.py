@@ -33,8 +33,14 @@ class DensityGradient(Controller):
     def applies_to(cls, system) -> bool:
         return isinstance(system, SingleIntegrator)
 
-    def __init__(self, *, k: float = 80.0, alpha: float = 0.2, goal_radius: float = 0.1,
-                 u_bound: float | None = None):
+    def __init__(
+        self,
+        *,
+        k: float = 80.0,
+        alpha: float = 0.2,
+        goal_radius: float = 0.1,
+        u_bound: float | None = None,
+    ):
         if not (k > 0 and alpha > 0 and goal_radius >= 0):
             raise ValueError("k and alpha must be > 0 and goal_radius >= 0")
         self.k, self.alpha, self.goal_radius, self._u_bound = k, alpha, goal_radius, u_bound
@@ -65,4 +71,3 @@ class DensityGradient(Controller):
             u = u * (self.u_bound / largest)
         elapsed = (time.perf_counter_ns() - start) * 1e-9
         return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode=mode)
-

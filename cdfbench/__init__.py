@@ -20,6 +20,7 @@ from cdfbench.exceptions import (
 )
 from cdfbench.lqr import LQR, compute_lqr
 from cdfbench.obstacles import Circle, Ellipse, FunctionObstacle, Sphere
+from cdfbench.paper import reproduce_paper
 from cdfbench.scenarios import Scenario
 from cdfbench.simulate import Trajectory, rollout
 from cdfbench.suites import SUITES, suite_scenarios
@@ -71,6 +72,7 @@ __all__ = [
     "duffing_scenario",
     "make_controller",
     "register_controller",
+    "reproduce_paper",
     "rollout",
     "suite_scenarios",
 ]

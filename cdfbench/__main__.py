@@ -1,24 +1,194 @@
-"""Command line: ``python -m cdfbench run``."""
+"""cdfbench command line: run | report | list | check-scenario | paper."""
 
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import sys
+from pathlib import Path
+
+from cdfbench.exceptions import CdfbenchError
+
+QUICK = {
+    "suites": ["dubins", "random_obstacles"],
+    "suite_options": {"random_obstacles": {"n_fields": 1, "n_starts": 1}},
+}
+
+
+def _csv(text: str) -> list[str]:
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def _seeds(text: str) -> list[int]:
+    """'3' -> [3]; '0:4' -> [0, 1, 2, 3]; '1,5' -> [1, 5]."""
+    try:
+        if ":" in text:
+            lo, hi = text.split(":")
+            return list(range(int(lo), int(hi)))
+        return [int(v) for v in _csv(text)]
+    except ValueError:
+        message = f"seeds must look like 3, 0:10 or 1,5; got {text!r}"
+        raise argparse.ArgumentTypeError(message) from None
+
+
+def cmd_run(args) -> int:
+    from cdfbench.harness import build_grid, run_grid
+    from cdfbench.report import write_report
+
+    results_dir = Path(args.out) / "results" if args.out else Path("results")
+    reports_dir = Path(args.out) / "reports" if args.out else Path("reports")
+    suites = args.suite or ([] if args.scenario else None)
+    options = {}
+    if args.quick:
+        suites = suites if suites is not None else QUICK["suites"]
+        options = QUICK["suite_options"]
+        solvers = _csv(args.solvers) if args.solvers else ["piqp"]
+    else:
+        solvers = _csv(args.solvers) if args.solvers else None
+    if suites is None:
+        suites = ["duffing", "dubins", "random_obstacles"]
+    if args.fields or args.starts:
+        random = dict(options.get("random_obstacles", {}))
+        random.update(
+            {k: v for k, v in (("n_fields", args.fields), ("n_starts", args.starts)) if v}
+        )
+        options = {**options, "random_obstacles": random}
+    cells = build_grid(
+        suites=[s for name in suites for s in _csv(name)],
+        controllers=_csv(args.controllers) if args.controllers else None,
+        solvers=solvers,
+        seeds=args.seeds,
+        scenario_files=args.scenario or (),
+        suite_options=options,
+    )
+    print(
+        f"cdfbench: {len(cells)} runs in the grid; results in {results_dir}/results.csv",
+        file=sys.stderr,
+    )
+    try:
+        csv_path = run_grid(
+            cells,
+            results_dir,
+            jobs=args.jobs,
+            rerun=args.rerun,
+            traces=args.traces,
+            progress=not args.no_progress,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"\ncdfbench: interrupted; finished runs are kept in {results_dir}/results.csv "
+            "and the same command resumes",
+            file=sys.stderr,
+        )
+        return 130
+    report = write_report(csv_path, reports_dir)
+    print(f"cdfbench: wrote {csv_path} and {report}", file=sys.stderr)
+    return 0
+
+
+def cmd_report(args) -> int:
+    from cdfbench.report import write_report
+
+    if not Path(args.results).exists():
+        raise CdfbenchError(
+            f"{args.results}: no such results file; run `python -m cdfbench run` first"
+        )
+    print(write_report(args.results, args.out))
+    return 0
+
+
+def cmd_list(args) -> int:
+    import qpsolvers
+
+    from cdfbench.controllers import CONTROLLERS
+    from cdfbench.suites import SUITES
+    from cdfbench.systems import SYSTEMS
+
+    what = args.what
+    if what in (None, "suites"):
+        print("suites:      " + ", ".join(SUITES))
+    if what in (None, "controllers"):
+        print(
+            "controllers: "
+            + ", ".join(f"{n}{' (QP)' if c.uses_qp else ''}" for n, c in CONTROLLERS.items())
+        )
+    if what in (None, "systems"):
+        print("systems:     " + ", ".join(SYSTEMS))
+    if what in (None, "solvers"):
+        print("solvers:     " + ", ".join(qpsolvers.available_solvers))
+    return 0
+
+
+def cmd_check(args) -> int:
+    from cdfbench.scenario_files import check_files
+
+    bad = 0
+    for path, problem in check_files(args.files):
+        if problem is None:
+            print(f"{path}: ok")
+        else:
+            bad += 1
+            print(problem, file=sys.stderr)
+    return 2 if bad else 0
+
+
+def cmd_paper(args) -> int:
+    import json
+
+    from cdfbench.paper import reproduce_paper
+
+    print(json.dumps(reproduce_paper(args.out, args.solver), indent=1))
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cdfbench", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run a grid and write results/ and reports/")
+    run.add_argument(
+        "--suite",
+        action="append",
+        help="suite(s): duffing, dubins, random_obstacles (default: all)",
+    )
+    run.add_argument("--scenario", action="append", metavar="FILE", help="a scenario file")
+    run.add_argument("--controllers", help="comma-separated (default: all registered)")
+    run.add_argument(
+        "--solvers", help="comma-separated (default: installed of piqp, osqp, clarabel)"
+    )
+    run.add_argument("--seeds", type=_seeds, default=[0], help="3, 0:10 or 1,5 (default 0)")
+    run.add_argument("--fields", type=int, help="random_obstacles: fields per seed (default 4)")
+    run.add_argument("--starts", type=int, help="random_obstacles: starts per field (default 2)")
+    run.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel processes")
+    run.add_argument("--rerun", action="store_true", help="rerun cells already in the results")
+    run.add_argument("--traces", action="store_true", help="also write per-step traces (NPZ)")
+    run.add_argument("--quick", action="store_true", help="a small grid, under a minute")
+    run.add_argument("--out", help="write DIR/results and DIR/reports instead")
+    run.add_argument("--no-progress", action="store_true")
+    run.set_defaults(func=cmd_run)
+    report = sub.add_parser("report", help="rebuild the report from a results CSV")
+    report.add_argument("results", nargs="?", default="results/results.csv")
+    report.add_argument("--out", default="reports")
+    report.set_defaults(func=cmd_report)
+    lst = sub.add_parser("list", help="suites, controllers, systems and installed solvers")
+    lst.add_argument("what", nargs="?", choices=["suites", "controllers", "systems", "solvers"])
+    lst.set_defaults(func=cmd_list)
+    check = sub.add_parser("check-scenario", help="validate scenario files")
+    check.add_argument("files", nargs="+")
+    check.set_defaults(func=cmd_check)
+    paper = sub.add_parser("paper", help="reproduce the paper's Figs. 1-3")
+    paper.add_argument("--out", default="reports/figures")
+    paper.add_argument("--solver", default="piqp")
+    paper.set_defaults(func=cmd_paper)
+    return parser
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="cdfbench", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="reproduce the paper's examples")
-    run.add_argument("--out", default="reports/figures")
-    run.add_argument("--solver", default="piqp")
-    args = parser.parse_args(argv)
-    if args.command == "run":
-        from cdfbench.paper import reproduce_paper
-
-        print(json.dumps(reproduce_paper(args.out, args.solver), indent=1))
-    return 0
+    args = make_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except CdfbenchError as exc:
+        print(f"cdfbench: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

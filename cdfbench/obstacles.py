@@ -92,6 +92,16 @@ class Sphere(Obstacle):
         if len(self.dims) != self.center.size:
             raise ScenarioError(f"dims {self.dims} do not match the centre's dimension")
 
+    def spec(self) -> dict:
+        """The scenario-file form of this obstacle."""
+        return {
+            "shape": "circle",
+            "center": self.center.tolist(),
+            "radius": self.radius,
+            "sensing_radius": self.sensing_radius,
+            "dims": list(self.dims),
+        }
+
     def _c(self, p):
         return np.sum((p - self.center) ** 2, axis=-1) - self.radius**2
 
@@ -157,6 +167,17 @@ class Ellipse(Obstacle):
         if len(self.dims) != d:
             raise ScenarioError(f"dims {self.dims} do not match the centre's dimension")
 
+    def spec(self) -> dict:
+        """The scenario-file form of this obstacle."""
+        return {
+            "shape": "ellipse",
+            "center": self.center.tolist(),
+            "axes": self.axes.tolist(),
+            "angle": self.angle,
+            "sensing_axes": self.sensing_axes.tolist(),
+            "dims": list(self.dims),
+        }
+
     def _q(self, p):
         return (p - self.center) @ self.R  # R^T (p - o), row-vector form
 
@@ -218,6 +239,9 @@ class FunctionObstacle(Obstacle):
         self._cf, self._bf = c, b
         self._gc, self._gb, self._cl = grad_c, grad_b, clearance
         self.dims = tuple(range(int(n_x)))
+
+    def spec(self) -> dict:
+        return {"shape": "function", "c": repr(self._cf), "b": repr(self._bf)}
 
     @staticmethod
     def _pointwise(fun, x, out_shape=()):

@@ -47,13 +47,15 @@ def reproduce_paper(out_dir="reports/figures", solver: str = "piqp") -> dict:
         for x0 in duffing.initial_states
     ]
     dubins = dubins_scenario()
-    car_run = rollout(dubins, make_controller("qp_cdf", dubins, solver=solver),
-                      dubins.initial_states[0])
+    car_run = rollout(
+        dubins, make_controller("qp_cdf", dubins, solver=solver), dubins.initial_states[0]
+    )
 
     density_duffing = make_controller("qp_cdf", duffing, solver=solver)
     density_duffing.reset(duffing)
-    fig1 = plot_density(density_duffing.density, (-2, 2), (-2, 2),
-                        title=r"Duffing density $\rho(x)$, target (1, 0)")
+    fig1 = plot_density(
+        density_duffing.density, (-2, 2), (-2, 2), title=r"Duffing density $\rho(x)$, target (1, 0)"
+    )
     labels = [f"({x0[0]:g}, {x0[1]:g})" for x0 in duffing.initial_states]
     fig2 = plot_duffing_figure(duffing_runs, duffing, labels)
     fig3 = plot_dubins_figure(car_run, dubins)

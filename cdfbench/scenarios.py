@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -31,6 +33,9 @@ class Scenario:
         integrator: "euler" (the paper's scheme: control held over the step) or "rk4".
         controllers: per-controller parameter overrides, ``{name: {param: value}}``.
         heading: parameters of the car's heading law (k, omega_max, v_max).
+        stall_speed: speed (goal coordinates, units/s) below which the state counts as
+            stopped.
+        stall_time: seconds stopped away from the goal after which the run ends "stalled".
     """
 
     name: str
@@ -46,6 +51,8 @@ class Scenario:
     integrator: str = "euler"
     controllers: Mapping[str, Mapping] = field(default_factory=dict)
     heading: Mapping = field(default_factory=dict)
+    stall_speed: float = 1e-3
+    stall_time: float = 2.0
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -72,6 +79,31 @@ class Scenario:
             system=self.system.planar_model,
             initial_states=tuple(x0[:2] for x0 in self.initial_states),
         )
+
+    def spec(self) -> dict:
+        """Everything that defines the scenario, in scenario-file form (JSON-able)."""
+        return {
+            "name": self.name,
+            "system": self.system.spec(),
+            "target": self.target.tolist(),
+            "initial_states": [x0.tolist() for x0 in self.initial_states],
+            "obstacles": [ob.spec() for ob in self.obstacles],
+            "dt": self.dt,
+            "horizon": self.horizon,
+            "goal_tolerance": self.goal_tolerance,
+            "u_min": self.u_min.tolist(),
+            "u_max": self.u_max.tolist(),
+            "integrator": self.integrator,
+            "controllers": {k: dict(v) for k, v in self.controllers.items()},
+            "heading": dict(self.heading),
+            "stall_speed": self.stall_speed,
+            "stall_time": self.stall_time,
+        }
+
+    def fingerprint(self) -> str:
+        """A short hash of :meth:`spec`: a changed scenario never matches an old result."""
+        text = json.dumps(self.spec(), sort_keys=True, default=repr)
+        return hashlib.sha1(text.encode()).hexdigest()[:12]
 
     @property
     def n_steps(self) -> int:
@@ -100,7 +132,7 @@ class Scenario:
                 )
             if not np.all(np.isfinite(x0)):
                 raise ScenarioError(f"{where}: initial_states[{i}] is not finite")
-        for name in ("dt", "horizon", "goal_tolerance"):
+        for name in ("dt", "horizon", "goal_tolerance", "stall_speed", "stall_time"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ScenarioError(f"{where}: {name} must be a finite number > 0, got {value}")

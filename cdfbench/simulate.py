@@ -10,7 +10,7 @@ import numpy as np
 from cdfbench.controllers.base import Controller, StepInfo
 from cdfbench.exceptions import CdfbenchError
 
-OUTCOMES = ("reached", "collision", "timeout", "diverged", "error")
+OUTCOMES = ("reached", "collision", "stalled", "timeout", "diverged", "error")
 DIVERGED = 1e12  # a state coordinate beyond this counts as diverged (before it overflows)
 
 
@@ -33,8 +33,7 @@ INTEGRATORS = {"euler": step_euler, "rk4": step_rk4}
 class Trajectory:
     """One run: states x[0..N], controls u[0..N-1] (u[k] held on [t_k, t_k+1)), records.
 
-    ``status`` is how the rollout ended: one of :data:`OUTCOMES` (a stall is a property of
-    a finished trajectory, decided by :mod:`cdfbench.metrics`).
+    ``status`` is how the rollout ended: one of :data:`OUTCOMES`.
     """
 
     t: np.ndarray
@@ -50,10 +49,12 @@ class Trajectory:
 def rollout(scenario, controller: Controller, x0, *, integrator: str | None = None) -> Trajectory:
     """Run ``controller`` on ``scenario`` from ``x0`` until an outcome.
 
-    The run ends when the state is non-finite or beyond :data:`DIVERGED` ("diverged"), inside an obstacle
-    ("collision"), within ``goal_tolerance`` of the target ("reached"), or at the horizon
-    ("timeout"). A :class:`CdfbenchError` raised by the controller or the system ends it
-    with status "error" and the message; other exceptions propagate (they are bugs).
+    The run ends when the state is non-finite or beyond :data:`DIVERGED` ("diverged"),
+    inside an obstacle ("collision"), within ``goal_tolerance`` of the target ("reached"),
+    stopped away from the goal (speed below ``stall_speed`` for ``stall_time`` seconds:
+    "stalled"), or at the horizon ("timeout"). A :class:`CdfbenchError` raised by the
+    controller or the system ends it with status "error" and the message; other exceptions
+    propagate (the harness records them).
     """
     start = time.perf_counter()
     system = scenario.system
@@ -62,6 +63,9 @@ def rollout(scenario, controller: Controller, x0, *, integrator: str | None = No
     x = np.asarray(x0, dtype=float).copy()
     xs, us, infos = [x.copy()], [], []
     status, message = "timeout", ""
+    goal_dims = list(system.goal_dims)
+    stall_steps = int(round(scenario.stall_time / dt))
+    stopped = 0
     try:
         controller.reset(scenario)
         for k in range(scenario.n_steps + 1):
@@ -74,6 +78,12 @@ def rollout(scenario, controller: Controller, x0, *, integrator: str | None = No
             if scenario.distance_to_goal(x) <= scenario.goal_tolerance:
                 status = "reached"
                 break
+            if k > 0:
+                speed = np.linalg.norm(x[goal_dims] - xs[-2][goal_dims]) / dt
+                stopped = stopped + 1 if speed < scenario.stall_speed else 0
+                if stopped >= stall_steps:
+                    status = "stalled"
+                    break
             if k == scenario.n_steps:
                 break
             u, info = controller.control(k * dt, x)

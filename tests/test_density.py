@@ -99,10 +99,14 @@ def test_bump_values_in_each_region():
 
 
 def make_density(dim, rng):
-    obstacles = [OBSTACLES["sphere3"]] if dim == 3 else [
-        OBSTACLES["circle"],
-        OBSTACLES["ellipse"],  # its sensing region overlaps the circle's
-    ]
+    obstacles = (
+        [OBSTACLES["sphere3"]]
+        if dim == 3
+        else [
+            OBSTACLES["circle"],
+            OBSTACLES["ellipse"],  # its sensing region overlaps the circle's
+        ]
+    )
     A = rng.normal(size=(dim, dim))
     P = A @ A.T + dim * np.eye(dim)
     return Density(obstacles, target=np.full(dim, 1.5), P=P, alpha=0.3)

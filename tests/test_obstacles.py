@@ -50,15 +50,15 @@ def test_sphere_clearance_and_dims():
     [
         Sphere((0.0, 0.5), 0.5, 0.8),
         Ellipse((0.2, 0.0), (0.7, 0.3), angle=1.1, sensing_axes=(1.0, 0.6)),
-        FunctionObstacle(lambda x: x[0] ** 4 + x[1] ** 2 - 0.3, lambda x: x[0] ** 4 + x[1] ** 2 - 1, 2),
+        FunctionObstacle(
+            lambda x: x[0] ** 4 + x[1] ** 2 - 0.3, lambda x: x[0] ** 4 + x[1] ** 2 - 1, 2
+        ),
     ],
 )
 def test_obstacle_gradients_match_finite_differences(ob, rng):
     for x in rng.uniform(-1.5, 1.5, size=(30, 2)):
         for fun, grad in ((ob.c, ob.grad_c), (ob.b, ob.grad_b)):
-            fd = np.array(
-                [(fun(x + H * e) - fun(x - H * e)) / (2 * H) for e in np.eye(2)]
-            )
+            fd = np.array([(fun(x + H * e) - fun(x - H * e)) / (2 * H) for e in np.eye(2)])
             assert np.allclose(grad(x), fd, atol=1e-5)
 
 
@@ -68,7 +68,10 @@ def test_obstacle_gradients_match_finite_differences(ob, rng):
     st.lists(st.floats(-3, 3), min_size=2, max_size=2),
 )
 def test_clearance_is_one_lipschitz(p, q):
-    obstacles = [Sphere((0.0, 0.0), 0.5, 0.7), Ellipse((1.0, 1.0), (0.8, 0.2), 0.4, sensing_margin=0.1)]
+    obstacles = [
+        Sphere((0.0, 0.0), 0.5, 0.7),
+        Ellipse((1.0, 1.0), (0.8, 0.2), 0.4, sensing_margin=0.1),
+    ]
     p, q = np.array(p), np.array(q)
     gap = abs(min_clearance(obstacles, p) - min_clearance(obstacles, q))
     assert gap <= np.linalg.norm(p - q) + 1e-7

@@ -24,7 +24,9 @@ def test_duffing_every_start_is_safe_and_reaches(start):
 
 def test_dubins_is_safe_and_reaches():
     scenario = dubins_scenario()
-    traj = rollout(scenario, make_controller("qp_cdf", scenario, solver="piqp"), scenario.initial_states[0])
+    traj = rollout(
+        scenario, make_controller("qp_cdf", scenario, solver="piqp"), scenario.initial_states[0]
+    )
     assert traj.status == "reached"
     assert min_clearance(scenario.obstacles, traj.x).min() > 0
     assert np.all(np.abs(traj.u[:, 1]) <= 10.0)

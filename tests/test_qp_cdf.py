@@ -50,8 +50,10 @@ def random_states(controller, scenario, rng, count):
     """States outside the obstacles' closure, the eta-ball, and at least 2 eps away."""
     system = scenario.system
     lo = np.array([-2.0] * system.n_x)
-    hi = np.array([2.0] * system.n_x) if system.n_x != 2 or "dubins" not in scenario.name else (
-        np.array([11.0, 3.5])
+    hi = (
+        np.array([2.0] * system.n_x)
+        if system.n_x != 2 or "dubins" not in scenario.name
+        else (np.array([11.0, 3.5]))
     )
     if "dubins" in scenario.name:
         lo = np.array([-1.0, -3.5])
@@ -159,7 +161,9 @@ def test_infeasible_qp_falls_back_and_records(rng):
 def test_relaxed_fallback_keeps_the_least_violation(rng):
     """The relaxed QP's slack on the row at x is no larger than the best any bounded u gets."""
     scenario = duffing_scenario()
-    controller = QPCDF("clarabel", solver_settings=ACCURATE["clarabel"], **scenario.controllers["qp_cdf"])
+    controller = QPCDF(
+        "clarabel", solver_settings=ACCURATE["clarabel"], **scenario.controllers["qp_cdf"]
+    )
     controller.reset(scenario)
     from cdfbench.density import compute_cdf_row_terms
 
@@ -198,7 +202,9 @@ def test_local_lqr_inside_eta_ball():
 def test_minimum_norm_control_is_zero_where_the_drift_suffices():
     """Algorithm 1's cost with no nominal: where u = 0 is feasible, the solution is ~0."""
     scenario = duffing_scenario()
-    controller = QPCDF("clarabel", solver_settings=ACCURATE["clarabel"], **scenario.controllers["qp_cdf"])
+    controller = QPCDF(
+        "clarabel", solver_settings=ACCURATE["clarabel"], **scenario.controllers["qp_cdf"]
+    )
     controller.reset(scenario)
     from cdfbench.density import compute_cdf_row_terms
 
@@ -207,7 +213,10 @@ def test_minimum_norm_control_is_zero_where_the_drift_suffices():
         if scenario.obstacles[0].c(x) <= 0.05 or np.linalg.norm(x - [1, 0]) < 0.05:
             continue
         points = [x] + [x + 1e-3 * e for e in np.eye(2)]
-        if all(compute_cdf_row_terms(controller.system, controller.density, z)[0] > 2e-3 for z in points):
+        if all(
+            compute_cdf_row_terms(controller.system, controller.density, z)[0] > 2e-3
+            for z in points
+        ):
             u, info = controller.control(0.0, x)
             assert info.qp_status is QPStatus.OPTIMAL
             assert np.allclose(u, 0.0, atol=1e-6)

@@ -26,8 +26,13 @@ class Constant(Controller):
 
 def scenario(system=None, obstacles=(), **kwargs):
     defaults = dict(
-        name="t", system=system or SingleIntegrator(2), target=(5.0, 0.0),
-        initial_states=((0.0, 0.0),), obstacles=obstacles, dt=0.01, horizon=1.0,
+        name="t",
+        system=system or SingleIntegrator(2),
+        target=(5.0, 0.0),
+        initial_states=((0.0, 0.0),),
+        obstacles=obstacles,
+        dt=0.01,
+        horizon=1.0,
     )
     return Scenario(**{**defaults, **kwargs})
 

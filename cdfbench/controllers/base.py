@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 from typing import ClassVar
 
 import numpy as np
 
 
-class QPStatus(str, Enum):
+class QPStatus(StrEnum):
     """What happened to the QP of one control step."""
 
     OPTIMAL = "optimal"  # the QP was solved as posed

@@ -36,8 +36,15 @@ class QPController(Controller):
 
     uses_qp = True
 
-    def __init__(self, solver: str, *, fallback: str = "relaxed", relax_weight: float = 1e6,
-                 strict: bool = False, solver_settings: dict | None = None):
+    def __init__(
+        self,
+        solver: str,
+        *,
+        fallback: str = "relaxed",
+        relax_weight: float = 1e6,
+        strict: bool = False,
+        solver_settings: dict | None = None,
+    ):
         self.solver = check_solver(solver)
         if fallback not in FALLBACKS:
             raise ValueError(f"fallback must be one of {FALLBACKS}, got {fallback!r}")
@@ -77,8 +84,14 @@ class QPController(Controller):
         self.last_solution = result.x
         if result.found:
             u = self._finish(result.x[: self.n_u])
-            return u, StepInfo(QPStatus.OPTIMAL, self.solver, build_time, result.solve_time,
-                               violation=constraint_violation(problem, result.x), **record)
+            return u, StepInfo(
+                QPStatus.OPTIMAL,
+                self.solver,
+                build_time,
+                result.solve_time,
+                violation=constraint_violation(problem, result.x),
+                **record,
+            )
 
         start = time.perf_counter_ns()
         relaxed = relax_rows(problem, relaxable, self.relax_weight)
@@ -95,8 +108,9 @@ class QPController(Controller):
         tol = 1e-7 * (1.0 + float(np.max(np.abs(problem.h), initial=0.0)))
         infeasible = relaxed_result.found and relaxation > tol
         if self.strict and infeasible:
-            raise InfeasibleQP(problem, t, x,
-                               f"{self.name} QP infeasible (least slack {relaxation:.3g})")
+            raise InfeasibleQP(
+                problem, t, x, f"{self.name} QP infeasible (least slack {relaxation:.3g})"
+            )
         message = f"infeasible, least slack {relaxation:.3g}" if infeasible else result.message
         if self.fallback == "relaxed" and relaxed_result.found:
             u = relaxed_result.x[: self.n_u]
@@ -110,8 +124,16 @@ class QPController(Controller):
             u = np.zeros(self.n_u)
         status = QPStatus.INFEASIBLE if infeasible else QPStatus.SOLVER_ERROR
         return self._finish(u), StepInfo(
-            status, self.solver, build_time, solve_time, relaxation=relaxation,
-            fallback_used=True, violation=violation, message=message, **record)
+            status,
+            self.solver,
+            build_time,
+            solve_time,
+            relaxation=relaxation,
+            fallback_used=True,
+            violation=violation,
+            message=message,
+            **record,
+        )
 
     def _finish(self, u) -> np.ndarray:
         u = np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)

@@ -81,9 +81,15 @@ class QPCDF(QPController):
 
     def params(self) -> dict:
         nominal = self.nominal if self.nominal in (None, "lqr") else "callable"
-        return {"alpha": self.alpha, "beta": self.beta, "eps": self.eps, "eta": self.eta,
-                "nominal": nominal, "fallback": self.fallback,
-                "relax_weight": self.relax_weight}
+        return {
+            "alpha": self.alpha,
+            "beta": self.beta,
+            "eps": self.eps,
+            "eta": self.eta,
+            "nominal": nominal,
+            "fallback": self.fallback,
+            "relax_weight": self.relax_weight,
+        }
 
     def reset(self, scenario) -> None:
         system = scenario.system
@@ -97,10 +103,12 @@ class QPCDF(QPController):
         P = self.lqr.P if self._P is None else np.asarray(self._P, dtype=float)
         self.density = Density(scenario.obstacles, self.target, P, self.alpha)
         shape = (system.n_u,)
-        self.u_min = np.broadcast_to(np.asarray(
-            scenario.u_min if self._u_min is None else self._u_min, float), shape)
-        self.u_max = np.broadcast_to(np.asarray(
-            scenario.u_max if self._u_max is None else self._u_max, float), shape)
+        self.u_min = np.broadcast_to(
+            np.asarray(scenario.u_min if self._u_min is None else self._u_min, float), shape
+        )
+        self.u_max = np.broadcast_to(
+            np.asarray(scenario.u_max if self._u_max is None else self._u_max, float), shape
+        )
         self.reset_fallback_state()
 
     def nominal_control(self, x: np.ndarray) -> np.ndarray | None:
@@ -150,6 +158,5 @@ class QPCDF(QPController):
     def control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, StepInfo]:
         x = self.check_state(x, self.system.n_x)
         if np.linalg.norm(x - self.target) <= self.eta:
-            return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver,
-                                                       mode="local")
+            return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver, mode="local")
         return self.solve_step(t, x)

@@ -12,7 +12,7 @@ CONTROLLERS: dict[str, type[Controller]] = {"qp_cdf": QPCDF}
 
 
 def _register_baselines() -> None:
-    from baselines.clf_cbf_qp import CBFQPNative, CLFCBFQP
+    from baselines.clf_cbf_qp import CLFCBFQP, CBFQPNative
     from baselines.density_gradient import DensityGradient
 
     for cls in (CLFCBFQP, CBFQPNative, DensityGradient):

@@ -1,19 +1,20 @@
-"""Built-in scenario suites by name."""
+"""Built-in scenario suites by name: each is a function seed -> list of Scenarios."""
 
-from cdfbench.suites import dubins, duffing
+from cdfbench.exceptions import UnknownName
+from cdfbench.suites import dubins, duffing, random_obstacles
 
 SUITES = {
     "duffing": duffing.scenarios,
     "dubins": dubins.scenarios,
+    "random_obstacles": random_obstacles.scenarios,
 }
+SEEDED = {"random_obstacles"}  # the others ignore the seed: they run once, at seed 0
 
 
-def suite_scenarios(name: str):
-    from cdfbench.exceptions import UnknownName
-
+def suite_scenarios(name: str, seed: int = 0, **options):
     if name not in SUITES:
         raise UnknownName("suite", name, SUITES)
-    return SUITES[name]()
+    return SUITES[name](seed, **options) if name in SEEDED else SUITES[name]()
 
 
-__all__ = ["SUITES", "suite_scenarios"]
+__all__ = ["SEEDED", "SUITES", "suite_scenarios"]

@@ -32,6 +32,10 @@ class ControlAffineSystem:
     def goal_dims(self) -> tuple[int, ...]:
         return tuple(range(self.n_x))
 
+    def spec(self) -> dict:
+        """Name and parameters, as in a scenario file's [system] table."""
+        return {"name": self.name}
+
     def f(self, x: np.ndarray) -> np.ndarray:
         """Drift, shape (n_x,)."""
         raise NotImplementedError

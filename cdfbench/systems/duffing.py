@@ -17,6 +17,9 @@ class Duffing(ControlAffineSystem):
     def __init__(self, damping: float = 0.1):
         self.damping = float(damping)
 
+    def spec(self):
+        return {"name": self.name, "damping": self.damping}
+
     def f(self, x):
         return np.array([x[1], x[0] - x[0] ** 3 - self.damping * x[1]])
 

@@ -17,6 +17,9 @@ class SingleIntegrator(ControlAffineSystem):
             raise ValueError(f"single integrator dimension must be >= 1, got {n}")
         self.n_x = self.n_u = int(n)
 
+    def spec(self):
+        return {"name": self.name, "n": self.n_x}
+
     def f(self, x):
         return np.zeros(self.n_x)
 

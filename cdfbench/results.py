@@ -1,0 +1,196 @@
+"""The results file: one tidy CSV row per run, with fixed, documented columns."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from pathlib import Path
+
+import pandas as pd
+
+# (name, dtype, unit, meaning); docs/results.md is generated from this table.
+COLUMNS: list[tuple[str, str, str, str]] = [
+    (
+        "run_id",
+        "str",
+        "",
+        "key of the cell: hash of scenario, controller and its parameters, solver, settings, seed, start",
+    ),
+    ("suite", "str", "", "suite name, or the scenario file's path"),
+    ("scenario", "str", "", "scenario name"),
+    ("system", "str", "", "simulated system"),
+    ("controller", "str", "", "controller registry name"),
+    ("solver", "str", "", "QP solver, 'none' for controllers without a QP"),
+    ("settings", "str", "", "solver settings preset"),
+    ("seed", "int", "", "suite seed (random suites draw their fields from it)"),
+    ("start_index", "int", "", "index of the initial state in the scenario"),
+    ("initial_state", "str", "state units", "the initial state, as a list"),
+    (
+        "status",
+        "str",
+        "",
+        "reached | collision | stalled | timeout | diverged | error | not_applicable",
+    ),
+    ("success", "bool", "", "status == reached"),
+    ("collided", "bool", "", "the state entered an obstacle"),
+    (
+        "min_clearance",
+        "float",
+        "state units",
+        "minimum signed distance to the nearest obstacle surface (negative inside)",
+    ),
+    (
+        "mean_clearance",
+        "float",
+        "state units",
+        "mean signed distance to the nearest obstacle surface",
+    ),
+    (
+        "time_in_sensing",
+        "float",
+        "s",
+        "time spent inside some sensing region (outside the obstacle)",
+    ),
+    ("time_to_goal", "float", "s", "time at which the goal tolerance was reached; NaN if never"),
+    (
+        "final_distance",
+        "float",
+        "state units",
+        "distance from the last state to the target (goal coordinates)",
+    ),
+    (
+        "path_length",
+        "float",
+        "state units",
+        "length of the path in the goal coordinates (the plane for the car)",
+    ),
+    (
+        "control_effort",
+        "float",
+        "input^2 s",
+        "integral of ||u||^2 (the applied input; (v, omega) for the car)",
+    ),
+    ("max_abs_u", "float", "input units", "largest |u_i| applied"),
+    ("smoothness", "float", "input^2", "sum of ||u_k - u_{k-1}||^2"),
+    ("n_steps", "int", "", "control steps taken"),
+    ("qp_steps", "int", "", "steps on which a QP was solved"),
+    ("qp_infeasible_steps", "int", "", "steps whose QP was infeasible (the fallback ran)"),
+    ("solver_failures", "int", "", "steps on which the solver failed on a feasible QP"),
+    ("fallback_steps", "int", "", "steps whose control is not the QP's solution as posed"),
+    (
+        "uncontrolled_steps",
+        "int",
+        "",
+        "steps with a constraint row the input cannot act on (L_g h = 0)",
+    ),
+    ("max_relaxation", "float", "row units", "largest slack the relaxed fallback needed"),
+    (
+        "max_violation",
+        "float",
+        "row units",
+        "largest constraint violation of a returned QP solution (solver accuracy)",
+    ),
+    ("solve_time_median_us", "float", "us", "median time inside the solver per QP step"),
+    ("solve_time_p95_us", "float", "us", "95th percentile of the solve time per QP step"),
+    ("solve_time_max_us", "float", "us", "largest solve time of a QP step"),
+    (
+        "build_time_median_us",
+        "float",
+        "us",
+        "median time to evaluate the density or barriers and build the QP",
+    ),
+    ("build_time_p95_us", "float", "us", "95th percentile of the build time"),
+    ("wall_time_s", "float", "s", "wall-clock time of the whole run"),
+    ("error_type", "str", "", "exception class of a run that ended in error"),
+    ("error_msg", "str", "", "its message (or why the controller does not apply)"),
+    ("params", "str", "", "controller parameters, JSON"),
+    ("cdfbench_version", "str", "", "cdfbench version"),
+    ("qpsolvers_version", "str", "", "qpsolvers version"),
+    ("solver_version", "str", "", "version of the solver's Python package"),
+    ("python", "str", "", "Python version"),
+]
+COLUMN_NAMES = [c[0] for c in COLUMNS]
+OUTCOME_COLUMNS = ["run_id", "status", "collided", "n_steps", "qp_infeasible_steps"]
+TIMING_COLUMNS = [c for c in COLUMN_NAMES if c.endswith("_us") or c == "wall_time_s"]
+
+
+def _format(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else repr(value)
+    return str(value)
+
+
+def format_row(row: dict) -> str:
+    """One CSV line (with newline) in column order; missing values are empty."""
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="\n").writerow([_format(row.get(c)) for c in COLUMN_NAMES])
+    return buffer.getvalue()
+
+
+class ResultsFile:
+    """An append-only CSV: each finished run is one line, written and fsynced at once.
+
+    A crash can only leave a torn last line; :meth:`read` drops it, so a resumed run never
+    sees a corrupt row.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+
+    def read(self) -> pd.DataFrame:
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            return pd.DataFrame(columns=COLUMN_NAMES)
+        text = self.path.read_text()
+        lines = text.splitlines(keepends=True)
+        if lines and not lines[-1].endswith("\n"):
+            lines = lines[:-1]  # torn by a crash mid-write
+        if not lines or lines[0].rstrip("\n").split(",") != COLUMN_NAMES:
+            raise ValueError(
+                f"{self.path} is not a cdfbench results file of this version (header differs)"
+            )
+        frame = pd.read_csv(
+            io.StringIO("".join(lines)),
+            dtype={"run_id": str},
+            keep_default_na=False,
+            na_values=["nan", ""],
+        )
+        return frame.drop_duplicates("run_id", keep="last")
+
+    def done_ids(self) -> set[str]:
+        return set(self.read()["run_id"].astype(str))
+
+    def start(self) -> None:
+        """Create the file with its header, or drop a torn last line of an existing one."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            self.path.write_text(",".join(COLUMN_NAMES) + "\n")
+            return
+        text = self.path.read_text()
+        if not text.endswith("\n"):
+            self.rewrite_text(text[: text.rfind("\n") + 1])
+
+    def append(self, row: dict) -> None:
+        line = format_row(row)
+        with open(self.path, "a") as fh:
+            fh.write(line)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    def rewrite_text(self, text: str) -> None:
+        tmp = self.path.with_suffix(self.path.suffix + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, self.path)
+
+    def rewrite(self, frame: pd.DataFrame) -> None:
+        """Replace the file by ``frame`` (atomic: temporary file, then rename)."""
+        lines = [",".join(COLUMN_NAMES) + "\n"]
+        lines += [format_row(r) for r in frame.to_dict("records")]
+        self.rewrite_text("".join(lines))
+
+
+def read_results(path) -> pd.DataFrame:
+    return ResultsFile(path).read()

@@ -1,0 +1,169 @@
+"""CLF-CBF-QP, the native car CBF-QP and grad rho on the shared controller interface."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import ACCURATE, SOLVERS
+
+from baselines import CLFCBFQP, CBFQPNative, DensityGradient
+from cdfbench import Scenario, SingleIntegrator, Sphere, duffing_scenario, make_controller
+from cdfbench.controllers import NotApplicable
+from cdfbench.controllers.base import QPStatus
+from cdfbench.exceptions import UnknownName
+from cdfbench.obstacles import min_clearance
+from cdfbench.simulate import rollout
+from cdfbench.suites.dubins import dubins_scenario
+from cdfbench.suites.random_obstacles import random_scenarios
+
+TOL = 1e-6
+H = 1e-6
+
+
+def fd_grad(fun, x):
+    return np.array([(fun(x + H * e) - fun(x - H * e)) / (2 * H) for e in np.eye(x.size)])
+
+
+def safe_states(scenario, rng, count, lo, hi):
+    states = []
+    while len(states) < count:
+        x = rng.uniform(lo, hi)
+        if all(ob.c(x) > 0.05 for ob in scenario.obstacles):
+            states.append(x)
+    return states
+
+
+CBF_CASES = {
+    "duffing": (duffing_scenario, (-2, -2), (2, 2)),
+    "random_field": (
+        lambda: random_scenarios(0, n_fields=1, systems=("single_integrator",))[0],
+        (0, -4),
+        (10, 4),
+    ),
+}
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("case", CBF_CASES)
+def test_cbf_rows_hold_at_the_returned_control(case, solver, rng):
+    make, lo, hi = CBF_CASES[case]
+    scenario = make()
+    ctrl = CLFCBFQP(solver, solver_settings=ACCURATE.get(solver, {}))
+    ctrl.reset(scenario)
+    system = scenario.system
+    optimal = 0
+    for x in safe_states(scenario, rng, 30, np.array(lo), np.array(hi)):
+        u, info = ctrl.control(0.0, x)
+        assert np.all(u >= ctrl.u_min) and np.all(u <= ctrl.u_max)
+        if info.qp_status is not QPStatus.OPTIMAL:
+            assert info.fallback_used and info.relaxation > 0
+            continue
+        optimal += 1
+        w = ctrl.last_solution
+        assert w[-1] >= -TOL  # the CLF relaxation delta
+        xdot = system.f(x) + system.g(x) @ u
+        for ob in scenario.obstacles:
+            h_dot = fd_grad(ob.c, x) @ xdot
+            assert h_dot + ctrl.gamma * ob.c(x) >= -1e-5
+        e = x - ctrl.target
+        V = e @ ctrl.P @ e
+        V_dot = fd_grad(lambda y: (y - ctrl.target) @ ctrl.P @ (y - ctrl.target), x) @ xdot
+        assert V_dot + ctrl.c * V <= w[-1] + 1e-5
+    assert optimal >= 10
+
+
+def test_cbf_row_cannot_act_where_lgh_vanishes():
+    """Duffing: L_g h = 2 x2 for h = ||x||^2 - r^2, so the row is uncontrolled at x2 = 0."""
+    scenario = duffing_scenario()
+    ctrl = CLFCBFQP("piqp")
+    ctrl.reset(scenario)
+    _, info = ctrl.control(0.0, np.array([-0.8, 0.0]))
+    assert info.uncontrolled_rows == 1
+    _, info = ctrl.control(0.0, np.array([-0.8, 0.3]))
+    assert info.uncontrolled_rows == 0
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_native_car_second_order_barrier_holds(solver, rng):
+    scenario = dubins_scenario()
+    ctrl = CBFQPNative(solver, solver_settings=ACCURATE.get(solver, {}))
+    ctrl.reset(scenario)
+    checked = 0
+    for p in safe_states(scenario.design(), rng, 25, np.array([-1, -3]), np.array([11, 3])):
+        x = np.array([p[0], p[1], rng.uniform(-math.pi, math.pi)])
+        ctrl.v = rng.uniform(0, 2)
+        v = ctrl.v
+        (v_next, omega), info = ctrl.control(0.0, x)
+        if info.qp_status is not QPStatus.OPTIMAL:
+            continue
+        a = info.design_u[0]
+        assert 0 <= v_next <= ctrl.v_max and abs(omega) <= ctrl.omega_max
+        e, e_perp = (
+            np.array([math.cos(x[2]), math.sin(x[2])]),
+            np.array([-math.sin(x[2]), math.cos(x[2])]),
+        )
+        for ob in scenario.obstacles:
+            r = p - ob.center
+            d = r @ r - ob.radius**2
+            d1 = 2 * v * (r @ e)
+            d2 = 2 * v**2 + 2 * a * (r @ e) + 2 * v * omega * (r @ e_perp)
+            assert d2 + (ctrl.gamma0 + ctrl.gamma1) * d1 + ctrl.gamma0 * ctrl.gamma1 * d >= -1e-5
+        checked += 1
+    assert checked >= 10
+
+
+def collinear_scenario():
+    """Start, obstacle centre and goal on one line (Reis, Aguiar, Tabuada 2021)."""
+    return Scenario(
+        name="collinear",
+        system=SingleIntegrator(2),
+        target=(3.0, 0.0),
+        initial_states=((-3.0, 0.0),),
+        obstacles=(Sphere((0.0, 0.0), 1.0, 1.5),),
+        horizon=20.0,
+        goal_tolerance=0.025,
+    )
+
+
+def test_clf_cbf_qp_stalls_at_the_boundary_equilibrium():
+    """With c = 0.5, p = 100, gamma = 0.5 the run stops on the x1 axis before the obstacle."""
+    from cdfbench.metrics import trajectory_metrics
+
+    scenario = collinear_scenario()
+    traj = rollout(
+        scenario, make_controller("clf_cbf_qp", scenario, solver="piqp"), scenario.initial_states[0]
+    )
+    metrics = trajectory_metrics(traj, scenario)
+    assert metrics["status"] == "stalled"
+    assert not metrics["collided"] and metrics["min_clearance"] > 0
+    assert metrics["final_distance"] > 3.0  # stopped on the near side of the obstacle
+    assert abs(traj.x[-1, 1]) < 1e-9 and -1.5 < traj.x[-1, 0] < -1.0
+
+
+def test_grad_rho_on_the_paper_dubins_scenario_is_safe():
+    scenario = dubins_scenario()
+    traj = rollout(scenario, make_controller("grad_rho", scenario), scenario.initial_states[0])
+    assert traj.status == "reached"
+    assert min_clearance(scenario.obstacles, traj.x).min() > 0
+
+
+def test_grad_rho_rescale_keeps_direction():
+    scenario = collinear_scenario()
+    ctrl = DensityGradient(k=1e4)
+    ctrl.reset(scenario)
+    x = np.array([-2.0, 0.5])
+    u, _ = ctrl.control(0.0, x)
+    grad = ctrl.density.grad_rho(x)
+    assert np.max(np.abs(u)) == pytest.approx(2.0)
+    assert np.allclose(u / np.linalg.norm(u), grad / np.linalg.norm(grad))
+
+
+def test_applicability():
+    with pytest.raises(NotApplicable):
+        make_controller("grad_rho", duffing_scenario())
+    with pytest.raises(NotApplicable):
+        make_controller("cbf_qp_native", duffing_scenario(), solver="piqp")
+    with pytest.raises(UnknownName, match="Did you mean 'qp_cdf'"):
+        make_controller("qp_cfd", duffing_scenario())

@@ -1,0 +1,154 @@
+"""The harness end to end on tiny grids: rows, columns, determinism, resume, the report."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cdfbench.controllers import register_controller
+from cdfbench.controllers.base import Controller, QPStatus, StepInfo
+from cdfbench.harness import build_grid, run_grid
+from cdfbench.report import write_report
+from cdfbench.results import COLUMN_NAMES, OUTCOME_COLUMNS, ResultsFile
+
+TINY = {
+    "random_obstacles": {
+        "n_fields": 1,
+        "n_starts": 1,
+        "systems": ("single_integrator",),
+        "horizon": 15.0,
+    }
+}
+
+
+def tiny_grid(controllers=("qp_cdf", "grad_rho")):
+    return build_grid(
+        suites=["random_obstacles"],
+        controllers=list(controllers),
+        solvers=["piqp"],
+        seeds=[0, 1],
+        suite_options=TINY,
+    )
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    cells = tiny_grid()
+    csv = run_grid(cells, out / "results", progress=False)
+    return cells, csv, out
+
+
+def test_tiny_grid_rows_and_columns(tiny_run):
+    cells, csv, _ = tiny_run
+    frame = pd.read_csv(csv)
+    assert list(frame.columns) == COLUMN_NAMES
+    assert len(frame) == 4 == len(cells)
+    assert set(frame["controller"]) == {"qp_cdf", "grad_rho"}
+    assert set(frame["seed"]) == {0, 1}
+    assert set(frame["solver"]) == {"piqp", "none"}
+    assert frame["status"].isin(["reached", "collision", "stalled", "timeout"]).all()
+    assert frame["run_id"].is_unique
+
+
+def test_same_grid_gives_identical_outcomes(tiny_run, tmp_path):
+    cells, csv, _ = tiny_run
+    again = run_grid(tiny_grid(), tmp_path / "again", progress=False)
+    a, b = pd.read_csv(csv), pd.read_csv(again)
+    pd.testing.assert_frame_equal(a[OUTCOME_COLUMNS], b[OUTCOME_COLUMNS])
+    assert np.allclose(a["min_clearance"], b["min_clearance"], rtol=0, atol=0)
+
+
+def test_resumed_run_equals_uninterrupted(tiny_run, tmp_path):
+    cells, csv, _ = tiny_run
+    out = tmp_path / "resumed"
+    run_grid(cells[:1], out, progress=False)  # "interrupted" after one run
+    with open(out / "results.csv", "a") as fh:
+        fh.write("deadbeef,random_obstacles,torn")  # a torn line, as a crash leaves
+    resumed = run_grid(cells, out, progress=False)
+    a, b = pd.read_csv(csv), pd.read_csv(resumed)
+    pd.testing.assert_frame_equal(a[OUTCOME_COLUMNS], b[OUTCOME_COLUMNS])
+
+
+def test_existing_cells_are_skipped_unless_rerun(tiny_run, tmp_path):
+    cells, csv, _ = tiny_run
+    out = tmp_path / "skip"
+    run_grid(cells[:2], out, progress=False)
+    first = pd.read_csv(out / "results.csv")
+    run_grid(cells[:2], out, progress=False)
+    assert pd.read_csv(out / "results.csv")["wall_time_s"].tolist() == first["wall_time_s"].tolist()
+    run_grid(cells[:2], out, rerun=True, progress=False)
+    after = pd.read_csv(out / "results.csv")
+    assert len(after) == 2 and after["wall_time_s"].tolist() != first["wall_time_s"].tolist()
+
+
+def test_processes_give_the_serial_outcomes(tiny_run, tmp_path):
+    cells, csv, _ = tiny_run
+    parallel = run_grid(cells, tmp_path / "par", jobs=2, progress=False)
+    a, b = pd.read_csv(csv), pd.read_csv(parallel)
+    pd.testing.assert_frame_equal(a[OUTCOME_COLUMNS], b[OUTCOME_COLUMNS])
+
+
+def test_report_contains_its_table(tiny_run):
+    _, csv, out = tiny_run
+    report = write_report(csv, out / "reports").read_text()
+    assert "## random_obstacles" in report
+    assert "| qp_cdf | piqp | 2 |" in report and "| grad_rho | none | 2 |" in report
+    assert (out / "reports" / "summary.csv").exists()
+    assert (out / "reports" / "figures" / "success_rates.png").exists()
+
+
+def test_not_applicable_is_recorded(tmp_path):
+    cells = build_grid(suites=["duffing"], controllers=["grad_rho"], solvers=["piqp"])
+    frame = pd.read_csv(run_grid(cells, tmp_path, progress=False))
+    assert (frame["status"] == "not_applicable").all() and len(frame) == 7
+
+
+class StraightLine(Controller):
+    """A user's controller: full speed towards the goal, from a test module."""
+
+    name = "straight_line"
+
+    def reset(self, scenario):
+        self.target = scenario.target
+
+    def control(self, t, x):
+        d = self.target - x[:2]
+        return 2.0 * d / max(np.linalg.norm(d), 1e-9), StepInfo(QPStatus.NO_QP, mode="closed_form")
+
+
+def test_user_controller_runs_through_the_harness(tmp_path):
+    register_controller("straight_line", StraightLine)
+    cells = build_grid(suites=["dubins"], controllers=["straight_line"])
+    frame = pd.read_csv(run_grid(cells, tmp_path, progress=False))
+    assert len(frame) == 1 and frame["solver"].iloc[0] == "none"
+    assert frame["status"].iloc[0] == "collision"  # the straight line crosses an obstacle
+
+
+def test_a_run_that_raises_is_an_error_row(tmp_path):
+    class Broken(StraightLine):
+        name = "broken"
+
+        def control(self, t, x):
+            raise RuntimeError("boom")
+
+    register_controller("broken", Broken)
+    cells = build_grid(suites=["dubins"], controllers=["broken", "grad_rho"])
+    frame = pd.read_csv(run_grid(cells, tmp_path, progress=False))
+    broken = frame[frame["controller"] == "broken"].iloc[0]
+    assert broken["status"] == "error" and broken["error_type"] == "RuntimeError"
+    assert "boom" in broken["error_msg"]
+    assert frame[frame["controller"] == "grad_rho"]["status"].iloc[0] == "reached"
+
+
+def test_torn_line_is_dropped(tmp_path):
+    path = tmp_path / "r.csv"
+    results = ResultsFile(path)
+    results.start()
+    results.append({"run_id": "a", "status": "reached"})
+    with open(path, "a") as fh:
+        fh.write("b,partial")
+    assert results.read()["run_id"].tolist() == ["a"]
+    results.start()
+    assert path.read_text().endswith("\n") and "partial" not in path.read_text()

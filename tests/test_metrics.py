@@ -1,0 +1,85 @@
+"""Every metric on hand-made trajectories with known answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cdfbench import Scenario, SingleIntegrator, Sphere
+from cdfbench.controllers.base import QPStatus, StepInfo
+from cdfbench.metrics import shifted_geometric_mean, trajectory_metrics, wilson_interval
+from cdfbench.simulate import Trajectory
+
+
+def test_metrics_of_a_straight_run():
+    scenario = Scenario(
+        name="m",
+        system=SingleIntegrator(2),
+        target=(4.0, 0.0),
+        initial_states=((0.0, 0.0),),
+        obstacles=(Sphere((2.0, 2.0), 1.0, 1.5),),
+        dt=0.5,
+        horizon=10.0,
+    )
+    x = np.array([[0, 0], [1, 0], [2, 0], [3, 0], [4, 0]], dtype=float)
+    u = np.array([[2, 0], [2, 0], [2, 0], [2, 0]], dtype=float)
+    infos = [
+        StepInfo(QPStatus.OPTIMAL, "piqp", build_time=1e-6, solve_time=s * 1e-6)
+        for s in (10, 20, 30, 40)
+    ]
+    infos[1] = StepInfo(
+        QPStatus.INFEASIBLE, "piqp", solve_time=20e-6, relaxation=0.3, fallback_used=True
+    )
+    traj = Trajectory(t=0.5 * np.arange(5), x=x, u=u, infos=infos, status="reached")
+    m = trajectory_metrics(traj, scenario)
+    assert m["status"] == "reached" and m["success"] and not m["collided"]
+    assert m["time_to_goal"] == 2.0
+    assert m["path_length"] == pytest.approx(4.0)
+    assert m["final_distance"] == 0.0
+    assert m["min_clearance"] == pytest.approx(1.0)  # at (2, 0): distance 2 to the centre
+    assert m["control_effort"] == pytest.approx(4 * 4 * 0.5)
+    assert m["max_abs_u"] == 2.0 and m["smoothness"] == 0.0
+    # (1, 0) and (3, 0) are sqrt(5) = 2.24 > 1.5 from the centre; (2, 0) is 2 > 1.5: none inside
+    assert m["time_in_sensing"] == 0.0
+    assert m["qp_steps"] == 4 and m["qp_infeasible_steps"] == 1 and m["fallback_steps"] == 1
+    assert m["max_relaxation"] == 0.3
+    assert m["solve_time_median_us"] == pytest.approx(25.0)
+    assert m["solve_time_max_us"] == pytest.approx(40.0)
+
+
+def test_metrics_of_a_collision_and_sensing_time():
+    scenario = Scenario(
+        name="m",
+        system=SingleIntegrator(2),
+        target=(4.0, 0.0),
+        initial_states=((0.0, 0.0),),
+        obstacles=(Sphere((2.0, 0.0), 0.5, 1.2),),
+        dt=1.0,
+        horizon=10.0,
+    )
+    x = np.array([[0, 0], [1, 0], [1.6, 0]], dtype=float)
+    u = np.array([[1, 0], [0.6, 0]])
+    infos = [StepInfo(QPStatus.NO_QP, mode="closed_form")] * 2
+    m = trajectory_metrics(Trajectory(np.arange(3.0), x, u, infos, "collision"), scenario)
+    assert m["collided"] and m["status"] == "collision"
+    assert m["min_clearance"] == pytest.approx(-0.1)
+    assert math.isnan(m["time_to_goal"])
+    assert m["time_in_sensing"] == 1.0  # (1, 0) is in the ring; (1.6, 0) is inside
+    assert m["smoothness"] == pytest.approx(0.16)
+    assert m["qp_steps"] == 0 and math.isnan(m["solve_time_median_us"])
+
+
+def test_wilson_interval():
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-3)
+    lo, hi = wilson_interval(10, 10)
+    assert hi == pytest.approx(1.0) and lo == pytest.approx(0.7225, abs=1e-3)
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-3) and hi == pytest.approx(0.7634, abs=1e-3)
+
+
+def test_shifted_geometric_mean():
+    assert shifted_geometric_mean([5.0, 5.0]) == pytest.approx(5.0)
+    assert shifted_geometric_mean([0.0, 30.0]) == pytest.approx(math.sqrt(10 * 40) - 10)
