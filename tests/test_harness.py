@@ -152,3 +152,14 @@ def test_torn_line_is_dropped(tmp_path):
     assert results.read()["run_id"].tolist() == ["a"]
     results.start()
     assert path.read_text().endswith("\n") and "partial" not in path.read_text()
+
+
+def test_traces_are_written(tmp_path):
+    cells = build_grid(suites=["dubins"], controllers=["grad_rho"])
+    run_grid(cells, tmp_path, traces=True, progress=False)
+    (trace,) = list((tmp_path / "traces").glob("*.npz"))
+    data = np.load(trace)
+    n = len(data["u"])
+    assert data["x"].shape == (n + 1, 3) and data["t"].shape == (n + 1,)
+    assert data["qp_status"].shape == (n,) and str(data["status"]) == "reached"
+    assert trace.stem == cells[0].run_id

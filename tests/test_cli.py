@@ -1,0 +1,100 @@
+"""The command line: exit codes and messages, no tracebacks."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cdfbench.__main__ import main
+
+ROOT = Path(__file__).parent.parent
+
+
+def test_list(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "qp_cdf (QP)" in out and "random_obstacles" in out and "piqp" in out
+
+
+def test_unknown_controller_lists_the_known(capsys, tmp_path):
+    assert main(["run", "--controllers", "qp_cfd", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "controller 'qp_cfd' not in" in err and "Did you mean 'qp_cdf'" in err
+
+
+def test_unknown_suite(capsys, tmp_path):
+    assert main(["run", "--suite", "dufing", "--out", str(tmp_path)]) == 2
+    assert "Did you mean 'duffing'" in capsys.readouterr().err
+
+
+def test_solver_not_installed_says_how(capsys, tmp_path):
+    import qpsolvers
+
+    if "scs" in qpsolvers.available_solvers:
+        pytest.skip("scs is installed here")
+    assert main(["run", "--solvers", "scs", "--out", str(tmp_path)]) == 2
+    assert "pip install 'qpsolvers[scs]'" in capsys.readouterr().err
+
+
+def test_check_scenario(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('schema_version = 1\nname = "b"\n')
+    good = ROOT / "examples" / "dubins_three_obstacles.toml"
+    assert main(["check-scenario", str(good)]) == 0
+    assert main(["check-scenario", str(good), str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}: system is missing" in err and f"{bad}: target is missing" in err
+
+
+def test_run_a_scenario_file_end_to_end(tmp_path):
+    scene = tmp_path / "scene.toml"
+    scene.write_text(
+        'schema_version = 1\nname = "tiny"\ntarget = [3.0, 0.0]\n'
+        "initial_states = [[0.0, 0.5]]\nhorizon = 6.0\n"
+        '[system]\nname = "single_integrator"\n'
+        '[[obstacles]]\nshape = "circle"\ncenter = [1.5, 0.0]\nradius = 0.4\nsensing_radius = 0.7\n'
+    )
+    cmd = [
+        sys.executable,
+        "-m",
+        "cdfbench",
+        "run",
+        "--scenario",
+        str(scene),
+        "--controllers",
+        "grad_rho,clf_cbf_qp",
+        "--solvers",
+        "piqp",
+        "--out",
+        str(tmp_path / "o"),
+        "--no-progress",
+        "--jobs",
+        "1",
+    ]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    report = (tmp_path / "o" / "reports" / "README.md").read_text()
+    assert "| grad_rho | none | 1 |" in report and "| clf_cbf_qp | piqp | 1 |" in report
+    again = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cdfbench",
+            "report",
+            str(tmp_path / "o" / "results" / "results.csv"),
+            "--out",
+            str(tmp_path / "r2"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert again.returncode == 0 and (tmp_path / "r2" / "README.md").exists()
+
+
+def test_report_without_results(capsys, tmp_path):
+    assert main(["report", str(tmp_path / "none.csv")]) == 2
+    assert "no such results file" in capsys.readouterr().err

@@ -1,0 +1,112 @@
+"""Scenario files: the example loads; each kind of bad input gets its message."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cdfbench.exceptions import ScenarioError
+from cdfbench.scenario_files import load_scenario, parse_scenario
+
+EXAMPLE = Path(__file__).parent.parent / "examples" / "dubins_three_obstacles.toml"
+
+
+def good():
+    return {
+        "schema_version": 1,
+        "name": "s",
+        "system": {"name": "single_integrator", "n": 2},
+        "target": [5.0, 0.0],
+        "initial_states": [[0.0, 0.0]],
+        "obstacles": [
+            {"shape": "circle", "center": [2.5, 0.3], "radius": 0.5, "sensing_radius": 0.8}
+        ],
+    }
+
+
+def test_example_file_loads():
+    scenario = load_scenario(EXAMPLE)
+    assert scenario.name == "dubins_three_obstacles"
+    assert len(scenario.initial_states) == 2 and len(scenario.obstacles) == 2
+    assert scenario.controllers["qp_cdf"]["nominal"] == "lqr"
+    assert scenario.heading["k"] == 10.0
+
+
+def test_good_dict_parses():
+    assert parse_scenario(good()).system.n_x == 2
+
+
+def mutate(path, value):
+    data = good()
+    target = data
+    *parents, last = path
+    for key in parents:
+        target = target[key]
+    if value is KeyError:
+        del target[last]
+    else:
+        target[last] = value
+    return data
+
+
+CASES = [
+    (("schema_version",), 2, "schema_version must be 1"),
+    (("schema_version",), KeyError, "schema_version is missing"),
+    (("name",), KeyError, "name is missing"),
+    (("name",), "", "name must be a non-empty string"),
+    (("targte",), [1, 2], "targte is not a known key (did you mean 'target'?)"),
+    (("system", "name"), "dubin", "did you mean 'dubins'?"),
+    (("system", "n"), 0, "system.n must be an integer >= 1"),
+    (("system", "mass"), 1.0, "system.mass is not a known key"),
+    (("target",), [1.0, 2.0, 3.0], "target must have 2 entries"),
+    (("target",), "origin", "target must be a non-empty list"),
+    (("initial_states",), [[0.0, 0.0, 0.0]], "initial_states[0] must have 2 entries"),
+    (("initial_states",), [], "initial_states must be a non-empty list"),
+    (("initial_states",), [[0.0, float("nan")]], "initial_states[0][1] must be finite"),
+    (("initial_states",), [[2.5, 0.3]], "initial_states[0] is inside obstacles[0]"),
+    (("target",), [2.6, 0.3], "the target is inside obstacles[0]"),
+    (("dt",), -0.01, "dt must be > 0"),
+    (("dt",), "fast", "dt must be a number"),
+    (("horizon",), float("inf"), "horizon must be finite"),
+    (("integrator",), "rk45", "integrator must be 'euler' or 'rk4'"),
+    (("obstacles", 0, "radius"), -0.5, "obstacles[0].radius must be > 0"),
+    (("obstacles", 0, "radius"), 0.0, "obstacles[0].radius must be > 0"),
+    (("obstacles", 0, "sensing_radius"), 0.4, "obstacles[0].sensing_radius must be > radius"),
+    (("obstacles", 0, "shape"), "square", "obstacles[0].shape must be one of"),
+    (("obstacles", 0, "center"), [1.0], "obstacles[0].center must have 2 entries"),
+    (("obstacles", 0, "radious"), 1.0, "did you mean 'radius'?"),
+    (("controllers",), {"qp_cfd": {"alpha": 0.1}}, "controllers.qp_cfd is not a known controller"),
+]
+
+
+@pytest.mark.parametrize("path, value, message", CASES, ids=[c[2][:40] for c in CASES])
+def test_bad_input_message(path, value, message):
+    with pytest.raises(ScenarioError) as excinfo:
+        parse_scenario(mutate(path, value), "bad.toml")
+    text = str(excinfo.value)
+    assert message in text
+    assert text.startswith("bad.toml: ")
+
+
+def test_every_problem_is_reported():
+    data = good()
+    data["dt"] = -1
+    data["nme"] = "x"
+    data["obstacles"][0]["radius"] = -2
+    with pytest.raises(ScenarioError) as excinfo:
+        parse_scenario(data, "bad.toml")
+    lines = str(excinfo.value).splitlines()
+    assert len(lines) == 3 and all(line.startswith("bad.toml: ") for line in lines)
+
+
+def test_malformed_toml(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text("name = [unclosed\n")
+    with pytest.raises(ScenarioError, match="broken.toml: is not valid TOML"):
+        load_scenario(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ScenarioError, match="cannot be read"):
+        load_scenario(tmp_path / "nope.toml")

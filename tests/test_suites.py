@@ -1,0 +1,66 @@
+"""Built-in suites: the paper's values, and random fields that a seed fixes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cdfbench.suites import suite_scenarios
+from cdfbench.suites.random_obstacles import GOAL, random_field, random_scenarios
+
+
+def test_paper_suites():
+    (duffing,) = suite_scenarios("duffing")
+    assert len(duffing.initial_states) == 7 and duffing.obstacles[0].radius == 0.5
+    assert duffing.obstacles[0].sensing_radius == 0.7 and np.all(duffing.u_max == 2.0)
+    (car,) = suite_scenarios("dubins")
+    assert [ob.center.tolist() for ob in car.obstacles] == [[3.0, 1.0], [7.5, -1.0]]
+    assert car.heading["k"] == 10.0
+
+
+def test_same_seed_same_fields_and_known_values():
+    a = random_scenarios(7, n_fields=2)
+    b = random_scenarios(7, n_fields=2)
+    for sa, sb in zip(a, b):
+        assert sa.fingerprint() == sb.fingerprint()
+    c = random_scenarios(8, n_fields=2)
+    assert a[0].fingerprint() != c[0].fingerprint()
+    # PCG64 is stable across platforms: the first field of seed 0 is fixed
+    first = random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
+    assert first.obstacles[0].center == pytest.approx([3.84893, -3.21319], abs=1e-5)
+
+
+@pytest.mark.parametrize("overlap", [False, True])
+def test_starts_and_goal_are_clear(overlap):
+    for index in range(20):
+        obstacles, starts = random_field(
+            np.random.default_rng([3, index]), overlap=overlap, n_starts=3
+        )
+        for ob in obstacles:
+            assert np.linalg.norm(np.array(GOAL) - ob.center) > ob.sensing_radius
+            for p in starts:
+                assert np.linalg.norm(p - ob.center) > ob.sensing_radius
+        if not overlap:
+            for i, a in enumerate(obstacles):
+                for b in obstacles[:i]:
+                    assert np.linalg.norm(a.center - b.center) > a.radius + b.radius
+
+
+def test_overlap_option_produces_overlaps():
+    overlaps = 0
+    for index in range(40):
+        obstacles, _ = random_field(np.random.default_rng([5, index]), overlap=True)
+        overlaps += any(
+            np.linalg.norm(a.center - b.center) < a.radius + b.radius
+            for i, a in enumerate(obstacles)
+            for b in obstacles[:i]
+        )
+    assert overlaps > 0
+
+
+def test_car_fields_share_the_obstacles_and_face_the_goal():
+    si, car = random_scenarios(0, n_fields=1)
+    assert [o.spec() for o in si.obstacles] == [o.spec() for o in car.obstacles]
+    for p, x in zip(si.initial_states, car.initial_states):
+        assert np.allclose(p, x[:2])
+        assert np.isclose(x[2], np.arctan2(GOAL[1] - p[1], GOAL[0] - p[0]))
