@@ -1,4 +1,4 @@
-"""cdfbench command line: run | report | list | check-scenario | paper."""
+"""cdfbench command line: run | report | list | check-scenario | paper | perf."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def cmd_run(args) -> int:
     if args.quick:
         suites = suites if suites is not None else QUICK["suites"]
         options = QUICK["suite_options"]
-        solvers = _csv(args.solvers) if args.solvers else ["piqp"]
+        solvers = _csv(args.solvers) if args.solvers else ["piqp", "cdf_exact"]
     else:
         solvers = _csv(args.solvers) if args.solvers else None
     if suites is None:
@@ -60,6 +60,7 @@ def cmd_run(args) -> int:
         seeds=args.seeds,
         scenario_files=args.scenario or (),
         suite_options=options,
+        settings=_csv(args.settings),
     )
     print(
         f"cdfbench: {len(cells)} runs in the grid; results in {results_dir}/results.csv",
@@ -73,6 +74,8 @@ def cmd_run(args) -> int:
             rerun=args.rerun,
             traces=args.traces,
             progress=not args.no_progress,
+            executor="dask" if args.scheduler else args.executor,
+            scheduler=args.scheduler,
         )
     except KeyboardInterrupt:
         print(
@@ -81,6 +84,11 @@ def cmd_run(args) -> int:
             file=sys.stderr,
         )
         return 130
+    if not args.no_accuracy:
+        from cdfbench.accuracy import measure_accuracy
+
+        accuracy = measure_accuracy(states_per_scenario=20 if args.quick else 100)
+        accuracy.to_csv(results_dir / "accuracy.csv", index=False)
     report = write_report(csv_path, reports_dir)
     print(f"cdfbench: wrote {csv_path} and {report}", file=sys.stderr)
     return 0
@@ -141,6 +149,17 @@ def cmd_paper(args) -> int:
     return 0
 
 
+def cmd_perf(args) -> int:
+    from cdfbench.perf import perf_report
+
+    text = perf_report()
+    print(text)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cdfbench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -155,15 +174,36 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--solvers", help="comma-separated (default: installed of piqp, osqp, clarabel)"
     )
+    run.add_argument(
+        "--settings",
+        default="default",
+        help="solver settings presets: default, high_accuracy (comma-separated)",
+    )
     run.add_argument("--seeds", type=_seeds, default=[0], help="3, 0:10 or 1,5 (default 0)")
     run.add_argument("--fields", type=int, help="random_obstacles: fields per seed (default 4)")
     run.add_argument("--starts", type=int, help="random_obstacles: starts per field (default 2)")
     run.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel processes")
+    run.add_argument(
+        "--executor",
+        default="processes",
+        choices=["serial", "processes", "dask"],
+        help="where runs execute (dask: a local cluster of --jobs workers)",
+    )
+    run.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on an existing dask.distributed scheduler (implies dask)",
+    )
     run.add_argument("--rerun", action="store_true", help="rerun cells already in the results")
     run.add_argument("--traces", action="store_true", help="also write per-step traces (NPZ)")
     run.add_argument("--quick", action="store_true", help="a small grid, under a minute")
     run.add_argument("--out", help="write DIR/results and DIR/reports instead")
     run.add_argument("--no-progress", action="store_true")
+    run.add_argument(
+        "--no-accuracy",
+        action="store_true",
+        help="skip measuring each solver's deviation from a reference",
+    )
     run.set_defaults(func=cmd_run)
     report = sub.add_parser("report", help="rebuild the report from a results CSV")
     report.add_argument("results", nargs="?", default="results/results.csv")
@@ -177,8 +217,11 @@ def make_parser() -> argparse.ArgumentParser:
     check.set_defaults(func=cmd_check)
     paper = sub.add_parser("paper", help="reproduce the paper's Figs. 1-3")
     paper.add_argument("--out", default="reports/figures")
-    paper.add_argument("--solver", default="piqp")
+    paper.add_argument("--solver", default="cdf_exact")
     paper.set_defaults(func=cmd_paper)
+    perf = sub.add_parser("perf", help="measure the fast path's speed-ups (ratios)")
+    perf.add_argument("--out", default="reports/perf.txt", help="also write the text here")
+    perf.set_defaults(func=cmd_perf)
     return parser
 
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
 import sys
 import traceback
 from collections.abc import Iterable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -51,7 +51,7 @@ class Cell:
     controller: str
     solver: str  # "none" for controllers without a QP
     seed: int
-    settings: str = "default"
+    settings: str = "default"  # a name in cdfbench.qp.SETTINGS_PRESETS
     params: dict = field(default_factory=dict)
 
     @property
@@ -70,12 +70,18 @@ class Cell:
         return hashlib.sha1(key.encode()).hexdigest()[:16]
 
 
+def own_solvers() -> list[str]:
+    """Solvers that controllers bring themselves (QP-CDF's exact solver)."""
+    return sorted({s for cls in CONTROLLERS.values() for s in getattr(cls, "extra_solvers", ())})
+
+
 def installed_solvers(wanted: Sequence[str] | None = None) -> list[str]:
-    """The solvers to run: ``wanted`` (checked), or the installed ones of piqp, osqp, clarabel."""
+    """The solvers to run: ``wanted`` (checked), or the installed ones of piqp, osqp and
+    clarabel plus the controllers' own (``cdf_exact``)."""
     if wanted is None:
-        return [s for s in DEFAULT_SOLVERS if s in qpsolvers.available_solvers]
+        return [s for s in DEFAULT_SOLVERS if s in qpsolvers.available_solvers] + own_solvers()
     for name in wanted:
-        if name in qpsolvers.available_solvers:
+        if name in qpsolvers.available_solvers or name in own_solvers():
             continue
         if name in SOLVER_PACKAGES:
             raise CdfbenchError(
@@ -94,8 +100,15 @@ def build_grid(
     scenario_files: Sequence[str] = (),
     suite_options: dict | None = None,
     controller_params: dict | None = None,
+    settings: Sequence[str] = ("default",),
+    scenarios: Sequence = (),
 ) -> list[Cell]:
-    """Every cell of the grid, in a fixed order (the order of the final results file)."""
+    """Every cell of the grid, in a fixed order (the order of the final results file).
+
+    A QP controller runs with each solver it can use (qpsolvers' and its own) and each
+    settings preset; the others run once, with solver "none".
+    """
+    from cdfbench.qp import SETTINGS_PRESETS
     from cdfbench.scenario_files import load_scenario
 
     controllers = list(controllers or CONTROLLERS)
@@ -103,6 +116,9 @@ def build_grid(
         if name not in CONTROLLERS:
             raise UnknownName("controller", name, CONTROLLERS)
     solvers = installed_solvers(solvers)
+    for preset in settings:
+        if preset not in SETTINGS_PRESETS:
+            raise UnknownName("settings preset", preset, SETTINGS_PRESETS)
     sources = []
     for suite in suites:
         for seed in seeds if suite in SEEDED else (0,):
@@ -111,14 +127,27 @@ def build_grid(
                 sources.append((suite, seed, scenario))
     for path in scenario_files:
         sources.append((str(path), 0, load_scenario(path)))
+    for scenario in scenarios:  # Scenario objects built in Python
+        sources.append(("custom", 0, scenario))
     cells = []
     for suite, seed, scenario in sources:
         for start in range(len(scenario.initial_states)):
             for name in controllers:
-                uses_qp = CONTROLLERS[name].uses_qp
-                for solver in solvers if uses_qp else ["none"]:
-                    params = (controller_params or {}).get(name, {})
-                    cells.append(Cell(suite, scenario, start, name, solver, seed, params=params))
+                cls = CONTROLLERS[name]
+                params = (controller_params or {}).get(name, {})
+                if not cls.uses_qp:
+                    cells.append(Cell(suite, scenario, start, name, "none", seed, params=params))
+                    continue
+                usable = [
+                    s
+                    for s in solvers
+                    if s in qpsolvers.available_solvers or s in getattr(cls, "extra_solvers", ())
+                ]
+                for solver in usable:
+                    for preset in settings if solver in qpsolvers.available_solvers else ["exact"]:
+                        cells.append(
+                            Cell(suite, scenario, start, name, solver, seed, preset, params)
+                        )
     return cells
 
 
@@ -168,8 +197,13 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
         )
         return row, None
     try:
+        from cdfbench.qp import preset_settings
+
         solver = None if cell.solver == "none" else cell.solver
-        controller = make_controller(cell.controller, scenario, solver=solver, **cell.params)
+        params = dict(cell.params)
+        if solver is not None and cell.settings not in ("default", "exact"):
+            params["solver_settings"] = preset_settings(cell.settings, solver)
+        controller = make_controller(cell.controller, scenario, solver=solver, **params)
         row["params"] = json.dumps(controller.params(), sort_keys=True, default=repr)
         traj = rollout(scenario, controller, scenario.initial_states[cell.start_index])
     except Exception as exc:  # a broken cell is a result; the grid goes on
@@ -212,10 +246,6 @@ def write_trace(path: Path, traj) -> None:
     )
 
 
-def _run_cell_job(cell, traces_dir):
-    return cell.run_id, run_cell(cell, traces_dir)
-
-
 class _Progress:
     def __init__(self, total: int, enabled: bool):
         self.bar = None
@@ -242,13 +272,21 @@ def run_grid(
     rerun: bool = False,
     traces: bool = False,
     progress: bool = True,
+    executor: str = "processes",
+    scheduler: str | None = None,
 ) -> Path:
     """Run every cell not already in ``out_dir/results.csv`` and return the CSV's path.
 
     Each row is appended (and fsynced) as its run finishes, so an interrupted grid loses
     at most the runs in flight; running again resumes. At the end the file is rewritten
     in grid order, atomically, so a resumed grid gives the same file as an uninterrupted one.
+
+    Args:
+        executor: "serial", "processes" (``jobs`` local processes) or "dask" (a local
+            cluster of ``jobs`` workers, or the scheduler at ``scheduler``).
     """
+    from cdfbench.executors import execute
+
     out = Path(out_dir)
     results = ResultsFile(out / "results.csv")
     results.start()
@@ -258,26 +296,18 @@ def run_grid(
     done = set() if rerun else results.done_ids()
     todo = [c for c in cells if c.run_id not in done]
     bar = _Progress(len(todo), progress)
-
-    def record(run_id, row, path):
-        results.append(row)
-        if path is not None:
-            np.save(paths_dir / f"{run_id}.npy", path)
-        bar.update(f"{row['scenario']} {row['controller']} {row['solver']}: {row['status']}")
-
+    written = set()
     try:
-        if jobs <= 1:
-            for cell in todo:
-                row, path = run_cell(cell, traces_dir)
-                record(cell.run_id, row, path)
-        else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                pending = {pool.submit(_run_cell_job, c, traces_dir) for c in todo}
-                while pending:
-                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for future in finished:
-                        run_id, (row, path) = future.result()
-                        record(run_id, row, path)
+        for run_id, row, path in execute(todo, traces_dir, executor, jobs, scheduler):
+            if run_id in written:  # a retried cell whose first run also came back
+                continue
+            written.add(run_id)
+            results.append(row)
+            if path is not None:
+                tmp = paths_dir / f"{run_id}.tmp.npy"
+                np.save(tmp, path)
+                os.replace(tmp, paths_dir / f"{run_id}.npy")
+            bar.update(f"{row['scenario']} {row['controller']} {row['solver']}: {row['status']}")
     finally:
         bar.close()
     frame = results.read()

@@ -33,7 +33,7 @@ def summarise(trajectory, scenario) -> dict:
     }
 
 
-def reproduce_paper(out_dir="reports/figures", solver: str = "piqp") -> dict:
+def reproduce_paper(out_dir="reports/figures", solver: str = "cdf_exact") -> dict:
     """Run the Duffing (7 starts) and Dubins examples with QP-CDF; save the three figures.
 
     Returns:

@@ -107,3 +107,29 @@ def relax_rows(problem: qpsolvers.Problem, rows, weight: float) -> qpsolvers.Pro
         None if problem.lb is None else np.concatenate([problem.lb, np.zeros(k)]),
         None if problem.ub is None else np.concatenate([problem.ub, np.full(k, np.inf)]),
     )
+
+
+# Solver settings presets, after qpbenchmark's: "default" leaves each solver's defaults;
+# "high_accuracy" asks for eps_abs 1e-9, eps_rel 0 (or the solver's closest knobs).
+SETTINGS_PRESETS: dict[str, dict[str, dict]] = {
+    "default": {},
+    "high_accuracy": {
+        "clarabel": {
+            "tol_gap_abs": 1e-9,
+            "tol_gap_rel": 0.0,
+            "tol_feas": 1e-9,
+            "tol_ktratio": 1e-9,
+        },
+        "osqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "polish": True, "max_iter": 100_000},
+        "piqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
+        "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
+        "scs": {"eps_abs": 1e-9, "eps_rel": 0.0},
+    },
+}
+
+
+def preset_settings(preset: str, solver: str) -> dict:
+    """The keyword settings ``preset`` gives ``solver`` (empty where it has none)."""
+    if preset not in SETTINGS_PRESETS:
+        raise UnknownName("settings preset", preset, SETTINGS_PRESETS)
+    return dict(SETTINGS_PRESETS[preset].get(solver, {}))

@@ -28,7 +28,9 @@ def cpu_name() -> str:
 
 def summarise(frame: pd.DataFrame) -> pd.DataFrame:
     """One row per (suite, controller, solver): rates with n and CI, medians, solve times."""
-    runs = frame[frame["status"] != "not_applicable"]
+    runs = frame[frame["status"] != "not_applicable"].copy()
+    plain = runs["settings"].isin(["default", "exact"]) | (runs["solver"] == "none")
+    runs["solver"] = runs["solver"].where(plain, runs["solver"] + " (" + runs["settings"] + ")")
     rows = []
     for (suite, controller, solver), g in runs.groupby(
         ["suite", "controller", "solver"], sort=False
@@ -298,8 +300,49 @@ def write_report(
         ]
     for name, file in _paths_figures(frame, results_csv.parent / "paths", fig_dir):
         lines += [f"### Paths: {name}", "", f"![{name}](figures/{file})", ""]
+    accuracy_csv = results_csv.parent / "accuracy.csv"
+    if accuracy_csv.exists():
+        from cdfbench.accuracy import accuracy_markdown
+
+        lines += [
+            "## Solver accuracy",
+            "",
+            "Largest deviation of each solver's QP-CDF control from a high-accuracy "
+            "reference on the same states (paper scenarios and a random field), by "
+            "settings preset; measured by `run`, stored in "
+            f"`{accuracy_csv}`.",
+            "",
+            accuracy_markdown(pd.read_csv(accuracy_csv)),
+            "",
+        ]
+    perf_file = out / "perf.txt"
+    if perf_text is None and perf_file.exists():
+        perf_text = perf_file.read_text()
     if perf_text:
-        lines += ["## Performance", "", "```", perf_text.rstrip(), "```", ""]
+        lines += [
+            "## Performance",
+            "",
+            "Written by `python -m cdfbench perf` (ratios from one "
+            "run on this machine; absolute times vary).",
+            "",
+            "```",
+            perf_text.rstrip(),
+            "```",
+            "",
+        ]
+    paper_figures = [
+        f
+        for f in ("fig1_density.png", "fig2_duffing.png", "fig3_dubins.png")
+        if (fig_dir / f).exists()
+    ]
+    if paper_figures:
+        lines += [
+            "## The paper's figures",
+            "",
+            "Written by `python -m cdfbench paper`; see `docs/reproduction.md`.",
+            "",
+        ]
+        lines += [f"![{f}](figures/{f})" for f in paper_figures] + [""]
     report = out / "README.md"
     _write_atomic(report, "\n".join(lines))
     return report

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -35,6 +36,7 @@ class QPController(Controller):
     """
 
     uses_qp = True
+    extra_solvers: tuple[str, ...] = ()  # solvers of this controller's own, beside qpsolvers'
 
     def __init__(
         self,
@@ -45,7 +47,7 @@ class QPController(Controller):
         strict: bool = False,
         solver_settings: dict | None = None,
     ):
-        self.solver = check_solver(solver)
+        self.solver = solver if solver in self.extra_solvers else check_solver(solver)
         if fallback not in FALLBACKS:
             raise ValueError(f"fallback must be one of {FALLBACKS}, got {fallback!r}")
         self.fallback, self.relax_weight, self.strict = fallback, float(relax_weight), strict
@@ -71,7 +73,7 @@ class QPController(Controller):
 
     def check_state(self, x: np.ndarray, n_x: int) -> np.ndarray:
         x = np.asarray(x, dtype=float)
-        if x.shape != (n_x,) or not np.all(np.isfinite(x)):
+        if x.shape != (n_x,) or not math.isfinite(x.sum()):  # sum: one pass, NaN or inf
             raise ControllerError(f"{self.name} got a state it cannot use: {x}")
         return x
 

@@ -18,15 +18,20 @@ J_u[i, j] = (u^j_i - u_i) / eps. Without u_nom the first term is ||u||^2 (Algori
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import numpy as np
 import qpsolvers
 
+from cdfbench import exact_qp
 from cdfbench.controllers.base import QPStatus, StepInfo
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.density import Density, compute_cdf_row_terms
-from cdfbench.exceptions import ControllerError
+from cdfbench.exact_qp import max_slack, solve_cdf_exact, violation
+from cdfbench.exceptions import ControllerError, InfeasibleQP
+from cdfbench.fast_rows import cdf_rows, sphere_arrays, system_code
+from cdfbench.fast_step import LOCAL, qp_cdf_control
 from cdfbench.lqr import compute_lqr
 
 
@@ -50,6 +55,7 @@ class QPCDF(QPController):
     """
 
     name = "qp_cdf"
+    extra_solvers = (exact_qp.NAME,)
 
     def __init__(
         self,
@@ -103,13 +109,48 @@ class QPCDF(QPController):
         P = self.lqr.P if self._P is None else np.asarray(self._P, dtype=float)
         self.density = Density(scenario.obstacles, self.target, P, self.alpha)
         shape = (system.n_u,)
-        self.u_min = np.broadcast_to(
+        self.u_min = np.broadcast_to(  # contiguous copies: the compiled path wants them
             np.asarray(scenario.u_min if self._u_min is None else self._u_min, float), shape
-        )
+        ).copy()
         self.u_max = np.broadcast_to(
             np.asarray(scenario.u_max if self._u_max is None else self._u_max, float), shape
-        )
+        ).copy()
         self.reset_fallback_state()
+        code, spheres = system_code(system), sphere_arrays(scenario.obstacles, system.n_x)
+        self._fast = None
+        if code is not None and spheres is not None:
+            self._fast = (*spheres, code, getattr(system, "damping", 0.0))
+        self._C = self.coupling(self.target) if code is not None else None  # g is constant
+        self._kernel = None
+        if self._fast is not None and (self.nominal is None or self.nominal == "lqr"):
+            n, m = system.n_x, system.n_u
+            centres, r2, rs2, code, damping = self._fast
+            self._kernel = (
+                np.array(
+                    [
+                        self.eps,
+                        self.alpha,
+                        self.beta,
+                        self.s_min,
+                        damping,
+                        1.0 / self.relax_weight,
+                        self.eta,
+                        self.nominal == "lqr",
+                        code,
+                    ]
+                ),
+                np.hstack([centres, r2[:, None], rs2[:, None]]),
+                self.target,
+                self.density.P,
+                np.ascontiguousarray(self.lqr.K),
+                np.ascontiguousarray(self.lqr.u_eq),
+                self._C,
+                self.u_min,
+                self.u_max,
+                np.empty((3, n + 1, m)),
+                np.empty(n + 1),
+                np.empty(n + 1, dtype=np.bool_),
+            )
 
     def nominal_control(self, x: np.ndarray) -> np.ndarray | None:
         if self.nominal is None:
@@ -122,28 +163,60 @@ class QPCDF(QPController):
         u_nom = self.nominal_control(x)
         return self.lqr(x) if u_nom is None else u_nom
 
+    def compute_rows(self, x: np.ndarray):
+        """The density rows a_j^T u^j >= b_j at z_0 = x and z_j = x + eps e_j.
+
+        Returns:
+            (A, b, active): A (n+1, m), b (n+1,), active (n+1,) False where rho(z_j) = 0.
+        """
+        n, m = self.system.n_x, self.system.n_u
+        A, b, active = np.zeros((n + 1, m)), np.zeros(n + 1), np.zeros(n + 1, dtype=bool)
+        if self._fast is not None:
+            centres, r2, rs2, code, damping = self._fast
+            cdf_rows(
+                x,
+                self.eps,
+                centres,
+                r2,
+                rs2,
+                self.target,
+                self.density.P,
+                self.alpha,
+                self.beta,
+                code,
+                damping,
+                A,
+                b,
+                active,
+            )
+            return A, b, active
+        for j, z in enumerate(np.vstack([x, x + self.eps * np.eye(n)])):
+            d, a, active[j] = compute_cdf_row_terms(self.system, self.density, z)
+            A[j], b[j] = a, self.beta - d
+        return A, b, active
+
+    def coupling(self, x: np.ndarray) -> np.ndarray:
+        """C (n+1, m): tr(J_u g(x)) = sum_j C_j . u^j, with C_j = g_j(x) / eps, C_0 = -sum."""
+        g = self.system.g(x)
+        C = np.empty((self.system.n_x + 1, self.system.n_u))
+        C[1:] = g / self.eps
+        C[0] = -C[1:].sum(axis=0)
+        return C
+
     def build_qp(self, t: float, x: np.ndarray) -> tuple[qpsolvers.Problem, np.ndarray]:
         """The QP of one step, and the indices of its density rows (the relaxable ones)."""
         n, m = self.system.n_x, self.system.n_u
         n_w = m * (n + 1) + 1
-        points = np.vstack([x, x + self.eps * np.eye(n)])
+        A, b, active = self.compute_rows(x)
         rows, rhs = [], []
-        for j, z in enumerate(points):
-            d, a, active = compute_cdf_row_terms(self.system, self.density, z)
-            if not active:  # rho(z) = 0 inside an obstacle: the row reads 0 >= 0
-                continue
+        for j in np.flatnonzero(active):  # rho(z) = 0 inside an obstacle: 0 >= 0, dropped
             row = np.zeros(n_w)
-            row[j * m : (j + 1) * m] = -a
+            row[j * m : (j + 1) * m] = -A[j]
             rows.append(row)
-            rhs.append(d - self.beta)
-        # trace coupling: tr(J_u g(x)) = sum_{j,i} (u^j_i - u_i) g_{j i}(x) / eps
-        g = self.system.g(x)
-        trace = np.zeros(n_w)
-        for j in range(n):
-            trace[(j + 1) * m : (j + 2) * m] = g[j] / self.eps
-            trace[:m] -= g[j] / self.eps
+            rhs.append(-b[j])
         s_col = np.zeros(n_w)
         s_col[-1] = 1.0
+        trace = np.concatenate([self.coupling(x).ravel(), [0.0]])
         G = np.vstack(rows + [trace + s_col, -trace + s_col])
         h = np.array(rhs + [self.beta, self.beta])
         lb = np.concatenate([np.tile(self.u_min, n + 1), [self.s_min]])
@@ -155,8 +228,92 @@ class QPCDF(QPController):
         problem = qpsolvers.Problem(2.0 * np.eye(n_w), q, G, h, lb=lb, ub=ub)
         return problem, np.arange(len(rows))
 
+    def _exact_step(self, t, x):
+        """The fast path: the whole step (LQR region, rows, exact solve) in one compiled call."""
+        u = np.empty(self.n_u)
+        start = time.perf_counter_ns()
+        status, relaxation, viol = qp_cdf_control(x, *self._kernel, u)
+        elapsed = (time.perf_counter_ns() - start) * 1e-9  # rows and solve: one call
+        self._previous_u = u
+        if status == exact_qp.OPTIMAL:
+            return u, StepInfo(QPStatus.OPTIMAL, self.solver, 0.0, elapsed, violation=viol)
+        if status == LOCAL:
+            return u, StepInfo(QPStatus.NO_QP, self.solver, mode="local")
+        work = self._kernel[9]
+        return self._exact_fallback(
+            t,
+            x,
+            work[0],
+            work[1],
+            self._kernel[10],
+            self._kernel[11],
+            work[2],
+            relaxation,
+            0.0,
+            elapsed,
+        )
+
+    def _exact_step_general(self, t, x):
+        """Rows from the general density code, then the exact solver."""
+        start = time.perf_counter_ns()
+        A, b, active = self.compute_rows(x)
+        C = self.coupling(x)
+        R = np.zeros_like(A)
+        u_nom = self.nominal_control(x)
+        if u_nom is not None:
+            R[0] = u_nom
+        beta_p = self.beta - self.s_min
+        mid = time.perf_counter_ns()
+        U = np.empty_like(A)
+        status, _, _ = solve_cdf_exact(A, b, active, C, R, self.u_min, self.u_max, beta_p, 0.0, U)
+        if status != exact_qp.OPTIMAL:
+            solve_cdf_exact(
+                A, b, active, C, R, self.u_min, self.u_max, beta_p, 1.0 / self.relax_weight, U
+            )
+        end = time.perf_counter_ns()
+        build_time, solve_time = (mid - start) * 1e-9, (end - mid) * 1e-9
+        if status == exact_qp.OPTIMAL:
+            return self._finish(U[0]), StepInfo(
+                QPStatus.OPTIMAL,
+                self.solver,
+                build_time,
+                solve_time,
+                violation=violation(A, b, active, C, U, self.u_min, self.u_max, beta_p),
+            )
+        relaxation = max_slack(A, b, active, U)
+        return self._exact_fallback(t, x, U, A, b, active, R, relaxation, build_time, solve_time, C)
+
+    def _exact_fallback(self, t, x, U, A, b, active, R, relaxation, build_time, solve_time, C=None):
+        if self.strict:
+            C = self.coupling(x) if C is None else C
+            problem = exact_qp.as_qp_problem(
+                A, b, active, C, R, self.u_min, self.u_max, self.beta - self.s_min
+            )
+            raise InfeasibleQP(problem, t, x, f"QP-CDF infeasible (least slack {relaxation:.3g})")
+        if self.fallback == "relaxed":
+            u = U[0]
+        elif self.fallback == "nominal":
+            u = self.reference(x)
+        elif self.fallback == "hold":
+            u = self._previous_u
+        else:
+            u = np.zeros(self.n_u)
+        return self._finish(u), StepInfo(
+            QPStatus.INFEASIBLE,
+            self.solver,
+            build_time,
+            solve_time,
+            relaxation=relaxation,
+            fallback_used=True,
+            message=f"infeasible, least slack {relaxation:.3g}",
+        )
+
     def control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, StepInfo]:
         x = self.check_state(x, self.system.n_x)
+        if self._kernel is not None and self.solver == exact_qp.NAME:
+            return self._exact_step(t, x)
         if np.linalg.norm(x - self.target) <= self.eta:
             return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver, mode="local")
+        if self.solver == exact_qp.NAME:
+            return self._exact_step_general(t, x)
         return self.solve_step(t, x)

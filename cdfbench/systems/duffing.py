@@ -21,7 +21,9 @@ class Duffing(ControlAffineSystem):
         return {"name": self.name, "damping": self.damping}
 
     def f(self, x):
-        return np.array([x[1], x[0] - x[0] ** 3 - self.damping * x[1]])
+        return np.array(
+            [x[1], x[0] - x[0] * x[0] * x[0] - self.damping * x[1]]
+        )  # x*x*x: as compiled
 
     def g(self, x):
         return np.array([[0.0], [1.0]])

@@ -1,0 +1,50 @@
+"""The batched path gives the one-at-a-time path's outcomes, step for step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cdfbench import duffing_scenario, make_controller, rollout
+from cdfbench.batch import rollout_batch, supports
+from cdfbench.exceptions import CdfbenchError
+from cdfbench.suites.dubins import dubins_scenario
+from cdfbench.suites.random_obstacles import random_scenarios
+
+
+def one_at_a_time(scenario, x0s):
+    out = []
+    for x0 in x0s:
+        traj = rollout(scenario, make_controller("qp_cdf", scenario, solver="cdf_exact"), x0)
+        infeasible = sum(i.qp_status.value == "infeasible" for i in traj.infos)
+        out.append((traj.status, len(traj.infos), infeasible, traj.x[-1]))
+    return out
+
+
+@pytest.mark.parametrize("case", ["duffing", "random_field"])
+def test_batched_equals_one_at_a_time(case):
+    if case == "duffing":
+        scenario = duffing_scenario()
+        x0s = np.array(scenario.initial_states)
+    else:
+        scenario = random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
+        x0s = np.vstack([scenario.initial_states, [[0.31327024, 2.47653346]]])  # a stall too
+    batch = rollout_batch(scenario, x0s, make_controller("qp_cdf", scenario, solver="cdf_exact"))
+    for i, (status, steps, infeasible, final) in enumerate(one_at_a_time(scenario, x0s)):
+        assert batch["status"][i] == status
+        assert batch["n_steps"][i] == steps
+        assert batch["qp_infeasible_steps"][i] == infeasible
+        assert np.allclose(batch["final_state"][i], final, rtol=0, atol=1e-12)
+    if case == "random_field":
+        assert "stalled" in batch["status"]
+
+
+def test_unsupported_scenarios_say_so():
+    scenario = dubins_scenario()
+    assert not supports(scenario)
+    with pytest.raises(CdfbenchError, match="batched path covers"):
+        rollout_batch(
+            scenario,
+            scenario.initial_states,
+            make_controller("qp_cdf", scenario.design(), solver="cdf_exact"),
+        )

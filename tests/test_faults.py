@@ -1,0 +1,104 @@
+"""Injected faults end a run with a recorded status; the rest of the grid goes on."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import qpsolvers
+
+from cdfbench import Scenario, SingleIntegrator, Sphere, UserSystem, make_controller, rollout
+from cdfbench.controllers.base import QPStatus
+from cdfbench.harness import build_grid, run_grid
+from cdfbench.report import write_report
+
+
+def plane(system=None, **kwargs):
+    return Scenario(
+        name=kwargs.pop("name", "plane"),
+        system=system or SingleIntegrator(2),
+        target=(4.0, 0.0),
+        initial_states=((0.0, 0.3),),
+        obstacles=(Sphere((2.0, 0.0), 0.5, 0.8),),
+        horizon=3.0,
+        controllers={"qp_cdf": {"nominal": "lqr", "eta": 0.05}},
+        **kwargs,
+    )
+
+
+def explode(*args, **kwargs):
+    raise RuntimeError("solver exploded")
+
+
+class FakeSolution:
+    def __init__(self, x, found=True):
+        self.x, self.found = x, found
+
+
+@pytest.mark.parametrize(
+    "fault, message",
+    [
+        (
+            lambda *a, **k: (_ for _ in ()).throw(RuntimeError("solver exploded")),
+            "raised RuntimeError",
+        ),
+        (lambda *a, **k: FakeSolution(None, found=False), "found no solution"),
+        (lambda *a, **k: FakeSolution(np.full(a[0].P.shape[0], np.nan)), "non-finite"),
+    ],
+    ids=["raises", "nothing", "nan"],
+)
+def test_solver_faults_are_recorded(monkeypatch, fault, message):
+    monkeypatch.setattr(qpsolvers, "solve_problem", fault)
+    scenario = plane()
+    traj = rollout(
+        scenario, make_controller("qp_cdf", scenario, solver="piqp"), scenario.initial_states[0]
+    )
+    assert traj.status in ("stalled", "timeout")  # u = 0: the integrator stops, safely
+    assert all(i.qp_status is QPStatus.SOLVER_ERROR and i.fallback_used for i in traj.infos)
+    assert message in traj.infos[0].message
+    assert np.all(traj.u == 0.0)
+
+
+def test_non_finite_state_is_diverged():
+    system = UserSystem(
+        lambda x: np.array([np.nan if x[0] > 1.0 else 1.0, 0.0]),
+        lambda x: np.zeros((2, 2)),
+        n_x=2,
+        n_u=2,
+    )
+    scenario = plane(system)
+    from cdfbench.controllers.base import Controller, StepInfo
+
+    class Zero(Controller):
+        name = "zero"
+
+        def reset(self, scenario):
+            pass
+
+        def control(self, t, x):
+            return np.zeros(2), StepInfo(QPStatus.NO_QP, mode="closed_form")
+
+    traj = rollout(scenario, Zero(), scenario.initial_states[0])
+    assert traj.status == "diverged"
+
+
+def test_a_raising_user_system_is_an_error_row_and_the_grid_goes_on(tmp_path):
+    def f(x):
+        if x[0] > 0.5:
+            raise ValueError("model out of range")
+        return np.zeros(2)
+
+    broken = plane(UserSystem(f, lambda x: np.eye(2), n_x=2, n_u=2), name="broken")
+    good = plane(name="good")
+    cells = build_grid(
+        suites=[], scenarios=[broken, good], controllers=["grad_rho", "qp_cdf"], solvers=["piqp"]
+    )
+    frame = pd.read_csv(run_grid(cells, tmp_path / "r", progress=False))
+    bad = frame[frame["scenario"] == "broken"]
+    assert set(bad["status"]) == {"error"} or "not_applicable" in set(bad["status"])
+    errors = bad[bad["status"] == "error"]
+    assert len(errors) >= 1 and (errors["error_type"] == "ValueError").all()
+    assert errors["error_msg"].str.contains("model out of range").all()
+    assert set(frame[frame["scenario"] == "good"]["status"]) <= {"reached", "stalled", "timeout"}
+    report = write_report(tmp_path / "r" / "results.csv", tmp_path / "rep").read_text()
+    assert "Runs that ended in error" in report and "model out of range" in report
