@@ -89,6 +89,8 @@ def cmd_run(args) -> int:
 
         accuracy = measure_accuracy(states_per_scenario=20 if args.quick else 100)
         accuracy.to_csv(results_dir / "accuracy.csv", index=False)
+    if not (args.quick or args.no_basins or args.scenario or args.suite):
+        write_default_basins(reports_dir, args.jobs)
     report = write_report(csv_path, reports_dir)
     print(f"cdfbench: wrote {csv_path} and {report}", file=sys.stderr)
     return 0
@@ -149,6 +151,101 @@ def cmd_paper(args) -> int:
     return 0
 
 
+DEFAULT_BASINS = {"qp_cdf": 30, "grad_rho": 14, "clf_cbf_qp": 10}  # grid points per axis
+
+
+def write_default_basins(reports_dir, jobs: int) -> None:
+    """The default report's basin maps: the Duffing scene and random field 0, coarse."""
+    from cdfbench.basins import write_basins
+    from cdfbench.suites import suite_scenarios
+
+    duffing = suite_scenarios("duffing")[0]
+    field = [
+        s for s in suite_scenarios("random_obstacles", 0) if s.system.name == "single_integrator"
+    ][0]
+    sections = []
+    for scenario in (duffing, field):
+        print(f"cdfbench: basin maps of {scenario.name}", file=sys.stderr)
+        sections.append(
+            write_basins(
+                scenario, reports_dir, resolution=10, jobs=jobs, resolutions=DEFAULT_BASINS
+            )
+        )
+    (Path(reports_dir) / "basins.md").write_text("\n".join(sections) + "\n")
+
+
+def basin_scenarios(args):
+    from cdfbench.scenario_files import load_scenario
+    from cdfbench.suites import suite_scenarios
+
+    scenarios = []
+    for suite in args.suite or ([] if args.scenario else ["duffing", "random_obstacles"]):
+        found = suite_scenarios(suite, args.seed)
+        if suite == "random_obstacles":  # the first field, single integrator
+            found = [s for s in found if s.system.name == "single_integrator"][:1]
+        scenarios += found
+    scenarios += [load_scenario(p) for p in args.scenario or ()]
+    return scenarios
+
+
+def cmd_basins(args) -> int:
+    from cdfbench.basins import write_basins
+
+    sections = []
+    for scenario in basin_scenarios(args):
+        print(
+            f"cdfbench: basin maps of {scenario.name} at {args.resolution} x {args.resolution}",
+            file=sys.stderr,
+        )
+        sections.append(
+            write_basins(
+                scenario,
+                args.out,
+                resolution=args.resolution,
+                jobs=args.jobs,
+                controllers=_csv(args.controllers) if args.controllers else None,
+            )
+        )
+    text = "\n".join(sections)
+    (Path(args.out) / "basins.md").write_text(text + "\n")
+    print(text)
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from cdfbench.sweep import parse_param, plot_sweep, run_sweep, sweep_markdown
+
+    params = dict(parse_param(p) for p in args.param)
+    options = {}
+    if args.suite == "random_obstacles":
+        options = {
+            "random_obstacles": {
+                "n_fields": args.fields,
+                "n_starts": args.starts,
+                "systems": ("single_integrator",),
+            }
+        }
+    summary, _ = run_sweep(
+        args.suite,
+        args.controller,
+        params,
+        solver=args.solver,
+        out_dir=args.out,
+        suite_options=options,
+        jobs=args.jobs,
+        progress=not args.no_progress,
+    )
+    names = list(params)
+    figure = Path(args.out) / f"sweep_{args.controller}.png"
+    plot_sweep(summary, names, f"{args.controller} on {args.suite}").savefig(figure, dpi=110)
+    text = sweep_markdown(summary, names)
+    (Path(args.out) / f"sweep_{args.controller}.md").write_text(
+        text + f"\n\n![sweep](sweep_{args.controller}.png)\n"
+    )
+    print(text)
+    return 0
+
+
 def cmd_perf(args) -> int:
     from cdfbench.perf import perf_report
 
@@ -200,6 +297,9 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="write DIR/results and DIR/reports instead")
     run.add_argument("--no-progress", action="store_true")
     run.add_argument(
+        "--no-basins", action="store_true", help="skip the basin maps of the default report"
+    )
+    run.add_argument(
         "--no-accuracy",
         action="store_true",
         help="skip measuring each solver's deviation from a reference",
@@ -219,6 +319,28 @@ def make_parser() -> argparse.ArgumentParser:
     paper.add_argument("--out", default="reports/figures")
     paper.add_argument("--solver", default="cdf_exact")
     paper.set_defaults(func=cmd_paper)
+    basins = sub.add_parser("basins", help="outcome maps over a grid of initial states")
+    basins.add_argument("--suite", action="append", help="duffing, dubins, random_obstacles")
+    basins.add_argument("--scenario", action="append", metavar="FILE")
+    basins.add_argument("--resolution", type=int, default=40, help="grid points per axis")
+    basins.add_argument("--controllers", help="comma-separated (default: all applicable)")
+    basins.add_argument("--seed", type=int, default=0, help="random_obstacles seed")
+    basins.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    basins.add_argument("--out", default="reports")
+    basins.set_defaults(func=cmd_basins)
+    sweep = sub.add_parser("sweep", help="rates against one or two controller parameters")
+    sweep.add_argument("--suite", default="random_obstacles")
+    sweep.add_argument("--controller", default="qp_cdf")
+    sweep.add_argument(
+        "--param", action="append", required=True, help="name=v1,v2,... (once or twice)"
+    )
+    sweep.add_argument("--solver", help="default: cdf_exact for qp_cdf, else the fastest")
+    sweep.add_argument("--fields", type=int, default=4)
+    sweep.add_argument("--starts", type=int, default=4)
+    sweep.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    sweep.add_argument("--out", default="reports/sweep")
+    sweep.add_argument("--no-progress", action="store_true")
+    sweep.set_defaults(func=cmd_sweep)
     perf = sub.add_parser("perf", help="measure the fast path's speed-ups (ratios)")
     perf.add_argument("--out", default="reports/perf.txt", help="also write the text here")
     perf.set_defaults(func=cmd_perf)

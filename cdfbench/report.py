@@ -300,6 +300,19 @@ def write_report(
         ]
     for name, file in _paths_figures(frame, results_csv.parent / "paths", fig_dir):
         lines += [f"### Paths: {name}", "", f"![{name}](figures/{file})", ""]
+    basins_md = out / "basins.md"
+    if basins_md.exists():
+        lines += [
+            "## Basin maps",
+            "",
+            "Each start of a grid over the scenario's region run to its outcome "
+            "(`python -m cdfbench basins`; grey: inside an obstacle; x: where stalled "
+            "runs stopped). Fractions are of the starts outside the obstacles, with "
+            "95% Wilson intervals.",
+            "",
+            basins_md.read_text(),
+            "",
+        ]
     accuracy_csv = results_csv.parent / "accuracy.csv"
     if accuracy_csv.exists():
         from cdfbench.accuracy import accuracy_markdown
