@@ -158,9 +158,6 @@ def solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U):
         return OPTIMAL, 0.0, 1
     target = beta_p if tau0 > beta_p else -beta_p
     sign = 1.0 if tau0 > beta_p else -1.0
-    low, high = _tau_range(A, b, active, C, lo, hi, inv_w)
-    if (sign > 0 and low > target) or (sign < 0 and high < target):
-        return INFEASIBLE, 0.0, 1  # no blocks in their sets meet the coupling
     norm2 = 0.0
     for j in range(C.shape[0]):
         for i in range(C.shape[1]):
@@ -175,6 +172,10 @@ def solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U):
         g_hi = t - target
         if g_hi * sign <= 0.0:
             break
+        if evals == 8:  # not bracketed yet: can the blocks meet the coupling at all?
+            low, high = _tau_range(A, b, active, C, lo, hi, inv_w)
+            if (sign > 0 and low > target) or (sign < 0 and high < target):
+                return INFEASIBLE, lam_hi, evals  # exact, by LP duality per block
         if evals > 300:  # the target is the bound itself, reached only as lam -> infinity
             return OPTIMAL, lam_hi, evals
         lam_lo, g_lo = lam_hi, g_hi
