@@ -22,7 +22,6 @@ import qpsolvers
 from cdfbench.controllers.base import QPStatus, StepInfo
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_base import QPController
-from cdfbench.exceptions import ControllerError
 from cdfbench.lqr import compute_lqr
 from cdfbench.systems import DubinsCar, SingleIntegrator
 
@@ -66,7 +65,7 @@ class CLFCBFQP(QPController):
         if not (c > 0 and p > 0 and gamma > 0 and eta >= 0):
             raise ValueError("c, p and gamma must be > 0 and eta >= 0")
         self.c, self.p, self.gamma, self.eta = float(c), float(p), float(gamma), float(eta)
-        self._u_min, self._u_max, self._P, self.Q, self.R = u_min, u_max, P, Q, R
+        self.set_design(u_min, u_max, P, Q, R)
 
     def params(self) -> dict:
         return {
@@ -79,21 +78,8 @@ class CLFCBFQP(QPController):
         }
 
     def reset(self, scenario) -> None:
-        system = scenario.system
-        if len(system.goal_dims) != system.n_x:
-            raise ControllerError(f"CLF-CBF-QP needs a full-state target; {system.name} has none")
-        self.scenario, self.system, self.n_u = scenario, system, system.n_u
-        self.target = np.asarray(scenario.target, dtype=float)
-        self.lqr = compute_lqr(system, self.target, self.Q, self.R)
-        self.P = self.lqr.P if self._P is None else np.asarray(self._P, dtype=float)
-        shape = (system.n_u,)
-        self.u_min = np.broadcast_to(
-            np.asarray(scenario.u_min if self._u_min is None else self._u_min, float), shape
-        )
-        self.u_max = np.broadcast_to(
-            np.asarray(scenario.u_max if self._u_max is None else self._u_max, float), shape
-        )
-        self.reset_fallback_state()
+        self.reset_design(scenario)
+        self.P = self.P_V
 
     def reference(self, x):
         return self.lqr(x)

@@ -19,53 +19,29 @@ from numba import njit, prange
 from cdfbench.exact_qp import INFEASIBLE
 from cdfbench.exceptions import CdfbenchError
 from cdfbench.fast_rows import DUFFING, SINGLE_INTEGRATOR, sphere_arrays, system_code
-from cdfbench.fast_step import lqr_control, qp_cdf_step
+from cdfbench.fast_step import CODE, DAMPING, qp_cdf_control
 from cdfbench.simulate import DIVERGED
 
 STATUS = ("reached", "collision", "stalled", "timeout", "diverged")
 
 
+# indices into the packed simulation settings of _one
+N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS = range(5)
+
+
 @njit(cache=True, error_model="numpy")
-def _one(
-    x0,
-    n_steps,
-    dt,
-    goal_tol,
-    stall_speed,
-    stall_steps,
-    target,
-    eta,
-    K,
-    u_eq,
-    has_nominal,
-    eps,
-    centres,
-    r2,
-    rs2,
-    P,
-    alpha,
-    beta,
-    s_min,
-    code,
-    damping,
-    C,
-    lo,
-    hi,
-    inv_w,
-    out_x,
-):
+def _one(x0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, out_x):
+    """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s."""
     n, m = x0.size, lo.size
-    U = np.empty((n + 1, m))
-    A = np.empty((n + 1, m))
+    work = np.empty((3, n + 1, m))
     b = np.empty(n + 1)
     active = np.empty(n + 1, dtype=np.bool_)
-    R = np.empty((n + 1, m))
     u = np.empty(m)
-    u_nom = np.empty(m)
     x = x0.copy()
     prev = x0.copy()
-    stopped = 0
-    infeasible = 0
+    n_steps, dt = int(sim[N_STEPS]), sim[DT]
+    code, damping = int(prm[CODE]), prm[DAMPING]
+    stopped = infeasible = 0
     min_clear = np.inf
     status = 3
     k = 0
@@ -78,12 +54,12 @@ def _one(
             status = 4
             break
         inside = False
-        for o in range(centres.shape[0]):
+        for o in range(obs.shape[0]):
             s = 0.0
             for i in range(n):
-                s += (x[i] - centres[o, i]) ** 2
-            min_clear = min(min_clear, math.sqrt(s) - math.sqrt(r2[o]))
-            if s - r2[o] <= 0.0:
+                s += (x[i] - obs[o, i]) ** 2
+            min_clear = min(min_clear, math.sqrt(s) - math.sqrt(obs[o, n]))
+            if s - obs[o, n] <= 0.0:
                 inside = True
         if inside:
             status = 1
@@ -91,133 +67,42 @@ def _one(
         dist = 0.0
         for i in range(n):
             dist += (x[i] - target[i]) ** 2
-        dist = math.sqrt(dist)
-        if dist <= goal_tol:
+        if math.sqrt(dist) <= sim[GOAL_TOL]:
             status = 0
             break
         if k > 0:
             speed = 0.0
             for i in range(n):
                 speed += (x[i] - prev[i]) ** 2
-            if math.sqrt(speed) / dt < stall_speed:
-                stopped += 1
-            else:
-                stopped = 0
-            if stopped >= stall_steps:
+            stopped = stopped + 1 if math.sqrt(speed) / dt < sim[STALL_SPEED] else 0
+            if stopped >= sim[STALL_STEPS]:
                 status = 2
                 break
         if k == n_steps:
             break
-        if dist <= eta:
-            lqr_control(x, target, K, u_eq, lo, hi, u)
-        else:
-            if has_nominal:
-                lqr_control(x, target, K, u_eq, lo - np.inf, hi + np.inf, u_nom)
-            st, relax, viol = qp_cdf_step(
-                x,
-                u_nom,
-                has_nominal,
-                eps,
-                centres,
-                r2,
-                rs2,
-                target,
-                P,
-                alpha,
-                beta,
-                s_min,
-                code,
-                damping,
-                C,
-                lo,
-                hi,
-                inv_w,
-                U,
-                A,
-                b,
-                active,
-                R,
-            )
-            if st == INFEASIBLE:
-                infeasible += 1
-            for i in range(m):
-                u[i] = min(max(U[0, i], lo[i]), hi[i])
+        step_status, _, _ = qp_cdf_control(
+            x, prm, obs, target, P, K, u_eq, C, lo, hi, work, b, active, u
+        )
+        if step_status == INFEASIBLE:
+            infeasible += 1
         for i in range(n):
             prev[i] = x[i]
         if code == SINGLE_INTEGRATOR:
             for i in range(n):
                 x[i] = x[i] + dt * u[i]
         else:  # DUFFING
-            f0 = prev[1]
-            f1 = prev[0] - prev[0] * prev[0] * prev[0] - damping * prev[1] + u[0]
-            x[0] = prev[0] + dt * f0
-            x[1] = prev[1] + dt * f1
+            x[0] = prev[0] + dt * prev[1]
+            x[1] = prev[1] + dt * (prev[0] - prev[0] * prev[0] * prev[0] - damping * prev[1] + u[0])
     out_x[:] = x
     return status, k, infeasible, min_clear
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _batch(
-    X0,
-    n_steps,
-    dt,
-    goal_tol,
-    stall_speed,
-    stall_steps,
-    target,
-    eta,
-    K,
-    u_eq,
-    has_nominal,
-    eps,
-    centres,
-    r2,
-    rs2,
-    P,
-    alpha,
-    beta,
-    s_min,
-    code,
-    damping,
-    C,
-    lo,
-    hi,
-    inv_w,
-    status,
-    steps,
-    infeasible,
-    min_clear,
-    final,
+    X0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible, min_clear, final
 ):
     for j in prange(X0.shape[0]):
-        st, k, inf, mc = _one(
-            X0[j],
-            n_steps,
-            dt,
-            goal_tol,
-            stall_speed,
-            stall_steps,
-            target,
-            eta,
-            K,
-            u_eq,
-            has_nominal,
-            eps,
-            centres,
-            r2,
-            rs2,
-            P,
-            alpha,
-            beta,
-            s_min,
-            code,
-            damping,
-            C,
-            lo,
-            hi,
-            inv_w,
-            final[j],
-        )
+        st, k, inf, mc = _one(X0[j], sim, prm, obs, target, P, K, u_eq, C, lo, hi, final[j])
         status[j], steps[j], infeasible[j], min_clear[j] = st, k, inf, mc
 
 
@@ -248,8 +133,19 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     X0 = np.ascontiguousarray(np.asarray(x0s, dtype=float).reshape(-1, scenario.system.n_x))
     B = X0.shape[0]
     controller.reset(scenario)
-    centres, r2, rs2, code, damping = controller._fast
-    lqr = controller.lqr
+    if controller._kernel is None:
+        raise CdfbenchError("the batched path needs QP-CDF with nominal None or 'lqr'")
+    prm, obs, target, P, K, u_eq, C, lo, hi = controller._kernel[:9]
+    sim = np.array(
+        [
+            scenario.n_steps,
+            scenario.dt,
+            scenario.goal_tolerance,
+            scenario.stall_speed,
+            round(scenario.stall_time / scenario.dt),
+        ],
+        dtype=float,
+    )
     status = np.empty(B, dtype=np.int64)
     steps = np.empty(B, dtype=np.int64)
     infeasible = np.empty(B, dtype=np.int64)
@@ -258,30 +154,16 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     start = time.perf_counter()
     _batch(
         X0,
-        scenario.n_steps,
-        scenario.dt,
-        scenario.goal_tolerance,
-        scenario.stall_speed,
-        int(round(scenario.stall_time / scenario.dt)),
-        controller.target,
-        controller.eta,
-        np.ascontiguousarray(lqr.K),
-        np.ascontiguousarray(lqr.u_eq),
-        controller.nominal == "lqr",
-        controller.eps,
-        centres,
-        r2,
-        rs2,
-        controller.density.P,
-        controller.alpha,
-        controller.beta,
-        controller.s_min,
-        code,
-        damping,
-        controller._C,
-        controller.u_min,
-        controller.u_max,
-        1.0 / controller.relax_weight,
+        sim,
+        prm,
+        obs,
+        target,
+        P,
+        K,
+        u_eq,
+        C,
+        lo,
+        hi,
         status,
         steps,
         infeasible,

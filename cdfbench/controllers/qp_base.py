@@ -67,6 +67,31 @@ class QPController(Controller):
         raise NotImplementedError
 
     # shared ------------------------------------------------------------------------------
+    def set_design(self, u_min=None, u_max=None, P=None, Q=None, R=None) -> None:
+        """Keep the bounds (default: the scenario's), V's matrix P (default: the CARE's) and
+        the LQR weights Q, R (default: identity) until :meth:`reset_design`."""
+        self._u_min, self._u_max, self._P, self.Q, self.R = u_min, u_max, P, Q, R
+
+    def reset_design(self, scenario) -> None:
+        """What every state-feedback QP controller derives from a scenario: the target, the
+        LQR at it, V's matrix ``self.P_V``, contiguous bounds, a fresh fallback state."""
+        from cdfbench.lqr import compute_lqr
+
+        system = scenario.system
+        if len(system.goal_dims) != system.n_x:
+            raise ControllerError(f"{self.name} needs a full-state target; {system.name} has none")
+        self.scenario, self.system, self.n_u = scenario, system, system.n_u
+        self.target = np.asarray(scenario.target, dtype=float)
+        self.lqr = compute_lqr(system, self.target, self.Q, self.R)
+        self.P_V = self.lqr.P if self._P is None else np.asarray(self._P, dtype=float)
+        shape = (system.n_u,)
+        bounds = []
+        for given, default in ((self._u_min, scenario.u_min), (self._u_max, scenario.u_max)):
+            value = np.asarray(default if given is None else given, dtype=float)
+            bounds.append(np.broadcast_to(value, shape).copy())  # contiguous, for numba
+        self.u_min, self.u_max = bounds
+        self.reset_fallback_state()
+
     def reset_fallback_state(self) -> None:
         self._previous_u = np.zeros(self.n_u)
         self.last_solution: np.ndarray | None = None  # w of the last solve (for tests)

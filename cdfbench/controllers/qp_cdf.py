@@ -32,7 +32,6 @@ from cdfbench.exact_qp import max_slack, solve_cdf_exact, violation
 from cdfbench.exceptions import ControllerError, InfeasibleQP
 from cdfbench.fast_rows import cdf_rows, sphere_arrays, system_code
 from cdfbench.fast_step import LOCAL, qp_cdf_control
-from cdfbench.lqr import compute_lqr
 
 
 class QPCDF(QPController):
@@ -83,7 +82,7 @@ class QPCDF(QPController):
             raise ValueError(f"nominal must be None, 'lqr' or a callable, got {nominal!r}")
         self.alpha, self.beta, self.eps, self.eta = float(alpha), float(beta), float(eps), eta
         self.nominal, self.s_min = nominal, float(s_min)
-        self._u_min, self._u_max, self._P, self.Q, self.R = u_min, u_max, P, Q, R
+        self.set_design(u_min, u_max, P, Q, R)
 
     def params(self) -> dict:
         nominal = self.nominal if self.nominal in (None, "lqr") else "callable"
@@ -98,24 +97,11 @@ class QPCDF(QPController):
         }
 
     def reset(self, scenario) -> None:
-        system = scenario.system
-        if len(system.goal_dims) != system.n_x:
-            raise ControllerError(f"QP-CDF needs a full-state target; {system.name} has none")
         if self.eps >= self.eta > 0:
             raise ControllerError(f"eps ({self.eps}) must be smaller than eta ({self.eta})")
-        self.scenario, self.system, self.n_u = scenario, system, system.n_u
-        self.target = np.asarray(scenario.target, dtype=float)
-        self.lqr = compute_lqr(system, self.target, self.Q, self.R)
-        P = self.lqr.P if self._P is None else np.asarray(self._P, dtype=float)
-        self.density = Density(scenario.obstacles, self.target, P, self.alpha)
-        shape = (system.n_u,)
-        self.u_min = np.broadcast_to(  # contiguous copies: the compiled path wants them
-            np.asarray(scenario.u_min if self._u_min is None else self._u_min, float), shape
-        ).copy()
-        self.u_max = np.broadcast_to(
-            np.asarray(scenario.u_max if self._u_max is None else self._u_max, float), shape
-        ).copy()
-        self.reset_fallback_state()
+        self.reset_design(scenario)
+        system = self.system
+        self.density = Density(scenario.obstacles, self.target, self.P_V, self.alpha)
         code, spheres = system_code(system), sphere_arrays(scenario.obstacles, system.n_x)
         self._fast = None
         if code is not None and spheres is not None:
