@@ -3,7 +3,7 @@
 The paper claims QP-CDF drives almost every start to the target (Theorem 1); CLF-CBF-QP is
 known to have stable equilibria on the safe-set boundary (Reis, Aguiar, Tabuada 2021). A
 map of outcomes over a grid of starts measures both. QP-CDF with ``cdf_exact`` on the
-single integrator or the Duffing oscillator runs batched (:mod:`cdfbench.batch`); every
+single integrator, the Duffing oscillator or the car runs batched (:mod:`cdfbench.batch`); every
 other pair runs one start at a time, in parallel processes.
 """
 

@@ -3,9 +3,9 @@
 Each trajectory is an independent compiled loop over its steps (density rows, exact QP,
 Euler step, the outcome checks of :func:`cdfbench.simulate.rollout`); numba's ``prange``
 spreads the B loops over the cores. Covers what the compiled step covers: the single
-integrator (any n) and the Duffing oscillator with sphere obstacles, QP-CDF with the
-relaxed fallback. The outcomes equal the one-at-a-time path with ``solver="cdf_exact"``
-(``tests/test_batch.py``).
+integrator (any n), the Duffing oscillator and the Dubins car (through the heading law)
+with sphere obstacles, QP-CDF with the relaxed fallback. The outcomes equal the
+one-at-a-time path with ``solver="cdf_exact"`` (``tests/test_batch.py``).
 """
 
 from __future__ import annotations
@@ -21,24 +21,37 @@ from cdfbench.exceptions import CdfbenchError
 from cdfbench.fast_rows import DUFFING, SINGLE_INTEGRATOR, sphere_arrays, system_code
 from cdfbench.fast_step import CODE, DAMPING, qp_cdf_control
 from cdfbench.simulate import DIVERGED
+from cdfbench.systems import DubinsCar
 
 STATUS = ("reached", "collision", "stalled", "timeout", "diverged")
 
+# indices into the packed simulation settings of _one (the last five: the car's heading law)
+N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS, CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED = range(
+    10
+)
 
-# indices into the packed simulation settings of _one
-N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS = range(5)
+
+@njit(cache=True, error_model="numpy")
+def _wrap(a):
+    """As cdfbench.controllers.heading.wrap_angle: into (-pi, pi]."""
+    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
+    return np.pi if w == -np.pi else w
 
 
 @njit(cache=True, error_model="numpy")
 def _one(x0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, out_x):
     """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s."""
-    n, m = x0.size, lo.size
+    car = sim[CAR] > 0.0
+    n = 2 if car else x0.size  # the coordinates of the controller, the goal, the obstacles
+    m = lo.size
     work = np.empty((3, n + 1, m))
     b = np.empty(n + 1)
     active = np.empty(n + 1, dtype=np.bool_)
     u = np.empty(m)
+    plane = np.empty(n)
     x = x0.copy()
     prev = x0.copy()
+    reference, has_reference = 0.0, False
     n_steps, dt = int(sim[N_STEPS]), sim[DT]
     code, damping = int(prm[CODE]), prm[DAMPING]
     stopped = infeasible = 0
@@ -47,7 +60,7 @@ def _one(x0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, out_x):
     k = 0
     for k in range(n_steps + 1):
         finite = True
-        for i in range(n):
+        for i in range(x.size):
             if not (abs(x[i]) <= DIVERGED):
                 finite = False
         if not finite:
@@ -80,27 +93,41 @@ def _one(x0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, out_x):
                 break
         if k == n_steps:
             break
-        step_status, _, _ = qp_cdf_control(
-            x, prm, obs, target, P, K, u_eq, C, lo, hi, work, b, active, u
-        )
-        if step_status == INFEASIBLE:
-            infeasible += 1
         for i in range(n):
+            plane[i] = x[i]
+        step = qp_cdf_control(plane, prm, obs, target, P, K, u_eq, C, lo, hi, work, b, active, u)
+        if step[0] == INFEASIBLE:
+            infeasible += 1
+        for i in range(x.size):
             prev[i] = x[i]
-        if code == SINGLE_INTEGRATOR:
+        if car:  # the paper's heading law, then the car's Euler step
+            speed = math.hypot(u[0], u[1])
+            if speed > sim[MIN_SPEED]:
+                new_reference = math.atan2(u[1], u[0])
+            else:
+                new_reference = reference if has_reference else x[2]
+            rate = _wrap(new_reference - reference) / dt if has_reference else 0.0
+            reference, has_reference = new_reference, True
+            omega = rate - sim[HEAD_K] * _wrap(x[2] - reference)
+            omega = min(max(omega, -sim[OMEGA_MAX]), sim[OMEGA_MAX])
+            v = min(speed, sim[V_MAX])
+            x[0] = prev[0] + dt * (math.cos(prev[2]) * v)
+            x[1] = prev[1] + dt * (math.sin(prev[2]) * v)
+            x[2] = prev[2] + dt * omega
+        elif code == SINGLE_INTEGRATOR:
             for i in range(n):
-                x[i] = x[i] + dt * u[i]
-        else:  # DUFFING
+                x[i] = prev[i] + dt * u[i]
+        else:  # DUFFING; x1^3 written as in Duffing.f
+            cube = prev[0] * prev[0] * prev[0]
             x[0] = prev[0] + dt * prev[1]
-            x[1] = prev[1] + dt * (prev[0] - prev[0] * prev[0] * prev[0] - damping * prev[1] + u[0])
+            x[1] = prev[1] + dt * (prev[0] - cube - damping * prev[1] + u[0])
     out_x[:] = x
     return status, k, infeasible, min_clear
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _batch(
-    X0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible, min_clear, final
-):
+def _batch(X0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
+           min_clear, final):  # fmt: skip
     for j in prange(X0.shape[0]):
         st, k, inf, mc = _one(X0[j], sim, prm, obs, target, P, K, u_eq, C, lo, hi, final[j])
         status[j], steps[j], infeasible[j], min_clear[j] = st, k, inf, mc
@@ -108,15 +135,14 @@ def _batch(
 
 def supports(scenario) -> bool:
     """True if the batched path covers this scenario (system and obstacle shapes)."""
-    system = scenario.system
-    return (
-        system_code(system) is not None
-        and sphere_arrays(scenario.obstacles, system.n_x) is not None
-    )
+    system = scenario.design_system  # for the car: its planar single integrator
+    spheres = sphere_arrays(scenario.obstacles, system.n_x)
+    return system_code(system) is not None and spheres is not None
 
 
 def rollout_batch(scenario, x0s, controller) -> dict:
-    """Roll out every state of ``x0s`` (B, n) with a reset QP-CDF ``controller``.
+    """Roll out every state of ``x0s`` (B, n_x) with QP-CDF ``controller`` (as
+    :func:`cdfbench.make_controller` builds it for the scenario; reset here).
 
     Returns:
         dict of arrays: status (str), n_steps, qp_infeasible_steps, min_clearance,
@@ -124,52 +150,33 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     """
     if not supports(scenario):
         raise CdfbenchError(
-            f"the batched path covers single integrators and the Duffing oscillator with "
-            f"circle/sphere obstacles; {scenario.system.name} with "
+            "the batched path covers single integrators, the Duffing oscillator and the car "
+            f"with circle/sphere obstacles; {scenario.system.name} with "
             f"{[type(o).__name__ for o in scenario.obstacles]} is not covered"
         )
-    if controller.fallback != "relaxed":
-        raise CdfbenchError("the batched path applies the 'relaxed' fallback only")
+    car = isinstance(scenario.system, DubinsCar)
+    qp = controller.inner if car else controller
+    if getattr(qp, "fallback", None) != "relaxed":
+        raise CdfbenchError("the batched path runs QP-CDF with the 'relaxed' fallback only")
     X0 = np.ascontiguousarray(np.asarray(x0s, dtype=float).reshape(-1, scenario.system.n_x))
     B = X0.shape[0]
     controller.reset(scenario)
-    if controller._kernel is None:
+    if qp._kernel is None:
         raise CdfbenchError("the batched path needs QP-CDF with nominal None or 'lqr'")
-    prm, obs, target, P, K, u_eq, C, lo, hi = controller._kernel[:9]
-    sim = np.array(
-        [
-            scenario.n_steps,
-            scenario.dt,
-            scenario.goal_tolerance,
-            scenario.stall_speed,
-            round(scenario.stall_time / scenario.dt),
-        ],
-        dtype=float,
-    )
+    prm, obs, target, P, K, u_eq, C, lo, hi = qp._kernel[:9]
+    heading = ([controller.k, controller.omega_max, controller.v_max, controller.min_speed]
+               if car else [0.0] * 4)  # fmt: skip
+    sim = np.array([scenario.n_steps, scenario.dt, scenario.goal_tolerance,
+                    scenario.stall_speed, round(scenario.stall_time / scenario.dt), float(car),
+                    *heading], dtype=float)  # fmt: skip
     status = np.empty(B, dtype=np.int64)
     steps = np.empty(B, dtype=np.int64)
     infeasible = np.empty(B, dtype=np.int64)
     min_clear = np.empty(B)
     final = np.empty_like(X0)
     start = time.perf_counter()
-    _batch(
-        X0,
-        sim,
-        prm,
-        obs,
-        target,
-        P,
-        K,
-        u_eq,
-        C,
-        lo,
-        hi,
-        status,
-        steps,
-        infeasible,
-        min_clear,
-        final,
-    )
+    _batch(X0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
+           min_clear, final)  # fmt: skip
     wall = time.perf_counter() - start
     names = np.array(STATUS)[status]
     return {

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -21,10 +23,14 @@ def one_at_a_time(scenario, x0s):
     return out
 
 
-@pytest.mark.parametrize("case", ["duffing", "random_field"])
+@pytest.mark.parametrize("case", ["duffing", "random_field", "dubins", "random_car"])
 def test_batched_equals_one_at_a_time(case):
-    if case == "duffing":
-        scenario = duffing_scenario()
+    if case in ("duffing", "dubins", "random_car"):
+        scenario = {
+            "duffing": duffing_scenario,
+            "dubins": dubins_scenario,
+            "random_car": lambda: random_scenarios(1, n_fields=1, systems=("dubins",))[0],
+        }[case]()
         x0s = np.array(scenario.initial_states)
     else:
         scenario = random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
@@ -40,11 +46,16 @@ def test_batched_equals_one_at_a_time(case):
 
 
 def test_unsupported_scenarios_say_so():
-    scenario = dubins_scenario()
-    assert not supports(scenario)
+    from cdfbench.scenario_files import load_scenario
+
+    scenario = load_scenario(
+        Path(__file__).parent.parent / "examples" / "dubins_three_obstacles.toml"
+    )
+    assert not supports(scenario)  # it has an ellipse
+    assert supports(dubins_scenario())
     with pytest.raises(CdfbenchError, match="batched path covers"):
         rollout_batch(
             scenario,
             scenario.initial_states,
-            make_controller("qp_cdf", scenario.design(), solver="cdf_exact"),
+            make_controller("qp_cdf", scenario, solver="cdf_exact"),
         )
