@@ -69,3 +69,17 @@ def test_exact_solver_in_strict_mode_raises(rng):
     _, strict = controllers("duffing", "cdf_exact", strict=True)
     with pytest.raises(InfeasibleQP):
         strict.control(0.0, x)
+
+
+def test_hold_fallback_keeps_the_previous_control(rng):
+    from test_qp_cdf import infeasible_duffing_state
+
+    scenario, probe = controllers("duffing", "cdf_exact")
+    x_bad = infeasible_duffing_state(probe, rng)
+    for solver in ("cdf_exact", "piqp"):
+        _, ctrl = controllers("duffing", solver, fallback="hold")
+        x_good = np.array([1.5, 1.5])
+        u_good, info = ctrl.control(0.0, x_good)
+        assert info.qp_status is QPStatus.OPTIMAL
+        u, info = ctrl.control(0.0, x_bad)
+        assert info.fallback_used and np.array_equal(u, u_good), solver

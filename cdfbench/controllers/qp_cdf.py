@@ -220,11 +220,13 @@ class QPCDF(QPController):
         start = time.perf_counter_ns()
         status, relaxation, viol = qp_cdf_control(x, *self._kernel, u)
         elapsed = (time.perf_counter_ns() - start) * 1e-9  # rows and solve: one call
-        self._previous_u = u
         if status == exact_qp.OPTIMAL:
+            self._previous_u = u
             return u, StepInfo(QPStatus.OPTIMAL, self.solver, 0.0, elapsed, violation=viol)
         if status == LOCAL:
+            self._previous_u = u
             return u, StepInfo(QPStatus.NO_QP, self.solver, mode="local")
+        # infeasible: the fallback decides (and "hold" needs the previous control intact)
         work = self._kernel[9]
         return self._exact_fallback(
             t,
