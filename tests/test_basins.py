@@ -13,10 +13,16 @@ REGION = ((-4.0, -2.0), (-1.0, 1.0))  # starts in front of the obstacle; y = 0 i
 
 
 def one_obstacle():
-    return Scenario(name="one_obstacle", system=SingleIntegrator(2), target=(3.0, 0.0),
-                    initial_states=((-3.0, 0.0),), obstacles=(Sphere((0.0, 0.0), 1.0, 1.5),),
-                    horizon=20.0, goal_tolerance=0.025,
-                    controllers={"qp_cdf": {"nominal": "lqr", "eta": 0.05}})
+    return Scenario(
+        name="one_obstacle",
+        system=SingleIntegrator(2),
+        target=(3.0, 0.0),
+        initial_states=((-3.0, 0.0),),
+        obstacles=(Sphere((0.0, 0.0), 1.0, 1.5),),
+        horizon=20.0,
+        goal_tolerance=0.025,
+        controllers={"qp_cdf": {"nominal": "lqr", "eta": 0.05}},
+    )
 
 
 def test_clf_cbf_qp_basin_shows_the_stalled_region():
@@ -30,8 +36,9 @@ def test_clf_cbf_qp_basin_shows_the_stalled_region():
     # hand-checked starts: the map's outcome is a direct rollout's
     for x0 in ([-3.0, 0.0], [-4.0, 0.5], [-2.0, -1.0]):
         row = frame[(frame["x1"] == x0[0]) & (frame["x2"] == x0[1])].iloc[0]
-        traj = rollout(scenario, make_controller("clf_cbf_qp", scenario, solver="piqp"),
-                       np.array(x0))
+        traj = rollout(
+            scenario, make_controller("clf_cbf_qp", scenario, solver="piqp"), np.array(x0)
+        )
         assert row["status"] == traj.status
     assert plot_basin(frame, scenario, "clf_cbf_qp") is not None
 
@@ -47,12 +54,30 @@ def test_basins_are_deterministic():
 
 
 def test_sweep_is_deterministic_and_moves_the_rates(tmp_path):
-    options = {"random_obstacles": {"n_fields": 1, "n_starts": 2,
-                                    "systems": ("single_integrator",), "horizon": 15.0}}
+    options = {
+        "random_obstacles": {
+            "n_fields": 1,
+            "n_starts": 2,
+            "systems": ("single_integrator",),
+            "horizon": 15.0,
+        }
+    }
     name, values = parse_param("beta=0.001,0.05")
-    a, _ = run_sweep("random_obstacles", "qp_cdf", {name: values}, out_dir=tmp_path / "a",
-                     suite_options=options, progress=False)
-    b, _ = run_sweep("random_obstacles", "qp_cdf", {name: values}, out_dir=tmp_path / "b",
-                     suite_options=options, progress=False)
+    a, _ = run_sweep(
+        "random_obstacles",
+        "qp_cdf",
+        {name: values},
+        out_dir=tmp_path / "a",
+        suite_options=options,
+        progress=False,
+    )
+    b, _ = run_sweep(
+        "random_obstacles",
+        "qp_cdf",
+        {name: values},
+        out_dir=tmp_path / "b",
+        suite_options=options,
+        progress=False,
+    )
     pd.testing.assert_frame_equal(a, b)
     assert list(a["beta"]) == [0.001, 0.05] and (a["n"] == 2).all()
