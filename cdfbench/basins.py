@@ -4,7 +4,9 @@ The paper claims QP-CDF drives almost every start to the target (Theorem 1); CLF
 known to have stable equilibria on the safe-set boundary (Reis, Aguiar, Tabuada 2021). A
 map of outcomes over a grid of starts measures both. QP-CDF with ``cdf_exact`` on the
 single integrator, the Duffing oscillator or the car runs batched (:mod:`cdfbench.batch`); every
-other pair runs one start at a time, in parallel processes.
+other pair runs one start at a time, in parallel processes. CLF-CBF-QP runs batched too,
+with an exact active-set solver (:mod:`cdfbench.fast_cbf`); a start that meets an
+infeasible CLF-CBF QP is run again one at a time, where the relaxed fallback handles it.
 """
 
 from __future__ import annotations
@@ -90,14 +92,18 @@ def basin_map(
     status = np.full(len(states), "inside", dtype=object)
     time_s = np.full(len(states), np.nan)
     final = np.full((len(states), 2), np.nan)
-    if controller == "qp_cdf" and solver == "cdf_exact" and supports(scenario):
+    batched = supports(scenario) and (
+        (controller == "qp_cdf" and solver == "cdf_exact") or controller == "clf_cbf_qp"
+    )
+    if batched:
         result = rollout_batch(
-            scenario, states[todo], make_controller("qp_cdf", scenario, solver="cdf_exact")
+            scenario, states[todo], make_controller(controller, scenario, solver=solver)
         )
         status[todo] = result["status"]
         time_s[todo] = result["n_steps"] * scenario.dt
         final[todo] = result["final_state"][:, :2]
-    else:
+        todo = todo[result["status"] == "infeasible"]  # these need the fallback: one at a time
+    if len(todo):
         args = [(scenario, controller, solver, states[i]) for i in todo]
         if jobs > 1:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
@@ -210,6 +216,16 @@ def default_solver(controller: str) -> str | None:
     )
 
 
+def solver_label(controller: str, scenario) -> str:
+    from cdfbench.batch import supports
+
+    if controller == "clf_cbf_qp" and supports(scenario):
+        return f"exact, batched; {default_solver(controller)} where infeasible"
+    if controller == "qp_cdf":
+        return "cdf_exact, batched" if supports(scenario) else "cdf_exact"
+    return default_solver(controller) or "closed form"
+
+
 def write_basins(
     scenario,
     out_dir,
@@ -250,7 +266,7 @@ def write_basins(
         "|---|---|---|---|---|---|---|---|",
     ]
     for ax, (name, (frame, res)) in zip(axes, maps.items()):
-        plot_basin(frame, scenario, f"{name} ({default_solver(name) or 'closed form'})", ax=ax)
+        plot_basin(frame, scenario, f"{name} ({solver_label(name, scenario)})", ax=ax)
         fr = outcome_fractions(frame).set_index("status")
 
         def cell(status, fr=fr):

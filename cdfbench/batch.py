@@ -16,14 +16,19 @@ import time
 import numpy as np
 from numba import njit, prange
 
+from baselines.clf_cbf_qp import CLFCBFQP
 from cdfbench.exact_qp import INFEASIBLE
 from cdfbench.exceptions import CdfbenchError
+from cdfbench.fast_cbf import clf_cbf_rows, solve_small_qp
 from cdfbench.fast_rows import DUFFING, SINGLE_INTEGRATOR, sphere_arrays, system_code
-from cdfbench.fast_step import CODE, DAMPING, qp_cdf_control
+from cdfbench.fast_step import CODE, DAMPING, lqr_control, qp_cdf_control
 from cdfbench.simulate import DIVERGED
 from cdfbench.systems import DubinsCar
 
-STATUS = ("reached", "collision", "stalled", "timeout", "diverged")
+STATUS = ("reached", "collision", "stalled", "timeout", "diverged", "infeasible")
+QP_CDF, CLF_CBF_QP = 0, 1  # the controllers the batched path runs
+# CLF-CBF-QP parameters in the packed vector cbf: kind, c, p, gamma, eta
+KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA = range(5)
 
 # indices into the packed simulation settings of _one (the last five: the car's heading law)
 N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS, CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED = range(
@@ -39,12 +44,18 @@ def _wrap(a):
 
 
 @njit(cache=True, error_model="numpy")
-def _one(x0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, out_x):
-    """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s."""
+def _one(x0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, out_x):
+    """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s, or the
+    CLF-CBF-QP's when cbf[KIND] is CLF_CBF_QP (status 5: a CLF-CBF QP was infeasible,
+    which the one-at-a-time path's fallback must handle)."""
     car = sim[CAR] > 0.0
     n = 2 if car else x0.size  # the coordinates of the controller, the goal, the obstacles
     m = lo.size
     work = np.empty((3, n + 1, m))
+    kind = int(cbf[KIND])
+    n_cbf = 1 + obs.shape[0] + 2 * m + 1
+    cbf_H, cbf_q, cbf_w = np.empty(m + 1), np.empty(m + 1), np.empty(m + 1)
+    cbf_G, cbf_h = np.empty((n_cbf, m + 1)), np.empty(n_cbf)
     b = np.empty(n + 1)
     active = np.empty(n + 1, dtype=np.bool_)
     u = np.empty(m)
@@ -95,9 +106,21 @@ def _one(x0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, out_x):
             break
         for i in range(n):
             plane[i] = x[i]
-        step = qp_cdf_control(plane, prm, obs, target, P, K, u_eq, C, lo, hi, work, b, active, u)
-        if step[0] == INFEASIBLE:
-            infeasible += 1
+        if kind == QP_CDF:
+            step = qp_cdf_control(plane, prm, obs, target, P, K, u_eq, C, lo, hi, work, b,
+                                  active, u)  # fmt: skip
+            if step[0] == INFEASIBLE:
+                infeasible += 1
+        elif math.sqrt(dist) <= cbf[CLF_ETA]:
+            lqr_control(plane, target, K, u_eq, lo, hi, u)
+        else:
+            clf_cbf_rows(plane, target, P, K, u_eq, obs, cbf[CLF_C], cbf[CLF_P], cbf[CBF_GAMMA],
+                         code, damping, lo, hi, cbf_H, cbf_q, cbf_G, cbf_h)  # fmt: skip
+            if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w):
+                status = 5
+                break
+            for i in range(m):
+                u[i] = min(max(cbf_w[i], lo[i]), hi[i])
         for i in range(x.size):
             prev[i] = x[i]
         if car:  # the paper's heading law, then the car's Euler step
@@ -126,10 +149,11 @@ def _one(x0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, out_x):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _batch(X0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
+def _batch(X0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
            min_clear, final):  # fmt: skip
     for j in prange(X0.shape[0]):
-        st, k, inf, mc = _one(X0[j], sim, prm, obs, target, P, K, u_eq, C, lo, hi, final[j])
+        st, k, inf, mc = _one(X0[j], sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi,
+                              final[j])  # fmt: skip
         status[j], steps[j], infeasible[j], min_clear[j] = st, k, inf, mc
 
 
@@ -156,14 +180,27 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         )
     car = isinstance(scenario.system, DubinsCar)
     qp = controller.inner if car else controller
-    if getattr(qp, "fallback", None) != "relaxed":
-        raise CdfbenchError("the batched path runs QP-CDF with the 'relaxed' fallback only")
     X0 = np.ascontiguousarray(np.asarray(x0s, dtype=float).reshape(-1, scenario.system.n_x))
     B = X0.shape[0]
     controller.reset(scenario)
-    if qp._kernel is None:
-        raise CdfbenchError("the batched path needs QP-CDF with nominal None or 'lqr'")
-    prm, obs, target, P, K, u_eq, C, lo, hi = qp._kernel[:9]
+    if isinstance(qp, CLFCBFQP):
+        if qp.system.n_u > 2:
+            raise CdfbenchError("the batched CLF-CBF-QP handles at most 2 inputs")
+        design = qp.system
+        centres, r2, rs2 = sphere_arrays(scenario.obstacles, design.n_x)
+        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
+        prm = np.zeros(9)
+        prm[CODE], prm[DAMPING] = system_code(design), getattr(design, "damping", 0.0)
+        cbf = np.array([CLF_CBF_QP, qp.c, qp.p, qp.gamma, qp.eta])
+        target, P, K, u_eq = qp.target, qp.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
+        C, lo, hi = np.zeros((1, 1)), qp.u_min, qp.u_max
+    else:
+        if getattr(qp, "fallback", None) != "relaxed":
+            raise CdfbenchError("the batched path runs QP-CDF with the 'relaxed' fallback only")
+        if qp._kernel is None:
+            raise CdfbenchError("the batched path needs QP-CDF with nominal None or 'lqr'")
+        prm, obs, target, P, K, u_eq, C, lo, hi = qp._kernel[:9]
+        cbf = np.zeros(5)
     heading = ([controller.k, controller.omega_max, controller.v_max, controller.min_speed]
                if car else [0.0] * 4)  # fmt: skip
     sim = np.array([scenario.n_steps, scenario.dt, scenario.goal_tolerance,
@@ -175,7 +212,7 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     min_clear = np.empty(B)
     final = np.empty_like(X0)
     start = time.perf_counter()
-    _batch(X0, sim, prm, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
+    _batch(X0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
            min_clear, final)  # fmt: skip
     wall = time.perf_counter() - start
     names = np.array(STATUS)[status]

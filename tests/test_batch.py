@@ -59,3 +59,43 @@ def test_unsupported_scenarios_say_so():
             scenario.initial_states,
             make_controller("qp_cdf", scenario, solver="cdf_exact"),
         )
+
+
+@pytest.mark.parametrize("case", ["duffing", "random_field", "dubins"])
+def test_batched_clf_cbf_qp_equals_one_at_a_time(case):
+    scenario = {
+        "duffing": duffing_scenario,
+        "random_field": lambda: random_scenarios(0, n_fields=1, systems=("single_integrator",))[0],
+        "dubins": dubins_scenario,
+    }[case]()
+    x0s = np.array(scenario.initial_states)[:3]
+    batch = rollout_batch(scenario, x0s, make_controller("clf_cbf_qp", scenario, solver="daqp"))
+    for i, x0 in enumerate(x0s):
+        traj = rollout(scenario, make_controller("clf_cbf_qp", scenario, solver="daqp"), x0)
+        assert batch["status"][i] == traj.status
+        assert batch["n_steps"][i] == len(traj.infos)
+        assert np.allclose(batch["final_state"][i], traj.x[-1], atol=1e-9)
+
+
+def test_small_qp_solver_matches_quadprog():
+    import qpsolvers
+
+    from cdfbench.fast_cbf import solve_small_qp
+
+    rng = np.random.default_rng(0)
+    infeasible = 0
+    for _ in range(1000):
+        n, k = int(rng.integers(1, 4)), int(rng.integers(1, 9))
+        H = rng.uniform(0.5, 100, size=n)
+        q = rng.normal(size=n) * 3
+        G = np.vstack([rng.normal(size=(k, n)), np.eye(n), -np.eye(n)])
+        h = np.concatenate([rng.normal(size=k), 2 * np.ones(2 * n)])
+        w = np.zeros(n)
+        found = solve_small_qp(H, q, G, h, w)
+        ref = qpsolvers.solve_qp(np.diag(H), q, G, h, solver="quadprog")
+        assert found == (ref is not None)
+        if ref is None:
+            infeasible += 1
+        else:
+            assert np.max(np.abs(w - ref)) < 1e-8
+    assert 100 < infeasible < 900
