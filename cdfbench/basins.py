@@ -274,7 +274,7 @@ def write_basins(
             return f"{r['fraction']:.1%} ({r['lo']:.1%}-{r['hi']:.1%})"
 
         lines.append(
-            f"| {name} | {default_solver(name) or '-'} | {res} x {res} | "
+            f"| {name} | {solver_label(name, scenario)} | {res} x {res} | "
             f"{int(fr['n'].iloc[0])} | {cell('reached')} | {cell('stalled')} | "
             f"{cell('collision')} | {cell('timeout')} |"
         )
