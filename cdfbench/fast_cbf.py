@@ -10,8 +10,6 @@ then leaves that start to the one-at-a-time path (with its relaxed fallback).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
@@ -152,8 +150,4 @@ def clf_cbf_rows(x, target, P, K, u_eq, obs, c_rate, p_weight, gamma, code, damp
     h[base + 2 * m] = 0.0
 
 
-def n_rows(n_obstacles: int, m: int) -> int:
-    return 1 + n_obstacles + 2 * m + 1
-
-
-__all__ = ["clf_cbf_rows", "math", "n_rows", "solve_small_qp"]
+__all__ = ["clf_cbf_rows", "solve_small_qp"]

@@ -69,16 +69,6 @@ def lqr_control(x, target, K, u_eq, lo, hi, out):
         out[i] = min(max(v, lo[i]), hi[i])
 
 
-def work_arrays(n: int, m: int):
-    return (
-        np.empty((n + 1, m)),
-        np.empty((n + 1, m)),
-        np.empty(n + 1),
-        np.empty(n + 1, dtype=np.bool_),
-        np.empty((n + 1, m)),
-    )
-
-
 # indices into the packed parameter vector of qp_cdf_control
 EPS, ALPHA, BETA, S_MIN, DAMPING, INV_W, ETA, HAS_NOMINAL, CODE = range(9)
 LOCAL = 2  # status code: the local LQR, no QP

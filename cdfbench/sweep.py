@@ -4,7 +4,6 @@ parameters, with success, stall and collision rates and the median time to goal.
 from __future__ import annotations
 
 import itertools
-import json
 from pathlib import Path
 
 import numpy as np
@@ -143,4 +142,4 @@ def sweep_markdown(summary: pd.DataFrame, names: list[str]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["parse_param", "plot_sweep", "run_sweep", "sweep_markdown", "json"]
+__all__ = ["parse_param", "plot_sweep", "run_sweep", "sweep_markdown"]
