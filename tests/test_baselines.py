@@ -124,6 +124,7 @@ def collinear_scenario():
         obstacles=(Sphere((0.0, 0.0), 1.0, 1.5),),
         horizon=20.0,
         goal_tolerance=0.025,
+        controllers={"qp_cdf": {"nominal": "lqr", "eta": 0.05}},
     )
 
 

@@ -4,29 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+from test_baselines import collinear_scenario  # one circle between the starts and the goal
 
-from cdfbench import Scenario, SingleIntegrator, Sphere, make_controller, rollout
+from cdfbench import make_controller, rollout
 from cdfbench.basins import basin_map, outcome_fractions, plot_basin
 from cdfbench.sweep import parse_param, run_sweep
 
 REGION = ((-4.0, -2.0), (-1.0, 1.0))  # starts in front of the obstacle; y = 0 is collinear
 
 
-def one_obstacle():
-    return Scenario(
-        name="one_obstacle",
-        system=SingleIntegrator(2),
-        target=(3.0, 0.0),
-        initial_states=((-3.0, 0.0),),
-        obstacles=(Sphere((0.0, 0.0), 1.0, 1.5),),
-        horizon=20.0,
-        goal_tolerance=0.025,
-        controllers={"qp_cdf": {"nominal": "lqr", "eta": 0.05}},
-    )
-
-
 def test_clf_cbf_qp_basin_shows_the_stalled_region():
-    scenario = one_obstacle()
+    scenario = collinear_scenario()
     frame = basin_map(scenario, "clf_cbf_qp", resolution=5, solver="piqp", region=REGION)
     fractions = outcome_fractions(frame).set_index("status")
     assert fractions.loc["stalled", "count"] > 0  # the collinear row y = 0
@@ -44,7 +32,7 @@ def test_clf_cbf_qp_basin_shows_the_stalled_region():
 
 
 def test_basins_are_deterministic():
-    scenario = one_obstacle()
+    scenario = collinear_scenario()
     a = basin_map(scenario, "qp_cdf", resolution=6, solver="cdf_exact", region=REGION)
     b = basin_map(scenario, "qp_cdf", resolution=6, solver="cdf_exact", region=REGION)
     pd.testing.assert_frame_equal(a, b)
