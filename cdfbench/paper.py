@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-from collections import Counter
 from pathlib import Path
 
-import numpy as np
-
 from cdfbench.controllers import make_controller
-from cdfbench.obstacles import min_clearance
+from cdfbench.metrics import trajectory_metrics
 from cdfbench.plots import plot_density, plot_dubins_figure, plot_duffing_figure
 from cdfbench.simulate import rollout
 from cdfbench.suites.dubins import dubins_scenario
@@ -19,17 +16,16 @@ FIGURES = ("fig1_density.png", "fig2_duffing.png", "fig3_dubins.png")
 
 def summarise(trajectory, scenario) -> dict:
     """The numbers docs/reproduction.md reports for one trajectory."""
-    statuses = Counter(info.qp_status.value for info in trajectory.infos)
-    relaxations = [i.relaxation for i in trajectory.infos if i.fallback_used]
+    m = trajectory_metrics(trajectory, scenario)
     return {
         "start": [float(v) for v in trajectory.x[0]],
         "status": trajectory.status,
         "time_s": float(trajectory.t[-1]),
-        "min_clearance": float(np.min(min_clearance(scenario.obstacles, trajectory.x))),
-        "steps": len(trajectory.infos),
-        "relaxed_steps": statuses.get("infeasible", 0),
-        "solver_errors": statuses.get("solver_error", 0),
-        "max_relaxation": float(max(relaxations, default=0.0)),
+        "min_clearance": m["min_clearance"],
+        "steps": m["n_steps"],
+        "relaxed_steps": m["qp_infeasible_steps"],
+        "solver_errors": m["solver_failures"],
+        "max_relaxation": m["max_relaxation"],
     }
 
 

@@ -139,16 +139,10 @@ class QPController(Controller):
                 problem, t, x, f"{self.name} QP infeasible (least slack {relaxation:.3g})"
             )
         message = f"infeasible, least slack {relaxation:.3g}" if infeasible else result.message
-        if self.fallback == "relaxed" and relaxed_result.found:
-            u = relaxed_result.x[: self.n_u]
-        elif self.fallback == "nominal":
-            u = self.reference(x)
-        elif self.fallback == "hold":
-            u = self._previous_u
-        else:
-            if self.fallback == "relaxed":
-                message += f"; the relaxed QP failed too ({relaxed_result.message}), u = 0"
-            u = np.zeros(self.n_u)
+        relaxed_u = relaxed_result.x[: self.n_u] if relaxed_result.found else None
+        if self.fallback == "relaxed" and relaxed_u is None:
+            message += f"; the relaxed QP failed too ({relaxed_result.message}), u = 0"
+        u = self.fallback_control(x, relaxed_u)
         status = QPStatus.INFEASIBLE if infeasible else QPStatus.SOLVER_ERROR
         return self._finish(u), StepInfo(
             status,
@@ -161,6 +155,16 @@ class QPController(Controller):
             message=message,
             **record,
         )
+
+    def fallback_control(self, x, relaxed_u) -> np.ndarray:
+        """The control the ``fallback`` policy applies; u = 0 if the relaxed QP has none."""
+        if self.fallback == "relaxed" and relaxed_u is not None:
+            return relaxed_u
+        if self.fallback == "nominal":
+            return self.reference(x)
+        if self.fallback == "hold":
+            return self._previous_u
+        return np.zeros(self.n_u)
 
     def _finish(self, u) -> np.ndarray:
         u = np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)

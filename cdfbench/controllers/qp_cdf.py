@@ -278,15 +278,7 @@ class QPCDF(QPController):
                 A, b, active, C, R, self.u_min, self.u_max, self.beta - self.s_min
             )
             raise InfeasibleQP(problem, t, x, f"QP-CDF infeasible (least slack {relaxation:.3g})")
-        if self.fallback == "relaxed":
-            u = U[0]
-        elif self.fallback == "nominal":
-            u = self.reference(x)
-        elif self.fallback == "hold":
-            u = self._previous_u
-        else:
-            u = np.zeros(self.n_u)
-        return self._finish(u), StepInfo(
+        return self._finish(self.fallback_control(x, U[0])), StepInfo(
             QPStatus.INFEASIBLE,
             self.solver,
             build_time,
