@@ -21,7 +21,7 @@ from cdfbench.exact_qp import INFEASIBLE
 from cdfbench.exceptions import CdfbenchError
 from cdfbench.fast_cbf import clf_cbf_rows, solve_small_qp
 from cdfbench.fast_rows import DUFFING, SINGLE_INTEGRATOR, sphere_arrays, system_code
-from cdfbench.fast_step import CODE, DAMPING, lqr_control, qp_cdf_control
+from cdfbench.fast_step import CODE, DAMPING, lqr_control, qp_cdf_control, work_arrays
 from cdfbench.simulate import DIVERGED
 from cdfbench.systems import DubinsCar
 
@@ -51,13 +51,11 @@ def _one(x0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, out_x):
     car = sim[CAR] > 0.0
     n = 2 if car else x0.size  # the coordinates of the controller, the goal, the obstacles
     m = lo.size
-    work = np.empty((3, n + 1, m))
+    work, vec, active = work_arrays(n, m)
     kind = int(cbf[KIND])
     n_cbf = 1 + obs.shape[0] + 2 * m + 1
     cbf_H, cbf_q, cbf_w = np.empty(m + 1), np.empty(m + 1), np.empty(m + 1)
     cbf_G, cbf_h = np.empty((n_cbf, m + 1)), np.empty(n_cbf)
-    b = np.empty(n + 1)
-    active = np.empty(n + 1, dtype=np.bool_)
     u = np.empty(m)
     plane = np.empty(n)
     x = x0.copy()
@@ -107,7 +105,7 @@ def _one(x0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, out_x):
         for i in range(n):
             plane[i] = x[i]
         if kind == QP_CDF:
-            step = qp_cdf_control(plane, prm, obs, target, P, K, u_eq, C, lo, hi, work, b,
+            step = qp_cdf_control(plane, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec,
                                   active, u)  # fmt: skip
             if step[0] == INFEASIBLE:
                 infeasible += 1

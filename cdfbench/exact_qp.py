@@ -11,9 +11,14 @@ box and at most one half-space, and only the trace row ties them:
 the cost, so beta' = beta - s_min.) For a multiplier lambda of the coupling each block is
 the projection of p_j = r_j - lambda c_j / 2 onto {half-space and box}: u = clip(p + mu a)
 with the scalar mu found exactly on the sorted breakpoints of a piecewise-linear function.
-The coupling value tau(lambda) is non-increasing and piecewise linear in lambda, so a
-bracket and false position (with bisection when it stalls) find lambda exactly. The relaxed
-QP (a slack on each half-space, weight W) has the same structure: mu = W (b - a^T u).
+The coupling value tau(lambda) is non-increasing and piecewise linear in lambda, and its
+slope on the current piece is known from the blocks' free coordinates, so Newton's method
+lands on the root as soon as it reaches the root's piece (2-3 evaluations typically), kept
+inside a bracket (false position, bisection when that stalls). The relaxed QP (a slack on
+each half-space, weight W) has the same structure: mu = W (b - a^T u).
+
+Speed: the evaluation of tau is one flat loop on purpose. Helpers taking arrays, inlined
+into a loop, made numba count references on every call (5-6x slower, measured).
 
 Tested against clarabel and quadprog at high accuracy in ``tests/test_exact_qp.py``.
 """
@@ -29,60 +34,11 @@ TOLERANCE = 1e-12  # |tau - target| at which lambda is accepted (u is then exact
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _project_block(p, A, b, active, lo, hi, inv_w, U, j, breaks):
-    """Block j: U[j] = clip(p + mu a) with mu >= 0 the root of a^T u + mu inv_w - b (mu = 0
-    if that is >= 0 at mu = 0), a = A[j]. Indexes rows instead of slicing them: no views.
-
-    Returns False when the half-space cannot be met inside the box (inv_w = 0 only).
-    """
-    m = p.size
-    if not active[j]:
-        for i in range(m):
-            U[j, i] = min(max(p[i], lo[i]), hi[i])
-        return True
-    bj = b[j]
-    f0 = -bj
-    for i in range(m):
-        v = min(max(p[i], lo[i]), hi[i])
-        U[j, i] = v
-        f0 += A[j, i] * v
-    if f0 >= 0.0:
-        return True
-    nb = 0
-    for i in range(m):
-        a = A[j, i]
-        if a != 0.0:
-            for side in range(2):
-                t = ((lo[i] if side == 0 else hi[i]) - p[i]) / a
-                if t > 0.0:  # insertion sort: at most 2 m breakpoints
-                    k = nb
-                    while k > 0 and breaks[k - 1] > t:
-                        breaks[k] = breaks[k - 1]
-                        k -= 1
-                    breaks[k] = t
-                    nb += 1
-    prev, f_prev = 0.0, f0
-    for k in range(nb):
-        t = breaks[k]
-        f_t = t * inv_w - bj
-        for i in range(m):
-            f_t += A[j, i] * min(max(p[i] + t * A[j, i], lo[i]), hi[i])
-        if f_t >= 0.0:
-            mu = prev + (t - prev) * (-f_prev) / (f_t - f_prev)
-            for i in range(m):
-                U[j, i] = min(max(p[i] + mu * A[j, i], lo[i]), hi[i])
-            return True
-        prev, f_prev = t, f_t
-    if inv_w > 0.0:  # every coordinate saturated: F grows with slope inv_w only
-        mu = prev - f_prev / inv_w
-    else:
-        mu = prev
-    for i in range(m):
-        U[j, i] = min(max(p[i] + mu * A[j, i], lo[i]), hi[i])
-    return inv_w > 0.0
+def _clip(v, lo, hi):
+    return lo if v < lo else (hi if v > hi else v)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _block_lp_min(C, sign, A, b, active, lo, hi, inv_w, j):
     """min c^T u over {a^T u >= b (hard rows only), lo <= u <= hi}, c = sign C[j], exactly.
 
@@ -121,88 +77,160 @@ def _tau_range(A, b, active, C, lo, hi, inv_w):
     return low, high
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _tau(lam, A, b, active, C, R, lo, hi, inv_w, U, p, breaks):
-    """Solve every block for multiplier lam; return (tau, all blocks feasible)."""
-    tau = 0.0
-    feasible = True
-    for j in range(A.shape[0]):
-        for i in range(A.shape[1]):
+    """Solve every block for multiplier lam into U.
+
+    Block j is U[j] = clip(p + mu a) with p = R[j] - lam C[j] / 2, a = A[j], and mu >= 0 the
+    root of a^T u + mu inv_w - b (mu = 0 if that is >= 0 at mu = 0). p and breaks (2 m) are
+    scratch.
+
+    Returns:
+        (tau, dtau/dlam on the piece lam lies in, every half-space can be met in the box).
+    """
+    P, m = A.shape
+    tau_all = 0.0
+    slope_all = 0.0
+    feasible_all = True
+    for j in range(P):
+        for i in range(m):
             p[i] = R[j, i] - 0.5 * lam * C[j, i]
-        if not _project_block(p, A, b, active, lo, hi, inv_w, U, j, breaks):
-            feasible = False
-        for i in range(A.shape[1]):
-            tau += C[j, i] * U[j, i]
-    return tau, feasible
+        if active[j]:
+            f0 = -b[j]
+            for i in range(m):
+                f0 += A[j, i] * _clip(p[i], lo[i], hi[i])
+            has_row = f0 < 0.0
+        else:
+            has_row = False
+        mu = 0.0
+        if has_row:
+            bj = b[j]
+            nb = 0
+            for i in range(m):
+                a = A[j, i]
+                if a != 0.0:
+                    for side in range(2):
+                        t = ((lo[i] if side == 0 else hi[i]) - p[i]) / a
+                        if t > 0.0:
+                            k = nb
+                            while k > 0 and breaks[k - 1] > t:
+                                breaks[k] = breaks[k - 1]
+                                k -= 1
+                            breaks[k] = t
+                            nb += 1
+            prev, f_prev = 0.0, f0
+            found = False
+            for k in range(nb):
+                t = breaks[k]
+                f_t = t * inv_w - bj
+                for i in range(m):
+                    f_t += A[j, i] * _clip(p[i] + t * A[j, i], lo[i], hi[i])
+                if f_t >= 0.0:
+                    mu = prev + (t - prev) * (-f_prev) / (f_t - f_prev)
+                    found = True
+                    break
+                prev, f_prev = t, f_t
+            if not found:
+                if inv_w > 0.0:
+                    mu = prev - f_prev / inv_w
+                else:
+                    mu = prev
+                    feasible_all = False
+        s_cc = s_ac = s_aa = 0.0
+        for i in range(m):
+            v = p[i] + mu * A[j, i]
+            c = C[j, i]
+            if v <= lo[i]:
+                v = lo[i]
+            elif v >= hi[i]:
+                v = hi[i]
+            else:
+                s_cc += c * c
+                s_ac += c * A[j, i]
+                s_aa += A[j, i] * A[j, i]
+            U[j, i] = v
+            tau_all += c * v
+        if has_row and mu > 0.0:
+            s_aa += inv_w
+            gap = s_cc * s_aa - s_ac * s_ac
+            slope_all -= 0.5 * gap / s_aa if gap > 1e-9 * s_cc * s_aa else 0.0
+        else:
+            slope_all -= 0.5 * s_cc
+    return tau_all, slope_all, feasible_all
 
 
 @njit(cache=True, error_model="numpy")
-def solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U):
+def solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U, scratch):
     """Solve the (relaxed, if inv_w > 0) QP-CDF QP into U (blocks x m).
 
     Args:
         A: (P, m) half-space normals a_j; b: (P,) right-hand sides; active: (P,) rows present.
         C: (P, m) coupling coefficients; R: (P, m) the points the cost pulls to.
         lo, hi: (m,) box; beta_p: coupling bound beta - s_min; inv_w: 1 / slack weight
-            (0 for the hard QP).
+            (0 for the hard QP); scratch: at least 3 m floats.
 
     Returns:
         status (OPTIMAL or INFEASIBLE), lam, number of tau evaluations.
     """
-    p = np.empty(A.shape[1])
-    breaks = np.empty(2 * A.shape[1])
-    tau0, feasible = _tau(0.0, A, b, active, C, R, lo, hi, inv_w, U, p, breaks)
-    if not feasible:
+    m = A.shape[1]
+    p = scratch[:m]
+    breaks = scratch[m : 3 * m]
+    tau0, d, feasible = _tau(0.0, A, b, active, C, R, lo, hi, inv_w, U, p, breaks)
+    if not feasible:  # a half-space misses the box: no lam helps
         return INFEASIBLE, 0.0, 1
     if abs(tau0) <= beta_p:
         return OPTIMAL, 0.0, 1
-    target = beta_p if tau0 > beta_p else -beta_p
     sign = 1.0 if tau0 > beta_p else -1.0
+    target = sign * beta_p
+    tol = TOLERANCE * (1.0 + beta_p)
     norm2 = 0.0
     for j in range(C.shape[0]):
         for i in range(C.shape[1]):
             norm2 += C[j, i] * C[j, i]
-    step = 2.0 * abs(tau0 - target) / norm2  # the step if no box were active
-    lam_lo, g_lo = 0.0, tau0 - target  # g = tau - target: g_lo * sign > 0
-    lam_hi, g_hi = sign * step, 0.0
+    # search over t = sign * lam >= 0, h(t) = sign * (tau - target) decreasing, h(0) > 0
+    h = sign * (tau0 - target)
+    step = 2.0 * h / norm2  # the step if no box were active: a lower bound on the root
+    t_lo, h_lo = 0.0, h
+    t_hi, h_hi = np.inf, 0.0
+    t = 0.0
     evals = 1
-    while True:  # tau decreases to its bound ``low`` (or ``high``), beyond the target
-        t, feasible = _tau(lam_hi, A, b, active, C, R, lo, hi, inv_w, U, p, breaks)
-        evals += 1
-        g_hi = t - target
-        if g_hi * sign <= 0.0:
-            break
-        if evals == 8:  # not bracketed yet: can the blocks meet the coupling at all?
-            low, high = _tau_range(A, b, active, C, lo, hi, inv_w)
-            if (sign > 0 and low > target) or (sign < 0 and high < target):
-                return INFEASIBLE, lam_hi, evals  # exact, by LP duality per block
-        if evals > 300:  # the target is the bound itself, reached only as lam -> infinity
-            return OPTIMAL, lam_hi, evals
-        lam_lo, g_lo = lam_hi, g_hi
-        lam_hi *= 4.0
-    if abs(g_hi) <= TOLERANCE * (1.0 + abs(target)):
-        return OPTIMAL, lam_hi, evals
+    width = np.inf
     bisect_next = False
-    for _ in range(200):
-        if bisect_next:
-            lam = 0.5 * (lam_lo + lam_hi)
-        else:
-            lam = lam_lo + (lam_hi - lam_lo) * g_lo / (g_lo - g_hi)
-        t, feasible = _tau(lam, A, b, active, C, R, lo, hi, inv_w, U, p, breaks)
+    while True:
+        cand = t - h / d if d < 0.0 else np.nan  # Newton from the last point
+        if t_hi == np.inf:  # not bracketed: Newton if it moves right, else grow
+            if not (cand > t_lo):
+                cand = max(4.0 * t_lo, t_lo + step)
+        elif bisect_next or not (t_lo < cand < t_hi):
+            if bisect_next:
+                cand = 0.5 * (t_lo + t_hi)
+            else:
+                cand = t_lo + (t_hi - t_lo) * h_lo / (h_lo - h_hi)
+        tau, d, feasible = _tau(sign * cand, A, b, active, C, R, lo, hi, inv_w, U, p, breaks)
         evals += 1
-        g = t - target
-        if abs(g) <= TOLERANCE * (1.0 + abs(target)):
-            return OPTIMAL, lam, evals
-        width = abs(lam_hi - lam_lo)
-        if g * sign > 0.0:
-            lam_lo, g_lo = lam, g
+        h = sign * (tau - target)
+        t = cand
+        if abs(h) <= tol:
+            return OPTIMAL, sign * t, evals
+        if h > 0.0:
+            t_lo, h_lo = t, h
         else:
-            lam_hi, g_hi = lam, g
-        bisect_next = abs(lam_hi - lam_lo) > 0.5 * width
-        if abs(lam_hi - lam_lo) <= 1e-13 * abs(lam_hi):
-            break  # at the rounding floor of tau (p and mu a cancel when lam is large)
-    _tau(lam_hi, A, b, active, C, R, lo, hi, inv_w, U, p, breaks)  # the feasible side
-    return OPTIMAL, lam_hi, evals
+            t_hi, h_hi = t, h
+        if t_hi == np.inf:
+            if evals == 8:  # not bracketed yet: can the blocks meet the coupling at all?
+                low, high = _tau_range(A, b, active, C, lo, hi, inv_w)
+                if (sign > 0 and low > target) or (sign < 0 and high < target):
+                    return INFEASIBLE, sign * t, evals
+            if evals > 300:  # the target is the bound itself, reached only as lam -> infinity
+                return OPTIMAL, sign * t, evals
+        else:
+            new_width = t_hi - t_lo
+            bisect_next = new_width > 0.5 * width
+            width = new_width
+            if new_width <= 1e-13 * t_hi or evals > 300:
+                break  # at the rounding floor of tau (p and mu a cancel when lam is large)
+    _tau(sign * t_hi, A, b, active, C, R, lo, hi, inv_w, U, p, breaks)
+    return OPTIMAL, sign * t_hi, evals
 
 
 @njit(cache=True, error_model="numpy")
@@ -222,7 +250,8 @@ def solve(A, b, active, C, R, lo, hi, beta_p, relax_weight=None):
     """Python entry: returns (status, U) for the hard QP, or the relaxed one with a weight."""
     U = np.empty_like(A)
     inv_w = 0.0 if relax_weight is None else 1.0 / relax_weight
-    status, _, _ = solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U)
+    scratch = np.empty(3 * A.shape[1])
+    status, _, _ = solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U, scratch)
     return status, U
 
 

@@ -2,7 +2,7 @@
 
 Covers the built-in single integrator (and so the Dubins plane) and the Duffing
 oscillator with sphere obstacles acting on the whole state; other systems and shapes use
-the general rows of :mod:`cdfbench.density`. ``tests/test_fast_rows.py`` checks the two
+the general rows of :mod:`cdfbench.density`. ``tests/test_fast_path.py`` checks the two
 agree.
 """
 
@@ -38,11 +38,16 @@ def sphere_arrays(obstacles, n_x: int):
 
 
 @njit(cache=True, error_model="numpy")
-def cdf_rows(x, eps, centres, r2, rs2, target, P, alpha, beta, code, damping, A, b, active):
-    """Fill A (n+1, m), b (n+1,), active (n+1,): rows a_j^T u^j >= b_j = beta - d(z_j)."""
+def cdf_rows(
+    x, eps, centres, r2, rs2, target, P, alpha, beta, code, damping, A, b, active, scratch
+):
+    """Fill A (n+1, m), b (n+1,), active (n+1,): rows a_j^T u^j >= b_j = beta - d(z_j).
+
+    scratch: at least 2 n floats (no allocation here: the batched loops call this per step).
+    """
     n = x.size
-    z = np.empty(n)
-    grad = np.empty(n)
+    z = scratch[:n]
+    grad = scratch[n : 2 * n]
     for j in range(n + 1):
         for i in range(n):
             z[i] = x[i]

@@ -1,7 +1,8 @@
 """One whole QP-CDF step in one compiled call: rows, QP, exact solve, relaxed fallback.
 
 Python pays one call per control step; :mod:`cdfbench.batch` calls the same function
-from compiled rollout loops.
+from compiled rollout loops, so nothing here allocates: the caller passes the work arrays
+(:func:`work_arrays`).
 """
 
 from __future__ import annotations
@@ -13,55 +14,19 @@ from cdfbench.exact_qp import INFEASIBLE, OPTIMAL, max_slack, solve_cdf_exact, v
 from cdfbench.fast_rows import cdf_rows
 
 
-@njit(cache=True, error_model="numpy")
-def qp_cdf_step(
-    x,
-    u_nom,
-    has_nominal,
-    eps,
-    centres,
-    r2,
-    rs2,
-    target,
-    P,
-    alpha,
-    beta,
-    s_min,
-    code,
-    damping,
-    C,
-    lo,
-    hi,
-    inv_w,
-    U,
-    A,
-    b,
-    active,
-    R,
-):
-    """Solve the QP-CDF QP at x into U (U[0] is the control); relaxed if infeasible.
-
-    Args: the work arrays U, A (n+1, m), b, active (n+1,), R (n+1, m) are overwritten.
-
-    Returns:
-        (status, relaxation, violation): OPTIMAL or INFEASIBLE (then U is the relaxed
-        QP's solution and relaxation its largest slack).
-    """
-    cdf_rows(x, eps, centres, r2, rs2, target, P, alpha, beta, code, damping, A, b, active)
-    R[:] = 0.0
-    if has_nominal:
-        R[0, :] = u_nom
-    beta_p = beta - s_min
-    status, _, _ = solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U)
-    if status == OPTIMAL:
-        return OPTIMAL, 0.0, violation(A, b, active, C, U, lo, hi, beta_p)
-    solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U)
-    relaxation = max_slack(A, b, active, U)
-    return INFEASIBLE, relaxation, 0.0
+@njit(cache=True)
+def work_arrays(n, m):
+    """(work, vec, active) for a system with n states and m inputs: work (3, n+1, m) holds
+    U, A, R; vec holds b (n+1), the solver's scratch (3 m) and the rows' (2 n)."""
+    work = np.empty((3, n + 1, m))
+    vec = np.empty(n + 1 + 3 * m + 2 * n)
+    active = np.empty(n + 1, dtype=np.bool_)
+    return work, vec, active
 
 
 @njit(cache=True, error_model="numpy")
 def lqr_control(x, target, K, u_eq, lo, hi, out):
+    """out = clip(u_eq - K (x - x_T), lo, hi)."""
     for i in range(out.size):
         v = u_eq[i]
         for k in range(x.size):
@@ -71,57 +36,53 @@ def lqr_control(x, target, K, u_eq, lo, hi, out):
 
 # indices into the packed parameter vector of qp_cdf_control
 EPS, ALPHA, BETA, S_MIN, DAMPING, INV_W, ETA, HAS_NOMINAL, CODE = range(9)
-LOCAL = 2  # status code: the local LQR, no QP
+LOCAL, NONFINITE = 2, 3  # status codes: the local LQR, no QP; x not finite, nothing done
 
 
 @njit(cache=True, error_model="numpy")
-def qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, b, active, u):
+def qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active, u):
     """The whole control step: LQR inside the eta-ball, else the QP (relaxed if infeasible).
 
     Args:
         prm: packed scalars (indices EPS ... CODE above); obs: (K, n + 2) rows
-            [centre, r^2, r_s^2]; work: (3, n+1, m) scratch for U, A, R.
+            [centre, r^2, r_s^2]; work, vec, active: from :func:`work_arrays`, overwritten
+            (work[0] = U, the blocks' solution; work[1] = A and vec[:n+1] = b, the rows).
 
     Returns:
-        (status, relaxation, violation): OPTIMAL, INFEASIBLE or LOCAL; u holds the control,
-        clipped to the box.
+        (status, relaxation, violation): OPTIMAL, INFEASIBLE (then U is the relaxed QP's
+        solution and relaxation its largest slack), LOCAL or NONFINITE; u holds the
+        control, clipped to the box.
     """
-    n = x.size
+    n, m = x.size, u.size
     dist = 0.0
     for i in range(n):
         dist += (x[i] - target[i]) ** 2
+    if not np.isfinite(dist):
+        return NONFINITE, 0.0, 0.0
     if np.sqrt(dist) <= prm[ETA]:
         lqr_control(x, target, K, u_eq, lo, hi, u)
         return LOCAL, 0.0, 0.0
-    has_nominal = prm[HAS_NOMINAL] > 0.0
-    if has_nominal:
-        lqr_control(x, target, K, u_eq, lo - np.inf, hi + np.inf, u)
-    centres = obs[:, :n]
-    status, relaxation, viol = qp_cdf_step(
-        x,
-        u.copy(),
-        has_nominal,
-        prm[EPS],
-        centres,
-        obs[:, n],
-        obs[:, n + 1],
-        target,
-        P,
-        prm[ALPHA],
-        prm[BETA],
-        prm[S_MIN],
-        int(prm[CODE]),
-        prm[DAMPING],
-        C,
-        lo,
-        hi,
-        prm[INV_W],
-        work[0],
-        work[1],
-        b,
-        active,
-        work[2],
-    )
-    for i in range(u.size):
-        u[i] = min(max(work[0, 0, i], lo[i]), hi[i])
+    U, A, R = work[0], work[1], work[2]
+    b = vec[: n + 1]
+    solver_scratch = vec[n + 1 : n + 1 + 3 * m]
+    rows_scratch = vec[n + 1 + 3 * m : 3 * n + 1 + 3 * m]
+    R[:] = 0.0
+    if prm[HAS_NOMINAL] > 0.0:  # the LQR law, unclipped: the cost pulls u^0 towards it
+        for i in range(m):
+            v = u_eq[i]
+            for k in range(n):
+                v -= K[i, k] * (x[k] - target[k])
+            R[0, i] = v
+    beta = prm[BETA]
+    cdf_rows(x, prm[EPS], obs[:, :n], obs[:, n], obs[:, n + 1], target, P, prm[ALPHA], beta,
+             int(prm[CODE]), prm[DAMPING], A, b, active, rows_scratch)  # fmt: skip
+    beta_p = beta - prm[S_MIN]
+    status, _, _ = solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, solver_scratch)
+    if status == OPTIMAL:
+        relaxation, viol = 0.0, violation(A, b, active, C, U, lo, hi, beta_p)
+    else:
+        solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, prm[INV_W], U, solver_scratch)
+        status, relaxation, viol = INFEASIBLE, max_slack(A, b, active, U), 0.0
+    for i in range(m):
+        u[i] = min(max(U[0, i], lo[i]), hi[i])
     return status, relaxation, viol

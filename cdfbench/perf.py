@@ -1,7 +1,8 @@
 """``python -m cdfbench perf``: the fast path's ratios, measured interleaved in one run.
 
-Times are medians over states of the paper's Dubins path, each way of solving timed on the
-same state in turn (A B C A B C ...), so machine noise hits all of them alike.
+Times are medians over states of the paper's Dubins path. For each state every way of
+solving runs ``inner`` times in a row (warm, as in a rollout) and the ways take turns state
+by state, so machine noise hits all of them alike.
 """
 
 from __future__ import annotations
@@ -14,13 +15,27 @@ from numba import njit
 
 from cdfbench.controllers import QPCDF, make_controller
 from cdfbench.exact_qp import solve_cdf_exact
+from cdfbench.fast_step import qp_cdf_control
 from cdfbench.simulate import rollout
+
+BARE, COMPILED, PYTHON = (
+    "exact solve alone, compiled loop",
+    "whole step (rows, build, solve), compiled",
+    "control() from Python, cdf_exact",
+)
 
 
 @njit(cache=True)
 def _bare_solves(A, b, active, C, R, lo, hi, beta_p, U, repeat):
+    scratch = np.empty(3 * A.shape[1])
     for _ in range(repeat):
-        solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U)
+        solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, scratch)
+
+
+@njit(cache=True)
+def _compiled_steps(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active, u, repeat):
+    for _ in range(repeat):
+        qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active, u)
 
 
 def _dubins_states(count: int):
@@ -50,23 +65,24 @@ def _native_daqp(problem):
     return x if exitflag == 1 else None
 
 
-def time_dubins_step(count: int = 200, repeat: int = 5) -> dict:
-    """Median seconds per whole QP-CDF step (rows, build, solve) for each way."""
+def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200) -> dict:
+    """Median seconds per QP-CDF step for each way: the bare solve and the whole step in
+    compiled loops, and ``control()`` from Python with cdf_exact and through qpsolvers."""
     design, states = _dubins_states(count)
     ways = {}
     for solver in ["cdf_exact", "piqp", "clarabel", "daqp", "osqp"]:
         if solver == "cdf_exact" or solver in qpsolvers.available_solvers:
             ctrl = QPCDF(solver, **design.controllers["qp_cdf"])
             ctrl.reset(design)
-            ways[f"qp_cdf step, {solver}" + ("" if solver == "cdf_exact" else " via qpsolvers")] = (
-                lambda x, c=ctrl: c.control(0.0, x)
-            )
+            name = PYTHON if solver == "cdf_exact" else f"control() via qpsolvers, {solver}"
+            ways[name] = lambda x, c=ctrl: c.control(0.0, x)
     if "daqp" in qpsolvers.available_solvers:
         ctrl = QPCDF("daqp", **design.controllers["qp_cdf"])
         ctrl.reset(design)
-        ways["qp_cdf step, daqp native"] = lambda x, c=ctrl: _native_daqp(c.build_qp(0.0, x)[0])
+        ways["rows in Python, daqp native"] = lambda x, c=ctrl: _native_daqp(c.build_qp(0.0, x)[0])
     exact = QPCDF("cdf_exact", **design.controllers["qp_cdf"])
     exact.reset(design)
+    kernel, u = exact._kernel, np.empty(exact.n_u)
     prepared = []
     for x in states:
         A, b, active = exact.compute_rows(x)
@@ -76,24 +92,31 @@ def time_dubins_step(count: int = 200, repeat: int = 5) -> dict:
     U = np.empty_like(prepared[0][0])
     beta_p = exact.beta - exact.s_min
 
-    def bare(i, inner=1000):
+    def bare(i, repeat):
         A, b, active, R = prepared[i]
-        start = time.perf_counter_ns()
-        _bare_solves(A, b, active, exact._C, R, exact.u_min, exact.u_max, beta_p, U, inner)
-        return (time.perf_counter_ns() - start) * 1e-9 / inner
+        _bare_solves(A, b, active, exact._C, R, exact.u_min, exact.u_max, beta_p, U, repeat)
 
+    compiled = {
+        BARE: lambda i, repeat: bare(i, repeat),
+        COMPILED: lambda i, repeat: _compiled_steps(states[i], *kernel, u, repeat),
+    }
     for way in ways.values():  # warm up: compile, caches
         way(states[0])
-    bare(0, 10)
-    samples = {name: [] for name in ways}
-    samples["exact solve, bare compiled loop"] = []
-    for _ in range(repeat):
-        for i, x in enumerate(states):
-            for name, way in ways.items():
-                start = time.perf_counter_ns()
+    for way in compiled.values():
+        way(0, 2)
+    samples = {name: [] for name in [*compiled, *ways]}
+    for i, x in enumerate(states):
+        for name, way in compiled.items():
+            way(i, 2)
+            start = time.perf_counter_ns()
+            way(i, compiled_inner)
+            samples[name].append((time.perf_counter_ns() - start) * 1e-9 / compiled_inner)
+        for name, way in ways.items():
+            way(x)
+            start = time.perf_counter_ns()
+            for _ in range(inner):
                 way(x)
-                samples[name].append((time.perf_counter_ns() - start) * 1e-9)
-            samples["exact solve, bare compiled loop"].append(bare(i, 50))
+            samples[name].append((time.perf_counter_ns() - start) * 1e-9 / inner)
     return {name: float(np.median(v)) for name, v in samples.items()}
 
 
@@ -116,38 +139,38 @@ def batched_throughput(sizes=(1, 100, 10_000)) -> dict:
     return out
 
 
-def step_scaling(dims=(2, 5, 10), counts=(1, 5, 20), samples: int = 300) -> dict:
-    """Median seconds per cdf_exact step for the n-D single integrator with K spheres."""
+def step_scaling(dims=(2, 5, 10), counts=(1, 5, 20), samples: int = 300, repeat=50) -> dict:
+    """Median seconds per compiled QP-CDF step for the n-D single integrator with K spheres."""
     from cdfbench.obstacles import Sphere
     from cdfbench.scenarios import Scenario
     from cdfbench.systems import SingleIntegrator
 
     out = {}
-    for n in dims:
+    for n in dims:  # nested obstacle sets and the same states for every K: only K changes
+        rng = np.random.default_rng(n)
+        spheres = [Sphere(rng.uniform(1.0, 5.0, n), 0.3, 0.6) for _ in range(max(counts))]
+        states = [
+            x
+            for x in rng.uniform(0, 6, size=(samples * 3, n))
+            if all(ob.c(x) > 0.01 for ob in spheres)
+        ][:samples]
+        u = np.empty(n)
         for k in counts:
-            rng = np.random.default_rng(n * 100 + k)
-            target = np.full(n, 6.0)
-            obstacles = [Sphere(rng.uniform(1.0, 5.0, n), 0.3, 0.6) for _ in range(k)]
             scenario = Scenario(
                 name="s",
                 system=SingleIntegrator(n),
-                target=target,
+                target=np.full(n, 6.0),
                 initial_states=(np.zeros(n),),
-                obstacles=obstacles,
+                obstacles=spheres[:k],
             )
             ctrl = QPCDF("cdf_exact", nominal="lqr", eta=0.05)
             ctrl.reset(scenario)
-            states = [
-                x
-                for x in rng.uniform(0, 6, size=(samples * 3, n))
-                if all(ob.c(x) > 0.01 for ob in obstacles)
-            ][:samples]
-            ctrl.control(0.0, states[0])
+            _compiled_steps(states[0], *ctrl._kernel, u, 2)
             times = []
             for x in states:
                 start = time.perf_counter_ns()
-                ctrl.control(0.0, x)
-                times.append((time.perf_counter_ns() - start) * 1e-9)
+                _compiled_steps(x, *ctrl._kernel, u, repeat)
+                times.append((time.perf_counter_ns() - start) * 1e-9 / repeat)
             out[(n, k)] = float(np.median(times))
     return out
 
@@ -158,23 +181,24 @@ def perf_report() -> str:
 
     steps = time_dubins_step()
     lines = [
-        "QP-CDF step on the paper's Dubins scenario (rows, build and solve; median over "
-        "200 states x 5, interleaved):"
+        "QP-CDF step on the paper's Dubins scenario (median over 200 states; per state each "
+        "way runs warm,",
+        "200 times in a compiled loop or 5 times from Python, the ways taking turns):",
     ]
-    fast = steps["qp_cdf step, cdf_exact"]
-    bare = steps["exact solve, bare compiled loop"]
+    fast = steps[PYTHON]
     for name, seconds in sorted(steps.items(), key=lambda kv: kv[1]):
-        lines.append(f"  {name:<38} {seconds * 1e6:9.2f} us   {seconds / fast:7.1f} x cdf_exact")
+        lines.append(f"  {name:<42} {seconds * 1e6:9.2f} us   {seconds / fast:7.2f} x control()")
     for other in ("piqp", "clarabel"):
-        key = f"qp_cdf step, {other} via qpsolvers"
+        key = f"control() via qpsolvers, {other}"
         if key in steps:
             ratio = steps[key] / fast
-            lines.append(f"  ratio {other} via qpsolvers / cdf_exact step: {ratio:.1f}")
-    if "qp_cdf step, daqp native" in steps:
-        lines.append(
-            f"  ratio daqp native / cdf_exact step: {steps['qp_cdf step, daqp native'] / fast:.1f}"
-        )
-    lines.append(f"  ratio cdf_exact step / bare compiled solve: {fast / bare:.1f}")
+            lines.append(f"  ratio control() {other} via qpsolvers / cdf_exact: {ratio:.1f}")
+    if "rows in Python, daqp native" in steps:
+        ratio = steps["rows in Python, daqp native"] / fast
+        lines.append(f"  ratio daqp native (rows in Python) / cdf_exact control(): {ratio:.1f}")
+    bare = steps[BARE]
+    lines.append(f"  ratio whole compiled step / bare solve: {steps[COMPILED] / bare:.1f}")
+    lines.append(f"  ratio control() from Python / bare solve: {fast / bare:.1f}")
     lines.append("")
     lines.append(
         f"Batched QP-CDF rollouts, 2-D single integrator, random field ({os.cpu_count()} cores):"
@@ -182,10 +206,10 @@ def perf_report() -> str:
     for size, rate in batched_throughput().items():
         lines.append(f"  B = {size:>6}: {rate:12,.0f} controller steps / s")
     lines.append("")
-    lines.append("cdf_exact step time [us] by state dimension n (rows) and obstacles K (columns):")
+    lines.append("Compiled QP-CDF step [us] by state dimension n (rows) and obstacles K (columns):")
     scaling = step_scaling()
     counts = sorted({k for _, k in scaling})
     lines.append("  n \\ K " + "".join(f"{k:>9}" for k in counts))
     for n in sorted({n for n, _ in scaling}):
-        lines.append(f"  {n:>5} " + "".join(f"{scaling[(n, k)] * 1e6:9.1f}" for k in counts))
+        lines.append(f"  {n:>5} " + "".join(f"{scaling[(n, k)] * 1e6:9.2f}" for k in counts))
     return "\n".join(lines)

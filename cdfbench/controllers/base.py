@@ -19,9 +19,10 @@ class QPStatus(StrEnum):
     NO_QP = "no_qp"  # no QP this step (closed-form controller, local LQR region)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class StepInfo:
-    """The record of one ``control()`` call.
+    """The record of one ``control()`` call. (Not frozen: a frozen dataclass takes 2 us to
+    build, as long as the compiled QP-CDF step itself.)
 
     Attributes:
         qp_status: see :class:`QPStatus`.

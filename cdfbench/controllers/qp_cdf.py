@@ -31,7 +31,7 @@ from cdfbench.density import Density, compute_cdf_row_terms
 from cdfbench.exact_qp import max_slack, solve_cdf_exact, violation
 from cdfbench.exceptions import ControllerError, InfeasibleQP
 from cdfbench.fast_rows import cdf_rows, sphere_arrays, system_code
-from cdfbench.fast_step import LOCAL, qp_cdf_control
+from cdfbench.fast_step import LOCAL, NONFINITE, qp_cdf_control, work_arrays
 
 
 class QPCDF(QPController):
@@ -133,9 +133,7 @@ class QPCDF(QPController):
                 self._C,
                 self.u_min,
                 self.u_max,
-                np.empty((3, n + 1, m)),
-                np.empty(n + 1),
-                np.empty(n + 1, dtype=np.bool_),
+                *work_arrays(n, m),
             )
 
     def nominal_control(self, x: np.ndarray) -> np.ndarray | None:
@@ -174,6 +172,7 @@ class QPCDF(QPController):
                 A,
                 b,
                 active,
+                np.empty(2 * n),
             )
             return A, b, active
         for j, z in enumerate(np.vstack([x, x + self.eps * np.eye(n)])):
@@ -215,7 +214,10 @@ class QPCDF(QPController):
         return problem, np.arange(len(rows))
 
     def _exact_step(self, t, x):
-        """The fast path: the whole step (LQR region, rows, exact solve) in one compiled call."""
+        """The fast path: the whole step (LQR region, rows, exact solve) in one compiled call,
+        which also checks that x is finite."""
+        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (self.system.n_x,):
+            x = self.check_state(x, self.system.n_x)
         u = np.empty(self.n_u)
         start = time.perf_counter_ns()
         status, relaxation, viol = qp_cdf_control(x, *self._kernel, u)
@@ -226,20 +228,12 @@ class QPCDF(QPController):
         if status == LOCAL:
             self._previous_u = u
             return u, StepInfo(QPStatus.NO_QP, self.solver, mode="local")
+        if status == NONFINITE:  # the general path's message
+            raise ControllerError(f"{self.name} got a state it cannot use: {x}")
         # infeasible: the fallback decides (and "hold" needs the previous control intact)
-        work = self._kernel[9]
-        return self._exact_fallback(
-            t,
-            x,
-            work[0],
-            work[1],
-            self._kernel[10],
-            self._kernel[11],
-            work[2],
-            relaxation,
-            0.0,
-            elapsed,
-        )
+        work, vec, active = self._kernel[9:12]
+        U, A, R, b = work[0], work[1], work[2], vec[: self.system.n_x + 1]
+        return self._exact_fallback(t, x, U, A, b, active, R, relaxation, 0.0, elapsed)
 
     def _exact_step_general(self, t, x):
         """Rows from the general density code, then the exact solver."""
@@ -252,12 +246,12 @@ class QPCDF(QPController):
             R[0] = u_nom
         beta_p = self.beta - self.s_min
         mid = time.perf_counter_ns()
-        U = np.empty_like(A)
-        status, _, _ = solve_cdf_exact(A, b, active, C, R, self.u_min, self.u_max, beta_p, 0.0, U)
+        U, scratch = np.empty_like(A), np.empty(3 * A.shape[1])
+        lo, hi = self.u_min, self.u_max
+        status, _, _ = solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, scratch)
         if status != exact_qp.OPTIMAL:
-            solve_cdf_exact(
-                A, b, active, C, R, self.u_min, self.u_max, beta_p, 1.0 / self.relax_weight, U
-            )
+            inv_w = 1.0 / self.relax_weight
+            solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U, scratch)
         end = time.perf_counter_ns()
         build_time, solve_time = (mid - start) * 1e-9, (end - mid) * 1e-9
         if status == exact_qp.OPTIMAL:
@@ -289,9 +283,9 @@ class QPCDF(QPController):
         )
 
     def control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, StepInfo]:
-        x = self.check_state(x, self.system.n_x)
         if self._kernel is not None and self.solver == exact_qp.NAME:
             return self._exact_step(t, x)
+        x = self.check_state(x, self.system.n_x)
         if np.linalg.norm(x - self.target) <= self.eta:
             return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver, mode="local")
         if self.solver == exact_qp.NAME:
