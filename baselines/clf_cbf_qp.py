@@ -14,6 +14,7 @@ u_ref = u_eq - K (x - x_T) from the same LQR as QP-CDF, so both track the same n
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -22,10 +23,13 @@ import qpsolvers
 from cdfbench.controllers.base import QPStatus, StepInfo
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_base import QPController
+from cdfbench.exceptions import ControllerError, InfeasibleQP
 from cdfbench.lqr import compute_lqr
 from cdfbench.systems import DubinsCar, SingleIntegrator
 
 UNCONTROLLED = 1e-9  # ||L_g h|| below this: the CBF row cannot act
+EXACT = "cbf_exact"  # the exact active-set solver of cdfbench.fast_cbf (at most 2 inputs)
+EXACT_FALLBACK = "piqp"  # the relaxed QP when cbf_exact cannot (over MAX_SOFT obstacles)
 
 
 class CLFCBFQP(QPController):
@@ -45,6 +49,7 @@ class CLFCBFQP(QPController):
     """
 
     name = "clf_cbf_qp"
+    extra_solvers = (EXACT,)
 
     def __init__(
         self,
@@ -80,6 +85,33 @@ class CLFCBFQP(QPController):
     def reset(self, scenario) -> None:
         self.reset_design(scenario)
         self.P = self.P_V
+        if self.solver == EXACT:
+            self._reset_exact(scenario)
+
+    def _reset_exact(self, scenario) -> None:
+        """Work arrays for cbf_exact, and the compiled rows if the system and shapes allow."""
+        from cdfbench.fast_rows import sphere_arrays, system_code
+
+        m, n_obs = self.n_u, len(scenario.obstacles)
+        if m > 2:
+            raise ControllerError(
+                f"{EXACT} solves CLF-CBF QPs with at most 2 inputs; {self.system.name} has {m}"
+            )
+        rows = 1 + n_obs + 2 * m + 1  # CLF, CBFs, the box, delta >= 0
+        self._small = (
+            np.empty(m + 1),
+            np.empty(m + 1),
+            np.empty((rows, m + 1)),
+            np.empty(rows),
+            np.empty(m + 1),
+        )
+        code = system_code(self.system)
+        spheres = sphere_arrays(scenario.obstacles, self.system.n_x)
+        self._compiled = None
+        if code is not None and spheres is not None:
+            centres, r2, _ = spheres
+            obs = np.hstack([centres, r2[:, None], np.zeros((n_obs, 1))])
+            self._compiled = (obs, code, getattr(self.system, "damping", 0.0))
 
     def reference(self, x):
         return self.lqr(x)
@@ -114,8 +146,84 @@ class CLFCBFQP(QPController):
         x = self.check_state(x, self.system.n_x)
         if self.eta > 0 and np.linalg.norm(x - self.target) <= self.eta:
             return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver, mode="local")
+        if self.solver == EXACT:
+            return self._exact_step(t, x)
         u, info = self.solve_step(t, x)
         return u, replace(info, uncontrolled_rows=self._uncontrolled, barrier_min=self._barrier_min)
+
+    def _exact_step(self, t, x):
+        """The QP as dense (diag H, q, G, h) with the box as rows, solved exactly, and the
+        relaxed QP exactly too when it has no solution (with more than MAX_SOFT obstacles,
+        through qpsolvers with EXACT_FALLBACK)."""
+        from cdfbench.fast_cbf import MAX_SOFT, clf_cbf_rows, solve_relaxed_qp, solve_small_qp
+
+        H, q, G, h, w = self._small
+        m, n_obs = self.n_u, len(self.scenario.obstacles)
+        start = time.perf_counter_ns()
+        if self._compiled is not None:
+            obs, code, damping = self._compiled
+            lqr = self.lqr
+            clf_cbf_rows(x, self.target, self.P, lqr.K, lqr.u_eq, obs, self.c, self.p, self.gamma,
+                         code, damping, self.u_min, self.u_max, H, q, G, h)  # fmt: skip
+            self._barrier_min = float(
+                np.min(np.sum((x - obs[:, :-2]) ** 2, axis=1) - obs[:, -2], initial=math.inf)
+            )
+            lg_h = np.abs(G[1 : 1 + n_obs, :m]).max(axis=1, initial=0.0)
+            self._uncontrolled = int(np.sum(lg_h < UNCONTROLLED))
+        else:
+            problem, _ = self.build_qp(t, x)
+            dense_rows(problem, H, q, G, h)
+        mid = time.perf_counter_ns()
+        found = solve_small_qp(H, q, G, h, w)
+        relaxation = 0.0 if found else solve_relaxed_qp(H, q, G, h, 1, n_obs, self.relax_weight, w)
+        end = time.perf_counter_ns()
+        build, solve = (mid - start) * 1e-9, (end - mid) * 1e-9
+        record = {"uncontrolled_rows": self._uncontrolled, "barrier_min": self._barrier_min}
+        if relaxation < 0:  # n_obs > MAX_SOFT: qpsolvers does the relaxed QP
+            u, info = self.solve_step(t, x, solver=EXACT_FALLBACK)
+            message = f"{EXACT}: no solution, over {MAX_SOFT} CBF rows; {EXACT_FALLBACK}: "
+            return u, replace(info, solver=EXACT, message=message + info.message, **record)
+        self.last_solution = w.copy()
+        hard = np.ones(len(h), dtype=bool)
+        if not found:
+            hard[1 : 1 + n_obs] = False  # the relaxed rows hold by their slacks
+        violation = max(float(np.max(G[hard] @ w - h[hard])), 0.0)
+        if found:
+            info = StepInfo(QPStatus.OPTIMAL, EXACT, build, solve, violation=violation, **record)
+            return self._finish(w[:m]), info
+        if self.strict:
+            problem, _ = self.build_qp(t, x)
+            message = f"{self.name} QP infeasible (least slack {relaxation:.3g})"
+            raise InfeasibleQP(problem, t, x, message)
+        u = self.fallback_control(x, w[:m].copy())
+        return self._finish(u), StepInfo(
+            QPStatus.INFEASIBLE,
+            EXACT,
+            build,
+            solve,
+            relaxation=relaxation,
+            fallback_used=True,
+            violation=violation,
+            message=f"infeasible, least slack {relaxation:.3g}",
+            **record,
+        )
+
+
+def dense_rows(problem, H, q, G, h) -> None:
+    """Fill the cbf_exact arrays from a ``qpsolvers.Problem`` with a diagonal P: the rows
+    G w <= h, then each finite bound as a row."""
+    n_w = problem.P.shape[0]
+    H[:] = np.diag(problem.P)
+    q[:] = problem.q
+    k = len(problem.h)
+    G[:k], h[:k] = problem.G, problem.h
+    G[k:] = 0.0
+    for i in range(n_w):
+        for side, bound in ((1.0, problem.ub[i]), (-1.0, problem.lb[i])):
+            if np.isfinite(bound):
+                G[k, i], h[k] = side, side * bound
+                k += 1
+    G[k:], h[k:] = 0.0, 1.0  # unused rows: 0 <= 1
 
 
 class CBFQPNative(QPController):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 from pathlib import Path
 
 from cdfbench.exceptions import CdfbenchError
@@ -31,6 +32,24 @@ def _seeds(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(message) from None
 
 
+def _study_starts(text: str) -> int | None:
+    if text == "all":
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a count >= 1 or 'all', got {text!r}")
+    return value
+
+
+def _phase(name: str, since: float) -> float:
+    now = time.perf_counter()
+    print(f"cdfbench: {name} done in {now - since:.1f} s", file=sys.stderr)
+    return now
+
+
 def cmd_run(args) -> int:
     from cdfbench.harness import build_grid, run_grid
     from cdfbench.report import write_report
@@ -45,6 +64,17 @@ def cmd_run(args) -> int:
         solvers = _csv(args.solvers) if args.solvers else ["piqp", "cdf_exact"]
     else:
         solvers = _csv(args.solvers) if args.solvers else None
+    if args.qpsolvers_only:  # the same run without the fast path: every QP through qpsolvers
+        import qpsolvers
+
+        from cdfbench.harness import DEFAULT_SOLVERS, own_solvers
+
+        own = own_solvers()
+        if args.solvers and set(solvers) & set(own):
+            raise CdfbenchError(f"--qpsolvers-only excludes the solvers {own}")
+        if not args.solvers:
+            base = solvers or DEFAULT_SOLVERS
+            solvers = [s for s in base if s not in own and s in qpsolvers.available_solvers]
     if suites is None:
         suites = ["duffing", "dubins", "random_obstacles"]
     if args.fields or args.starts:
@@ -61,11 +91,13 @@ def cmd_run(args) -> int:
         scenario_files=args.scenario or (),
         suite_options=options,
         settings=_csv(args.settings),
+        study_starts=args.study_starts,
     )
     print(
         f"cdfbench: {len(cells)} runs in the grid; results in {results_dir}/results.csv",
         file=sys.stderr,
     )
+    clock = time.perf_counter()
     try:
         csv_path = run_grid(
             cells,
@@ -84,14 +116,18 @@ def cmd_run(args) -> int:
             file=sys.stderr,
         )
         return 130
+    clock = _phase("grid", clock)
     if not args.no_accuracy:
         from cdfbench.accuracy import measure_accuracy
 
         accuracy = measure_accuracy(states_per_scenario=20 if args.quick else 100)
         accuracy.to_csv(results_dir / "accuracy.csv", index=False)
+        clock = _phase("accuracy table", clock)
     if not (args.quick or args.no_basins or args.scenario or args.suite):
-        write_default_basins(reports_dir, args.jobs)
+        write_default_basins(reports_dir, args.jobs, fast=not args.qpsolvers_only)
+        clock = _phase("basin maps", clock)
     report = write_report(csv_path, reports_dir)
+    _phase("report", clock)
     print(f"cdfbench: wrote {csv_path} and {report}", file=sys.stderr)
     return 0
 
@@ -154,7 +190,7 @@ def cmd_paper(args) -> int:
 DEFAULT_BASINS = {"qp_cdf": 30, "grad_rho": 14, "clf_cbf_qp": 30}  # grid points per axis
 
 
-def write_default_basins(reports_dir, jobs: int) -> None:
+def write_default_basins(reports_dir, jobs: int, fast: bool = True) -> None:
     """The default report's basin maps: the Duffing scene and random field 0, coarse."""
     from cdfbench.basins import write_basins
     from cdfbench.suites import suite_scenarios
@@ -168,7 +204,12 @@ def write_default_basins(reports_dir, jobs: int) -> None:
         print(f"cdfbench: basin maps of {scenario.name}", file=sys.stderr)
         sections.append(
             write_basins(
-                scenario, reports_dir, resolution=10, jobs=jobs, resolutions=DEFAULT_BASINS
+                scenario,
+                reports_dir,
+                resolution=10,
+                jobs=jobs,
+                resolutions=DEFAULT_BASINS,
+                fast=fast,
             )
         )
     (Path(reports_dir) / "basins.md").write_text("\n".join(sections) + "\n")
@@ -290,6 +331,19 @@ def make_parser() -> argparse.ArgumentParser:
         "--scheduler",
         metavar="ADDRESS",
         help="run on an existing dask.distributed scheduler (implies dask)",
+    )
+    run.add_argument(
+        "--study-starts",
+        type=_study_starts,
+        default=1,
+        metavar="K|all",
+        help="starts per scenario on which every solver runs (default 1); a controller's "
+        "main solver (QP-CDF: cdf_exact) runs on all",
+    )
+    run.add_argument(
+        "--qpsolvers-only",
+        action="store_true",
+        help="no fast path: every QP through qpsolvers, basin maps one start at a time",
     )
     run.add_argument("--rerun", action="store_true", help="rerun cells already in the results")
     run.add_argument("--traces", action="store_true", help="also write per-step traces (NPZ)")

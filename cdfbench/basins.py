@@ -82,9 +82,11 @@ def basin_map(
     solver: str | None = None,
     region=None,
     jobs: int = 1,
+    batched: bool = True,
 ) -> pd.DataFrame:
     """One row per grid start: x1, x2, status ("inside" for starts in an obstacle or at
-    the goal), time (s), and the final position."""
+    the goal), time (s), and the final position. ``batched=False`` runs every start one
+    at a time (the qpsolvers path)."""
     from cdfbench.batch import rollout_batch, supports
 
     states, plane, inside = start_grid(scenario, resolution, region)
@@ -92,8 +94,10 @@ def basin_map(
     status = np.full(len(states), "inside", dtype=object)
     time_s = np.full(len(states), np.nan)
     final = np.full((len(states), 2), np.nan)
-    batched = supports(scenario) and (
-        (controller == "qp_cdf" and solver == "cdf_exact") or controller == "clf_cbf_qp"
+    batched = (
+        batched
+        and supports(scenario)
+        and ((controller == "qp_cdf" and solver == "cdf_exact") or controller == "clf_cbf_qp")
     )
     if batched:
         result = rollout_batch(
@@ -199,16 +203,18 @@ def plot_basin(frame: pd.DataFrame, scenario, title: str = "", ax=None):
     return fig if fig is not None else ax.figure
 
 
-def default_solver(controller: str) -> str | None:
-    """cdf_exact for QP-CDF (batched), the fastest installed qpsolvers backend otherwise."""
+def default_solver(controller: str, fast: bool = True) -> str | None:
+    """The controller's own exact solver if ``fast`` (QP-CDF's cdf_exact, CLF-CBF-QP's
+    cbf_exact), else the fastest installed qpsolvers backend."""
     import qpsolvers
 
     from cdfbench.controllers import CONTROLLERS
 
-    if controller == "qp_cdf":
-        return "cdf_exact"
-    if not CONTROLLERS[controller].uses_qp:
+    cls = CONTROLLERS[controller]
+    if not cls.uses_qp:
         return None
+    if fast and cls.extra_solvers:
+        return cls.extra_solvers[0]
     return next(
         s
         for s in ("daqp", "piqp", "quadprog", "clarabel", "osqp")
@@ -216,14 +222,14 @@ def default_solver(controller: str) -> str | None:
     )
 
 
-def solver_label(controller: str, scenario) -> str:
+def solver_label(controller: str, scenario, fast: bool = True) -> str:
     from cdfbench.batch import supports
 
-    if controller == "clf_cbf_qp" and supports(scenario):
-        return f"exact, batched; {default_solver(controller)} where infeasible"
-    if controller == "qp_cdf":
+    if controller == "clf_cbf_qp" and supports(scenario) and fast:
+        return "cbf_exact, batched"
+    if controller == "qp_cdf" and fast:
         return "cdf_exact, batched" if supports(scenario) else "cdf_exact"
-    return default_solver(controller) or "closed form"
+    return default_solver(controller, fast) or "closed form"
 
 
 def write_basins(
@@ -235,10 +241,11 @@ def write_basins(
     jobs: int = 1,
     region=None,
     resolutions: dict | None = None,
+    fast: bool = True,
 ) -> str:
     """Run every applicable controller's basin map of ``scenario``; write the CSVs under
     ``out_dir/basins/``, one figure ``out_dir/figures/basins_<name>.png``, and return the
-    markdown section (fractions with 95% CIs)."""
+    markdown section (fractions with 95% CIs). ``fast=False``: qpsolvers, one at a time."""
     from pathlib import Path
 
     from matplotlib.figure import Figure
@@ -253,7 +260,13 @@ def write_basins(
     for name in names:
         res = (resolutions or {}).get(name, resolution)
         frame = basin_map(
-            scenario, name, resolution=res, solver=default_solver(name), region=region, jobs=jobs
+            scenario,
+            name,
+            resolution=res,
+            solver=default_solver(name, fast),
+            region=region,
+            jobs=jobs,
+            batched=fast,
         )
         frame.to_csv(out / "basins" / f"{scenario.name}_{name}.csv", index=False)
         maps[name] = (frame, res)
@@ -266,7 +279,8 @@ def write_basins(
         "|---|---|---|---|---|---|---|---|",
     ]
     for ax, (name, (frame, res)) in zip(axes, maps.items()):
-        plot_basin(frame, scenario, f"{name} ({solver_label(name, scenario)})", ax=ax)
+        label = solver_label(name, scenario, fast)
+        plot_basin(frame, scenario, f"{name} ({label})", ax=ax)
         fr = outcome_fractions(frame).set_index("status")
 
         def cell(status, fr=fr):
@@ -274,7 +288,7 @@ def write_basins(
             return f"{r['fraction']:.1%} ({r['lo']:.1%}-{r['hi']:.1%})"
 
         lines.append(
-            f"| {name} | {solver_label(name, scenario)} | {res} x {res} | "
+            f"| {name} | {label} | {res} x {res} | "
             f"{int(fr['n'].iloc[0])} | {cell('reached')} | {cell('stalled')} | "
             f"{cell('collision')} | {cell('timeout')} |"
         )

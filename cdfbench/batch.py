@@ -19,7 +19,7 @@ from numba import njit, prange
 from baselines.clf_cbf_qp import CLFCBFQP
 from cdfbench.exact_qp import INFEASIBLE
 from cdfbench.exceptions import CdfbenchError
-from cdfbench.fast_cbf import clf_cbf_rows, solve_small_qp
+from cdfbench.fast_cbf import clf_cbf_rows, solve_relaxed_qp, solve_small_qp
 from cdfbench.fast_rows import DUFFING, SINGLE_INTEGRATOR, sphere_arrays, system_code
 from cdfbench.fast_step import CODE, DAMPING, lqr_control, qp_cdf_control, work_arrays
 from cdfbench.simulate import DIVERGED
@@ -27,8 +27,8 @@ from cdfbench.systems import DubinsCar
 
 STATUS = ("reached", "collision", "stalled", "timeout", "diverged", "infeasible")
 QP_CDF, CLF_CBF_QP = 0, 1  # the controllers the batched path runs
-# CLF-CBF-QP parameters in the packed vector cbf: kind, c, p, gamma, eta
-KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA = range(5)
+# CLF-CBF-QP parameters in the packed vector cbf: kind, c, p, gamma, eta, slack weight
+KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA, CBF_W = range(6)
 
 # indices into the packed simulation settings of _one (the last five: the car's heading law)
 N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS, CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED = range(
@@ -46,8 +46,8 @@ def _wrap(a):
 @njit(cache=True, error_model="numpy")
 def _one(x0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, out_x):
     """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s, or the
-    CLF-CBF-QP's when cbf[KIND] is CLF_CBF_QP (status 5: a CLF-CBF QP was infeasible,
-    which the one-at-a-time path's fallback must handle)."""
+    CLF-CBF-QP's when cbf[KIND] is CLF_CBF_QP, its infeasible QPs relaxed exactly (status 5:
+    a relaxed QP over MAX_SOFT obstacles, which the one-at-a-time path must handle)."""
     car = sim[CAR] > 0.0
     n = 2 if car else x0.size  # the coordinates of the controller, the goal, the obstacles
     m = lo.size
@@ -115,8 +115,11 @@ def _one(x0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, out_x):
             clf_cbf_rows(plane, target, P, K, u_eq, obs, cbf[CLF_C], cbf[CLF_P], cbf[CBF_GAMMA],
                          code, damping, lo, hi, cbf_H, cbf_q, cbf_G, cbf_h)  # fmt: skip
             if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w):
-                status = 5
-                break
+                n_obs = obs.shape[0]
+                if solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, cbf[CBF_W], cbf_w) < 0:
+                    status = 5
+                    break
+                infeasible += 1
             for i in range(m):
                 u[i] = min(max(cbf_w[i], lo[i]), hi[i])
         for i in range(x.size):
@@ -189,7 +192,9 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
         prm = np.zeros(9)
         prm[CODE], prm[DAMPING] = system_code(design), getattr(design, "damping", 0.0)
-        cbf = np.array([CLF_CBF_QP, qp.c, qp.p, qp.gamma, qp.eta])
+        if qp.fallback != "relaxed":
+            raise CdfbenchError("the batched path runs CLF-CBF-QP with the 'relaxed' fallback only")
+        cbf = np.array([CLF_CBF_QP, qp.c, qp.p, qp.gamma, qp.eta, qp.relax_weight])
         target, P, K, u_eq = qp.target, qp.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
         C, lo, hi = np.zeros((1, 1)), qp.u_min, qp.u_max
     else:
@@ -198,7 +203,7 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         if qp._kernel is None:
             raise CdfbenchError("the batched path needs QP-CDF with nominal None or 'lqr'")
         prm, obs, target, P, K, u_eq, C, lo, hi = qp._kernel[:9]
-        cbf = np.zeros(5)
+        cbf = np.zeros(6)
     heading = ([controller.k, controller.omega_max, controller.v_max, controller.min_speed]
                if car else [0.0] * 4)  # fmt: skip
     sim = np.array([scenario.n_steps, scenario.dt, scenario.goal_tolerance,

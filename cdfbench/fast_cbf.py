@@ -4,8 +4,13 @@ for its few variables by enumerating active sets, and the CLF and CBF rows for s
 The QP has n_v = m + 1 variables (u, delta) and 1 + K + 2 m + 1 rows (CLF, CBFs, the box,
 delta >= 0). A strictly convex QP's optimum is the unique point that satisfies the KKT
 conditions for some set of at most n_v active rows, so trying the sets in order of size
-finds it exactly. No set satisfying them means the QP is infeasible; the batched rollout
-then leaves that start to the one-at-a-time path (with its relaxed fallback).
+finds it exactly. No set satisfying them means the QP is infeasible.
+
+The relaxed QP (a slack sigma_k >= 0 on each CBF row, cost W sigma_k^2, as
+:func:`cdfbench.qp.relax_rows` builds it) is solved in (u, delta) alone: the slacks are
+sigma_k = max(0, g_k w - h_k), so for each set S of rows with a positive slack the cost is
+the quadratic 1/2 w^T (H + 2 W sum_S g g^T) w + (q - 2 W sum_S h_k g_k)^T w under the hard
+rows, and the S whose optimum gives exactly S's rows a positive slack is the answer.
 """
 
 from __future__ import annotations
@@ -20,13 +25,14 @@ TOL = 1e-10
 
 @njit(cache=True, error_model="numpy")
 def _try_set(H, q, G, h, rows, k, w, lam):
-    """Solve the KKT system with rows[:k] active; return True if it is the optimum."""
+    """Solve the KKT system (H a full matrix) with rows[:k] active; True if optimal."""
     n = q.size
     size = n + k
     M = np.zeros((size, size))
     r = np.zeros(size)
     for i in range(n):
-        M[i, i] = H[i]
+        for j in range(n):
+            M[i, j] = H[i, j]
         r[i] = -q[i]
     for a in range(k):
         for i in range(n):
@@ -74,11 +80,8 @@ def _try_set(H, q, G, h, rows, k, w, lam):
 
 
 @njit(cache=True, error_model="numpy")
-def solve_small_qp(H, q, G, h, w):
-    """min 1/2 w^T diag(H) w + q^T w s.t. G w <= h, exactly, for at most 3 variables.
-
-    Returns True (w holds the optimum) or False (infeasible).
-    """
+def _solve_dense(H, q, G, h, w):
+    """min 1/2 w^T H w + q^T w s.t. G w <= h for at most 3 variables; False if infeasible."""
     n = q.size
     n_rows = G.shape[0]
     rows = np.zeros(3, dtype=np.int64)
@@ -103,6 +106,75 @@ def solve_small_qp(H, q, G, h, w):
                     if _try_set(H, q, G, h, rows, 3, w, lam):
                         return True
     return False
+
+
+@njit(cache=True, error_model="numpy")
+def solve_small_qp(H, q, G, h, w):
+    """min 1/2 w^T diag(H) w + q^T w s.t. G w <= h, exactly, for at most 3 variables.
+
+    Returns True (w holds the optimum) or False (infeasible).
+    """
+    return _solve_dense(np.diag(H), q, G, h, w)
+
+
+MAX_SOFT = 12  # relaxed QPs with more CBF rows (2^K slack patterns) are not solved here
+
+
+@njit(cache=True, error_model="numpy")
+def solve_relaxed_qp(H, q, G, h, first_soft, n_soft, weight, w):
+    """The relaxed QP: rows first_soft .. first_soft + n_soft - 1 of G w <= h get a slack
+    of cost weight * sigma^2, the other rows stay hard. Exact, by trying the sets of rows
+    with a positive slack in order of size (see the module docstring).
+
+    Returns:
+        the largest slack (w holds the optimum), or -1.0 if not solved (n_soft > MAX_SOFT,
+        or the hard rows alone are infeasible).
+    """
+    if n_soft > MAX_SOFT:
+        return -1.0
+    n = q.size
+    n_hard = G.shape[0] - n_soft
+    G_hard, h_hard = np.empty((n_hard, n)), np.empty(n_hard)
+    r = 0
+    for row in range(G.shape[0]):
+        if not first_soft <= row < first_soft + n_soft:
+            G_hard[r], h_hard[r] = G[row], h[row]
+            r += 1
+    Hs, qs = np.empty((n, n)), np.empty(n)
+    for size in range(n_soft + 1):
+        for mask in range(1 << n_soft):
+            count = 0
+            for k in range(n_soft):
+                count += (mask >> k) & 1
+            if count != size:
+                continue
+            Hs[:, :] = 0.0
+            for i in range(n):
+                Hs[i, i] = H[i]
+                qs[i] = q[i]
+            for k in range(n_soft):
+                if (mask >> k) & 1:
+                    row = first_soft + k
+                    for i in range(n):
+                        qs[i] -= 2.0 * weight * h[row] * G[row, i]
+                        for j in range(n):
+                            Hs[i, j] += 2.0 * weight * G[row, i] * G[row, j]
+            if not _solve_dense(Hs, qs, G_hard, h_hard, w):
+                continue
+            largest, consistent = 0.0, True
+            for k in range(n_soft):
+                row = first_soft + k
+                v = -h[row]
+                for i in range(n):
+                    v += G[row, i] * w[i]
+                tol = TOL * (1.0 + abs(h[row]))
+                if ((mask >> k) & 1 and v < -tol) or (not (mask >> k) & 1 and v > tol):
+                    consistent = False
+                    break
+                largest = max(largest, v)
+            if consistent:
+                return largest
+    return -1.0
 
 
 @njit(cache=True, error_model="numpy")

@@ -76,6 +76,13 @@ def own_solvers() -> list[str]:
     return sorted({s for cls in CONTROLLERS.values() for s in getattr(cls, "extra_solvers", ())})
 
 
+def main_solver(cls, usable: Sequence[str]) -> str:
+    """The solver a QP controller runs on every start: its own (fast, exact) solver if
+    it has one among ``usable``, else the first of them."""
+    own = [s for s in usable if s in getattr(cls, "extra_solvers", ())]
+    return own[0] if own else usable[0]
+
+
 def installed_solvers(wanted: Sequence[str] | None = None) -> list[str]:
     """The solvers to run: ``wanted`` (checked), or the installed ones of piqp, osqp and
     clarabel plus the controllers' own (``cdf_exact``)."""
@@ -103,11 +110,14 @@ def build_grid(
     controller_params: dict | None = None,
     settings: Sequence[str] = ("default",),
     scenarios: Sequence = (),
+    study_starts: int | None = None,
 ) -> list[Cell]:
     """Every cell of the grid, in a fixed order (the order of the final results file).
 
     A QP controller runs with each solver it can use (qpsolvers' and its own) and each
-    settings preset; the others run once, with solver "none".
+    settings preset; the others run once, with solver "none". With ``study_starts`` = k,
+    only a QP controller's main solver (:func:`main_solver`) runs on every start; its other
+    solvers run on the first k starts of each scenario (the solver study).
     """
     from cdfbench.qp import SETTINGS_PRESETS
     from cdfbench.scenario_files import load_scenario
@@ -144,6 +154,10 @@ def build_grid(
                     for s in solvers
                     if s in qpsolvers.available_solvers or s in getattr(cls, "extra_solvers", ())
                 ]
+                if usable:  # the main solver first: it leads the report's tables
+                    main = main_solver(cls, usable)
+                    study = study_starts is None or start < study_starts
+                    usable = [main] + ([s for s in usable if s != main] if study else [])
                 for solver in usable:
                     for preset in settings if solver in qpsolvers.available_solvers else ["exact"]:
                         cells.append(

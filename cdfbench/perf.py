@@ -76,6 +76,10 @@ def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200
             ctrl.reset(design)
             name = PYTHON if solver == "cdf_exact" else f"control() via qpsolvers, {solver}"
             ways[name] = lambda x, c=ctrl: c.control(0.0, x)
+    for solver in ("cbf_exact", "piqp"):  # the baseline's step on the same states
+        ctrl = make_controller("clf_cbf_qp", design, solver=solver)
+        ctrl.reset(design)
+        ways[f"clf_cbf_qp control(), {solver}"] = lambda x, c=ctrl: c.control(0.0, x)
     if "daqp" in qpsolvers.available_solvers:
         ctrl = QPCDF("daqp", **design.controllers["qp_cdf"])
         ctrl.reset(design)

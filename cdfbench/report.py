@@ -26,11 +26,48 @@ def cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
+ALL_STARTS, SOLVER_STUDY = "all starts", "solver study"
+RUN_KEY = ["scenario", "seed", "start_index"]
+
+
+def split_tables(runs: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
+    """The runs of each table: "all starts" holds the (controller, solver) pairs that ran on
+    every start their controller ran on in the suite; "solver study" holds every pair, on
+    the starts that all pairs of the controller ran on (present only when some solver ran on
+    fewer starts, as the default run's qpsolvers backends do), so solvers are compared on
+    the same runs."""
+    key = runs[RUN_KEY].astype(str).agg("|".join, axis=1)
+    runs = runs.assign(_key=key)
+    full, study = [], []
+    for _, g in runs.groupby(["suite", "controller"], sort=False):
+        starts = g.groupby("solver", sort=False)["_key"].agg(frozenset)
+        everywhere = frozenset(g["_key"])
+        full.append(g[g["solver"].isin([s for s, k in starts.items() if k == everywhere])])
+        if any(k != everywhere for k in starts):
+            study.append(g[g["_key"].isin(frozenset.intersection(*starts))])
+    tables = [(ALL_STARTS, pd.concat(full) if full else runs.iloc[:0])]
+    if study:
+        tables.append((SOLVER_STUDY, pd.concat(study)))
+    return tables
+
+
 def summarise(frame: pd.DataFrame) -> pd.DataFrame:
-    """One row per (suite, controller, solver): rates with n and CI, medians, solve times."""
+    """One row per (table, suite, controller, solver): rates with n and CI, medians, solve
+    times; tables as :func:`split_tables` makes them."""
     runs = frame[frame["status"] != "not_applicable"].copy()
     plain = runs["settings"].isin(["default", "exact"]) | (runs["solver"] == "none")
     runs["solver"] = runs["solver"].where(plain, runs["solver"] + " (" + runs["settings"] + ")")
+    rows = []
+    for table, subset in split_tables(runs):
+        rows += _summary_rows(table, subset)
+    summary = pd.DataFrame(rows)
+    if len(summary):
+        best = summary.groupby(["table", "suite"])["solve_shgeom_us"].transform("min")
+        summary["solve_shgeom_rel"] = summary["solve_shgeom_us"] / best
+    return summary
+
+
+def _summary_rows(table: str, runs: pd.DataFrame) -> list[dict]:
     rows = []
     for (suite, controller, solver), g in runs.groupby(
         ["suite", "controller", "solver"], sort=False
@@ -43,6 +80,7 @@ def summarise(frame: pd.DataFrame) -> pd.DataFrame:
         charged = charged.dropna()
         rows.append(
             {
+                "table": table,
                 "suite": suite,
                 "controller": controller,
                 "solver": solver,
@@ -67,11 +105,7 @@ def summarise(frame: pd.DataFrame) -> pd.DataFrame:
                 "solve_shgeom_us": shifted_geometric_mean(charged) if len(charged) else np.nan,
             }
         )
-    summary = pd.DataFrame(rows)
-    if len(summary):
-        best = summary.groupby("suite")["solve_shgeom_us"].transform("min")
-        summary["solve_shgeom_rel"] = summary["solve_shgeom_us"] / best
-    return summary
+    return rows
 
 
 def _fmt(value, spec=".3g"):
@@ -80,14 +114,15 @@ def _fmt(value, spec=".3g"):
     return format(value, spec)
 
 
-def summary_table(summary: pd.DataFrame, suite: str) -> str:
+def summary_table(summary: pd.DataFrame, suite: str, table: str = ALL_STARTS) -> str:
     head = (
         "| controller | solver | n | success (95% CI) | collision | stall | timeout | "
         "errors | median time to goal [s] | median min clearance | infeasible steps | "
         "solve median / p95 [us] | shifted geo. mean (rel.) |"
     )
     lines = [head, "|" + "---|" * 13]
-    for r in summary[summary["suite"] == suite].to_dict("records"):
+    rows = summary[(summary["suite"] == suite) & (summary["table"] == table)]
+    for r in rows.to_dict("records"):
         ttg = _fmt(r["time_to_goal_median"], ".2f")
         if r["time_to_goal_excluded"]:
             ttg += f" ({r['time_to_goal_excluded']} excl.)"
@@ -275,6 +310,16 @@ def write_report(
     ]
     for suite in dict.fromkeys(summary["suite"]) if len(summary) else []:
         lines += [f"## {suite}", "", summary_table(summary, suite), ""]
+        study = summary[(summary["suite"] == suite) & (summary["table"] == SOLVER_STUDY)]
+        if len(study):
+            lines += [
+                "Solver study: every solver of a controller on the same runs, the starts all "
+                "of them ran on (the default run gives the qpsolvers backends the first start "
+                "of each scenario; `--study-starts all` gives them every start).",
+                "",
+                summary_table(summary, suite, SOLVER_STUDY),
+                "",
+            ]
     na = frame[frame["status"] == "not_applicable"]
     if len(na):
         pairs = sorted({f"{c} on {s}" for c, s in zip(na["controller"], na["system"])})
@@ -290,7 +335,8 @@ def write_report(
         lines += [""]
     lines += ["## Figures", ""]
     if len(summary):
-        rates = _save(plot_success_rates(summary), fig_dir / "success_rates.png")
+        main = summary[summary["table"] == ALL_STARTS]
+        rates = _save(plot_success_rates(main), fig_dir / "success_rates.png")
         times = _save(plot_solve_times(frame), fig_dir / "solve_times.png")
         lines += [
             f"![success rates](figures/{rates})",

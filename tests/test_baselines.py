@@ -45,7 +45,7 @@ CBF_CASES = {
 }
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", [*SOLVERS, "cbf_exact"])
 @pytest.mark.parametrize("case", CBF_CASES)
 def test_cbf_rows_hold_at_the_returned_control(case, solver, rng):
     make, lo, hi = CBF_CASES[case]
@@ -74,15 +74,55 @@ def test_cbf_rows_hold_at_the_returned_control(case, solver, rng):
     assert optimal >= 10
 
 
-def test_cbf_row_cannot_act_where_lgh_vanishes():
+@pytest.mark.parametrize("solver", ["piqp", "cbf_exact"])
+def test_cbf_row_cannot_act_where_lgh_vanishes(solver):
     """Duffing: L_g h = 2 x2 for h = ||x||^2 - r^2, so the row is uncontrolled at x2 = 0."""
     scenario = duffing_scenario()
-    ctrl = CLFCBFQP("piqp")
+    ctrl = CLFCBFQP(solver)
     ctrl.reset(scenario)
     _, info = ctrl.control(0.0, np.array([-0.8, 0.0]))
     assert info.uncontrolled_rows == 1
     _, info = ctrl.control(0.0, np.array([-0.8, 0.3]))
     assert info.uncontrolled_rows == 0
+
+
+@pytest.mark.parametrize("case", CBF_CASES)
+@pytest.mark.parametrize("rows", ["compiled", "from the qpsolvers problem"])
+def test_cbf_exact_equals_quadprog(case, rows, rng):
+    """cbf_exact (compiled rows, or the Python QP turned into dense rows) against quadprog
+    at high accuracy, control by control, the barrier records included."""
+    make, lo, hi = CBF_CASES[case]
+    scenario = make()
+    exact, reference = CLFCBFQP("cbf_exact"), CLFCBFQP("quadprog")
+    exact.reset(scenario)
+    reference.reset(scenario)
+    assert exact._compiled is not None
+    if rows != "compiled":
+        exact._compiled = None
+    optimal = 0
+    for x in safe_states(scenario, rng, 40, np.array(lo), np.array(hi)):
+        u, info = exact.control(0.0, x)
+        u_ref, info_ref = reference.control(0.0, x)
+        assert info.qp_status == info_ref.qp_status
+        assert np.max(np.abs(u - u_ref)) < 1e-8
+        assert info.barrier_min == pytest.approx(info_ref.barrier_min, rel=1e-12)
+        assert info.uncontrolled_rows == info_ref.uncontrolled_rows
+        optimal += info.qp_status is QPStatus.OPTIMAL
+    assert optimal >= 30
+
+
+def test_cbf_exact_refuses_three_inputs():
+    from cdfbench.exceptions import ControllerError
+
+    scenario = Scenario(
+        name="si3",
+        system=SingleIntegrator(3),
+        target=np.full(3, 5.0),
+        initial_states=(np.zeros(3),),
+        obstacles=[Sphere(np.full(3, 2.5), 0.5, 1.0)],
+    )
+    with pytest.raises(ControllerError, match="at most 2 inputs"):
+        CLFCBFQP("cbf_exact").reset(scenario)
 
 
 @pytest.mark.parametrize("solver", SOLVERS)

@@ -69,12 +69,19 @@ def test_batched_clf_cbf_qp_equals_one_at_a_time(case):
         "dubins": dubins_scenario,
     }[case]()
     x0s = np.array(scenario.initial_states)[:3]
+    if case == "duffing":  # a start whose CLF-CBF QPs go infeasible (82 steps relaxed)
+        x0s = np.vstack([x0s, [[-2.5, -2.5]]])
     batch = rollout_batch(scenario, x0s, make_controller("clf_cbf_qp", scenario, solver="daqp"))
     for i, x0 in enumerate(x0s):
-        traj = rollout(scenario, make_controller("clf_cbf_qp", scenario, solver="daqp"), x0)
-        assert batch["status"][i] == traj.status
-        assert batch["n_steps"][i] == len(traj.infos)
-        assert np.allclose(batch["final_state"][i], traj.x[-1], atol=1e-9)
+        for solver in ("cbf_exact", "daqp"):
+            traj = rollout(scenario, make_controller("clf_cbf_qp", scenario, solver=solver), x0)
+            assert batch["status"][i] == traj.status
+            assert batch["n_steps"][i] == len(traj.infos)
+            assert np.allclose(batch["final_state"][i], traj.x[-1], atol=1e-9)
+            infeasible = sum(info.qp_status.value == "infeasible" for info in traj.infos)
+            assert batch["qp_infeasible_steps"][i] == infeasible
+    if case == "duffing":  # the relaxed QPs are exercised
+        assert batch["qp_infeasible_steps"].sum() > 0
 
 
 def test_small_qp_solver_matches_quadprog():
@@ -99,3 +106,35 @@ def test_small_qp_solver_matches_quadprog():
         else:
             assert np.max(np.abs(w - ref)) < 1e-8
     assert 100 < infeasible < 900
+
+
+def test_relaxed_small_qp_matches_quadprog():
+    """The exact relaxed CLF-CBF QP (slacks on rows 1..K, weight W) against quadprog on the
+    QP that cdfbench.qp.relax_rows builds, on random instances whose hard QP is infeasible."""
+    import qpsolvers
+
+    from cdfbench.fast_cbf import solve_relaxed_qp, solve_small_qp
+    from cdfbench.qp import relax_rows
+
+    rng = np.random.default_rng(1)
+    weight, compared = 1e3, 0
+    for _ in range(600):
+        n, k = int(rng.integers(1, 4)), int(rng.integers(1, 6))
+        H = rng.uniform(0.5, 100, size=n)
+        q = rng.normal(size=n) * 3
+        clf = np.append(rng.normal(size=n - 1), -1.0)[None, :] if n > 1 else -np.ones((1, 1))
+        G = np.vstack([clf, rng.normal(size=(k, n)), np.eye(n), -np.eye(n)])
+        h = np.concatenate([rng.normal(size=1 + k) * 2, 2 * np.ones(2 * n)])
+        w = np.zeros(n)
+        if solve_small_qp(H, q, G, h, w):
+            continue
+        largest = solve_relaxed_qp(H, q, G, h, 1, k, weight, w)
+        problem = qpsolvers.Problem(np.diag(H), q, G, h)
+        ref = qpsolvers.solve_problem(relax_rows(problem, np.arange(1, 1 + k), weight), "quadprog")
+        if not ref.found:  # the hard rows alone (CLF and box) are infeasible
+            assert largest == -1.0
+            continue
+        compared += 1
+        assert np.max(np.abs(w - ref.x[:n])) < 1e-7
+        assert largest == pytest.approx(max(ref.x[n:].max(), 0.0), abs=1e-7)
+    assert compared > 100

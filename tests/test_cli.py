@@ -98,3 +98,23 @@ def test_run_a_scenario_file_end_to_end(tmp_path):
 def test_report_without_results(capsys, tmp_path):
     assert main(["report", str(tmp_path / "none.csv")]) == 2
     assert "no such results file" in capsys.readouterr().err
+
+
+def test_study_starts_and_qpsolvers_only_are_checked(capsys, tmp_path):
+    with pytest.raises(SystemExit):
+        main(["run", "--study-starts", "0", "--out", str(tmp_path)])
+    assert "expected a count >= 1 or 'all'" in capsys.readouterr().err
+    code = main(["run", "--qpsolvers-only", "--solvers", "cdf_exact", "--out", str(tmp_path)])
+    assert code == 2
+    assert "--qpsolvers-only excludes" in capsys.readouterr().err
+
+
+def test_qpsolvers_only_runs_no_fast_path(tmp_path):
+    code = main(["run", "--quick", "--qpsolvers-only", "--suite", "dubins", "--no-basins",
+                 "--no-accuracy", "--no-progress", "--out", str(tmp_path)])  # fmt: skip
+    assert code == 0
+    import pandas as pd
+
+    frame = pd.read_csv(tmp_path / "results" / "results.csv")
+    assert set(frame["solver"]) == {"piqp", "none"}
+    assert (tmp_path / "reports" / "README.md").exists()

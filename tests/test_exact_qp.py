@@ -115,3 +115,32 @@ def test_boundary_cases():
     )
     assert status == exact_qp.OPTIMAL and np.allclose(U.ravel(), ref.x, atol=1e-9)
     assert abs(C.ravel() @ U.ravel()) <= BETA_P * (1 + 1e-9)
+
+
+def test_parallel_free_coordinate_is_not_a_newton_step_to_infinity():
+    """One free coordinate parallel to a: the slope of tau is 0 there, but the textbook
+    formula leaves rounding noise (-9e-10), and a Newton step on it went to lam ~ 1e12 and
+    returned a wrong "optimum" (seen on a random instance; quadprog: infeasible)."""
+    A = np.array([[-8.0248978], [11.72614992], [17.006242]])
+    b = np.array([0.14053209, 0.64164417, 0.56597377])
+    C = np.array([[2282.86776013], [-2282.86776013], [0.0]])
+    R = np.array([[-1.4332854], [0.0], [0.0]])
+    inst = (A, b, np.ones(3, bool), C, R, -2.0 * np.ones(1), 2.0 * np.ones(1))
+    status, _ = exact_qp.solve(*inst, BETA_P)
+    assert status == exact_qp.INFEASIBLE
+    ref = reference(exact_qp.as_qp_problem(*inst, BETA_P), REFERENCES[-1])
+    assert not ref.found
+
+
+def test_newton_needs_few_evaluations():
+    """The search lands on the root's piece quickly: a regression guard on speed that does
+    not time anything (the old false-position search took 5.7 evaluations on average)."""
+    rng = np.random.default_rng(5)
+    evals = []
+    for _ in range(600):
+        inst = random_instance(rng, 2, 2)
+        U, scratch = np.empty_like(inst[0]), np.empty(6)
+        status, _, count = exact_qp.solve_cdf_exact(*inst, BETA_P, 0.0, U, scratch)
+        if status == exact_qp.OPTIMAL:
+            evals.append(count)
+    assert len(evals) > 200 and np.mean(evals) < 3.5

@@ -83,3 +83,17 @@ def test_hold_fallback_keeps_the_previous_control(rng):
         assert info.qp_status is QPStatus.OPTIMAL
         u, info = ctrl.control(0.0, x_bad)
         assert info.fallback_used and np.array_equal(u, u_good), solver
+
+
+def test_fast_path_refuses_non_finite_states():
+    from cdfbench.exceptions import ControllerError
+
+    scenario, ctrl = controllers("duffing", "cdf_exact")
+    assert ctrl._kernel is not None
+    for bad in ([np.nan, 0.0], [np.inf, 1.0], [0.0, 1e200]):
+        with pytest.raises(ControllerError, match="cannot use"):
+            ctrl.control(0.0, np.array(bad))
+    with pytest.raises(ControllerError, match="cannot use"):
+        ctrl.control(0.0, np.zeros(3))  # wrong shape
+    u, info = ctrl.control(0.0, [0.5, 0.5])  # a list is converted
+    assert np.all(np.isfinite(u)) and info.qp_status in (QPStatus.OPTIMAL, QPStatus.INFEASIBLE)

@@ -163,3 +163,59 @@ def test_traces_are_written(tmp_path):
     assert data["x"].shape == (n + 1, 3) and data["t"].shape == (n + 1,)
     assert data["qp_status"].shape == (n,) and str(data["status"]) == "reached"
     assert trace.stem == cells[0].run_id
+
+
+def test_solver_study_runs_the_other_solvers_on_the_first_starts():
+    options = {"random_obstacles": {**TINY["random_obstacles"], "n_starts": 3}}
+    cells = build_grid(
+        suites=["random_obstacles"],
+        controllers=["qp_cdf", "clf_cbf_qp"],
+        solvers=["piqp", "osqp", "cdf_exact"],
+        suite_options=options,
+        study_starts=1,
+    )
+    by = {}
+    for c in cells:
+        by.setdefault((c.controller, c.solver), set()).add(c.start_index)
+    assert by == {
+        ("qp_cdf", "cdf_exact"): {0, 1, 2},  # its own solver: every start
+        ("qp_cdf", "piqp"): {0},
+        ("qp_cdf", "osqp"): {0},
+        ("clf_cbf_qp", "piqp"): {0, 1, 2},  # no own solver: the first listed
+        ("clf_cbf_qp", "osqp"): {0},
+    }
+    assert len(build_grid(suites=["random_obstacles"], controllers=["qp_cdf"],
+                          solvers=["piqp", "cdf_exact"], suite_options=options)) == 6  # fmt: skip
+
+
+def test_report_compares_solvers_on_the_same_runs():
+    from cdfbench.report import ALL_STARTS, SOLVER_STUDY, summarise
+
+    rows = []
+    for start in range(3):
+        for solver in ("cdf_exact", "piqp") if start == 0 else ("cdf_exact",):
+            status = "stalled" if (solver, start) == ("cdf_exact", 2) else "reached"
+            rows.append(
+                {
+                    "suite": "s",
+                    "scenario": "a",
+                    "seed": 0,
+                    "start_index": start,
+                    "controller": "qp_cdf",
+                    "solver": solver,
+                    "settings": "default",
+                    "status": status,
+                    "time_to_goal": 1.0,
+                    "min_clearance": 0.1,
+                    "qp_infeasible_steps": 0,
+                    "n_steps": 10,
+                    "solve_time_median_us": 5.0,
+                    "solve_time_p95_us": 6.0,
+                }  # fmt: skip
+            )
+    summary = summarise(pd.DataFrame(rows)).set_index(["table", "solver"])
+    assert summary.loc[(ALL_STARTS, "cdf_exact"), "n"] == 3
+    assert (ALL_STARTS, "piqp") not in summary.index  # it ran on one start of three
+    assert summary.loc[(SOLVER_STUDY, "piqp"), "n"] == 1
+    assert summary.loc[(SOLVER_STUDY, "cdf_exact"), "n"] == 1  # the same start only
+    assert summary.loc[(ALL_STARTS, "cdf_exact"), "success_rate"] == pytest.approx(2 / 3)

@@ -102,12 +102,16 @@ class QPController(Controller):
             raise ControllerError(f"{self.name} got a state it cannot use: {x}")
         return x
 
-    def solve_step(self, t: float, x: np.ndarray, **record) -> tuple[np.ndarray, StepInfo]:
-        """Build, solve, fall back if needed; ``record`` goes into the StepInfo."""
+    def solve_step(
+        self, t: float, x: np.ndarray, solver: str | None = None, **record
+    ) -> tuple[np.ndarray, StepInfo]:
+        """Build, solve, fall back if needed, with ``solver`` (default ``self.solver``);
+        ``record`` goes into the StepInfo."""
+        solver = solver or self.solver
         start = time.perf_counter_ns()
         problem, relaxable = self.build_qp(t, x)
         build_time = (time.perf_counter_ns() - start) * 1e-9
-        result = solve(problem, self.solver, **self.solver_settings)
+        result = solve(problem, solver, **self.solver_settings)
         self.last_solution = result.x
         if result.found:
             u = self._finish(result.x[: self.n_u])
@@ -123,7 +127,7 @@ class QPController(Controller):
         start = time.perf_counter_ns()
         relaxed = relax_rows(problem, relaxable, self.relax_weight)
         build_time += (time.perf_counter_ns() - start) * 1e-9
-        relaxed_result = solve(relaxed, self.solver, **self.solver_settings)
+        relaxed_result = solve(relaxed, solver, **self.solver_settings)
         solve_time = result.solve_time + relaxed_result.solve_time
         n_w = problem.P.shape[0]
         self.last_solution = relaxed_result.x

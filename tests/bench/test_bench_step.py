@@ -39,7 +39,7 @@ SYSTEMS.update(
 )
 CELLS = (
     [("qp_cdf", s) for s in ["cdf_exact", *SOLVERS]]
-    + [("clf_cbf_qp", s) for s in SOLVERS]
+    + [("clf_cbf_qp", s) for s in ["cbf_exact", *SOLVERS]]
     + [("grad_rho", None)]
 )
 
@@ -68,6 +68,8 @@ def test_step(benchmark, system, controller, solver):
 
     if not is_applicable(controller, scenario):
         pytest.skip(f"{controller} does not apply to {system}")
+    if solver == "cbf_exact" and scenario.design_system.n_u > 2:
+        pytest.skip("cbf_exact handles at most 2 inputs")
     ctrl = make_controller(controller, scenario, solver=solver)
     ctrl.reset(scenario)
     xs = states(scenario)
