@@ -187,7 +187,7 @@ def cmd_paper(args) -> int:
     return 0
 
 
-DEFAULT_BASINS = {"qp_cdf": 30, "grad_rho": 14, "clf_cbf_qp": 30}  # grid points per axis
+DEFAULT_BASINS = {"qp_cdf": 30, "grad_rho": 30, "clf_cbf_qp": 30}  # grid points per axis
 
 
 def write_default_basins(reports_dir, jobs: int, fast: bool = True) -> None:

@@ -2,11 +2,10 @@
 
 The paper claims QP-CDF drives almost every start to the target (Theorem 1); CLF-CBF-QP is
 known to have stable equilibria on the safe-set boundary (Reis, Aguiar, Tabuada 2021). A
-map of outcomes over a grid of starts measures both. QP-CDF with ``cdf_exact`` on the
-single integrator, the Duffing oscillator or the car runs batched (:mod:`cdfbench.batch`); every
-other pair runs one start at a time, in parallel processes. CLF-CBF-QP runs batched too,
-with an exact active-set solver (:mod:`cdfbench.fast_cbf`); a start that meets an
-infeasible CLF-CBF QP is run again one at a time, where the relaxed fallback handles it.
+map of outcomes over a grid of starts measures both. On the single integrator, the Duffing
+oscillator or the car with circle obstacles, QP-CDF (``cdf_exact``), CLF-CBF-QP (the exact
+solver of :mod:`cdfbench.fast_cbf`) and grad rho run batched (:mod:`cdfbench.batch`); every
+other case runs one start at a time, in parallel processes.
 """
 
 from __future__ import annotations
@@ -97,7 +96,10 @@ def basin_map(
     batched = (
         batched
         and supports(scenario)
-        and ((controller == "qp_cdf" and solver == "cdf_exact") or controller == "clf_cbf_qp")
+        and (
+            (controller == "qp_cdf" and solver == "cdf_exact")
+            or controller in ("clf_cbf_qp", "grad_rho")
+        )
     )
     if batched:
         result = rollout_batch(
@@ -229,6 +231,8 @@ def solver_label(controller: str, scenario, fast: bool = True) -> str:
         return "cbf_exact, batched"
     if controller == "qp_cdf" and fast:
         return "cdf_exact, batched" if supports(scenario) else "cdf_exact"
+    if controller == "grad_rho" and fast and supports(scenario):
+        return "closed form, batched"
     return default_solver(controller, fast) or "closed form"
 
 

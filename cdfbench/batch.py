@@ -17,18 +17,27 @@ import numpy as np
 from numba import njit, prange
 
 from baselines.clf_cbf_qp import CLFCBFQP
+from baselines.density_gradient import DensityGradient
+from cdfbench.controllers.qp_cdf import QPCDF
 from cdfbench.exact_qp import INFEASIBLE
 from cdfbench.exceptions import CdfbenchError
 from cdfbench.fast_cbf import clf_cbf_rows, solve_relaxed_qp, solve_small_qp
-from cdfbench.fast_rows import DUFFING, SINGLE_INTEGRATOR, sphere_arrays, system_code
+from cdfbench.fast_rows import (
+    DUFFING,
+    SINGLE_INTEGRATOR,
+    grad_rho_sphere,
+    sphere_arrays,
+    system_code,
+)
 from cdfbench.fast_step import CODE, DAMPING, lqr_control, qp_cdf_control, work_arrays
 from cdfbench.simulate import DIVERGED
 from cdfbench.systems import DubinsCar
 
 STATUS = ("reached", "collision", "stalled", "timeout", "diverged", "infeasible")
-QP_CDF, CLF_CBF_QP = 0, 1  # the controllers the batched path runs
-# CLF-CBF-QP parameters in the packed vector cbf: kind, c, p, gamma, eta, slack weight
-KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA, CBF_W = range(6)
+QP_CDF, CLF_CBF_QP, GRAD_RHO = 0, 1, 2  # the controllers the batched path runs
+# the baselines' parameters in the packed vector law: its kind, then
+KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA, CBF_W = range(6)  # CLF-CBF-QP's
+GR_K, GR_ALPHA, GR_RADIUS, GR_BOUND = range(1, 5)  # grad rho's
 
 # indices into the packed simulation settings of _one (the last five: the car's heading law)
 N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS, CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED = range(
@@ -44,15 +53,16 @@ def _wrap(a):
 
 
 @njit(cache=True, error_model="numpy")
-def _one(x0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, out_x):
+def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
     """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s, or the
-    CLF-CBF-QP's when cbf[KIND] is CLF_CBF_QP, its infeasible QPs relaxed exactly (status 5:
-    a relaxed QP over MAX_SOFT obstacles, which the one-at-a-time path must handle)."""
+    CLF-CBF-QP's when law[KIND] is CLF_CBF_QP, its infeasible QPs relaxed exactly (status 5:
+    a relaxed QP over MAX_SOFT obstacles, which the one-at-a-time path must handle), or
+    grad rho's when it is GRAD_RHO."""
     car = sim[CAR] > 0.0
     n = 2 if car else x0.size  # the coordinates of the controller, the goal, the obstacles
     m = lo.size
     work, vec, active = work_arrays(n, m)
-    kind = int(cbf[KIND])
+    kind = int(law[KIND])
     n_cbf = 1 + obs.shape[0] + 2 * m + 1
     cbf_H, cbf_q, cbf_w = np.empty(m + 1), np.empty(m + 1), np.empty(m + 1)
     cbf_G, cbf_h = np.empty((n_cbf, m + 1)), np.empty(n_cbf)
@@ -109,14 +119,28 @@ def _one(x0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, out_x):
                                   active, u)  # fmt: skip
             if step[0] == INFEASIBLE:
                 infeasible += 1
-        elif math.sqrt(dist) <= cbf[CLF_ETA]:
+        elif kind == GRAD_RHO:  # as baselines.density_gradient.DensityGradient.control
+            if math.sqrt(dist) <= law[GR_RADIUS]:
+                lqr_control(plane, target, K, u_eq, lo, hi, u)  # lo, hi: -inf, inf
+            else:
+                grad_rho_sphere(plane, obs[:, :n], obs[:, n], obs[:, n + 1], target, P,
+                                law[GR_ALPHA], u)  # fmt: skip
+                for i in range(m):
+                    u[i] *= law[GR_K]
+            largest = 0.0
+            for i in range(m):
+                largest = max(largest, abs(u[i]))
+            if largest > law[GR_BOUND]:
+                for i in range(m):
+                    u[i] *= law[GR_BOUND] / largest
+        elif math.sqrt(dist) <= law[CLF_ETA]:
             lqr_control(plane, target, K, u_eq, lo, hi, u)
         else:
-            clf_cbf_rows(plane, target, P, K, u_eq, obs, cbf[CLF_C], cbf[CLF_P], cbf[CBF_GAMMA],
+            clf_cbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P], law[CBF_GAMMA],
                          code, damping, lo, hi, cbf_H, cbf_q, cbf_G, cbf_h)  # fmt: skip
             if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w):
                 n_obs = obs.shape[0]
-                if solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, cbf[CBF_W], cbf_w) < 0:
+                if solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, law[CBF_W], cbf_w) < 0:
                     status = 5
                     break
                 infeasible += 1
@@ -150,10 +174,10 @@ def _one(x0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, out_x):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _batch(X0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
+def _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
            min_clear, final):  # fmt: skip
     for j in prange(X0.shape[0]):
-        st, k, inf, mc = _one(X0[j], sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi,
+        st, k, inf, mc = _one(X0[j], sim, prm, law, obs, target, P, K, u_eq, C, lo, hi,
                               final[j])  # fmt: skip
         status[j], steps[j], infeasible[j], min_clear[j] = st, k, inf, mc
 
@@ -194,16 +218,30 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         prm[CODE], prm[DAMPING] = system_code(design), getattr(design, "damping", 0.0)
         if qp.fallback != "relaxed":
             raise CdfbenchError("the batched path runs CLF-CBF-QP with the 'relaxed' fallback only")
-        cbf = np.array([CLF_CBF_QP, qp.c, qp.p, qp.gamma, qp.eta, qp.relax_weight])
+        law = np.array([CLF_CBF_QP, qp.c, qp.p, qp.gamma, qp.eta, qp.relax_weight])
         target, P, K, u_eq = qp.target, qp.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
         C, lo, hi = np.zeros((1, 1)), qp.u_min, qp.u_max
-    else:
+    elif isinstance(qp, DensityGradient):
+        centres, r2, rs2 = sphere_arrays(scenario.obstacles, qp.system.n_x)
+        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
+        prm = np.zeros(9)
+        prm[CODE] = SINGLE_INTEGRATOR
+        law = np.array([GRAD_RHO, qp.k, qp.alpha, qp.goal_radius, qp.u_bound, 0.0])
+        target, P, K, u_eq = qp.target, qp.density.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
+        C, lo, hi = (
+            np.zeros((1, 1)),
+            -np.full(qp.system.n_u, np.inf),
+            np.full(qp.system.n_u, np.inf),
+        )
+    elif isinstance(qp, QPCDF):
         if getattr(qp, "fallback", None) != "relaxed":
             raise CdfbenchError("the batched path runs QP-CDF with the 'relaxed' fallback only")
         if qp._kernel is None:
             raise CdfbenchError("the batched path needs QP-CDF with nominal None or 'lqr'")
         prm, obs, target, P, K, u_eq, C, lo, hi = qp._kernel[:9]
-        cbf = np.zeros(6)
+        law = np.zeros(6)
+    else:
+        raise CdfbenchError(f"the batched path runs qp_cdf, clf_cbf_qp and grad_rho, not {qp.name}")
     heading = ([controller.k, controller.omega_max, controller.v_max, controller.min_speed]
                if car else [0.0] * 4)  # fmt: skip
     sim = np.array([scenario.n_steps, scenario.dt, scenario.goal_tolerance,
@@ -215,7 +253,7 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     min_clear = np.empty(B)
     final = np.empty_like(X0)
     start = time.perf_counter()
-    _batch(X0, sim, prm, cbf, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
+    _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
            min_clear, final)  # fmt: skip
     wall = time.perf_counter() - start
     names = np.array(STATUS)[status]

@@ -138,3 +138,39 @@ def test_relaxed_small_qp_matches_quadprog():
         assert np.max(np.abs(w - ref.x[:n])) < 1e-7
         assert largest == pytest.approx(max(ref.x[n:].max(), 0.0), abs=1e-7)
     assert compared > 100
+
+
+@pytest.mark.parametrize("case", ["random_field", "random_car"])
+def test_batched_grad_rho_equals_one_at_a_time(case):
+    """grad rho's compiled law (rho and grad log rho for circles, the LQR near the goal, the
+    rescaling) gives the one-at-a-time outcomes step for step, timeouts included."""
+    from cdfbench.basins import start_grid
+    from cdfbench.fast_rows import grad_rho_sphere
+
+    system = "single_integrator" if case == "random_field" else "dubins"
+    scenario = random_scenarios(0, n_fields=1, systems=(system,))[0]
+    states, _, inside = start_grid(scenario, 8)
+    x0s = states[~inside][::3]
+    batch = rollout_batch(scenario, x0s, make_controller("grad_rho", scenario))
+    for i, x0 in enumerate(x0s):
+        traj = rollout(scenario, make_controller("grad_rho", scenario), x0)
+        assert batch["status"][i] == traj.status
+        assert batch["n_steps"][i] == len(traj.infos)
+        # a car that circles until the timeout (its heading at ~200 rad) amplifies the last
+        # bit of grad rho (numpy's and the compiled one differ by an ulp) to 1e-5..1e-2 in
+        # its end state: there only the outcome is compared
+        if not (traj.status == "timeout" and case == "random_car"):
+            assert np.allclose(batch["final_state"][i], traj.x[-1], atol=1e-9)
+    assert len(set(batch["status"])) > 1  # more than one outcome is exercised
+    if case == "random_field":  # the compiled gradient against the density's, off the path
+        ctrl = make_controller("grad_rho", scenario)
+        ctrl.reset(scenario)
+        obs = np.array(
+            [[*ob.center, ob.radius**2, ob.sensing_radius**2] for ob in scenario.obstacles]
+        )
+        out = np.empty(2)
+        for x in np.random.default_rng(0).uniform([0, -4], [10, 4], size=(300, 2)):
+            grad_rho_sphere(x, obs[:, :2], obs[:, 2], obs[:, 3], ctrl.target, ctrl.density.P,
+                            ctrl.alpha, out)  # fmt: skip
+            expected = ctrl.density.grad_rho(x)
+            assert np.allclose(out, expected, rtol=1e-12, atol=1e-300)
