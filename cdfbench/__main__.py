@@ -1,4 +1,5 @@
-"""cdfbench command line: run | report | list | check-scenario | paper | perf."""
+"""cdfbench command line: run | report | list | check-scenario | paper | basins | sweep |
+compare | perf."""
 
 from __future__ import annotations
 
@@ -287,6 +288,18 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from cdfbench.compare import compare_runs
+
+    for run in (args.a, args.b):
+        if not (Path(run) / "results" / "results.csv").exists():
+            raise CdfbenchError(
+                f"{run}: no results/results.csv; give a directory `run --out` wrote"
+            )
+    print(compare_runs(args.a, args.b))
+    return 0
+
+
 def cmd_perf(args) -> int:
     from cdfbench.perf import perf_report
 
@@ -395,6 +408,10 @@ def make_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", default="reports/sweep")
     sweep.add_argument("--no-progress", action="store_true")
     sweep.set_defaults(func=cmd_sweep)
+    compare = sub.add_parser("compare", help="do two runs' outcomes agree, cell by cell?")
+    compare.add_argument("a", help="a run directory (with results/ and reports/)")
+    compare.add_argument("b")
+    compare.set_defaults(func=cmd_compare)
     perf = sub.add_parser("perf", help="measure the fast path's speed-ups (ratios)")
     perf.add_argument("--out", default="reports/perf.txt", help="also write the text here")
     perf.set_defaults(func=cmd_perf)

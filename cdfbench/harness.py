@@ -28,6 +28,7 @@ DEFAULT_SOLVERS = ("piqp", "osqp", "clarabel")
 PATH_POINTS = 400  # points kept of each run's path for the report's figures
 SOLVER_PACKAGES = {
     "cdf_exact": "numba",  # QP-CDF's own solver, compiled by numba
+    "cbf_exact": "numba",  # CLF-CBF-QP's own solver, compiled by numba
     "piqp": "piqp",
     "osqp": "osqp",
     "clarabel": "clarabel",

@@ -268,7 +268,7 @@ def write_report(
         frame[["solver", "solver_version"]].drop_duplicates().itertuples(index=False)
     ):
         if solver != "none":
-            versions[solver] = version
+            versions[solver] = version if isinstance(version, str) else ""
     first = frame.iloc[0] if len(frame) else {}
     runs = frame[frame["status"] != "not_applicable"]
     header = [

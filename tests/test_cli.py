@@ -118,3 +118,31 @@ def test_qpsolvers_only_runs_no_fast_path(tmp_path):
     frame = pd.read_csv(tmp_path / "results" / "results.csv")
     assert set(frame["solver"]) == {"piqp", "none"}
     assert (tmp_path / "reports" / "README.md").exists()
+
+
+def test_compare_pairs_main_solvers_and_maps(tmp_path, capsys):
+    import pandas as pd
+
+    def write(run, main_solver, last_status, map_status):
+        rows = [
+            {"run_id": f"{run}{i}{s}", "suite": "s", "scenario": "a", "seed": 0,
+             "start_index": i, "controller": "qp_cdf", "solver": s, "settings": "default",
+             "status": last_status if (i, s) == (2, main_solver) else "reached"}
+            for i in range(3)
+            for s in ([main_solver, "osqp"] if i == 0 else [main_solver])
+        ]  # fmt: skip
+        (tmp_path / run / "results").mkdir(parents=True)
+        (tmp_path / run / "reports" / "basins").mkdir(parents=True)
+        pd.DataFrame(rows).to_csv(tmp_path / run / "results" / "results.csv", index=False)
+        basins = pd.DataFrame({"status": ["inside", "reached", map_status]})
+        basins.to_csv(tmp_path / run / "reports" / "basins" / "m.csv", index=False)
+
+    write("fast", "cdf_exact", "reached", "stalled")
+    write("slow", "piqp", "timeout", "stalled")
+    assert main(["compare", str(tmp_path / "fast"), str(tmp_path / "slow")]) == 0
+    out = capsys.readouterr().out
+    assert "| same solver in both | 1 | 1 |" in out  # osqp on start 0
+    assert "| main solvers (a's against b's) | 3 | 2 |" in out  # cdf_exact against piqp
+    assert "start 2 qp_cdf cdf_exact / piqp: reached / timeout" in out
+    assert "| m | 2 | 2 (100.0%) |" in out
+    assert main(["compare", str(tmp_path / "fast"), str(tmp_path / "none")]) == 2

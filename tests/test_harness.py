@@ -219,3 +219,11 @@ def test_report_compares_solvers_on_the_same_runs():
     assert summary.loc[(SOLVER_STUDY, "piqp"), "n"] == 1
     assert summary.loc[(SOLVER_STUDY, "cdf_exact"), "n"] == 1  # the same start only
     assert summary.loc[(ALL_STARTS, "cdf_exact"), "success_rate"] == pytest.approx(2 / 3)
+
+
+def test_every_solver_of_our_own_records_a_version():
+    from cdfbench.harness import SOLVER_PACKAGES, _versions, own_solvers
+
+    for solver in own_solvers():
+        assert solver in SOLVER_PACKAGES
+        assert _versions(solver)["solver_version"]  # numba's, not empty

@@ -1,0 +1,66 @@
+"""``python -m cdfbench compare A B``: do two runs' outcomes agree, cell by cell?
+
+Made to check that the fast path changes no outcome (the default run against the same run
+with ``--qpsolvers-only``), and useful for any two runs (two versions, two machines). A
+run is a directory with ``results/results.csv`` and, if it made basin maps,
+``reports/basins/*.csv``. Cells are paired on (suite, scenario, seed, start, controller)
+and, where both ran one, the same solver; otherwise each controller's main solver (its
+own exact one, or piqp) is paired with the other run's.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+KEY = ["suite", "scenario", "seed", "start_index", "controller"]
+
+
+def _main_rows(frame: pd.DataFrame) -> pd.DataFrame:
+    """Each cell's run by the solver with the most runs of its controller and suite."""
+    counts = frame.groupby(["suite", "controller", "solver"])["run_id"].transform("count")
+    most = counts == counts.groupby([frame["suite"], frame["controller"]]).transform("max")
+    return frame[most].drop_duplicates(KEY)
+
+
+def compare_runs(a, b) -> str:
+    """Markdown: status agreement of the paired cells and of every basin map in both."""
+    a, b = Path(a), Path(b)
+    ra = pd.read_csv(a / "results" / "results.csv")
+    rb = pd.read_csv(b / "results" / "results.csv")
+    same_solver = ra.merge(rb, on=[*KEY, "solver", "settings"], suffixes=("_a", "_b"))
+    mains = _main_rows(ra).merge(_main_rows(rb), on=KEY, suffixes=("_a", "_b"))
+    mains = mains[mains["solver_a"] != mains["solver_b"]]
+    lines = [f"Outcomes of {a} (a) and {b} (b).", "", "| cells | pairs | same status |",
+             "|---|---|---|"]  # fmt: skip
+    for name, pairs in (("same solver in both", same_solver),
+                        ("main solvers (a's against b's)", mains)):  # fmt: skip
+        same = int((pairs["status_a"] == pairs["status_b"]).sum())
+        lines.append(f"| {name} | {len(pairs)} | {same} |")
+    differ = pd.concat([same_solver, mains])
+    differ = differ[differ["status_a"] != differ["status_b"]]
+    for r in differ.head(20).to_dict("records"):
+        lines.append(
+            f"\n- {r['scenario']} start {r['start_index']} {r['controller']} "
+            f"{r['solver_a']} / {r['solver_b']}: {r['status_a']} / {r['status_b']}"
+        )
+    maps = sorted(p.name for p in (a / "reports" / "basins").glob("*.csv"))
+    maps = [m for m in maps if (b / "reports" / "basins" / m).exists()]
+    if maps:
+        lines += ["", "| basin map | starts | same status | a: outcomes | b: outcomes |",
+                  "|---|---|---|---|---|"]  # fmt: skip
+    for name in maps:
+        ma = pd.read_csv(a / "reports" / "basins" / name)
+        mb = pd.read_csv(b / "reports" / "basins" / name)
+        runs = ma["status"] != "inside"
+        same = (ma["status"] == mb["status"])[runs]
+
+        def counts(m, runs=runs):
+            return ", ".join(f"{k} {v}" for k, v in m["status"][runs].value_counts().items())
+
+        lines.append(
+            f"| {name[:-4]} | {int(runs.sum())} | {int(same.sum())} ({same.mean():.1%}) | "
+            f"{counts(ma)} | {counts(mb)} |"
+        )
+    return "\n".join(lines)
