@@ -24,10 +24,17 @@ from cdfbench.controllers.base import QPStatus, StepInfo
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.exceptions import ControllerError, InfeasibleQP
+from cdfbench.fast_cbf import (
+    MAX_SOFT,
+    UNCONTROLLED,
+    clf_cbf_rows,
+    row_violation,
+    solve_relaxed_qp,
+    solve_small_qp,
+)
 from cdfbench.lqr import compute_lqr
 from cdfbench.systems import DubinsCar, SingleIntegrator
 
-UNCONTROLLED = 1e-9  # ||L_g h|| below this: the CBF row cannot act
 EXACT = "cbf_exact"  # the exact active-set solver of cdfbench.fast_cbf (at most 2 inputs)
 EXACT_FALLBACK = "piqp"  # the relaxed QP when cbf_exact cannot (over MAX_SOFT obstacles)
 
@@ -155,21 +162,15 @@ class CLFCBFQP(QPController):
         """The QP as dense (diag H, q, G, h) with the box as rows, solved exactly, and the
         relaxed QP exactly too when it has no solution (with more than MAX_SOFT obstacles,
         through qpsolvers with EXACT_FALLBACK)."""
-        from cdfbench.fast_cbf import MAX_SOFT, clf_cbf_rows, solve_relaxed_qp, solve_small_qp
-
         H, q, G, h, w = self._small
         m, n_obs = self.n_u, len(self.scenario.obstacles)
         start = time.perf_counter_ns()
         if self._compiled is not None:
             obs, code, damping = self._compiled
             lqr = self.lqr
-            clf_cbf_rows(x, self.target, self.P, lqr.K, lqr.u_eq, obs, self.c, self.p, self.gamma,
-                         code, damping, self.u_min, self.u_max, H, q, G, h)  # fmt: skip
-            self._barrier_min = float(
-                np.min(np.sum((x - obs[:, :-2]) ** 2, axis=1) - obs[:, -2], initial=math.inf)
-            )
-            lg_h = np.abs(G[1 : 1 + n_obs, :m]).max(axis=1, initial=0.0)
-            self._uncontrolled = int(np.sum(lg_h < UNCONTROLLED))
+            self._barrier_min, self._uncontrolled = clf_cbf_rows(
+                x, self.target, self.P, lqr.K, lqr.u_eq, obs, self.c, self.p, self.gamma,
+                code, damping, self.u_min, self.u_max, H, q, G, h)  # fmt: skip
         else:
             problem, _ = self.build_qp(t, x)
             dense_rows(problem, H, q, G, h)
@@ -184,10 +185,8 @@ class CLFCBFQP(QPController):
             message = f"{EXACT}: no solution, over {MAX_SOFT} CBF rows; {EXACT_FALLBACK}: "
             return u, replace(info, solver=EXACT, message=message + info.message, **record)
         self.last_solution = w.copy()
-        hard = np.ones(len(h), dtype=bool)
-        if not found:
-            hard[1 : 1 + n_obs] = False  # the relaxed rows hold by their slacks
-        violation = max(float(np.max(G[hard] @ w - h[hard])), 0.0)
+        # the relaxed rows hold by their slacks
+        violation = row_violation(G, h, w, 1, 0 if found else n_obs)
         if found:
             info = StepInfo(QPStatus.OPTIMAL, EXACT, build, solve, violation=violation, **record)
             return self._finish(w[:m]), info

@@ -21,15 +21,20 @@ from numba import njit
 from cdfbench.fast_rows import SINGLE_INTEGRATOR
 
 TOL = 1e-10
+UNCONTROLLED = 1e-9  # ||L_g h|| below this: the CBF row cannot act
 
 
 @njit(cache=True, error_model="numpy")
-def _try_set(H, q, G, h, rows, k, w, lam):
-    """Solve the KKT system (H a full matrix) with rows[:k] active; True if optimal."""
+def _try_set(H, q, G, h, rows, k, w, lam, M, r, sol):
+    """Solve the KKT system (H a full matrix) with rows[:k] active; True if optimal.
+    M (6, 6), r, sol (6,) are scratch (allocating them here cost most of the solve)."""
     n = q.size
     size = n + k
-    M = np.zeros((size, size))
-    r = np.zeros(size)
+    for i in range(size):
+        r[i] = 0.0
+        sol[i] = 0.0
+        for j in range(size):
+            M[i, j] = 0.0
     for i in range(n):
         for j in range(n):
             M[i, j] = H[i, j]
@@ -57,7 +62,6 @@ def _try_set(H, q, G, h, rows, k, w, lam):
                 for j in range(c, size):
                     M[i, j] -= f * M[c, j]
                 r[i] -= f * r[c]
-    sol = np.zeros(size)
     for i in range(size - 1, -1, -1):
         v = r[i]
         for j in range(i + 1, size):
@@ -86,24 +90,25 @@ def _solve_dense(H, q, G, h, w):
     n_rows = G.shape[0]
     rows = np.zeros(3, dtype=np.int64)
     lam = np.zeros(3)
-    if _try_set(H, q, G, h, rows, 0, w, lam):
+    M, r, sol = np.empty((6, 6)), np.empty(6), np.empty(6)
+    if _try_set(H, q, G, h, rows, 0, w, lam, M, r, sol):
         return True
     for a in range(n_rows):
         rows[0] = a
-        if _try_set(H, q, G, h, rows, 1, w, lam):
+        if _try_set(H, q, G, h, rows, 1, w, lam, M, r, sol):
             return True
     if n >= 2:
         for a in range(n_rows):
             for b in range(a + 1, n_rows):
                 rows[0], rows[1] = a, b
-                if _try_set(H, q, G, h, rows, 2, w, lam):
+                if _try_set(H, q, G, h, rows, 2, w, lam, M, r, sol):
                     return True
     if n >= 3:
         for a in range(n_rows):
             for b in range(a + 1, n_rows):
                 for c in range(b + 1, n_rows):
                     rows[0], rows[1], rows[2] = a, b, c
-                    if _try_set(H, q, G, h, rows, 3, w, lam):
+                    if _try_set(H, q, G, h, rows, 3, w, lam, M, r, sol):
                         return True
     return False
 
@@ -180,7 +185,11 @@ def solve_relaxed_qp(H, q, G, h, first_soft, n_soft, weight, w):
 @njit(cache=True, error_model="numpy")
 def clf_cbf_rows(x, target, P, K, u_eq, obs, c_rate, p_weight, gamma, code, damping, lo, hi,
                  H, q, G, h):  # fmt: skip
-    """Fill the CLF-CBF-QP (H diagonal, q, G, h) at x, as baselines.clf_cbf_qp builds it."""
+    """Fill the CLF-CBF-QP (H diagonal, q, G, h) at x, as baselines.clf_cbf_qp builds it.
+
+    Returns:
+        (smallest barrier value h_k(x), number of CBF rows with ||L_g h_k|| < UNCONTROLLED).
+    """
     n, m = x.size, lo.size
     if code == SINGLE_INTEGRATOR:
         f = np.zeros(n)
@@ -203,14 +212,19 @@ def clf_cbf_rows(x, target, P, K, u_eq, obs, c_rate, p_weight, gamma, code, damp
         G[0, i] = grad_V[i] if code == SINGLE_INTEGRATOR else grad_V[1]
     G[0, m] = -1.0
     h[0] = -(grad_V @ f) - c_rate * V
+    barrier_min, uncontrolled = np.inf, 0
     for o in range(obs.shape[0]):
         grad_h = 2.0 * (x - obs[o, :n])
         hk = 0.0
         for i in range(n):
             hk += (x[i] - obs[o, i]) ** 2
         hk -= obs[o, n]
+        barrier_min = min(barrier_min, hk)
+        lg_h2 = 0.0
         for i in range(m):
             G[1 + o, i] = -(grad_h[i] if code == SINGLE_INTEGRATOR else grad_h[1])
+            lg_h2 += G[1 + o, i] ** 2
+        uncontrolled += np.sqrt(lg_h2) < UNCONTROLLED
         h[1 + o] = grad_h @ f + gamma * hk
     base = 1 + obs.shape[0]
     for i in range(m):  # box rows, then delta >= 0
@@ -220,6 +234,21 @@ def clf_cbf_rows(x, target, P, K, u_eq, obs, c_rate, p_weight, gamma, code, damp
         h[base + 2 * i + 1] = -lo[i]
     G[base + 2 * m, m] = -1.0
     h[base + 2 * m] = 0.0
+    return barrier_min, uncontrolled
 
 
-__all__ = ["clf_cbf_rows", "solve_small_qp"]
+@njit(cache=True, error_model="numpy")
+def row_violation(G, h, w, skip_from, skip_count):
+    """max(0, max_r (G_r w - h_r)) over the rows outside skip_from .. + skip_count."""
+    worst = 0.0
+    for row in range(G.shape[0]):
+        if skip_from <= row < skip_from + skip_count:
+            continue
+        v = -h[row]
+        for i in range(w.size):
+            v += G[row, i] * w[i]
+        worst = max(worst, v)
+    return worst
+
+
+__all__ = ["clf_cbf_rows", "row_violation", "solve_relaxed_qp", "solve_small_qp"]
