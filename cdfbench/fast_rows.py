@@ -101,7 +101,11 @@ def cdf_rows(
 @njit(cache=True, error_model="numpy")
 def grad_rho_sphere(x, centres, r2, rs2, target, P, alpha, out):
     """out = grad rho at x (as :meth:`cdfbench.density.Density.grad_rho`) for spheres on the
-    whole state: rho grad log rho, 0 inside an obstacle."""
+    whole state: rho grad log rho, 0 inside an obstacle.
+
+    The loop repeats cdf_rows's on purpose: a shared helper taking arrays, called per point,
+    is the pattern that made the solver 5x slower (docs/decisions.md F9), and cdf_rows's
+    arithmetic stays as the committed results were computed with."""
     n = x.size
     V = 0.0
     for i in range(n):
