@@ -28,6 +28,7 @@ from cdfbench.fast_cbf import (
     MAX_SOFT,
     UNCONTROLLED,
     clf_cbf_rows,
+    cold_start,
     row_violation,
     solve_relaxed_qp,
     solve_small_qp,
@@ -112,6 +113,7 @@ class CLFCBFQP(QPController):
             np.empty(rows),
             np.empty(m + 1),
         )
+        self._warm = cold_start()  # the last optimum's active set, tried first
         code = system_code(self.system)
         spheres = sphere_arrays(scenario.obstacles, self.system.n_x)
         self._compiled = None
@@ -175,7 +177,7 @@ class CLFCBFQP(QPController):
             problem, _ = self.build_qp(t, x)
             dense_rows(problem, H, q, G, h)
         mid = time.perf_counter_ns()
-        found = solve_small_qp(H, q, G, h, w)
+        found = solve_small_qp(H, q, G, h, w, self._warm)
         relaxation = 0.0 if found else solve_relaxed_qp(H, q, G, h, 1, n_obs, self.relax_weight, w)
         end = time.perf_counter_ns()
         build, solve = (mid - start) * 1e-9, (end - mid) * 1e-9

@@ -65,6 +65,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
     kind = int(law[KIND])
     n_cbf = 1 + obs.shape[0] + 2 * m + 1
     cbf_H, cbf_q, cbf_w = np.empty(m + 1), np.empty(m + 1), np.empty(m + 1)
+    warm = np.array([-1, 0, 0, 0])  # the last CLF-CBF optimum's active set, as in cbf_exact
     cbf_G, cbf_h = np.empty((n_cbf, m + 1)), np.empty(n_cbf)
     u = np.empty(m)
     plane = np.empty(n)
@@ -138,7 +139,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
         else:
             clf_cbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P], law[CBF_GAMMA],
                          code, damping, lo, hi, cbf_H, cbf_q, cbf_G, cbf_h)  # fmt: skip
-            if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w):
+            if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w, warm):
                 n_obs = obs.shape[0]
                 if solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, law[CBF_W], cbf_w) < 0:
                     status = 5

@@ -84,42 +84,77 @@ def _try_set(H, q, G, h, rows, k, w, lam, M, r, sol):
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_dense(H, q, G, h, w):
-    """min 1/2 w^T H w + q^T w s.t. G w <= h for at most 3 variables; False if infeasible."""
+def _solve_dense(H, q, G, h, w, warm):
+    """min 1/2 w^T H w + q^T w s.t. G w <= h for at most 3 variables; False if infeasible.
+
+    warm: int64 (4,): warm[0] active rows warm[1:1+warm[0]] of the last optimum (warm[0] < 0:
+    none), tried first, and overwritten with this optimum's. The optimum is unique, so the
+    warm start changes only how soon it is found."""
     n = q.size
     n_rows = G.shape[0]
     rows = np.zeros(3, dtype=np.int64)
     lam = np.zeros(3)
     M, r, sol = np.empty((6, 6)), np.empty(6), np.empty(6)
-    if _try_set(H, q, G, h, rows, 0, w, lam, M, r, sol):
-        return True
-    for a in range(n_rows):
-        rows[0] = a
-        if _try_set(H, q, G, h, rows, 1, w, lam, M, r, sol):
+    k = warm[0]
+    usable = 0 <= k <= n
+    for a in range(max(k, 0)):
+        usable = usable and 0 <= warm[1 + a] < n_rows
+    if usable:
+        for a in range(k):
+            rows[a] = warm[1 + a]
+        if _try_set(H, q, G, h, rows, k, w, lam, M, r, sol):
             return True
-    if n >= 2:
+    found = -1
+    if _try_set(H, q, G, h, rows, 0, w, lam, M, r, sol):
+        found = 0
+    if found < 0:
+        for a in range(n_rows):
+            rows[0] = a
+            if _try_set(H, q, G, h, rows, 1, w, lam, M, r, sol):
+                found = 1
+                break
+    if found < 0 and n >= 2:
         for a in range(n_rows):
             for b in range(a + 1, n_rows):
                 rows[0], rows[1] = a, b
                 if _try_set(H, q, G, h, rows, 2, w, lam, M, r, sol):
-                    return True
-    if n >= 3:
+                    found = 2
+                    break
+            if found >= 0:
+                break
+    if found < 0 and n >= 3:
         for a in range(n_rows):
             for b in range(a + 1, n_rows):
                 for c in range(b + 1, n_rows):
                     rows[0], rows[1], rows[2] = a, b, c
                     if _try_set(H, q, G, h, rows, 3, w, lam, M, r, sol):
-                        return True
-    return False
+                        found = 3
+                        break
+                if found >= 0:
+                    break
+            if found >= 0:
+                break
+    if found < 0:
+        return False
+    warm[0] = found
+    for a in range(found):
+        warm[1 + a] = rows[a]
+    return True
 
 
 @njit(cache=True, error_model="numpy")
-def solve_small_qp(H, q, G, h, w):
-    """min 1/2 w^T diag(H) w + q^T w s.t. G w <= h, exactly, for at most 3 variables.
+def solve_small_qp(H, q, G, h, w, warm):
+    """min 1/2 w^T diag(H) w + q^T w s.t. G w <= h, exactly, for at most 3 variables;
+    ``warm`` as in :func:`_solve_dense` (``cold_start()`` for none).
 
     Returns True (w holds the optimum) or False (infeasible).
     """
-    return _solve_dense(np.diag(H), q, G, h, w)
+    return _solve_dense(np.diag(H), q, G, h, w, warm)
+
+
+def cold_start() -> np.ndarray:
+    """A warm-start record that holds no active set."""
+    return np.array([-1, 0, 0, 0], dtype=np.int64)
 
 
 MAX_SOFT = 12  # relaxed QPs with more CBF rows (2^K slack patterns) are not solved here
@@ -146,6 +181,7 @@ def solve_relaxed_qp(H, q, G, h, first_soft, n_soft, weight, w):
             G_hard[r], h_hard[r] = G[row], h[row]
             r += 1
     Hs, qs = np.empty((n, n)), np.empty(n)
+    none = np.array([-1, 0, 0, 0])  # no warm start: a different QP for every slack set
     for size in range(n_soft + 1):
         for mask in range(1 << n_soft):
             count = 0
@@ -164,7 +200,8 @@ def solve_relaxed_qp(H, q, G, h, first_soft, n_soft, weight, w):
                         qs[i] -= 2.0 * weight * h[row] * G[row, i]
                         for j in range(n):
                             Hs[i, j] += 2.0 * weight * G[row, i] * G[row, j]
-            if not _solve_dense(Hs, qs, G_hard, h_hard, w):
+            none[0] = -1
+            if not _solve_dense(Hs, qs, G_hard, h_hard, w, none):
                 continue
             largest, consistent = 0.0, True
             for k in range(n_soft):
@@ -251,4 +288,4 @@ def row_violation(G, h, w, skip_from, skip_count):
     return worst
 
 
-__all__ = ["clf_cbf_rows", "row_violation", "solve_relaxed_qp", "solve_small_qp"]
+__all__ = ["clf_cbf_rows", "cold_start", "row_violation", "solve_relaxed_qp", "solve_small_qp"]

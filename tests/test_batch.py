@@ -87,7 +87,7 @@ def test_batched_clf_cbf_qp_equals_one_at_a_time(case):
 def test_small_qp_solver_matches_quadprog():
     import qpsolvers
 
-    from cdfbench.fast_cbf import solve_small_qp
+    from cdfbench.fast_cbf import cold_start, solve_small_qp
 
     rng = np.random.default_rng(0)
     infeasible = 0
@@ -98,8 +98,14 @@ def test_small_qp_solver_matches_quadprog():
         G = np.vstack([rng.normal(size=(k, n)), np.eye(n), -np.eye(n)])
         h = np.concatenate([rng.normal(size=k), 2 * np.ones(2 * n)])
         w = np.zeros(n)
-        found = solve_small_qp(H, q, G, h, w)
+        found = solve_small_qp(H, q, G, h, w, cold_start())
         ref = qpsolvers.solve_qp(np.diag(H), q, G, h, solver="quadprog")
+        warm = cold_start()  # a warm start from a wrong set gives the same answer
+        warm[0], warm[1] = 1, int(rng.integers(0, len(h)))
+        w2 = np.zeros(n)
+        assert solve_small_qp(H, q, G, h, w2, warm) == found
+        if found:
+            assert np.array_equal(w, w2) or np.max(np.abs(w - w2)) < 1e-12
         assert found == (ref is not None)
         if ref is None:
             infeasible += 1
@@ -113,7 +119,7 @@ def test_relaxed_small_qp_matches_quadprog():
     QP that cdfbench.qp.relax_rows builds, on random instances whose hard QP is infeasible."""
     import qpsolvers
 
-    from cdfbench.fast_cbf import solve_relaxed_qp, solve_small_qp
+    from cdfbench.fast_cbf import cold_start, solve_relaxed_qp, solve_small_qp
     from cdfbench.qp import relax_rows
 
     rng = np.random.default_rng(1)
@@ -126,7 +132,7 @@ def test_relaxed_small_qp_matches_quadprog():
         G = np.vstack([clf, rng.normal(size=(k, n)), np.eye(n), -np.eye(n)])
         h = np.concatenate([rng.normal(size=1 + k) * 2, 2 * np.ones(2 * n)])
         w = np.zeros(n)
-        if solve_small_qp(H, q, G, h, w):
+        if solve_small_qp(H, q, G, h, w, cold_start()):
             continue
         largest = solve_relaxed_qp(H, q, G, h, 1, k, weight, w)
         problem = qpsolvers.Problem(np.diag(H), q, G, h)
