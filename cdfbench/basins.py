@@ -86,22 +86,14 @@ def basin_map(
     """One row per grid start: x1, x2, status ("inside" for starts in an obstacle or at
     the goal), time (s), and the final position. ``batched=False`` runs every start one
     at a time (the qpsolvers path)."""
-    from cdfbench.batch import rollout_batch, supports
+    from cdfbench.batch import rollout_batch
 
     states, plane, inside = start_grid(scenario, resolution, region)
     todo = np.flatnonzero(~inside)
     status = np.full(len(states), "inside", dtype=object)
     time_s = np.full(len(states), np.nan)
     final = np.full((len(states), 2), np.nan)
-    batched = (
-        batched
-        and supports(scenario)
-        and (
-            (controller == "qp_cdf" and solver == "cdf_exact")
-            or controller in ("clf_cbf_qp", "grad_rho")
-        )
-    )
-    if batched:
+    if batched and runs_batched(controller, solver, scenario):
         result = rollout_batch(
             scenario, states[todo], make_controller(controller, scenario, solver=solver)
         )
@@ -224,16 +216,21 @@ def default_solver(controller: str, fast: bool = True) -> str | None:
     )
 
 
-def solver_label(controller: str, scenario, fast: bool = True) -> str:
+def runs_batched(controller: str, solver: str | None, scenario) -> bool:
+    """Whether :func:`basin_map` runs this controller and solver in the batched path."""
     from cdfbench.batch import supports
 
-    if controller == "clf_cbf_qp" and supports(scenario) and fast:
-        return "cbf_exact, batched"
-    if controller == "qp_cdf" and fast:
-        return "cdf_exact, batched" if supports(scenario) else "cdf_exact"
-    if controller == "grad_rho" and fast and supports(scenario):
-        return "closed form, batched"
-    return default_solver(controller, fast) or "closed form"
+    batchable = (controller == "qp_cdf" and solver == "cdf_exact") or controller in (
+        "clf_cbf_qp",
+        "grad_rho",
+    )
+    return batchable and supports(scenario)
+
+
+def solver_label(controller: str, scenario, fast: bool = True) -> str:
+    solver = default_solver(controller, fast)
+    batched = fast and runs_batched(controller, solver, scenario)
+    return (solver or "closed form") + (", batched" if batched else "")
 
 
 def write_basins(

@@ -21,7 +21,7 @@ from baselines.density_gradient import DensityGradient
 from cdfbench.controllers.qp_cdf import QPCDF
 from cdfbench.exact_qp import INFEASIBLE
 from cdfbench.exceptions import CdfbenchError
-from cdfbench.fast_cbf import clf_cbf_rows, solve_relaxed_qp, solve_small_qp
+from cdfbench.fast_cbf import clf_cbf_rows, cold_start, solve_relaxed_qp, solve_small_qp
 from cdfbench.fast_rows import (
     DUFFING,
     SINGLE_INTEGRATOR,
@@ -65,7 +65,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
     kind = int(law[KIND])
     n_cbf = 1 + obs.shape[0] + 2 * m + 1
     cbf_H, cbf_q, cbf_w = np.empty(m + 1), np.empty(m + 1), np.empty(m + 1)
-    warm = np.array([-1, 0, 0, 0])  # the last CLF-CBF optimum's active set, as in cbf_exact
+    warm = cold_start()  # the last CLF-CBF optimum's active set, as in cbf_exact
     cbf_G, cbf_h = np.empty((n_cbf, m + 1)), np.empty(n_cbf)
     u = np.empty(m)
     plane = np.empty(n)

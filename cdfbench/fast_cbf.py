@@ -152,8 +152,9 @@ def solve_small_qp(H, q, G, h, w, warm):
     return _solve_dense(np.diag(H), q, G, h, w, warm)
 
 
-def cold_start() -> np.ndarray:
-    """A warm-start record that holds no active set."""
+@njit(cache=True)
+def cold_start():
+    """A warm-start record that holds no active set (from Python or compiled code)."""
     return np.array([-1, 0, 0, 0], dtype=np.int64)
 
 
@@ -181,7 +182,7 @@ def solve_relaxed_qp(H, q, G, h, first_soft, n_soft, weight, w):
             G_hard[r], h_hard[r] = G[row], h[row]
             r += 1
     Hs, qs = np.empty((n, n)), np.empty(n)
-    none = np.array([-1, 0, 0, 0])  # no warm start: a different QP for every slack set
+    none = cold_start()  # no warm start: a different QP for every slack set
     for size in range(n_soft + 1):
         for mask in range(1 << n_soft):
             count = 0
