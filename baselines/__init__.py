@@ -1,7 +1,13 @@
-"""Baseline controllers on cdfbench's controller interface."""
+"""Baseline controllers on cdfbench's controller interface (one per module)."""
 
-import cdfbench  # noqa: F401  (first: cdfbench's registry imports the modules below)
-from baselines.clf_cbf_qp import CLFCBFQP, CBFQPNative
-from baselines.density_gradient import DensityGradient
+from cdfbench._lazy import attach
 
-__all__ = ["CBFQPNative", "CLFCBFQP", "DensityGradient"]
+_PUBLIC = {
+    "baselines.clf_cbf_qp": ["CLFCBFQP"],
+    "baselines.cbf_qp_native": ["CBFQPNative"],
+    "baselines.density_gradient": ["DensityGradient"],
+}
+__getattr__, __dir__ = attach(
+    __name__, {name: module for module, names in _PUBLIC.items() for name in names}
+)
+__all__ = sorted(name for names in _PUBLIC.values() for name in names)

@@ -1,4 +1,4 @@
-r"""CLF-CBF-QP (Ames et al., IEEE TAC 2017), and a native CBF-QP for the Dubins car.
+r"""CLF-CBF-QP (Ames et al., IEEE TAC 2017) on the planar design system.
 
 .. math::
 
@@ -21,10 +21,9 @@ import numpy as np
 import qpsolvers
 
 from cdfbench.controllers.base import QPStatus, StepInfo
-from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.exceptions import ControllerError, InfeasibleQP
-from cdfbench.fast_cbf import (
+from cdfbench.solvers.cbf_exact import (
     MAX_SOFT,
     UNCONTROLLED,
     clf_cbf_rows,
@@ -33,10 +32,8 @@ from cdfbench.fast_cbf import (
     solve_relaxed_qp,
     solve_small_qp,
 )
-from cdfbench.lqr import compute_lqr
-from cdfbench.systems import DubinsCar, SingleIntegrator
 
-EXACT = "cbf_exact"  # the exact active-set solver of cdfbench.fast_cbf (at most 2 inputs)
+EXACT = "cbf_exact"  # the exact active-set solver of cdfbench.solvers.cbf_exact (at most 2 inputs)
 EXACT_FALLBACK = "piqp"  # the relaxed QP when cbf_exact cannot (over MAX_SOFT obstacles)
 
 
@@ -98,7 +95,7 @@ class CLFCBFQP(QPController):
 
     def _reset_exact(self, scenario) -> None:
         """Work arrays for cbf_exact, and the compiled rows if the system and shapes allow."""
-        from cdfbench.fast_rows import sphere_arrays, system_code
+        from cdfbench.solvers.cdf_rows import sphere_arrays, system_code
 
         m, n_obs = self.n_u, len(scenario.obstacles)
         if m > 2:
@@ -225,131 +222,3 @@ def dense_rows(problem, H, q, G, h) -> None:
                 G[k, i], h[k] = side, side * bound
                 k += 1
     G[k:], h[k:] = 0.0, 1.0  # unused rows: 0 <= 1
-
-
-class CBFQPNative(QPController):
-    r"""A CBF-QP on the Dubins car's own state, with a second-order barrier.
-
-    The car's speed becomes a state of the controller (v_{k+1} = v_k + a dt, 0 <= v <= v_max)
-    and the QP decides the acceleration a and the turn rate omega. With
-    d_k = ||p - o_k||^2 - r_k^2 (= c_k) and B_k = d_k' + gamma0 d_k, the rows are
-    B_k' + gamma1 B_k >= 0, where
-
-        d'' = 2 v^2 + 2 a (p - o).e_theta + 2 v omega (p - o).e_theta_perp.
-
-    The nominal (a_ref, omega_ref) tracks the planar LQR through the same heading law as
-    the other controllers: omega_ref from the law, a_ref = k_v (v_ref - v). There is no CLF:
-    this is a safety filter on that nominal, the car-native row of the comparison.
-    """
-
-    name = "cbf_qp_native"
-    drives_car_directly = True
-
-    @classmethod
-    def applies_to(cls, system) -> bool:
-        return isinstance(system, DubinsCar)
-
-    def __init__(
-        self,
-        solver: str,
-        *,
-        gamma0: float = 1.0,
-        gamma1: float = 1.0,
-        a_max: float = 4.0,
-        k_v: float = 5.0,
-        k: float = 10.0,
-        omega_max: float = 10.0,
-        v_max: float = 2.0 * math.sqrt(2.0),
-        **qp_options,
-    ):
-        super().__init__(solver, **qp_options)
-        self.gamma0, self.gamma1, self.a_max, self.k_v = gamma0, gamma1, a_max, k_v
-        self.k, self.omega_max, self.v_max = k, omega_max, v_max
-        self.n_u = 2
-
-    def params(self) -> dict:
-        return {
-            "gamma0": self.gamma0,
-            "gamma1": self.gamma1,
-            "a_max": self.a_max,
-            "k_v": self.k_v,
-            "heading_k": self.k,
-            "fallback": self.fallback,
-        }
-
-    def reset(self, scenario) -> None:
-        self.scenario, self.dt = scenario, scenario.dt
-        self.planar_lqr = compute_lqr(SingleIntegrator(2), scenario.target)
-        self.heading = HeadingLaw(
-            _Planar(self.planar_lqr, scenario), k=self.k, omega_max=self.omega_max, v_max=self.v_max
-        )
-        self.heading.reset(scenario)
-        self.v = 0.0
-        self.u_min = np.array([-self.a_max, -self.omega_max])
-        self.u_max = np.array([self.a_max, self.omega_max])
-        self.reset_fallback_state()
-
-    def reference(self, x):
-        return self._reference
-
-    def build_qp(self, t, x):
-        p, theta, v = x[:2], x[2], self.v
-        e_theta = np.array([math.cos(theta), math.sin(theta)])
-        e_perp = np.array([-math.sin(theta), math.cos(theta)])
-        rows, rhs = [], []
-        self._uncontrolled, self._barrier_min = 0, math.inf
-        for ob in self.scenario.obstacles:
-            r = p - ob.center[:2]
-            d = float(ob.c(x))
-            d_dot = 2.0 * v * (r @ e_theta)
-            coeff = np.array([2.0 * (r @ e_theta), 2.0 * v * (r @ e_perp)])
-            if np.linalg.norm(coeff) < 1e-9:
-                self._uncontrolled += 1
-            # d'' + (gamma0 + gamma1) d' + gamma0 gamma1 d >= 0
-            rows.append(-coeff)
-            rhs.append(
-                2.0 * v**2 + (self.gamma0 + self.gamma1) * d_dot + self.gamma0 * self.gamma1 * d
-            )
-            self._barrier_min = min(self._barrier_min, d)
-        relaxable = np.arange(len(rows))
-        # keep 0 <= v + a dt <= v_max
-        rows += [np.array([-1.0, 0.0]), np.array([1.0, 0.0])]
-        rhs += [v / self.dt, (self.v_max - v) / self.dt]
-        problem = qpsolvers.Problem(
-            np.eye(2), -self._reference, np.array(rows), np.array(rhs), lb=self.u_min, ub=self.u_max
-        )
-        return problem, relaxable
-
-    def control(self, t, x):
-        x = self.check_state(x, 3)
-        (v_ref, omega_ref), _ = self.heading.control(t, x)
-        self._reference = np.array([self.k_v * (v_ref - self.v), omega_ref])
-        (a, omega), info = self.solve_step(t, x)
-        self.v = float(np.clip(self.v + a * self.dt, 0.0, self.v_max))
-        return np.array([self.v, omega]), replace(
-            info,
-            uncontrolled_rows=self._uncontrolled,
-            barrier_min=self._barrier_min,
-            design_u=(float(a), float(omega)),
-        )
-
-    def _finish(self, u):
-        u = np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)
-        self._previous_u = u
-        return u
-
-
-class _Planar:
-    """The planar LQR u = -K (p - p_T), clipped to the scenario's bounds (nominal only)."""
-
-    name = "planar_lqr"
-
-    def __init__(self, lqr, scenario):
-        self.lqr, self.u_min, self.u_max = lqr, scenario.u_min, scenario.u_max
-
-    def reset(self, scenario):
-        pass
-
-    def control(self, t, p):
-        u = np.clip(self.lqr(p), self.u_min, self.u_max)
-        return u, StepInfo(QPStatus.NO_QP, mode="closed_form")

@@ -7,10 +7,10 @@ import time
 import numpy as np
 
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo
-from cdfbench.density import Density
 from cdfbench.exceptions import ControllerError
-from cdfbench.lqr import compute_lqr
-from cdfbench.systems import SingleIntegrator
+from cdfbench.model.density import Density
+from cdfbench.model.lqr import compute_lqr
+from cdfbench.model.systems import SingleIntegrator
 
 
 class DensityGradient(Controller):

@@ -1,78 +1,58 @@
-"""cdfbench: benchmark safe-navigation controllers (QP-CDF, CLF-CBF-QP, grad rho)."""
+"""cdfbench: benchmark safe-navigation controllers (QP-CDF, CLF-CBF-QP, grad rho).
 
-from cdfbench.controllers import (
-    CONTROLLERS,
-    QPCDF,
-    Controller,
-    HeadingLaw,
-    QPStatus,
-    StepInfo,
-    make_controller,
-    register_controller,
-)
-from cdfbench.density import Density, bump, compute_bump
-from cdfbench.exceptions import (
-    CdfbenchError,
-    ControllerError,
-    InfeasibleQP,
-    ScenarioError,
-    UnknownName,
-)
-from cdfbench.lqr import LQR, compute_lqr
-from cdfbench.obstacles import Circle, Ellipse, FunctionObstacle, Sphere
-from cdfbench.paper import reproduce_paper
-from cdfbench.scenarios import Scenario
-from cdfbench.simulate import Trajectory, rollout
-from cdfbench.suites import SUITES, suite_scenarios
-from cdfbench.suites.dubins import dubins_scenario
-from cdfbench.suites.duffing import duffing_scenario
-from cdfbench.systems import (
-    SYSTEMS,
-    ControlAffineSystem,
-    DubinsCar,
-    Duffing,
-    SingleIntegrator,
-    UserSystem,
+The public names below load their modules on first use, so ``import cdfbench`` imports
+neither numba nor qpsolvers nor matplotlib (docs/decisions.md, L2).
+"""
+
+from cdfbench._lazy import attach
+from cdfbench._version import __version__ as __version__
+from cdfbench.exceptions import CdfbenchError as CdfbenchError
+from cdfbench.exceptions import ControllerError as ControllerError
+from cdfbench.exceptions import InfeasibleQP as InfeasibleQP
+from cdfbench.exceptions import ScenarioError as ScenarioError
+from cdfbench.exceptions import UnknownName as UnknownName
+
+_PUBLIC = {
+    "cdfbench.controllers": [
+        "CONTROLLERS",
+        "QPCDF",
+        "Controller",
+        "HeadingLaw",
+        "QPStatus",
+        "StepInfo",
+        "make_controller",
+        "register_controller",
+    ],
+    "cdfbench.model.density": ["Density", "bump", "compute_bump"],
+    "cdfbench.model.lqr": ["LQR", "compute_lqr"],
+    "cdfbench.model.obstacles": ["Circle", "Ellipse", "FunctionObstacle", "Sphere"],
+    "cdfbench.model.scenario": ["Scenario"],
+    "cdfbench.model.systems": [
+        "SYSTEMS",
+        "ControlAffineSystem",
+        "DubinsCar",
+        "Duffing",
+        "SingleIntegrator",
+        "UserSystem",
+    ],
+    "cdfbench.sim.rollout": ["Trajectory", "rollout"],
+    "cdfbench.bench.suites": ["SUITES", "suite_scenarios"],
+    "cdfbench.bench.suites.dubins": ["dubins_scenario"],
+    "cdfbench.bench.suites.duffing": ["duffing_scenario"],
+    "cdfbench.studies.paper": ["reproduce_paper"],
+}
+__getattr__, __dir__ = attach(
+    __name__, {name: module for module, names in _PUBLIC.items() for name in names}
 )
 
-__version__ = "0.1.0"
-
-__all__ = [
-    "CONTROLLERS",
-    "LQR",
-    "QPCDF",
-    "SUITES",
-    "SYSTEMS",
-    "CdfbenchError",
-    "Circle",
-    "ControlAffineSystem",
-    "Controller",
-    "ControllerError",
-    "Density",
-    "DubinsCar",
-    "Duffing",
-    "Ellipse",
-    "FunctionObstacle",
-    "HeadingLaw",
-    "InfeasibleQP",
-    "QPStatus",
-    "Scenario",
-    "ScenarioError",
-    "SingleIntegrator",
-    "Sphere",
-    "StepInfo",
-    "Trajectory",
-    "UnknownName",
-    "UserSystem",
-    "__version__",
-    "bump",
-    "compute_bump",
-    "compute_lqr",
-    "dubins_scenario",
-    "duffing_scenario",
-    "make_controller",
-    "register_controller",
-    "reproduce_paper",
-    "rollout",
-    "suite_scenarios",
-]
+__all__ = sorted(
+    [
+        "CdfbenchError",
+        "ControllerError",
+        "InfeasibleQP",
+        "ScenarioError",
+        "UnknownName",
+        "__version__",
+        *(name for names in _PUBLIC.values() for name in names),
+    ]
+)

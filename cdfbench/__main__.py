@@ -52,8 +52,8 @@ def _phase(name: str, since: float) -> float:
 
 
 def cmd_run(args) -> int:
-    from cdfbench.harness import build_grid, run_grid
-    from cdfbench.report import write_report
+    from cdfbench.bench.grid import build_grid, run_grid
+    from cdfbench.report.markdown import write_report
 
     results_dir = Path(args.out) / "results" if args.out else Path("results")
     reports_dir = Path(args.out) / "reports" if args.out else Path("reports")
@@ -68,7 +68,7 @@ def cmd_run(args) -> int:
     if args.qpsolvers_only:  # the same run without the fast path: every QP through qpsolvers
         import qpsolvers
 
-        from cdfbench.harness import DEFAULT_SOLVERS, own_solvers
+        from cdfbench.bench.grid import DEFAULT_SOLVERS, own_solvers
 
         own = own_solvers()
         if args.solvers and set(solvers) & set(own):
@@ -119,7 +119,7 @@ def cmd_run(args) -> int:
         return 130
     clock = _phase("grid", clock)
     if not args.no_accuracy:
-        from cdfbench.accuracy import measure_accuracy
+        from cdfbench.studies.accuracy import measure_accuracy
 
         accuracy = measure_accuracy(states_per_scenario=20 if args.quick else 100)
         accuracy.to_csv(results_dir / "accuracy.csv", index=False)
@@ -134,7 +134,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from cdfbench.report import write_report
+    from cdfbench.report.markdown import write_report
 
     if not Path(args.results).exists():
         raise CdfbenchError(
@@ -147,9 +147,9 @@ def cmd_report(args) -> int:
 def cmd_list(args) -> int:
     import qpsolvers
 
+    from cdfbench.bench.suites import SUITES
     from cdfbench.controllers import CONTROLLERS
-    from cdfbench.suites import SUITES
-    from cdfbench.systems import SYSTEMS
+    from cdfbench.model.systems import SYSTEMS
 
     what = args.what
     if what in (None, "suites"):
@@ -167,7 +167,7 @@ def cmd_list(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from cdfbench.scenario_files import check_files
+    from cdfbench.bench.scenario_files import check_files
 
     bad = 0
     for path, problem in check_files(args.files):
@@ -182,7 +182,7 @@ def cmd_check(args) -> int:
 def cmd_paper(args) -> int:
     import json
 
-    from cdfbench.paper import reproduce_paper
+    from cdfbench.studies.paper import reproduce_paper
 
     print(json.dumps(reproduce_paper(args.out, args.solver), indent=1))
     return 0
@@ -193,8 +193,8 @@ DEFAULT_BASINS = {"qp_cdf": 30, "grad_rho": 30, "clf_cbf_qp": 30}  # grid points
 
 def write_default_basins(reports_dir, jobs: int, fast: bool = True) -> None:
     """The default report's basin maps: the Duffing scene and random field 0, coarse."""
-    from cdfbench.basins import write_basins
-    from cdfbench.suites import suite_scenarios
+    from cdfbench.bench.suites import suite_scenarios
+    from cdfbench.studies.basins import write_basins
 
     duffing = suite_scenarios("duffing")[0]
     field = [
@@ -217,8 +217,8 @@ def write_default_basins(reports_dir, jobs: int, fast: bool = True) -> None:
 
 
 def basin_scenarios(args):
-    from cdfbench.scenario_files import load_scenario
-    from cdfbench.suites import suite_scenarios
+    from cdfbench.bench.scenario_files import load_scenario
+    from cdfbench.bench.suites import suite_scenarios
 
     scenarios = []
     for suite in args.suite or ([] if args.scenario else ["duffing", "random_obstacles"]):
@@ -231,7 +231,7 @@ def basin_scenarios(args):
 
 
 def cmd_basins(args) -> int:
-    from cdfbench.basins import write_basins
+    from cdfbench.studies.basins import write_basins
 
     sections = []
     for scenario in basin_scenarios(args):
@@ -255,7 +255,7 @@ def cmd_basins(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from cdfbench.sweep import parse_param, plot_sweep, run_sweep, sweep_markdown
+    from cdfbench.studies.sweep import parse_param, plot_sweep, run_sweep, sweep_markdown
 
     params = dict(parse_param(p) for p in args.param)
     options = {}
@@ -289,7 +289,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from cdfbench.compare import compare_runs
+    from cdfbench.studies.compare import compare_runs
 
     for run in (args.a, args.b):
         if not (Path(run) / "results" / "results.csv").exists():
@@ -301,7 +301,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_perf(args) -> int:
-    from cdfbench.perf import perf_report
+    from cdfbench.studies.perf import perf_report
 
     text = perf_report()
     print(text)

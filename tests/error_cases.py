@@ -18,8 +18,8 @@ from test_scenario_files import CASES as FILE_CASES  # noqa: E402
 from test_scenario_files import mutate  # noqa: E402
 
 from cdfbench.__main__ import main  # noqa: E402
+from cdfbench.bench.scenario_files import load_scenario, parse_scenario  # noqa: E402
 from cdfbench.exceptions import ScenarioError  # noqa: E402
-from cdfbench.scenario_files import load_scenario, parse_scenario  # noqa: E402
 
 
 def _describe(path, value):

@@ -10,13 +10,13 @@ from conftest import ACCURATE, SOLVERS
 
 from baselines import CLFCBFQP, CBFQPNative, DensityGradient
 from cdfbench import Scenario, SingleIntegrator, Sphere, duffing_scenario, make_controller
+from cdfbench.bench.suites.dubins import dubins_scenario
+from cdfbench.bench.suites.random_obstacles import random_scenarios
 from cdfbench.controllers import NotApplicable
 from cdfbench.controllers.base import QPStatus
 from cdfbench.exceptions import UnknownName
-from cdfbench.obstacles import min_clearance
-from cdfbench.simulate import rollout
-from cdfbench.suites.dubins import dubins_scenario
-from cdfbench.suites.random_obstacles import random_scenarios
+from cdfbench.model.obstacles import min_clearance
+from cdfbench.sim.rollout import rollout
 
 TOL = 1e-6
 H = 1e-6
@@ -170,7 +170,7 @@ def collinear_scenario():
 
 def test_clf_cbf_qp_stalls_at_the_boundary_equilibrium():
     """With c = 0.5, p = 100, gamma = 0.5 the run stops on the x1 axis before the obstacle."""
-    from cdfbench.metrics import trajectory_metrics
+    from cdfbench.sim.metrics import trajectory_metrics
 
     scenario = collinear_scenario()
     traj = rollout(

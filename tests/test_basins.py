@@ -7,8 +7,8 @@ import pandas as pd
 from test_baselines import collinear_scenario  # one circle between the starts and the goal
 
 from cdfbench import make_controller, rollout
-from cdfbench.basins import basin_map, outcome_fractions, plot_basin
-from cdfbench.sweep import parse_param, run_sweep
+from cdfbench.studies.basins import basin_map, outcome_fractions, plot_basin
+from cdfbench.studies.sweep import parse_param, run_sweep
 
 REGION = ((-4.0, -2.0), (-1.0, 1.0))  # starts in front of the obstacle; y = 0 is collinear
 

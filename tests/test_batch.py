@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from cdfbench import duffing_scenario, make_controller, rollout
-from cdfbench.batch import rollout_batch, supports
+from cdfbench.bench.suites.dubins import dubins_scenario
+from cdfbench.bench.suites.random_obstacles import random_scenarios
 from cdfbench.exceptions import CdfbenchError
-from cdfbench.suites.dubins import dubins_scenario
-from cdfbench.suites.random_obstacles import random_scenarios
+from cdfbench.sim.batch import rollout_batch, supports
 
 
 def one_at_a_time(scenario, x0s):
@@ -46,7 +46,7 @@ def test_batched_equals_one_at_a_time(case):
 
 
 def test_unsupported_scenarios_say_so():
-    from cdfbench.scenario_files import load_scenario
+    from cdfbench.bench.scenario_files import load_scenario
 
     scenario = load_scenario(
         Path(__file__).parent.parent / "examples" / "dubins_three_obstacles.toml"
@@ -87,7 +87,7 @@ def test_batched_clf_cbf_qp_equals_one_at_a_time(case):
 def test_small_qp_solver_matches_quadprog():
     import qpsolvers
 
-    from cdfbench.fast_cbf import cold_start, solve_small_qp
+    from cdfbench.solvers.cbf_exact import cold_start, solve_small_qp
 
     rng = np.random.default_rng(0)
     infeasible = 0
@@ -116,11 +116,12 @@ def test_small_qp_solver_matches_quadprog():
 
 def test_relaxed_small_qp_matches_quadprog():
     """The exact relaxed CLF-CBF QP (slacks on rows 1..K, weight W) against quadprog on the
-    QP that cdfbench.qp.relax_rows builds, on random instances whose hard QP is infeasible."""
+    QP that cdfbench.solvers.qp.relax_rows builds, on random instances whose hard QP is
+    infeasible."""
     import qpsolvers
 
-    from cdfbench.fast_cbf import cold_start, solve_relaxed_qp, solve_small_qp
-    from cdfbench.qp import relax_rows
+    from cdfbench.solvers.cbf_exact import cold_start, solve_relaxed_qp, solve_small_qp
+    from cdfbench.solvers.qp import relax_rows
 
     rng = np.random.default_rng(1)
     weight, compared = 1e3, 0
@@ -150,8 +151,8 @@ def test_relaxed_small_qp_matches_quadprog():
 def test_batched_grad_rho_equals_one_at_a_time(case):
     """grad rho's compiled law (rho and grad log rho for circles, the LQR near the goal, the
     rescaling) gives the one-at-a-time outcomes step for step, timeouts included."""
-    from cdfbench.basins import start_grid
-    from cdfbench.fast_rows import grad_rho_sphere
+    from cdfbench.solvers.cdf_rows import grad_rho_sphere
+    from cdfbench.studies.basins import start_grid
 
     system = "single_integrator" if case == "random_field" else "dubins"
     scenario = random_scenarios(0, n_fields=1, systems=(system,))[0]

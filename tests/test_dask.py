@@ -9,8 +9,8 @@ import threading
 import pandas as pd
 import pytest
 
-from cdfbench.harness import build_grid, run_grid
-from cdfbench.results import OUTCOME_COLUMNS
+from cdfbench.bench.grid import build_grid, run_grid
+from cdfbench.bench.results import OUTCOME_COLUMNS
 
 distributed = pytest.importorskip("distributed")
 

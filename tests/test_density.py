@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cdfbench.density import Density, bump, compute_bump
-from cdfbench.obstacles import Ellipse, FunctionObstacle, Sphere
+from cdfbench.model.density import Density, bump, compute_bump
+from cdfbench.model.obstacles import Ellipse, FunctionObstacle, Sphere
 
 H = 1e-6
 

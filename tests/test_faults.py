@@ -8,9 +8,9 @@ import pytest
 import qpsolvers
 
 from cdfbench import Scenario, SingleIntegrator, Sphere, UserSystem, make_controller, rollout
+from cdfbench.bench.grid import build_grid, run_grid
 from cdfbench.controllers.base import QPStatus
-from cdfbench.harness import build_grid, run_grid
-from cdfbench.report import write_report
+from cdfbench.report.markdown import write_report
 
 
 def plane(system=None, **kwargs):

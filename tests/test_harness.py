@@ -6,11 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from cdfbench.bench.grid import build_grid, run_grid
+from cdfbench.bench.results import COLUMN_NAMES, OUTCOME_COLUMNS, ResultsFile
 from cdfbench.controllers import register_controller
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo
-from cdfbench.harness import build_grid, run_grid
-from cdfbench.report import write_report
-from cdfbench.results import COLUMN_NAMES, OUTCOME_COLUMNS, ResultsFile
+from cdfbench.report.markdown import write_report
 
 TINY = {
     "random_obstacles": {
@@ -189,7 +189,7 @@ def test_solver_study_runs_the_other_solvers_on_the_first_starts():
 
 
 def test_report_compares_solvers_on_the_same_runs():
-    from cdfbench.report import ALL_STARTS, SOLVER_STUDY, summarise
+    from cdfbench.report.markdown import ALL_STARTS, SOLVER_STUDY, summarise
 
     rows = []
     for start in range(3):
@@ -222,7 +222,7 @@ def test_report_compares_solvers_on_the_same_runs():
 
 
 def test_every_solver_of_our_own_records_a_version():
-    from cdfbench.harness import SOLVER_PACKAGES, _versions, own_solvers
+    from cdfbench.bench.grid import SOLVER_PACKAGES, _versions, own_solvers
 
     for solver in own_solvers():
         assert solver in SOLVER_PACKAGES

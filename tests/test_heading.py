@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from cdfbench.bench.suites.dubins import dubins_scenario
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo
 from cdfbench.controllers.heading import HeadingLaw, wrap_angle
-from cdfbench.suites.dubins import dubins_scenario
 
 
 class Scripted(Controller):

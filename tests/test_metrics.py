@@ -9,8 +9,9 @@ import pytest
 
 from cdfbench import Scenario, SingleIntegrator, Sphere
 from cdfbench.controllers.base import QPStatus, StepInfo
-from cdfbench.metrics import shifted_geometric_mean, trajectory_metrics, wilson_interval
-from cdfbench.simulate import Trajectory
+from cdfbench.report.stats import shifted_geometric_mean, wilson_interval
+from cdfbench.sim.metrics import trajectory_metrics
+from cdfbench.sim.rollout import Trajectory
 
 
 def test_metrics_of_a_straight_run():

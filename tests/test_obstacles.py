@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cdfbench.exceptions import ScenarioError
-from cdfbench.obstacles import Ellipse, FunctionObstacle, Sphere, min_clearance
+from cdfbench.model.obstacles import Ellipse, FunctionObstacle, Sphere, min_clearance
 
 H = 1e-6
 

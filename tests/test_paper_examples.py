@@ -7,7 +7,7 @@ import pytest
 
 from cdfbench import dubins_scenario, duffing_scenario, make_controller, rollout
 from cdfbench.controllers.base import QPStatus
-from cdfbench.obstacles import min_clearance
+from cdfbench.model.obstacles import min_clearance
 
 
 @pytest.mark.parametrize("start", range(7))

@@ -8,8 +8,8 @@ import pytest
 from conftest import ACCURATE, SOLVERS
 
 from cdfbench import QPCDF, QPStatus, Scenario, SingleIntegrator, Sphere, duffing_scenario
+from cdfbench.bench.suites.dubins import dubins_scenario
 from cdfbench.exceptions import InfeasibleQP
-from cdfbench.suites.dubins import dubins_scenario
 
 H = 1e-6
 TOL = 1e-6  # stated tolerance on the rho-normalised rows, at the ACCURATE settings
@@ -104,7 +104,7 @@ def test_solutions_satisfy_their_constraints(case, solver, rng):
         if info.qp_status is not QPStatus.OPTIMAL:
             assert info.fallback_used and info.relaxation >= 0
             continue
-        from cdfbench.qp import solve
+        from cdfbench.solvers.qp import solve
 
         result = solve(controller.build_qp(0.0, x)[0], solver, **ACCURATE.get(solver, {}))
         check_solution(controller, x, result.x)
@@ -165,7 +165,7 @@ def test_relaxed_fallback_keeps_the_least_violation(rng):
         "clarabel", solver_settings=ACCURATE["clarabel"], **scenario.controllers["qp_cdf"]
     )
     controller.reset(scenario)
-    from cdfbench.density import compute_cdf_row_terms
+    from cdfbench.model.density import compute_cdf_row_terms
 
     x = infeasible_duffing_state(controller, rng)
     u, info = controller.control(0.0, x)
@@ -206,7 +206,7 @@ def test_minimum_norm_control_is_zero_where_the_drift_suffices():
         "clarabel", solver_settings=ACCURATE["clarabel"], **scenario.controllers["qp_cdf"]
     )
     controller.reset(scenario)
-    from cdfbench.density import compute_cdf_row_terms
+    from cdfbench.model.density import compute_cdf_row_terms
 
     found = 0
     for x in np.random.default_rng(3).uniform(-2, 2, size=(300, 2)):

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from cdfbench.bench.scenario_files import load_scenario, parse_scenario
 from cdfbench.exceptions import ScenarioError
-from cdfbench.scenario_files import load_scenario, parse_scenario
 
 EXAMPLE = Path(__file__).parent.parent / "examples" / "dubins_three_obstacles.toml"
 

@@ -8,7 +8,7 @@ import pytest
 from cdfbench import Scenario, SingleIntegrator, Sphere, UserSystem
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo
 from cdfbench.exceptions import ControllerError
-from cdfbench.simulate import rollout
+from cdfbench.sim.rollout import rollout
 
 
 class Constant(Controller):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cdfbench.suites import suite_scenarios
-from cdfbench.suites.random_obstacles import GOAL, random_field, random_scenarios
+from cdfbench.bench.suites import suite_scenarios
+from cdfbench.bench.suites.random_obstacles import GOAL, random_field, random_scenarios
 
 
 def test_paper_suites():

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cdfbench.lqr import compute_lqr
-from cdfbench.systems import DubinsCar, Duffing, SingleIntegrator, UserSystem
+from cdfbench.model.lqr import compute_lqr
+from cdfbench.model.systems import DubinsCar, Duffing, SingleIntegrator, UserSystem
 
 SYSTEMS = {
     "duffing": Duffing(0.1),

@@ -1,28 +1,25 @@
-"""Controllers on one interface, and the registry that builds them by name."""
+"""Controllers on one interface, and the registry that builds them by name.
 
-from cdfbench.controllers.base import Controller, QPStatus, StepInfo
-from cdfbench.controllers.heading import HeadingLaw, wrap_angle
-from cdfbench.controllers.qp_cdf import QPCDF
-from cdfbench.controllers.registry import (
-    CONTROLLERS,
-    NotApplicable,
-    is_applicable,
-    make_controller,
-    qp_controller_names,
-    register_controller,
+Names load on first use: ``baselines`` can import the interface (``controllers.base``)
+without loading the registry, which in turn imports the baselines (docs/decisions.md, L3).
+"""
+
+from cdfbench._lazy import attach
+
+_PUBLIC = {
+    "cdfbench.controllers.base": ["Controller", "QPStatus", "StepInfo"],
+    "cdfbench.controllers.heading": ["HeadingLaw", "wrap_angle"],
+    "cdfbench.controllers.qp_cdf": ["QPCDF"],
+    "cdfbench.controllers.registry": [
+        "CONTROLLERS",
+        "NotApplicable",
+        "is_applicable",
+        "make_controller",
+        "qp_controller_names",
+        "register_controller",
+    ],
+}
+__getattr__, __dir__ = attach(
+    __name__, {name: module for module, names in _PUBLIC.items() for name in names}
 )
-
-__all__ = [
-    "CONTROLLERS",
-    "QPCDF",
-    "NotApplicable",
-    "Controller",
-    "HeadingLaw",
-    "QPStatus",
-    "StepInfo",
-    "is_applicable",
-    "make_controller",
-    "qp_controller_names",
-    "register_controller",
-    "wrap_angle",
-]
+__all__ = sorted(name for names in _PUBLIC.values() for name in names)

@@ -9,7 +9,7 @@ import numpy as np
 
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo
 from cdfbench.exceptions import ControllerError, InfeasibleQP
-from cdfbench.qp import check_solver, constraint_violation, relax_rows, solve
+from cdfbench.solvers.qp import check_solver, constraint_violation, relax_rows, solve
 
 FALLBACKS = ("relaxed", "zero", "nominal", "hold")
 
@@ -75,7 +75,7 @@ class QPController(Controller):
     def reset_design(self, scenario) -> None:
         """What every state-feedback QP controller derives from a scenario: the target, the
         LQR at it, V's matrix ``self.P_V``, contiguous bounds, a fresh fallback state."""
-        from cdfbench.lqr import compute_lqr
+        from cdfbench.model.lqr import compute_lqr
 
         system = scenario.system
         if len(system.goal_dims) != system.n_x:

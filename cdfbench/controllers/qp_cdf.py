@@ -24,14 +24,14 @@ from collections.abc import Callable
 import numpy as np
 import qpsolvers
 
-from cdfbench import exact_qp
 from cdfbench.controllers.base import QPStatus, StepInfo
 from cdfbench.controllers.qp_base import QPController
-from cdfbench.density import Density, compute_cdf_row_terms
-from cdfbench.exact_qp import max_slack, solve_cdf_exact, violation
 from cdfbench.exceptions import ControllerError, InfeasibleQP
-from cdfbench.fast_rows import cdf_rows, sphere_arrays, system_code
-from cdfbench.fast_step import LOCAL, NONFINITE, qp_cdf_control, work_arrays
+from cdfbench.model.density import Density, compute_cdf_row_terms
+from cdfbench.solvers import cdf_exact
+from cdfbench.solvers.cdf_exact import max_slack, solve_cdf_exact, violation
+from cdfbench.solvers.cdf_rows import cdf_rows, sphere_arrays, system_code
+from cdfbench.solvers.cdf_step import LOCAL, NONFINITE, qp_cdf_control, work_arrays
 
 
 class QPCDF(QPController):
@@ -54,7 +54,7 @@ class QPCDF(QPController):
     """
 
     name = "qp_cdf"
-    extra_solvers = (exact_qp.NAME,)
+    extra_solvers = (cdf_exact.NAME,)
 
     def __init__(
         self,
@@ -222,7 +222,7 @@ class QPCDF(QPController):
         start = time.perf_counter_ns()
         status, relaxation, viol = qp_cdf_control(x, *self._kernel, u)
         elapsed = (time.perf_counter_ns() - start) * 1e-9  # rows and solve: one call
-        if status == exact_qp.OPTIMAL:
+        if status == cdf_exact.OPTIMAL:
             self._previous_u = u
             return u, StepInfo(QPStatus.OPTIMAL, self.solver, 0.0, elapsed, violation=viol)
         if status == LOCAL:
@@ -249,12 +249,12 @@ class QPCDF(QPController):
         U, scratch = np.empty_like(A), np.empty(3 * A.shape[1])
         lo, hi = self.u_min, self.u_max
         status, _, _ = solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, scratch)
-        if status != exact_qp.OPTIMAL:
+        if status != cdf_exact.OPTIMAL:
             inv_w = 1.0 / self.relax_weight
             solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U, scratch)
         end = time.perf_counter_ns()
         build_time, solve_time = (mid - start) * 1e-9, (end - mid) * 1e-9
-        if status == exact_qp.OPTIMAL:
+        if status == cdf_exact.OPTIMAL:
             return self._finish(U[0]), StepInfo(
                 QPStatus.OPTIMAL,
                 self.solver,
@@ -268,7 +268,7 @@ class QPCDF(QPController):
     def _exact_fallback(self, t, x, U, A, b, active, R, relaxation, build_time, solve_time, C=None):
         if self.strict:
             C = self.coupling(x) if C is None else C
-            problem = exact_qp.as_qp_problem(
+            problem = cdf_exact.as_qp_problem(
                 A, b, active, C, R, self.u_min, self.u_max, self.beta - self.s_min
             )
             raise InfeasibleQP(problem, t, x, f"QP-CDF infeasible (least slack {relaxation:.3g})")
@@ -283,11 +283,11 @@ class QPCDF(QPController):
         )
 
     def control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, StepInfo]:
-        if self._kernel is not None and self.solver == exact_qp.NAME:
+        if self._kernel is not None and self.solver == cdf_exact.NAME:
             return self._exact_step(t, x)
         x = self.check_state(x, self.system.n_x)
         if np.linalg.norm(x - self.target) <= self.eta:
             return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver, mode="local")
-        if self.solver == exact_qp.NAME:
+        if self.solver == cdf_exact.NAME:
             return self._exact_step_general(t, x)
         return self.solve_step(t, x)

@@ -6,13 +6,14 @@ from cdfbench.controllers.base import Controller
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_cdf import QPCDF
 from cdfbench.exceptions import CdfbenchError, UnknownName
-from cdfbench.systems import DubinsCar
+from cdfbench.model.systems import DubinsCar
 
 CONTROLLERS: dict[str, type[Controller]] = {"qp_cdf": QPCDF}
 
 
 def _register_baselines() -> None:
-    from baselines.clf_cbf_qp import CLFCBFQP, CBFQPNative
+    from baselines.cbf_qp_native import CBFQPNative
+    from baselines.clf_cbf_qp import CLFCBFQP
     from baselines.density_gradient import DensityGradient
 
     for cls in (CLFCBFQP, CBFQPNative, DensityGradient):

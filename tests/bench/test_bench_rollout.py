@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from cdfbench import make_controller, rollout
-from cdfbench.batch import rollout_batch
-from cdfbench.suites.random_obstacles import START_BOX, random_scenarios
+from cdfbench.bench.suites.random_obstacles import START_BOX, random_scenarios
+from cdfbench.sim.batch import rollout_batch
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,8 @@ import pytest
 import qpsolvers
 
 from cdfbench import Scenario, SingleIntegrator, Sphere, make_controller
-from cdfbench.suites.dubins import dubins_scenario
-from cdfbench.suites.duffing import duffing_scenario
+from cdfbench.bench.suites.dubins import dubins_scenario
+from cdfbench.bench.suites.duffing import duffing_scenario
 
 SOLVERS = [s for s in ("piqp", "osqp", "clarabel", "daqp") if s in qpsolvers.available_solvers]
 

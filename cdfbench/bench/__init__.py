@@ -1,0 +1,1 @@
+"""The benchmark grid: suites and scenario files, cells, executors, the results file."""

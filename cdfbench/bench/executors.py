@@ -1,0 +1,97 @@
+"""Where a grid's cells run: in this process, in local processes, or on a Dask cluster.
+
+Each executor calls ``run_cell(cell, traces_dir) -> (row, path)`` on every cell and yields
+(run_id, row, path) as runs finish, in whatever order they finish; the grid writes each at
+once. The executors receive ``run_cell`` instead of importing the grid (no import cycle), so
+it must be a module-level function that pickles by reference.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+from cdfbench.exceptions import CdfbenchError, UnknownName
+
+EXECUTORS = ("serial", "processes", "dask")
+DASK_RETRIES = 3  # a cell whose worker died is run again on another, up to this often
+
+
+def _job(run_cell: Callable, cell, traces_dir):
+    return cell.run_id, run_cell(cell, traces_dir)
+
+
+def run_serial(run_cell: Callable, cells, traces_dir) -> Iterator:
+    for cell in cells:
+        run_id, (row, path) = _job(run_cell, cell, traces_dir)
+        yield run_id, row, path
+
+
+def run_processes(run_cell: Callable, cells, traces_dir, jobs: int) -> Iterator:
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        pending = {pool.submit(_job, run_cell, c, traces_dir) for c in cells}
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                run_id, (row, path) = future.result()
+                yield run_id, row, path
+
+
+def run_dask(
+    run_cell: Callable, cells, traces_dir, jobs: int, scheduler: str | None = None
+) -> Iterator:
+    """On an existing scheduler (``scheduler`` address) or a LocalCluster of ``jobs`` worker
+    processes. A worker that dies takes its running cells with it; the scheduler runs them
+    again elsewhere (``distributed.scheduler.allowed-failures``), so none is lost, and each
+    future is read once, so none is written twice."""
+    try:
+        import dask
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise CdfbenchError("the dask executor needs Dask: pip install -e '.[dask]'") from None
+    with dask.config.set({"distributed.scheduler.allowed-failures": DASK_RETRIES}):
+        if scheduler:
+            client, cluster = Client(scheduler), None
+        else:
+            cluster = LocalCluster(
+                n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None
+            )
+            client = Client(cluster)
+        try:
+            futures = [
+                client.submit(
+                    _job,
+                    run_cell,
+                    cell,
+                    traces_dir,
+                    key=f"cdfbench-{cell.run_id}",
+                    pure=False,
+                    retries=DASK_RETRIES,
+                )
+                for cell in cells
+            ]
+            for future in as_completed(futures):
+                run_id, (row, path) = future.result()
+                yield run_id, row, path
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def execute(
+    run_cell: Callable,
+    cells: Sequence,
+    traces_dir,
+    executor: str,
+    jobs: int,
+    scheduler=None,
+) -> Iterator:
+    """Run ``run_cell`` on every cell with the named executor (one of :data:`EXECUTORS`)."""
+    if executor not in EXECUTORS:
+        raise UnknownName("executor", executor, EXECUTORS)
+    if executor == "serial" or (executor == "processes" and jobs <= 1):
+        return run_serial(run_cell, cells, traces_dir)
+    if executor == "processes":
+        return run_processes(run_cell, cells, traces_dir, jobs)
+    return run_dask(run_cell, cells, traces_dir, jobs, scheduler)

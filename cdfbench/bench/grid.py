@@ -1,0 +1,333 @@
+"""The run grid: scenarios x starts x controllers x solvers x seeds, one independent run per
+cell, executed serially or in processes, each result written the moment it arrives."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import sys
+import traceback
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import qpsolvers
+
+from cdfbench.bench.executors import execute
+from cdfbench.bench.results import ResultsFile
+from cdfbench.bench.suites import SEEDED, suite_scenarios
+from cdfbench.controllers import CONTROLLERS, is_applicable, make_controller
+from cdfbench.exceptions import CdfbenchError, UnknownName
+from cdfbench.sim.metrics import trajectory_metrics
+from cdfbench.sim.rollout import rollout
+
+DEFAULT_SOLVERS = ("piqp", "osqp", "clarabel")
+PATH_POINTS = 400  # points kept of each run's path for the report's figures
+SOLVER_PACKAGES = {
+    "cdf_exact": "numba",  # QP-CDF's own solver, compiled by numba
+    "cbf_exact": "numba",  # CLF-CBF-QP's own solver, compiled by numba
+    "piqp": "piqp",
+    "osqp": "osqp",
+    "clarabel": "clarabel",
+    "daqp": "daqp",
+    "quadprog": "quadprog",
+    "proxqp": "proxsuite",
+    "highs": "highspy",
+    "cvxopt": "cvxopt",
+    "ecos": "ecos",
+    "scs": "scs",
+    "qpalm": "qpalm",
+}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run: a start of a scenario, under one controller and solver."""
+
+    suite: str
+    scenario: object
+    start_index: int
+    controller: str
+    solver: str  # "none" for controllers without a QP
+    seed: int
+    settings: str = "default"  # a name in cdfbench.solvers.qp.SETTINGS_PRESETS
+    params: dict = field(default_factory=dict)
+
+    @property
+    def run_id(self) -> str:
+        controller_params = {
+            **dict(self.scenario.controllers.get(self.controller, {})),
+            **self.params,
+        }
+        spec = self.scenario.spec()
+        spec["initial_states"] = spec["initial_states"][self.start_index]  # this start only
+        key = json.dumps(
+            [spec, self.controller, controller_params, self.solver, self.settings, self.seed],
+            sort_keys=True,
+            default=repr,
+        )
+        return hashlib.sha1(key.encode()).hexdigest()[:16]
+
+
+def own_solvers() -> list[str]:
+    """Solvers that controllers bring themselves (QP-CDF's exact solver)."""
+    return sorted({s for cls in CONTROLLERS.values() for s in getattr(cls, "extra_solvers", ())})
+
+
+def main_solver(cls, usable: Sequence[str]) -> str:
+    """The solver a QP controller runs on every start: its own (fast, exact) solver if
+    it has one among ``usable``, else the first of them."""
+    own = [s for s in usable if s in getattr(cls, "extra_solvers", ())]
+    return own[0] if own else usable[0]
+
+
+def installed_solvers(wanted: Sequence[str] | None = None) -> list[str]:
+    """The solvers to run: ``wanted`` (checked), or the installed ones of piqp, osqp and
+    clarabel plus the controllers' own (``cdf_exact``)."""
+    if wanted is None:
+        return [s for s in DEFAULT_SOLVERS if s in qpsolvers.available_solvers] + own_solvers()
+    for name in wanted:
+        if name in qpsolvers.available_solvers or name in own_solvers():
+            continue
+        if name in SOLVER_PACKAGES:
+            raise CdfbenchError(
+                f"solver '{name}' is not installed; pip install 'qpsolvers[{name}]' installs "
+                f"it (installed: {sorted(qpsolvers.available_solvers)})"
+            )
+        raise UnknownName("solver", name, qpsolvers.available_solvers)
+    return list(wanted)
+
+
+def build_grid(
+    suites: Iterable[str] = ("duffing", "dubins", "random_obstacles"),
+    controllers: Sequence[str] | None = None,
+    solvers: Sequence[str] | None = None,
+    seeds: Sequence[int] = (0,),
+    scenario_files: Sequence[str] = (),
+    suite_options: dict | None = None,
+    controller_params: dict | None = None,
+    settings: Sequence[str] = ("default",),
+    scenarios: Sequence = (),
+    study_starts: int | None = None,
+) -> list[Cell]:
+    """Every cell of the grid, in a fixed order (the order of the final results file).
+
+    A QP controller runs with each solver it can use (qpsolvers' and its own) and each
+    settings preset; the others run once, with solver "none". With ``study_starts`` = k,
+    only a QP controller's main solver (:func:`main_solver`) runs on every start; its other
+    solvers run on the first k starts of each scenario (the solver study).
+    """
+    from cdfbench.bench.scenario_files import load_scenario
+    from cdfbench.solvers.qp import SETTINGS_PRESETS
+
+    controllers = list(controllers or CONTROLLERS)
+    for name in controllers:
+        if name not in CONTROLLERS:
+            raise UnknownName("controller", name, CONTROLLERS)
+    solvers = installed_solvers(solvers)
+    for preset in settings:
+        if preset not in SETTINGS_PRESETS:
+            raise UnknownName("settings preset", preset, SETTINGS_PRESETS)
+    sources = []
+    for suite in suites:
+        for seed in seeds if suite in SEEDED else (0,):
+            options = (suite_options or {}).get(suite, {})
+            for scenario in suite_scenarios(suite, seed, **options):
+                sources.append((suite, seed, scenario))
+    for path in scenario_files:
+        sources.append((str(path), 0, load_scenario(path)))
+    for scenario in scenarios:  # Scenario objects built in Python
+        sources.append(("custom", 0, scenario))
+    cells = []
+    for suite, seed, scenario in sources:
+        for start in range(len(scenario.initial_states)):
+            for name in controllers:
+                cls = CONTROLLERS[name]
+                params = (controller_params or {}).get(name, {})
+                if not cls.uses_qp:
+                    cells.append(Cell(suite, scenario, start, name, "none", seed, params=params))
+                    continue
+                usable = [
+                    s
+                    for s in solvers
+                    if s in qpsolvers.available_solvers or s in getattr(cls, "extra_solvers", ())
+                ]
+                if usable:  # the main solver first: it leads the report's tables
+                    main = main_solver(cls, usable)
+                    study = study_starts is None or start < study_starts
+                    usable = [main] + ([s for s in usable if s != main] if study else [])
+                for solver in usable:
+                    for preset in settings if solver in qpsolvers.available_solvers else ["exact"]:
+                        cells.append(
+                            Cell(suite, scenario, start, name, solver, seed, preset, params)
+                        )
+    return cells
+
+
+def _versions(solver: str) -> dict:
+    def version(package):
+        try:
+            return metadata.version(package)
+        except metadata.PackageNotFoundError:
+            return ""
+
+    from cdfbench._version import __version__
+
+    return {
+        "cdfbench_version": __version__,
+        "qpsolvers_version": version("qpsolvers"),
+        "solver_version": version(SOLVER_PACKAGES.get(solver, solver)) if solver != "none" else "",
+        "python": platform.python_version(),
+    }
+
+
+def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarray | None]:
+    """Run one cell; every failure becomes a row (status "error"), never an exception.
+
+    Returns:
+        (row, path): the result row and the run's path (subsampled), or None.
+    """
+    scenario = cell.scenario
+    row = {
+        "run_id": cell.run_id,
+        "suite": cell.suite,
+        "scenario": scenario.name,
+        "system": scenario.system.name,
+        "controller": cell.controller,
+        "solver": cell.solver,
+        "settings": cell.settings,
+        "seed": cell.seed,
+        "start_index": cell.start_index,
+        "initial_state": json.dumps(scenario.initial_states[cell.start_index].tolist()),
+        **_versions(cell.solver),
+    }
+    if not is_applicable(cell.controller, scenario):
+        row.update(
+            status="not_applicable",
+            success=False,
+            collided=False,
+            error_msg=f"{cell.controller} does not apply to {scenario.system.name}",
+        )
+        return row, None
+    try:
+        from cdfbench.solvers.qp import preset_settings
+
+        solver = None if cell.solver == "none" else cell.solver
+        params = dict(cell.params)
+        if solver is not None and cell.settings not in ("default", "exact"):
+            params["solver_settings"] = preset_settings(cell.settings, solver)
+        controller = make_controller(cell.controller, scenario, solver=solver, **params)
+        row["params"] = json.dumps(controller.params(), sort_keys=True, default=repr)
+        traj = rollout(scenario, controller, scenario.initial_states[cell.start_index])
+    except Exception as exc:  # a broken cell is a result; the grid goes on
+        row.update(
+            status="error",
+            success=False,
+            collided=False,
+            error_type=type(exc).__name__,
+            error_msg=f"{exc}".strip() or traceback.format_exc(limit=1),
+        )
+        return row, None
+    row.update(trajectory_metrics(traj, scenario))
+    if traj.status == "error":
+        row["error_type"] = traj.message.split(":", 1)[0]
+    if traces_dir is not None:
+        write_trace(Path(traces_dir) / f"{cell.run_id}.npz", traj)
+    dims = list(scenario.system.goal_dims)
+    stride = max(1, int(np.ceil(len(traj.x) / PATH_POINTS)))
+    path = np.vstack([traj.x[::stride], traj.x[-1:]])[:, dims[:2]].astype(np.float32)
+    return row, path
+
+
+def write_trace(path: Path, traj) -> None:
+    """Per-step time, state, control and step record of one run (NPZ; docs/results.md)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    infos = traj.infos
+    np.savez_compressed(
+        path,
+        t=traj.t,
+        x=traj.x,
+        u=traj.u,
+        qp_status=np.array([i.qp_status.value for i in infos], dtype="U12"),
+        mode=np.array([i.mode for i in infos], dtype="U12"),
+        build_time=np.array([i.build_time for i in infos]),
+        solve_time=np.array([i.solve_time for i in infos]),
+        relaxation=np.array([i.relaxation for i in infos]),
+        fallback_used=np.array([i.fallback_used for i in infos]),
+        violation=np.array([i.violation for i in infos]),
+        status=np.array(traj.status),
+    )
+
+
+class _Progress:
+    def __init__(self, total: int, enabled: bool):
+        self.bar = None
+        if enabled and total:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="run", dynamic_ncols=True, file=sys.stderr)
+
+    def update(self, status: str):
+        if self.bar is not None:
+            self.bar.set_postfix_str(status, refresh=False)
+            self.bar.update(1)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run_grid(
+    cells: Sequence[Cell],
+    out_dir="results",
+    *,
+    jobs: int = 1,
+    rerun: bool = False,
+    traces: bool = False,
+    progress: bool = True,
+    executor: str = "processes",
+    scheduler: str | None = None,
+) -> Path:
+    """Run every cell not already in ``out_dir/results.csv`` and return the CSV's path.
+
+    Each row is appended (and fsynced) as its run finishes, so an interrupted grid loses
+    at most the runs in flight; running again resumes. At the end the file is rewritten
+    in grid order, atomically, so a resumed grid gives the same file as an uninterrupted one.
+
+    Args:
+        executor: "serial", "processes" (``jobs`` local processes) or "dask" (a local
+            cluster of ``jobs`` workers, or the scheduler at ``scheduler``).
+    """
+    out = Path(out_dir)
+    results = ResultsFile(out / "results.csv")
+    results.start()
+    paths_dir = out / "paths"
+    paths_dir.mkdir(parents=True, exist_ok=True)
+    traces_dir = str(out / "traces") if traces else None
+    done = set() if rerun else results.done_ids()
+    todo = [c for c in cells if c.run_id not in done]
+    bar = _Progress(len(todo), progress)
+    written = set()
+    try:
+        for run_id, row, path in execute(run_cell, todo, traces_dir, executor, jobs, scheduler):
+            if run_id in written:  # a retried cell whose first run also came back
+                continue
+            written.add(run_id)
+            results.append(row)
+            if path is not None:
+                tmp = paths_dir / f"{run_id}.tmp.npy"
+                np.save(tmp, path)
+                os.replace(tmp, paths_dir / f"{run_id}.npy")
+            bar.update(f"{row['scenario']} {row['controller']} {row['solver']}: {row['status']}")
+    finally:
+        bar.close()
+    frame = results.read()
+    order = {c.run_id: i for i, c in enumerate(cells)}
+    frame["_order"] = frame["run_id"].map(order)
+    frame = frame.sort_values("_order", na_position="last", kind="stable").drop(columns="_order")
+    results.rewrite(frame)
+    return results.path

@@ -1,0 +1,271 @@
+"""Scenario files (TOML, read with the standard library's tomllib), checked once at load.
+
+Every problem in a file is collected and reported together, each naming the file, the key
+and the reason; see docs/scenarios.md for the format.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from pathlib import Path
+
+from cdfbench.exceptions import CdfbenchError, ScenarioError
+from cdfbench.model.obstacles import Ellipse, Sphere
+from cdfbench.model.scenario import Scenario
+from cdfbench.model.systems import SYSTEMS
+
+SCHEMA_VERSION = 1
+TOP_KEYS = {
+    "schema_version": True,
+    "name": True,
+    "system": True,
+    "target": True,
+    "initial_states": True,
+    "dt": False,
+    "horizon": False,
+    "goal_tolerance": False,
+    "u_min": False,
+    "u_max": False,
+    "integrator": False,
+    "obstacles": False,
+    "controllers": False,
+    "heading": False,
+    "stall_speed": False,
+    "stall_time": False,
+}
+SYSTEM_KEYS = {
+    "duffing": {"name", "damping"},
+    "single_integrator": {"name", "n"},
+    "dubins": {"name"},
+}
+OBSTACLE_KEYS = {
+    "circle": {"shape", "center", "radius", "sensing_radius"},
+    "ellipse": {"shape", "center", "axes", "angle", "sensing_axes", "sensing_margin"},
+}
+HEADING_KEYS = {"k", "omega_max", "v_max", "min_speed"}
+
+
+class _Problems:
+    """Collects messages; raises them all at once."""
+
+    def __init__(self, source: str):
+        self.source, self.messages = source, []
+
+    def add(self, key: str, reason: str) -> None:
+        self.messages.append(f"{self.source}: {key} {reason}")
+
+    def unknown(self, where: str, keys, allowed) -> None:
+        for key in sorted(set(keys) - set(allowed)):
+            close = difflib.get_close_matches(key, sorted(allowed), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            self.add(f"{where}{key}", f"is not a known key{hint}")
+
+    def raise_if_any(self) -> None:
+        if self.messages:
+            raise ScenarioError("\n".join(self.messages))
+
+
+def _number(problems, key, value, *, positive=False):
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        problems.add(key, f"must be a number, got {value!r}")
+        return None
+    if not math.isfinite(value):
+        problems.add(key, f"must be finite, got {value!r}")
+        return None
+    if positive and value <= 0:
+        problems.add(key, f"must be > 0, got {value!r}")
+        return None
+    return float(value)
+
+
+def _vector(problems, key, value, size=None):
+    if not isinstance(value, list) or not value:
+        problems.add(key, f"must be a non-empty list of numbers, got {value!r}")
+        return None
+    out = [_number(problems, f"{key}[{i}]", v) for i, v in enumerate(value)]
+    if any(v is None for v in out):
+        return None
+    if size is not None and len(out) != size:
+        problems.add(key, f"must have {size} entries, got {len(out)}")
+        return None
+    return out
+
+
+def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
+    """Build a Scenario from the parsed TOML table, or raise one ScenarioError listing all
+    problems."""
+    problems = _Problems(source)
+    problems.unknown("", data, TOP_KEYS)
+    for key, required in TOP_KEYS.items():
+        if required and key not in data:
+            problems.add(key, "is missing")
+    if "schema_version" in data and data["schema_version"] != SCHEMA_VERSION:
+        problems.add("schema_version", f"must be {SCHEMA_VERSION}, got {data['schema_version']!r}")
+    name = data.get("name", "")
+    if "name" in data and (not isinstance(name, str) or not name):
+        problems.add("name", f"must be a non-empty string, got {name!r}")
+
+    system = None
+    spec = data.get("system")
+    if spec is not None:
+        if not isinstance(spec, dict) or "name" not in spec:
+            problems.add("system", "must be a table with a 'name'")
+        elif spec["name"] not in SYSTEMS:
+            close = difflib.get_close_matches(str(spec["name"]), sorted(SYSTEMS), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            problems.add(
+                "system.name", f"must be one of {sorted(SYSTEMS)}, got {spec['name']!r}{hint}"
+            )
+        else:
+            problems.unknown("system.", spec, SYSTEM_KEYS[spec["name"]])
+            params = {k: v for k, v in spec.items() if k != "name"}
+            if "n" in params and (not isinstance(params["n"], int) or params["n"] < 1):
+                problems.add("system.n", f"must be an integer >= 1, got {params['n']!r}")
+            elif (
+                "damping" in params
+                and _number(problems, "system.damping", params["damping"]) is None
+            ):
+                pass
+            else:
+                try:
+                    system = SYSTEMS[spec["name"]](**params)
+                except (TypeError, ValueError) as exc:
+                    problems.add("system", f"cannot be built: {exc}")
+
+    n_goal = len(system.goal_dims) if system else None
+    n_x = system.n_x if system else None
+    target = _vector(problems, "target", data["target"], n_goal) if "target" in data else None
+    states = []
+    if "initial_states" in data:
+        raw = data["initial_states"]
+        if not isinstance(raw, list) or not raw or not all(isinstance(s, list) for s in raw):
+            problems.add("initial_states", "must be a non-empty list of states (lists of numbers)")
+        else:
+            states = [_vector(problems, f"initial_states[{i}]", s, n_x) for i, s in enumerate(raw)]
+
+    scalars = {}
+    for key in ("dt", "horizon", "goal_tolerance", "stall_speed", "stall_time"):
+        if key in data:
+            scalars[key] = _number(problems, key, data[key], positive=True)
+    if scalars.get("dt") and scalars.get("horizon") and scalars["dt"] > scalars["horizon"]:
+        problems.add("dt", f"must not exceed horizon ({scalars['horizon']})")
+    bounds = {}
+    for key in ("u_min", "u_max"):
+        if key in data:
+            value = data[key]
+            bounds[key] = (
+                _vector(problems, key, value)
+                if isinstance(value, list)
+                else _number(problems, key, value)
+            )
+    if "integrator" in data and data["integrator"] not in ("euler", "rk4"):
+        problems.add("integrator", f"must be 'euler' or 'rk4', got {data['integrator']!r}")
+
+    obstacles = []
+    raw_obstacles = data.get("obstacles", [])
+    if not isinstance(raw_obstacles, list):
+        problems.add("obstacles", "must be an array of tables ([[obstacles]])")
+        raw_obstacles = []
+    for k, ob in enumerate(raw_obstacles):
+        where = f"obstacles[{k}]"
+        if not isinstance(ob, dict):
+            problems.add(where, "must be a table")
+            continue
+        shape = ob.get("shape")
+        if shape not in OBSTACLE_KEYS:
+            problems.add(f"{where}.shape", f"must be one of {sorted(OBSTACLE_KEYS)}, got {shape!r}")
+            continue
+        problems.unknown(f"{where}.", ob, OBSTACLE_KEYS[shape])
+        dims = 2 if system is not None and system.name == "dubins" else n_x
+        centre = _vector(problems, f"{where}.center", ob.get("center"), dims)
+        before = len(problems.messages)
+        try:
+            if shape == "circle":
+                radius = _number(problems, f"{where}.radius", ob.get("radius"), positive=True)
+                sensing = _number(
+                    problems, f"{where}.sensing_radius", ob.get("sensing_radius"), positive=True
+                )
+                if None not in (radius, sensing) and sensing <= radius:
+                    problems.add(
+                        f"{where}.sensing_radius", f"must be > radius ({radius}), got {sensing}"
+                    )
+                if centre is not None and len(problems.messages) == before:
+                    obstacles.append(Sphere(centre, radius, sensing))
+            else:
+                axes = _vector(problems, f"{where}.axes", ob.get("axes"), dims)
+                extra = {
+                    key: ob[key] for key in ("angle", "sensing_axes", "sensing_margin") if key in ob
+                }
+                if centre is not None and axes is not None and len(problems.messages) == before:
+                    obstacles.append(Ellipse(centre, axes, **extra))
+        except ScenarioError as exc:
+            problems.add(where, str(exc))
+
+    controllers = data.get("controllers", {})
+    if not isinstance(controllers, dict) or not all(
+        isinstance(v, dict) for v in controllers.values()
+    ):
+        problems.add("controllers", "must be tables [controllers.<name>]")
+        controllers = {}
+    else:
+        from cdfbench.controllers import CONTROLLERS
+
+        for cname in controllers:
+            if cname not in CONTROLLERS:
+                close = difflib.get_close_matches(cname, sorted(CONTROLLERS), n=1)
+                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                problems.add(f"controllers.{cname}", f"is not a known controller{hint}")
+    heading = data.get("heading", {})
+    if not isinstance(heading, dict):
+        problems.add("heading", "must be a table")
+        heading = {}
+    problems.unknown("heading.", heading, HEADING_KEYS)
+
+    problems.raise_if_any()
+    kwargs = {k: v for k, v in scalars.items() if v is not None}
+    kwargs.update({k: v for k, v in bounds.items() if v is not None})
+    if "integrator" in data:
+        kwargs["integrator"] = data["integrator"]
+    try:
+        return Scenario(
+            name=name,
+            system=system,
+            target=target,
+            initial_states=states,
+            obstacles=obstacles,
+            controllers=controllers,
+            heading=heading,
+            **kwargs,
+        )
+    except ScenarioError as exc:  # cross-field checks: a start inside an obstacle, ...
+        raise ScenarioError(f"{source}: {str(exc).removeprefix(f'scenario {name!r}: ')}") from None
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
+
+
+def load_scenario(path) -> Scenario:
+    """Read and check a scenario file; every problem is in the one ScenarioError raised."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot be read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: is not valid TOML ({exc})") from None
+    return parse_scenario(data, str(path))
+
+
+def check_files(paths) -> list[tuple[str, str | None]]:
+    """(path, None) for a good file, (path, message) for a bad one."""
+    out = []
+    for path in paths:
+        try:
+            load_scenario(path)
+            out.append((str(path), None))
+        except CdfbenchError as exc:
+            out.append((str(path), str(exc)))
+    return out

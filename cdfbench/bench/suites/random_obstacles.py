@@ -1,0 +1,119 @@
+"""Seeded random fields of circular obstacles for the 2-D single integrator and the car.
+
+A field is drawn from ``numpy.random.default_rng([seed, index])`` (PCG64), so the same seed
+gives the same fields on every machine and numpy version that keeps PCG64's stream.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cdfbench.exceptions import ScenarioError
+from cdfbench.model.obstacles import Sphere
+from cdfbench.model.scenario import Scenario
+from cdfbench.model.systems import DubinsCar, SingleIntegrator
+
+GOAL = (10.0, 0.0)
+START_BOX = ((-0.5, 0.5), (-3.0, 3.0))  # x1, x2 ranges of the starts
+OBSTACLE_BOX = ((2.5, 7.5), (-3.5, 3.5))  # x1, x2 ranges of the obstacle centres
+
+
+def random_field(
+    rng: np.random.Generator,
+    *,
+    n_obstacles: tuple[int, int] = (3, 6),
+    radius: tuple[float, float] = (0.5, 1.2),
+    sensing_margin: float = 0.5,
+    overlap: bool = False,
+    clear: float = 0.2,
+    n_starts: int = 2,
+    max_tries: int = 10_000,
+):
+    """Obstacles (circles) and starts; starts and goal lie outside every sensing ring.
+
+    Args:
+        n_obstacles: inclusive range of the number of circles.
+        radius: range of the radii.
+        sensing_margin: sensing radius minus radius.
+        overlap: allow circles to overlap (else they keep ``clear`` apart).
+        clear: extra distance the start and goal keep from every sensing ring.
+        n_starts: starts per field.
+    """
+    goal = np.array(GOAL)
+    count = int(rng.integers(n_obstacles[0], n_obstacles[1] + 1))
+    obstacles: list[Sphere] = []
+    for _ in range(max_tries):
+        if len(obstacles) == count:
+            break
+        centre = np.array([rng.uniform(*OBSTACLE_BOX[0]), rng.uniform(*OBSTACLE_BOX[1])])
+        r = float(rng.uniform(*radius))
+        if np.linalg.norm(centre - goal) <= r + sensing_margin + clear:
+            continue
+        if not overlap and any(
+            np.linalg.norm(centre - ob.center) <= r + ob.radius + clear for ob in obstacles
+        ):
+            continue
+        obstacles.append(Sphere(centre, r, r + sensing_margin))
+    else:
+        raise ScenarioError(f"could not place {count} obstacles in {max_tries} tries")
+    starts = []
+    for _ in range(max_tries):
+        if len(starts) == n_starts:
+            break
+        p = np.array([rng.uniform(*START_BOX[0]), rng.uniform(*START_BOX[1])])
+        if all(np.linalg.norm(p - ob.center) > ob.sensing_radius + clear for ob in obstacles):
+            starts.append(p)
+    else:
+        raise ScenarioError(f"could not place {n_starts} starts in {max_tries} tries")
+    return obstacles, starts
+
+
+def random_scenarios(
+    seed: int,
+    *,
+    n_fields: int = 4,
+    n_starts: int = 2,
+    systems=("single_integrator", "dubins"),
+    overlap: bool = False,
+    horizon: float = 30.0,
+) -> list[Scenario]:
+    """``n_fields`` fields of ``n_starts`` starts, each for every system in ``systems``."""
+    scenarios = []
+    for index in range(n_fields):
+        rng = np.random.default_rng([seed, index])
+        obstacles, starts = random_field(rng, n_starts=n_starts, overlap=overlap)
+        for system_name in systems:
+            if system_name == "single_integrator":
+                system, states, extra = SingleIntegrator(2), starts, {}
+            elif system_name == "dubins":
+                system = DubinsCar()
+                states = [
+                    np.array([p[0], p[1], math.atan2(GOAL[1] - p[1], GOAL[0] - p[0])])
+                    for p in starts
+                ]
+                extra = {"heading": {"k": 10.0, "omega_max": 10.0, "v_max": 2 * math.sqrt(2)}}
+            else:
+                raise ScenarioError(f"random_obstacles has no system '{system_name}'")
+            scenarios.append(
+                Scenario(
+                    name=f"random_s{seed}_f{index}_{system_name}",
+                    system=system,
+                    target=GOAL,
+                    initial_states=states,
+                    obstacles=obstacles,
+                    dt=0.01,
+                    horizon=horizon,
+                    goal_tolerance=0.025,
+                    u_min=-2.0,
+                    u_max=2.0,
+                    controllers={"qp_cdf": {"eta": 0.05, "nominal": "lqr"}},
+                    **extra,
+                )
+            )
+    return scenarios
+
+
+def scenarios(seed: int = 0, **options) -> list[Scenario]:
+    return random_scenarios(seed, **options)

@@ -1,0 +1,152 @@
+"""The Scenario: a system, a target, obstacles, initial states and the simulation settings."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cdfbench.exceptions import ScenarioError
+from cdfbench.model.obstacles import Obstacle
+from cdfbench.model.systems import ControlAffineSystem, DubinsCar
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """One navigation problem.
+
+    Attributes:
+        name: identifier used in results.
+        system: the simulated system.
+        target: the goal in the goal coordinates ``system.goal_dims`` (the plane for the car).
+        initial_states: full states of ``system``.
+        obstacles: act on ``system`` states (the plane coordinates for the car).
+        dt: control and integration step, seconds.
+        horizon: simulated time limit, seconds.
+        goal_tolerance: distance to the target (goal coordinates) that counts as reached.
+        u_min, u_max: box bounds of the controllers' input, in the design model's input
+            (for the car, the planar velocity that the heading law maps to (v, omega)).
+        integrator: "euler" (the paper's scheme: control held over the step) or "rk4".
+        controllers: per-controller parameter overrides, ``{name: {param: value}}``.
+        heading: parameters of the car's heading law (k, omega_max, v_max).
+        stall_speed: speed (goal coordinates, units/s) below which the state counts as
+            stopped.
+        stall_time: seconds stopped away from the goal after which the run ends "stalled".
+    """
+
+    name: str
+    system: ControlAffineSystem
+    target: np.ndarray
+    initial_states: tuple[np.ndarray, ...]
+    obstacles: tuple[Obstacle, ...] = ()
+    dt: float = 0.01
+    horizon: float = 50.0
+    goal_tolerance: float = 0.05
+    u_min: np.ndarray | float = -2.0
+    u_max: np.ndarray | float = 2.0
+    integrator: str = "euler"
+    controllers: Mapping[str, Mapping] = field(default_factory=dict)
+    heading: Mapping = field(default_factory=dict)
+    stall_speed: float = 1e-3
+    stall_time: float = 2.0
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        set_(self, "target", np.asarray(self.target, dtype=float).reshape(-1))
+        set_(self, "obstacles", tuple(self.obstacles))
+        states = tuple(np.asarray(x0, dtype=float).reshape(-1) for x0 in self.initial_states)
+        set_(self, "initial_states", states)
+        n_u = self.design_system.n_u
+        set_(self, "u_min", np.broadcast_to(np.asarray(self.u_min, float), (n_u,)).copy())
+        set_(self, "u_max", np.broadcast_to(np.asarray(self.u_max, float), (n_u,)).copy())
+        self.validate()
+
+    @property
+    def design_system(self) -> ControlAffineSystem:
+        """The model controllers are designed on: the plane for the car, else the system."""
+        return self.system.planar_model if isinstance(self.system, DubinsCar) else self.system
+
+    def design(self) -> Scenario:
+        """The scenario a single-integrator controller sees for a car (itself otherwise)."""
+        if not isinstance(self.system, DubinsCar):
+            return self
+        return dataclasses.replace(
+            self,
+            system=self.system.planar_model,
+            initial_states=tuple(x0[:2] for x0 in self.initial_states),
+        )
+
+    def spec(self) -> dict:
+        """Everything that defines the scenario, in scenario-file form (JSON-able)."""
+        return {
+            "name": self.name,
+            "system": self.system.spec(),
+            "target": self.target.tolist(),
+            "initial_states": [x0.tolist() for x0 in self.initial_states],
+            "obstacles": [ob.spec() for ob in self.obstacles],
+            "dt": self.dt,
+            "horizon": self.horizon,
+            "goal_tolerance": self.goal_tolerance,
+            "u_min": self.u_min.tolist(),
+            "u_max": self.u_max.tolist(),
+            "integrator": self.integrator,
+            "controllers": {k: dict(v) for k, v in self.controllers.items()},
+            "heading": dict(self.heading),
+            "stall_speed": self.stall_speed,
+            "stall_time": self.stall_time,
+        }
+
+    def fingerprint(self) -> str:
+        """A short hash of :meth:`spec`: a changed scenario never matches an old result."""
+        text = json.dumps(self.spec(), sort_keys=True, default=repr)
+        return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.horizon / self.dt))
+
+    def distance_to_goal(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        return np.linalg.norm(x[..., list(self.system.goal_dims)] - self.target, axis=-1)
+
+    def validate(self) -> None:
+        """Check dimensions, finiteness and that no start or target is inside an obstacle."""
+        sys_ = self.system
+        where = f"scenario '{self.name}'"
+        if self.target.size != len(sys_.goal_dims):
+            raise ScenarioError(
+                f"{where}: target has {self.target.size} entries, {sys_.name} goals have "
+                f"{len(sys_.goal_dims)}"
+            )
+        if not self.initial_states:
+            raise ScenarioError(f"{where}: initial_states is empty")
+        for i, x0 in enumerate(self.initial_states):
+            if x0.size != sys_.n_x:
+                raise ScenarioError(
+                    f"{where}: initial_states[{i}] has {x0.size} entries, {sys_.name} has "
+                    f"{sys_.n_x}"
+                )
+            if not np.all(np.isfinite(x0)):
+                raise ScenarioError(f"{where}: initial_states[{i}] is not finite")
+        for name in ("dt", "horizon", "goal_tolerance", "stall_speed", "stall_time"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ScenarioError(f"{where}: {name} must be a finite number > 0, got {value}")
+        if np.any(self.u_min >= self.u_max):
+            raise ScenarioError(f"{where}: u_min must be < u_max")
+        if self.integrator not in ("euler", "rk4"):
+            raise ScenarioError(f"{where}: integrator must be 'euler' or 'rk4'")
+        goal_state = np.zeros(sys_.n_x)
+        goal_state[list(sys_.goal_dims)] = self.target
+        for k, ob in enumerate(self.obstacles):
+            if max(ob.dims) >= sys_.n_x:
+                raise ScenarioError(f"{where}: obstacles[{k}] acts on {ob.dims}, beyond the state")
+            if ob.contains(goal_state):
+                raise ScenarioError(f"{where}: the target is inside obstacles[{k}]")
+            for i, x0 in enumerate(self.initial_states):
+                if ob.contains(x0):
+                    raise ScenarioError(f"{where}: initial_states[{i}] is inside obstacles[{k}]")

@@ -1,0 +1,1 @@
+"""The markdown report and its figures, built from a results file alone."""

@@ -1,0 +1,407 @@
+"""The markdown report, its summary tables and figures, rebuilt from a results CSV alone."""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import platform
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cdfbench.bench.results import read_results
+from cdfbench.report.stats import shifted_geometric_mean, wilson_interval
+
+TIME_LIMIT_US = 1e6  # what a run that ended in error is charged in the shifted geometric mean
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+ALL_STARTS, SOLVER_STUDY = "all starts", "solver study"
+RUN_KEY = ["scenario", "seed", "start_index"]
+
+
+def split_tables(runs: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
+    """The runs of each table: "all starts" holds the (controller, solver) pairs that ran on
+    every start their controller ran on in the suite; "solver study" holds every pair, on
+    the starts that all pairs of the controller ran on (present only when some solver ran on
+    fewer starts, as the default run's qpsolvers backends do), so solvers are compared on
+    the same runs."""
+    key = runs[RUN_KEY].astype(str).agg("|".join, axis=1)
+    runs = runs.assign(_key=key)
+    full, study = [], []
+    for _, g in runs.groupby(["suite", "controller"], sort=False):
+        starts = g.groupby("solver", sort=False)["_key"].agg(frozenset)
+        everywhere = frozenset(g["_key"])
+        full.append(g[g["solver"].isin([s for s, k in starts.items() if k == everywhere])])
+        if any(k != everywhere for k in starts):
+            study.append(g[g["_key"].isin(frozenset.intersection(*starts))])
+    tables = [(ALL_STARTS, pd.concat(full) if full else runs.iloc[:0])]
+    if study:
+        tables.append((SOLVER_STUDY, pd.concat(study)))
+    return tables
+
+
+def summarise(frame: pd.DataFrame) -> pd.DataFrame:
+    """One row per (table, suite, controller, solver): rates with n and CI, medians, solve
+    times; tables as :func:`split_tables` makes them."""
+    runs = frame[frame["status"] != "not_applicable"].copy()
+    plain = runs["settings"].isin(["default", "exact"]) | (runs["solver"] == "none")
+    runs["solver"] = runs["solver"].where(plain, runs["solver"] + " (" + runs["settings"] + ")")
+    rows = []
+    for table, subset in split_tables(runs):
+        rows += _summary_rows(table, subset)
+    summary = pd.DataFrame(rows)
+    if len(summary):
+        best = summary.groupby(["table", "suite"])["solve_shgeom_us"].transform("min")
+        summary["solve_shgeom_rel"] = summary["solve_shgeom_us"] / best
+    return summary
+
+
+def _summary_rows(table: str, runs: pd.DataFrame) -> list[dict]:
+    rows = []
+    for (suite, controller, solver), g in runs.groupby(
+        ["suite", "controller", "solver"], sort=False
+    ):
+        n = len(g)
+        successes = int((g["status"] == "reached").sum())
+        lo, hi = wilson_interval(successes, n)
+        reached = g[g["status"] == "reached"]
+        charged = g["solve_time_median_us"].where(g["status"] != "error", TIME_LIMIT_US)
+        charged = charged.dropna()
+        rows.append(
+            {
+                "table": table,
+                "suite": suite,
+                "controller": controller,
+                "solver": solver,
+                "n": n,
+                "success_rate": successes / n,
+                "success_lo": lo,
+                "success_hi": hi,
+                "collision_rate": float((g["status"] == "collision").mean()),
+                "stall_rate": float((g["status"] == "stalled").mean()),
+                "timeout_rate": float((g["status"] == "timeout").mean()),
+                "errors": int((g["status"] == "error").sum()),
+                "time_to_goal_median": float(reached["time_to_goal"].median())
+                if len(reached)
+                else np.nan,
+                "time_to_goal_excluded": n - len(reached),
+                "min_clearance_median": float(g["min_clearance"].median()),
+                "infeasible_step_share": float(
+                    g["qp_infeasible_steps"].sum() / max(g["n_steps"].sum(), 1)
+                ),
+                "solve_median_us": float(g["solve_time_median_us"].median()),
+                "solve_p95_us": float(g["solve_time_p95_us"].median()),
+                "solve_shgeom_us": shifted_geometric_mean(charged) if len(charged) else np.nan,
+            }
+        )
+    return rows
+
+
+def _fmt(value, spec=".3g"):
+    if value is None or (isinstance(value, float) and np.isnan(value)):
+        return "-"
+    return format(value, spec)
+
+
+def summary_table(summary: pd.DataFrame, suite: str, table: str = ALL_STARTS) -> str:
+    head = (
+        "| controller | solver | n | success (95% CI) | collision | stall | timeout | "
+        "errors | median time to goal [s] | median min clearance | infeasible steps | "
+        "solve median / p95 [us] | shifted geo. mean (rel.) |"
+    )
+    lines = [head, "|" + "---|" * 13]
+    rows = summary[(summary["suite"] == suite) & (summary["table"] == table)]
+    for r in rows.to_dict("records"):
+        ttg = _fmt(r["time_to_goal_median"], ".2f")
+        if r["time_to_goal_excluded"]:
+            ttg += f" ({r['time_to_goal_excluded']} excl.)"
+        lines.append(
+            f"| {r['controller']} | {r['solver']} | {r['n']} | "
+            f"{r['success_rate']:.0%} ({r['success_lo']:.0%}-{r['success_hi']:.0%}) | "
+            f"{r['collision_rate']:.0%} | {r['stall_rate']:.0%} | {r['timeout_rate']:.0%} | "
+            f"{r['errors']} | {ttg} | {_fmt(r['min_clearance_median'])} | "
+            f"{r['infeasible_step_share']:.1%} | "
+            f"{_fmt(r['solve_median_us'], '.0f')} / {_fmt(r['solve_p95_us'], '.0f')} | "
+            f"{_fmt(r['solve_shgeom_rel'], '.2f')} |"
+        )
+    return "\n".join(lines)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _save(fig, path: Path) -> str:
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, path)
+    return path.name
+
+
+def scenario_of(suite: str, seed: int, name: str):
+    """Rebuild a result row's scenario (for drawing its obstacles), or None."""
+    from cdfbench.bench.scenario_files import load_scenario
+    from cdfbench.bench.suites import SUITES, suite_scenarios
+
+    try:
+        scenarios = suite_scenarios(suite, int(seed)) if suite in SUITES else [load_scenario(suite)]
+    except Exception:  # a moved scenario file only costs its figure
+        return None
+    return next((s for s in scenarios if s.name == name), None)
+
+
+def _paths_figures(frame: pd.DataFrame, paths_dir: Path, fig_dir: Path) -> list[tuple[str, str]]:
+    """Paths of every controller: one figure per paper scenario, a grid of random fields."""
+    from matplotlib.figure import Figure
+
+    from cdfbench.report.plots import draw_obstacles
+
+    out = []
+    ran = frame[frame["status"] != "not_applicable"]
+    preferred = ran.sort_values("solver", key=lambda s: s.map({"piqp": 0, "none": 0}).fillna(1))
+    groups = list(preferred.groupby(["suite", "seed", "scenario"], sort=False))
+    randoms = [
+        g for g in groups if g[0][0] == "random_obstacles" and g[0][2].endswith("single_integrator")
+    ][:6]
+    others = [g for g in groups if g[0][0] != "random_obstacles"]
+    for (suite, seed, name), g in others:
+        scenario = scenario_of(suite, seed, name)
+        if scenario is None:
+            continue
+        controllers = list(dict.fromkeys(g["controller"]))
+        fig = Figure(figsize=(3.6 * len(controllers), 3.6), layout="constrained")
+        axes = np.atleast_1d(fig.subplots(1, len(controllers)))
+        for ax, controller in zip(axes, controllers):
+            rows = g[g["controller"] == controller]
+            solver = rows["solver"].iloc[0]
+            for r in rows[rows["solver"] == solver].to_dict("records"):
+                path = paths_dir / f"{r['run_id']}.npy"
+                if path.exists():
+                    p = np.load(path)
+                    ax.plot(p[:, 0], p[:, 1], lw=1.1, color=_status_colour(r["status"]))
+                    ax.plot(p[0, 0], p[0, 1], "o", ms=3, color="k")
+            draw_obstacles(ax, scenario.obstacles)
+            ax.plot(*scenario.target[:2], "*", color="limegreen", ms=12, mec="k", zorder=6)
+            ax.set(title=f"{controller} ({solver})", aspect="equal")
+            ax.tick_params(labelsize=7)
+        fig.suptitle(
+            f"{name}: paths (green reached, red collision, orange stalled, grey other)", fontsize=9
+        )
+        out.append((name, _save(fig, fig_dir / f"paths_{name}.png")))
+    if randoms:
+        controllers = list(dict.fromkeys(pd.concat([g for _, g in randoms])["controller"]))
+        colours = dict(zip(controllers, ["tab:blue", "tab:red", "tab:green", "tab:purple"]))
+        cols = min(3, len(randoms))
+        rows_n = int(np.ceil(len(randoms) / cols))
+        fig = Figure(figsize=(4.2 * cols, 3.2 * rows_n), layout="constrained")
+        axes = np.atleast_1d(fig.subplots(rows_n, cols)).ravel()
+        for ax, ((suite, seed, name), g) in zip(axes, randoms):
+            scenario = scenario_of(suite, seed, name)
+            for controller in controllers:
+                rows = g[g["controller"] == controller]
+                if rows.empty:
+                    continue
+                solver = rows["solver"].iloc[0]
+                for i, r in enumerate(rows[rows["solver"] == solver].to_dict("records")):
+                    path = paths_dir / f"{r['run_id']}.npy"
+                    if path.exists():
+                        p = np.load(path)
+                        ls = "-" if r["status"] == "reached" else ":"
+                        ax.plot(
+                            p[:, 0],
+                            p[:, 1],
+                            ls,
+                            lw=1.0,
+                            color=colours[controller],
+                            label=controller if i == 0 else None,
+                        )
+            if scenario is not None:
+                draw_obstacles(ax, scenario.obstacles)
+                ax.plot(*scenario.target[:2], "*", color="limegreen", ms=11, mec="k", zorder=6)
+            ax.set(title=name, aspect="equal")
+            ax.tick_params(labelsize=7)
+        for ax in axes[len(randoms) :]:
+            ax.set_axis_off()
+        axes[0].legend(fontsize=7)
+        fig.suptitle("random fields (single integrator): solid reached, dotted not", fontsize=9)
+        out.append(("random_obstacles", _save(fig, fig_dir / "paths_random_fields.png")))
+    return out
+
+
+def _status_colour(status: str) -> str:
+    return {"reached": "tab:green", "collision": "tab:red", "stalled": "tab:orange"}.get(
+        status, "0.5"
+    )
+
+
+def write_report(
+    results_csv="results/results.csv", out_dir="reports", *, perf_text: str | None = None
+) -> Path:
+    """Write ``out_dir/README.md``, ``summary.csv`` and ``figures/`` from the results file."""
+    from cdfbench.report.plots import plot_solve_times, plot_success_rates
+
+    results_csv = Path(results_csv)
+    frame = read_results(results_csv)
+    out = Path(out_dir)
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    summary = summarise(frame)
+    tmp = out / "summary.csv.tmp"
+    summary.to_csv(tmp, index=False)
+    os.replace(tmp, out / "summary.csv")
+
+    versions = {}
+    for solver, version in (
+        frame[["solver", "solver_version"]].drop_duplicates().itertuples(index=False)
+    ):
+        if solver != "none":
+            versions[solver] = version if isinstance(version, str) else ""
+    first = frame.iloc[0] if len(frame) else {}
+    runs = frame[frame["status"] != "not_applicable"]
+    header = [
+        ("date", dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")),
+        ("cdfbench", first.get("cdfbench_version", "")),
+        ("qpsolvers", first.get("qpsolvers_version", "")),
+        ("solvers", ", ".join(f"{k} {v}" for k, v in sorted(versions.items()))),
+        ("python", first.get("python", "")),
+        ("CPU", f"{cpu_name()} ({os.cpu_count()} cores)"),
+        (
+            "grid",
+            f"suites {sorted(frame['suite'].unique())}; controllers "
+            f"{sorted(frame['controller'].unique())}; "
+            f"seeds {sorted(int(s) for s in frame['seed'].unique())}",
+        ),
+        (
+            "runs",
+            f"{len(runs)} run, {len(frame) - len(runs)} not applicable (results: `{results_csv}`)",
+        ),
+    ]
+    lines = [
+        "# cdfbench report",
+        "",
+        "Generated by `python -m cdfbench report` from the results file; do not edit.",
+        "",
+        "| | |",
+        "|---|---|",
+    ]
+    lines += [f"| {k} | {v} |" for k, v in header]
+    lines += [
+        "",
+        "Success = reached the goal tolerance within the horizon. Rates carry their "
+        "n and a 95% Wilson interval. Medians of time to goal are over the runs that "
+        "reached (the others are counted as excluded). Solve times are per QP step, "
+        "in microseconds: the median over runs of each run's median and p95; the shifted "
+        "geometric mean (shift 10 us, runs that errored charged 1 s) is relative to the "
+        "best row of the suite. Columns are defined in `docs/results.md`.",
+        "",
+    ]
+    for suite in dict.fromkeys(summary["suite"]) if len(summary) else []:
+        lines += [f"## {suite}", "", summary_table(summary, suite), ""]
+        study = summary[(summary["suite"] == suite) & (summary["table"] == SOLVER_STUDY)]
+        if len(study):
+            lines += [
+                "Solver study: every solver of a controller on the same runs, the starts all "
+                "of them ran on (the default run gives the qpsolvers backends the first start "
+                "of each scenario; `--study-starts all` gives them every start).",
+                "",
+                summary_table(summary, suite, SOLVER_STUDY),
+                "",
+            ]
+    na = frame[frame["status"] == "not_applicable"]
+    if len(na):
+        pairs = sorted({f"{c} on {s}" for c, s in zip(na["controller"], na["system"])})
+        lines += [f"Not applicable (recorded, not run): {', '.join(pairs)}.", ""]
+    errors = frame[frame["status"] == "error"]
+    if len(errors):
+        lines += ["Runs that ended in error:", ""]
+        lines += [
+            f"- {r['scenario']} / {r['controller']} / {r['solver']}: {r['error_type']}: "
+            f"{r['error_msg']}"
+            for r in errors.head(20).to_dict("records")
+        ]
+        lines += [""]
+    lines += ["## Figures", ""]
+    if len(summary):
+        main = summary[summary["table"] == ALL_STARTS]
+        rates = _save(plot_success_rates(main), fig_dir / "success_rates.png")
+        times = _save(plot_solve_times(frame), fig_dir / "solve_times.png")
+        lines += [
+            f"![success rates](figures/{rates})",
+            "",
+            f"![solve times](figures/{times})",
+            "",
+        ]
+    for name, file in _paths_figures(frame, results_csv.parent / "paths", fig_dir):
+        lines += [f"### Paths: {name}", "", f"![{name}](figures/{file})", ""]
+    basins_md = out / "basins.md"
+    if basins_md.exists():
+        lines += [
+            "## Basin maps",
+            "",
+            "Each start of a grid over the scenario's region run to its outcome "
+            "(`python -m cdfbench basins`; grey: inside an obstacle; x: where stalled "
+            "runs stopped). Fractions are of the starts outside the obstacles, with "
+            "95% Wilson intervals.",
+            "",
+            basins_md.read_text(),
+            "",
+        ]
+    accuracy_csv = results_csv.parent / "accuracy.csv"
+    if accuracy_csv.exists():
+        from cdfbench.report.accuracy import accuracy_markdown
+
+        lines += [
+            "## Solver accuracy",
+            "",
+            "Largest deviation of each solver's QP-CDF control from a high-accuracy "
+            "reference on the same states (paper scenarios and a random field), by "
+            "settings preset; measured by `run`, stored in "
+            f"`{accuracy_csv}`.",
+            "",
+            accuracy_markdown(pd.read_csv(accuracy_csv)),
+            "",
+        ]
+    perf_file = out / "perf.txt"
+    if perf_text is None and perf_file.exists():
+        perf_text = perf_file.read_text()
+    if perf_text:
+        lines += [
+            "## Performance",
+            "",
+            "Written by `python -m cdfbench perf` (ratios from one "
+            "run on this machine; absolute times vary).",
+            "",
+            "```",
+            perf_text.rstrip(),
+            "```",
+            "",
+        ]
+    paper_figures = [
+        f
+        for f in ("fig1_density.png", "fig2_duffing.png", "fig3_dubins.png")
+        if (fig_dir / f).exists()
+    ]
+    if paper_figures:
+        lines += [
+            "## The paper's figures",
+            "",
+            "Written by `python -m cdfbench paper`; see `docs/reproduction.md`.",
+            "",
+        ]
+        lines += [f"![{f}](figures/{f})" for f in paper_figures] + [""]
+    report = out / "README.md"
+    _write_atomic(report, "\n".join(lines))
+    return report

@@ -1,0 +1,211 @@
+"""Figures, drawn with matplotlib's object API (no pyplot state, no display needed)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle as CirclePatch
+from matplotlib.patches import Ellipse as EllipsePatch
+
+from cdfbench.model.density import Density
+from cdfbench.model.obstacles import Ellipse, Sphere
+
+
+def draw_obstacles(ax, obstacles, sensing: bool = True) -> None:
+    """Obstacles in grey, sensing boundaries dashed (2-D shapes only)."""
+    for ob in obstacles:
+        if isinstance(ob, Sphere) and ob.center.size == 2:
+            ax.add_patch(CirclePatch(ob.center, ob.radius, color="0.55", zorder=3))
+            if sensing:
+                ax.add_patch(
+                    CirclePatch(
+                        ob.center,
+                        ob.sensing_radius,
+                        fill=False,
+                        ls="--",
+                        color="0.35",
+                        lw=0.8,
+                        zorder=3,
+                    )
+                )
+        elif isinstance(ob, Ellipse) and ob.center.size == 2:
+            angle = np.degrees(ob.angle)
+            ax.add_patch(
+                EllipsePatch(ob.center, *(2 * ob.axes), angle=angle, color="0.55", zorder=3)
+            )
+            if sensing:
+                ax.add_patch(
+                    EllipsePatch(
+                        ob.center,
+                        *(2 * ob.sensing_axes),
+                        angle=angle,
+                        fill=False,
+                        ls="--",
+                        color="0.35",
+                        lw=0.8,
+                        zorder=3,
+                    )
+                )
+
+
+def plot_density(
+    density: Density,
+    xlim,
+    ylim,
+    *,
+    title: str = "",
+    resolution: int = 300,
+    labels=("$x_1$", "$x_2$"),
+) -> Figure:
+    """log10 rho over a 2-D region (rho spans decades), obstacles and target marked."""
+    xs = np.linspace(*xlim, resolution)
+    ys = np.linspace(*ylim, resolution)
+    X, Y = np.meshgrid(xs, ys)
+    with np.errstate(divide="ignore"):
+        log10_rho = density.log_rho(np.stack([X, Y], axis=-1)) / np.log(10)
+    finite = log10_rho[np.isfinite(log10_rho)]
+    fig = Figure(figsize=(5.2, 4.2), layout="constrained")
+    ax = fig.add_subplot()
+    mesh = ax.pcolormesh(
+        X,
+        Y,
+        np.ma.masked_invalid(log10_rho),
+        shading="auto",
+        cmap="viridis",
+        vmin=np.percentile(finite, 1),
+        vmax=np.percentile(finite, 99.5),
+    )
+    fig.colorbar(mesh, ax=ax, label=r"$\log_{10} \rho(x)$")
+    draw_obstacles(ax, density.obstacles)
+    ax.plot(*density.target[:2], marker="*", color="limegreen", ms=14, mec="k", zorder=4)
+    ax.set(xlim=xlim, ylim=ylim, xlabel=labels[0], ylabel=labels[1], title=title, aspect="equal")
+    return fig
+
+
+def plot_paths(
+    trajectories: Sequence,
+    scenario,
+    *,
+    labels: Sequence[str] | None = None,
+    xlim=None,
+    ylim=None,
+    title: str = "",
+    drift=None,
+    ax=None,
+) -> Figure:
+    """Paths in the plane of the goal coordinates, with obstacles, starts and target."""
+    fig = None
+    if ax is None:
+        fig = Figure(figsize=(5.2, 4.4), layout="constrained")
+        ax = fig.add_subplot()
+    dims = list(scenario.system.goal_dims)[:2]
+    if drift is not None and xlim is not None and ylim is not None:
+        X, Y = np.meshgrid(np.linspace(*xlim, 40), np.linspace(*ylim, 40))
+        F = np.array([drift(np.array([a, b])) for a, b in zip(X.ravel(), Y.ravel())])
+        ax.streamplot(
+            X,
+            Y,
+            F[:, 0].reshape(X.shape),
+            F[:, 1].reshape(X.shape),
+            color="0.8",
+            density=1.1,
+            linewidth=0.6,
+            arrowsize=0.7,
+            zorder=1,
+        )
+    draw_obstacles(ax, scenario.obstacles)
+    for i, traj in enumerate(trajectories):
+        label = labels[i] if labels else None
+        ax.plot(traj.x[:, dims[0]], traj.x[:, dims[1]], lw=1.4, label=label, zorder=5)
+        ax.plot(traj.x[0, dims[0]], traj.x[0, dims[1]], "o", ms=4, color="k", zorder=6)
+    ax.plot(*scenario.target[:2], marker="*", color="limegreen", ms=14, mec="k", zorder=7)
+    if xlim is not None:
+        ax.set_xlim(xlim)
+    if ylim is not None:
+        ax.set_ylim(ylim)
+    ax.set(aspect="equal", title=title, xlabel="$x_1$", ylabel="$x_2$")
+    if labels:
+        ax.legend(fontsize=7, loc="best")
+    return fig if fig is not None else ax.figure
+
+
+def plot_duffing_figure(trajectories, scenario, labels) -> Figure:
+    """The paper's Fig. 2: (a) trajectories over the drift field, (b) their controls."""
+    fig = Figure(figsize=(10, 4.3), layout="constrained")
+    ax_paths, ax_u = fig.subplots(1, 2, width_ratios=(1.0, 1.2))
+    plot_paths(
+        trajectories,
+        scenario,
+        labels=labels,
+        xlim=(-2.2, 2.2),
+        ylim=(-2.2, 2.4),
+        drift=scenario.system.f,
+        ax=ax_paths,
+        title="(a) QP-CDF trajectories",
+    )
+    for traj, label in zip(trajectories, labels):
+        ax_u.plot(traj.t[:-1], traj.u[:, 0], lw=1.0, label=label)
+    ax_u.set(xlabel="t [s]", ylabel="u", title="(b) control", ylim=(-2.2, 2.2))
+    ax_u.grid(alpha=0.3)
+    return fig
+
+
+def plot_dubins_figure(trajectory, scenario) -> Figure:
+    """The paper's Fig. 3: (a) the car's path in the plane, (b) theta over time."""
+    fig = Figure(figsize=(10, 3.8), layout="constrained")
+    ax_path, ax_theta = fig.subplots(1, 2, width_ratios=(1.4, 1.0))
+    plot_paths(
+        [trajectory],
+        scenario,
+        xlim=(-1, 11.5),
+        ylim=(-4, 4.5),
+        ax=ax_path,
+        title="(a) path in the plane",
+    )
+    ax_theta.plot(trajectory.t, trajectory.x[:, 2], lw=1.2)
+    ax_theta.set(xlabel="t [s]", ylabel=r"$\theta$ [rad]", title=r"(b) heading $\theta$")
+    ax_theta.grid(alpha=0.3)
+    return fig
+
+
+def plot_success_rates(summary) -> Figure:
+    """Success rate with its 95% Wilson interval, one bar per controller x solver, per suite."""
+    suites = list(dict.fromkeys(summary["suite"]))
+    fig = Figure(figsize=(max(6.0, 3.2 * len(suites)), 3.8), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(suites), sharey=True))
+    for ax, suite in zip(axes, suites):
+        rows = summary[summary["suite"] == suite]
+        labels = [f"{c}\n{s}" for c, s in zip(rows["controller"], rows["solver"])]
+        rate = rows["success_rate"].to_numpy()
+        err = np.vstack([rate - rows["success_lo"], rows["success_hi"] - rate])
+        ax.bar(range(len(rows)), rate, yerr=err, capsize=3, color="tab:blue", alpha=0.8)
+        ax.set_xticks(range(len(rows)), labels, rotation=70, fontsize=7)
+        ax.set(title=suite, ylim=(0, 1.05))
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel("success rate (95% CI)")
+    return fig
+
+
+def plot_solve_times(frame) -> Figure:
+    """Distribution of per-run median solve times, by controller and solver (log scale)."""
+    qp = frame[(frame["solver"] != "none") & frame["solve_time_median_us"].notna()]
+    groups = list(qp.groupby(["controller", "solver"], sort=True))
+    fig = Figure(figsize=(max(6.0, 0.7 * len(groups) + 2), 3.8), layout="constrained")
+    ax = fig.add_subplot()
+    if groups:
+        ax.boxplot([g["solve_time_median_us"].to_numpy() for _, g in groups], whis=(5, 95))
+        ax.set_xticks(
+            range(1, len(groups) + 1),
+            [f"{c}\n{s}" for (c, s), _ in groups],
+            rotation=70,
+            fontsize=7,
+        )
+    ax.set(
+        yscale="log",
+        ylabel="median solve time per step [us]",
+        title="solve time per QP step (per-run medians; whiskers p5-p95)",
+    )
+    ax.grid(axis="y", alpha=0.3, which="both")
+    return fig

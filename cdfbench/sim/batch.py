@@ -1,0 +1,272 @@
+"""Batched QP-CDF rollouts: B trajectories at once, each a compiled loop, run in parallel.
+
+Each trajectory is an independent compiled loop over its steps (density rows, exact QP,
+Euler step, the outcome checks of :func:`cdfbench.sim.rollout.rollout`); numba's ``prange``
+spreads the B loops over the cores. Covers what the compiled step covers: the single
+integrator (any n), the Duffing oscillator and the Dubins car (through the heading law)
+with sphere obstacles, QP-CDF with the relaxed fallback. The outcomes equal the
+one-at-a-time path with ``solver="cdf_exact"`` (``tests/test_batch.py``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numba import njit, prange
+
+from baselines.clf_cbf_qp import CLFCBFQP
+from baselines.density_gradient import DensityGradient
+from cdfbench.controllers.qp_cdf import QPCDF
+from cdfbench.exceptions import CdfbenchError
+from cdfbench.model.systems import DubinsCar
+from cdfbench.sim.rollout import DIVERGED
+from cdfbench.solvers.cbf_exact import clf_cbf_rows, cold_start, solve_relaxed_qp, solve_small_qp
+from cdfbench.solvers.cdf_exact import INFEASIBLE
+from cdfbench.solvers.cdf_rows import (
+    DUFFING,
+    SINGLE_INTEGRATOR,
+    grad_rho_sphere,
+    sphere_arrays,
+    system_code,
+)
+from cdfbench.solvers.cdf_step import CODE, DAMPING, lqr_control, qp_cdf_control, work_arrays
+
+STATUS = ("reached", "collision", "stalled", "timeout", "diverged", "infeasible")
+QP_CDF, CLF_CBF_QP, GRAD_RHO = 0, 1, 2  # the controllers the batched path runs
+# the baselines' parameters in the packed vector law: its kind, then
+KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA, CBF_W = range(6)  # CLF-CBF-QP's
+GR_K, GR_ALPHA, GR_RADIUS, GR_BOUND = range(1, 5)  # grad rho's
+
+# indices into the packed simulation settings of _one (the last five: the car's heading law)
+N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS, CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED = range(
+    10
+)
+
+
+@njit(cache=True, error_model="numpy")
+def _wrap(a):
+    """As cdfbench.controllers.heading.wrap_angle: into (-pi, pi]."""
+    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
+    return np.pi if w == -np.pi else w
+
+
+@njit(cache=True, error_model="numpy")
+def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
+    """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s, or the
+    CLF-CBF-QP's when law[KIND] is CLF_CBF_QP, its infeasible QPs relaxed exactly (status 5:
+    a relaxed QP over MAX_SOFT obstacles, which the one-at-a-time path must handle), or
+    grad rho's when it is GRAD_RHO."""
+    car = sim[CAR] > 0.0
+    n = 2 if car else x0.size  # the coordinates of the controller, the goal, the obstacles
+    m = lo.size
+    work, vec, active = work_arrays(n, m)
+    kind = int(law[KIND])
+    n_cbf = 1 + obs.shape[0] + 2 * m + 1
+    cbf_H, cbf_q, cbf_w = np.empty(m + 1), np.empty(m + 1), np.empty(m + 1)
+    warm = cold_start()  # the last CLF-CBF optimum's active set, as in cbf_exact
+    cbf_G, cbf_h = np.empty((n_cbf, m + 1)), np.empty(n_cbf)
+    u = np.empty(m)
+    plane = np.empty(n)
+    x = x0.copy()
+    prev = x0.copy()
+    reference, has_reference = 0.0, False
+    n_steps, dt = int(sim[N_STEPS]), sim[DT]
+    code, damping = int(prm[CODE]), prm[DAMPING]
+    stopped = infeasible = 0
+    min_clear = np.inf
+    status = 3
+    k = 0
+    for k in range(n_steps + 1):
+        finite = True
+        for i in range(x.size):
+            if not (abs(x[i]) <= DIVERGED):
+                finite = False
+        if not finite:
+            status = 4
+            break
+        inside = False
+        for o in range(obs.shape[0]):
+            s = 0.0
+            for i in range(n):
+                s += (x[i] - obs[o, i]) ** 2
+            min_clear = min(min_clear, math.sqrt(s) - math.sqrt(obs[o, n]))
+            if s - obs[o, n] <= 0.0:
+                inside = True
+        if inside:
+            status = 1
+            break
+        dist = 0.0
+        for i in range(n):
+            dist += (x[i] - target[i]) ** 2
+        if math.sqrt(dist) <= sim[GOAL_TOL]:
+            status = 0
+            break
+        if k > 0:
+            speed = 0.0
+            for i in range(n):
+                speed += (x[i] - prev[i]) ** 2
+            stopped = stopped + 1 if math.sqrt(speed) / dt < sim[STALL_SPEED] else 0
+            if stopped >= sim[STALL_STEPS]:
+                status = 2
+                break
+        if k == n_steps:
+            break
+        for i in range(n):
+            plane[i] = x[i]
+        if kind == QP_CDF:
+            step = qp_cdf_control(plane, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec,
+                                  active, u)  # fmt: skip
+            if step[0] == INFEASIBLE:
+                infeasible += 1
+        elif kind == GRAD_RHO:  # as baselines.density_gradient.DensityGradient.control
+            if math.sqrt(dist) <= law[GR_RADIUS]:
+                lqr_control(plane, target, K, u_eq, lo, hi, u)  # lo, hi: -inf, inf
+            else:
+                grad_rho_sphere(plane, obs[:, :n], obs[:, n], obs[:, n + 1], target, P,
+                                law[GR_ALPHA], u)  # fmt: skip
+                for i in range(m):
+                    u[i] *= law[GR_K]
+            largest = 0.0
+            for i in range(m):
+                largest = max(largest, abs(u[i]))
+            if largest > law[GR_BOUND]:
+                for i in range(m):
+                    u[i] *= law[GR_BOUND] / largest
+        elif math.sqrt(dist) <= law[CLF_ETA]:
+            lqr_control(plane, target, K, u_eq, lo, hi, u)
+        else:
+            clf_cbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P], law[CBF_GAMMA],
+                         code, damping, lo, hi, cbf_H, cbf_q, cbf_G, cbf_h)  # fmt: skip
+            if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w, warm):
+                n_obs = obs.shape[0]
+                if solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, law[CBF_W], cbf_w) < 0:
+                    status = 5
+                    break
+                infeasible += 1
+            for i in range(m):
+                u[i] = min(max(cbf_w[i], lo[i]), hi[i])
+        for i in range(x.size):
+            prev[i] = x[i]
+        if car:  # the paper's heading law, then the car's Euler step
+            speed = math.hypot(u[0], u[1])
+            if speed > sim[MIN_SPEED]:
+                new_reference = math.atan2(u[1], u[0])
+            else:
+                new_reference = reference if has_reference else x[2]
+            rate = _wrap(new_reference - reference) / dt if has_reference else 0.0
+            reference, has_reference = new_reference, True
+            omega = rate - sim[HEAD_K] * _wrap(x[2] - reference)
+            omega = min(max(omega, -sim[OMEGA_MAX]), sim[OMEGA_MAX])
+            v = min(speed, sim[V_MAX])
+            x[0] = prev[0] + dt * (math.cos(prev[2]) * v)
+            x[1] = prev[1] + dt * (math.sin(prev[2]) * v)
+            x[2] = prev[2] + dt * omega
+        elif code == SINGLE_INTEGRATOR:
+            for i in range(n):
+                x[i] = prev[i] + dt * u[i]
+        else:  # DUFFING; x1^3 written as in Duffing.f
+            cube = prev[0] * prev[0] * prev[0]
+            x[0] = prev[0] + dt * prev[1]
+            x[1] = prev[1] + dt * (prev[0] - cube - damping * prev[1] + u[0])
+    out_x[:] = x
+    return status, k, infeasible, min_clear
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
+           min_clear, final):  # fmt: skip
+    for j in prange(X0.shape[0]):
+        st, k, inf, mc = _one(X0[j], sim, prm, law, obs, target, P, K, u_eq, C, lo, hi,
+                              final[j])  # fmt: skip
+        status[j], steps[j], infeasible[j], min_clear[j] = st, k, inf, mc
+
+
+def supports(scenario) -> bool:
+    """True if the batched path covers this scenario (system and obstacle shapes)."""
+    system = scenario.design_system  # for the car: its planar single integrator
+    spheres = sphere_arrays(scenario.obstacles, system.n_x)
+    return system_code(system) is not None and spheres is not None
+
+
+def rollout_batch(scenario, x0s, controller) -> dict:
+    """Roll out every state of ``x0s`` (B, n_x) with QP-CDF ``controller`` (as
+    :func:`cdfbench.make_controller` builds it for the scenario; reset here).
+
+    Returns:
+        dict of arrays: status (str), n_steps, qp_infeasible_steps, min_clearance,
+        final_state, time_to_goal (NaN unless reached), and wall_time_s for the batch.
+    """
+    if not supports(scenario):
+        raise CdfbenchError(
+            "the batched path covers single integrators, the Duffing oscillator and the car "
+            f"with circle/sphere obstacles; {scenario.system.name} with "
+            f"{[type(o).__name__ for o in scenario.obstacles]} is not covered"
+        )
+    car = isinstance(scenario.system, DubinsCar)
+    qp = controller.inner if car else controller
+    X0 = np.ascontiguousarray(np.asarray(x0s, dtype=float).reshape(-1, scenario.system.n_x))
+    B = X0.shape[0]
+    controller.reset(scenario)
+    if isinstance(qp, CLFCBFQP):
+        if qp.system.n_u > 2:
+            raise CdfbenchError("the batched CLF-CBF-QP handles at most 2 inputs")
+        design = qp.system
+        centres, r2, rs2 = sphere_arrays(scenario.obstacles, design.n_x)
+        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
+        prm = np.zeros(9)
+        prm[CODE], prm[DAMPING] = system_code(design), getattr(design, "damping", 0.0)
+        if qp.fallback != "relaxed":
+            raise CdfbenchError("the batched path runs CLF-CBF-QP with the 'relaxed' fallback only")
+        law = np.array([CLF_CBF_QP, qp.c, qp.p, qp.gamma, qp.eta, qp.relax_weight])
+        target, P, K, u_eq = qp.target, qp.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
+        C, lo, hi = np.zeros((1, 1)), qp.u_min, qp.u_max
+    elif isinstance(qp, DensityGradient):
+        centres, r2, rs2 = sphere_arrays(scenario.obstacles, qp.system.n_x)
+        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
+        prm = np.zeros(9)
+        prm[CODE] = SINGLE_INTEGRATOR
+        law = np.array([GRAD_RHO, qp.k, qp.alpha, qp.goal_radius, qp.u_bound, 0.0])
+        target, P, K, u_eq = qp.target, qp.density.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
+        C, lo, hi = (
+            np.zeros((1, 1)),
+            -np.full(qp.system.n_u, np.inf),
+            np.full(qp.system.n_u, np.inf),
+        )
+    elif isinstance(qp, QPCDF):
+        if getattr(qp, "fallback", None) != "relaxed":
+            raise CdfbenchError("the batched path runs QP-CDF with the 'relaxed' fallback only")
+        if qp._kernel is None:
+            raise CdfbenchError("the batched path needs QP-CDF with nominal None or 'lqr'")
+        prm, obs, target, P, K, u_eq, C, lo, hi = qp._kernel[:9]
+        law = np.zeros(6)
+    else:
+        raise CdfbenchError(f"the batched path runs qp_cdf, clf_cbf_qp and grad_rho, not {qp.name}")
+    heading = ([controller.k, controller.omega_max, controller.v_max, controller.min_speed]
+               if car else [0.0] * 4)  # fmt: skip
+    sim = np.array([scenario.n_steps, scenario.dt, scenario.goal_tolerance,
+                    scenario.stall_speed, round(scenario.stall_time / scenario.dt), float(car),
+                    *heading], dtype=float)  # fmt: skip
+    status = np.empty(B, dtype=np.int64)
+    steps = np.empty(B, dtype=np.int64)
+    infeasible = np.empty(B, dtype=np.int64)
+    min_clear = np.empty(B)
+    final = np.empty_like(X0)
+    start = time.perf_counter()
+    _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
+           min_clear, final)  # fmt: skip
+    wall = time.perf_counter() - start
+    names = np.array(STATUS)[status]
+    return {
+        "status": names,
+        "n_steps": steps,
+        "qp_infeasible_steps": infeasible,
+        "min_clearance": min_clear,
+        "final_state": final,
+        "time_to_goal": np.where(names == "reached", steps * scenario.dt, np.nan),
+        "wall_time_s": wall,
+    }
+
+
+__all__ = ["DUFFING", "SINGLE_INTEGRATOR", "STATUS", "rollout_batch", "supports"]

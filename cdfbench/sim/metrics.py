@@ -1,0 +1,72 @@
+"""Per-run metrics: pure functions of a Trajectory and its Scenario (units in docs/results.md)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cdfbench.controllers.base import QPStatus
+from cdfbench.model.obstacles import min_clearance
+
+
+def _quantiles_us(seconds) -> tuple[float, float, float]:
+    if len(seconds) == 0:
+        return (math.nan, math.nan, math.nan)
+    us = np.asarray(seconds) * 1e6
+    return (float(np.median(us)), float(np.percentile(us, 95)), float(np.max(us)))
+
+
+def trajectory_metrics(traj, scenario) -> dict:
+    """Safety, convergence, effort and QP columns of one run's result row.
+
+    Undefined metrics are NaN (time to goal of a run that never reached), never dropped.
+    """
+    dt = scenario.dt
+    goal_dims = list(scenario.system.goal_dims)
+    positions = traj.x[:, goal_dims]
+    clearance = min_clearance(scenario.obstacles, traj.x)
+    in_sensing = np.zeros(len(traj.x), dtype=bool)
+    for ob in scenario.obstacles:
+        in_sensing |= (ob.b(traj.x) <= 0) & (ob.c(traj.x) > 0)
+    u = traj.u
+    steps = len(u)
+    du = np.diff(u, axis=0) if steps > 1 else np.zeros((0, u.shape[1]))
+    infos = traj.infos
+    qp_infos = [i for i in infos if i.qp_status is not QPStatus.NO_QP]
+    solve_med, solve_p95, solve_max = _quantiles_us([i.solve_time for i in qp_infos])
+    build_med, build_p95, _ = _quantiles_us([i.build_time for i in infos])
+    relaxations = [i.relaxation for i in infos if i.fallback_used and np.isfinite(i.relaxation)]
+    finite = np.all(np.isfinite(positions), axis=1)
+    final_distance = float(scenario.distance_to_goal(traj.x[-1]))
+    return {
+        "status": traj.status,
+        "success": traj.status == "reached",
+        "collided": traj.status == "collision",
+        "min_clearance": float(np.min(clearance[finite])) if finite.any() else math.nan,
+        "mean_clearance": float(np.mean(clearance[finite])) if finite.any() else math.nan,
+        "time_in_sensing": float(np.sum(in_sensing[:-1]) * dt) if steps else 0.0,
+        "time_to_goal": float(traj.t[-1]) if traj.status == "reached" else math.nan,
+        "final_distance": final_distance,
+        "path_length": float(np.sum(np.linalg.norm(np.diff(positions[finite], axis=0), axis=1))),
+        "control_effort": float(np.sum(u**2) * dt),
+        "max_abs_u": float(np.max(np.abs(u))) if steps else 0.0,
+        "smoothness": float(np.sum(du**2)),
+        "n_steps": steps,
+        "qp_steps": len(qp_infos),
+        "qp_infeasible_steps": sum(i.qp_status is QPStatus.INFEASIBLE for i in infos),
+        "solver_failures": sum(i.qp_status is QPStatus.SOLVER_ERROR for i in infos),
+        "fallback_steps": sum(i.fallback_used for i in infos),
+        "uncontrolled_steps": sum(i.uncontrolled_rows > 0 for i in infos),
+        "max_relaxation": float(max(relaxations, default=0.0)),
+        "max_violation": float(np.nanmax([i.violation for i in qp_infos] or [math.nan]))
+        if any(np.isfinite(i.violation) for i in qp_infos)
+        else math.nan,
+        "solve_time_median_us": solve_med,
+        "solve_time_p95_us": solve_p95,
+        "solve_time_max_us": solve_max,
+        "build_time_median_us": build_med,
+        "build_time_p95_us": build_p95,
+        "wall_time_s": float(traj.wall_time),
+        "error_msg": traj.message,
+    }

@@ -1,0 +1,141 @@
+"""The QP-CDF density rows at the n + 1 points in one compiled call (circles / n-spheres).
+
+Covers the built-in single integrator (and so the Dubins plane) and the Duffing
+oscillator with sphere obstacles acting on the whole state; other systems and shapes use
+the general rows of :mod:`cdfbench.model.density`. ``tests/test_cdf_step.py`` checks the two
+agree.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from cdfbench.model.obstacles import Sphere
+from cdfbench.model.systems import Duffing, SingleIntegrator
+
+SINGLE_INTEGRATOR, DUFFING = 0, 1
+
+
+def system_code(system) -> int | None:
+    if type(system) is SingleIntegrator:
+        return SINGLE_INTEGRATOR
+    if type(system) is Duffing:
+        return DUFFING
+    return None
+
+
+def sphere_arrays(obstacles, n_x: int):
+    """(centres, r^2, r_s^2) if every obstacle is a sphere on the whole state, else None."""
+    if not all(type(ob) is Sphere and ob.dims == tuple(range(n_x)) for ob in obstacles):
+        return None
+    centres = np.array([ob.center for ob in obstacles], dtype=float).reshape(-1, n_x)
+    r2 = np.array([ob.radius**2 for ob in obstacles], dtype=float)
+    rs2 = np.array([ob.sensing_radius**2 for ob in obstacles], dtype=float)
+    return centres, r2, rs2
+
+
+@njit(cache=True, error_model="numpy")
+def cdf_rows(
+    x, eps, centres, r2, rs2, target, P, alpha, beta, code, damping, A, b, active, scratch
+):
+    """Fill A (n+1, m), b (n+1,), active (n+1,): rows a_j^T u^j >= b_j = beta - d(z_j).
+
+    scratch: at least 2 n floats (no allocation here: the batched loops call this per step).
+    """
+    n = x.size
+    z = scratch[:n]
+    grad = scratch[n : 2 * n]
+    for j in range(n + 1):
+        for i in range(n):
+            z[i] = x[i]
+        if j > 0:
+            z[j - 1] += eps
+        V = 0.0
+        for i in range(n):
+            Pe = 0.0
+            for k in range(n):
+                Pe += P[i, k] * (z[k] - target[k])
+            grad[i] = Pe
+            V += (z[i] - target[i]) * Pe
+        if V <= 0.0:
+            active[j] = False
+            continue
+        for i in range(n):
+            grad[i] *= -2.0 * alpha / V
+        inside = False
+        for k in range(centres.shape[0]):
+            s = 0.0
+            for i in range(n):
+                s += (z[i] - centres[k, i]) ** 2
+            c = s - r2[k]
+            bb = s - rs2[k]
+            if c <= 0.0:
+                inside = True
+                break
+            if bb < 0.0:
+                width = c - bb
+                phi = width / c + width / bb
+                one_minus_psi = 1.0 / (1.0 + math.exp(-phi)) if phi > -700.0 else 0.0
+                if one_minus_psi > 0.0:
+                    dlog_dm = one_minus_psi * width * width * (1.0 / (c * c) + 1.0 / (bb * bb))
+                    for i in range(n):  # grad m = (c grad b - b grad c) / width^2 = 2 dz / width
+                        grad[i] += dlog_dm * 2.0 * (z[i] - centres[k, i]) / width
+        if inside:
+            active[j] = False
+            continue
+        active[j] = True
+        if code == SINGLE_INTEGRATOR:
+            for i in range(n):
+                A[j, i] = grad[i]
+            b[j] = beta
+        else:  # DUFFING: f = (x2, x1 - x1^3 - d x2), g = e2, div f = -d
+            f0 = z[1]
+            f1 = z[0] - z[0] * z[0] * z[0] - damping * z[1]
+            A[j, 0] = grad[1]
+            b[j] = beta - (-damping + f0 * grad[0] + f1 * grad[1])
+
+
+@njit(cache=True, error_model="numpy")
+def grad_rho_sphere(x, centres, r2, rs2, target, P, alpha, out):
+    """out = grad rho at x (as :meth:`cdfbench.model.density.Density.grad_rho`) for spheres on the
+    whole state: rho grad log rho, 0 inside an obstacle.
+
+    The loop repeats cdf_rows's on purpose: a shared helper taking arrays, called per point,
+    is the pattern that made the solver 5x slower (docs/decisions.md F9), and cdf_rows's
+    arithmetic stays as the committed results were computed with."""
+    n = x.size
+    V = 0.0
+    for i in range(n):
+        Pe = 0.0
+        for k in range(n):
+            Pe += P[i, k] * (x[k] - target[k])
+        out[i] = Pe
+        V += (x[i] - target[i]) * Pe
+    log_rho = -alpha * math.log(V)
+    for i in range(n):
+        out[i] = -alpha * (2.0 * out[i]) / V
+    for k in range(centres.shape[0]):
+        s = 0.0
+        for i in range(n):
+            s += (x[i] - centres[k, i]) ** 2
+        c = s - r2[k]
+        bb = s - rs2[k]
+        if c <= 0.0:
+            for i in range(n):
+                out[i] = 0.0
+            return
+        if bb < 0.0:
+            width = c - bb
+            phi = width / c + width / bb
+            log_rho -= max(phi, 0.0) + math.log1p(math.exp(-abs(phi)))  # log(1 + e^phi)
+            one_minus_psi = 1.0 / (1.0 + math.exp(-phi)) if phi > -700.0 else 0.0
+            if one_minus_psi > 0.0:
+                dlog_dm = one_minus_psi * width * width * (1.0 / (c * c) + 1.0 / (bb * bb))
+                for i in range(n):
+                    out[i] += dlog_dm * 2.0 * (x[i] - centres[k, i]) / width
+    rho = math.exp(log_rho)
+    for i in range(n):
+        out[i] = rho * out[i] if rho > 0.0 else 0.0

@@ -1,0 +1,2 @@
+"""Questions asked of many runs: basin maps, sweeps, solver accuracy, speed, run comparison,
+the paper's figures."""

@@ -1,0 +1,299 @@
+"""Basin maps: a grid of initial states, each run to its outcome, for each controller.
+
+The paper claims QP-CDF drives almost every start to the target (Theorem 1); CLF-CBF-QP is
+known to have stable equilibria on the safe-set boundary (Reis, Aguiar, Tabuada 2021). A
+map of outcomes over a grid of starts measures both. On the single integrator, the Duffing
+oscillator or the car with circle obstacles, QP-CDF (``cdf_exact``), CLF-CBF-QP (the exact
+solver of :mod:`cdfbench.solvers.cbf_exact`) and grad rho run batched
+(:mod:`cdfbench.sim.batch`); every other case runs one start at a time, in parallel processes.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pandas as pd
+
+from cdfbench.controllers import make_controller
+from cdfbench.model.systems import DubinsCar
+from cdfbench.report.stats import wilson_interval
+
+OUTCOME_COLOURS = {
+    "reached": "#4daf4a",
+    "collision": "#e41a1c",
+    "stalled": "#ff7f00",
+    "timeout": "#984ea3",
+    "diverged": "#000000",
+    "error": "#a65628",
+    "inside": "#bbbbbb",
+}
+
+
+def default_region(scenario, margin: float = 1.0):
+    """A box around the obstacles, the target and the scenario's starts (plane coordinates)."""
+    dims = list(scenario.system.goal_dims)[:2]
+    points = [scenario.target[:2]] + [x0[dims] for x0 in scenario.initial_states]
+    for ob in scenario.obstacles:
+        c = ob.center[:2]
+        r = getattr(ob, "sensing_radius", None) or float(np.max(ob.sensing_axes))
+        points += [c - r, c + r]
+    points = np.array(points)
+    return (
+        (float(points[:, 0].min() - margin), float(points[:, 0].max() + margin)),
+        (float(points[:, 1].min() - margin), float(points[:, 1].max() + margin)),
+    )
+
+
+def start_grid(scenario, resolution: int, region=None):
+    """(states, plane points, inside): a resolution x resolution grid of starts."""
+    (x_lo, x_hi), (y_lo, y_hi) = region or default_region(scenario)
+    xs, ys = np.linspace(x_lo, x_hi, resolution), np.linspace(y_lo, y_hi, resolution)
+    X, Y = np.meshgrid(xs, ys)
+    plane = np.column_stack([X.ravel(), Y.ravel()])
+    system = scenario.system
+    if isinstance(system, DubinsCar):  # the car starts facing the goal
+        heading = np.arctan2(scenario.target[1] - plane[:, 1], scenario.target[0] - plane[:, 0])
+        states = np.column_stack([plane, heading])
+    else:
+        states = plane.copy()
+    inside = np.array([any(ob.contains(s) for ob in scenario.obstacles) for s in states])
+    inside |= scenario.distance_to_goal(states) <= scenario.goal_tolerance
+    return states, plane, inside
+
+
+def _one(args):
+    from cdfbench.sim.rollout import rollout
+
+    scenario, name, solver, x0 = args
+    controller = make_controller(name, scenario, solver=solver)
+    traj = rollout(scenario, controller, x0)
+    dims = list(scenario.system.goal_dims)[:2]
+    return traj.status, float(traj.t[-1]), traj.x[-1][dims]
+
+
+def basin_map(
+    scenario,
+    controller: str,
+    *,
+    resolution: int = 40,
+    solver: str | None = None,
+    region=None,
+    jobs: int = 1,
+    batched: bool = True,
+) -> pd.DataFrame:
+    """One row per grid start: x1, x2, status ("inside" for starts in an obstacle or at
+    the goal), time (s), and the final position. ``batched=False`` runs every start one
+    at a time (the qpsolvers path)."""
+    from cdfbench.sim.batch import rollout_batch
+
+    states, plane, inside = start_grid(scenario, resolution, region)
+    todo = np.flatnonzero(~inside)
+    status = np.full(len(states), "inside", dtype=object)
+    time_s = np.full(len(states), np.nan)
+    final = np.full((len(states), 2), np.nan)
+    if batched and runs_batched(controller, solver, scenario):
+        result = rollout_batch(
+            scenario, states[todo], make_controller(controller, scenario, solver=solver)
+        )
+        status[todo] = result["status"]
+        time_s[todo] = result["n_steps"] * scenario.dt
+        final[todo] = result["final_state"][:, :2]
+        todo = todo[result["status"] == "infeasible"]  # these need the fallback: one at a time
+    if len(todo):
+        args = [(scenario, controller, solver, states[i]) for i in todo]
+        if jobs > 1:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                outcomes = list(pool.map(_one, args, chunksize=max(1, len(args) // (8 * jobs))))
+        else:
+            outcomes = [_one(a) for a in args]
+        for i, (st, t, xf) in zip(todo, outcomes):
+            status[i], time_s[i], final[i] = st, t, xf
+    return pd.DataFrame(
+        {
+            "x1": plane[:, 0],
+            "x2": plane[:, 1],
+            "status": status,
+            "time_s": time_s,
+            "final_x1": final[:, 0],
+            "final_x2": final[:, 1],
+        }
+    )
+
+
+def outcome_fractions(frame: pd.DataFrame) -> pd.DataFrame:
+    """Fraction of the starts (outside obstacles) in each outcome, with a 95% Wilson CI."""
+    runs = frame[frame["status"] != "inside"]
+    n = len(runs)
+    rows = []
+    for status in ("reached", "collision", "stalled", "timeout", "diverged", "error"):
+        k = int((runs["status"] == status).sum())
+        lo, hi = wilson_interval(k, n)
+        rows.append(
+            {
+                "status": status,
+                "count": k,
+                "n": n,
+                "fraction": k / n if n else math.nan,
+                "lo": lo,
+                "hi": hi,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def plot_basin(frame: pd.DataFrame, scenario, title: str = "", ax=None):
+    """The map coloured by outcome, obstacles and target drawn, stall points marked."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
+    from cdfbench.report.plots import draw_obstacles
+
+    fig = None
+    if ax is None:
+        fig = Figure(figsize=(5.0, 4.4), layout="constrained")
+        ax = fig.add_subplot()
+    names = list(OUTCOME_COLOURS)
+    xs, ys = np.unique(frame["x1"]), np.unique(frame["x2"])
+    codes = frame["status"].map({s: i for i, s in enumerate(names)}).to_numpy(float)
+    grid = codes.reshape(len(ys), len(xs))
+    dx, dy = (
+        (xs[1] - xs[0]) / 2 if len(xs) > 1 else 0.5,
+        (ys[1] - ys[0]) / 2 if len(ys) > 1 else 0.5,
+    )
+    ax.imshow(
+        grid,
+        origin="lower",
+        cmap=ListedColormap(list(OUTCOME_COLOURS.values())),
+        vmin=-0.5,
+        vmax=len(names) - 0.5,
+        interpolation="nearest",
+        aspect="equal",
+        extent=(xs[0] - dx, xs[-1] + dx, ys[0] - dy, ys[-1] + dy),
+    )
+    draw_obstacles(ax, scenario.obstacles)
+    stalls = frame[frame["status"] == "stalled"]
+    if len(stalls):
+        ax.plot(
+            stalls["final_x1"],
+            stalls["final_x2"],
+            "kx",
+            ms=7,
+            mew=1.5,
+            zorder=8,
+            label="stall points",
+        )
+    ax.plot(*scenario.target[:2], "*", color="yellow", ms=14, mec="k", zorder=9)
+    present = [s for s in names if (frame["status"] == s).any()]
+    ax.legend(
+        handles=[Patch(color=OUTCOME_COLOURS[s], label=s) for s in present],
+        fontsize=7,
+        loc="upper left",
+        framealpha=0.8,
+    )
+    ax.set(title=title, xlabel="$x_1$", ylabel="$x_2$")
+    return fig if fig is not None else ax.figure
+
+
+def default_solver(controller: str, fast: bool = True) -> str | None:
+    """The controller's own exact solver if ``fast`` (QP-CDF's cdf_exact, CLF-CBF-QP's
+    cbf_exact), else the fastest installed qpsolvers backend."""
+    import qpsolvers
+
+    from cdfbench.controllers import CONTROLLERS
+
+    cls = CONTROLLERS[controller]
+    if not cls.uses_qp:
+        return None
+    if fast and cls.extra_solvers:
+        return cls.extra_solvers[0]
+    return next(
+        s
+        for s in ("daqp", "piqp", "quadprog", "clarabel", "osqp")
+        if s in qpsolvers.available_solvers
+    )
+
+
+def runs_batched(controller: str, solver: str | None, scenario) -> bool:
+    """Whether :func:`basin_map` runs this controller and solver in the batched path."""
+    from cdfbench.sim.batch import supports
+
+    batchable = (controller == "qp_cdf" and solver == "cdf_exact") or controller in (
+        "clf_cbf_qp",
+        "grad_rho",
+    )
+    return batchable and supports(scenario)
+
+
+def solver_label(controller: str, scenario, fast: bool = True) -> str:
+    solver = default_solver(controller, fast)
+    batched = fast and runs_batched(controller, solver, scenario)
+    return (solver or "closed form") + (", batched" if batched else "")
+
+
+def write_basins(
+    scenario,
+    out_dir,
+    *,
+    resolution: int,
+    controllers=None,
+    jobs: int = 1,
+    region=None,
+    resolutions: dict | None = None,
+    fast: bool = True,
+) -> str:
+    """Run every applicable controller's basin map of ``scenario``; write the CSVs under
+    ``out_dir/basins/``, one figure ``out_dir/figures/basins_<name>.png``, and return the
+    markdown section (fractions with 95% CIs). ``fast=False``: qpsolvers, one at a time."""
+    from pathlib import Path
+
+    from matplotlib.figure import Figure
+
+    from cdfbench.controllers import CONTROLLERS, is_applicable
+
+    out = Path(out_dir)
+    (out / "basins").mkdir(parents=True, exist_ok=True)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    names = [c for c in (controllers or CONTROLLERS) if is_applicable(c, scenario)]
+    maps = {}
+    for name in names:
+        res = (resolutions or {}).get(name, resolution)
+        frame = basin_map(
+            scenario,
+            name,
+            resolution=res,
+            solver=default_solver(name, fast),
+            region=region,
+            jobs=jobs,
+            batched=fast,
+        )
+        frame.to_csv(out / "basins" / f"{scenario.name}_{name}.csv", index=False)
+        maps[name] = (frame, res)
+    fig = Figure(figsize=(4.6 * len(maps), 4.4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(maps)))
+    lines = [
+        f"### {scenario.name}",
+        "",
+        "| controller | solver | grid | starts | reached | stalled | collision | timeout |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for ax, (name, (frame, res)) in zip(axes, maps.items()):
+        label = solver_label(name, scenario, fast)
+        plot_basin(frame, scenario, f"{name} ({label})", ax=ax)
+        fr = outcome_fractions(frame).set_index("status")
+
+        def cell(status, fr=fr):
+            r = fr.loc[status]
+            return f"{r['fraction']:.1%} ({r['lo']:.1%}-{r['hi']:.1%})"
+
+        lines.append(
+            f"| {name} | {label} | {res} x {res} | "
+            f"{int(fr['n'].iloc[0])} | {cell('reached')} | {cell('stalled')} | "
+            f"{cell('collision')} | {cell('timeout')} |"
+        )
+    figure = f"basins_{scenario.name}.png"
+    fig.savefig(out / "figures" / figure, dpi=100)
+    lines += ["", f"![basins {scenario.name}](figures/{figure})", ""]
+    return "\n".join(lines)

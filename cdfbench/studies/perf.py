@@ -1,0 +1,219 @@
+"""``python -m cdfbench perf``: the fast path's ratios, measured interleaved in one run.
+
+Times are medians over states of the paper's Dubins path. For each state every way of
+solving runs ``inner`` times in a row (warm, as in a rollout) and the ways take turns state
+by state, so machine noise hits all of them alike.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import qpsolvers
+from numba import njit
+
+from cdfbench.controllers import QPCDF, make_controller
+from cdfbench.sim.rollout import rollout
+from cdfbench.solvers.cdf_exact import solve_cdf_exact
+from cdfbench.solvers.cdf_step import qp_cdf_control
+
+BARE, COMPILED, PYTHON = (
+    "exact solve alone, compiled loop",
+    "whole step (rows, build, solve), compiled",
+    "control() from Python, cdf_exact",
+)
+
+
+@njit(cache=True)
+def _bare_solves(A, b, active, C, R, lo, hi, beta_p, U, repeat):
+    scratch = np.empty(3 * A.shape[1])
+    for _ in range(repeat):
+        solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, scratch)
+
+
+@njit(cache=True)
+def _compiled_steps(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active, u, repeat):
+    for _ in range(repeat):
+        qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active, u)
+
+
+def _dubins_states(count: int):
+    from cdfbench.bench.suites.dubins import dubins_scenario
+
+    scenario = dubins_scenario()
+    traj = rollout(
+        scenario,
+        make_controller("qp_cdf", scenario, solver="cdf_exact"),
+        scenario.initial_states[0],
+    )
+    design = scenario.design()
+    ctrl = QPCDF("cdf_exact", **design.controllers["qp_cdf"])
+    ctrl.reset(design)
+    xs = [x[:2] for x in traj.x if np.linalg.norm(x[:2] - ctrl.target) > ctrl.eta + 1e-3]
+    idx = np.linspace(0, len(xs) - 1, count).astype(int)
+    return design, [xs[i] for i in idx]
+
+
+def _native_daqp(problem):
+    import daqp
+
+    bupper = np.concatenate([problem.ub, problem.h])
+    blower = np.concatenate([problem.lb, np.full(len(problem.h), -1e30)])
+    sense = np.zeros(len(bupper), dtype=np.int32)
+    x, _, exitflag, _ = daqp.solve(problem.P, problem.q, problem.G, bupper, blower, sense)
+    return x if exitflag == 1 else None
+
+
+def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200) -> dict:
+    """Median seconds per QP-CDF step for each way: the bare solve and the whole step in
+    compiled loops, and ``control()`` from Python with cdf_exact and through qpsolvers."""
+    design, states = _dubins_states(count)
+    ways = {}
+    for solver in ["cdf_exact", "piqp", "clarabel", "daqp", "osqp"]:
+        if solver == "cdf_exact" or solver in qpsolvers.available_solvers:
+            ctrl = QPCDF(solver, **design.controllers["qp_cdf"])
+            ctrl.reset(design)
+            name = PYTHON if solver == "cdf_exact" else f"control() via qpsolvers, {solver}"
+            ways[name] = lambda x, c=ctrl: c.control(0.0, x)
+    for solver in ("cbf_exact", "piqp"):  # the baseline's step on the same states
+        ctrl = make_controller("clf_cbf_qp", design, solver=solver)
+        ctrl.reset(design)
+        ways[f"clf_cbf_qp control(), {solver}"] = lambda x, c=ctrl: c.control(0.0, x)
+    if "daqp" in qpsolvers.available_solvers:
+        ctrl = QPCDF("daqp", **design.controllers["qp_cdf"])
+        ctrl.reset(design)
+        ways["rows in Python, daqp native"] = lambda x, c=ctrl: _native_daqp(c.build_qp(0.0, x)[0])
+    exact = QPCDF("cdf_exact", **design.controllers["qp_cdf"])
+    exact.reset(design)
+    kernel, u = exact._kernel, np.empty(exact.n_u)
+    prepared = []
+    for x in states:
+        A, b, active = exact.compute_rows(x)
+        R = np.zeros_like(A)
+        R[0] = exact.nominal_control(x)
+        prepared.append((A, b, active, R))
+    U = np.empty_like(prepared[0][0])
+    beta_p = exact.beta - exact.s_min
+
+    def bare(i, repeat):
+        A, b, active, R = prepared[i]
+        _bare_solves(A, b, active, exact._C, R, exact.u_min, exact.u_max, beta_p, U, repeat)
+
+    compiled = {
+        BARE: lambda i, repeat: bare(i, repeat),
+        COMPILED: lambda i, repeat: _compiled_steps(states[i], *kernel, u, repeat),
+    }
+    for way in ways.values():  # warm up: compile, caches
+        way(states[0])
+    for way in compiled.values():
+        way(0, 2)
+    samples = {name: [] for name in [*compiled, *ways]}
+    for i, x in enumerate(states):
+        for name, way in compiled.items():
+            way(i, 2)
+            start = time.perf_counter_ns()
+            way(i, compiled_inner)
+            samples[name].append((time.perf_counter_ns() - start) * 1e-9 / compiled_inner)
+        for name, way in ways.items():
+            way(x)
+            start = time.perf_counter_ns()
+            for _ in range(inner):
+                way(x)
+            samples[name].append((time.perf_counter_ns() - start) * 1e-9 / inner)
+    return {name: float(np.median(v)) for name, v in samples.items()}
+
+
+def batched_throughput(sizes=(1, 100, 10_000)) -> dict:
+    """Controller steps per second of batched QP-CDF rollouts on a 2-D random field."""
+    from cdfbench.bench.suites.random_obstacles import START_BOX, random_scenarios
+    from cdfbench.sim.batch import rollout_batch
+
+    scenario = random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
+    ctrl = make_controller("qp_cdf", scenario, solver="cdf_exact")
+    rng = np.random.default_rng(0)
+    rollout_batch(scenario, scenario.initial_states, ctrl)  # compile
+    out = {}
+    for size in sizes:
+        x0s = rng.uniform(
+            [START_BOX[0][0], START_BOX[1][0]], [START_BOX[0][1], START_BOX[1][1]], size=(size, 2)
+        )
+        result = rollout_batch(scenario, x0s, ctrl)
+        out[size] = float(result["n_steps"].sum() / result["wall_time_s"])
+    return out
+
+
+def step_scaling(dims=(2, 5, 10), counts=(1, 5, 20), samples: int = 300, repeat=50) -> dict:
+    """Median seconds per compiled QP-CDF step for the n-D single integrator with K spheres."""
+    from cdfbench.model.obstacles import Sphere
+    from cdfbench.model.scenario import Scenario
+    from cdfbench.model.systems import SingleIntegrator
+
+    out = {}
+    for n in dims:  # nested obstacle sets and the same states for every K: only K changes
+        rng = np.random.default_rng(n)
+        spheres = [Sphere(rng.uniform(1.0, 5.0, n), 0.3, 0.6) for _ in range(max(counts))]
+        states = [
+            x
+            for x in rng.uniform(0, 6, size=(samples * 3, n))
+            if all(ob.c(x) > 0.01 for ob in spheres)
+        ][:samples]
+        u = np.empty(n)
+        for k in counts:
+            scenario = Scenario(
+                name="s",
+                system=SingleIntegrator(n),
+                target=np.full(n, 6.0),
+                initial_states=(np.zeros(n),),
+                obstacles=spheres[:k],
+            )
+            ctrl = QPCDF("cdf_exact", nominal="lqr", eta=0.05)
+            ctrl.reset(scenario)
+            _compiled_steps(states[0], *ctrl._kernel, u, 2)
+            times = []
+            for x in states:
+                start = time.perf_counter_ns()
+                _compiled_steps(x, *ctrl._kernel, u, repeat)
+                times.append((time.perf_counter_ns() - start) * 1e-9 / repeat)
+            out[(n, k)] = float(np.median(times))
+    return out
+
+
+def perf_report() -> str:
+    """Measure everything and return the text ``python -m cdfbench perf`` prints."""
+    import os
+
+    steps = time_dubins_step()
+    lines = [
+        "QP-CDF step on the paper's Dubins scenario (median over 200 states; per state each "
+        "way runs warm,",
+        "200 times in a compiled loop or 5 times from Python, the ways taking turns):",
+    ]
+    fast = steps[PYTHON]
+    for name, seconds in sorted(steps.items(), key=lambda kv: kv[1]):
+        lines.append(f"  {name:<42} {seconds * 1e6:9.2f} us   {seconds / fast:7.2f} x control()")
+    for other in ("piqp", "clarabel"):
+        key = f"control() via qpsolvers, {other}"
+        if key in steps:
+            ratio = steps[key] / fast
+            lines.append(f"  ratio control() {other} via qpsolvers / cdf_exact: {ratio:.1f}")
+    if "rows in Python, daqp native" in steps:
+        ratio = steps["rows in Python, daqp native"] / fast
+        lines.append(f"  ratio daqp native (rows in Python) / cdf_exact control(): {ratio:.1f}")
+    bare = steps[BARE]
+    lines.append(f"  ratio whole compiled step / bare solve: {steps[COMPILED] / bare:.1f}")
+    lines.append(f"  ratio control() from Python / bare solve: {fast / bare:.1f}")
+    lines.append("")
+    lines.append(
+        f"Batched QP-CDF rollouts, 2-D single integrator, random field ({os.cpu_count()} cores):"
+    )
+    for size, rate in batched_throughput().items():
+        lines.append(f"  B = {size:>6}: {rate:12,.0f} controller steps / s")
+    lines.append("")
+    lines.append("Compiled QP-CDF step [us] by state dimension n (rows) and obstacles K (columns):")
+    scaling = step_scaling()
+    counts = sorted({k for _, k in scaling})
+    lines.append("  n \\ K " + "".join(f"{k:>9}" for k in counts))
+    for n in sorted({n for n, _ in scaling}):
+        lines.append(f"  {n:>5} " + "".join(f"{scaling[(n, k)] * 1e6:9.2f}" for k in counts))
+    return "\n".join(lines)

@@ -1,0 +1,145 @@
+"""Parameter sensitivity: a suite run for every value (or pair of values) of controller
+parameters, with success, stall and collision rates and the median time to goal."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cdfbench.exceptions import CdfbenchError
+
+
+def parse_param(text: str) -> tuple[str, list]:
+    """'beta=0.001,0.01' -> ('beta', [0.001, 0.01]); values are numbers or strings."""
+    if "=" not in text:
+        raise CdfbenchError(f"--param must look like name=v1,v2,...; got {text!r}")
+    name, values = text.split("=", 1)
+    out = []
+    for v in values.split(","):
+        v = v.strip()
+        try:
+            out.append(float(v) if any(c in v for c in ".e") else int(v))
+        except ValueError:
+            out.append(v)
+    if not name or not out:
+        raise CdfbenchError(f"--param needs a name and at least one value; got {text!r}")
+    return name.strip(), out
+
+
+def run_sweep(
+    suite: str,
+    controller: str,
+    params: dict,
+    *,
+    solver=None,
+    out_dir="reports/sweep",
+    seeds=(0,),
+    suite_options=None,
+    jobs: int = 1,
+    progress: bool = True,
+):
+    """Run the grid for every combination of ``params`` ({name: [values]}) and summarise.
+
+    Returns:
+        (summary DataFrame with one row per combination, path of the results CSV).
+    """
+    from cdfbench.bench.grid import build_grid, run_grid
+    from cdfbench.studies.basins import default_solver
+
+    if not 1 <= len(params) <= 2:
+        raise CdfbenchError("sweep over one or two parameters")
+    solver = solver or default_solver(controller)
+    names = list(params)
+    combos = [dict(zip(names, values)) for values in itertools.product(*params.values())]
+    cells = []
+    for combo in combos:
+        cells += build_grid(
+            suites=[suite],
+            controllers=[controller],
+            solvers=[solver] if solver else None,
+            seeds=seeds,
+            suite_options=suite_options,
+            controller_params={controller: combo},
+        )
+    out = Path(out_dir)
+    csv = run_grid(cells, out, jobs=jobs, progress=progress)
+    frame = pd.read_csv(csv)
+    frame = frame[frame["run_id"].isin({c.run_id for c in cells})]
+    by_id = {c.run_id: c.params for c in cells}
+    rows = []
+    for combo in combos:
+        ids = {rid for rid, p in by_id.items() if p == combo}
+        g = frame[frame["run_id"].isin(ids) & (frame["status"] != "not_applicable")]
+        n = len(g)
+        reached = g[g["status"] == "reached"]
+        rows.append(
+            {
+                **combo,
+                "n": n,
+                "success_rate": (g["status"] == "reached").mean() if n else np.nan,
+                "stall_rate": (g["status"] == "stalled").mean() if n else np.nan,
+                "collision_rate": (g["status"] == "collision").mean() if n else np.nan,
+                "time_to_goal_median": reached["time_to_goal"].median(),
+            }
+        )
+    summary = pd.DataFrame(rows)
+    summary.to_csv(out / f"sweep_{controller}.csv", index=False)
+    return summary, csv
+
+
+def plot_sweep(summary: pd.DataFrame, names: list[str], title: str = ""):
+    """Rates against one parameter (lines, log x if positive), or heat maps for two."""
+    from matplotlib.figure import Figure
+
+    metrics = ["success_rate", "stall_rate", "collision_rate", "time_to_goal_median"]
+    if len(names) == 1:
+        fig = Figure(figsize=(9.0, 3.4), layout="constrained")
+        ax_rate, ax_time = fig.subplots(1, 2)
+        x = summary[names[0]]
+        for m in metrics[:3] + ["timeout_rate"]:
+            ax_rate.plot(x, summary[m], "o-", label=m.replace("_", " "))
+        ax_time.plot(x, summary["time_to_goal_median"], "o-", color="k")
+        for ax in (ax_rate, ax_time):
+            ax.set_xlabel(names[0])
+            if np.all(np.asarray(x, dtype=float) > 0):
+                ax.set_xscale("log")
+            ax.grid(alpha=0.3)
+        ax_rate.set(ylabel="rate", ylim=(-0.05, 1.05))
+        ax_rate.legend(fontsize=8)
+        ax_time.set(ylabel="median time to goal [s]")
+    else:
+        fig = Figure(figsize=(13.0, 3.4), layout="constrained")
+        axes = fig.subplots(1, 4)
+        a, b = names
+        for ax, m in zip(axes, metrics):
+            table = summary.pivot(index=b, columns=a, values=m)
+            im = ax.imshow(table.to_numpy(float), origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(table.shape[1]), [f"{v:g}" for v in table.columns])
+            ax.set_yticks(range(table.shape[0]), [f"{v:g}" for v in table.index])
+            ax.set(xlabel=a, ylabel=b, title=m.replace("_", " "))
+            fig.colorbar(im, ax=ax, shrink=0.8)
+    fig.suptitle(title, fontsize=9)
+    return fig
+
+
+def sweep_markdown(summary: pd.DataFrame, names: list[str]) -> str:
+    head = " | ".join(names)
+    lines = [
+        f"| {head} | n | success | stall | collision | median time to goal [s] |",
+        "|" + "---|" * (len(names) + 5),
+    ]
+    for r in summary.to_dict("records"):
+        vals = " | ".join(
+            f"{r[n]:g}" if isinstance(r[n], int | float) else str(r[n]) for n in names
+        )
+        lines.append(
+            f"| {vals} | {r['n']} | {r['success_rate']:.0%} | {r['stall_rate']:.0%} | "
+            f"{r['collision_rate']:.0%} | {r['time_to_goal_median']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+__all__ = ["parse_param", "plot_sweep", "run_sweep", "sweep_markdown"]

@@ -1,0 +1,134 @@
+"""The package's rooms and the one way imports run between them (docs/decisions.md, L1-L3)."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Lowest first: a module may import its own room and the rooms before it, never one after.
+LAYERS = [
+    ("cdfbench.exceptions", "cdfbench._version", "cdfbench._lazy"),
+    ("cdfbench.model",),
+    ("cdfbench.solvers",),
+    ("cdfbench.controllers",),
+    ("baselines",),
+    ("cdfbench.sim",),
+    ("cdfbench.bench",),
+    ("cdfbench.report",),
+    ("cdfbench.studies",),
+    ("cdfbench.__main__", "cdfbench"),
+]
+# The registry names the baselines so that make_controller("clf_cbf_qp") works; it imports
+# them inside a function, after both packages have loaded, so no cycle can form.
+ALLOWED_UPWARD = {("cdfbench.controllers.registry", "baselines")}
+
+
+def layer_of(module: str) -> int:
+    best = None
+    for index, prefixes in enumerate(LAYERS):
+        for prefix in prefixes:
+            if module == prefix or module.startswith(prefix + "."):
+                if best is None or len(prefix) > best[1]:
+                    best = (index, len(prefix))
+    assert best is not None, f"{module} is in no layer"
+    return best[0]
+
+
+def modules():
+    for package in ("cdfbench", "baselines"):
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            yield name, path
+
+
+def imports_of(path: Path, name: str):
+    """Every project import in the file, at module level or inside a function."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            targets = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                targets = [f"{base}.{node.module}" if node.module else base]
+            else:
+                targets = [node.module]
+        else:
+            continue
+        for target in targets:
+            if target.split(".")[0] in ("cdfbench", "baselines"):
+                yield target
+
+
+@pytest.mark.parametrize("name,path", list(modules()), ids=lambda v: str(v))
+def test_imports_run_downwards(name, path):
+    own = layer_of(name)
+    for target in imports_of(path, name):
+        if (name, target.split(".")[0]) in ALLOWED_UPWARD or (name, target) in ALLOWED_UPWARD:
+            continue
+        if target == "cdfbench" and name != "cdfbench" and own < len(LAYERS) - 1:
+            pytest.fail(f"{name} imports the top-level package (import the module itself)")
+        above = layer_of(target)
+        assert above <= own, f"{name} (layer {own}) imports {target} (layer {above})"
+
+
+def test_import_cdfbench_loads_nothing_heavy():
+    code = (
+        "import sys, cdfbench\n"
+        "heavy = [m for m in ('matplotlib', 'pandas', 'dask', 'distributed', 'numba',"
+        " 'qpsolvers', 'scipy') if m in sys.modules]\n"
+        "print(','.join(heavy))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "", f"import cdfbench loaded {out.stdout.strip()}"
+
+
+def test_public_api_resolves():
+    import cdfbench
+
+    for name in cdfbench.__all__:
+        assert getattr(cdfbench, name) is not None, name
+    assert sorted(dir(cdfbench)) == sorted(set(dir(cdfbench)))
+    with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
+        cdfbench.not_a_name  # noqa: B018
+
+
+def test_no_import_cycle():
+    """Every project import, lazy ones included, forms a graph without cycles."""
+    from graphlib import CycleError, TopologicalSorter
+
+    names = dict(modules())
+    graph = {}
+    for name, path in names.items():
+        deps = set()
+        for target in imports_of(path, name):
+            if (name, target.split(".")[0]) in ALLOWED_UPWARD:
+                continue
+            while target not in names and "." in target:  # `from pkg import name`
+                target = target.rpartition(".")[0]
+            if target != name:
+                deps.add(target)
+        graph[name] = deps
+    try:
+        tuple(TopologicalSorter(graph).static_order())
+    except CycleError as error:
+        pytest.fail(f"import cycle: {' -> '.join(error.args[1])}")
+
+
+@pytest.mark.parametrize(
+    "first",
+    ["baselines.clf_cbf_qp", "baselines", "cdfbench.controllers.registry", "cdfbench.sim.batch"],
+)
+def test_any_module_imports_first(first):
+    """A module loaded before anything else still loads (the registry names the baselines)."""
+    code = f"import {first}; from cdfbench import CONTROLLERS; print(sorted(CONTROLLERS))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "clf_cbf_qp" in out.stdout and "qp_cdf" in out.stdout
