@@ -34,6 +34,7 @@ from cdfbench.solvers.cbf_exact import (
 )
 
 EXACT = "cbf_exact"  # the exact active-set solver of cdfbench.solvers.cbf_exact (at most 2 inputs)
+MAX_INPUTS = 2  # cbf_exact enumerates active sets of at most MAX_INPUTS + 1 variables
 EXACT_FALLBACK = "piqp"  # the relaxed QP when cbf_exact cannot (over MAX_SOFT obstacles)
 
 
@@ -55,6 +56,10 @@ class CLFCBFQP(QPController):
 
     name = "clf_cbf_qp"
     extra_solvers = (EXACT,)
+
+    @classmethod
+    def solver_applies(cls, solver: str, system) -> bool:
+        return solver != EXACT or system.n_u <= MAX_INPUTS
 
     def __init__(
         self,
@@ -98,9 +103,10 @@ class CLFCBFQP(QPController):
         from cdfbench.solvers.cdf_rows import sphere_arrays, system_code
 
         m, n_obs = self.n_u, len(scenario.obstacles)
-        if m > 2:
+        if not self.solver_applies(EXACT, self.system):
             raise ControllerError(
-                f"{EXACT} solves CLF-CBF QPs with at most 2 inputs; {self.system.name} has {m}"
+                f"{EXACT} solves CLF-CBF QPs with at most {MAX_INPUTS} inputs; "
+                f"{self.system.name} has {m}: choose a qpsolvers solver"
             )
         rows = 1 + n_obs + 2 * m + 1  # CLF, CBFs, the box, delta >= 0
         self._small = (

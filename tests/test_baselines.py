@@ -121,8 +121,32 @@ def test_cbf_exact_refuses_three_inputs():
         initial_states=(np.zeros(3),),
         obstacles=[Sphere(np.full(3, 2.5), 0.5, 1.0)],
     )
-    with pytest.raises(ControllerError, match="at most 2 inputs"):
+    with pytest.raises(ControllerError, match="at most 2 inputs; single_integrator has 3: choose a qpsolvers"):
         CLFCBFQP("cbf_exact").reset(scenario)
+
+
+def test_grid_offers_cbf_exact_only_where_it_applies(tmp_path):
+    """Three inputs: the grid runs CLF-CBF-QP on its qpsolvers main solver, not cbf_exact."""
+    from cdfbench.bench.grid import build_grid, run_grid
+    from cdfbench.bench.results import ResultsFile
+
+    scenario = Scenario(
+        name="si3",
+        system=SingleIntegrator(3),
+        target=np.full(3, 5.0),
+        initial_states=(np.zeros(3), np.array([1.0, 0.0, 0.0])),
+        obstacles=[Sphere(np.full(3, 2.5), 0.5, 1.0)],
+    )
+    cells = build_grid(
+        suites=(), controllers=["clf_cbf_qp"], solvers=["piqp", "cbf_exact"], scenarios=[scenario]
+    )
+    assert [c.solver for c in cells] == ["piqp", "piqp"]
+    rows = ResultsFile(run_grid(cells, tmp_path, progress=False, executor="serial")).read()
+    assert set(rows["status"]) == {"reached"}
+    planar = build_grid(
+        suites=("dubins",), controllers=["clf_cbf_qp"], solvers=["piqp", "cbf_exact"]
+    )
+    assert {c.solver for c in planar} == {"cbf_exact", "piqp"}  # the car's planar model: 2 inputs
 
 
 @pytest.mark.parametrize("solver", SOLVERS)

@@ -20,7 +20,7 @@ import qpsolvers
 from cdfbench.bench.executors import execute
 from cdfbench.bench.results import ResultsFile
 from cdfbench.bench.suites import SEEDED, suite_scenarios
-from cdfbench.controllers import CONTROLLERS, is_applicable, make_controller
+from cdfbench.controllers import CONTROLLERS, is_applicable, make_controller, solver_applies
 from cdfbench.exceptions import CdfbenchError, UnknownName
 from cdfbench.sim.metrics import trajectory_metrics
 from cdfbench.sim.rollout import rollout
@@ -154,7 +154,8 @@ def build_grid(
                 usable = [
                     s
                     for s in solvers
-                    if s in qpsolvers.available_solvers or s in getattr(cls, "extra_solvers", ())
+                    if (s in qpsolvers.available_solvers or s in getattr(cls, "extra_solvers", ()))
+                    and solver_applies(name, s, scenario)
                 ]
                 if usable:  # the main solver first: it leads the report's tables
                     main = main_solver(cls, usable)

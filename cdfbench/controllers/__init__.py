@@ -17,6 +17,7 @@ _PUBLIC = {
         "make_controller",
         "qp_controller_names",
         "register_controller",
+        "solver_applies",
     ],
 }
 __getattr__, __dir__ = attach(

@@ -73,6 +73,12 @@ class Controller:
     def applies_to(cls, system) -> bool:
         return True
 
+    @classmethod
+    def solver_applies(cls, solver: str, system) -> bool:
+        """Whether ``solver`` can solve this controller's QP on ``system`` (the grid offers
+        only those); a structure-exploiting solver may handle only some shapes."""
+        return True
+
     def reset(self, scenario) -> None:
         raise NotImplementedError
 

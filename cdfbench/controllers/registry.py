@@ -46,11 +46,22 @@ def controller_class(name: str) -> type[Controller]:
     return CONTROLLERS[name]
 
 
-def is_applicable(name: str, scenario) -> bool:
+def controlled_system(name: str, scenario):
+    """The system controller ``name`` computes its control for: the car's planar model when
+    the heading law drives the car for it, else the scenario's system."""
     cls = controller_class(name)
     if isinstance(scenario.system, DubinsCar) and not cls.drives_car_directly:
-        return cls.applies_to(scenario.design_system)
-    return cls.applies_to(scenario.system)
+        return scenario.design_system
+    return scenario.system
+
+
+def is_applicable(name: str, scenario) -> bool:
+    return controller_class(name).applies_to(controlled_system(name, scenario))
+
+
+def solver_applies(name: str, solver: str, scenario) -> bool:
+    """Whether the grid offers ``solver`` to controller ``name`` on ``scenario``."""
+    return controller_class(name).solver_applies(solver, controlled_system(name, scenario))
 
 
 def make_controller(name: str, scenario, solver: str | None = None, **params) -> Controller:

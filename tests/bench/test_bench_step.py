@@ -64,12 +64,12 @@ def states(scenario, count=50):
 @pytest.mark.parametrize("controller, solver", CELLS)
 def test_step(benchmark, system, controller, solver):
     scenario = SYSTEMS[system]()
-    from cdfbench.controllers import is_applicable
+    from cdfbench.controllers import is_applicable, solver_applies
 
     if not is_applicable(controller, scenario):
         pytest.skip(f"{controller} does not apply to {system}")
-    if solver == "cbf_exact" and scenario.design_system.n_u > 2:
-        pytest.skip("cbf_exact handles at most 2 inputs")
+    if not solver_applies(controller, solver, scenario):
+        pytest.skip(f"{solver} does not solve {controller}'s QP on {system}")
     ctrl = make_controller(controller, scenario, solver=solver)
     ctrl.reset(scenario)
     xs = states(scenario)
