@@ -121,7 +121,9 @@ def test_cbf_exact_refuses_three_inputs():
         initial_states=(np.zeros(3),),
         obstacles=[Sphere(np.full(3, 2.5), 0.5, 1.0)],
     )
-    with pytest.raises(ControllerError, match="at most 2 inputs; single_integrator has 3: choose a qpsolvers"):
+    with pytest.raises(
+        ControllerError, match="at most 2 inputs; single_integrator has 3: choose a qpsolvers"
+    ):
         CLFCBFQP("cbf_exact").reset(scenario)
 
 

@@ -81,6 +81,18 @@ def test_wilson_interval():
     assert lo == pytest.approx(0.2366, abs=1e-3) and hi == pytest.approx(0.7634, abs=1e-3)
 
 
+@pytest.mark.parametrize("k,n", [(0, 1), (3, 7), (50, 100), (999, 1000), (1000, 1000)])
+def test_wilson_interval_equals_the_score_formula(k, n):
+    """scipy's interval against the Wilson score formula written out (z = Phi^-1(0.975))."""
+    z = 1.959963984540054
+    p = k / n
+    centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+    half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / (1 + z**2 / n)
+    lo, hi = wilson_interval(k, n)
+    assert lo == pytest.approx(max(0.0, centre - half), abs=1e-12)
+    assert hi == pytest.approx(min(1.0, centre + half), abs=1e-12)
+
+
 def test_shifted_geometric_mean():
     assert shifted_geometric_mean([5.0, 5.0]) == pytest.approx(5.0)
     assert shifted_geometric_mean([0.0, 30.0]) == pytest.approx(math.sqrt(10 * 40) - 10)
