@@ -19,4 +19,3 @@ def make_system(name: str, **params) -> ControlAffineSystem:
     if name not in SYSTEMS:
         raise UnknownName("system", name, SYSTEMS)
     return SYSTEMS[name](**params)
-
