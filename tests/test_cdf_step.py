@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import ACCURATE
-from test_qp_cdf import CASES, random_states
+from test_qp_cdf import ALL_CASES, CASES, GENERAL_CASES, random_states
 
 from cdfbench import QPCDF, QPStatus
 
 
 def controllers(case, solver, **extra):
-    make_scenario, params = CASES[case]
+    make_scenario, params = ALL_CASES[case]
     scenario = make_scenario()
     params = {**scenario.controllers.get("qp_cdf", {}), **params, **extra}
     ctrl = QPCDF(solver, solver_settings=ACCURATE.get(solver, {}), **params)
@@ -34,29 +34,85 @@ def test_compiled_rows_equal_general_rows(case, rng):
         assert np.allclose(b1, b2, rtol=1e-10, atol=1e-12)
 
 
-@pytest.mark.parametrize("case", CASES)
-def test_exact_controller_matches_quadprog(case, rng):
-    scenario, exact = controllers(case, "cdf_exact")
-    _, reference = controllers(case, "quadprog")
-    _, general = controllers(case, "cdf_exact")
-    general._fast = None  # the exact solver on the general rows
+def general_path(case, **extra):
+    """A cdf_exact QP-CDF that takes the general rows and step (_exact_step_general)."""
+    scenario, ctrl = controllers(case, "cdf_exact", **extra)
+    ctrl._fast = ctrl._kernel = None
+    return scenario, ctrl
+
+
+def spy_general_steps(monkeypatch):
+    calls = []
+    original = QPCDF._exact_step_general
+
+    def spy(self, t, x):
+        calls.append(1)
+        return original(self, t, x)
+
+    monkeypatch.setattr(QPCDF, "_exact_step_general", spy)
+    return calls
+
+
+def compare_with_quadprog(ctrl, reference, states, other=None):
+    """Each state: the same status; the optimum, or the relaxed QP's control, as quadprog's."""
     compared = relaxed = 0
-    for x in random_states(exact, scenario, rng, 60):
-        u, info = exact.control(0.0, x)
+    for x in states:
+        u, info = ctrl.control(0.0, x)
         u_ref, info_ref = reference.control(0.0, x)
-        u_gen, info_gen = general.control(0.0, x)
-        assert info.qp_status == info_gen.qp_status
-        assert np.allclose(u, u_gen, atol=1e-9)
-        if info_ref.qp_status is QPStatus.OPTIMAL:
-            assert info.qp_status is QPStatus.OPTIMAL
+        if other is not None:
+            u_other, info_other = other.control(0.0, x)
+            assert info.qp_status == info_other.qp_status
+            assert np.allclose(u, u_other, atol=1e-9)
+        assert info.qp_status == info_ref.qp_status, x
+        if info.qp_status is QPStatus.OPTIMAL:
             assert np.max(np.abs(u - u_ref)) < 1e-8
             assert info.violation < 1e-9
             compared += 1
-        else:
-            assert info.qp_status is QPStatus.INFEASIBLE and info.fallback_used
-            assert info.relaxation > 0
+        elif info.qp_status is QPStatus.INFEASIBLE:
+            assert info.fallback_used and info.relaxation > 0
+            assert np.max(np.abs(u - u_ref)) < 1e-6  # the same relaxed QP
+            assert info.relaxation == pytest.approx(info_ref.relaxation, rel=1e-4, abs=1e-9)
             relaxed += 1
+    return compared, relaxed
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_exact_controller_matches_quadprog(case, rng, monkeypatch):
+    """The compiled step, the general exact step on the same scene, and quadprog."""
+    scenario, exact = controllers(case, "cdf_exact")
+    assert exact._kernel is not None
+    _, reference = controllers(case, "quadprog")
+    _, general = general_path(case)
+    calls = spy_general_steps(monkeypatch)
+    states = random_states(exact, scenario, rng, 60)
+    compared, _ = compare_with_quadprog(exact, reference, states, other=general)
     assert compared >= 20
+    assert len(calls) == len(states)  # the general path ran on every state, the compiled never
+
+
+@pytest.mark.parametrize("case", GENERAL_CASES)
+def test_general_exact_path_matches_quadprog(case, rng, monkeypatch):
+    """Ellipses, a user system and a callable nominal: only the general path serves them."""
+    scenario, exact = controllers(case, "cdf_exact")
+    assert exact._kernel is None
+    _, reference = controllers(case, "quadprog")
+    calls = spy_general_steps(monkeypatch)
+    states = random_states(exact, scenario, rng, 60)
+    compared, _ = compare_with_quadprog(exact, reference, states)
+    assert compared >= 20 and len(calls) == len(states)
+
+
+@pytest.mark.parametrize("case", ["duffing", *GENERAL_CASES])
+def test_general_exact_path_relaxes_infeasible_qps_as_quadprog(case, rng, monkeypatch):
+    """beta = 0.5 makes many QPs infeasible; a light relaxation weight keeps the relaxed
+    optima off the input bounds, so a wrong relaxed QP cannot hide behind the clip."""
+    params = {"beta": 0.5, "relax_weight": 1.0}
+    scenario, general = general_path(case, **params)
+    _, reference = controllers(case, "quadprog", **params)
+    calls = spy_general_steps(monkeypatch)
+    states = random_states(general, scenario, rng, 80)
+    _, relaxed = compare_with_quadprog(general, reference, states)
+    assert relaxed >= 10 and len(calls) == len(states)
 
 
 def test_exact_solver_in_strict_mode_raises(rng):

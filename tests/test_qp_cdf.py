@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 from conftest import ACCURATE, SOLVERS
 
-from cdfbench import QPCDF, QPStatus, Scenario, SingleIntegrator, Sphere, duffing_scenario
+from cdfbench import (
+    QPCDF,
+    Ellipse,
+    QPStatus,
+    Scenario,
+    SingleIntegrator,
+    Sphere,
+    UserSystem,
+    duffing_scenario,
+)
 from cdfbench.bench.suites.dubins import dubins_scenario
 from cdfbench.exceptions import InfeasibleQP
 
@@ -25,11 +34,57 @@ def single_integrator_3d():
     )
 
 
+def ellipse_field():
+    return Scenario(
+        name="ellipses",
+        system=SingleIntegrator(2),
+        target=(1.8, 0.0),
+        initial_states=((-1.8, 0.1),),
+        obstacles=(
+            Ellipse((0.0, 0.3), (0.5, 0.25), angle=0.6, sensing_margin=0.4),
+            Ellipse((0.9, -1.0), (0.3, 0.45), sensing_margin=0.3),
+        ),
+    )
+
+
+def state_dependent_input():
+    """A user system whose g depends on the state with div g_i != 0, a term of the rows."""
+    system = UserSystem(
+        lambda x: np.array([-0.1 * x[0], 0.2 * np.sin(x[0])]),
+        lambda x: np.array(
+            [[1.0 + 0.3 * np.sin(x[0]), 0.1 * x[1]], [0.2 * x[0], 1.0 + 0.1 * x[1] ** 2]]
+        ),  # div g = (0.3 cos x1, 0.2 x2)
+        n_x=2,
+        n_u=2,
+        name="state_dependent_g",
+    )
+    return Scenario(
+        name="user_g",
+        system=system,
+        target=(1.5, 0.0),
+        initial_states=((-1.5, 0.2),),
+        obstacles=(Sphere((0.0, 0.0), 0.5, 0.9),),
+    )
+
+
+def pull_to_target(x):
+    """A callable nominal for the Duffing input: a pull of x1 towards the target's 1."""
+    return np.array([1.0 - x[0] - x[1]])
+
+
+# Cases the compiled rows cover (circles / n-spheres on a built-in system) ...
 CASES = {
     "duffing": (duffing_scenario, {}),
     "dubins_plane": (lambda: dubins_scenario().design(), {"nominal": "lqr", "eta": 0.05}),
     "single_integrator_3d": (single_integrator_3d, {"nominal": "lqr"}),
 }
+# ... and cases only the general rows serve: ellipses, a user system, a callable nominal.
+GENERAL_CASES = {
+    "ellipses": (ellipse_field, {"nominal": "lqr"}),
+    "user_state_dependent_g": (state_dependent_input, {"nominal": "lqr"}),
+    "duffing_callable_nominal": (duffing_scenario, {"nominal": pull_to_target}),
+}
+ALL_CASES = {**CASES, **GENERAL_CASES}
 
 
 def unnormalised_rows(system, density, z):
@@ -89,9 +144,9 @@ def check_solution(controller, x, w):
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
-@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("case", ALL_CASES)
 def test_solutions_satisfy_their_constraints(case, solver, rng):
-    make_scenario, params = CASES[case]
+    make_scenario, params = ALL_CASES[case]
     scenario = make_scenario()
     params = {**scenario.controllers.get("qp_cdf", {}), **params}
     controller = QPCDF(solver, solver_settings=ACCURATE.get(solver, {}), **params)
@@ -114,9 +169,9 @@ def test_solutions_satisfy_their_constraints(case, solver, rng):
     assert checked >= 10, f"only {checked} feasible states"
 
 
-@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("case", ALL_CASES)
 def test_solvers_agree_on_u(case, rng):
-    make_scenario, params = CASES[case]
+    make_scenario, params = ALL_CASES[case]
     scenario = make_scenario()
     params = {**scenario.controllers.get("qp_cdf", {}), **params}
     controllers = {}
