@@ -12,15 +12,28 @@ from cdfbench.bench.suites.dubins import dubins_scenario
 from cdfbench.bench.suites.random_obstacles import random_scenarios
 from cdfbench.exceptions import CdfbenchError
 from cdfbench.sim.batch import rollout_batch, supports
+from cdfbench.sim.metrics import trajectory_metrics
+
+BATCH_COLUMNS = {
+    "status", "n_steps", "qp_infeasible_steps", "min_clearance", "final_state", "time_to_goal",
+    "wall_time_s",
+}  # fmt: skip
 
 
-def one_at_a_time(scenario, x0s):
-    out = []
-    for x0 in x0s:
-        traj = rollout(scenario, make_controller("qp_cdf", scenario, solver="cdf_exact"), x0)
-        infeasible = sum(i.qp_status.value == "infeasible" for i in traj.infos)
-        out.append((traj.status, len(traj.infos), infeasible, traj.x[-1]))
-    return out
+def assert_same_run(batch, i, scenario, traj, final_atol=1e-12, final_rtol=0.0):
+    """Every column of the batch against the one-at-a-time run and its result row."""
+    assert set(batch) == BATCH_COLUMNS  # a new column gets a comparison here
+    row = trajectory_metrics(traj, scenario)
+    assert batch["status"][i] == traj.status
+    assert batch["n_steps"][i] == row["n_steps"]
+    assert batch["qp_infeasible_steps"][i] == row["qp_infeasible_steps"]
+    assert batch["min_clearance"][i] == pytest.approx(row["min_clearance"], rel=1e-9, abs=1e-12)
+    if traj.status == "reached":
+        assert batch["time_to_goal"][i] == pytest.approx(row["time_to_goal"], rel=1e-12)
+    else:
+        assert np.isnan(batch["time_to_goal"][i]) and np.isnan(row["time_to_goal"])
+    if final_atol is not None:
+        assert np.allclose(batch["final_state"][i], traj.x[-1], rtol=final_rtol, atol=final_atol)
 
 
 @pytest.mark.parametrize("case", ["duffing", "random_field", "dubins", "random_car"])
@@ -36,11 +49,9 @@ def test_batched_equals_one_at_a_time(case):
         scenario = random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
         x0s = np.vstack([scenario.initial_states, [[0.31327024, 2.47653346]]])  # a stall too
     batch = rollout_batch(scenario, x0s, make_controller("qp_cdf", scenario, solver="cdf_exact"))
-    for i, (status, steps, infeasible, final) in enumerate(one_at_a_time(scenario, x0s)):
-        assert batch["status"][i] == status
-        assert batch["n_steps"][i] == steps
-        assert batch["qp_infeasible_steps"][i] == infeasible
-        assert np.allclose(batch["final_state"][i], final, rtol=0, atol=1e-12)
+    for i, x0 in enumerate(x0s):
+        traj = rollout(scenario, make_controller("qp_cdf", scenario, solver="cdf_exact"), x0)
+        assert_same_run(batch, i, scenario, traj)
     if case == "random_field":
         assert "stalled" in batch["status"]
 
@@ -75,11 +86,7 @@ def test_batched_clf_cbf_qp_equals_one_at_a_time(case):
     for i, x0 in enumerate(x0s):
         for solver in ("cbf_exact", "daqp"):
             traj = rollout(scenario, make_controller("clf_cbf_qp", scenario, solver=solver), x0)
-            assert batch["status"][i] == traj.status
-            assert batch["n_steps"][i] == len(traj.infos)
-            assert np.allclose(batch["final_state"][i], traj.x[-1], atol=1e-9)
-            infeasible = sum(info.qp_status.value == "infeasible" for info in traj.infos)
-            assert batch["qp_infeasible_steps"][i] == infeasible
+            assert_same_run(batch, i, scenario, traj, final_atol=1e-9, final_rtol=1e-5)
     if case == "duffing":  # the relaxed QPs are exercised
         assert batch["qp_infeasible_steps"].sum() > 0
 
@@ -161,13 +168,14 @@ def test_batched_grad_rho_equals_one_at_a_time(case):
     batch = rollout_batch(scenario, x0s, make_controller("grad_rho", scenario))
     for i, x0 in enumerate(x0s):
         traj = rollout(scenario, make_controller("grad_rho", scenario), x0)
-        assert batch["status"][i] == traj.status
-        assert batch["n_steps"][i] == len(traj.infos)
         # a car that circles until the timeout (its heading at ~200 rad) amplifies the last
         # bit of grad rho (numpy's and the compiled one differ by an ulp) to 1e-5..1e-2 in
-        # its end state: there only the outcome is compared
-        if not (traj.status == "timeout" and case == "random_car"):
-            assert np.allclose(batch["final_state"][i], traj.x[-1], atol=1e-9)
+        # its end state: there only the outcome and step counts are compared
+        if traj.status == "timeout" and case == "random_car":
+            assert batch["status"][i] == traj.status
+            assert batch["n_steps"][i] == len(traj.infos)
+        else:
+            assert_same_run(batch, i, scenario, traj, final_atol=1e-9)
     assert len(set(batch["status"])) > 1  # more than one outcome is exercised
     if case == "random_field":  # the compiled gradient against the density's, off the path
         ctrl = make_controller("grad_rho", scenario)

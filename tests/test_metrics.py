@@ -72,6 +72,30 @@ def test_metrics_of_a_collision_and_sensing_time():
     assert m["qp_steps"] == 0 and math.isnan(m["solve_time_median_us"])
 
 
+def test_time_in_sensing_counts_each_sample_held_for_dt():
+    """A start inside the ring, then out: the first sample counts dt, the last none."""
+    scenario = Scenario(
+        name="m",
+        system=SingleIntegrator(2),
+        target=(-4.0, 0.0),
+        initial_states=((1.0, 0.0),),
+        obstacles=(Sphere((2.0, 0.0), 0.5, 1.2),),
+        dt=0.5,
+        horizon=10.0,
+    )
+    x = np.array([[1.0, 0], [0.9, 0], [0.5, 0], [0.0, 0]])  # in, in, out, out
+    u = np.array([[-0.2, 0], [-0.8, 0], [-1.0, 0]])
+    infos = [StepInfo(QPStatus.NO_QP, mode="closed_form")] * 3
+    m = trajectory_metrics(Trajectory(0.5 * np.arange(4), x, u, infos, "timeout"), scenario)
+    assert m["time_in_sensing"] == 2 * 0.5
+    back = np.array([[0.0, 0], [0.5, 0], [0.9, 0], [1.0, 0]])  # out, out, in, in
+    m = trajectory_metrics(Trajectory(0.5 * np.arange(4), back, -u, infos, "timeout"), scenario)
+    assert m["time_in_sensing"] == 1 * 0.5  # the last sample is not held
+    assert m["mean_clearance"] == pytest.approx(
+        np.mean(np.linalg.norm(back - [2, 0], axis=1)) - 0.5
+    )
+
+
 def test_wilson_interval():
     lo, hi = wilson_interval(0, 10)
     assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-3)
