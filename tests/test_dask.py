@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from cdfbench.bench.grid import build_grid, run_grid
-from cdfbench.bench.results import OUTCOME_COLUMNS
+from cdfbench.bench.results import REPRODUCIBLE_COLUMNS
 
 distributed = pytest.importorskip("distributed")
 
@@ -70,10 +70,14 @@ def test_dask_with_a_killed_worker_equals_serial(tmp_path):
             os.kill(pids[0], 0)  # the worker is really gone
     distributed_rows = pd.read_csv(path)
     assert distributed_rows["run_id"].is_unique and len(distributed_rows) == len(cells)
-    pd.testing.assert_frame_equal(serial[OUTCOME_COLUMNS], distributed_rows[OUTCOME_COLUMNS])
+    pd.testing.assert_frame_equal(
+        serial[REPRODUCIBLE_COLUMNS], distributed_rows[REPRODUCIBLE_COLUMNS]
+    )
 
 
 def test_dask_local_cluster_executor(tmp_path):
     cells = grid()[:4]
     frame = pd.read_csv(run_grid(cells, tmp_path, executor="dask", jobs=2, progress=False))
+    serial = pd.read_csv(run_grid(cells, tmp_path / "serial", executor="serial", progress=False))
     assert len(frame) == 4 and frame["status"].notna().all()
+    pd.testing.assert_frame_equal(serial[REPRODUCIBLE_COLUMNS], frame[REPRODUCIBLE_COLUMNS])

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from cdfbench.bench.grid import build_grid, run_grid
-from cdfbench.bench.results import COLUMN_NAMES, OUTCOME_COLUMNS, ResultsFile
+from cdfbench.bench.results import COLUMN_NAMES, REPRODUCIBLE_COLUMNS, ResultsFile
 from cdfbench.controllers import register_controller
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo
 from cdfbench.report.markdown import write_report
@@ -56,7 +56,7 @@ def test_same_grid_gives_identical_outcomes(tiny_run, tmp_path):
     cells, csv, _ = tiny_run
     again = run_grid(tiny_grid(), tmp_path / "again", progress=False)
     a, b = pd.read_csv(csv), pd.read_csv(again)
-    pd.testing.assert_frame_equal(a[OUTCOME_COLUMNS], b[OUTCOME_COLUMNS])
+    pd.testing.assert_frame_equal(a[REPRODUCIBLE_COLUMNS], b[REPRODUCIBLE_COLUMNS])
     assert np.allclose(a["min_clearance"], b["min_clearance"], rtol=0, atol=0)
 
 
@@ -68,7 +68,7 @@ def test_resumed_run_equals_uninterrupted(tiny_run, tmp_path):
         fh.write("deadbeef,random_obstacles,torn")  # a torn line, as a crash leaves
     resumed = run_grid(cells, out, progress=False)
     a, b = pd.read_csv(csv), pd.read_csv(resumed)
-    pd.testing.assert_frame_equal(a[OUTCOME_COLUMNS], b[OUTCOME_COLUMNS])
+    pd.testing.assert_frame_equal(a[REPRODUCIBLE_COLUMNS], b[REPRODUCIBLE_COLUMNS])
 
 
 def test_existing_cells_are_skipped_unless_rerun(tiny_run, tmp_path):
@@ -87,7 +87,7 @@ def test_processes_give_the_serial_outcomes(tiny_run, tmp_path):
     cells, csv, _ = tiny_run
     parallel = run_grid(cells, tmp_path / "par", jobs=2, progress=False)
     a, b = pd.read_csv(csv), pd.read_csv(parallel)
-    pd.testing.assert_frame_equal(a[OUTCOME_COLUMNS], b[OUTCOME_COLUMNS])
+    pd.testing.assert_frame_equal(a[REPRODUCIBLE_COLUMNS], b[REPRODUCIBLE_COLUMNS])
 
 
 def test_report_contains_its_table(tiny_run):

@@ -114,6 +114,8 @@ COLUMNS: list[tuple[str, str, str, str]] = [
 COLUMN_NAMES = [c[0] for c in COLUMNS]
 OUTCOME_COLUMNS = ["run_id", "status", "collided", "n_steps", "qp_infeasible_steps"]
 TIMING_COLUMNS = [c for c in COLUMN_NAMES if c.endswith("_us") or c == "wall_time_s"]
+# what a rerun of the same cell must reproduce exactly: every column but the timings
+REPRODUCIBLE_COLUMNS = [c for c in COLUMN_NAMES if c not in TIMING_COLUMNS]
 
 
 def _format(value) -> str:
