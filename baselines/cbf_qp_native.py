@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import qpsolvers
 
-from cdfbench.controllers.base import QPStatus, StepInfo
+from cdfbench.controllers.base import QPStatus, StepInfo, check_number
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.model.lqr import compute_lqr
@@ -55,8 +55,10 @@ class CBFQPNative(QPController):
         **qp_options,
     ):
         super().__init__(solver, **qp_options)
-        self.gamma0, self.gamma1, self.a_max, self.k_v = gamma0, gamma1, a_max, k_v
-        self.k, self.omega_max, self.v_max = k, omega_max, v_max
+        values = dict(gamma0=gamma0, gamma1=gamma1, a_max=a_max, k_v=k_v, k=k,
+                      omega_max=omega_max, v_max=v_max)  # fmt: skip
+        for key, value in values.items():
+            setattr(self, key, check_number(self.name, key, value))
         self.n_u = 2
 
     def params(self) -> dict:

@@ -20,7 +20,7 @@ from dataclasses import replace
 import numpy as np
 import qpsolvers
 
-from cdfbench.controllers.base import QPStatus, StepInfo
+from cdfbench.controllers.base import QPStatus, StepInfo, check_number
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.exceptions import ControllerError, InfeasibleQP
 from cdfbench.solvers.cbf_exact import (
@@ -77,9 +77,10 @@ class CLFCBFQP(QPController):
         **qp_options,
     ):
         super().__init__(solver, **qp_options)
-        if not (c > 0 and p > 0 and gamma > 0 and eta >= 0):
-            raise ValueError("c, p and gamma must be > 0 and eta >= 0")
-        self.c, self.p, self.gamma, self.eta = float(c), float(p), float(gamma), float(eta)
+        self.c = check_number(self.name, "c", c)
+        self.p = check_number(self.name, "p", p)
+        self.gamma = check_number(self.name, "gamma", gamma)
+        self.eta = check_number(self.name, "eta", eta, strict=False)
         self.set_design(u_min, u_max, P, Q, R)
 
     def params(self) -> dict:

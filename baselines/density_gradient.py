@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from cdfbench.controllers.base import Controller, QPStatus, StepInfo
+from cdfbench.controllers.base import Controller, QPStatus, StepInfo, check_number
 from cdfbench.exceptions import ControllerError
 from cdfbench.model.density import Density
 from cdfbench.model.lqr import compute_lqr
@@ -41,9 +41,10 @@ class DensityGradient(Controller):
         goal_radius: float = 0.1,
         u_bound: float | None = None,
     ):
-        if not (k > 0 and alpha > 0 and goal_radius >= 0):
-            raise ValueError("k and alpha must be > 0 and goal_radius >= 0")
-        self.k, self.alpha, self.goal_radius, self._u_bound = k, alpha, goal_radius, u_bound
+        self.k = check_number(self.name, "k", k)
+        self.alpha = check_number(self.name, "alpha", alpha)
+        self.goal_radius = check_number(self.name, "goal_radius", goal_radius, strict=False)
+        self._u_bound = None if u_bound is None else check_number(self.name, "u_bound", u_bound)
 
     def params(self) -> dict:
         return {"k": self.k, "alpha": self.alpha, "goal_radius": self.goal_radius}

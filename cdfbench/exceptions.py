@@ -27,6 +27,11 @@ class UnknownName(CdfbenchError, KeyError):
         return self.args[0]
 
 
+class ParameterError(CdfbenchError, ValueError):
+    """A controller parameter outside its range; the message names the controller, the
+    parameter, the range and the value given."""
+
+
 class ControllerError(CdfbenchError):
     """A controller met input it cannot work with (NaN state, malformed QP)."""
 

@@ -9,6 +9,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from cdfbench.exceptions import ParameterError
+
 
 class QPStatus(StrEnum):
     """What happened to the QP of one control step."""
@@ -54,6 +56,23 @@ class StepInfo:
     design_u: tuple[float, ...] | None = None
     uncontrolled_rows: int = 0
     barrier_min: float = math.nan
+
+
+def check_number(owner: str, name: str, value, *, low: float = 0.0, strict: bool = True):
+    """``value`` as a float, finite and above ``low`` (``strict``: >, else >=).
+
+    Raises:
+        ParameterError: naming ``owner`` and the parameter, e.g.
+            "qp_cdf: beta must be > 0, got -1.0".
+    """
+    sign = ">" if strict else ">="
+    try:
+        number = math.nan if isinstance(value, bool) else float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if not (math.isfinite(number) and (number > low if strict else number >= low)):
+        raise ParameterError(f"{owner}: {name} must be a number {sign} {low:g}, got {value!r}")
+    return number
 
 
 class Controller:

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from cdfbench.controllers.base import Controller, StepInfo
+from cdfbench.controllers.base import Controller, StepInfo, check_number
 
 
 def wrap_angle(a):
@@ -42,7 +42,10 @@ class HeadingLaw(Controller):
     ):
         self.inner = inner
         self.name = inner.name
-        self.k, self.omega_max, self.v_max, self.min_speed = k, omega_max, v_max, min_speed
+        self.k = check_number("heading", "k", k)
+        self.omega_max = check_number("heading", "omega_max", omega_max)
+        self.v_max = check_number("heading", "v_max", v_max)
+        self.min_speed = check_number("heading", "min_speed", min_speed, strict=False)
 
     def params(self) -> dict:
         return {**self.inner.params(), "heading_k": self.k, "omega_max": self.omega_max}

@@ -7,8 +7,8 @@ import time
 
 import numpy as np
 
-from cdfbench.controllers.base import Controller, QPStatus, StepInfo
-from cdfbench.exceptions import ControllerError, InfeasibleQP
+from cdfbench.controllers.base import Controller, QPStatus, StepInfo, check_number
+from cdfbench.exceptions import ControllerError, InfeasibleQP, ParameterError
 from cdfbench.solvers.qp import check_solver, constraint_violation, relax_rows, solve
 
 FALLBACKS = ("relaxed", "zero", "nominal", "hold")
@@ -49,8 +49,11 @@ class QPController(Controller):
     ):
         self.solver = solver if solver in self.extra_solvers else check_solver(solver)
         if fallback not in FALLBACKS:
-            raise ValueError(f"fallback must be one of {FALLBACKS}, got {fallback!r}")
-        self.fallback, self.relax_weight, self.strict = fallback, float(relax_weight), strict
+            raise ParameterError(
+                f"{self.name}: fallback must be one of {FALLBACKS}, got {fallback!r}"
+            )
+        self.relax_weight = check_number(self.name, "relax_weight", relax_weight)
+        self.fallback, self.strict = fallback, strict
         self.solver_settings = dict(solver_settings or {})
 
     # subclasses ------------------------------------------------------------------------

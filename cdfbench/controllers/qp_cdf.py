@@ -24,9 +24,9 @@ from collections.abc import Callable
 import numpy as np
 import qpsolvers
 
-from cdfbench.controllers.base import QPStatus, StepInfo
+from cdfbench.controllers.base import QPStatus, StepInfo, check_number
 from cdfbench.controllers.qp_base import QPController
-from cdfbench.exceptions import ControllerError, InfeasibleQP
+from cdfbench.exceptions import ControllerError, InfeasibleQP, ParameterError
 from cdfbench.model.density import Density, compute_cdf_row_terms
 from cdfbench.solvers import cdf_exact
 from cdfbench.solvers.cdf_exact import max_slack, solve_cdf_exact, violation
@@ -74,14 +74,18 @@ class QPCDF(QPController):
         **qp_options,
     ):
         super().__init__(solver, **qp_options)
-        if not (alpha > 0 and beta > 0 and eps > 0 and eta >= 0):
-            raise ValueError("alpha, beta and eps must be > 0 and eta >= 0")
-        if not 0 < s_min < beta:
-            raise ValueError(f"s_min must be in (0, beta), got {s_min}")
+        self.alpha = check_number(self.name, "alpha", alpha)
+        self.beta = check_number(self.name, "beta", beta)
+        self.eps = check_number(self.name, "eps", eps)
+        self.eta = check_number(self.name, "eta", eta, strict=False)
+        self.s_min = check_number(self.name, "s_min", s_min)
+        if not self.s_min < self.beta:
+            raise ParameterError(f"{self.name}: s_min must be < beta ({self.beta}), got {s_min}")
         if nominal not in (None, "lqr") and not callable(nominal):
-            raise ValueError(f"nominal must be None, 'lqr' or a callable, got {nominal!r}")
-        self.alpha, self.beta, self.eps, self.eta = float(alpha), float(beta), float(eps), eta
-        self.nominal, self.s_min = nominal, float(s_min)
+            raise ParameterError(
+                f"{self.name}: nominal must be None, 'lqr' or a callable, got {nominal!r}"
+            )
+        self.nominal = nominal
         self.set_design(u_min, u_max, P, Q, R)
 
     def params(self) -> dict:
