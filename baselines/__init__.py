@@ -1,13 +1,6 @@
-"""Baseline controllers on cdfbench's controller interface (one per module)."""
+"""Baseline controllers on cdfbench's controller interface (one per module, listed in
+``__init__.pyi`` and loaded on first use)."""
 
-from cdfbench._lazy import attach
+import lazy_loader as _lazy
 
-_PUBLIC = {
-    "baselines.clf_cbf_qp": ["CLFCBFQP"],
-    "baselines.cbf_qp_native": ["CBFQPNative"],
-    "baselines.density_gradient": ["DensityGradient"],
-}
-__getattr__, __dir__ = attach(
-    __name__, {name: module for module, names in _PUBLIC.items() for name in names}
-)
-__all__ = sorted(name for names in _PUBLIC.values() for name in names)
+__getattr__, __dir__, __all__ = _lazy.attach_stub(__name__, __file__)

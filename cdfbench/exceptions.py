@@ -27,6 +27,11 @@ class UnknownName(CdfbenchError, KeyError):
         return self.args[0]
 
 
+class NotApplicable(CdfbenchError):
+    """The controller, or the solver asked of it, is not defined for the scenario's system
+    (the grid records "not_applicable", not a failure)."""
+
+
 class ParameterError(CdfbenchError, ValueError):
     """A controller parameter outside its range; the message names the controller, the
     parameter, the range and the value given."""

@@ -127,10 +127,12 @@ def test_cbf_exact_refuses_three_inputs():
         CLFCBFQP("cbf_exact").reset(scenario)
 
 
-def test_grid_offers_cbf_exact_only_where_it_applies(tmp_path):
-    """Three inputs: the grid runs CLF-CBF-QP on its qpsolvers main solver, not cbf_exact."""
+def test_cbf_exact_on_three_inputs_is_not_applicable(tmp_path):
+    """Three inputs: CLF-CBF-QP's main solver is a qpsolvers one; cbf_exact cells are
+    recorded as not applicable (with the reason), never dropped and never an error."""
     from cdfbench.bench.grid import build_grid, run_grid
     from cdfbench.bench.results import ResultsFile
+    from cdfbench.exceptions import NotApplicable
 
     scenario = Scenario(
         name="si3",
@@ -139,15 +141,22 @@ def test_grid_offers_cbf_exact_only_where_it_applies(tmp_path):
         initial_states=(np.zeros(3), np.array([1.0, 0.0, 0.0])),
         obstacles=[Sphere(np.full(3, 2.5), 0.5, 1.0)],
     )
-    cells = build_grid(
-        suites=(), controllers=["clf_cbf_qp"], solvers=["piqp", "cbf_exact"], scenarios=[scenario]
+    with pytest.raises(NotApplicable, match="'cbf_exact' does not solve clf_cbf_qp's QP"):
+        make_controller("clf_cbf_qp", scenario, solver="cbf_exact")
+    both = ["piqp", "cbf_exact"]
+    cells = build_grid(suites=(), controllers=["clf_cbf_qp"], solvers=both, scenarios=[scenario])
+    assert [c.solver for c in cells] == ["piqp", "cbf_exact", "piqp", "cbf_exact"]
+    main_only = build_grid(
+        suites=(), controllers=["clf_cbf_qp"], solvers=both, scenarios=[scenario], study_starts=0
     )
-    assert [c.solver for c in cells] == ["piqp", "piqp"]
+    assert [c.solver for c in main_only] == ["piqp", "piqp"]  # the main solver applies
     rows = ResultsFile(run_grid(cells, tmp_path, progress=False, executor="serial")).read()
-    assert set(rows["status"]) == {"reached"}
-    planar = build_grid(
-        suites=("dubins",), controllers=["clf_cbf_qp"], solvers=["piqp", "cbf_exact"]
-    )
+    assert rows.groupby("solver")["status"].agg(set).to_dict() == {
+        "piqp": {"reached"},
+        "cbf_exact": {"not_applicable"},
+    }
+    assert rows.loc[rows.solver == "cbf_exact", "error_msg"].str.contains("3 inputs").all()
+    planar = build_grid(suites=("dubins",), controllers=["clf_cbf_qp"], solvers=both)
     assert {c.solver for c in planar} == {"cbf_exact", "piqp"}  # the car's planar model: 2 inputs
 
 

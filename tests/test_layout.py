@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Lowest first: a module may import its own room and the rooms before it, never one after.
 LAYERS = [
-    ("cdfbench.exceptions", "cdfbench._version", "cdfbench._lazy"),
+    ("cdfbench.exceptions", "cdfbench._version"),
     ("cdfbench.model",),
     ("cdfbench.solvers",),
     ("cdfbench.controllers",),
@@ -24,8 +24,9 @@ LAYERS = [
     ("cdfbench.studies",),
     ("cdfbench.__main__", "cdfbench"),
 ]
-# The registry names the baselines so that make_controller("clf_cbf_qp") works; it imports
-# them inside a function, after both packages have loaded, so no cycle can form.
+# The registry names the baselines so that make_controller("clf_cbf_qp") works: it imports
+# them (in a function it calls when it loads) and they import controllers.base and
+# controllers.qp_base, never the registry; test_any_module_imports_first checks the orders.
 ALLOWED_UPWARD = {("cdfbench.controllers.registry", "baselines")}
 
 
@@ -41,8 +42,9 @@ def layer_of(module: str) -> int:
 
 
 def modules():
+    """(module name, file): a package's lazy names are the imports of its ``__init__.pyi``."""
     for package in ("cdfbench", "baselines"):
-        for path in sorted((ROOT / package).rglob("*.py")):
+        for path in sorted([*(ROOT / package).rglob("*.py"), *(ROOT / package).rglob("*.pyi")]):
             parts = path.relative_to(ROOT).with_suffix("").parts
             name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
             yield name, path
@@ -50,7 +52,7 @@ def modules():
 
 def imports_of(path: Path, name: str):
     """Every project import in the file, at module level or inside a function."""
-    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    package = name if path.stem == "__init__" else name.rpartition(".")[0]
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             targets = [alias.name for alias in node.names]
@@ -96,7 +98,7 @@ def test_public_api_resolves():
     for name in cdfbench.__all__:
         assert getattr(cdfbench, name) is not None, name
     assert sorted(dir(cdfbench)) == sorted(set(dir(cdfbench)))
-    with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
+    with pytest.raises(AttributeError, match="not_a_name"):
         cdfbench.not_a_name  # noqa: B018
 
 
@@ -104,9 +106,10 @@ def test_no_import_cycle():
     """Every project import, lazy ones included, forms a graph without cycles."""
     from graphlib import CycleError, TopologicalSorter
 
-    names = dict(modules())
-    graph = {}
-    for name, path in names.items():
+    files = list(modules())
+    names = {name for name, _ in files}
+    graph: dict[str, set] = {}
+    for name, path in files:
         deps = set()
         for target in imports_of(path, name):
             if (name, target.split(".")[0]) in ALLOWED_UPWARD:
@@ -115,7 +118,7 @@ def test_no_import_cycle():
                 target = target.rpartition(".")[0]
             if target != name:
                 deps.add(target)
-        graph[name] = deps
+        graph.setdefault(name, set()).update(deps)
     try:
         tuple(TopologicalSorter(graph).static_order())
     except CycleError as error:

@@ -20,7 +20,12 @@ import qpsolvers
 from cdfbench.bench.executors import execute
 from cdfbench.bench.results import ResultsFile
 from cdfbench.bench.suites import SEEDED, suite_scenarios
-from cdfbench.controllers import CONTROLLERS, is_applicable, make_controller, solver_applies
+from cdfbench.controllers import (
+    CONTROLLERS,
+    make_controller,
+    solver_applies,
+    why_not_applicable,
+)
 from cdfbench.exceptions import CdfbenchError, UnknownName
 from cdfbench.sim.metrics import trajectory_metrics
 from cdfbench.sim.rollout import rollout
@@ -154,11 +159,11 @@ def build_grid(
                 usable = [
                     s
                     for s in solvers
-                    if (s in qpsolvers.available_solvers or s in getattr(cls, "extra_solvers", ()))
-                    and solver_applies(name, s, scenario)
+                    if s in qpsolvers.available_solvers or s in getattr(cls, "extra_solvers", ())
                 ]
-                if usable:  # the main solver first: it leads the report's tables
-                    main = main_solver(cls, usable)
+                applicable = [s for s in usable if solver_applies(name, s, scenario)]
+                if applicable:  # the main solver first: it leads the report's tables
+                    main = main_solver(cls, applicable)
                     study = study_starts is None or start < study_starts
                     usable = [main] + ([s for s in usable if s != main] if study else [])
                 for solver in usable:
@@ -206,13 +211,9 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
         "initial_state": json.dumps(scenario.initial_states[cell.start_index].tolist()),
         **_versions(cell.solver),
     }
-    if not is_applicable(cell.controller, scenario):
-        row.update(
-            status="not_applicable",
-            success=False,
-            collided=False,
-            error_msg=f"{cell.controller} does not apply to {scenario.system.name}",
-        )
+    reason = why_not_applicable(cell.controller, scenario, cell.solver)
+    if reason:
+        row.update(status="not_applicable", success=False, collided=False, error_msg=reason)
         return row, None
     try:
         from cdfbench.solvers.qp import preset_settings

@@ -5,7 +5,7 @@ from __future__ import annotations
 from cdfbench.controllers.base import Controller
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_cdf import QPCDF
-from cdfbench.exceptions import CdfbenchError, UnknownName
+from cdfbench.exceptions import CdfbenchError, NotApplicable, UnknownName
 from cdfbench.model.systems import DubinsCar
 
 CONTROLLERS: dict[str, type[Controller]] = {"qp_cdf": QPCDF}
@@ -18,10 +18,6 @@ def _register_baselines() -> None:
 
     for cls in (CLFCBFQP, CBFQPNative, DensityGradient):
         CONTROLLERS[cls.name] = cls
-
-
-class NotApplicable(CdfbenchError):
-    """The controller is not defined for the scenario's system (recorded, not failed)."""
 
 
 _register_baselines()
@@ -60,8 +56,20 @@ def is_applicable(name: str, scenario) -> bool:
 
 
 def solver_applies(name: str, solver: str, scenario) -> bool:
-    """Whether the grid offers ``solver`` to controller ``name`` on ``scenario``."""
+    """Whether ``solver`` can solve controller ``name``'s QP on ``scenario``."""
     return controller_class(name).solver_applies(solver, controlled_system(name, scenario))
+
+
+def why_not_applicable(name: str, scenario, solver: str | None = None) -> str:
+    """Why controller ``name`` (with ``solver``) cannot run on ``scenario``; "" if it can."""
+    system = controlled_system(name, scenario)
+    if not is_applicable(name, scenario):
+        return f"controller '{name}' does not apply to {system.name}"
+    if solver not in (None, "none") and not solver_applies(name, solver, scenario):
+        return (
+            f"solver '{solver}' does not solve {name}'s QP on {system.name} ({system.n_u} inputs)"
+        )
+    return ""
 
 
 def make_controller(name: str, scenario, solver: str | None = None, **params) -> Controller:
@@ -75,11 +83,13 @@ def make_controller(name: str, scenario, solver: str | None = None, **params) ->
 
     Raises:
         UnknownName: ``name`` is not registered.
-        NotApplicable: the controller is not defined for the scenario's system.
+        NotApplicable: the controller, or ``solver`` for it, is not defined for the
+            scenario's system.
     """
     cls = controller_class(name)
-    if not is_applicable(name, scenario):
-        raise NotApplicable(f"controller '{name}' does not apply to {scenario.system.name}")
+    reason = why_not_applicable(name, scenario, solver)
+    if reason:
+        raise NotApplicable(reason)
     merged = {**dict(scenario.controllers.get(name, {})), **params}
     if cls.uses_qp:
         if solver is None:

@@ -1,0 +1,12 @@
+"""The public API, loaded lazily at run time (lazy_loader reads this stub) and seen
+whole by type checkers and IDEs."""
+
+from .cbf_qp_native import (
+    CBFQPNative as CBFQPNative,
+)
+from .clf_cbf_qp import (
+    CLFCBFQP as CLFCBFQP,
+)
+from .density_gradient import (
+    DensityGradient as DensityGradient,
+)
