@@ -6,15 +6,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from pathlib import Path
 
 from cdfbench.exceptions import CdfbenchError
-
-QUICK = {
-    "suites": ["dubins", "random_obstacles"],
-    "suite_options": {"random_obstacles": {"n_fields": 1, "n_starts": 1}},
-}
 
 
 def _csv(text: str) -> list[str]:
@@ -45,90 +39,40 @@ def _study_starts(text: str) -> int | None:
     return value
 
 
-def _phase(name: str, since: float) -> float:
-    now = time.perf_counter()
-    print(f"cdfbench: {name} done in {now - since:.1f} s", file=sys.stderr)
-    return now
-
-
 def cmd_run(args) -> int:
-    from cdfbench.bench.grid import build_grid, run_grid
-    from cdfbench.report.markdown import write_report
+    from cdfbench.studies.benchmark import run_benchmark
 
-    results_dir = Path(args.out) / "results" if args.out else Path("results")
-    reports_dir = Path(args.out) / "reports" if args.out else Path("reports")
-    suites = args.suite or ([] if args.scenario else None)
-    options = {}
-    if args.quick:
-        suites = suites if suites is not None else QUICK["suites"]
-        options = QUICK["suite_options"]
-        solvers = _csv(args.solvers) if args.solvers else ["piqp", "cdf_exact"]
-    else:
-        solvers = _csv(args.solvers) if args.solvers else None
-    if args.qpsolvers_only:  # the same run without the fast path: every QP through qpsolvers
-        import qpsolvers
-
-        from cdfbench.bench.grid import DEFAULT_SOLVERS, own_solvers
-
-        own = own_solvers()
-        if args.solvers and set(solvers) & set(own):
-            raise CdfbenchError(f"--qpsolvers-only excludes the solvers {own}")
-        if not args.solvers:
-            base = solvers or DEFAULT_SOLVERS
-            solvers = [s for s in base if s not in own and s in qpsolvers.available_solvers]
-    if suites is None:
-        suites = ["duffing", "dubins", "random_obstacles"]
-    if args.fields or args.starts:
-        random = dict(options.get("random_obstacles", {}))
-        random.update(
-            {k: v for k, v in (("n_fields", args.fields), ("n_starts", args.starts)) if v}
-        )
-        options = {**options, "random_obstacles": random}
-    cells = build_grid(
-        suites=[s for name in suites for s in _csv(name)],
-        controllers=_csv(args.controllers) if args.controllers else None,
-        solvers=solvers,
-        seeds=args.seeds,
-        scenario_files=args.scenario or (),
-        suite_options=options,
-        settings=_csv(args.settings),
-        study_starts=args.study_starts,
-    )
-    print(
-        f"cdfbench: {len(cells)} runs in the grid; results in {results_dir}/results.csv",
-        file=sys.stderr,
-    )
-    clock = time.perf_counter()
     try:
-        csv_path = run_grid(
-            cells,
-            results_dir,
+        csv_path, report = run_benchmark(
+            args.out,
+            suites=[s for name in args.suite or () for s in _csv(name)],
+            scenario_files=args.scenario or (),
+            controllers=_csv(args.controllers) if args.controllers else None,
+            solvers=_csv(args.solvers) if args.solvers else None,
+            seeds=args.seeds,
+            fields=args.fields,
+            starts=args.starts,
+            settings=_csv(args.settings),
+            study_starts=args.study_starts,
             jobs=args.jobs,
+            executor=args.executor,
+            scheduler=args.scheduler,
             rerun=args.rerun,
             traces=args.traces,
             progress=not args.no_progress,
-            executor="dask" if args.scheduler else args.executor,
-            scheduler=args.scheduler,
+            quick=args.quick,
+            qpsolvers_only=args.qpsolvers_only,
+            accuracy=not args.no_accuracy,
+            basins=not args.no_basins,
         )
     except KeyboardInterrupt:
+        results = Path(args.out or ".") / "results" / "results.csv"
         print(
-            f"\ncdfbench: interrupted; finished runs are kept in {results_dir}/results.csv "
+            f"\ncdfbench: interrupted; finished runs are kept in {results} "
             "and the same command resumes",
             file=sys.stderr,
         )
         return 130
-    clock = _phase("grid", clock)
-    if not args.no_accuracy:
-        from cdfbench.studies.accuracy import measure_accuracy
-
-        accuracy = measure_accuracy(states_per_scenario=20 if args.quick else 100)
-        accuracy.to_csv(results_dir / "accuracy.csv", index=False)
-        clock = _phase("accuracy table", clock)
-    if not (args.quick or args.no_basins or args.scenario or args.suite):
-        write_default_basins(reports_dir, args.jobs, fast=not args.qpsolvers_only)
-        clock = _phase("basin maps", clock)
-    report = write_report(csv_path, reports_dir)
-    _phase("report", clock)
     print(f"cdfbench: wrote {csv_path} and {report}", file=sys.stderr)
     return 0
 
@@ -162,7 +106,10 @@ def cmd_list(args) -> int:
     if what in (None, "systems"):
         print("systems:     " + ", ".join(SYSTEMS))
     if what in (None, "solvers"):
+        from cdfbench.bench.grid import own_solvers
+
         print("solvers:     " + ", ".join(qpsolvers.available_solvers))
+        print("own solvers: " + ", ".join(own_solvers()) + " (structure-exploiting, exact)")
     return 0
 
 
@@ -188,53 +135,11 @@ def cmd_paper(args) -> int:
     return 0
 
 
-DEFAULT_BASINS = {"qp_cdf": 30, "grad_rho": 30, "clf_cbf_qp": 30}  # grid points per axis
-
-
-def write_default_basins(reports_dir, jobs: int, fast: bool = True) -> None:
-    """The default report's basin maps: the Duffing scene and random field 0, coarse."""
-    from cdfbench.bench.suites import suite_scenarios
-    from cdfbench.studies.basins import write_basins
-
-    duffing = suite_scenarios("duffing")[0]
-    field = [
-        s for s in suite_scenarios("random_obstacles", 0) if s.system.name == "single_integrator"
-    ][0]
-    sections = []
-    for scenario in (duffing, field):
-        print(f"cdfbench: basin maps of {scenario.name}", file=sys.stderr)
-        sections.append(
-            write_basins(
-                scenario,
-                reports_dir,
-                resolution=10,
-                jobs=jobs,
-                resolutions=DEFAULT_BASINS,
-                fast=fast,
-            )
-        )
-    (Path(reports_dir) / "basins.md").write_text("\n".join(sections) + "\n")
-
-
-def basin_scenarios(args):
-    from cdfbench.bench.scenario_files import load_scenario
-    from cdfbench.bench.suites import suite_scenarios
-
-    scenarios = []
-    for suite in args.suite or ([] if args.scenario else ["duffing", "random_obstacles"]):
-        found = suite_scenarios(suite, args.seed)
-        if suite == "random_obstacles":  # the first field, single integrator
-            found = [s for s in found if s.system.name == "single_integrator"][:1]
-        scenarios += found
-    scenarios += [load_scenario(p) for p in args.scenario or ()]
-    return scenarios
-
-
 def cmd_basins(args) -> int:
-    from cdfbench.studies.basins import write_basins
+    from cdfbench.studies.basins import basin_scenarios, write_basins
 
     sections = []
-    for scenario in basin_scenarios(args):
+    for scenario in basin_scenarios(args.suite, args.scenario or (), args.seed):
         print(
             f"cdfbench: basin maps of {scenario.name} at {args.resolution} x {args.resolution}",
             file=sys.stderr,
@@ -255,7 +160,7 @@ def cmd_basins(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from cdfbench.studies.sweep import parse_param, plot_sweep, run_sweep, sweep_markdown
+    from cdfbench.studies.sweep import parse_param, run_sweep, write_sweep
 
     params = dict(parse_param(p) for p in args.param)
     options = {}
@@ -277,14 +182,7 @@ def cmd_sweep(args) -> int:
         jobs=args.jobs,
         progress=not args.no_progress,
     )
-    names = list(params)
-    figure = Path(args.out) / f"sweep_{args.controller}.png"
-    plot_sweep(summary, names, f"{args.controller} on {args.suite}").savefig(figure, dpi=110)
-    text = sweep_markdown(summary, names)
-    (Path(args.out) / f"sweep_{args.controller}.md").write_text(
-        text + f"\n\n![sweep](sweep_{args.controller}.png)\n"
-    )
-    print(text)
+    print(write_sweep(summary, list(params), args.out, args.controller, args.suite))
     return 0
 
 
@@ -323,7 +221,9 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument("--scenario", action="append", metavar="FILE", help="a scenario file")
     run.add_argument("--controllers", help="comma-separated (default: all registered)")
     run.add_argument(
-        "--solvers", help="comma-separated (default: installed of piqp, osqp, clarabel)"
+        "--solvers",
+        help="comma-separated (default: the installed of piqp, osqp, clarabel, and the "
+        "controllers' own cdf_exact, cbf_exact)",
     )
     run.add_argument(
         "--settings",
@@ -401,7 +301,9 @@ def make_parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--param", action="append", required=True, help="name=v1,v2,... (once or twice)"
     )
-    sweep.add_argument("--solver", help="default: cdf_exact for qp_cdf, else the fastest")
+    sweep.add_argument(
+        "--solver", help="default: the controller's own exact solver (cdf_exact, cbf_exact)"
+    )
     sweep.add_argument("--fields", type=int, default=4)
     sweep.add_argument("--starts", type=int, default=4)
     sweep.add_argument("--jobs", type=int, default=os.cpu_count() or 1)

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 import pytest
 
 from cdfbench.__main__ import main
@@ -113,7 +115,6 @@ def test_qpsolvers_only_runs_no_fast_path(tmp_path):
     code = main(["run", "--quick", "--qpsolvers-only", "--suite", "dubins", "--no-basins",
                  "--no-accuracy", "--no-progress", "--out", str(tmp_path)])  # fmt: skip
     assert code == 0
-    import pandas as pd
 
     frame = pd.read_csv(tmp_path / "results" / "results.csv")
     assert set(frame["solver"]) == {"piqp", "none"}
@@ -121,7 +122,6 @@ def test_qpsolvers_only_runs_no_fast_path(tmp_path):
 
 
 def test_compare_pairs_main_solvers_and_maps(tmp_path, capsys):
-    import pandas as pd
 
     def write(run, main_solver, last_status, map_status):
         rows = [
@@ -146,3 +146,24 @@ def test_compare_pairs_main_solvers_and_maps(tmp_path, capsys):
     assert "start 2 qp_cdf cdf_exact / piqp: reached / timeout" in out
     assert "| m | 2 | 2 (100.0%) |" in out
     assert main(["compare", str(tmp_path / "fast"), str(tmp_path / "none")]) == 2
+
+
+def test_one_parameter_sweep_accounts_for_every_run(tmp_path):
+    code = main(["sweep", "--param", "beta=0.001,0.01", "--fields", "1", "--starts", "2",
+                 "--out", str(tmp_path), "--jobs", "1", "--no-progress"])  # fmt: skip
+    assert code == 0
+    summary = pd.read_csv(tmp_path / "sweep_qp_cdf.csv")
+    rates = ["success_rate", "stall_rate", "collision_rate", "timeout_rate", "error_rate"]
+    assert list(summary["beta"]) == [0.001, 0.01] and (summary["n"] == 2).all()
+    assert np.allclose(summary[rates].sum(axis=1), 1.0)  # no run here diverged (no column)
+    assert "| timeout | error |" in (tmp_path / "sweep_qp_cdf.md").read_text()
+    assert (tmp_path / "sweep_qp_cdf.png").stat().st_size > 5_000
+
+
+def test_basins_command_writes_maps(tmp_path):
+    code = main(["basins", "--suite", "duffing", "--resolution", "5", "--controllers", "qp_cdf",
+                 "--out", str(tmp_path), "--jobs", "1"])  # fmt: skip
+    assert code == 0
+    frame = pd.read_csv(tmp_path / "basins" / "duffing_qp_cdf.csv")
+    assert len(frame) == 25 and set(frame["status"]) <= {"reached", "inside", "timeout"}
+    assert "duffing" in (tmp_path / "basins.md").read_text()

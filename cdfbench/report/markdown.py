@@ -361,7 +361,7 @@ def write_report(
         ]
     accuracy_csv = results_csv.parent / "accuracy.csv"
     if accuracy_csv.exists():
-        from cdfbench.report.accuracy import accuracy_markdown
+        from cdfbench.report.accuracy_table import accuracy_markdown
 
         lines += [
             "## Solver accuracy",

@@ -1,11 +1,13 @@
-"""Batched QP-CDF rollouts: B trajectories at once, each a compiled loop, run in parallel.
+"""Batched rollouts of QP-CDF, CLF-CBF-QP and grad rho: B trajectories at once, each a
+compiled loop, run in parallel.
 
-Each trajectory is an independent compiled loop over its steps (density rows, exact QP,
-Euler step, the outcome checks of :func:`cdfbench.sim.rollout.rollout`); numba's ``prange``
-spreads the B loops over the cores. Covers what the compiled step covers: the single
-integrator (any n), the Duffing oscillator and the Dubins car (through the heading law)
-with sphere obstacles, QP-CDF with the relaxed fallback. The outcomes equal the
-one-at-a-time path with ``solver="cdf_exact"`` (``tests/test_batch.py``).
+Each trajectory is an independent compiled loop over its steps (the controller's law: density
+rows and the exact QP-CDF solve, the CLF-CBF rows and the exact small QP, or grad rho; the
+Euler step; the outcome checks of :func:`cdfbench.sim.rollout.rollout`); numba's ``prange``
+spreads the B loops over the cores. Covers the single integrator (any n), the Duffing
+oscillator and the Dubins car (through the heading law) with sphere obstacles, the QP
+controllers with the relaxed fallback. The outcomes equal the one-at-a-time path
+(``cdf_exact``, ``cbf_exact``; ``tests/test_batch.py``).
 """
 
 from __future__ import annotations
@@ -191,7 +193,8 @@ def supports(scenario) -> bool:
 
 
 def rollout_batch(scenario, x0s, controller) -> dict:
-    """Roll out every state of ``x0s`` (B, n_x) with QP-CDF ``controller`` (as
+    """Roll out every state of ``x0s`` (B, n_x) with ``controller`` (QP-CDF, CLF-CBF-QP or
+    grad rho, as
     :func:`cdfbench.make_controller` builds it for the scenario; reset here).
 
     Returns:

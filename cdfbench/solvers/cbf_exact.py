@@ -1,5 +1,6 @@
-"""CLF-CBF-QP in compiled code for batched rollouts (basin maps): an exact dense QP solver
-for its few variables by enumerating active sets, and the CLF and CBF rows for spheres.
+"""CLF-CBF-QP's exact solver (``cbf_exact``, its main solver in the grid and in batched
+rollouts): a dense QP solver for its few variables by enumerating active sets, and the CLF
+and CBF rows for spheres in compiled code.
 
 The QP has n_v = m + 1 variables (u, delta) and 1 + K + 2 m + 1 rows (CLF, CBFs, the box,
 delta >= 0). A strictly convex QP's optimum is the unique point that satisfies the KKT

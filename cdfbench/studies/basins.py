@@ -197,18 +197,19 @@ def plot_basin(frame: pd.DataFrame, scenario, title: str = "", ax=None):
     return fig if fig is not None else ax.figure
 
 
-def default_solver(controller: str, fast: bool = True) -> str | None:
+def default_solver(controller: str, fast: bool = True, scenario=None) -> str | None:
     """The controller's own exact solver if ``fast`` (QP-CDF's cdf_exact, CLF-CBF-QP's
-    cbf_exact), else the fastest installed qpsolvers backend."""
+    cbf_exact) and it applies to ``scenario``, else the fastest installed qpsolvers backend."""
     import qpsolvers
 
-    from cdfbench.controllers import CONTROLLERS
+    from cdfbench.controllers import CONTROLLERS, solver_applies
 
     cls = CONTROLLERS[controller]
     if not cls.uses_qp:
         return None
-    if fast and cls.extra_solvers:
-        return cls.extra_solvers[0]
+    own = cls.extra_solvers[0] if cls.extra_solvers else None
+    if fast and own and (scenario is None or solver_applies(controller, own, scenario)):
+        return own
     return next(
         s
         for s in ("daqp", "piqp", "quadprog", "clarabel", "osqp")
@@ -228,9 +229,24 @@ def runs_batched(controller: str, solver: str | None, scenario) -> bool:
 
 
 def solver_label(controller: str, scenario, fast: bool = True) -> str:
-    solver = default_solver(controller, fast)
+    solver = default_solver(controller, fast, scenario)
     batched = fast and runs_batched(controller, solver, scenario)
     return (solver or "closed form") + (", batched" if batched else "")
+
+
+def basin_scenarios(suites=None, scenario_files=(), seed: int = 0) -> list:
+    """The scenarios ``basins`` maps: the suites' (random_obstacles: its first
+    single-integrator field) and the files'; by default the Duffing scene and field 0."""
+    from cdfbench.bench.scenario_files import load_scenario
+    from cdfbench.bench.suites import suite_scenarios
+
+    scenarios = []
+    for suite in suites or ([] if scenario_files else ["duffing", "random_obstacles"]):
+        found = suite_scenarios(suite, seed)
+        if suite == "random_obstacles":
+            found = [s for s in found if s.system.name == "single_integrator"][:1]
+        scenarios += found
+    return scenarios + [load_scenario(p) for p in scenario_files]
 
 
 def write_basins(
@@ -264,7 +280,7 @@ def write_basins(
             scenario,
             name,
             resolution=res,
-            solver=default_solver(name, fast),
+            solver=default_solver(name, fast, scenario),
             region=region,
             jobs=jobs,
             batched=fast,

@@ -82,6 +82,8 @@ def run_sweep(
                 "success_rate": (g["status"] == "reached").mean() if n else np.nan,
                 "stall_rate": (g["status"] == "stalled").mean() if n else np.nan,
                 "collision_rate": (g["status"] == "collision").mean() if n else np.nan,
+                "timeout_rate": (g["status"] == "timeout").mean() if n else np.nan,
+                "error_rate": (g["status"] == "error").mean() if n else np.nan,
                 "time_to_goal_median": reached["time_to_goal"].median(),
             }
         )
@@ -94,12 +96,13 @@ def plot_sweep(summary: pd.DataFrame, names: list[str], title: str = ""):
     """Rates against one parameter (lines, log x if positive), or heat maps for two."""
     from matplotlib.figure import Figure
 
-    metrics = ["success_rate", "stall_rate", "collision_rate", "time_to_goal_median"]
+    rates = ["success_rate", "stall_rate", "collision_rate", "timeout_rate", "error_rate"]
+    metrics = rates[:3] + ["time_to_goal_median"]
     if len(names) == 1:
         fig = Figure(figsize=(9.0, 3.4), layout="constrained")
         ax_rate, ax_time = fig.subplots(1, 2)
         x = summary[names[0]]
-        for m in metrics[:3] + ["timeout_rate"]:
+        for m in rates:
             ax_rate.plot(x, summary[m], "o-", label=m.replace("_", " "))
         ax_time.plot(x, summary["time_to_goal_median"], "o-", color="k")
         for ax in (ax_rate, ax_time):
@@ -128,8 +131,8 @@ def plot_sweep(summary: pd.DataFrame, names: list[str], title: str = ""):
 def sweep_markdown(summary: pd.DataFrame, names: list[str]) -> str:
     head = " | ".join(names)
     lines = [
-        f"| {head} | n | success | stall | collision | median time to goal [s] |",
-        "|" + "---|" * (len(names) + 5),
+        f"| {head} | n | success | stall | collision | timeout | error | median time to goal [s] |",
+        "|" + "---|" * (len(names) + 7),
     ]
     for r in summary.to_dict("records"):
         vals = " | ".join(
@@ -137,9 +140,20 @@ def sweep_markdown(summary: pd.DataFrame, names: list[str]) -> str:
         )
         lines.append(
             f"| {vals} | {r['n']} | {r['success_rate']:.0%} | {r['stall_rate']:.0%} | "
-            f"{r['collision_rate']:.0%} | {r['time_to_goal_median']:.2f} |"
+            f"{r['collision_rate']:.0%} | {r['timeout_rate']:.0%} | {r['error_rate']:.0%} | "
+            f"{r['time_to_goal_median']:.2f} |"
         )
     return "\n".join(lines)
 
 
-__all__ = ["parse_param", "plot_sweep", "run_sweep", "sweep_markdown"]
+def write_sweep(summary, names, out_dir, controller: str, suite: str) -> str:
+    """Write ``sweep_<controller>.md`` and its figure under ``out_dir``; return the table."""
+    out = Path(out_dir)
+    figure = out / f"sweep_{controller}.png"
+    plot_sweep(summary, names, f"{controller} on {suite}").savefig(figure, dpi=110)
+    text = sweep_markdown(summary, names)
+    (out / f"sweep_{controller}.md").write_text(text + f"\n\n![sweep]({figure.name})\n")
+    return text
+
+
+__all__ = ["parse_param", "plot_sweep", "run_sweep", "sweep_markdown", "write_sweep"]

@@ -1,0 +1,154 @@
+"""The default benchmark, as ``python -m cdfbench run`` runs it: the grid, the solver-accuracy
+table, the basin maps and the report, each phase timed."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from cdfbench.exceptions import CdfbenchError
+
+DEFAULT_SUITES = ("duffing", "dubins", "random_obstacles")
+QUICK_SUITES = ("dubins", "random_obstacles")
+QUICK_OPTIONS = {"random_obstacles": {"n_fields": 1, "n_starts": 1}}
+QUICK_SOLVERS = ("piqp", "cdf_exact")
+DEFAULT_BASINS = {"qp_cdf": 30, "grad_rho": 30, "clf_cbf_qp": 30}  # grid points per axis
+
+
+def _stderr(message: str) -> None:
+    print(f"cdfbench: {message}", file=sys.stderr)
+
+
+def grid_solvers(solvers, *, quick: bool = False, qpsolvers_only: bool = False):
+    """The solvers of the grid: those asked for, else the defaults (``None``: every installed
+    one of piqp, osqp, clarabel and the controllers' own); ``qpsolvers_only`` drops the
+    controllers' own exact solvers, so every QP goes through qpsolvers."""
+    import qpsolvers
+
+    from cdfbench.bench.grid import DEFAULT_SOLVERS, own_solvers
+
+    chosen = list(solvers) if solvers else (list(QUICK_SOLVERS) if quick else None)
+    if not qpsolvers_only:
+        return chosen
+    own = own_solvers()
+    if solvers and set(solvers) & set(own):
+        raise CdfbenchError(f"--qpsolvers-only excludes the solvers {own}")
+    base = chosen or DEFAULT_SOLVERS
+    return [s for s in base if s not in own and s in qpsolvers.available_solvers]
+
+
+def write_default_basins(reports_dir, jobs: int, fast: bool = True, log=_stderr) -> Path:
+    """The default report's basin maps: the Duffing scene and random field 0, 30 x 30."""
+    from cdfbench.bench.suites import suite_scenarios
+    from cdfbench.studies.basins import write_basins
+
+    duffing = suite_scenarios("duffing")[0]
+    field = [
+        s for s in suite_scenarios("random_obstacles", 0) if s.system.name == "single_integrator"
+    ][0]
+    sections = []
+    for scenario in (duffing, field):
+        log(f"basin maps of {scenario.name}")
+        sections.append(
+            write_basins(
+                scenario,
+                reports_dir,
+                resolution=10,
+                jobs=jobs,
+                resolutions=DEFAULT_BASINS,
+                fast=fast,
+            )
+        )
+    path = Path(reports_dir) / "basins.md"
+    path.write_text("\n".join(sections) + "\n")
+    return path
+
+
+def run_benchmark(
+    out: str | Path | None = None,
+    *,
+    suites: Sequence[str] | None = None,
+    scenario_files: Sequence[str] = (),
+    controllers: Sequence[str] | None = None,
+    solvers: Sequence[str] | None = None,
+    seeds: Sequence[int] = (0,),
+    fields: int | None = None,
+    starts: int | None = None,
+    settings: Sequence[str] = ("default",),
+    study_starts: int | None = 1,
+    jobs: int = 1,
+    executor: str = "processes",
+    scheduler: str | None = None,
+    rerun: bool = False,
+    traces: bool = False,
+    progress: bool = True,
+    quick: bool = False,
+    qpsolvers_only: bool = False,
+    accuracy: bool = True,
+    basins: bool = True,
+    log: Callable[[str], None] = _stderr,
+) -> tuple[Path, Path]:
+    """Run the benchmark into ``out/results`` and ``out/reports`` (``results/`` and
+    ``reports/`` without ``out``) and return the results CSV's and the report's paths.
+
+    With no suite and no scenario file, every suite runs and the report gets its basin maps
+    (``quick``: a small grid, no maps). Finished runs stay in the results file if the run is
+    interrupted, and the same call resumes.
+    """
+    from cdfbench.bench.grid import build_grid, run_grid
+    from cdfbench.report.markdown import write_report
+
+    results_dir = Path(out) / "results" if out else Path("results")
+    reports_dir = Path(out) / "reports" if out else Path("reports")
+    default_grid = not suites and not scenario_files
+    if not suites:
+        suites = () if scenario_files else (QUICK_SUITES if quick else DEFAULT_SUITES)
+    options = dict(QUICK_OPTIONS) if quick else {}
+    if fields or starts:
+        random = dict(options.get("random_obstacles", {}))
+        random.update({k: v for k, v in (("n_fields", fields), ("n_starts", starts)) if v})
+        options["random_obstacles"] = random
+    cells = build_grid(
+        suites=suites,
+        controllers=controllers,
+        solvers=grid_solvers(solvers, quick=quick, qpsolvers_only=qpsolvers_only),
+        seeds=seeds,
+        scenario_files=scenario_files,
+        suite_options=options,
+        settings=settings,
+        study_starts=study_starts,
+    )
+    log(f"{len(cells)} runs in the grid; results in {results_dir}/results.csv")
+    clock = time.perf_counter()
+
+    def phase(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        log(f"{name} done in {now - clock:.1f} s")
+        clock = now
+
+    csv_path = run_grid(
+        cells,
+        results_dir,
+        jobs=jobs,
+        rerun=rerun,
+        traces=traces,
+        progress=progress,
+        executor="dask" if scheduler else executor,
+        scheduler=scheduler,
+    )
+    phase("grid")
+    if accuracy:
+        from cdfbench.studies.accuracy import measure_accuracy
+
+        table = measure_accuracy(states_per_scenario=20 if quick else 100)
+        table.to_csv(results_dir / "accuracy.csv", index=False)
+        phase("accuracy table")
+    if basins and default_grid and not quick:
+        write_default_basins(reports_dir, jobs, fast=not qpsolvers_only, log=log)
+        phase("basin maps")
+    report = write_report(csv_path, reports_dir)
+    phase("report")
+    return csv_path, report
