@@ -101,7 +101,7 @@ class CLFCBFQP(QPController):
 
     def _reset_exact(self, scenario) -> None:
         """Work arrays for cbf_exact, and the compiled rows if the system and shapes allow."""
-        from cdfbench.solvers.cdf_rows import sphere_arrays, system_code
+        from cdfbench.solvers.packed_scene import sphere_arrays, system_code
 
         m, n_obs = self.n_u, len(scenario.obstacles)
         if not self.solver_applies(EXACT, self.system):

@@ -30,8 +30,9 @@ from cdfbench.exceptions import ControllerError, InfeasibleQP, ParameterError
 from cdfbench.model.density import Density, compute_cdf_row_terms
 from cdfbench.solvers import cdf_exact
 from cdfbench.solvers.cdf_exact import max_slack, solve_cdf_exact, violation
-from cdfbench.solvers.cdf_rows import cdf_rows, sphere_arrays, system_code
+from cdfbench.solvers.cdf_rows import cdf_rows
 from cdfbench.solvers.cdf_step import LOCAL, NONFINITE, qp_cdf_control, work_arrays
+from cdfbench.solvers.packed_scene import sphere_arrays, system_code
 
 
 class QPCDF(QPController):

@@ -26,14 +26,9 @@ from cdfbench.model.systems import DubinsCar
 from cdfbench.sim.rollout import DIVERGED
 from cdfbench.solvers.cbf_exact import clf_cbf_rows, cold_start, solve_relaxed_qp, solve_small_qp
 from cdfbench.solvers.cdf_exact import INFEASIBLE
-from cdfbench.solvers.cdf_rows import (
-    DUFFING,
-    SINGLE_INTEGRATOR,
-    grad_rho_sphere,
-    sphere_arrays,
-    system_code,
-)
+from cdfbench.solvers.cdf_rows import grad_rho_sphere
 from cdfbench.solvers.cdf_step import CODE, DAMPING, lqr_control, qp_cdf_control, work_arrays
+from cdfbench.solvers.packed_scene import DUFFING, SINGLE_INTEGRATOR, sphere_arrays, system_code
 
 STATUS = ("reached", "collision", "stalled", "timeout", "diverged", "infeasible")
 QP_CDF, CLF_CBF_QP, GRAD_RHO = 0, 1, 2  # the controllers the batched path runs

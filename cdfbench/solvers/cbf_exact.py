@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from cdfbench.solvers.cdf_rows import SINGLE_INTEGRATOR
+from cdfbench.solvers.packed_scene import SINGLE_INTEGRATOR
 
 TOL = 1e-10
 UNCONTROLLED = 1e-9  # ||L_g h|| below this: the CBF row cannot act
