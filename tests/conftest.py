@@ -20,3 +20,15 @@ ACCURATE = {
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(autouse=True)
+def _registry_restored():
+    """Controllers a test registers are gone after it, so no test sees another's (the
+    error messages list the registered names)."""
+    from cdfbench.controllers import CONTROLLERS
+
+    saved = dict(CONTROLLERS)
+    yield
+    CONTROLLERS.clear()
+    CONTROLLERS.update(saved)

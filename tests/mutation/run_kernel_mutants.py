@@ -1,0 +1,154 @@
+"""Mutation testing of the numba-compiled kernels, which mutmut does not mutate.
+
+Each mutant of ``kernel_mutants.toml`` is applied to a fresh copy of the working tree and
+the tests it names run there, with an empty numba cache (a compiled caller keeps a stale
+copy of a changed callee, so a shared cache would hide mutants). A mutant is killed when
+its tests fail; first the unmutated copy must pass the same tests.
+
+    python tests/mutation/run_kernel_mutants.py [--jobs 2] [--only ID,...] [--out FILE]
+
+Exit status 0 when every mutant is killed, 1 when some survive, 2 on a broken setup.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+MUTANTS = Path(__file__).with_name("kernel_mutants.toml")
+TIMEOUT = 900  # seconds per mutant: compiling every kernel and running its tests
+
+
+def tree_files() -> list[str]:
+    out = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return [f for f in out.stdout.splitlines() if (ROOT / f).is_file()]
+
+
+def copy_tree(dest: Path, files: list[str]) -> None:
+    for name in files:
+        target = dest / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / name, target)
+
+
+def apply(dest: Path, mutant: dict) -> None:
+    path = dest / mutant["file"]
+    text = path.read_text()
+    count = text.count(mutant["find"])
+    if count != 1:
+        raise SystemExit(f"{mutant['id']}: `find` occurs {count} times in {mutant['file']}")
+    path.write_text(text.replace(mutant["find"], mutant["replace"]))
+
+
+def run_tests(mutant: dict | None, tests: list[str], files: list[str]) -> tuple[str, float, str]:
+    """(killed | survived | passed | failed | timeout, seconds, evidence): the evidence is
+    pytest's first FAILED line (which test, which error) or its closing line."""
+    with tempfile.TemporaryDirectory(prefix="cdfbench-mutant-") as tmp:
+        dest = Path(tmp) / "tree"
+        copy_tree(dest, files)
+        if mutant is not None:
+            apply(dest, mutant)
+        env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba"), "PYTHONPATH": str(dest)}
+        env["COLUMNS"] = "250"  # pytest cuts its summary lines to the terminal width
+        command = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
+        start = time.perf_counter()
+        try:
+            done = subprocess.run(
+                command, cwd=dest, env=env, capture_output=True, text=True, timeout=TIMEOUT
+            )
+        except subprocess.TimeoutExpired:
+            return "timeout", time.perf_counter() - start, ""
+        seconds = time.perf_counter() - start
+        lines = [line for line in done.stdout.splitlines() if line.strip()]
+        failed = [line for line in lines if line.startswith(("FAILED", "ERROR"))]
+        last = (failed or lines or [done.stderr.strip()[-200:]])[0 if failed else -1]
+        if done.returncode == 0:
+            return ("survived" if mutant else "passed"), seconds, last
+        if done.returncode == 1:
+            return ("killed" if mutant else "failed"), seconds, last
+        return f"error (pytest exit {done.returncode})", seconds, last
+
+
+def check_imports_copy(files: list[str]) -> None:
+    """The copy's package is the one imported (not the editable install's)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        dest = Path(tmp) / "tree"
+        copy_tree(dest, ["cdfbench/__init__.py", "cdfbench/__init__.pyi", "cdfbench/_version.py"])
+        code = "import cdfbench; print(cdfbench.__file__)"
+        env = {**os.environ, "PYTHONPATH": str(dest)}
+        out = subprocess.run(
+            [sys.executable, "-c", code], cwd=dest, env=env, capture_output=True, text=True
+        )
+        if not out.stdout.strip().startswith(str(dest)):
+            raise SystemExit(f"the copy is not imported: {out.stdout or out.stderr}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--only", help="comma-separated mutant ids")
+    parser.add_argument("--out", help="also write the markdown table to this file")
+    args = parser.parse_args(argv)
+    mutants = tomllib.loads(MUTANTS.read_text())["mutant"]
+    if args.only:
+        wanted = set(args.only.split(","))
+        mutants = [m for m in mutants if m["id"] in wanted]
+        if missing := wanted - {m["id"] for m in mutants}:
+            print(f"unknown mutant ids: {sorted(missing)}", file=sys.stderr)
+            return 2
+    files = tree_files()
+    check_imports_copy(files)
+    for mutant in mutants:  # every find string must be there before anything runs
+        text = (ROOT / mutant["file"]).read_text()
+        if text.count(mutant["find"]) != 1:
+            print(f"{mutant['id']}: `find` is not unique in {mutant['file']}", file=sys.stderr)
+            return 2
+    tests = sorted({t for m in mutants for t in m["tests"]})
+    status, seconds, last = run_tests(None, tests, files)
+    print(f"unmutated tree: {status} in {seconds:.0f} s ({last})", file=sys.stderr)
+    if status != "passed":
+        return 2
+
+    def one(mutant):
+        result = run_tests(mutant, mutant["tests"], files)
+        print(f"{mutant['id']}: {result[0]} in {result[1]:.0f} s", file=sys.stderr)
+        return mutant, result
+
+    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        results = list(pool.map(one, mutants))
+    killed = sum(result[0] == "killed" for _, result in results)
+    lines = [
+        f"Kernel mutants killed: {killed} of {len(results)} ({killed / len(results):.0%})",
+        "",
+        "| mutant | file | outcome | seconds | evidence |",
+        "|---|---|---|---|---|",
+    ]
+    for mutant, (outcome, secs, evidence) in results:
+        evidence = evidence.replace("|", "\\|")[:160]
+        lines.append(
+            f"| {mutant['id']} | `{mutant['file']}` | {outcome} | {secs:.0f} | {evidence} |"
+        )
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    return 0 if killed == len(results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
