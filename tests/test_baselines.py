@@ -243,3 +243,52 @@ def test_applicability():
         make_controller("cbf_qp_native", duffing_scenario(), solver="piqp")
     with pytest.raises(UnknownName, match="Did you mean 'qp_cdf'"):
         make_controller("qp_cfd", duffing_scenario())
+
+
+def thirteen_obstacles():
+    """A state inside a large circle (its CBF row asks more than the box gives) and 12 far
+    circles: the relaxed QP has 13 soft rows, over cbf_exact's MAX_SOFT."""
+    far = [Sphere((20.0 + 3.0 * k, 15.0), 0.5, 1.0) for k in range(12)]
+    return Scenario(
+        name="thirteen",
+        system=SingleIntegrator(2),
+        target=(8.0, 0.0),
+        initial_states=((-5.0, 0.0),),  # the controller is probed at (0.5, 0), inside
+        obstacles=[Sphere((0.0, 0.0), 3.0, 3.5), *far],
+    )
+
+
+def test_cbf_exact_over_max_soft_relaxes_through_piqp():
+    from cdfbench.solvers.cbf_exact import MAX_SOFT
+
+    scenario = thirteen_obstacles()
+    assert len(scenario.obstacles) == MAX_SOFT + 1
+    exact, piqp = CLFCBFQP("cbf_exact"), CLFCBFQP("piqp", solver_settings=ACCURATE["piqp"])
+    exact.reset(scenario)
+    piqp.reset(scenario)
+    x = np.array([0.5, 0.0])
+    u, info = exact.control(0.0, x)
+    u_ref, info_ref = piqp.control(0.0, x)
+    assert info.qp_status is QPStatus.INFEASIBLE and info.fallback_used
+    assert info.solver == "cbf_exact" and "over 12 CBF rows; piqp" in info.message
+    assert info_ref.qp_status is QPStatus.INFEASIBLE
+    assert np.allclose(u, u_ref, atol=1e-5) and u[0] == pytest.approx(2.0, abs=1e-6)
+
+
+def test_cbf_exact_in_strict_mode_raises_with_the_evidence():
+    from cdfbench.exceptions import InfeasibleQP
+
+    scenario = thirteen_obstacles()
+    scenario = Scenario(
+        name="one", system=scenario.system, target=scenario.target,
+        initial_states=scenario.initial_states, obstacles=scenario.obstacles[:1],
+    )  # fmt: skip
+    strict = CLFCBFQP("cbf_exact", strict=True)
+    strict.reset(scenario)
+    with pytest.raises(InfeasibleQP, match="clf_cbf_qp QP infeasible") as caught:
+        strict.control(0.0, np.array([0.5, 0.0]))
+    assert np.array_equal(caught.value.x, [0.5, 0.0]) and caught.value.problem.G is not None
+    lax = CLFCBFQP("cbf_exact")
+    lax.reset(scenario)
+    _, info = lax.control(0.0, np.array([0.5, 0.0]))
+    assert info.qp_status is QPStatus.INFEASIBLE and info.relaxation > 0
