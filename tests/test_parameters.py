@@ -1,0 +1,78 @@
+"""Every numeric parameter of every controller is checked, and its message names it."""
+
+from __future__ import annotations
+
+import inspect
+import math
+
+import pytest
+
+from cdfbench.controllers import CONTROLLERS, HeadingLaw
+from cdfbench.controllers.qp_base import QPController
+from cdfbench.exceptions import ParameterError
+
+ZERO_ALLOWED = {"eta", "goal_radius", "min_speed"}  # a radius or threshold may be 0: off
+
+
+def numeric_parameters(cls):
+    """(name, default) of every keyword parameter with a number as default, the QP base's
+    included (its ``**qp_options``)."""
+    found = {}
+    for klass in (cls, QPController) if issubclass(cls, QPController) else (cls,):
+        for name, p in inspect.signature(klass.__init__).parameters.items():
+            default = p.default
+            if isinstance(default, int | float) and not isinstance(default, bool):
+                found.setdefault(name, default)
+    return found
+
+
+def build(cls, **params):
+    if cls is HeadingLaw:
+        return HeadingLaw(CONTROLLERS["grad_rho"](), **params)
+    return cls("piqp", **params) if cls.uses_qp else cls(**params)
+
+
+CASES = [
+    (cls.__name__ if cls is HeadingLaw else name, cls, param, default)
+    for name, cls in [*CONTROLLERS.items(), ("heading", HeadingLaw)]
+    for param, default in numeric_parameters(cls).items()
+]
+
+
+def test_every_controller_has_checked_parameters():
+    names = {case[0] for case in CASES}
+    assert names == {"qp_cdf", "clf_cbf_qp", "cbf_qp_native", "grad_rho", "HeadingLaw"}
+    assert len(CASES) >= 25
+
+
+@pytest.mark.parametrize("owner,cls,param,default", CASES, ids=[f"{c[0]}.{c[2]}" for c in CASES])
+@pytest.mark.parametrize("bad", [-1.0, math.nan, math.inf, "fast", True])
+def test_a_bad_value_names_the_parameter(owner, cls, param, default, bad):
+    with pytest.raises(ParameterError, match=rf"{param} must be a number >=? 0, got"):
+        build(cls, **{param: bad})
+    build(cls, **{param: default})  # the default itself is accepted
+
+
+@pytest.mark.parametrize("owner,cls,param,default", CASES, ids=[f"{c[0]}.{c[2]}" for c in CASES])
+def test_zero_only_where_it_means_off(owner, cls, param, default):
+    if param in ZERO_ALLOWED:
+        build(cls, **{param: 0.0})
+    elif param == "s_min":
+        with pytest.raises(ParameterError, match="s_min must be a number > 0"):
+            build(cls, s_min=0.0)
+    else:
+        with pytest.raises(ParameterError, match=rf"{param} must be a number > 0, got 0.0"):
+            build(cls, **{param: 0.0})
+
+
+def test_the_other_checks_name_their_parameter():
+    qp_cdf = CONTROLLERS["qp_cdf"]
+    with pytest.raises(ParameterError, match=r"qp_cdf: s_min must be < beta \(0.001\), got 0.01"):
+        qp_cdf("piqp", s_min=0.01)
+    with pytest.raises(ParameterError, match="qp_cdf: nominal must be None, 'lqr' or a callable"):
+        qp_cdf("piqp", nominal="pid")
+    for name in ("qp_cdf", "clf_cbf_qp", "cbf_qp_native"):
+        with pytest.raises(ParameterError, match=f"{name}: fallback must be one of"):
+            CONTROLLERS[name]("piqp", fallback="brake")
+    with pytest.raises(TypeError, match="alpah"):  # a misspelt name: Python's own message
+        qp_cdf("piqp", alpah=3)
