@@ -69,7 +69,7 @@ def test_the_other_checks_name_their_parameter():
     qp_cdf = CONTROLLERS["qp_cdf"]
     with pytest.raises(ParameterError, match=r"qp_cdf: s_min must be < beta \(0.001\), got 0.01"):
         qp_cdf("piqp", s_min=0.01)
-    with pytest.raises(ParameterError, match="qp_cdf: nominal must be None, 'lqr' or a callable"):
+    with pytest.raises(ParameterError, match="qp_cdf: nominal must be 'none', 'lqr' or a callable"):
         qp_cdf("piqp", nominal="pid")
     for name in ("qp_cdf", "clf_cbf_qp", "cbf_qp_native"):
         with pytest.raises(ParameterError, match=f"{name}: fallback must be one of"):

@@ -34,6 +34,8 @@ from cdfbench.solvers.cdf_rows import cdf_rows
 from cdfbench.solvers.cdf_step import LOCAL, NONFINITE, qp_cdf_control, work_arrays
 from cdfbench.solvers.packed_scene import sphere_arrays, system_code
 
+NOMINAL_BLOCKS = ("all", "first")  # the first is the default (docs/decisions.md D8)
+
 
 class QPCDF(QPController):
     """The paper's controller.
@@ -44,8 +46,12 @@ class QPCDF(QPController):
         beta: right-hand side of the density rows and bound of the trace coupling.
         eps: finite-difference offset of the points z_j.
         eta: radius of the region around the target where the LQR takes over.
-        nominal: None (minimum-norm cost, Algorithm 1), "lqr" (u_nom = u_eq - K (x - x_T),
-            Remark 1) or a callable x -> u_nom.
+        nominal: "none" or None (minimum-norm cost, Algorithm 1), "lqr" (u_nom = u_eq -
+            K (x - x_T), Remark 1) or a callable x -> u_nom.
+        nominal_blocks: which blocks the cost pulls towards u_nom(x): "all" (u^0 .. u^n, so
+            that where u_nom satisfies the rows the control is u_nom exactly) or "first"
+            (u^0 only, the other blocks towards 0: the earlier form, which bends u_nom
+            even in free space; docs/decisions.md D8).
         s_min: lower bound of the margin s.
         u_min, u_max: box bounds on every block (default: the scenario's).
         P: V's matrix; default the CARE solution of the linearisation at x_T.
@@ -66,6 +72,7 @@ class QPCDF(QPController):
         eps: float = 1e-3,
         eta: float = 0.01,
         nominal: str | Callable | None = None,
+        nominal_blocks: str = NOMINAL_BLOCKS[0],
         s_min: float = 1e-10,
         u_min=None,
         u_max=None,
@@ -82,21 +89,29 @@ class QPCDF(QPController):
         self.s_min = check_number(self.name, "s_min", s_min)
         if not self.s_min < self.beta:
             raise ParameterError(f"{self.name}: s_min must be < beta ({self.beta}), got {s_min}")
+        if nominal == "none":
+            nominal = None
         if nominal not in (None, "lqr") and not callable(nominal):
             raise ParameterError(
-                f"{self.name}: nominal must be None, 'lqr' or a callable, got {nominal!r}"
+                f"{self.name}: nominal must be 'none', 'lqr' or a callable, got {nominal!r}"
             )
-        self.nominal = nominal
+        if nominal_blocks not in NOMINAL_BLOCKS:
+            raise ParameterError(
+                f"{self.name}: nominal_blocks must be one of {NOMINAL_BLOCKS}, "
+                f"got {nominal_blocks!r}"
+            )
+        self.nominal, self.nominal_blocks = nominal, nominal_blocks
         self.set_design(u_min, u_max, P, Q, R)
 
     def params(self) -> dict:
-        nominal = self.nominal if self.nominal in (None, "lqr") else "callable"
+        nominal = {None: "none", "lqr": "lqr"}.get(self.nominal, "callable")
         return {
             "alpha": self.alpha,
             "beta": self.beta,
             "eps": self.eps,
             "eta": self.eta,
             "nominal": nominal,
+            "nominal_blocks": self.nominal_blocks,
             "fallback": self.fallback,
             "relax_weight": self.relax_weight,
         }
@@ -126,7 +141,7 @@ class QPCDF(QPController):
                         damping,
                         1.0 / self.relax_weight,
                         self.eta,
-                        self.nominal == "lqr",
+                        self._nominal_code(),
                         code,
                     ]
                 ),
@@ -140,6 +155,12 @@ class QPCDF(QPController):
                 self.u_max,
                 *work_arrays(n, m),
             )
+
+    def _nominal_code(self) -> float:
+        """The compiled step's HAS_NOMINAL: 0 none, 1 the LQR on u^0, 2 on every block."""
+        if self.nominal != "lqr":
+            return 0.0
+        return 2.0 if self.nominal_blocks == "all" else 1.0
 
     def nominal_control(self, x: np.ndarray) -> np.ndarray | None:
         if self.nominal is None:
@@ -214,7 +235,8 @@ class QPCDF(QPController):
         q = np.zeros(n_w)
         u_nom = self.nominal_control(x)
         if u_nom is not None:
-            q[:m] = -2.0 * u_nom
+            blocks = n + 1 if self.nominal_blocks == "all" else 1
+            q[: blocks * m] = np.tile(-2.0 * u_nom, blocks)
         problem = qpsolvers.Problem(2.0 * np.eye(n_w), q, G, h, lb=lb, ub=ub)
         return problem, np.arange(len(rows))
 
@@ -248,7 +270,7 @@ class QPCDF(QPController):
         R = np.zeros_like(A)
         u_nom = self.nominal_control(x)
         if u_nom is not None:
-            R[0] = u_nom
+            R[: len(R) if self.nominal_blocks == "all" else 1] = u_nom
         beta_p = self.beta - self.s_min
         mid = time.perf_counter_ns()
         U, scratch = np.empty_like(A), np.empty(3 * A.shape[1])

@@ -35,7 +35,8 @@ def lqr_control(x, target, K, u_eq, lo, hi, out):
 
 
 # indices into the packed parameter vector of qp_cdf_control
-EPS, ALPHA, BETA, S_MIN, DAMPING, INV_W, ETA, HAS_NOMINAL, CODE = range(9)
+EPS, ALPHA, BETA, S_MIN, DAMPING, INV_W, ETA, HAS_NOMINAL, CODE = range(9)  # HAS_NOMINAL:
+# 0 no nominal, 1 the LQR pulls u^0, 2 it pulls every block (QPCDF._nominal_code)
 LOCAL, NONFINITE = 2, 3  # status codes: the local LQR, no QP; x not finite, nothing done
 
 
@@ -67,12 +68,14 @@ def qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active
     solver_scratch = vec[n + 1 : n + 1 + 3 * m]
     rows_scratch = vec[n + 1 + 3 * m : 3 * n + 1 + 3 * m]
     R[:] = 0.0
-    if prm[HAS_NOMINAL] > 0.0:  # the LQR law, unclipped: the cost pulls u^0 towards it
+    if prm[HAS_NOMINAL] > 0.0:  # the LQR law, unclipped: the cost pulls u^0 towards it,
+        blocks = n + 1 if prm[HAS_NOMINAL] > 1.5 else 1  # and every u^j with 2
         for i in range(m):
             v = u_eq[i]
             for k in range(n):
                 v -= K[i, k] * (x[k] - target[k])
-            R[0, i] = v
+            for j in range(blocks):
+                R[j, i] = v
     beta = prm[BETA]
     cdf_rows(x, prm[EPS], obs[:, :n], obs[:, n], obs[:, n + 1], target, P, prm[ALPHA], beta,
              int(prm[CODE]), prm[DAMPING], A, b, active, rows_scratch)  # fmt: skip
