@@ -189,3 +189,49 @@ def test_batched_grad_rho_equals_one_at_a_time(case):
                             ctrl.alpha, out)  # fmt: skip
             expected = ctrl.density.grad_rho(x)
             assert np.allclose(out, expected, rtol=1e-12, atol=1e-300)
+
+
+def test_small_qp_solver_on_nearly_degenerate_qps():
+    """Rows through the unconstrained optimum's neighbourhood and small costs: the wrong
+    active sets then have multipliers just below zero, which must still be refused."""
+    import qpsolvers
+
+    from cdfbench.solvers.cbf_exact import cold_start, solve_small_qp
+
+    rng = np.random.default_rng(11)
+    compared = 0
+    for _ in range(2000):
+        n, k = int(rng.integers(2, 4)), int(rng.integers(2, 6))
+        H = rng.uniform(0.5, 2.0, size=n)
+        q = rng.normal(size=n) * 1e-2
+        w_free = -q / H
+        G = rng.normal(size=(k, n))
+        h = G @ w_free + rng.normal(size=k) * 1e-3  # each row within 1e-3 of the optimum
+        w = np.zeros(n)
+        found = solve_small_qp(H, q, G, h, w, cold_start())
+        ref = qpsolvers.solve_qp(np.diag(H), q, G, h, solver="quadprog")
+        assert found == (ref is not None)
+        if found:
+            assert np.max(np.abs(w - ref)) < 1e-9
+            compared += 1
+    assert compared > 1500
+
+
+def test_batched_car_collisions_equal_one_at_a_time():
+    """Random headings make the car under QP-CDF collide (the heading law drives at |u|
+    whatever the heading error): collisions, their clearance and step, as one at a time."""
+    scenario = random_scenarios(0, n_fields=1, systems=("dubins",))[0]
+    x0s = np.array(
+        [
+            [0.04362499146542287, 2.610434542726609, -1.1126214046256604],
+            [0.1855419844806947, 0.9027556576068978, 3.0368815266664138],
+            [0.025354322475725888, -1.138548746646266, 2.440953949430197],
+            scenario.initial_states[0],
+        ]
+    )
+    batch = rollout_batch(scenario, x0s, make_controller("qp_cdf", scenario, solver="cdf_exact"))
+    for i, x0 in enumerate(x0s):
+        traj = rollout(scenario, make_controller("qp_cdf", scenario, solver="cdf_exact"), x0)
+        assert_same_run(batch, i, scenario, traj)
+    assert list(batch["status"][:3]) == ["collision"] * 3
+    assert np.all((batch["min_clearance"][:3] < 0) & (batch["min_clearance"][:3] > -0.02))

@@ -144,3 +144,62 @@ def test_newton_needs_few_evaluations():
         if status == cdf_exact.OPTIMAL:
             evals.append(count)
     assert len(evals) > 200 and np.mean(evals) < 3.5
+
+
+def test_violation_and_max_slack_measure_what_they_say():
+    """Both against the constraints written out, on blocks that break each kind."""
+    A = np.array([[1.0, 0.0], [0.0, 2.0], [1.0, 1.0]])
+    b = np.array([0.5, 1.0, 0.0])
+    active = np.array([True, True, False])
+    C = np.array([[-100.0, 0.0], [100.0, 0.0], [0.0, 100.0]])
+    lo, hi = -np.ones(2), np.ones(2)
+    U = np.array([[0.2, 0.0], [0.0, 0.1], [-5.0, 0.0]])  # row 0 short by 0.3, row 1 by 0.8
+    assert cdf_exact.max_slack(A, b, active, U) == pytest.approx(0.8)  # row 2 is inactive
+    tau = np.sum(C * U)  # -20: the coupling is broken by 20 - beta_p
+    worst = max(0.8, 4.0, abs(tau) - BETA_P)  # the box: -5 is 4 below lo
+    assert cdf_exact.violation(A, b, active, C, U, lo, hi, BETA_P) == pytest.approx(worst)
+    inside = np.array([[0.6, 0.0], [0.6, 0.6], [0.0, 0.0]])  # tau = -60 + 60 = 0
+    coupling_only = inside + np.array([[0.0, 0.0], [0.005, 0.0], [0.0, 0.0]])  # tau = 0.5
+    assert cdf_exact.violation(A, b, active, C, inside, lo, hi, BETA_P) == 0.0
+    assert cdf_exact.violation(A, b, active, C, coupling_only, lo, hi, BETA_P) == pytest.approx(
+        0.5 - BETA_P
+    )
+
+
+def test_coupling_just_beyond_its_bound_is_enforced():
+    """No rows, the pulls 1.5 beta apart through the coupling: the optimum moves tau onto
+    the bound (the projection), it is not accepted as it is."""
+    C = np.array([[-1000.0], [1000.0]])
+    R = np.array([[0.0], [1.5 * BETA_P / 1000.0]])
+    inst = (np.zeros((2, 1)), np.zeros(2), np.zeros(2, bool), C, R, -np.ones(1), np.ones(1))
+    status, U = cdf_exact.solve(*inst, BETA_P)
+    assert status == cdf_exact.OPTIMAL
+    assert np.sum(C * U) == pytest.approx(BETA_P, rel=1e-9)
+    ref = reference(cdf_exact.as_qp_problem(*inst, BETA_P), "quadprog")
+    assert np.allclose(U.ravel(), ref.x, atol=1e-12)
+
+
+def test_a_row_missed_by_a_hair_is_met_exactly():
+    """The pull misses its half-space by 1e-7: the block moves onto it, to rounding."""
+    A = np.array([[1.0], [0.0]])
+    R = np.array([[0.3], [0.3]])
+    b = np.array([0.3 + 1e-7, 0.0])
+    inst = (A, b, np.array([True, False]), np.zeros((2, 1)), R, -np.ones(1), np.ones(1))
+    status, U = cdf_exact.solve(*inst, BETA_P)
+    assert status == cdf_exact.OPTIMAL
+    assert U[0, 0] == pytest.approx(0.3 + 1e-7, abs=1e-15) and U[1, 0] == 0.3
+    assert cdf_exact.max_slack(*inst[:3], U) <= 1e-16
+
+
+def test_newton_needs_few_evaluations_on_relaxed_qps():
+    """The relaxed QP's tau has slope -gap / (2 (a.a + 1/W)) on a piece: with the 1/W term
+    the Newton steps land in few evaluations (counted, not timed)."""
+    rng = np.random.default_rng(6)
+    evals = []
+    for _ in range(400):
+        inst = random_instance(rng, 2, 2, hard=True)
+        U, scratch = np.empty_like(inst[0]), np.empty(6)
+        status, lam, count = cdf_exact.solve_cdf_exact(*inst, BETA_P, 1.0, U, scratch)
+        if status == cdf_exact.OPTIMAL and lam != 0.0:
+            evals.append(count)
+    assert len(evals) > 100 and np.mean(evals) < 4.0, np.mean(evals)

@@ -153,3 +153,39 @@ def test_fast_path_refuses_non_finite_states():
         ctrl.control(0.0, np.zeros(3))  # wrong shape
     u, info = ctrl.control(0.0, [0.5, 0.5])  # a list is converted
     assert np.all(np.isfinite(u)) and info.qp_status in (QPStatus.OPTIMAL, QPStatus.INFEASIBLE)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_compiled_rows_equal_general_rows_at_the_boundaries(case, rng):
+    """States within 1e-4 of an obstacle's surface or of its sensing ring's edge, inside
+    and outside: the same active rows and values (z_j may cross the surface)."""
+    scenario, ctrl = controllers(case, "cdf_exact")
+    fast = ctrl._fast
+    n = scenario.system.n_x
+    checked = inside = 0
+    for ob in scenario.obstacles:
+        for radius in (ob.radius, ob.sensing_radius):
+            for offset in (-1e-4, -1e-7, 1e-7, 1e-4):
+                direction = rng.normal(size=n)
+                x = ob.center + (radius + offset) * direction / np.linalg.norm(direction)
+                ctrl._fast = fast
+                A1, b1, act1 = ctrl.compute_rows(x)
+                ctrl._fast = None
+                A2, b2, act2 = ctrl.compute_rows(x)
+                assert np.array_equal(act1, act2), (x, act1, act2)
+                assert np.allclose(A1[act1], A2[act2], rtol=1e-8, atol=1e-10)
+                assert np.allclose(b1[act1], b2[act2], rtol=1e-8, atol=1e-10)
+                checked += 1
+                inside += int(not act1.all())
+    assert checked >= 8 and inside >= 2
+
+
+@pytest.mark.parametrize("case", ["duffing", "dubins_plane"])
+def test_compiled_step_uses_the_margin(case, rng):
+    """s_min = beta / 2 narrows the coupling to beta - s_min: the compiled step's optimum is
+    quadprog's on that QP (the default s_min, 1e-10, is below every tolerance)."""
+    scenario, exact = controllers(case, "cdf_exact", s_min=5e-4)
+    assert exact._kernel is not None
+    _, reference = controllers(case, "quadprog", s_min=5e-4)
+    compared, _ = compare_with_quadprog(exact, reference, random_states(exact, scenario, rng, 60))
+    assert compared >= 20

@@ -1,13 +1,15 @@
-"""Mutation testing of the numba-compiled kernels, which mutmut does not mutate.
+"""Mutation testing of the core with a curated list (``mutants.toml``): the numba-compiled
+kernels, which mutmut does not mutate, and the Python core.
 
-Each mutant of ``kernel_mutants.toml`` is applied to a fresh copy of the working tree and
+Each mutant of ``mutants.toml`` is applied to a fresh copy of the working tree and
 the tests it names run there, with an empty numba cache (a compiled caller keeps a stale
 copy of a changed callee, so a shared cache would hide mutants). A mutant is killed when
 its tests fail; first the unmutated copy must pass the same tests.
 
-    python tests/mutation/run_kernel_mutants.py [--jobs 2] [--only ID,...] [--out FILE]
+    python tests/mutation/run_mutants.py [--jobs 2] [--only ID,...] [--out FILE]
 
-Exit status 0 when every mutant is killed, 1 when some survive, 2 on a broken setup.
+The score is killed / (mutants - equivalent ones). Exit status 0 when every mutant not
+marked equivalent is killed, 1 when some survive, 2 on a broken setup.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-MUTANTS = Path(__file__).with_name("kernel_mutants.toml")
+MUTANTS = Path(__file__).with_name("mutants.toml")
 TIMEOUT = 900  # seconds per mutant: compiling every kernel and running its tests
 
 
@@ -132,14 +134,19 @@ def main(argv=None) -> int:
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         results = list(pool.map(one, mutants))
     killed = sum(result[0] == "killed" for _, result in results)
+    equivalent = sum(result[0] == "survived" and "equivalent" in m for m, result in results)
+    scored = len(results) - equivalent
     lines = [
-        f"Kernel mutants killed: {killed} of {len(results)} ({killed / len(results):.0%})",
+        f"Mutants killed: {killed} of {scored} ({killed / max(scored, 1):.1%}); "
+        f"{equivalent} more survived as equivalent (reasons below)",
         "",
         "| mutant | file | outcome | seconds | evidence |",
         "|---|---|---|---|---|",
     ]
     for mutant, (outcome, secs, evidence) in results:
-        evidence = evidence.replace("|", "\\|")[:160]
+        if outcome == "survived" and "equivalent" in mutant:
+            outcome, evidence = "equivalent", mutant["equivalent"]
+        evidence = evidence.replace("|", "\\|")[:200]
         lines.append(
             f"| {mutant['id']} | `{mutant['file']}` | {outcome} | {secs:.0f} | {evidence} |"
         )
@@ -147,7 +154,7 @@ def main(argv=None) -> int:
     print(text)
     if args.out:
         Path(args.out).write_text(text + "\n")
-    return 0 if killed == len(results) else 1
+    return 0 if killed == scored else 1
 
 
 if __name__ == "__main__":
