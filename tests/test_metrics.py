@@ -120,3 +120,21 @@ def test_wilson_interval_equals_the_score_formula(k, n):
 def test_shifted_geometric_mean():
     assert shifted_geometric_mean([5.0, 5.0]) == pytest.approx(5.0)
     assert shifted_geometric_mean([0.0, 30.0]) == pytest.approx(math.sqrt(10 * 40) - 10)
+
+
+def test_path_length_follows_the_path_not_the_displacement():
+    scenario = Scenario(
+        name="m",
+        system=SingleIntegrator(2),
+        target=(1.0, 1.0),
+        initial_states=((0.0, 0.0),),
+        obstacles=(Sphere((5.0, 5.0), 0.5, 1.0),),
+        dt=1.0,
+        horizon=10.0,
+    )
+    x = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])  # an L: length 2, displacement 1.41
+    u = np.array([[1.0, 0.0], [0.0, 1.0]])
+    infos = [StepInfo(QPStatus.NO_QP, mode="closed_form")] * 2
+    m = trajectory_metrics(Trajectory(np.arange(3.0), x, u, infos, "reached"), scenario)
+    assert m["path_length"] == pytest.approx(2.0)
+    assert m["control_effort"] == pytest.approx(2.0)  # sum ||u||^2 dt

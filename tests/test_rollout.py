@@ -77,3 +77,25 @@ def test_diverged_and_error():
 
     traj = rollout(scenario(), Broken([0, 0]), (0.0, 0.0))
     assert traj.status == "error" and "broken on purpose" in traj.message
+
+
+class StopAndGo(Controller):
+    """Stops for 1.5 s, moves for 0.5 s, and so on: never stopped for 2 s at a stretch."""
+
+    name = "stop_and_go"
+
+    def reset(self, scenario):
+        pass
+
+    def control(self, t, x):
+        moving = (t % 2.0) >= 1.5
+        return np.array([1.0 if moving else 0.0, 0.0]), StepInfo(QPStatus.NO_QP)
+
+
+def test_stall_needs_stall_time_without_a_break():
+    """Stopped 1.5 s at a time, with motion between: a timeout, not a stall; a controller
+    that stops for good stalls after stall_time."""
+    traj = rollout(scenario(horizon=7.0, target=(50.0, 0.0)), StopAndGo(), np.zeros(2))
+    assert traj.status == "timeout" and traj.t[-1] == pytest.approx(7.0)
+    still = rollout(scenario(horizon=7.0, target=(50.0, 0.0)), Constant([0.0, 0.0]), np.zeros(2))
+    assert still.status == "stalled" and still.t[-1] == pytest.approx(2.0)

@@ -77,3 +77,11 @@ def test_non_equilibrium_target_is_rejected():
 
     with pytest.raises(ScenarioError, match="not an equilibrium"):
         compute_lqr(Duffing(0.1), (0.5, 1.0))  # x1' = x2 = 1 cannot be held
+
+
+def test_lqr_of_a_scalar_integrator_with_weights():
+    """x' = u, cost q x^2 + r u^2: P = sqrt(q r), K = sqrt(q / r) (the scalar CARE)."""
+    q, r = 4.0, 0.25
+    lqr = compute_lqr(SingleIntegrator(1), [0.0], Q=[[q]], R=[[r]])
+    assert lqr.P[0, 0] == pytest.approx(np.sqrt(q * r))
+    assert lqr.K[0, 0] == pytest.approx(np.sqrt(q / r))
