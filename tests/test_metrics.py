@@ -14,16 +14,22 @@ from cdfbench.sim.metrics import trajectory_metrics
 from cdfbench.sim.rollout import Trajectory
 
 
-def test_metrics_of_a_straight_run():
-    scenario = Scenario(
+def plane(target, start, sphere, dt):
+    """A single-integrator scene with one circle (centre, radius, sensing radius)."""
+    centre, radius, sensing = sphere
+    return Scenario(
         name="m",
         system=SingleIntegrator(2),
-        target=(4.0, 0.0),
-        initial_states=((0.0, 0.0),),
-        obstacles=(Sphere((2.0, 2.0), 1.0, 1.5),),
-        dt=0.5,
+        target=target,
+        initial_states=(start,),
+        obstacles=(Sphere(centre, radius, sensing),),
+        dt=dt,
         horizon=10.0,
     )
+
+
+def test_metrics_of_a_straight_run():
+    scenario = plane(target=(4.0, 0.0), start=(0.0, 0.0), sphere=((2.0, 2.0), 1.0, 1.5), dt=0.5)
     x = np.array([[0, 0], [1, 0], [2, 0], [3, 0], [4, 0]], dtype=float)
     u = np.array([[2, 0], [2, 0], [2, 0], [2, 0]], dtype=float)
     infos = [
@@ -51,15 +57,7 @@ def test_metrics_of_a_straight_run():
 
 
 def test_metrics_of_a_collision_and_sensing_time():
-    scenario = Scenario(
-        name="m",
-        system=SingleIntegrator(2),
-        target=(4.0, 0.0),
-        initial_states=((0.0, 0.0),),
-        obstacles=(Sphere((2.0, 0.0), 0.5, 1.2),),
-        dt=1.0,
-        horizon=10.0,
-    )
+    scenario = plane(target=(4.0, 0.0), start=(0.0, 0.0), sphere=((2.0, 0.0), 0.5, 1.2), dt=1.0)
     x = np.array([[0, 0], [1, 0], [1.6, 0]], dtype=float)
     u = np.array([[1, 0], [0.6, 0]])
     infos = [StepInfo(QPStatus.NO_QP, mode="closed_form")] * 2
@@ -74,15 +72,7 @@ def test_metrics_of_a_collision_and_sensing_time():
 
 def test_time_in_sensing_counts_each_sample_held_for_dt():
     """A start inside the ring, then out: the first sample counts dt, the last none."""
-    scenario = Scenario(
-        name="m",
-        system=SingleIntegrator(2),
-        target=(-4.0, 0.0),
-        initial_states=((1.0, 0.0),),
-        obstacles=(Sphere((2.0, 0.0), 0.5, 1.2),),
-        dt=0.5,
-        horizon=10.0,
-    )
+    scenario = plane(target=(-4.0, 0.0), start=(1.0, 0.0), sphere=((2.0, 0.0), 0.5, 1.2), dt=0.5)
     x = np.array([[1.0, 0], [0.9, 0], [0.5, 0], [0.0, 0]])  # in, in, out, out
     u = np.array([[-0.2, 0], [-0.8, 0], [-1.0, 0]])
     infos = [StepInfo(QPStatus.NO_QP, mode="closed_form")] * 3
@@ -123,15 +113,7 @@ def test_shifted_geometric_mean():
 
 
 def test_path_length_follows_the_path_not_the_displacement():
-    scenario = Scenario(
-        name="m",
-        system=SingleIntegrator(2),
-        target=(1.0, 1.0),
-        initial_states=((0.0, 0.0),),
-        obstacles=(Sphere((5.0, 5.0), 0.5, 1.0),),
-        dt=1.0,
-        horizon=10.0,
-    )
+    scenario = plane(target=(1.0, 1.0), start=(0.0, 0.0), sphere=((5.0, 5.0), 0.5, 1.0), dt=1.0)
     x = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])  # an L: length 2, displacement 1.41
     u = np.array([[1.0, 0.0], [0.0, 1.0]])
     infos = [StepInfo(QPStatus.NO_QP, mode="closed_form")] * 2
