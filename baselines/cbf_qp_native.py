@@ -32,6 +32,13 @@ class CBFQPNative(QPController):
     The nominal (a_ref, omega_ref) tracks the planar LQR through the same heading law as
     the other controllers: omega_ref from the law, a_ref = k_v (v_ref - v). There is no CLF:
     this is a safety filter on that nominal, the car-native row of the comparison.
+
+    The cost is w_a (a - a_ref)^2 + w_omega (omega - omega_ref)^2 with, by default, each
+    input measured against its bound, w_a = 1 / a_max^2 and w_omega = 1 / omega_max^2: a
+    dimensionless cost in which a full brake and a full turn cost the same (the identity,
+    mixing m/s^2 with rad/s, made braking 6x cheaper than turning and deadlocked the car
+    in front of the paper's first obstacle; docs/decisions.md B4). gamma0 and gamma1 [1/s]
+    are the two class-K (linear) gains of the second-order barrier.
     """
 
     name = "cbf_qp_native"
@@ -52,6 +59,8 @@ class CBFQPNative(QPController):
         k: float = 10.0,
         omega_max: float = 10.0,
         v_max: float = 2.0 * math.sqrt(2.0),
+        weight_a: float | None = None,
+        weight_omega: float | None = None,
         **qp_options,
     ):
         super().__init__(solver, **qp_options)
@@ -59,6 +68,16 @@ class CBFQPNative(QPController):
                       omega_max=omega_max, v_max=v_max)  # fmt: skip
         for key, value in values.items():
             setattr(self, key, check_number(self.name, key, value))
+        self.weight_a = (
+            1.0 / self.a_max**2
+            if weight_a is None
+            else check_number(self.name, "weight_a", weight_a)
+        )
+        self.weight_omega = (
+            1.0 / self.omega_max**2
+            if weight_omega is None
+            else check_number(self.name, "weight_omega", weight_omega)
+        )
         self.n_u = 2
 
     def params(self) -> dict:
@@ -67,6 +86,8 @@ class CBFQPNative(QPController):
             "gamma1": self.gamma1,
             "a_max": self.a_max,
             "k_v": self.k_v,
+            "weight_a": self.weight_a,
+            "weight_omega": self.weight_omega,
             "heading_k": self.k,
             "fallback": self.fallback,
         }
@@ -109,8 +130,9 @@ class CBFQPNative(QPController):
         # keep 0 <= v + a dt <= v_max
         rows += [np.array([-1.0, 0.0]), np.array([1.0, 0.0])]
         rhs += [v / self.dt, (self.v_max - v) / self.dt]
+        W = np.diag([self.weight_a, self.weight_omega])
         problem = qpsolvers.Problem(
-            np.eye(2), -self._reference, np.array(rows), np.array(rhs), lb=self.u_min, ub=self.u_max
+            W, -W @ self._reference, np.array(rows), np.array(rhs), lb=self.u_min, ub=self.u_max
         )
         return problem, relaxable
 

@@ -292,3 +292,18 @@ def test_cbf_exact_in_strict_mode_raises_with_the_evidence():
     lax.reset(scenario)
     _, info = lax.control(0.0, np.array([0.5, 0.0]))
     assert info.qp_status is QPStatus.INFEASIBLE and info.relaxation > 0
+
+
+def test_native_car_cbf_qp_cost_in_consistent_units():
+    """Each input against its bound: the car passes the paper's scene; with the identity
+    cost (braking cheaper than turning) it deadlocks in front of the first obstacle."""
+    scenario = dubins_scenario()
+    ctrl = make_controller("cbf_qp_native", scenario, solver="piqp")
+    assert (ctrl.weight_a, ctrl.weight_omega) == (1 / 4.0**2, 1 / 10.0**2)
+    from cdfbench import rollout
+
+    assert rollout(scenario, ctrl, scenario.initial_states[0]).status == "reached"
+    identity = make_controller(
+        "cbf_qp_native", scenario, solver="piqp", weight_a=1.0, weight_omega=1.0
+    )
+    assert rollout(scenario, identity, scenario.initial_states[0]).status == "stalled"
