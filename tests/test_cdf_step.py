@@ -189,3 +189,26 @@ def test_compiled_step_uses_the_margin(case, rng):
     _, reference = controllers(case, "quadprog", s_min=5e-4)
     compared, _ = compare_with_quadprog(exact, reference, random_states(exact, scenario, rng, 60))
     assert compared >= 20
+
+
+@pytest.mark.parametrize("case", ["duffing", "single_integrator_3d"])
+def test_compiled_rows_equal_general_rows_near_the_rings_outer_edge(case, rng):
+    """Within 0.01 (squared units) of the sensing ring's outer edge the bump is nearly flat
+    but not quite (the Duffing ring is 0.24 wide: the gradient there is ~1e-7)."""
+    scenario, ctrl = controllers(case, "cdf_exact")
+    fast = ctrl._fast
+    ob = scenario.obstacles[0]
+    n = scenario.system.n_x
+    for gap in (0.002, 0.005, 0.008, 0.0099):
+        for _ in range(3):
+            direction = rng.normal(size=n)
+            x = ob.center + np.sqrt(ob.sensing_radius**2 - gap) * direction / np.linalg.norm(
+                direction
+            )
+            ctrl._fast = fast
+            A1, b1, act1 = ctrl.compute_rows(x)
+            ctrl._fast = None
+            A2, b2, act2 = ctrl.compute_rows(x)
+            assert np.array_equal(act1, act2)
+            assert np.allclose(A1, A2, rtol=1e-10, atol=1e-12)
+            assert np.allclose(b1, b2, rtol=1e-10, atol=1e-12)

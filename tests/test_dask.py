@@ -71,7 +71,7 @@ def test_dask_with_a_killed_worker_equals_serial(tmp_path):
     distributed_rows = pd.read_csv(path)
     assert distributed_rows["run_id"].is_unique and len(distributed_rows) == len(cells)
     pd.testing.assert_frame_equal(
-        serial[REPRODUCIBLE_COLUMNS], distributed_rows[REPRODUCIBLE_COLUMNS]
+        serial[REPRODUCIBLE_COLUMNS], distributed_rows[REPRODUCIBLE_COLUMNS], check_exact=True
     )
 
 
@@ -80,4 +80,6 @@ def test_dask_local_cluster_executor(tmp_path):
     frame = pd.read_csv(run_grid(cells, tmp_path, executor="dask", jobs=2, progress=False))
     serial = pd.read_csv(run_grid(cells, tmp_path / "serial", executor="serial", progress=False))
     assert len(frame) == 4 and frame["status"].notna().all()
-    pd.testing.assert_frame_equal(serial[REPRODUCIBLE_COLUMNS], frame[REPRODUCIBLE_COLUMNS])
+    pd.testing.assert_frame_equal(
+        serial[REPRODUCIBLE_COLUMNS], frame[REPRODUCIBLE_COLUMNS], check_exact=True
+    )

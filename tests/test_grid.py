@@ -56,7 +56,9 @@ def test_same_grid_gives_identical_outcomes(tiny_run, tmp_path):
     cells, csv, _ = tiny_run
     again = run_grid(tiny_grid(), tmp_path / "again", progress=False)
     a, b = pd.read_csv(csv), pd.read_csv(again)
-    pd.testing.assert_frame_equal(a[REPRODUCIBLE_COLUMNS], b[REPRODUCIBLE_COLUMNS])
+    pd.testing.assert_frame_equal(
+        a[REPRODUCIBLE_COLUMNS], b[REPRODUCIBLE_COLUMNS], check_exact=True
+    )
     assert np.allclose(a["min_clearance"], b["min_clearance"], rtol=0, atol=0)
 
 
@@ -68,7 +70,9 @@ def test_resumed_run_equals_uninterrupted(tiny_run, tmp_path):
         fh.write("deadbeef,random_obstacles,torn")  # a torn line, as a crash leaves
     resumed = run_grid(cells, out, progress=False)
     a, b = pd.read_csv(csv), pd.read_csv(resumed)
-    pd.testing.assert_frame_equal(a[REPRODUCIBLE_COLUMNS], b[REPRODUCIBLE_COLUMNS])
+    pd.testing.assert_frame_equal(
+        a[REPRODUCIBLE_COLUMNS], b[REPRODUCIBLE_COLUMNS], check_exact=True
+    )
 
 
 def test_existing_cells_are_skipped_unless_rerun(tiny_run, tmp_path):
@@ -87,7 +91,9 @@ def test_processes_give_the_serial_outcomes(tiny_run, tmp_path):
     cells, csv, _ = tiny_run
     parallel = run_grid(cells, tmp_path / "par", jobs=2, progress=False)
     a, b = pd.read_csv(csv), pd.read_csv(parallel)
-    pd.testing.assert_frame_equal(a[REPRODUCIBLE_COLUMNS], b[REPRODUCIBLE_COLUMNS])
+    pd.testing.assert_frame_equal(
+        a[REPRODUCIBLE_COLUMNS], b[REPRODUCIBLE_COLUMNS], check_exact=True
+    )
 
 
 def test_report_contains_its_table(tiny_run):
@@ -227,3 +233,31 @@ def test_every_solver_of_our_own_records_a_version():
     for solver in own_solvers():
         assert solver in SOLVER_PACKAGES
         assert _versions(solver)["solver_version"]  # numba's, not empty
+
+
+def test_run_ids_tell_apart_every_field_of_a_cell():
+    """Presets, solvers, seeds and starts each give their own run id (a resume must never
+    take one cell's row for another's)."""
+    cells = build_grid(
+        suites=["random_obstacles"],
+        controllers=["qp_cdf"],
+        solvers=["piqp", "osqp"],
+        seeds=[0, 1],
+        settings=("default", "high_accuracy"),
+        suite_options={"random_obstacles": {"n_fields": 1, "n_starts": 2}},
+    )
+    keys = {(c.scenario.name, c.seed, c.start_index, c.solver, c.settings) for c in cells}
+    assert len(keys) == len(cells) == 2 * 2 * 2 * 2 * 2  # seeds, systems, starts, solvers, presets
+    assert len({c.run_id for c in cells}) == len(cells)
+
+
+def test_results_file_keeps_every_float_bit(tmp_path):
+    row = {name: "" for name in COLUMN_NAMES}
+    values = {"min_clearance": 0.1 + 0.2, "time_to_goal": 1 / 3, "wall_time_s": 2.0**-40}
+    row.update(run_id="r1", status="reached", success=True, collided=False, **values)
+    results = ResultsFile(tmp_path / "results.csv")
+    results.start()
+    results.append(row)
+    frame = results.read()
+    for name, value in values.items():
+        assert frame[name].iloc[0] == value  # exact: the CSV holds repr()

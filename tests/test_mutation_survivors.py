@@ -30,10 +30,16 @@ def infeasible_state(ctrl):
 
 
 def test_general_exact_step_records_its_times_in_seconds():
+    """Build and solve time are parts of the call's own duration, measured outside."""
+    import time
+
     _, ctrl = general_duffing()
     for x in ([1.5, 1.5], infeasible_state(ctrl)):
+        start = time.perf_counter()
         _, info = ctrl.control(0.0, np.asarray(x))
-        assert 0.0 < info.build_time < 0.5 and 0.0 < info.solve_time < 0.5, info
+        outside = time.perf_counter() - start
+        assert 0.0 < info.build_time and 0.0 < info.solve_time
+        assert info.build_time + info.solve_time <= outside, (info, outside)
 
 
 def test_general_exact_step_in_strict_mode_keeps_the_evidence():
@@ -80,13 +86,16 @@ def test_rows_inside_an_obstacle_are_vacuous():
 
 
 def test_nominal_fallback_applies_the_callable_nominal():
+    """A nominal inside the box, at a state where the relaxed QP asks something else."""
     _, probe = general_duffing()
     x = infeasible_state(probe)
+    relaxed, _ = probe.control(0.0, x)
+    assert abs(relaxed[0] - (-1.234)) > 0.1
     for solver in ("cdf_exact", "piqp"):
-        ctrl = QPCDF(solver, nominal=lambda z: np.array([5.0]), fallback="nominal", eta=0.01)
+        ctrl = QPCDF(solver, nominal=lambda z: np.array([-1.234]), fallback="nominal", eta=0.01)
         ctrl.reset(duffing_scenario())
         u, info = ctrl.control(0.0, x)
-        assert info.fallback_used and u == pytest.approx([2.0])  # 5 clipped to the box
+        assert info.fallback_used and u == pytest.approx([-1.234], abs=1e-12)
 
 
 def test_shifted_geometric_mean_of_one_and_of_none():
@@ -102,7 +111,7 @@ def test_heading_law_records_its_parameters():
     law = HeadingLaw(DensityGradient(), k=7.0, omega_max=3.0)
     params = law.params()
     assert params["heading_k"] == 7.0 and params["omega_max"] == 3.0
-    assert params["k"] == 80.0  # the inner controller's
+    assert params["k"] == DensityGradient().k  # the inner controller's
 
 
 @pytest.mark.parametrize(

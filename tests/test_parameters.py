@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import re
 
 import pytest
 
@@ -45,10 +46,17 @@ def test_every_controller_has_checked_parameters():
     assert len(CASES) >= 25
 
 
+def message(owner, param, value):
+    """The whole message, anchored: the owner, the parameter, its range, the value given."""
+    name = "heading" if owner == "HeadingLaw" else owner
+    sign = ">=" if param in ZERO_ALLOWED else ">"
+    return rf"^{re.escape(name)}: {param} must be a number {sign} 0, got {re.escape(repr(value))}$"
+
+
 @pytest.mark.parametrize("owner,cls,param,default", CASES, ids=[f"{c[0]}.{c[2]}" for c in CASES])
 @pytest.mark.parametrize("bad", [-1.0, math.nan, math.inf, "fast", True])
 def test_a_bad_value_names_the_parameter(owner, cls, param, default, bad):
-    with pytest.raises(ParameterError, match=rf"{param} must be a number >=? 0, got"):
+    with pytest.raises(ParameterError, match=message(owner, param, bad)):
         build(cls, **{param: bad})
     build(cls, **{param: default})  # the default itself is accepted
 
@@ -61,7 +69,7 @@ def test_zero_only_where_it_means_off(owner, cls, param, default):
         with pytest.raises(ParameterError, match="s_min must be a number > 0"):
             build(cls, s_min=0.0)
     else:
-        with pytest.raises(ParameterError, match=rf"{param} must be a number > 0, got 0.0"):
+        with pytest.raises(ParameterError, match=message(owner, param, 0.0)):
             build(cls, **{param: 0.0})
 
 
@@ -76,3 +84,19 @@ def test_the_other_checks_name_their_parameter():
             CONTROLLERS[name]("piqp", fallback="brake")
     with pytest.raises(TypeError, match="alpah"):  # a misspelt name: Python's own message
         qp_cdf("piqp", alpah=3)
+
+
+def test_parameters_without_a_numeric_default_are_checked_too():
+    from cdfbench import duffing_scenario
+
+    with pytest.raises(ParameterError, match=r"^grad_rho: u_bound must be a number > 0, got -2.0$"):
+        CONTROLLERS["grad_rho"](u_bound=-2.0)
+    for name in ("weight_a", "weight_omega"):
+        with pytest.raises(ParameterError, match=rf"^cbf_qp_native: {name} must be a number > 0"):
+            CONTROLLERS["cbf_qp_native"]("piqp", **{name: 0.0})
+    scenario = duffing_scenario()
+    for name in ("qp_cdf", "clf_cbf_qp"):
+        with pytest.raises(ParameterError, match=rf"^{name}: u_min must be <= u_max"):
+            CONTROLLERS[name]("piqp", u_min=3.0, u_max=-3.0).reset(scenario)
+        with pytest.raises(ParameterError, match=rf"^{name}: u_min and u_max must be finite"):
+            CONTROLLERS[name]("piqp", u_min=math.nan).reset(scenario)

@@ -72,9 +72,17 @@ def pull_to_target(x):
     return np.array([1.0 - x[0] - x[1]])
 
 
+def duffing_off_equilibrium():
+    """The Duffing scene with the target at (1.3, 0): u_eq = x1^3 - x1 = 0.897, not 0."""
+    import dataclasses
+
+    return dataclasses.replace(duffing_scenario(), target=np.array([1.3, 0.0]))
+
+
 # Cases the compiled rows cover (circles / n-spheres on a built-in system) ...
 CASES = {
     "duffing": (duffing_scenario, {}),
+    "duffing_u_eq": (duffing_off_equilibrium, {"nominal": "lqr"}),
     "dubins_plane": (lambda: dubins_scenario().design(), {"nominal": "lqr", "eta": 0.05}),
     "single_integrator_3d": (single_integrator_3d, {"nominal": "lqr"}),
 }
@@ -157,7 +165,11 @@ def test_solutions_satisfy_their_constraints(case, solver, rng):
         assert np.all(np.isfinite(u))
         assert np.all(u >= controller.u_min) and np.all(u <= controller.u_max)
         if info.qp_status is not QPStatus.OPTIMAL:
-            assert info.fallback_used and info.relaxation >= 0
+            assert info.fallback_used
+            if info.qp_status is QPStatus.INFEASIBLE:
+                assert info.relaxation >= 0
+            else:  # osqp fails on some of these QPs even at tight settings: recorded
+                assert info.qp_status is QPStatus.SOLVER_ERROR and "failed" in info.message
             continue
         from cdfbench.solvers.qp import solve
 
@@ -186,6 +198,28 @@ def test_solvers_agree_on_u(case, rng):
             continue
         us = np.array([u for u, _ in controls.values()])
         assert np.max(np.abs(us - us[0])) < 1e-5, dict(zip(controls, us))
+
+
+@pytest.mark.parametrize("case", ALL_CASES)
+def test_rows_equal_finite_differences_of_f_rho_and_g_rho(case, rng):
+    """d and a of each row against div(f rho) / rho and div(g_i rho) / rho by central
+    differences of the products, at the n + 1 points of random states."""
+    from cdfbench.model.density import compute_cdf_row_terms
+
+    make_scenario, params = ALL_CASES[case]
+    scenario = make_scenario()
+    controller = QPCDF("piqp", **{**scenario.controllers.get("qp_cdf", {}), **params})
+    controller.reset(scenario)
+    system, density = controller.system, controller.density
+    for x in random_states(controller, scenario, rng, 10):
+        for z in [x] + [x + controller.eps * e for e in np.eye(system.n_x)]:
+            d, a, active = compute_cdf_row_terms(system, density, z)
+            assert active
+            rho = density.rho(z)
+            div_f_rho, div_g_rho = unnormalised_rows(system, density, z)
+            scale = 1.0 + abs(d) + np.abs(a).max()
+            assert d == pytest.approx(div_f_rho / rho, abs=1e-5 * scale)
+            assert np.allclose(a, div_g_rho / rho, atol=1e-5 * scale)
 
 
 def infeasible_duffing_state(controller, rng):

@@ -67,7 +67,7 @@ def test_readme_examples_run(tmp_path, monkeypatch):
                 f"README promises {claim!r}, got {printed[line]!r}"
             )
             checked += 1
-    assert checked >= 1
+    assert checked == sum(len(printed_claims(b)) for b in blocks) == 3
     for name in ("fig1_density.png", "fig2_duffing.png", "fig3_dubins.png"):
         assert (tmp_path / "reports" / "figures" / name).stat().st_size > 10_000
     assert namespace["traj"].status == "reached"

@@ -93,6 +93,13 @@ class QPController(Controller):
             value = np.asarray(default if given is None else given, dtype=float)
             bounds.append(np.broadcast_to(value, shape).copy())  # contiguous, for numba
         self.u_min, self.u_max = bounds
+        if not (np.all(np.isfinite(bounds[0])) and np.all(np.isfinite(bounds[1]))):
+            raise ParameterError(f"{self.name}: u_min and u_max must be finite, got {bounds}")
+        if np.any(self.u_min > self.u_max):
+            raise ParameterError(
+                f"{self.name}: u_min must be <= u_max, got {self.u_min.tolist()} and "
+                f"{self.u_max.tolist()}"
+            )
         self.reset_fallback_state()
 
     def reset_fallback_state(self) -> None:

@@ -57,9 +57,15 @@ def apply(dest: Path, mutant: dict) -> None:
     path.write_text(text.replace(mutant["find"], mutant["replace"]))
 
 
+ASSERTION_MARKS = ("AssertionError", " - assert ", " - Failed: ")  # what a failing check prints
+
+
 def run_tests(mutant: dict | None, tests: list[str], files: list[str]) -> tuple[str, float, str]:
-    """(killed | survived | passed | failed | timeout, seconds, evidence): the evidence is
-    pytest's first FAILED line (which test, which error) or its closing line."""
+    """(killed | crashed | survived | passed | failed | timeout, seconds, evidence): the
+    evidence is pytest's first FAILED line (which test, which error) or its closing line.
+    A mutant is killed only when a check fails (an assertion, ``pytest.fail``, a missing
+    ``raises``); an exception of another kind (a numba typing error, a crash) is "crashed",
+    which does not count as killed: it tells nothing about the tests."""
     with tempfile.TemporaryDirectory(prefix="cdfbench-mutant-") as tmp:
         dest = Path(tmp) / "tree"
         copy_tree(dest, files)
@@ -81,23 +87,38 @@ def run_tests(mutant: dict | None, tests: list[str], files: list[str]) -> tuple[
         last = (failed or lines or [done.stderr.strip()[-200:]])[0 if failed else -1]
         if done.returncode == 0:
             return ("survived" if mutant else "passed"), seconds, last
+        if done.returncode == 1 and mutant is None:
+            return "failed", seconds, last
+        if done.returncode == 1 and failed and any(mark in failed[0] for mark in ASSERTION_MARKS):
+            return "killed", seconds, last
         if done.returncode == 1:
-            return ("killed" if mutant else "failed"), seconds, last
+            return "crashed", seconds, last
         return f"error (pytest exit {done.returncode})", seconds, last
 
 
 def check_imports_copy(files: list[str]) -> None:
-    """The copy's package is the one imported (not the editable install's)."""
+    """Every module of the copy is imported from the copy, not from the editable install
+    (a file missing from the copy would otherwise load from the working tree)."""
+    code = (
+        "import importlib, pkgutil, sys\n"
+        "import cdfbench, baselines\n"
+        "root = sys.argv[1]\n"
+        "for package in (cdfbench, baselines):\n"
+        "    for info in pkgutil.walk_packages(package.__path__, package.__name__ + '.'):\n"
+        "        module = importlib.import_module(info.name)\n"
+        "        assert module.__file__.startswith(root), (info.name, module.__file__)\n"
+        "    assert package.__file__.startswith(root), package.__file__\n"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         dest = Path(tmp) / "tree"
-        copy_tree(dest, ["cdfbench/__init__.py", "cdfbench/__init__.pyi", "cdfbench/_version.py"])
-        code = "import cdfbench; print(cdfbench.__file__)"
-        env = {**os.environ, "PYTHONPATH": str(dest)}
+        copy_tree(dest, files)
+        env = {**os.environ, "PYTHONPATH": str(dest), "NUMBA_CACHE_DIR": str(Path(tmp) / "nb")}
         out = subprocess.run(
-            [sys.executable, "-c", code], cwd=dest, env=env, capture_output=True, text=True
-        )
-        if not out.stdout.strip().startswith(str(dest)):
-            raise SystemExit(f"the copy is not imported: {out.stdout or out.stderr}")
+            [sys.executable, "-c", code, str(dest)], cwd=dest, env=env, capture_output=True,
+            text=True,
+        )  # fmt: skip
+        if out.returncode != 0:
+            raise SystemExit(f"the copy is not what is imported: {out.stderr.strip()[-400:]}")
 
 
 def main(argv=None) -> int:
