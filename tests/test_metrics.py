@@ -126,7 +126,7 @@ def test_qp_columns_count_what_they_say():
     """Solver failures, infeasible steps, the largest violation and the solve and build
     time quantiles, each from steps made to tell them apart."""
     scenario = plane(target=(9.0, 0.0), start=(0.0, 0.0), sphere=((5.0, 5.0), 0.5, 1.0), dt=1.0)
-    statuses = [QPStatus.OPTIMAL] * 6 + [QPStatus.INFEASIBLE, QPStatus.SOLVER_ERROR] * 2
+    statuses = [QPStatus.OPTIMAL] * 6 + [QPStatus.INFEASIBLE] * 3 + [QPStatus.SOLVER_ERROR]
     solve_us = [1, 2, 3, 4, 5, 6, 7, 8, 9, 100]
     build_us = [10, 20, 30, 40, 50, 60, 70, 80, 90, 1000]
     violations = [0.0, 1e-9, 3e-7, 2e-8, 0.0, 1e-10, math.nan, math.nan, math.nan, math.nan]
@@ -144,7 +144,7 @@ def test_qp_columns_count_what_they_say():
     x = np.column_stack([np.arange(11.0), np.zeros(11)])
     u = np.ones((10, 2))
     m = trajectory_metrics(Trajectory(np.arange(11.0), x, u, infos, "timeout"), scenario)
-    assert m["qp_steps"] == 10 and m["qp_infeasible_steps"] == 2 and m["solver_failures"] == 2
+    assert m["qp_steps"] == 10 and m["qp_infeasible_steps"] == 3 and m["solver_failures"] == 1
     assert m["fallback_steps"] == 4
     assert m["max_violation"] == 3e-7
     assert m["solve_time_median_us"] == pytest.approx(5.5)

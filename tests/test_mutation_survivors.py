@@ -188,3 +188,30 @@ def test_function_obstacle_gradients_and_clearance():
     assert np.allclose(given.grad_b(points), 5 * points)
     assert np.allclose(given.clearance(points), 42.0)
     assert given.dims == (0, 1)
+
+
+def test_obstacle_on_trailing_coordinates():
+    """A circle on coordinates (1, 2) of a 3-D state: functions and gradients in place."""
+    from cdfbench import Sphere
+
+    ob = Sphere((1.0, -2.0), 0.5, 0.9, dims=(1, 2))
+    x = np.array([7.0, 1.3, -1.6])
+    assert ob.c(x) == pytest.approx(0.3**2 + 0.4**2 - 0.25)
+    h = 1e-6
+    for f, grad in ((ob.c, ob.grad_c), (ob.b, ob.grad_b)):
+        fd = [(f(x + h * e) - f(x - h * e)) / (2 * h) for e in np.eye(3)]
+        assert np.allclose(grad(x), fd, atol=1e-6)
+    assert grad(x)[0] == 0.0
+    assert ob.clearance(x) == pytest.approx(0.5 - 0.5)
+
+
+def test_contains_is_the_closed_obstacle():
+    """On the surface and a hair inside: inside (a collision); a hair outside: not."""
+    from cdfbench import Sphere
+
+    ob = Sphere((0.0, 0.0), 1.0, 1.5)
+    assert ob.contains(np.array([1.0, 0.0]))
+    assert ob.contains(np.array([1.0 - 1e-9, 0.0]))
+    assert not ob.contains(np.array([1.0 + 1e-9, 0.0]))
+    e = Ellipse((0.0, 0.0), (2.0, 1.0), sensing_margin=0.5)
+    assert e.contains(np.array([0.0, 1.0 - 1e-9])) and not e.contains(np.array([0.0, 1.0 + 1e-9]))
