@@ -94,7 +94,8 @@ class QPController(Controller):
             bounds.append(np.broadcast_to(value, shape).copy())  # contiguous, for numba
         self.u_min, self.u_max = bounds
         if not (np.all(np.isfinite(bounds[0])) and np.all(np.isfinite(bounds[1]))):
-            raise ParameterError(f"{self.name}: u_min and u_max must be finite, got {bounds}")
+            got = [b.tolist() for b in bounds]
+            raise ParameterError(f"{self.name}: u_min and u_max must be finite, got {got}")
         if np.any(self.u_min > self.u_max):
             raise ParameterError(
                 f"{self.name}: u_min must be <= u_max, got {self.u_min.tolist()} and "

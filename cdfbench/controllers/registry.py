@@ -64,7 +64,7 @@ def why_not_applicable(name: str, scenario, solver: str | None = None) -> str:
     """Why controller ``name`` (with ``solver``) cannot run on ``scenario``; "" if it can."""
     system = controlled_system(name, scenario)
     if not is_applicable(name, scenario):
-        return f"controller '{name}' does not apply to {system.name}"
+        return f"controller '{name}' does not apply to {scenario.system.name}"
     if solver not in (None, "none") and not solver_applies(name, solver, scenario):
         return (
             f"solver '{solver}' does not solve {name}'s QP on {system.name} ({system.n_u} inputs)"
