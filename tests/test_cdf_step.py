@@ -19,19 +19,26 @@ def controllers(case, solver, **extra):
     return scenario, ctrl
 
 
+def assert_rows_agree(ctrl, fast, x, rtol=1e-10, atol=1e-12):
+    """The compiled rows (``fast``) and the general ones at x: the same active rows and
+    values; returns the active flags."""
+    ctrl._fast = fast
+    A1, b1, act1 = ctrl.compute_rows(x)
+    ctrl._fast = None
+    A2, b2, act2 = ctrl.compute_rows(x)
+    assert np.array_equal(act1, act2), (x, act1, act2)
+    assert np.allclose(A1, A2, rtol=rtol, atol=atol)
+    assert np.allclose(b1, b2, rtol=rtol, atol=atol)
+    return act1
+
+
 @pytest.mark.parametrize("case", CASES)
 def test_compiled_rows_equal_general_rows(case, rng):
     scenario, ctrl = controllers(case, "cdf_exact")
     assert ctrl._fast is not None
     fast = ctrl._fast
     for x in random_states(ctrl, scenario, rng, 40):
-        ctrl._fast = fast
-        A1, b1, act1 = ctrl.compute_rows(x)
-        ctrl._fast = None
-        A2, b2, act2 = ctrl.compute_rows(x)
-        assert np.array_equal(act1, act2)
-        assert np.allclose(A1, A2, rtol=1e-10, atol=1e-12)
-        assert np.allclose(b1, b2, rtol=1e-10, atol=1e-12)
+        assert_rows_agree(ctrl, fast, x)
 
 
 def general_path(case, **extra):
@@ -205,10 +212,4 @@ def test_compiled_rows_equal_general_rows_near_the_rings_outer_edge(case, rng):
             x = ob.center + np.sqrt(ob.sensing_radius**2 - gap) * direction / np.linalg.norm(
                 direction
             )
-            ctrl._fast = fast
-            A1, b1, act1 = ctrl.compute_rows(x)
-            ctrl._fast = None
-            A2, b2, act2 = ctrl.compute_rows(x)
-            assert np.array_equal(act1, act2)
-            assert np.allclose(A1, A2, rtol=1e-10, atol=1e-12)
-            assert np.allclose(b1, b2, rtol=1e-10, atol=1e-12)
+            assert_rows_agree(ctrl, fast, x)
