@@ -194,8 +194,9 @@ def cmd_compare(args) -> int:
             raise CdfbenchError(
                 f"{run}: no results/results.csv; give a directory `run --out` wrote"
             )
-    print(compare_runs(args.a, args.b))
-    return 0
+    text, differences = compare_runs(args.a, args.b)
+    print(text)
+    return 1 if differences else 0  # like diff: 1 when the outcomes differ
 
 
 def cmd_perf(args) -> int:
@@ -210,7 +211,10 @@ def cmd_perf(args) -> int:
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from cdfbench._version import __version__
+
     parser = argparse.ArgumentParser(prog="cdfbench", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"cdfbench {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a grid and write results/ and reports/")
     run.add_argument(

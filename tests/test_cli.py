@@ -139,12 +139,15 @@ def test_compare_pairs_main_solvers_and_maps(tmp_path, capsys):
 
     write("fast", "cdf_exact", "reached", "stalled")
     write("slow", "piqp", "timeout", "stalled")
-    assert main(["compare", str(tmp_path / "fast"), str(tmp_path / "slow")]) == 0
+    assert main(["compare", str(tmp_path / "fast"), str(tmp_path / "slow")]) == 1  # one differs
     out = capsys.readouterr().out
+    assert "1 paired cells and map starts differ." in out
     assert "| same solver in both | 1 | 1 |" in out  # osqp on start 0
     assert "| main solvers (a's against b's) | 3 | 2 |" in out  # cdf_exact against piqp
     assert "start 2 qp_cdf cdf_exact / piqp: reached / timeout" in out
     assert "| m | 2 | 2 (100.0%) |" in out
+    assert main(["compare", str(tmp_path / "fast"), str(tmp_path / "fast")]) == 0
+    assert "0 paired cells and map starts differ." in capsys.readouterr().out
     assert main(["compare", str(tmp_path / "fast"), str(tmp_path / "none")]) == 2
 
 
@@ -167,3 +170,11 @@ def test_basins_command_writes_maps(tmp_path):
     frame = pd.read_csv(tmp_path / "basins" / "duffing_qp_cdf.csv")
     assert len(frame) == 25 and set(frame["status"]) <= {"reached", "inside", "timeout"}
     assert "duffing" in (tmp_path / "basins.md").read_text()
+
+
+def test_version(capsys):
+    from cdfbench import __version__
+
+    with pytest.raises(SystemExit) as caught:
+        main(["--version"])
+    assert caught.value.code == 0 and capsys.readouterr().out.strip() == f"cdfbench {__version__}"

@@ -24,12 +24,14 @@ def _main_rows(frame: pd.DataFrame) -> pd.DataFrame:
     return frame[most].drop_duplicates(KEY)
 
 
-def compare_runs(a, b) -> str:
-    """Markdown: status agreement of the paired cells and of every basin map in both."""
+def compare_runs(a, b) -> tuple[str, int]:
+    """Markdown: status agreement of the paired cells and of every basin map in both; and
+    how many paired cells and map starts differ (0: the runs agree)."""
     a, b = Path(a), Path(b)
     ra = pd.read_csv(a / "results" / "results.csv")
     rb = pd.read_csv(b / "results" / "results.csv")
     same_solver = ra.merge(rb, on=[*KEY, "solver", "settings"], suffixes=("_a", "_b"))
+    same_solver["solver_a"] = same_solver["solver_b"] = same_solver["solver"]
     mains = _main_rows(ra).merge(_main_rows(rb), on=KEY, suffixes=("_a", "_b"))
     mains = mains[mains["solver_a"] != mains["solver_b"]]
     lines = [f"Outcomes of {a} (a) and {b} (b).", "", "| cells | pairs | same status |",
@@ -40,6 +42,7 @@ def compare_runs(a, b) -> str:
         lines.append(f"| {name} | {len(pairs)} | {same} |")
     differ = pd.concat([same_solver, mains])
     differ = differ[differ["status_a"] != differ["status_b"]]
+    differences = len(differ)
     for r in differ.head(20).to_dict("records"):
         lines.append(
             f"\n- {r['scenario']} start {r['start_index']} {r['controller']} "
@@ -55,6 +58,7 @@ def compare_runs(a, b) -> str:
         mb = pd.read_csv(b / "reports" / "basins" / name)
         runs = ma["status"] != "inside"
         same = (ma["status"] == mb["status"])[runs]
+        differences += int((~same).sum())
 
         def counts(m, runs=runs):
             return ", ".join(f"{k} {v}" for k, v in m["status"][runs].value_counts().items())
@@ -63,4 +67,5 @@ def compare_runs(a, b) -> str:
             f"| {name[:-4]} | {int(runs.sum())} | {int(same.sum())} ({same.mean():.1%}) | "
             f"{counts(ma)} | {counts(mb)} |"
         )
-    return "\n".join(lines)
+    lines.append(f"\n{differences} paired cells and map starts differ.")
+    return "\n".join(lines), differences
