@@ -169,6 +169,15 @@ class QPCDF(QPController):
             return self.lqr(x)
         return np.asarray(self.nominal(x), dtype=float).reshape(self.system.n_u)
 
+    def pull_points(self, x: np.ndarray) -> np.ndarray:
+        """R (n+1, m): the point the cost pulls each block u^j towards, u_nom(x) for the
+        blocks ``nominal_blocks`` names and 0 for the others (all 0 without a nominal)."""
+        R = np.zeros((self.system.n_x + 1, self.system.n_u))
+        u_nom = self.nominal_control(x)
+        if u_nom is not None:
+            R[: len(R) if self.nominal_blocks == "all" else 1] = u_nom
+        return R
+
     def reference(self, x):
         u_nom = self.nominal_control(x)
         return self.lqr(x) if u_nom is None else u_nom
@@ -233,10 +242,7 @@ class QPCDF(QPController):
         lb = np.concatenate([np.tile(self.u_min, n + 1), [self.s_min]])
         ub = np.concatenate([np.tile(self.u_max, n + 1), [self.beta]])
         q = np.zeros(n_w)
-        u_nom = self.nominal_control(x)
-        if u_nom is not None:
-            blocks = n + 1 if self.nominal_blocks == "all" else 1
-            q[: blocks * m] = np.tile(-2.0 * u_nom, blocks)
+        q[: m * (n + 1)] = -2.0 * self.pull_points(x).ravel()
         problem = qpsolvers.Problem(2.0 * np.eye(n_w), q, G, h, lb=lb, ub=ub)
         return problem, np.arange(len(rows))
 
@@ -267,10 +273,7 @@ class QPCDF(QPController):
         start = time.perf_counter_ns()
         A, b, active = self.compute_rows(x)
         C = self.coupling(x)
-        R = np.zeros_like(A)
-        u_nom = self.nominal_control(x)
-        if u_nom is not None:
-            R[: len(R) if self.nominal_blocks == "all" else 1] = u_nom
+        R = self.pull_points(x)
         beta_p = self.beta - self.s_min
         mid = time.perf_counter_ns()
         U, scratch = np.empty_like(A), np.empty(3 * A.shape[1])

@@ -90,8 +90,7 @@ def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200
     prepared = []
     for x in states:
         A, b, active = exact.compute_rows(x)
-        R = np.zeros_like(A)
-        R[: len(R) if exact.nominal_blocks == "all" else 1] = exact.nominal_control(x)
+        R = exact.pull_points(x)
         prepared.append((A, b, active, R))
     U = np.empty_like(prepared[0][0])
     beta_p = exact.beta - exact.s_min
