@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import qpsolvers
 
-from cdfbench.controllers.base import QPStatus, StepInfo, check_number
+from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.model.lqr import compute_lqr
@@ -38,7 +38,9 @@ class CBFQPNative(QPController):
     dimensionless cost in which a full brake and a full turn cost the same (the identity,
     mixing m/s^2 with rad/s, made braking 6x cheaper than turning and deadlocked the car
     in front of the paper's first obstacle; docs/decisions.md B4). gamma0 and gamma1 [1/s]
-    are the two class-K (linear) gains of the second-order barrier.
+    are the two class-K (linear) gains of the second-order barrier. Within ``eta`` of the
+    target (default: the scenario's ``handover_radius``, as for every controller) the nominal
+    is applied unfiltered: the common hand-over.
     """
 
     name = "cbf_qp_native"
@@ -61,6 +63,7 @@ class CBFQPNative(QPController):
         v_max: float = 2.0 * math.sqrt(2.0),
         weight_a: float | None = None,
         weight_omega: float | None = None,
+        eta: float | None = None,
         **qp_options,
     ):
         super().__init__(solver, **qp_options)
@@ -78,6 +81,8 @@ class CBFQPNative(QPController):
             if weight_omega is None
             else check_number(self.name, "weight_omega", weight_omega)
         )
+        self._eta = None if eta is None else check_number(self.name, "eta", eta, strict=False)
+        self.eta = self._eta  # the scenario's hand-over radius once reset, if None
         self.n_u = 2
 
     def params(self) -> dict:
@@ -89,11 +94,14 @@ class CBFQPNative(QPController):
             "weight_a": self.weight_a,
             "weight_omega": self.weight_omega,
             "heading_k": self.k,
+            "eta": self.eta,
             "fallback": self.fallback,
         }
 
     def reset(self, scenario) -> None:
         self.scenario, self.dt = scenario, scenario.dt
+        self.eta = handover_radius(self._eta, scenario)
+        self.target = np.asarray(scenario.target, dtype=float)
         self.planar_lqr = compute_lqr(SingleIntegrator(2), scenario.target)
         self.heading = HeadingLaw(
             _Planar(self.planar_lqr, scenario), k=self.k, omega_max=self.omega_max, v_max=self.v_max
@@ -113,7 +121,7 @@ class CBFQPNative(QPController):
         e_perp = np.array([-math.sin(theta), math.cos(theta)])
         rows, rhs = [], []
         self._uncontrolled, self._barrier_min = 0, math.inf
-        for ob in self.scenario.obstacles:
+        for ob in self.scenario.grown_obstacles:
             r = p - ob.center[:2]
             d = float(ob.c(x))
             d_dot = 2.0 * v * (r @ e_theta)
@@ -140,7 +148,11 @@ class CBFQPNative(QPController):
         x = self.check_state(x, 3)
         (v_ref, omega_ref), _ = self.heading.control(t, x)
         self._reference = np.array([self.k_v * (v_ref - self.v), omega_ref])
-        (a, omega), info = self.solve_step(t, x)
+        if np.linalg.norm(x[:2] - self.target) <= self.eta:  # the hand-over: the nominal itself
+            a, omega = self._finish(self._reference)
+            info = StepInfo(QPStatus.NO_QP, self.solver, mode="local")
+        else:
+            (a, omega), info = self.solve_step(t, x)
         self.v = float(np.clip(self.v + a * self.dt, 0.0, self.v_max))
         return np.array([self.v, omega]), replace(
             info,

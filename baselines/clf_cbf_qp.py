@@ -20,7 +20,7 @@ from dataclasses import replace
 import numpy as np
 import qpsolvers
 
-from cdfbench.controllers.base import QPStatus, StepInfo, check_number
+from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.exceptions import ControllerError, InfeasibleQP
 from cdfbench.solvers.cbf_exact import (
@@ -46,8 +46,8 @@ class CLFCBFQP(QPController):
         c: CLF decay rate.
         p: weight of the CLF relaxation delta.
         gamma: linear class-K gain of the CBF rows.
-        eta: radius around the target where the LQR is applied directly (as QP-CDF does;
-            0 turns it off).
+        eta: radius around the target where the LQR is applied directly (default: the
+            scenario's ``handover_radius``, as for QP-CDF; 0 turns it off).
         u_min, u_max: input bounds (default: the scenario's).
         P, Q, R: as for QP-CDF (P defaults to the CARE solution).
         fallback, relax_weight, strict, solver_settings: see ``QPController``; the CBF rows
@@ -68,7 +68,7 @@ class CLFCBFQP(QPController):
         c: float = 0.5,
         p: float = 100.0,
         gamma: float = 0.5,
-        eta: float = 0.0,
+        eta: float | None = None,
         u_min=None,
         u_max=None,
         P=None,
@@ -80,7 +80,8 @@ class CLFCBFQP(QPController):
         self.c = check_number(self.name, "c", c)
         self.p = check_number(self.name, "p", p)
         self.gamma = check_number(self.name, "gamma", gamma)
-        self.eta = check_number(self.name, "eta", eta, strict=False)
+        self._eta = None if eta is None else check_number(self.name, "eta", eta, strict=False)
+        self.eta = self._eta  # the scenario's hand-over radius once reset, if None
         self.set_design(u_min, u_max, P, Q, R)
 
     def params(self) -> dict:
@@ -94,6 +95,7 @@ class CLFCBFQP(QPController):
         }
 
     def reset(self, scenario) -> None:
+        self.eta = handover_radius(self._eta, scenario)
         self.reset_design(scenario)
         self.P = self.P_V
         if self.solver == EXACT:
@@ -103,7 +105,7 @@ class CLFCBFQP(QPController):
         """Work arrays for cbf_exact, and the compiled rows if the system and shapes allow."""
         from cdfbench.solvers.packed_scene import sphere_arrays, system_code
 
-        m, n_obs = self.n_u, len(scenario.obstacles)
+        m, n_obs = self.n_u, len(scenario.grown_obstacles)
         if not self.solver_applies(EXACT, self.system):
             raise ControllerError(
                 f"{EXACT} solves CLF-CBF QPs with at most {MAX_INPUTS} inputs; "
@@ -119,7 +121,7 @@ class CLFCBFQP(QPController):
         )
         self._warm = cold_start()  # the last optimum's active set, tried first
         code = system_code(self.system)
-        spheres = sphere_arrays(scenario.obstacles, self.system.n_x)
+        spheres = sphere_arrays(scenario.grown_obstacles, self.system.n_x)
         self._compiled = None
         if code is not None and spheres is not None:
             centres, r2, _ = spheres
@@ -139,7 +141,7 @@ class CLFCBFQP(QPController):
         rows = [np.concatenate([grad_V @ g, [-1.0]])]
         rhs = [-(grad_V @ f) - self.c * V]
         self._uncontrolled, self._barrier_min = 0, math.inf
-        for ob in self.scenario.obstacles:
+        for ob in self.scenario.grown_obstacles:
             h = float(ob.c(x))
             grad_h = ob.grad_c(x)
             Lg_h = grad_h @ g
@@ -169,7 +171,7 @@ class CLFCBFQP(QPController):
         relaxed QP exactly too when it has no solution (with more than MAX_SOFT obstacles,
         through qpsolvers with EXACT_FALLBACK)."""
         H, q, G, h, w = self._small
-        m, n_obs = self.n_u, len(self.scenario.obstacles)
+        m, n_obs = self.n_u, len(self.scenario.grown_obstacles)
         start = time.perf_counter_ns()
         if self._compiled is not None:
             obs, code, damping = self._compiled

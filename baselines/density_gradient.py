@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from cdfbench.controllers.base import Controller, QPStatus, StepInfo, check_number
+from cdfbench.controllers.base import Controller, QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.exceptions import ControllerError
 from cdfbench.model.density import Density
 from cdfbench.model.lqr import compute_lqr
@@ -23,7 +23,8 @@ class DensityGradient(Controller):
     Args:
         k: gain.
         alpha: density exponent.
-        goal_radius: radius of the LQR region.
+        goal_radius: radius of the LQR region (default: the scenario's ``handover_radius``,
+            as for every controller).
         u_bound: bound on max_i |u_i| (default: the scenario's u_max).
     """
 
@@ -38,12 +39,15 @@ class DensityGradient(Controller):
         *,
         k: float = 80.0,
         alpha: float = 0.2,
-        goal_radius: float = 0.1,
+        goal_radius: float | None = None,
         u_bound: float | None = None,
     ):
         self.k = check_number(self.name, "k", k)
         self.alpha = check_number(self.name, "alpha", alpha)
-        self.goal_radius = check_number(self.name, "goal_radius", goal_radius, strict=False)
+        self._goal_radius = (
+            None if goal_radius is None else check_number(self.name, "goal_radius", goal_radius, strict=False)
+        )
+        self.goal_radius = self._goal_radius  # the scenario's hand-over radius once reset
         self._u_bound = None if u_bound is None else check_number(self.name, "u_bound", u_bound)
 
     def params(self) -> dict:
@@ -52,10 +56,11 @@ class DensityGradient(Controller):
     def reset(self, scenario) -> None:
         if not self.applies_to(scenario.system):
             raise ControllerError("grad_rho is defined for single integrators only")
+        self.goal_radius = handover_radius(self._goal_radius, scenario)
         self.system = scenario.system
         self.target = np.asarray(scenario.target, dtype=float)
         self.lqr = compute_lqr(self.system, self.target)
-        self.density = Density(scenario.obstacles, self.target, self.lqr.P, self.alpha)
+        self.density = Density(scenario.grown_obstacles, self.target, self.lqr.P, self.alpha)
         self.u_bound = float(np.min(scenario.u_max) if self._u_bound is None else self._u_bound)
 
     def control(self, t, x):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -168,12 +169,16 @@ def test_batched_grad_rho_equals_one_at_a_time(case):
     batch = rollout_batch(scenario, x0s, make_controller("grad_rho", scenario))
     for i, x0 in enumerate(x0s):
         traj = rollout(scenario, make_controller("grad_rho", scenario), x0)
-        # a car that circles until the timeout (its heading at ~200 rad) amplifies the last
-        # bit of grad rho (numpy's and the compiled one differ by an ulp) to 1e-5..1e-2 in
-        # its end state: there only the outcome and step counts are compared
-        if traj.status == "timeout" and case == "random_car":
+        # the car amplifies the last bit of grad rho (numpy's and the compiled one differ by
+        # an ulp): to 1e-5 in the end state of a reached run, to 1e-5..1e-2 in one that
+        # circles until the timeout (its heading at ~200 rad). For the car the outcome and
+        # step counts are compared exactly, the clearance to 1e-6 (not after a timeout)
+        if case == "random_car":
             assert batch["status"][i] == traj.status
             assert batch["n_steps"][i] == len(traj.infos)
+            if traj.status != "timeout":
+                clearance = trajectory_metrics(traj, scenario)["min_clearance"]
+                assert batch["min_clearance"][i] == pytest.approx(clearance, abs=1e-6)
         else:
             assert_same_run(batch, i, scenario, traj, final_atol=1e-9)
     assert len(set(batch["status"])) > 1  # more than one outcome is exercised
@@ -218,9 +223,11 @@ def test_small_qp_solver_on_nearly_degenerate_qps():
 
 
 def test_batched_car_collisions_equal_one_at_a_time():
-    """Random headings make the car under QP-CDF collide (the heading law drives at |u|
-    whatever the heading error): collisions, their clearance and step, as one at a time."""
-    scenario = random_scenarios(0, n_fields=1, systems=("dubins",))[0]
+    """Random headings make the car under QP-CDF collide with the paper's heading law (it
+    drives at |u| whatever the heading error): collisions, their clearance and step, as one
+    at a time. The aligned law avoids them from the same starts."""
+    aligned = random_scenarios(0, n_fields=1, systems=("dubins",))[0]
+    scenario = replace(aligned, heading={**aligned.heading, "speed": "paper"})
     x0s = np.array(
         [
             [0.04362499146542287, 2.610434542726609, -1.1126214046256604],
@@ -235,3 +242,5 @@ def test_batched_car_collisions_equal_one_at_a_time():
         assert_same_run(batch, i, scenario, traj)
     assert list(batch["status"][:3]) == ["collision"] * 3
     assert np.all((batch["min_clearance"][:3] < 0) & (batch["min_clearance"][:3] > -0.02))
+    safe = rollout_batch(aligned, x0s, make_controller("qp_cdf", aligned, solver="cdf_exact"))
+    assert "collision" not in set(safe["status"]) and np.all(safe["min_clearance"] > 0)

@@ -17,7 +17,7 @@ from cdfbench.solvers import cdf_exact
 
 def general_duffing(**params):
     scenario = duffing_scenario()
-    ctrl = QPCDF("cdf_exact", **{**scenario.controllers["qp_cdf"], **params})
+    ctrl = QPCDF("cdf_exact", **{**scenario.controllers.get("qp_cdf", {}), **params})
     ctrl.reset(scenario)
     ctrl._fast = ctrl._kernel = None  # the general exact step
     return scenario, ctrl
@@ -64,7 +64,7 @@ def test_general_exact_step_uses_the_margin():
     from test_qp_cdf import random_states
 
     scenario, ctrl = general_duffing(s_min=5e-4)
-    reference = QPCDF("quadprog", **{**scenario.controllers["qp_cdf"], "s_min": 5e-4})
+    reference = QPCDF("quadprog", **{**scenario.controllers.get("qp_cdf", {}), "s_min": 5e-4})
     reference.reset(scenario)
     compared = 0
     for x in random_states(ctrl, scenario, np.random.default_rng(1), 60):
@@ -78,7 +78,7 @@ def test_general_exact_step_uses_the_margin():
 
 def test_rows_inside_an_obstacle_are_vacuous():
     scenario = duffing_scenario()
-    ctrl = QPCDF("piqp", **scenario.controllers["qp_cdf"])
+    ctrl = QPCDF("piqp", **scenario.controllers.get("qp_cdf", {}))
     ctrl.reset(scenario)
     inside = scenario.obstacles[0].center
     d, a, active = compute_cdf_row_terms(ctrl.system, ctrl.density, inside)

@@ -8,11 +8,12 @@ import pytest
 from cdfbench import dubins_scenario, duffing_scenario, make_controller, rollout
 from cdfbench.controllers.base import QPStatus
 from cdfbench.model.obstacles import min_clearance
+from cdfbench.studies.paper import paper_setting
 
 
 @pytest.mark.parametrize("start", range(7))
 def test_duffing_every_start_is_safe_and_reaches(start):
-    scenario = duffing_scenario()
+    scenario = paper_setting(duffing_scenario())
     x0 = scenario.initial_states[start]
     traj = rollout(scenario, make_controller("qp_cdf", scenario, solver="piqp"), x0)
     assert traj.status == "reached", traj.message
@@ -23,7 +24,7 @@ def test_duffing_every_start_is_safe_and_reaches(start):
 
 
 def test_dubins_is_safe_and_reaches():
-    scenario = dubins_scenario()
+    scenario = paper_setting(dubins_scenario())
     traj = rollout(
         scenario, make_controller("qp_cdf", scenario, solver="piqp"), scenario.initial_states[0]
     )

@@ -22,7 +22,10 @@ def numeric_parameters(cls):
     for klass in (cls, QPController) if issubclass(cls, QPController) else (cls,):
         for name, p in inspect.signature(klass.__init__).parameters.items():
             default = p.default
-            if isinstance(default, int | float) and not isinstance(default, bool):
+            optional_number = default is None and str(p.annotation) == "float | None"
+            if optional_number or (
+                isinstance(default, int | float) and not isinstance(default, bool)
+            ):
                 found.setdefault(name, default)
     return found
 
@@ -43,7 +46,7 @@ CASES = [
 def test_every_controller_has_checked_parameters():
     names = {case[0] for case in CASES}
     assert names == {"qp_cdf", "clf_cbf_qp", "cbf_qp_native", "grad_rho", "HeadingLaw"}
-    assert len(CASES) >= 25
+    assert len(CASES) >= 30
 
 
 def message(owner, param, value):

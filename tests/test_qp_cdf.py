@@ -233,14 +233,14 @@ def infeasible_duffing_state(controller, rng):
 
 def test_infeasible_qp_falls_back_and_records(rng):
     scenario = duffing_scenario()
-    controller = QPCDF("clarabel", **scenario.controllers["qp_cdf"])
+    controller = QPCDF("clarabel", **scenario.controllers.get("qp_cdf", {}))
     controller.reset(scenario)
     x = infeasible_duffing_state(controller, rng)
     u, info = controller.control(0.0, x)
     assert info.qp_status is QPStatus.INFEASIBLE and info.fallback_used
     assert info.relaxation > 1e-6 and "least slack" in info.message
     assert np.all(np.abs(u) <= 2.0)
-    strict = QPCDF("clarabel", strict=True, **scenario.controllers["qp_cdf"])
+    strict = QPCDF("clarabel", strict=True, **scenario.controllers.get("qp_cdf", {}))
     strict.reset(scenario)
     with pytest.raises(InfeasibleQP) as excinfo:
         strict.control(0.0, x)
@@ -250,9 +250,7 @@ def test_infeasible_qp_falls_back_and_records(rng):
 def test_relaxed_fallback_keeps_the_least_violation(rng):
     """The relaxed QP's slack on the row at x is no larger than the best any bounded u gets."""
     scenario = duffing_scenario()
-    controller = QPCDF(
-        "clarabel", solver_settings=ACCURATE["clarabel"], **scenario.controllers["qp_cdf"]
-    )
+    controller = QPCDF("clarabel", solver_settings=ACCURATE["clarabel"], nominal="none")
     controller.reset(scenario)
     from cdfbench.model.density import compute_cdf_row_terms
 
@@ -267,7 +265,7 @@ def test_relaxed_fallback_keeps_the_least_violation(rng):
 @pytest.mark.parametrize("fallback", ["zero", "nominal", "hold"])
 def test_other_fallbacks(fallback, rng):
     scenario = duffing_scenario()
-    controller = QPCDF("piqp", fallback=fallback, **scenario.controllers["qp_cdf"])
+    controller = QPCDF("piqp", fallback=fallback, **scenario.controllers.get("qp_cdf", {}))
     controller.reset(scenario)
     x = infeasible_duffing_state(controller, rng)
     u, info = controller.control(0.0, x)
@@ -280,7 +278,7 @@ def test_other_fallbacks(fallback, rng):
 
 def test_local_lqr_inside_eta_ball():
     scenario = duffing_scenario()
-    controller = QPCDF("piqp", **scenario.controllers["qp_cdf"])
+    controller = QPCDF("piqp", **scenario.controllers.get("qp_cdf", {}))
     controller.reset(scenario)
     x = np.array([1.005, 0.003])
     u, info = controller.control(0.0, x)
@@ -291,9 +289,7 @@ def test_local_lqr_inside_eta_ball():
 def test_minimum_norm_control_is_zero_where_the_drift_suffices():
     """Algorithm 1's cost with no nominal: where u = 0 is feasible, the solution is ~0."""
     scenario = duffing_scenario()
-    controller = QPCDF(
-        "clarabel", solver_settings=ACCURATE["clarabel"], **scenario.controllers["qp_cdf"]
-    )
+    controller = QPCDF("clarabel", solver_settings=ACCURATE["clarabel"], nominal="none")
     controller.reset(scenario)
     from cdfbench.model.density import compute_cdf_row_terms
 

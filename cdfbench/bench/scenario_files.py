@@ -34,6 +34,8 @@ TOP_KEYS = {
     "heading": False,
     "stall_speed": False,
     "stall_time": False,
+    "body_radius": False,
+    "handover_radius": False,
 }
 SYSTEM_KEYS = {
     "duffing": {"name", "damping"},
@@ -44,7 +46,7 @@ OBSTACLE_KEYS = {
     "circle": {"shape", "center", "radius", "sensing_radius"},
     "ellipse": {"shape", "center", "axes", "angle", "sensing_axes", "sensing_margin"},
 }
-HEADING_KEYS = {"k", "omega_max", "v_max", "min_speed"}
+HEADING_KEYS = {"k", "omega_max", "v_max", "min_speed", "speed"}
 
 
 class _Problems:
@@ -149,6 +151,12 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     for key in ("dt", "horizon", "goal_tolerance", "stall_speed", "stall_time"):
         if key in data:
             scalars[key] = _number(problems, key, data[key], positive=True)
+    for key in ("body_radius", "handover_radius"):
+        if key in data:
+            value = _number(problems, key, data[key])
+            if value is not None and value < 0:
+                problems.add(key, f"must be >= 0, got {data[key]!r}")
+            scalars[key] = value if value is not None and value >= 0 else None
     if scalars.get("dt") and scalars.get("horizon") and scalars["dt"] > scalars["horizon"]:
         problems.add("dt", f"must not exceed horizon ({scalars['horizon']})")
     bounds = {}

@@ -75,6 +75,12 @@ def check_number(owner: str, name: str, value, *, low: float = 0.0, strict: bool
     return number
 
 
+def handover_radius(override: float | None, scenario) -> float:
+    """The radius of the LQR hand-over: the scenario's (one policy for every controller)
+    unless a controller's parameter overrides it."""
+    return float(scenario.handover_radius if override is None else override)
+
+
 class Controller:
     """Base class: ``reset`` once per run, then one ``control`` call per step.
 

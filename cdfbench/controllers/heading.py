@@ -1,6 +1,13 @@
-r"""The paper's heading law: a planar velocity u becomes the car's (v, omega).
+r"""The heading law: a planar velocity u becomes the car's (v, omega).
 
-v = ||u||, theta~ = atan2(u2, u1), omega = d(theta~)/dt - k wrap(theta - theta~).
+theta~ = atan2(u2, u1), omega = d(theta~)/dt - k wrap(theta - theta~), and the speed is
+
+- ``speed="aligned"`` (default): v = max(0, u . e_theta) = ||u|| max(0, cos(theta - theta~)),
+  the projection of u on the heading: the car never moves forward while facing away from u,
+  and its velocity v e_theta never has a component against u;
+- ``speed="paper"``: v = ||u|| whatever the heading error (the paper's law; from a heading
+  far from u it drives at full speed in the wrong direction).
+
 d(theta~)/dt is the backward difference of the unwrapped theta~ (the wrapped increment
 over dt), so crossing +-pi gives no spike; both outputs are saturated.
 """
@@ -12,6 +19,9 @@ import math
 import numpy as np
 
 from cdfbench.controllers.base import Controller, StepInfo, check_number
+from cdfbench.exceptions import ParameterError
+
+SPEED_LAWS = ("aligned", "paper")  # the default first
 
 
 def wrap_angle(a):
@@ -30,6 +40,7 @@ class HeadingLaw(Controller):
         omega_max: |omega| saturation, rad/s.
         v_max: speed saturation.
         min_speed: below this ||u|| the heading reference is held (atan2 is undefined at 0).
+        speed: the speed law, one of :data:`SPEED_LAWS` (see the module docstring).
     """
 
     def __init__(
@@ -39,6 +50,7 @@ class HeadingLaw(Controller):
         omega_max: float = 10.0,
         v_max: float = 2.0 * math.sqrt(2.0),
         min_speed: float = 1e-9,
+        speed: str = "aligned",
     ):
         self.inner = inner
         self.name = inner.name
@@ -46,9 +58,18 @@ class HeadingLaw(Controller):
         self.omega_max = check_number("heading", "omega_max", omega_max)
         self.v_max = check_number("heading", "v_max", v_max)
         self.min_speed = check_number("heading", "min_speed", min_speed, strict=False)
+        if speed not in SPEED_LAWS:
+            raise ParameterError(f"heading: speed must be one of {list(SPEED_LAWS)}, got {speed!r}")
+        self.speed = speed
 
     def params(self) -> dict:
-        return {**self.inner.params(), "heading_k": self.k, "omega_max": self.omega_max}
+        return {
+            **self.inner.params(),
+            "heading_k": self.k,
+            "omega_max": self.omega_max,
+            "v_max": self.v_max,
+            "heading_speed": self.speed,
+        }
 
     def reset(self, scenario) -> None:
         self.dt = scenario.dt
@@ -68,6 +89,8 @@ class HeadingLaw(Controller):
         self._previous_reference = reference
         omega = rate - self.k * wrap_angle(x[2] - reference)
         omega = float(np.clip(omega, -self.omega_max, self.omega_max))
+        if self.speed == "aligned":
+            speed = max(0.0, u[0] * math.cos(x[2]) + u[1] * math.sin(x[2]))
         v = min(speed, self.v_max)
         return np.array([v, omega]), _with_design_u(info, u)
 

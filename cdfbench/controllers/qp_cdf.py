@@ -24,7 +24,7 @@ from collections.abc import Callable
 import numpy as np
 import qpsolvers
 
-from cdfbench.controllers.base import QPStatus, StepInfo, check_number
+from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.exceptions import ControllerError, InfeasibleQP, ParameterError
 from cdfbench.model.density import Density, compute_cdf_row_terms
@@ -45,7 +45,8 @@ class QPCDF(QPController):
         alpha: density exponent, rho = prod Psi / V^alpha.
         beta: right-hand side of the density rows and bound of the trace coupling.
         eps: finite-difference offset of the points z_j.
-        eta: radius of the region around the target where the LQR takes over.
+        eta: radius of the region around the target where the LQR takes over (default:
+            the scenario's ``handover_radius``, the same for every controller).
         nominal: "none" or None (minimum-norm cost, Algorithm 1), "lqr" (u_nom = u_eq -
             K (x - x_T), Remark 1) or a callable x -> u_nom.
         nominal_blocks: which blocks the cost pulls towards u_nom(x): "all" (u^0 .. u^n, so
@@ -70,8 +71,8 @@ class QPCDF(QPController):
         alpha: float = 0.2,
         beta: float = 1e-3,
         eps: float = 1e-3,
-        eta: float = 0.01,
-        nominal: str | Callable | None = None,
+        eta: float | None = None,
+        nominal: str | Callable | None = "lqr",
         nominal_blocks: str = NOMINAL_BLOCKS[0],
         s_min: float = 1e-10,
         u_min=None,
@@ -85,7 +86,8 @@ class QPCDF(QPController):
         self.alpha = check_number(self.name, "alpha", alpha)
         self.beta = check_number(self.name, "beta", beta)
         self.eps = check_number(self.name, "eps", eps)
-        self.eta = check_number(self.name, "eta", eta, strict=False)
+        self._eta = None if eta is None else check_number(self.name, "eta", eta, strict=False)
+        self.eta = self._eta  # the scenario's hand-over radius once reset, if None
         self.s_min = check_number(self.name, "s_min", s_min)
         if not self.s_min < self.beta:
             raise ParameterError(f"{self.name}: s_min must be < beta ({self.beta}), got {s_min}")
@@ -117,12 +119,14 @@ class QPCDF(QPController):
         }
 
     def reset(self, scenario) -> None:
+        self.eta = handover_radius(self._eta, scenario)
         if self.eps >= self.eta > 0:
             raise ControllerError(f"eps ({self.eps}) must be smaller than eta ({self.eta})")
         self.reset_design(scenario)
         system = self.system
-        self.density = Density(scenario.obstacles, self.target, self.P_V, self.alpha)
-        code, spheres = system_code(system), sphere_arrays(scenario.obstacles, system.n_x)
+        obstacles = scenario.grown_obstacles
+        self.density = Density(obstacles, self.target, self.P_V, self.alpha)
+        code, spheres = system_code(system), sphere_arrays(obstacles, system.n_x)
         self._fast = None
         if code is not None and spheres is not None:
             self._fast = (*spheres, code, getattr(system, "damping", 0.0))

@@ -8,6 +8,7 @@ x1 and x2 only); gradients are returned in the full state space.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -15,6 +16,8 @@ import numpy as np
 from cdfbench.exceptions import ScenarioError
 
 FD_STEP = 1e-6
+GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
+GOLDEN_STEPS = 48  # 0.618^48 < 1e-10: the bracket of the segment's closest point
 
 
 class Obstacle:
@@ -56,6 +59,27 @@ class Obstacle:
 
     def contains(self, x):
         return self.c(x) <= 0.0
+
+    def segment_clearance(self, x0, x1):
+        """Smallest signed distance from the segment x0 -> x1 to the surface.
+
+        The signed distance to a convex set is convex along a line, so a golden-section
+        search on [0, 1] finds the minimum (to 1e-10 of the segment); Sphere and
+        FunctionObstacle override this.
+        """
+        x0, x1 = np.asarray(x0, dtype=float), np.asarray(x1, dtype=float)
+        lo, hi = np.zeros(x0.shape[:-1]), np.ones(x0.shape[:-1])
+        for _ in range(GOLDEN_STEPS):
+            a, b = hi - GOLDEN * (hi - lo), lo + GOLDEN * (hi - lo)
+            fa = self.clearance(x0 + a[..., None] * (x1 - x0))
+            fb = self.clearance(x0 + b[..., None] * (x1 - x0))
+            hi, lo = np.where(fa < fb, b, hi), np.where(fa < fb, lo, a)
+        inner = self.clearance(x0 + (0.5 * (lo + hi))[..., None] * (x1 - x0))
+        return np.minimum(inner, np.minimum(self.clearance(x0), self.clearance(x1)))
+
+    def segment_hits(self, x0, x1, margin: float = 0.0):
+        """Whether the segment x0 -> x1 comes within ``margin`` of the obstacle (touching counts)."""
+        return self.segment_clearance(x0, x1) <= margin
 
 
 def _as_vector(name: str, value, dim: int | None = None) -> np.ndarray:
@@ -115,6 +139,19 @@ class Sphere(Obstacle):
 
     def _clearance(self, p):
         return np.linalg.norm(p - self.center, axis=-1) - self.radius
+
+    def segment_clearance(self, x0, x1):
+        """Exact: the distance from the centre to the closest point of the segment."""
+        p0, p1 = self._project(x0), self._project(x1)
+        d = p1 - p0
+        dd = np.sum(d * d, axis=-1)
+        along = np.sum((self.center - p0) * d, axis=-1)
+        t = np.clip(np.divide(along, dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
+        return self._clearance(p0 + t[..., None] * d)
+
+    def grown(self, margin: float) -> Sphere:
+        """The Minkowski sum with a ball of radius ``margin`` (exact)."""
+        return Sphere(self.center, self.radius + margin, self.sensing_radius + margin, self.dims)
 
     def __repr__(self):
         return (
@@ -211,6 +248,34 @@ class Ellipse(Obstacle):
         dist = np.linalg.norm(y - closest, axis=-1)
         return np.where(self._c(p) < 0, -dist, dist)
 
+    def _segment_c_min(self, p0, p1, axes):
+        """min over the segment of sum((q / axes)^2) - 1: a quadratic in the segment's t."""
+        q0, w = self._q(p0), (p1 - p0) @ self.R
+        A = np.sum((w / axes) ** 2, axis=-1)
+        B = 2.0 * np.sum(q0 * w / axes**2, axis=-1)
+        t = np.clip(np.divide(-B, 2.0 * A, out=np.zeros_like(A), where=A > 0), 0.0, 1.0)
+        return np.sum(((q0 + t[..., None] * w) / axes) ** 2, axis=-1) - 1.0
+
+    def segment_hits(self, x0, x1, margin: float = 0.0):
+        """Exact: with no margin the quadratic test; else the ellipse with axes grown by the
+        margin (it contains the Minkowski sum) rules out most segments before the search."""
+        p0, p1 = self._project(x0), self._project(x1)
+        near = self._segment_c_min(p0, p1, self.axes + margin) <= 0.0
+        if margin == 0.0 or not np.any(near):
+            return near
+        return near & (self.segment_clearance(x0, x1) <= margin)
+
+    def grown(self, margin: float) -> Ellipse:
+        """Axes and sensing axes grown by ``margin``: contains the Minkowski sum with a ball of
+        that radius (equal to it at the vertices), so avoiding it keeps the margin."""
+        return Ellipse(
+            self.center,
+            self.axes + margin,
+            self.angle,
+            sensing_axes=self.sensing_axes + margin,
+            dims=self.dims,
+        )
+
     def __repr__(self):
         return (
             f"Ellipse(center={self.center.tolist()}, axes={self.axes.tolist()}, "
@@ -281,8 +346,46 @@ class FunctionObstacle(Obstacle):
             return self._pointwise(self._cl, x)
         return self._c(x) / np.maximum(np.linalg.norm(self._grad_c(x), axis=-1), 1e-12)
 
+    def segment_clearance(self, x0, x1):
+        """The smaller of the end points' clearances: c may be anything, so nothing between
+        the samples is checked (the one shape for which collisions are sampled)."""
+        return np.minimum(self.clearance(x0), self.clearance(x1))
+
+    def grown(self, margin: float):
+        if margin == 0.0:
+            return self
+        raise ScenarioError("a function obstacle cannot be grown by a body radius")
+
     def __repr__(self):
         return f"FunctionObstacle(c={self._cf!r}, b={self._bf!r})"
+
+
+def path_clearance(obstacles: Sequence[Obstacle], x) -> float:
+    """Smallest signed distance from the polygonal path through the states x (N, n_x) to
+    the obstacles: every segment between two samples counts, not only the samples.
+
+    Signed distance is 1-Lipschitz, so a segment whose end points have clearances e0, e1
+    and length L stays above (e0 + e1 - L) / 2; only segments whose bound is below the
+    samples' minimum are searched.
+    """
+    x = np.asarray(x, dtype=float)
+    if not obstacles or len(x) == 0:
+        return math.inf
+    best = math.inf
+    for ob in obstacles:
+        e = ob.clearance(x)
+        best = min(best, float(np.min(e)))
+        if len(x) < 2:
+            continue
+        if isinstance(ob, Sphere):
+            best = min(best, float(np.min(ob.segment_clearance(x[:-1], x[1:]))))
+            continue
+        length = np.linalg.norm(ob._project(x[1:]) - ob._project(x[:-1]), axis=-1)
+        candidates = np.flatnonzero((e[:-1] + e[1:] - length) / 2.0 < best)
+        if len(candidates):
+            inner = ob.segment_clearance(x[candidates], x[candidates + 1])
+            best = min(best, float(np.min(inner)))
+    return best
 
 
 def min_clearance(obstacles: Sequence[Obstacle], x) -> np.ndarray:

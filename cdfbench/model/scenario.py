@@ -36,6 +36,12 @@ class Scenario:
         stall_speed: speed (goal coordinates, units/s) below which the state counts as
             stopped.
         stall_time: seconds stopped away from the goal after which the run ends "stalled".
+        body_radius: radius of the robot's body (0: a point, the paper's model). Collisions
+            and clearance use the body; controllers avoid the obstacles grown by it
+            (:attr:`grown_obstacles`). Only for systems whose goal coordinates are
+            positions (not the Duffing oscillator's phase plane).
+        handover_radius: within this distance of the target every controller applies the
+            LQR u = u_eq - K (x - x_T) (the paper's eta-ball); 0 disables the hand-over.
     """
 
     name: str
@@ -53,6 +59,8 @@ class Scenario:
     heading: Mapping = field(default_factory=dict)
     stall_speed: float = 1e-3
     stall_time: float = 2.0
+    body_radius: float = 0.0
+    handover_radius: float = 0.05
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -98,12 +106,22 @@ class Scenario:
             "heading": dict(self.heading),
             "stall_speed": self.stall_speed,
             "stall_time": self.stall_time,
+            "body_radius": self.body_radius,
+            "handover_radius": self.handover_radius,
         }
 
     def fingerprint(self) -> str:
         """A short hash of :meth:`spec`: a changed scenario never matches an old result."""
         text = json.dumps(self.spec(), sort_keys=True, default=repr)
         return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+    @property
+    def grown_obstacles(self) -> tuple[Obstacle, ...]:
+        """The obstacles grown by the body radius: what a point controller must avoid so
+        that the body does (the obstacles themselves when the body is a point)."""
+        if self.body_radius == 0.0:
+            return self.obstacles
+        return tuple(ob.grown(self.body_radius) for ob in self.obstacles)
 
     @property
     def n_steps(self) -> int:
@@ -136,6 +154,15 @@ class Scenario:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ScenarioError(f"{where}: {name} must be a finite number > 0, got {value}")
+        for name in ("body_radius", "handover_radius"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ScenarioError(f"{where}: {name} must be a finite number >= 0, got {value}")
+        if self.body_radius > 0 and not sys_.goal_is_position:
+            raise ScenarioError(
+                f"{where}: body_radius applies to robots in the plane or space; the goal "
+                f"coordinates of {sys_.name} are not positions"
+            )
         if np.any(self.u_min >= self.u_max):
             raise ScenarioError(f"{where}: u_min must be < u_max")
         if self.integrator not in ("euler", "rk4"):
@@ -150,3 +177,8 @@ class Scenario:
             for i, x0 in enumerate(self.initial_states):
                 if ob.contains(x0):
                     raise ScenarioError(f"{where}: initial_states[{i}] is inside obstacles[{k}]")
+                if self.body_radius > 0 and ob.clearance(x0) <= self.body_radius:
+                    raise ScenarioError(
+                        f"{where}: the body (radius {self.body_radius}) at initial_states[{i}] "
+                        f"overlaps obstacles[{k}]"
+                    )

@@ -36,10 +36,9 @@ QP_CDF, CLF_CBF_QP, GRAD_RHO = 0, 1, 2  # the controllers the batched path runs
 KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA, CBF_W = range(6)  # CLF-CBF-QP's
 GR_K, GR_ALPHA, GR_RADIUS, GR_BOUND = range(1, 5)  # grad rho's
 
-# indices into the packed simulation settings of _one (the last five: the car's heading law)
-N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS, CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED = range(
-    10
-)
+# indices into the packed simulation settings of _one (from CAR on: the car's heading law)
+N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS = range(5)
+CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED, ALIGNED = range(5, 11)
 
 
 @njit(cache=True, error_model="numpy")
@@ -83,11 +82,16 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
         if not finite:
             status = 4
             break
-        inside = False
+        inside = False  # the segment prev -> x (x itself at k = 0) meets a (grown) sphere
         for o in range(obs.shape[0]):
+            dd = along = 0.0
+            for i in range(n):
+                dd += (x[i] - prev[i]) ** 2
+                along += (obs[o, i] - prev[i]) * (x[i] - prev[i])
+            t = min(max(along / dd, 0.0), 1.0) if dd > 0.0 else 0.0
             s = 0.0
             for i in range(n):
-                s += (x[i] - obs[o, i]) ** 2
+                s += (prev[i] + t * (x[i] - prev[i]) - obs[o, i]) ** 2
             min_clear = min(min_clear, math.sqrt(s) - math.sqrt(obs[o, n]))
             if s - obs[o, n] <= 0.0:
                 inside = True
@@ -146,7 +150,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
                 u[i] = min(max(cbf_w[i], lo[i]), hi[i])
         for i in range(x.size):
             prev[i] = x[i]
-        if car:  # the paper's heading law, then the car's Euler step
+        if car:  # the heading law, then the car's Euler step
             speed = math.hypot(u[0], u[1])
             if speed > sim[MIN_SPEED]:
                 new_reference = math.atan2(u[1], u[0])
@@ -156,6 +160,8 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
             reference, has_reference = new_reference, True
             omega = rate - sim[HEAD_K] * _wrap(x[2] - reference)
             omega = min(max(omega, -sim[OMEGA_MAX]), sim[OMEGA_MAX])
+            if sim[ALIGNED] > 0.0:  # speed="aligned": u projected on the heading
+                speed = max(0.0, u[0] * math.cos(x[2]) + u[1] * math.sin(x[2]))
             v = min(speed, sim[V_MAX])
             x[0] = prev[0] + dt * (math.cos(prev[2]) * v)
             x[1] = prev[1] + dt * (math.sin(prev[2]) * v)
@@ -183,7 +189,7 @@ def _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps,
 def supports(scenario) -> bool:
     """True if the batched path covers this scenario (system and obstacle shapes)."""
     system = scenario.design_system  # for the car: its planar single integrator
-    spheres = sphere_arrays(scenario.obstacles, system.n_x)
+    spheres = sphere_arrays(scenario.grown_obstacles, system.n_x)
     return system_code(system) is not None and spheres is not None
 
 
@@ -211,7 +217,7 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         if qp.system.n_u > 2:
             raise CdfbenchError("the batched CLF-CBF-QP handles at most 2 inputs")
         design = qp.system
-        centres, r2, rs2 = sphere_arrays(scenario.obstacles, design.n_x)
+        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, design.n_x)
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
         prm = np.zeros(9)
         prm[CODE], prm[DAMPING] = system_code(design), getattr(design, "damping", 0.0)
@@ -221,7 +227,7 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         target, P, K, u_eq = qp.target, qp.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
         C, lo, hi = np.zeros((1, 1)), qp.u_min, qp.u_max
     elif isinstance(qp, DensityGradient):
-        centres, r2, rs2 = sphere_arrays(scenario.obstacles, qp.system.n_x)
+        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, qp.system.n_x)
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
         prm = np.zeros(9)
         prm[CODE] = SINGLE_INTEGRATOR
@@ -241,8 +247,8 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         law = np.zeros(6)
     else:
         raise CdfbenchError(f"the batched path runs qp_cdf, clf_cbf_qp and grad_rho, not {qp.name}")
-    heading = ([controller.k, controller.omega_max, controller.v_max, controller.min_speed]
-               if car else [0.0] * 4)  # fmt: skip
+    heading = ([controller.k, controller.omega_max, controller.v_max, controller.min_speed,
+                float(controller.speed == "aligned")] if car else [0.0] * 5)  # fmt: skip
     sim = np.array([scenario.n_steps, scenario.dt, scenario.goal_tolerance,
                     scenario.stall_speed, round(scenario.stall_time / scenario.dt), float(car),
                     *heading], dtype=float)  # fmt: skip

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from cdfbench.controllers.base import QPStatus
-from cdfbench.model.obstacles import min_clearance
+from cdfbench.model.obstacles import min_clearance, path_clearance
 
 
 def _quantiles_us(seconds) -> tuple[float, float, float]:
@@ -25,7 +25,8 @@ def trajectory_metrics(traj, scenario) -> dict:
     dt = scenario.dt
     goal_dims = list(scenario.system.goal_dims)
     positions = traj.x[:, goal_dims]
-    clearance = min_clearance(scenario.obstacles, traj.x)
+    body = scenario.body_radius  # clearances are from the body's surface
+    clearance = min_clearance(scenario.obstacles, traj.x) - body
     in_sensing = np.zeros(len(traj.x), dtype=bool)
     for ob in scenario.obstacles:
         in_sensing |= (ob.b(traj.x) <= 0) & (ob.c(traj.x) > 0)
@@ -43,7 +44,9 @@ def trajectory_metrics(traj, scenario) -> dict:
         "status": traj.status,
         "success": traj.status == "reached",
         "collided": traj.status == "collision",
-        "min_clearance": float(np.min(clearance[finite])) if finite.any() else math.nan,
+        "min_clearance": path_clearance(scenario.obstacles, traj.x[finite]) - body
+        if finite.any()
+        else math.nan,
         "mean_clearance": float(np.mean(clearance[finite])) if finite.any() else math.nan,
         "time_in_sensing": float(np.sum(in_sensing[:-1]) * dt) if steps else 0.0,
         "time_to_goal": float(traj.t[-1]) if traj.status == "reached" else math.nan,

@@ -50,7 +50,8 @@ def rollout(scenario, controller: Controller, x0, *, integrator: str | None = No
     """Run ``controller`` on ``scenario`` from ``x0`` until an outcome.
 
     The run ends when the state is non-finite or beyond :data:`DIVERGED` ("diverged"),
-    inside an obstacle ("collision"), within ``goal_tolerance`` of the target ("reached"),
+    when the segment from the last state (or the body of ``body_radius`` swept along it)
+    touches an obstacle ("collision"), within ``goal_tolerance`` of the target ("reached"),
     stopped away from the goal (speed below ``stall_speed`` for ``stall_time`` seconds:
     "stalled"), or at the horizon ("timeout"). A :class:`CdfbenchError` raised by the
     controller or the system ends it with status "error" and the message; other exceptions
@@ -66,13 +67,15 @@ def rollout(scenario, controller: Controller, x0, *, integrator: str | None = No
     goal_dims = list(system.goal_dims)
     stall_steps = int(round(scenario.stall_time / dt))
     stopped = 0
+    body = scenario.body_radius
     try:
         controller.reset(scenario)
         for k in range(scenario.n_steps + 1):
             if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > DIVERGED:
                 status = "diverged"
                 break
-            if any(ob.contains(x) for ob in scenario.obstacles):
+            previous = xs[-2] if k > 0 else x  # the segment since the last sample
+            if any(ob.segment_hits(previous, x, body) for ob in scenario.obstacles):
                 status = "collision"
                 break
             if scenario.distance_to_goal(x) <= scenario.goal_tolerance:

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from cdfbench.bench.suites.dubins import dubins_scenario
 from cdfbench.bench.suites.duffing import duffing_scenario
 from cdfbench.controllers import make_controller
+from cdfbench.model.systems import DubinsCar
 from cdfbench.report.plots import plot_density, plot_dubins_figure, plot_duffing_figure
 from cdfbench.sim.metrics import trajectory_metrics
 from cdfbench.sim.rollout import rollout
@@ -29,6 +31,16 @@ def summarise(trajectory, scenario) -> dict:
     }
 
 
+def paper_setting(scenario):
+    """The paper's examples as the paper ran them: the Duffing with Algorithm 1's minimum-norm
+    cost (no nominal), the car with the LQR nominal (decision C2) and the paper's heading law
+    (v = ||u||). The benchmark's defaults differ (docs/decisions.md D8, C6); this keeps the
+    reproduction faithful."""
+    if isinstance(scenario.system, DubinsCar):
+        return dataclasses.replace(scenario, heading={**scenario.heading, "speed": "paper"})
+    return dataclasses.replace(scenario, controllers={"qp_cdf": {"nominal": "none"}})
+
+
 def reproduce_paper(out_dir="reports/figures", solver: str = "cdf_exact") -> dict:
     """Run the Duffing (7 starts) and Dubins examples with QP-CDF; save the three figures.
 
@@ -37,12 +49,12 @@ def reproduce_paper(out_dir="reports/figures", solver: str = "cdf_exact") -> dic
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    duffing = duffing_scenario()
+    duffing = paper_setting(duffing_scenario())
     duffing_runs = [
         rollout(duffing, make_controller("qp_cdf", duffing, solver=solver), x0)
         for x0 in duffing.initial_states
     ]
-    dubins = dubins_scenario()
+    dubins = paper_setting(dubins_scenario())
     car_run = rollout(
         dubins, make_controller("qp_cdf", dubins, solver=solver), dubins.initial_states[0]
     )

@@ -48,7 +48,7 @@ def _dubins_states(count: int):
         scenario.initial_states[0],
     )
     design = scenario.design()
-    ctrl = QPCDF("cdf_exact", **design.controllers["qp_cdf"])
+    ctrl = QPCDF("cdf_exact", **design.controllers.get("qp_cdf", {}))
     ctrl.reset(design)
     xs = [x[:2] for x in traj.x if np.linalg.norm(x[:2] - ctrl.target) > ctrl.eta + 1e-3]
     idx = np.linspace(0, len(xs) - 1, count).astype(int)
@@ -72,7 +72,7 @@ def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200
     ways = {}
     for solver in ["cdf_exact", "piqp", "clarabel", "daqp", "osqp"]:
         if solver == "cdf_exact" or solver in qpsolvers.available_solvers:
-            ctrl = QPCDF(solver, **design.controllers["qp_cdf"])
+            ctrl = QPCDF(solver, **design.controllers.get("qp_cdf", {}))
             ctrl.reset(design)
             name = PYTHON if solver == "cdf_exact" else f"control() via qpsolvers, {solver}"
             ways[name] = lambda x, c=ctrl: c.control(0.0, x)
@@ -81,10 +81,10 @@ def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200
         ctrl.reset(design)
         ways[f"clf_cbf_qp control(), {solver}"] = lambda x, c=ctrl: c.control(0.0, x)
     if "daqp" in qpsolvers.available_solvers:
-        ctrl = QPCDF("daqp", **design.controllers["qp_cdf"])
+        ctrl = QPCDF("daqp", **design.controllers.get("qp_cdf", {}))
         ctrl.reset(design)
         ways["rows in Python, daqp native"] = lambda x, c=ctrl: _native_daqp(c.build_qp(0.0, x)[0])
-    exact = QPCDF("cdf_exact", **design.controllers["qp_cdf"])
+    exact = QPCDF("cdf_exact", **design.controllers.get("qp_cdf", {}))
     exact.reset(design)
     kernel, u = exact._kernel, np.empty(exact.n_u)
     prepared = []

@@ -31,9 +31,7 @@ def dubins_scenario(
         u_min=-2.0,
         u_max=2.0,
         integrator="euler",
-        controllers={
-            "qp_cdf": {"alpha": 0.2, "beta": 1e-3, "eps": 1e-3, "eta": 0.05, "nominal": "lqr"}
-        },
+        handover_radius=0.05,
         heading={"k": heading_gain, "omega_max": 10.0, "v_max": 2.0 * math.sqrt(2.0)},
     )
 

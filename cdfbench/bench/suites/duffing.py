@@ -40,7 +40,7 @@ def duffing_scenario(
         u_min=-u_bound,
         u_max=u_bound,
         integrator="euler",
-        controllers={"qp_cdf": {"alpha": 0.2, "beta": 1e-3, "eps": 1e-3, "eta": 0.01}},
+        handover_radius=0.01,
     )
 
 

@@ -108,7 +108,7 @@ def random_scenarios(
                     goal_tolerance=0.025,
                     u_min=-2.0,
                     u_max=2.0,
-                    controllers={"qp_cdf": {"eta": 0.05, "nominal": "lqr"}},
+                    handover_radius=0.05,
                     **extra,
                 )
             )

@@ -25,6 +25,7 @@ class ControlAffineSystem:
     """
 
     name: str = "system"
+    goal_is_position: bool = False  # the goal coordinates are a position (a body can have a radius)
     n_x: int
     n_u: int
 

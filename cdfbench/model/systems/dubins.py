@@ -19,6 +19,7 @@ class DubinsCar(ControlAffineSystem):
 
     name = "dubins"
     n_x = 3
+    goal_is_position = True
     n_u = 2
     planar_model = SingleIntegrator(2)
 
