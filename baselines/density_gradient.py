@@ -44,9 +44,9 @@ class DensityGradient(Controller):
     ):
         self.k = check_number(self.name, "k", k)
         self.alpha = check_number(self.name, "alpha", alpha)
-        self._goal_radius = (
-            None if goal_radius is None else check_number(self.name, "goal_radius", goal_radius, strict=False)
-        )
+        self._goal_radius = goal_radius
+        if goal_radius is not None:
+            self._goal_radius = check_number(self.name, "goal_radius", goal_radius, strict=False)
         self.goal_radius = self._goal_radius  # the scenario's hand-over radius once reset
         self._u_bound = None if u_bound is None else check_number(self.name, "u_bound", u_bound)
 

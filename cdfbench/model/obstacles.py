@@ -78,7 +78,8 @@ class Obstacle:
         return np.minimum(inner, np.minimum(self.clearance(x0), self.clearance(x1)))
 
     def segment_hits(self, x0, x1, margin: float = 0.0):
-        """Whether the segment x0 -> x1 comes within ``margin`` of the obstacle (touching counts)."""
+        """Whether the segment x0 -> x1 comes within ``margin`` of the obstacle (touching
+        counts)."""
         return self.segment_clearance(x0, x1) <= margin
 
 
