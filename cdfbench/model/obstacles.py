@@ -16,8 +16,8 @@ import numpy as np
 from cdfbench.exceptions import ScenarioError
 
 FD_STEP = 1e-6
-GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
-GOLDEN_STEPS = 48  # 0.618^48 < 1e-10: the bracket of the segment's closest point
+SEGMENT_GRID = np.linspace(0.0, 1.0, 33)  # a segment search's points per round
+SEGMENT_ROUNDS = 6  # each narrows the bracket 16-fold: 16^-6 = 6e-8 of the segment
 
 
 class Obstacle:
@@ -63,19 +63,25 @@ class Obstacle:
     def segment_clearance(self, x0, x1):
         """Smallest signed distance from the segment x0 -> x1 to the surface.
 
-        The signed distance to a convex set is convex along a line, so a golden-section
-        search on [0, 1] finds the minimum (to 1e-10 of the segment); Sphere and
+        The signed distance to a convex set is convex along a line, so its minimum lies
+        next to the smallest of any grid of points: each round evaluates a grid of the
+        bracket (one vectorised call) and keeps the two cells around the smallest, 16 times
+        narrower; six rounds pin the closest point to 6e-8 of the segment. Sphere and
         FunctionObstacle override this.
         """
         x0, x1 = np.asarray(x0, dtype=float), np.asarray(x1, dtype=float)
-        lo, hi = np.zeros(x0.shape[:-1]), np.ones(x0.shape[:-1])
-        for _ in range(GOLDEN_STEPS):
-            a, b = hi - GOLDEN * (hi - lo), lo + GOLDEN * (hi - lo)
-            fa = self.clearance(x0 + a[..., None] * (x1 - x0))
-            fb = self.clearance(x0 + b[..., None] * (x1 - x0))
-            hi, lo = np.where(fa < fb, b, hi), np.where(fa < fb, lo, a)
-        inner = self.clearance(x0 + (0.5 * (lo + hi))[..., None] * (x1 - x0))
-        return np.minimum(inner, np.minimum(self.clearance(x0), self.clearance(x1)))
+        d = (x1 - x0)[..., None, :]
+        lo, width = np.zeros(x0.shape[:-1]), np.ones(x0.shape[:-1])
+        best = np.minimum(self.clearance(x0), self.clearance(x1))
+        for _ in range(SEGMENT_ROUNDS):
+            t = lo[..., None] + width[..., None] * SEGMENT_GRID  # (..., G)
+            f = self.clearance(x0[..., None, :] + t[..., None] * d)
+            i = np.argmin(f, axis=-1)[..., None]
+            best = np.minimum(best, np.take_along_axis(f, i, axis=-1)[..., 0])
+            cell = width / (len(SEGMENT_GRID) - 1)
+            lo = np.clip(np.take_along_axis(t, i, axis=-1)[..., 0] - cell, 0.0, 1.0 - 2 * cell)
+            width = 2 * cell
+        return best
 
     def segment_hits(self, x0, x1, margin: float = 0.0):
         """Whether the segment x0 -> x1 comes within ``margin`` of the obstacle (touching
@@ -258,22 +264,27 @@ class Ellipse(Obstacle):
         return np.sum(((q0 + t[..., None] * w) / axes) ** 2, axis=-1) - 1.0
 
     def segment_hits(self, x0, x1, margin: float = 0.0):
-        """Exact: with no margin the quadratic test; else the ellipse with axes grown by the
-        margin (it contains the Minkowski sum) rules out most segments before the search."""
+        """Exact: with no margin the quadratic test; else the grown ellipse (it contains the
+        Minkowski sum) rules out most segments before the search."""
         p0, p1 = self._project(x0), self._project(x1)
-        near = self._segment_c_min(p0, p1, self.axes + margin) <= 0.0
+        grown_axes = self.axes * (1.0 + margin / float(np.min(self.axes)))
+        near = self._segment_c_min(p0, p1, grown_axes) <= 0.0
         if margin == 0.0 or not np.any(near):
             return near
         return near & (self.segment_clearance(x0, x1) <= margin)
 
     def grown(self, margin: float) -> Ellipse:
-        """Axes and sensing axes grown by ``margin``: contains the Minkowski sum with a ball of
-        that radius (equal to it at the vertices), so avoiding it keeps the margin."""
+        """The ellipse scaled by 1 + margin / (smallest semi-axis), sensing axes alike: it
+        contains the Minkowski sum with a ball of radius ``margin`` (its support function,
+        at least the smallest semi-axis, grows by at least the margin), so avoiding it keeps
+        the margin. Conservative along the longer axes; adding the margin to every axis
+        would not contain the sum (a test shows it)."""
+        scale = 1.0 + margin / float(np.min(self.axes))
         return Ellipse(
             self.center,
-            self.axes + margin,
+            self.axes * scale,
             self.angle,
-            sensing_axes=self.sensing_axes + margin,
+            sensing_axes=self.sensing_axes * scale,
             dims=self.dims,
         )
 

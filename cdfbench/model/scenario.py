@@ -177,8 +177,8 @@ class Scenario:
             for i, x0 in enumerate(self.initial_states):
                 if ob.contains(x0):
                     raise ScenarioError(f"{where}: initial_states[{i}] is inside obstacles[{k}]")
-                if self.body_radius > 0 and ob.clearance(x0) <= self.body_radius:
+                if self.body_radius > 0 and ob.grown(self.body_radius).contains(x0):
                     raise ScenarioError(
-                        f"{where}: the body (radius {self.body_radius}) at initial_states[{i}] "
-                        f"overlaps obstacles[{k}]"
+                        f"{where}: initial_states[{i}] is inside obstacles[{k}] grown by the "
+                        f"body radius {self.body_radius} (what the controllers avoid)"
                     )
