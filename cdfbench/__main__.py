@@ -98,11 +98,30 @@ def cmd_list(args) -> int:
     what = args.what
     if what in (None, "suites"):
         print("suites:      " + ", ".join(SUITES))
-    if what in (None, "controllers"):
+    if what is None:
         print(
             "controllers: "
             + ", ".join(f"{n}{' (QP)' if c.uses_qp else ''}" for n, c in CONTROLLERS.items())
         )
+    if what == "controllers":  # every parameter with its default: suites and files share them
+        from cdfbench.controllers import HeadingLaw
+        from cdfbench.controllers.registry import Derived, controller_defaults
+
+        entries = [
+            (f"{n}{' (QP: takes a solver)' if c.uses_qp else ''}", controller_defaults(c))
+            for n, c in CONTROLLERS.items()
+        ]
+        entries.append(
+            (
+                "heading law (the car, for every planar controller; scenario table [heading])",
+                controller_defaults(HeadingLaw),
+            )  # fmt: skip
+        )
+        for title, defaults in entries:
+            print(title)
+            for key, value in defaults.items():
+                print(f"  {key}: {value}" if isinstance(value, Derived) else f"  {key} = {value!r}")
+        print("override per scenario: [controllers.NAME] in a scenario file (docs/scenarios.md)")
     if what in (None, "systems"):
         print("systems:     " + ", ".join(SYSTEMS))
     if what in (None, "solvers"):
@@ -140,19 +159,26 @@ def cmd_basins(args) -> int:
 
     sections = []
     for scenario in basin_scenarios(args.suite, args.scenario or (), args.seed):
-        print(
-            f"cdfbench: basin maps of {scenario.name} at {args.resolution} x {args.resolution}",
-            file=sys.stderr,
-        )
-        sections.append(
-            write_basins(
-                scenario,
-                args.out,
-                resolution=args.resolution,
-                jobs=args.jobs,
-                controllers=_csv(args.controllers) if args.controllers else None,
+        car = scenario.system.name == "dubins"
+        for headings in ("goal", "random") if args.headings == "both" else (args.headings,):
+            if headings == "random" and not car:
+                continue
+            print(
+                f"cdfbench: basin maps of {scenario.name} at {args.resolution} x "
+                f"{args.resolution}" + (f" ({headings} headings)" if car else ""),
+                file=sys.stderr,
             )
-        )
+            sections.append(
+                write_basins(
+                    scenario,
+                    args.out,
+                    resolution=args.resolution,
+                    jobs=args.jobs,
+                    controllers=_csv(args.controllers) if args.controllers else None,
+                    headings=headings,
+                    seed=args.seed,
+                )
+            )
     text = "\n".join(sections)
     (Path(args.out) / "basins.md").write_text(text + "\n")
     print(text)
@@ -295,7 +321,15 @@ def make_parser() -> argparse.ArgumentParser:
     basins.add_argument("--scenario", action="append", metavar="FILE")
     basins.add_argument("--resolution", type=int, default=40, help="grid points per axis")
     basins.add_argument("--controllers", help="comma-separated (default: all applicable)")
-    basins.add_argument("--seed", type=int, default=0, help="random_obstacles seed")
+    basins.add_argument(
+        "--seed", type=int, default=0, help="random_obstacles seed, and the random headings'"
+    )
+    basins.add_argument(
+        "--headings",
+        choices=("goal", "random", "both"),
+        default="both",
+        help="the car's initial headings: facing the goal, seeded random, or both maps",
+    )
     basins.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     basins.add_argument("--out", default="reports")
     basins.set_defaults(func=cmd_basins)

@@ -178,3 +178,32 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as caught:
         main(["--version"])
     assert caught.value.code == 0 and capsys.readouterr().out.strip() == f"cdfbench {__version__}"
+
+
+def test_list_controllers_prints_every_parameter_and_its_default(capsys):
+    """One set of defaults, the one a suite and a scenario file both get, printed in full."""
+    import inspect
+
+    from cdfbench.controllers import CONTROLLERS, HeadingLaw
+
+    assert main(["list", "controllers"]) == 0
+    out = capsys.readouterr().out
+    blocks = {}
+    for line in out.splitlines():
+        if not line.startswith("  "):
+            blocks[line.split(" ")[0]] = current = []
+        else:
+            current.append(line.strip())
+    for name, cls in [*CONTROLLERS.items(), ("heading", HeadingLaw)]:
+        lines = blocks[name]
+        for param, p in inspect.signature(cls.__init__).parameters.items():
+            if p.default is p.empty or p.kind is p.VAR_KEYWORD:
+                continue
+            shown = [line for line in lines if line.split(" ")[0].rstrip(":") == param]
+            assert len(shown) == 1, (name, param)
+            if p.default is not None:
+                assert shown[0] == f"{param} = {p.default!r}"
+            else:
+                assert "None" not in shown[0]  # a None default says what it becomes
+    assert "eta: the scenario's handover_radius" in blocks["qp_cdf"]
+    assert "goal_radius: the scenario's handover_radius" in blocks["grad_rho"]

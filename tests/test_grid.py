@@ -247,7 +247,8 @@ def test_run_ids_tell_apart_every_field_of_a_cell():
         suite_options={"random_obstacles": {"n_fields": 1, "n_starts": 2}},
     )
     keys = {(c.scenario.name, c.seed, c.start_index, c.solver, c.settings) for c in cells}
-    assert len(keys) == len(cells) == 2 * 2 * 2 * 2 * 2  # seeds, systems, starts, solvers, presets
+    # seeds, systems (planar, car facing the goal, car at random headings), starts, solvers, presets
+    assert len(keys) == len(cells) == 2 * 3 * 2 * 2 * 2
     assert len({c.run_id for c in cells}) == len(cells)
 
 

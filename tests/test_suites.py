@@ -58,9 +58,42 @@ def test_overlap_option_produces_overlaps():
     assert overlaps > 0
 
 
-def test_car_fields_share_the_obstacles_and_face_the_goal():
-    si, car = random_scenarios(0, n_fields=1)
-    assert [o.spec() for o in si.obstacles] == [o.spec() for o in car.obstacles]
-    for p, x in zip(si.initial_states, car.initial_states):
-        assert np.allclose(p, x[:2])
+def test_car_fields_share_the_obstacles_and_face_the_goal_or_not():
+    si, car, turned = random_scenarios(0, n_fields=1, n_starts=50)
+    assert turned.name == "random_s0_f0_dubins_random_heading"
+    for scenario in (car, turned):
+        assert [o.spec() for o in si.obstacles] == [o.spec() for o in scenario.obstacles]
+    for p, x, y in zip(si.initial_states, car.initial_states, turned.initial_states):
+        assert np.allclose(p, x[:2]) and np.allclose(p, y[:2])
         assert np.isclose(x[2], np.arctan2(GOAL[1] - p[1], GOAL[0] - p[0]))
+    headings = np.array([y[2] for y in turned.initial_states])
+    assert np.all(np.abs(headings) <= np.pi) and np.ptp(headings) > 5.0  # all round
+    again = random_scenarios(0, n_fields=1, n_starts=50)[2]
+    assert [x.tolist() for x in again.initial_states] == [y.tolist() for y in turned.initial_states]
+
+
+def test_suites_and_files_build_the_same_controllers():
+    """No suite overrides a controller default, so a scene in scenario-file form gets
+    exactly the controllers (and hand-over) the suite's runs get."""
+    from cdfbench import make_controller
+    from cdfbench.bench.scenario_files import parse_scenario
+    from cdfbench.bench.suites import SUITES, suite_scenarios
+    from cdfbench.controllers import is_applicable
+    from cdfbench.controllers.registry import CONTROLLERS
+
+    for suite in SUITES:
+        scenario = suite_scenarios(suite, 0)[0]
+        assert scenario.controllers == {}, suite
+        spec = {"schema_version": 1, **scenario.spec()}
+        spec.pop("controllers")
+        for ob in spec["obstacles"]:
+            ob.pop("dims")
+        loaded = parse_scenario(spec, suite)
+        for name in CONTROLLERS:
+            if not is_applicable(name, scenario):
+                continue
+            solver = "piqp" if CONTROLLERS[name].uses_qp else None
+            built = [make_controller(name, s, solver=solver) for s in (scenario, loaded)]
+            for controller, s in zip(built, (scenario, loaded)):
+                controller.reset(s)
+            assert built[0].params() == built[1].params(), (suite, name)

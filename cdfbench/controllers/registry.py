@@ -23,6 +23,47 @@ def _register_baselines() -> None:
 _register_baselines()
 
 
+class Derived(str):
+    """A default that is computed (from the scenario or other parameters), not a value."""
+
+
+# what a parameter left at None becomes (a controller's docstring says the same)
+DERIVED_DEFAULTS = {
+    "eta": "the scenario's handover_radius",
+    "goal_radius": "the scenario's handover_radius",
+    "u_min": "the scenario's u_min",
+    "u_max": "the scenario's u_max",
+    "u_bound": "the scenario's u_max",
+    "P": "the CARE solution at the target",
+    "Q": "the identity",
+    "R": "the identity",
+    "weight_a": "1 / a_max^2",
+    "weight_omega": "1 / omega_max^2",
+    "solver_settings": "the solver's own",
+}
+
+
+def controller_defaults(cls: type) -> dict[str, object]:
+    """Every keyword parameter of ``cls`` (a controller or the heading law) and its default,
+    the QP base's included; a None default is replaced by what it becomes
+    (:data:`DERIVED_DEFAULTS`). The same defaults hold for suites and scenario files."""
+    import inspect
+
+    from cdfbench.controllers.qp_base import QPController
+
+    classes = [cls, QPController] if issubclass(cls, QPController) else [cls]
+    found: dict[str, object] = {}
+    for klass in classes:
+        for name, p in inspect.signature(klass.__init__).parameters.items():
+            if p.kind is not p.KEYWORD_ONLY and not (klass is HeadingLaw and name != "inner"):
+                continue
+            if p.default is p.empty or name in found:
+                continue
+            derived = Derived(DERIVED_DEFAULTS.get(name, "None"))
+            found[name] = derived if p.default is None else p.default
+    return found
+
+
 def register_controller(name: str, cls: type[Controller]) -> type[Controller]:
     """Make ``cls`` available by ``name`` to :func:`make_controller` and the harness."""
     if not (isinstance(cls, type) and issubclass(cls, Controller)):

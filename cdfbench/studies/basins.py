@@ -46,15 +46,28 @@ def default_region(scenario, margin: float = 1.0):
     )
 
 
-def start_grid(scenario, resolution: int, region=None):
-    """(states, plane points, inside): a resolution x resolution grid of starts."""
+HEADINGS = ("goal", "random")  # the car's initial headings on a map
+
+
+def start_grid(scenario, resolution: int, region=None, headings: str = "goal", seed: int = 0):
+    """(states, plane points, inside): a resolution x resolution grid of starts.
+
+    The car starts facing the goal (``headings="goal"``) or at headings drawn uniformly
+    from [-pi, pi) by ``numpy.random.default_rng(seed)`` (``"random"``).
+    """
+    if headings not in HEADINGS:
+        raise ValueError(f"headings must be one of {HEADINGS}, got {headings!r}")
     (x_lo, x_hi), (y_lo, y_hi) = region or default_region(scenario)
     xs, ys = np.linspace(x_lo, x_hi, resolution), np.linspace(y_lo, y_hi, resolution)
     X, Y = np.meshgrid(xs, ys)
     plane = np.column_stack([X.ravel(), Y.ravel()])
     system = scenario.system
-    if isinstance(system, DubinsCar):  # the car starts facing the goal
-        heading = np.arctan2(scenario.target[1] - plane[:, 1], scenario.target[0] - plane[:, 0])
+    if isinstance(system, DubinsCar):
+        if headings == "goal":
+            goal = scenario.target
+            heading = np.arctan2(goal[1] - plane[:, 1], goal[0] - plane[:, 0])
+        else:
+            heading = np.random.default_rng(seed).uniform(-np.pi, np.pi, len(plane))
         states = np.column_stack([plane, heading])
     else:
         states = plane.copy()
@@ -82,13 +95,16 @@ def basin_map(
     region=None,
     jobs: int = 1,
     batched: bool = True,
+    headings: str = "goal",
+    seed: int = 0,
 ) -> pd.DataFrame:
-    """One row per grid start: x1, x2, status ("inside" for starts in an obstacle or at
-    the goal), time (s), and the final position. ``batched=False`` runs every start one
-    at a time (the qpsolvers path)."""
+    """One row per grid start: x1, x2, the car's initial heading (theta0), status ("inside"
+    for starts in an obstacle or at the goal), time (s), and the final position.
+    ``batched=False`` runs every start one at a time (the qpsolvers path); ``headings`` and
+    ``seed``: see :func:`start_grid`."""
     from cdfbench.sim.batch import rollout_batch
 
-    states, plane, inside = start_grid(scenario, resolution, region)
+    states, plane, inside = start_grid(scenario, resolution, region, headings, seed)
     todo = np.flatnonzero(~inside)
     status = np.full(len(states), "inside", dtype=object)
     time_s = np.full(len(states), np.nan)
@@ -114,6 +130,7 @@ def basin_map(
         {
             "x1": plane[:, 0],
             "x2": plane[:, 1],
+            "theta0": states[:, 2] if states.shape[1] == 3 else np.nan,
             "status": status,
             "time_s": time_s,
             "final_x1": final[:, 0],
@@ -259,10 +276,14 @@ def write_basins(
     region=None,
     resolutions: dict | None = None,
     fast: bool = True,
+    headings: str = "goal",
+    seed: int = 0,
 ) -> str:
     """Run every applicable controller's basin map of ``scenario``; write the CSVs under
     ``out_dir/basins/``, one figure ``out_dir/figures/basins_<name>.png``, and return the
-    markdown section (fractions with 95% CIs). ``fast=False``: qpsolvers, one at a time."""
+    markdown section (fractions with 95% CIs). ``fast=False``: qpsolvers, one at a time.
+    For the car, ``headings="random"`` maps seeded random initial headings (the map's name
+    gets ``_random_heading``)."""
     from pathlib import Path
 
     from matplotlib.figure import Figure
@@ -273,6 +294,8 @@ def write_basins(
     (out / "basins").mkdir(parents=True, exist_ok=True)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     names = [c for c in (controllers or CONTROLLERS) if is_applicable(c, scenario)]
+    car = isinstance(scenario.system, DubinsCar)
+    label = scenario.name + ("_random_heading" if car and headings == "random" else "")
     maps = {}
     for name in names:
         res = (resolutions or {}).get(name, resolution)
@@ -284,20 +307,27 @@ def write_basins(
             region=region,
             jobs=jobs,
             batched=fast,
+            headings=headings,
+            seed=seed,
         )
-        frame.to_csv(out / "basins" / f"{scenario.name}_{name}.csv", index=False)
+        frame.to_csv(out / "basins" / f"{label}_{name}.csv", index=False)
         maps[name] = (frame, res)
     fig = Figure(figsize=(4.6 * len(maps), 4.4), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(maps)))
+    start_note = {
+        "goal": "the car starts facing the goal",
+        "random": f"the car's initial headings uniform in [-pi, pi), seed {seed}",
+    }
     lines = [
-        f"### {scenario.name}",
+        f"### {label}",
         "",
+        *([f"Initial headings: {start_note[headings]}.", ""] if car else []),
         "| controller | solver | grid | starts | reached | stalled | collision | timeout |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for ax, (name, (frame, res)) in zip(axes, maps.items()):
-        label = solver_label(name, scenario, fast)
-        plot_basin(frame, scenario, f"{name} ({label})", ax=ax)
+        solver = solver_label(name, scenario, fast)
+        plot_basin(frame, scenario, f"{name} ({solver})", ax=ax)
         fr = outcome_fractions(frame).set_index("status")
 
         def cell(status, fr=fr):
@@ -305,11 +335,11 @@ def write_basins(
             return f"{r['fraction']:.1%} ({r['lo']:.1%}-{r['hi']:.1%})"
 
         lines.append(
-            f"| {name} | {label} | {res} x {res} | "
+            f"| {name} | {solver} | {res} x {res} | "
             f"{int(fr['n'].iloc[0])} | {cell('reached')} | {cell('stalled')} | "
             f"{cell('collision')} | {cell('timeout')} |"
         )
-    figure = f"basins_{scenario.name}.png"
+    figure = f"basins_{label}.png"
     fig.savefig(out / "figures" / figure, dpi=100)
-    lines += ["", f"![basins {scenario.name}](figures/{figure})", ""]
+    lines += ["", f"![basins {label}](figures/{figure})", ""]
     return "\n".join(lines)

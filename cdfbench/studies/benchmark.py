@@ -40,17 +40,21 @@ def grid_solvers(solvers, *, quick: bool = False, qpsolvers_only: bool = False):
 
 
 def write_default_basins(reports_dir, jobs: int, fast: bool = True, log=_stderr) -> Path:
-    """The default report's basin maps: the Duffing scene and random field 0, 30 x 30."""
+    """The default report's basin maps, 30 x 30: the Duffing scene, random field 0, and
+    field 0 for the car facing the goal and at random headings."""
     from cdfbench.bench.suites import suite_scenarios
     from cdfbench.studies.basins import write_basins
 
     duffing = suite_scenarios("duffing")[0]
-    field = [
-        s for s in suite_scenarios("random_obstacles", 0) if s.system.name == "single_integrator"
-    ][0]
+    fields = suite_scenarios("random_obstacles", 0)
+    field = next(s for s in fields if s.system.name == "single_integrator")
+    car = next(s for s in fields if s.system.name == "dubins")
     sections = []
-    for scenario in (duffing, field):
-        log(f"basin maps of {scenario.name}")
+    for scenario, headings in ((duffing, "goal"), (field, "goal"), (car, "goal"), (car, "random")):
+        log(
+            f"basin maps of {scenario.name}"
+            + (" (random headings)" if headings == "random" else "")
+        )
         sections.append(
             write_basins(
                 scenario,
@@ -59,6 +63,7 @@ def write_default_basins(reports_dir, jobs: int, fast: bool = True, log=_stderr)
                 jobs=jobs,
                 resolutions=DEFAULT_BASINS,
                 fast=fast,
+                headings=headings,
             )
         )
     path = Path(reports_dir) / "basins.md"

@@ -75,11 +75,16 @@ def random_scenarios(
     *,
     n_fields: int = 4,
     n_starts: int = 2,
-    systems=("single_integrator", "dubins"),
+    systems=("single_integrator", "dubins", "dubins_random_heading"),
     overlap: bool = False,
     horizon: float = 30.0,
 ) -> list[Scenario]:
-    """``n_fields`` fields of ``n_starts`` starts, each for every system in ``systems``."""
+    """``n_fields`` fields of ``n_starts`` starts, each for every system in ``systems``.
+
+    "dubins" starts the car facing the goal, "dubins_random_heading" from the same
+    positions at headings drawn uniformly from [-pi, pi) by ``default_rng([seed, index, 1])``
+    (the facing start hides the heading law's behaviour when u points behind the car).
+    """
     scenarios = []
     for index in range(n_fields):
         rng = np.random.default_rng([seed, index])
@@ -87,12 +92,15 @@ def random_scenarios(
         for system_name in systems:
             if system_name == "single_integrator":
                 system, states, extra = SingleIntegrator(2), starts, {}
-            elif system_name == "dubins":
+            elif system_name in ("dubins", "dubins_random_heading"):
                 system = DubinsCar()
-                states = [
-                    np.array([p[0], p[1], math.atan2(GOAL[1] - p[1], GOAL[0] - p[0])])
-                    for p in starts
-                ]
+                if system_name == "dubins":
+                    headings = [math.atan2(GOAL[1] - p[1], GOAL[0] - p[0]) for p in starts]
+                else:
+                    headings = np.random.default_rng([seed, index, 1]).uniform(
+                        -math.pi, math.pi, len(starts)
+                    )
+                states = [np.array([p[0], p[1], h]) for p, h in zip(starts, headings)]
                 extra = {"heading": {"k": 10.0, "omega_max": 10.0, "v_max": 2 * math.sqrt(2)}}
             else:
                 raise ScenarioError(f"random_obstacles has no system '{system_name}'")
