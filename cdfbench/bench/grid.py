@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import platform
 import sys
@@ -209,6 +210,7 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
         "seed": cell.seed,
         "start_index": cell.start_index,
         "initial_state": json.dumps(scenario.initial_states[cell.start_index].tolist()),
+        "body_radius": scenario.body_radius,
         **_versions(cell.solver),
     }
     reason = why_not_applicable(cell.controller, scenario, cell.solver)
@@ -225,6 +227,9 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
         controller = make_controller(cell.controller, scenario, solver=solver, **params)
         row["params"] = json.dumps(controller.params(), sort_keys=True, default=repr)
         traj = rollout(scenario, controller, scenario.initial_states[cell.start_index])
+        # after the reset: the parameters that depend on the scenario are resolved
+        row["params"] = json.dumps(controller.params(), sort_keys=True, default=repr)
+        row["handover_radius"] = handover_of(controller)
     except Exception as exc:  # a broken cell is a result; the grid goes on
         row.update(
             status="error",
@@ -243,6 +248,17 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
     stride = max(1, int(np.ceil(len(traj.x) / PATH_POINTS)))
     path = np.vstack([traj.x[::stride], traj.x[-1:]])[:, dims[:2]].astype(np.float32)
     return row, path
+
+
+def handover_of(controller) -> float:
+    """The radius within which ``controller`` (or the planar controller the heading law
+    wraps) applies the LQR; NaN for a controller without a hand-over."""
+    inner = getattr(controller, "inner", controller)
+    for name in ("eta", "goal_radius"):
+        value = getattr(inner, name, None)
+        if isinstance(value, int | float):
+            return float(value)
+    return math.nan
 
 
 def write_trace(path: Path, traj) -> None:

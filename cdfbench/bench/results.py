@@ -28,6 +28,14 @@ COLUMNS: list[tuple[str, str, str, str]] = [
     ("start_index", "int", "", "index of the initial state in the scenario"),
     ("initial_state", "str", "state units", "the initial state, as a list"),
     (
+        "handover_radius",
+        "float",
+        "goal units",
+        "the controller applied the LQR this close to "
+        "the target (the scenario's handover_radius unless overridden; NaN: no hand-over)",
+    ),
+    ("body_radius", "float", "goal units", "the robot's body radius (collisions, clearance)"),
+    (
         "status",
         "str",
         "",

@@ -247,6 +247,35 @@ def _status_colour(status: str) -> str:
     )
 
 
+def _radii(runs: pd.DataFrame, column: str) -> dict[str, list[float]]:
+    """The distinct values of ``column`` per suite (NaN dropped)."""
+    out = {}
+    for suite, values in runs.groupby("suite", sort=False)[column]:
+        out[suite] = sorted({float(v) for v in pd.to_numeric(values) if v == v})
+    return out
+
+
+def handover_statement(runs: pd.DataFrame) -> str:
+    """The hand-over policy the runs used, read from their rows: one radius per scenario
+    for every controller, or the scenarios where controllers differ."""
+    if not len(runs) or "handover_radius" not in runs:
+        return "no runs"
+    radius = pd.to_numeric(runs["handover_radius"])
+    uneven = []
+    for scenario, group in runs.assign(radius=radius).groupby("scenario", sort=False):
+        if group["radius"].nunique(dropna=False) > 1:
+            per = {c: sorted(set(g.fillna(-1.0))) for c, g in group.groupby("controller")["radius"]}
+            uneven.append(f"{scenario}: " + ", ".join(f"{c} {v}" for c, v in per.items()))
+    if uneven:
+        return "UNEVEN: controllers hand over at different radii in " + "; ".join(uneven[:5])
+    by_suite = _radii(runs, "handover_radius")
+    parts = ", ".join(f"{s} {'/'.join(f'{v:g}' for v in r) or 'none'}" for s, r in by_suite.items())
+    return (
+        "every controller applies the LQR u = u_eq - K (x - x_T) within the same radius of "
+        f"the target in each scenario: {parts}"
+    )
+
+
 def write_report(
     results_csv="results/results.csv", out_dir="reports", *, perf_text: str | None = None
 ) -> Path:
@@ -287,6 +316,15 @@ def write_report(
         (
             "runs",
             f"{len(runs)} run, {len(frame) - len(runs)} not applicable (results: `{results_csv}`)",
+        ),
+        ("hand-over", handover_statement(runs[runs["status"] != "error"])),
+        (
+            "body radius",
+            ", ".join(
+                f"{s} {'/'.join(f'{v:g}' for v in r)}"
+                for s, r in _radii(runs, "body_radius").items()
+            )
+            + " (0: a point, the paper's model)",
         ),
     ]
     lines = [
