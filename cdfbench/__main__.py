@@ -185,6 +185,26 @@ def cmd_basins(args) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    """An argparse type: a whole number >= 1 (argparse turns the error into exit 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}")
+    return value
+
+
+def cmd_frames(args) -> int:
+    from cdfbench.studies.frames import frame_scenarios, write_frames
+
+    scenes = frame_scenarios(args.seed, n_fields=args.fields, n_starts=args.starts)
+    print(f"cdfbench: frame study of {len(scenes)} scenes", file=sys.stderr)
+    print(write_frames(args.results, args.out, scenes))
+    return 0
+
+
 def cmd_sweep(args) -> int:
     from cdfbench.studies.sweep import parse_param, run_sweep, write_sweep
 
@@ -261,9 +281,15 @@ def make_parser() -> argparse.ArgumentParser:
         help="solver settings presets: default, high_accuracy (comma-separated)",
     )
     run.add_argument("--seeds", type=_seeds, default=[0], help="3, 0:10 or 1,5 (default 0)")
-    run.add_argument("--fields", type=int, help="random_obstacles: fields per seed (default 4)")
-    run.add_argument("--starts", type=int, help="random_obstacles: starts per field (default 2)")
-    run.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel processes")
+    run.add_argument(
+        "--fields", type=_positive_int, help="random_obstacles: fields per seed (default 4)"
+    )
+    run.add_argument(
+        "--starts", type=_positive_int, help="random_obstacles: starts per field (default 2)"
+    )
+    run.add_argument(
+        "--jobs", type=_positive_int, default=os.cpu_count() or 1, help="parallel processes"
+    )
     run.add_argument(
         "--executor",
         default="processes",
@@ -319,7 +345,7 @@ def make_parser() -> argparse.ArgumentParser:
     basins = sub.add_parser("basins", help="outcome maps over a grid of initial states")
     basins.add_argument("--suite", action="append", help="duffing, dubins, random_obstacles")
     basins.add_argument("--scenario", action="append", metavar="FILE")
-    basins.add_argument("--resolution", type=int, default=40, help="grid points per axis")
+    basins.add_argument("--resolution", type=_positive_int, default=40, help="grid points per axis")
     basins.add_argument("--controllers", help="comma-separated (default: all applicable)")
     basins.add_argument(
         "--seed", type=int, default=0, help="random_obstacles seed, and the random headings'"
@@ -330,9 +356,16 @@ def make_parser() -> argparse.ArgumentParser:
         default="both",
         help="the car's initial headings: facing the goal, seeded random, or both maps",
     )
-    basins.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    basins.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
     basins.add_argument("--out", default="reports")
     basins.set_defaults(func=cmd_basins)
+    frames = sub.add_parser("frames", help="outcome spread of rotated and reflected scenes")
+    frames.add_argument("--seed", type=int, default=0, help="random_obstacles seed")
+    frames.add_argument("--fields", type=_positive_int, default=4)
+    frames.add_argument("--starts", type=_positive_int, default=6, help="starts per field")
+    frames.add_argument("--results", default="results", help="where frames.csv goes")
+    frames.add_argument("--out", default="reports", help="where frames.md goes")
+    frames.set_defaults(func=cmd_frames)
     sweep = sub.add_parser("sweep", help="rates against one or two controller parameters")
     sweep.add_argument("--suite", default="random_obstacles")
     sweep.add_argument("--controller", default="qp_cdf")
@@ -342,9 +375,9 @@ def make_parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--solver", help="default: the controller's own exact solver (cdf_exact, cbf_exact)"
     )
-    sweep.add_argument("--fields", type=int, default=4)
-    sweep.add_argument("--starts", type=int, default=4)
-    sweep.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    sweep.add_argument("--fields", type=_positive_int, default=4)
+    sweep.add_argument("--starts", type=_positive_int, default=4)
+    sweep.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
     sweep.add_argument("--out", default="reports/sweep")
     sweep.add_argument("--no-progress", action="store_true")
     sweep.set_defaults(func=cmd_sweep)

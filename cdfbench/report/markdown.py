@@ -397,6 +397,22 @@ def write_report(
             basins_md.read_text(),
             "",
         ]
+    frames_md = out / "frames.md"
+    if frames_md.exists():
+        lines += [
+            "## Frame invariance",
+            "",
+            "The scenes of `results/frames.csv` (random fields of the suite's seed 0) "
+            "rotated by 90, 180 and 270 degrees, swapped and reflected (the input box's "
+            "symmetries: box frames), and rotated by 30 and 45 degrees (turned frames: the "
+            "box turns with the scene), each start run by every variant (batched). Per "
+            "variant: the starts whose outcome differs from the unmoved scene's in any "
+            "frame of the group, the relative spread (max - min) / median of time to goal "
+            "over the starts reached in every frame, and the largest spread of clearance.",
+            "",
+            frames_md.read_text(),
+            "",
+        ]
     accuracy_csv = results_csv.parent / "accuracy.csv"
     if accuracy_csv.exists():
         from cdfbench.report.accuracy_table import accuracy_markdown

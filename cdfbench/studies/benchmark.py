@@ -154,6 +154,10 @@ def run_benchmark(
     if basins and default_grid and not quick:
         write_default_basins(reports_dir, jobs, fast=not qpsolvers_only, log=log)
         phase("basin maps")
+        from cdfbench.studies.frames import write_frames
+
+        write_frames(results_dir, reports_dir)
+        phase("frame study")
     report = write_report(csv_path, reports_dir)
     phase("report")
     return csv_path, report
