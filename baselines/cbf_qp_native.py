@@ -30,7 +30,8 @@ class CBFQPNative(QPController):
         d'' = 2 v^2 + 2 a (p - o).e_theta + 2 v omega (p - o).e_theta_perp.
 
     The nominal (a_ref, omega_ref) tracks the planar LQR through the same heading law as
-    the other controllers: omega_ref from the law, a_ref = k_v (v_ref - v). There is no CLF:
+    the other controllers (the scenario's [heading] table; ``k``, ``omega_max``, ``v_max``
+    override it): omega_ref from the law, a_ref = k_v (v_ref - v). There is no CLF:
     this is a safety filter on that nominal, the car-native row of the comparison.
 
     The cost is w_a (a - a_ref)^2 + w_omega (omega - omega_ref)^2 with, by default, each
@@ -58,29 +59,26 @@ class CBFQPNative(QPController):
         gamma1: float = 1.0,
         a_max: float = 4.0,
         k_v: float = 5.0,
-        k: float = 10.0,
-        omega_max: float = 10.0,
-        v_max: float = 2.0 * math.sqrt(2.0),
+        k: float | None = None,
+        omega_max: float | None = None,
+        v_max: float | None = None,
         weight_a: float | None = None,
         weight_omega: float | None = None,
         eta: float | None = None,
         **qp_options,
     ):
         super().__init__(solver, **qp_options)
-        values = dict(gamma0=gamma0, gamma1=gamma1, a_max=a_max, k_v=k_v, k=k,
-                      omega_max=omega_max, v_max=v_max)  # fmt: skip
-        for key, value in values.items():
+        for key, value in dict(gamma0=gamma0, gamma1=gamma1, a_max=a_max, k_v=k_v).items():
             setattr(self, key, check_number(self.name, key, value))
-        self.weight_a = (
-            1.0 / self.a_max**2
-            if weight_a is None
-            else check_number(self.name, "weight_a", weight_a)
-        )
-        self.weight_omega = (
-            1.0 / self.omega_max**2
-            if weight_omega is None
-            else check_number(self.name, "weight_omega", weight_omega)
-        )
+        # None: the scenario's heading law (k, omega_max, v_max) and the bound-scaled weights
+        given = dict(k=k, omega_max=omega_max, v_max=v_max, weight_a=weight_a,
+                     weight_omega=weight_omega)  # fmt: skip
+        self._given = {
+            key: None if value is None else check_number(self.name, key, value)
+            for key, value in given.items()
+        }
+        for key, value in self._given.items():
+            setattr(self, key, value)
         self._eta = None if eta is None else check_number(self.name, "eta", eta, strict=False)
         self.eta = self._eta  # the scenario's hand-over radius once reset, if None
         self.n_u = 2
@@ -94,6 +92,9 @@ class CBFQPNative(QPController):
             "weight_a": self.weight_a,
             "weight_omega": self.weight_omega,
             "heading_k": self.k,
+            "omega_max": self.omega_max,
+            "v_max": self.v_max,
+            "heading_speed": getattr(getattr(self, "heading", None), "speed", None),
             "eta": self.eta,
             "fallback": self.fallback,
         }
@@ -103,10 +104,18 @@ class CBFQPNative(QPController):
         self.eta = handover_radius(self._eta, scenario)
         self.target = np.asarray(scenario.target, dtype=float)
         self.planar_lqr = compute_lqr(SingleIntegrator(2), scenario.target)
-        self.heading = HeadingLaw(
-            _Planar(self.planar_lqr, scenario), k=self.k, omega_max=self.omega_max, v_max=self.v_max
-        )
+        own = {key: self._given[key] for key in ("k", "omega_max", "v_max")}
+        law = {**dict(scenario.heading), **{k: v for k, v in own.items() if v is not None}}
+        self.heading = HeadingLaw(_Planar(self.planar_lqr, scenario), **law)
         self.heading.reset(scenario)
+        self.k, self.omega_max, self.v_max = (
+            self.heading.k,
+            self.heading.omega_max,
+            self.heading.v_max,
+        )
+        weight_a, weight_omega = self._given["weight_a"], self._given["weight_omega"]
+        self.weight_a = 1.0 / self.a_max**2 if weight_a is None else weight_a
+        self.weight_omega = 1.0 / self.omega_max**2 if weight_omega is None else weight_omega
         self.v = 0.0
         self.u_min = np.array([-self.a_max, -self.omega_max])
         self.u_max = np.array([self.a_max, self.omega_max])

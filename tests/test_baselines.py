@@ -299,6 +299,7 @@ def test_native_car_cbf_qp_cost_in_consistent_units():
     cost (braking cheaper than turning) it deadlocks in front of the first obstacle."""
     scenario = dubins_scenario()
     ctrl = make_controller("cbf_qp_native", scenario, solver="piqp")
+    ctrl.reset(scenario)  # omega_max comes from the scenario's heading table
     assert (ctrl.weight_a, ctrl.weight_omega) == (1 / 4.0**2, 1 / 10.0**2)
     from cdfbench import rollout
 

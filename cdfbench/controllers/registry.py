@@ -40,6 +40,9 @@ DERIVED_DEFAULTS = {
     "weight_a": "1 / a_max^2",
     "weight_omega": "1 / omega_max^2",
     "solver_settings": "the solver's own",
+    "k": "the scenario's heading k",
+    "omega_max": "the scenario's heading omega_max",
+    "v_max": "the scenario's heading v_max",
 }
 
 
