@@ -160,6 +160,7 @@ class CBFQPNative(QPController):
         if np.linalg.norm(x[:2] - self.target) <= self.eta:  # the hand-over: the nominal itself
             a, omega = self._finish(self._reference)
             info = StepInfo(QPStatus.NO_QP, self.solver, mode="local")
+            self._uncontrolled, self._barrier_min = 0, math.inf
         else:
             (a, omega), info = self.solve_step(t, x)
         self.v = float(np.clip(self.v + a * self.dt, 0.0, self.v_max))
