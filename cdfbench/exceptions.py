@@ -47,3 +47,7 @@ class InfeasibleQP(ControllerError):
     def __init__(self, problem, t: float, x, message: str = "QP infeasible"):
         self.problem, self.t, self.x = problem, t, x
         super().__init__(f"{message} at t={t:.4g}, x={list(map(float, x))}")
+
+
+class ResultsError(CdfbenchError):
+    """A results file that cannot be resumed (written by another version, or corrupt)."""

@@ -262,3 +262,19 @@ def test_results_file_keeps_every_float_bit(tmp_path):
     frame = results.read()
     for name, value in values.items():
         assert frame[name].iloc[0] == value  # exact: the CSV holds repr()
+
+
+def test_a_results_file_of_another_version_is_refused_before_any_run(tmp_path):
+    """Its rows cannot be mixed with this version's: refused with what to do, or set aside
+    (never deleted) by a rerun."""
+    from cdfbench.exceptions import ResultsError
+
+    old = tmp_path / "results.csv"
+    old.write_text("run_id,status\nabc,reached\n")
+    cells = build_grid(suites=["dubins"], controllers=["grad_rho"])
+    with pytest.raises(ResultsError, match=r"--rerun, which sets it aside as results.csv.stale"):
+        run_grid(cells, tmp_path, progress=False)
+    assert not (tmp_path / "paths").exists() or not any((tmp_path / "paths").iterdir())
+    run_grid(cells, tmp_path, progress=False, rerun=True)
+    assert (tmp_path / "results.csv.stale").read_text() == "run_id,status\nabc,reached\n"
+    assert list(pd.read_csv(tmp_path / "results.csv").columns) == COLUMN_NAMES

@@ -322,7 +322,7 @@ def run_grid(
     """
     out = Path(out_dir)
     results = ResultsFile(out / "results.csv")
-    results.start()
+    results.start(replace_stale=rerun)
     paths_dir = out / "paths"
     paths_dir.mkdir(parents=True, exist_ok=True)
     traces_dir = str(out / "traces") if traces else None

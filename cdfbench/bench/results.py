@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from cdfbench.exceptions import ResultsError
+
 # (name, dtype, unit, meaning); docs/results.md is generated from this table.
 COLUMNS: list[tuple[str, str, str, str]] = [
     (
@@ -159,8 +161,10 @@ class ResultsFile:
         if lines and not lines[-1].endswith("\n"):
             lines = lines[:-1]  # torn by a crash mid-write
         if not lines or lines[0].rstrip("\n").split(",") != COLUMN_NAMES:
-            raise ValueError(
-                f"{self.path} is not a cdfbench results file of this version (header differs)"
+            raise ResultsError(
+                f"{self.path} is not a results file of this cdfbench version (its columns "
+                "differ): move it away, or run with --rerun, which sets it aside as "
+                f"{self.path.name}.stale and starts a new one"
             )
         frame = pd.read_csv(
             io.StringIO("".join(lines)),
@@ -173,9 +177,20 @@ class ResultsFile:
     def done_ids(self) -> set[str]:
         return set(self.read()["run_id"].astype(str))
 
-    def start(self) -> None:
-        """Create the file with its header, or drop a torn last line of an existing one."""
+    def start(self, replace_stale: bool = False) -> None:
+        """Create the file with its header, or drop a torn last line of an existing one.
+
+        A file with other columns (another version's) is refused before any run starts,
+        or, with ``replace_stale``, renamed to ``<name>.stale`` (never deleted).
+        """
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.exists() and self.path.stat().st_size > 0:
+            with open(self.path) as fh:
+                header = fh.readline().rstrip("\n").split(",")
+            if header != COLUMN_NAMES:
+                if not replace_stale:
+                    self.read()  # raises the ResultsError that says what to do
+                os.replace(self.path, self.path.with_name(self.path.name + ".stale"))
         if not self.path.exists() or self.path.stat().st_size == 0:
             self.path.write_text(",".join(COLUMN_NAMES) + "\n")
             return

@@ -53,7 +53,7 @@ def write_default_basins(reports_dir, jobs: int, fast: bool = True, log=_stderr)
     for scenario, headings in ((duffing, "goal"), (field, "goal"), (car, "goal"), (car, "random")):
         log(
             f"basin maps of {scenario.name}"
-            + (" (random headings)" if headings == "random" else "")
+            + (" at random headings" if headings == "random" else "")
         )
         sections.append(
             write_basins(
