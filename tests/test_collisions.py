@@ -203,3 +203,33 @@ def test_bad_body_radii_are_refused():
             obstacles=(ob,),
             body_radius=0.1,
         )
+
+
+def test_the_guarded_car_never_collides_and_both_paths_agree():
+    """Grid starts up to the obstacles' surfaces, facing the goal (often through an
+    obstacle): with the heading law's guard no run collides, batched or one at a time;
+    without it some do."""
+    from cdfbench.studies.basins import start_grid
+
+    car = random_scenarios(0, n_fields=1, systems=("dubins",))[0]
+    states, _, inside = start_grid(car, 16)
+    x0s = states[~inside]
+    near = x0s[min_clearance_of(car, x0s) < 0.3]
+    assert len(near) >= 10
+    guarded = rollout_batch(car, near, make_controller("qp_cdf", car, solver="cdf_exact"))
+    assert "collision" not in set(guarded["status"])
+    for i, x0 in enumerate(near[:6]):
+        traj = rollout(car, make_controller("qp_cdf", car, solver="cdf_exact"), x0)
+        assert traj.status == guarded["status"][i]
+        assert guarded["min_clearance"][i] == pytest.approx(
+            trajectory_metrics(traj, car)["min_clearance"], abs=1e-9
+        )
+    bare = replace(car, heading={**car.heading, "guard_gain": 0.0})
+    unguarded = rollout_batch(bare, near, make_controller("qp_cdf", bare, solver="cdf_exact"))
+    assert "collision" in set(unguarded["status"])
+
+
+def min_clearance_of(scenario, states):
+    from cdfbench.model.obstacles import min_clearance
+
+    return min_clearance(scenario.obstacles, states)

@@ -129,7 +129,8 @@ def test_user_controller_runs_through_the_harness(tmp_path):
     cells = build_grid(suites=["dubins"], controllers=["straight_line"])
     frame = pd.read_csv(run_grid(cells, tmp_path, progress=False))
     assert len(frame) == 1 and frame["solver"].iloc[0] == "none"
-    assert frame["status"].iloc[0] == "collision"  # the straight line crosses an obstacle
+    # the straight line crosses an obstacle: the heading law's guard stops the car in front
+    assert frame["status"].iloc[0] == "stalled" and frame["min_clearance"].iloc[0] > 0
 
 
 def test_a_run_that_raises_is_an_error_row(tmp_path):

@@ -98,3 +98,53 @@ def test_zero_control_keeps_the_heading():
     for _ in range(2):
         (v, omega), _ = law.control(0.0, np.array([1.0, 1.0, 0.3]))
         assert v == 0.0 and omega == 0.0
+
+
+def test_the_guard_keeps_the_next_step_outside_every_obstacle():
+    """Any planar u, any heading, starts just outside a circle or an ellipse: one Euler
+    step (and the segment to it) never enters, and c falls by at most guard_gain dt."""
+    from dataclasses import replace
+
+    from cdfbench.model.obstacles import Ellipse
+
+    rng = np.random.default_rng(7)
+    base = dubins_scenario()
+    ellipse = Ellipse((3.0, 1.0), (2.0, 0.8), angle=0.6, sensing_margin=0.5)
+    for obstacles in (base.obstacles, (ellipse,)):
+        scenario = replace(base, obstacles=obstacles)
+        ob = obstacles[0]
+        axes = ob.axes if isinstance(ob, Ellipse) else np.array([ob.radius, ob.radius])
+        turn = getattr(ob, "R", np.eye(2))
+        checked = capped = 0
+        for _ in range(400):  # just outside the surface: up to 0.1 of a semi-axis
+            phi = rng.uniform(0.0, 2.0 * math.pi)
+            scale = 1.0 + rng.uniform(1e-4, 0.1)
+            p = ob.center + turn @ (scale * axes * [math.cos(phi), math.sin(phi)])
+            x = np.array([*p, rng.uniform(-math.pi, math.pi)])
+            u = rng.uniform(-2.0, 2.0, 2)
+            law = HeadingLaw(Scripted([u]), speed="aligned")
+            law.reset(scenario)
+            (v, _), _ = law.control(0.0, x)
+            projection = max(0.0, u @ [math.cos(x[2]), math.sin(x[2])])
+            capped += v < min(projection, law.v_max) - 1e-12
+            step = x + scenario.dt * np.array([v * math.cos(x[2]), v * math.sin(x[2]), 0.0])
+            assert ob.c(step) >= (1.0 - law.guard_gain * scenario.dt) * ob.c(x) - 1e-12
+            assert not ob.segment_hits(x, step)
+            checked += 1
+        assert checked == 400 and capped > 20  # the guard acted, and was needed
+
+
+def test_the_guard_is_off_at_zero_and_checked_against_dt():
+    scenario = dubins_scenario()
+    x = np.array([0.9, 1.0, 0.0])  # 0.1 from the first circle, facing it
+    for gain, expected in ((0.0, 2.0), (10.0, None)):
+        law = HeadingLaw(Scripted([(2.0, 0.0)]), guard_gain=gain)
+        law.reset(scenario)
+        (v, _), _ = law.control(0.0, x)
+        if expected is None:
+            assert v < 2.0
+        else:
+            assert v == expected
+    too_fast = HeadingLaw(Scripted([(2.0, 0.0)]), guard_gain=100.0)
+    with pytest.raises(ParameterError, match=r"guard_gain must be < 1 / dt = 100, got 100.0"):
+        too_fast.reset(scenario)

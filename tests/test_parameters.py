@@ -12,7 +12,12 @@ from cdfbench.controllers import CONTROLLERS, HeadingLaw
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.exceptions import ParameterError
 
-ZERO_ALLOWED = {"eta", "goal_radius", "min_speed"}  # a radius or threshold may be 0: off
+ZERO_ALLOWED = {
+    "eta",
+    "goal_radius",
+    "min_speed",
+    "guard_gain",
+}  # a radius or threshold may be 0: off
 
 
 def numeric_parameters(cls):

@@ -46,7 +46,7 @@ OBSTACLE_KEYS = {
     "circle": {"shape", "center", "radius", "sensing_radius"},
     "ellipse": {"shape", "center", "axes", "angle", "sensing_axes", "sensing_margin"},
 }
-HEADING_KEYS = {"k", "omega_max", "v_max", "min_speed", "speed"}
+HEADING_KEYS = {"k", "omega_max", "v_max", "min_speed", "speed", "guard_gain"}
 
 
 class _Problems:

@@ -4,7 +4,11 @@ theta~ = atan2(u2, u1), omega = d(theta~)/dt - k wrap(theta - theta~), and the s
 
 - ``speed="aligned"`` (default): v = max(0, u . e_theta) = ||u|| max(0, cos(theta - theta~)),
   the projection of u on the heading: the car never moves forward while facing away from u,
-  and its velocity v e_theta never has a component against u;
+  and its velocity v e_theta never has a component against u. A guard then caps v so that
+  no obstacle function falls faster than c' = -guard_gain c along the heading: with
+  guard_gain dt < 1 the next state, and the segment to it, stay outside every (grown)
+  circle or ellipse (c is a convex quadratic, so c(p + s v e) >= (1 - guard_gain s) c), the
+  guarantee the planar controller gives its single integrator;
 - ``speed="paper"``: v = ||u|| whatever the heading error (the paper's law; from a heading
   far from u it drives at full speed in the wrong direction).
 
@@ -41,6 +45,7 @@ class HeadingLaw(Controller):
         v_max: speed saturation.
         min_speed: below this ||u|| the heading reference is held (atan2 is undefined at 0).
         speed: the speed law, one of :data:`SPEED_LAWS` (see the module docstring).
+        guard_gain: the aligned law's guard, 1/s (0 turns it off); must be < 1 / dt.
     """
 
     def __init__(
@@ -51,6 +56,7 @@ class HeadingLaw(Controller):
         v_max: float = 2.0 * math.sqrt(2.0),
         min_speed: float = 1e-9,
         speed: str = "aligned",
+        guard_gain: float = 10.0,
     ):
         self.inner = inner
         self.name = inner.name
@@ -61,6 +67,7 @@ class HeadingLaw(Controller):
         if speed not in SPEED_LAWS:
             raise ParameterError(f"heading: speed must be one of {list(SPEED_LAWS)}, got {speed!r}")
         self.speed = speed
+        self.guard_gain = check_number("heading", "guard_gain", guard_gain, strict=False)
 
     def params(self) -> dict:
         return {
@@ -69,10 +76,16 @@ class HeadingLaw(Controller):
             "omega_max": self.omega_max,
             "v_max": self.v_max,
             "heading_speed": self.speed,
+            "guard_gain": self.guard_gain,
         }
 
     def reset(self, scenario) -> None:
         self.dt = scenario.dt
+        if self.guard_gain * self.dt >= 1.0:
+            raise ParameterError(
+                f"heading: guard_gain must be < 1 / dt = {1.0 / self.dt:g}, got {self.guard_gain}"
+            )
+        self._guarded = scenario.grown_obstacles if self.speed == "aligned" else ()
         self.inner.reset(scenario.design())
         self._previous_reference: float | None = None
 
@@ -92,7 +105,18 @@ class HeadingLaw(Controller):
         if self.speed == "aligned":
             speed = max(0.0, u[0] * math.cos(x[2]) + u[1] * math.sin(x[2]))
         v = min(speed, self.v_max)
+        if self.guard_gain > 0.0:
+            v = self._guard(x, v)
         return np.array([v, omega]), _with_design_u(info, u)
+
+    def _guard(self, x: np.ndarray, v: float) -> float:
+        """The largest speed <= v with c_k' >= -guard_gain c_k for every obstacle."""
+        heading = np.array([math.cos(x[2]), math.sin(x[2]), 0.0])
+        for ob in self._guarded:
+            rate = float(ob.grad_c(x) @ heading)  # dc/ds along the heading
+            if rate < 0.0:
+                v = min(v, self.guard_gain * max(float(ob.c(x)), 0.0) / -rate)
+        return v
 
 
 def _with_design_u(info: StepInfo, u) -> StepInfo:

@@ -38,7 +38,7 @@ GR_K, GR_ALPHA, GR_RADIUS, GR_BOUND = range(1, 5)  # grad rho's
 
 # indices into the packed simulation settings of _one (from CAR on: the car's heading law)
 N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS = range(5)
-CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED, ALIGNED = range(5, 11)
+CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED, ALIGNED, GUARD = range(5, 12)
 
 
 @njit(cache=True, error_model="numpy")
@@ -163,6 +163,13 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
             if sim[ALIGNED] > 0.0:  # speed="aligned": u projected on the heading
                 speed = max(0.0, u[0] * math.cos(x[2]) + u[1] * math.sin(x[2]))
             v = min(speed, sim[V_MAX])
+            if sim[GUARD] > 0.0:  # as HeadingLaw._guard: c' >= -guard_gain c, each sphere
+                for o in range(obs.shape[0]):
+                    c_o = (x[0] - obs[o, 0]) ** 2 + (x[1] - obs[o, 1]) ** 2 - obs[o, n]
+                    rate = 2.0 * ((x[0] - obs[o, 0]) * math.cos(x[2])
+                                  + (x[1] - obs[o, 1]) * math.sin(x[2]))  # fmt: skip
+                    if rate < 0.0:
+                        v = min(v, sim[GUARD] * max(c_o, 0.0) / -rate)
             x[0] = prev[0] + dt * (math.cos(prev[2]) * v)
             x[1] = prev[1] + dt * (math.sin(prev[2]) * v)
             x[2] = prev[2] + dt * omega
@@ -247,8 +254,10 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         law = np.zeros(6)
     else:
         raise CdfbenchError(f"the batched path runs qp_cdf, clf_cbf_qp and grad_rho, not {qp.name}")
+    aligned = car and controller.speed == "aligned"
     heading = ([controller.k, controller.omega_max, controller.v_max, controller.min_speed,
-                float(controller.speed == "aligned")] if car else [0.0] * 5)  # fmt: skip
+                float(aligned), controller.guard_gain if aligned else 0.0]
+               if car else [0.0] * 6)  # fmt: skip
     sim = np.array([scenario.n_steps, scenario.dt, scenario.goal_tolerance,
                     scenario.stall_speed, round(scenario.stall_time / scenario.dt), float(car),
                     *heading], dtype=float)  # fmt: skip
