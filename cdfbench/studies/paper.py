@@ -41,11 +41,77 @@ def paper_setting(scenario):
     return dataclasses.replace(scenario, controllers={"qp_cdf": {"nominal": "none"}})
 
 
+CAR_START_BOX = ((-1.0, 0.0), (-1.5, 1.5))  # x1, x2 of the sampled car starts: left of the rings
+SAMPLE_CONTROLLERS = {  # label -> controller, solver (batched where it can), scene setting
+    "qp_cdf": ("qp_cdf", "cdf_exact", None),
+    "qp_cdf, paper's heading law": ("qp_cdf", "cdf_exact", "paper"),
+    "clf_cbf_qp": ("clf_cbf_qp", "cbf_exact", None),
+    "grad_rho": ("grad_rho", None, None),
+    "cbf_qp_native": ("cbf_qp_native", "piqp", None),
+}
+
+
+def car_start_sample(n_starts: int = 200, seed: int = 0) -> list[dict]:
+    """The paper's car scene from ``n_starts`` starts drawn uniformly from
+    :data:`CAR_START_BOX` at uniform headings (``numpy.random.default_rng(seed)``), the
+    same starts for every controller: one row per controller with the outcome counts, their
+    95% Wilson intervals, and the median time to goal with a 95% percentile-bootstrap
+    interval (``scipy.stats.bootstrap``; times lie on the dt grid, so BCa degenerates),
+    over the runs that reached."""
+    import numpy as np
+    from scipy.stats import bootstrap
+
+    from cdfbench.report.stats import wilson_interval
+    from cdfbench.sim.batch import rollout_batch, supports
+
+    rng = np.random.default_rng(seed)
+    (x_lo, x_hi), (y_lo, y_hi) = CAR_START_BOX
+    starts = np.column_stack(
+        [
+            rng.uniform(x_lo, x_hi, n_starts),
+            rng.uniform(y_lo, y_hi, n_starts),
+            rng.uniform(-np.pi, np.pi, n_starts),
+        ]
+    )
+    base = dubins_scenario()
+    rows = []
+    for label, (name, solver, heading) in SAMPLE_CONTROLLERS.items():
+        scene = paper_setting(base) if heading == "paper" else base
+        if name != "cbf_qp_native" and supports(scene):
+            out = rollout_batch(scene, starts, make_controller(name, scene, solver=solver))
+            status, ttg = out["status"], out["time_to_goal"]
+        else:
+            metrics = [
+                trajectory_metrics(
+                    rollout(scene, make_controller(name, scene, solver=solver), x0), scene
+                )
+                for x0 in starts
+            ]
+            status = np.array([m["status"] for m in metrics])
+            ttg = np.array([m["time_to_goal"] for m in metrics])
+        row = {"controller": label, "n": n_starts}
+        for outcome in ("reached", "collision", "stalled", "timeout", "infeasible"):
+            k = int(np.sum(status == outcome))
+            lo, hi = wilson_interval(k, n_starts)
+            row[outcome] = k
+            row[f"{outcome}_ci"] = [round(lo, 4), round(hi, 4)]
+        reached = ttg[np.isfinite(ttg)]
+        row["median_time_to_goal"] = float(np.median(reached)) if len(reached) else None
+        if len(reached) > 2:
+            ci = bootstrap(
+                (reached,), np.median, method="percentile", random_state=seed
+            ).confidence_interval
+            row["median_time_to_goal_ci"] = [round(float(ci.low), 3), round(float(ci.high), 3)]
+        rows.append(row)
+    return rows
+
+
 def reproduce_paper(out_dir="reports/figures", solver: str = "cdf_exact") -> dict:
     """Run the Duffing (7 starts) and Dubins examples with QP-CDF; save the three figures.
 
     Returns:
-        {"duffing": [summary per start], "dubins": [summary], "figures": [paths]}.
+        {"duffing": [summary per start], "dubins": [summary], "dubins_sample": the car
+        scene from 200 sampled starts (:func:`car_start_sample`), "figures": [paths]}.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -75,5 +141,6 @@ def reproduce_paper(out_dir="reports/figures", solver: str = "cdf_exact") -> dic
     return {
         "duffing": [summarise(t, duffing) for t in duffing_runs],
         "dubins": [summarise(car_run, dubins)],
+        "dubins_sample": car_start_sample(),
         "figures": paths,
     }
