@@ -15,16 +15,30 @@ def _csv(text: str) -> list[str]:
     return [part.strip() for part in text.split(",") if part.strip()]
 
 
+def _names(text: str) -> str:
+    """An argparse type for a comma-separated list of names: refuses an empty one (which
+    would otherwise fall back to every name silently)."""
+    if not _csv(text):
+        raise argparse.ArgumentTypeError(
+            f"expected one or more comma-separated names, got {text!r}"
+        )
+    return text
+
+
 def _seeds(text: str) -> list[int]:
     """'3' -> [3]; '0:4' -> [0, 1, 2, 3]; '1,5' -> [1, 5]."""
     try:
         if ":" in text:
             lo, hi = text.split(":")
-            return list(range(int(lo), int(hi)))
-        return [int(v) for v in _csv(text)]
+            seeds = list(range(int(lo), int(hi)))
+        else:
+            seeds = [int(v) for v in _csv(text)]
     except ValueError:
-        message = f"seeds must look like 3, 0:10 or 1,5; got {text!r}"
-        raise argparse.ArgumentTypeError(message) from None
+        seeds = []
+    if not seeds or min(seeds) < 0:
+        message = f"seeds must look like 3, 0:10 (start < stop) or 1,5, all >= 0; got {text!r}"
+        raise argparse.ArgumentTypeError(message)
+    return seeds
 
 
 def _study_starts(text: str) -> int | None:
@@ -74,17 +88,35 @@ def cmd_run(args) -> int:
         )
         return 130
     print(f"cdfbench: wrote {csv_path} and {report}", file=sys.stderr)
+    from cdfbench.bench.results import read_results
+
+    errored = int((read_results(csv_path)["status"] == "error").sum())
+    if errored and not args.allow_errors:
+        print(
+            f"cdfbench: {errored} runs ended in error (the report lists them; "
+            "--allow-errors accepts them with exit status 0)",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
 def cmd_report(args) -> int:
     from cdfbench.report.markdown import write_report
 
-    if not Path(args.results).exists():
-        raise CdfbenchError(
-            f"{args.results}: no such results file; run `python -m cdfbench run` first"
-        )
-    print(write_report(args.results, args.out))
+    results = Path(args.results)
+    if results.is_dir():  # a run's --out or its results/ directory
+        found = [p for p in (results / "results.csv", results / "results" / "results.csv")]
+        found = [p for p in found if p.is_file()]
+        if not found:
+            raise CdfbenchError(
+                f"{results}: a directory without results.csv or results/results.csv"
+            )
+        results = found[0]
+    if not results.exists():
+        raise CdfbenchError(f"{results}: no such results file; run `python -m cdfbench run` first")
+    out = args.out or results.parent.parent / "reports"
+    print(write_report(results, out))
     return 0
 
 
@@ -227,6 +259,7 @@ def cmd_sweep(args) -> int:
         suite_options=options,
         jobs=args.jobs,
         progress=not args.no_progress,
+        rerun=args.rerun,
     )
     print(write_sweep(summary, list(params), args.out, args.controller, args.suite))
     return 0
@@ -269,9 +302,10 @@ def make_parser() -> argparse.ArgumentParser:
         help="suite(s): duffing, dubins, random_obstacles (default: all)",
     )
     run.add_argument("--scenario", action="append", metavar="FILE", help="a scenario file")
-    run.add_argument("--controllers", help="comma-separated (default: all registered)")
+    run.add_argument("--controllers", type=_names, help="comma-separated (default: all registered)")
     run.add_argument(
         "--solvers",
+        type=_names,
         help="comma-separated (default: the installed of piqp, osqp, clarabel, and the "
         "controllers' own cdf_exact, cbf_exact)",
     )
@@ -327,10 +361,17 @@ def make_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="skip measuring each solver's deviation from a reference",
     )
+    run.add_argument(
+        "--allow-errors",
+        action="store_true",
+        help="exit 0 even if runs ended in error (default: exit 1 and say how many)",
+    )
     run.set_defaults(func=cmd_run)
     report = sub.add_parser("report", help="rebuild the report from a results CSV")
     report.add_argument("results", nargs="?", default="results/results.csv")
-    report.add_argument("--out", default="reports")
+    report.add_argument(
+        "--out", help="where the report goes (default: reports/ beside the results' directory)"
+    )
     report.set_defaults(func=cmd_report)
     lst = sub.add_parser("list", help="suites, controllers, systems and installed solvers")
     lst.add_argument("what", nargs="?", choices=["suites", "controllers", "systems", "solvers"])
@@ -346,7 +387,9 @@ def make_parser() -> argparse.ArgumentParser:
     basins.add_argument("--suite", action="append", help="duffing, dubins, random_obstacles")
     basins.add_argument("--scenario", action="append", metavar="FILE")
     basins.add_argument("--resolution", type=_positive_int, default=40, help="grid points per axis")
-    basins.add_argument("--controllers", help="comma-separated (default: all applicable)")
+    basins.add_argument(
+        "--controllers", type=_names, help="comma-separated (default: all applicable)"
+    )
     basins.add_argument(
         "--seed", type=int, default=0, help="random_obstacles seed, and the random headings'"
     )
@@ -380,6 +423,9 @@ def make_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
     sweep.add_argument("--out", default="reports/sweep")
     sweep.add_argument("--no-progress", action="store_true")
+    sweep.add_argument(
+        "--rerun", action="store_true", help="run every cell again (stale rows set aside)"
+    )
     sweep.set_defaults(func=cmd_sweep)
     compare = sub.add_parser("compare", help="do two runs' outcomes agree, cell by cell?")
     compare.add_argument("a", help="a run directory (with results/ and reports/)")

@@ -10,7 +10,7 @@ import os
 import platform
 import sys
 import traceback
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -27,7 +27,7 @@ from cdfbench.controllers import (
     solver_applies,
     why_not_applicable,
 )
-from cdfbench.exceptions import CdfbenchError, UnknownName
+from cdfbench.exceptions import CdfbenchError, ResultsError, UnknownName
 from cdfbench.sim.metrics import trajectory_metrics
 from cdfbench.sim.rollout import rollout
 
@@ -69,13 +69,16 @@ class Cell:
             **dict(self.scenario.controllers.get(self.controller, {})),
             **self.params,
         }
+        from cdfbench._version import __version__
+
         spec = self.scenario.spec()
         spec["initial_states"] = spec["initial_states"][self.start_index]  # this start only
         key = json.dumps(
-            [spec, self.controller, controller_params, self.solver, self.settings, self.seed],
+            [spec, self.controller, controller_params, self.solver, self.settings, self.seed,
+             __version__],
             sort_keys=True,
             default=repr,
-        )
+        )  # fmt: skip
         return hashlib.sha1(key.encode()).hexdigest()[:16]
 
 
@@ -127,7 +130,7 @@ def build_grid(
     only a QP controller's main solver (:func:`main_solver`) runs on every start; its other
     solvers run on the first k starts of each scenario (the solver study).
     """
-    from cdfbench.bench.scenario_files import load_scenario
+    from cdfbench.bench.scenario_files import check_controllers, load_scenario
     from cdfbench.solvers.qp import SETTINGS_PRESETS
 
     controllers = list(controllers or CONTROLLERS)
@@ -145,7 +148,9 @@ def build_grid(
             for scenario in suite_scenarios(suite, seed, **options):
                 sources.append((suite, seed, scenario))
     for path in scenario_files:
-        sources.append((str(path), 0, load_scenario(path)))
+        scenario = load_scenario(path)
+        check_controllers(scenario, str(path))  # a bad parameter stops the grid before a run
+        sources.append((str(path), 0, scenario))
     for scenario in scenarios:  # Scenario objects built in Python
         sources.append(("custom", 0, scenario))
     cells = []
@@ -203,6 +208,7 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
         "run_id": cell.run_id,
         "suite": cell.suite,
         "scenario": scenario.name,
+        "scenario_hash": scenario.fingerprint(),
         "system": scenario.system.name,
         "controller": cell.controller,
         "solver": cell.solver,
@@ -248,6 +254,39 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
     stride = max(1, int(np.ceil(len(traj.x) / PATH_POINTS)))
     path = np.vstack([traj.x[::stride], traj.x[-1:]])[:, dims[:2]].astype(np.float32)
     return row, path
+
+
+def _set_aside_mixed_rows(results: ResultsFile, cells, rerun: bool) -> None:
+    """Rows the report would pool with this grid's but that are not the same runs: a
+    scenario of the grid whose content changed since, or another cdfbench version. Refused
+    before any run, or with ``rerun`` moved to ``results.csv.stale`` (never deleted)."""
+    from cdfbench._version import __version__
+
+    frame = results.read()
+    if not len(frame):
+        return
+    current = {(c.suite, c.scenario.name): c.scenario.fingerprint() for c in cells}
+    key = list(zip(frame["suite"].astype(str), frame["scenario"].astype(str)))
+    known = [k in current for k in key]
+    changed = [k in current and current[k] != h for k, h in zip(key, frame["scenario_hash"])]
+    other_version = frame["cdfbench_version"].astype(str) != __version__
+    mixed = np.array(changed) | (np.array(known) & other_version.to_numpy())
+    if not mixed.any():
+        return
+    names = sorted({k[1] for k, m in zip(key, mixed) if m})
+    what = (
+        f"{int(mixed.sum())} rows of {', '.join(names[:5])}{' ...' if len(names) > 5 else ''} "
+        "from a changed scenario or another cdfbench version"
+    )
+    if not rerun:
+        raise ResultsError(
+            f"{results.path} holds {what}; they would be pooled with this grid's runs. "
+            f"--rerun sets them aside in {results.path.name}.stale, or give another --out"
+        )
+    stale = results.path.with_name(results.path.name + ".stale")
+    header = not stale.exists()
+    frame[mixed].to_csv(stale, mode="a", header=header, index=False)
+    results.rewrite(frame[~mixed])
 
 
 def handover_of(controller) -> float:
@@ -309,6 +348,7 @@ def run_grid(
     progress: bool = True,
     executor: str = "processes",
     scheduler: str | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> Path:
     """Run every cell not already in ``out_dir/results.csv`` and return the CSV's path.
 
@@ -323,11 +363,21 @@ def run_grid(
     out = Path(out_dir)
     results = ResultsFile(out / "results.csv")
     results.start(replace_stale=rerun)
+    _set_aside_mixed_rows(results, cells, rerun)
     paths_dir = out / "paths"
     paths_dir.mkdir(parents=True, exist_ok=True)
     traces_dir = str(out / "traces") if traces else None
     done = set() if rerun else results.done_ids()
     todo = [c for c in cells if c.run_id not in done]
+    reused = len(cells) - len(todo)
+    if log is not None:
+        if reused:
+            log(
+                f"reused {reused} of {len(cells)} runs from {results.path} (same scenario "
+                "content, parameters and cdfbench version); --rerun runs them again"
+            )
+        if traces and reused:
+            log(f"no traces for the {reused} reused runs: --rerun --traces writes them")
     bar = _Progress(len(todo), progress)
     written = set()
     try:

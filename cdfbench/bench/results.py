@@ -22,6 +22,13 @@ COLUMNS: list[tuple[str, str, str, str]] = [
     ),
     ("suite", "str", "", "suite name, or the scenario file's path"),
     ("scenario", "str", "", "scenario name"),
+    (
+        "scenario_hash",
+        "str",
+        "",
+        "hash of the scenario's content: a changed scenario's rows "
+        "are never pooled with the old ones",
+    ),
     ("system", "str", "", "simulated system"),
     ("controller", "str", "", "controller registry name"),
     ("solver", "str", "", "QP solver, 'none' for controllers without a QP"),

@@ -256,10 +256,16 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
 def load_scenario(path) -> Scenario:
     """Read and check a scenario file; every problem is in the one ScenarioError raised."""
     path = Path(path)
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a directory, not a scenario file")
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot be read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            f"{path}: is not UTF-8 text (byte {exc.start}); TOML is UTF-8"
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -267,12 +273,34 @@ def load_scenario(path) -> Scenario:
     return parse_scenario(data, str(path))
 
 
+def check_controllers(scenario, source: str) -> None:
+    """Build and reset every controller the scenario's [controllers] table names, so that an
+    unknown or out-of-range parameter is found before any run (ScenarioError naming the
+    file and the table)."""
+    from cdfbench.controllers import CONTROLLERS, is_applicable, make_controller, solver_applies
+
+    for name in scenario.controllers:
+        cls = CONTROLLERS[name]
+        if not is_applicable(name, scenario):
+            continue
+        solver = None
+        if cls.uses_qp:  # its own solver if it applies here, else piqp (a dependency)
+            own = [s for s in cls.extra_solvers if solver_applies(name, s, scenario)]
+            solver = (own or ["piqp"])[0]
+        try:
+            controller = make_controller(name, scenario, solver=solver)
+            controller.reset(scenario)
+        except CdfbenchError as exc:
+            raise ScenarioError(f"{source}: controllers.{name}: {exc}") from None
+
+
 def check_files(paths) -> list[tuple[str, str | None]]:
-    """(path, None) for a good file, (path, message) for a bad one."""
+    """(path, None) for a good file, (path, message) for a bad one; every file is checked,
+    its controllers built."""
     out = []
     for path in paths:
         try:
-            load_scenario(path)
+            check_controllers(load_scenario(path), str(path))
             out.append((str(path), None))
         except CdfbenchError as exc:
             out.append((str(path), str(exc)))

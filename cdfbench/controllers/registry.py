@@ -5,7 +5,7 @@ from __future__ import annotations
 from cdfbench.controllers.base import Controller
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_cdf import QPCDF
-from cdfbench.exceptions import CdfbenchError, NotApplicable, UnknownName
+from cdfbench.exceptions import CdfbenchError, NotApplicable, ParameterError, UnknownName
 from cdfbench.model.systems import DubinsCar
 
 CONTROLLERS: dict[str, type[Controller]] = {"qp_cdf": QPCDF}
@@ -139,6 +139,16 @@ def make_controller(name: str, scenario, solver: str | None = None, **params) ->
         if solver is None:
             raise CdfbenchError(f"controller '{name}' solves a QP: give a solver")
         merged["solver"] = solver
+    known = controller_defaults(cls)
+    unknown = sorted(set(merged) - set(known) - {"solver"})
+    if unknown:
+        import difflib
+
+        close = difflib.get_close_matches(unknown[0], sorted(known), n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        raise ParameterError(
+            f"{name}: unknown parameter '{unknown[0]}'{hint}; its parameters: {', '.join(known)}"
+        )
     controller = cls(**merged)
     if isinstance(scenario.system, DubinsCar) and not cls.drives_car_directly:
         controller = HeadingLaw(controller, **dict(scenario.heading))

@@ -14,6 +14,8 @@ from cdfbench.exceptions import ScenarioError
 from cdfbench.model.obstacles import Obstacle
 from cdfbench.model.systems import ControlAffineSystem, DubinsCar
 
+MAX_STEPS = 10_000_000  # horizon / dt beyond this is refused: hours per run (decision S8)
+
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
@@ -162,6 +164,11 @@ class Scenario:
             raise ScenarioError(
                 f"{where}: body_radius applies to robots in the plane or space; the goal "
                 f"coordinates of {sys_.name} are not positions"
+            )
+        if self.horizon / self.dt > MAX_STEPS:
+            raise ScenarioError(
+                f"{where}: horizon / dt = {self.horizon / self.dt:.3g} steps is over the "
+                f"per-run limit of {MAX_STEPS:.0e} (a larger dt or a shorter horizon)"
             )
         if np.any(self.u_min >= self.u_max):
             raise ScenarioError(f"{where}: u_min must be < u_max")

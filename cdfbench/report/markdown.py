@@ -5,12 +5,14 @@ from __future__ import annotations
 import datetime as dt
 import os
 import platform
+import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from cdfbench.bench.results import read_results
+from cdfbench.exceptions import ResultsError
 from cdfbench.report.stats import shifted_geometric_mean, wilson_interval
 
 TIME_LIMIT_US = 1e6  # what a run that ended in error is charged in the shifted geometric mean
@@ -247,6 +249,58 @@ def _status_colour(status: str) -> str:
     )
 
 
+STUDY_FILES = ("basins.md", "frames.md", "perf.txt")  # sections the run wrote beside the report
+
+
+def _bring_studies(source: Path, out: Path) -> None:
+    """A report rebuilt elsewhere is complete: the run's study sections (and the figures
+    they show) are copied from the run's reports directory when ``out`` has none."""
+    import re
+    import shutil
+
+    if not source.is_dir() or source.resolve() == out.resolve():
+        return
+    for name in STUDY_FILES:
+        if (out / name).exists() or not (source / name).exists():
+            continue
+        shutil.copyfile(source / name, out / name)
+        for figure in re.findall(r"\(figures/([^)]+)\)", (source / name).read_text()):
+            if (source / "figures" / figure).exists():
+                shutil.copyfile(source / "figures" / figure, out / "figures" / figure)
+
+
+def provenance() -> list[tuple[str, str]]:
+    """The command line, the git commit (when run in a repository) and the versions of
+    the numerical stack, for the report's header."""
+    import subprocess
+    from importlib import metadata
+
+    def version(package):
+        try:
+            return metadata.version(package)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        git = commit.stdout.strip() + (" (with local changes)" if dirty.stdout.strip() else "")
+        git = git if commit.returncode == 0 else "not a git repository"
+    except (OSError, subprocess.SubprocessError):
+        git = "git not available"
+    from_cli = "cdfbench" in sys.argv[0] and Path(sys.argv[0]).name in ("__main__.py", "cdfbench")
+    command = " ".join(["python -m cdfbench", *sys.argv[1:]]) if from_cli else "(Python API)"
+    stack = ", ".join(f"{p} {version(p)}" for p in ("numpy", "scipy", "numba", "pandas"))
+    return [("command", f"`{command}`"), ("git commit", git), ("numerical stack", stack)]
+
+
 def _radii(runs: pd.DataFrame, column: str) -> dict[str, list[float]]:
     """The distinct values of ``column`` per suite (NaN dropped)."""
     out = {}
@@ -284,9 +338,17 @@ def write_report(
 
     results_csv = Path(results_csv)
     frame = read_results(results_csv)
+    hashes = frame.groupby(["suite", "scenario"])["scenario_hash"].nunique()
+    if (hashes > 1).any():
+        names = ", ".join(f"{s}/{n}" for s, n in hashes[hashes > 1].index[:5])
+        raise ResultsError(
+            f"{results_csv} holds runs of different versions of the same scenario ({names}); "
+            "the report will not pool them: rerun with `run --rerun`, or split the file"
+        )
     out = Path(out_dir)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
+    _bring_studies(results_csv.parent.parent / "reports", out)
     summary = summarise(frame)
     tmp = out / "summary.csv.tmp"
     summary.to_csv(tmp, index=False)
@@ -306,6 +368,7 @@ def write_report(
         ("qpsolvers", first.get("qpsolvers_version", "")),
         ("solvers", ", ".join(f"{k} {v}" for k, v in sorted(versions.items()))),
         ("python", first.get("python", "")),
+        *provenance(),
         ("CPU", f"{cpu_name()} ({os.cpu_count()} cores)"),
         (
             "grid",

@@ -179,7 +179,8 @@ def plot_success_rates(summary) -> Figure:
         rows = summary[summary["suite"] == suite]
         labels = [f"{c}\n{s}" for c, s in zip(rows["controller"], rows["solver"])]
         rate = rows["success_rate"].to_numpy()
-        err = np.vstack([rate - rows["success_lo"], rows["success_hi"] - rate])
+        # a Wilson bound can round past the rate by an ulp: matplotlib refuses negative bars
+        err = np.clip(np.vstack([rate - rows["success_lo"], rows["success_hi"] - rate]), 0, None)
         ax.bar(range(len(rows)), rate, yerr=err, capsize=3, color="tab:blue", alpha=0.8)
         ax.set_xticks(range(len(rows)), labels, rotation=70, fontsize=7)
         ax.set(title=suite, ylim=(0, 1.05))

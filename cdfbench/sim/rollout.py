@@ -12,6 +12,7 @@ from cdfbench.exceptions import CdfbenchError
 
 OUTCOMES = ("reached", "collision", "stalled", "timeout", "diverged", "error")
 DIVERGED = 1e12  # a state coordinate beyond this counts as diverged (before it overflows)
+MAX_WALL_TIME = 600.0  # s: a run still going after this ends "timeout" (decision S8)
 
 
 def step_euler(system, x, u, dt):
@@ -46,14 +47,22 @@ class Trajectory:
     meta: dict = field(default_factory=dict)
 
 
-def rollout(scenario, controller: Controller, x0, *, integrator: str | None = None) -> Trajectory:
+def rollout(
+    scenario,
+    controller: Controller,
+    x0,
+    *,
+    integrator: str | None = None,
+    max_wall_time: float = MAX_WALL_TIME,
+) -> Trajectory:
     """Run ``controller`` on ``scenario`` from ``x0`` until an outcome.
 
     The run ends when the state is non-finite or beyond :data:`DIVERGED` ("diverged"),
     when the segment from the last state (or the body of ``body_radius`` swept along it)
     touches an obstacle ("collision"), within ``goal_tolerance`` of the target ("reached"),
     stopped away from the goal (speed below ``stall_speed`` for ``stall_time`` seconds:
-    "stalled"), or at the horizon ("timeout"). A :class:`CdfbenchError` raised by the
+    "stalled"), or at the horizon or after ``max_wall_time`` seconds of wall time ("timeout",
+    the latter with a message). A :class:`CdfbenchError` raised by the
     controller or the system ends it with status "error" and the message; other exceptions
     propagate (the harness records them).
     """
@@ -88,6 +97,9 @@ def rollout(scenario, controller: Controller, x0, *, integrator: str | None = No
                     status = "stalled"
                     break
             if k == scenario.n_steps:
+                break
+            if k % 256 == 255 and time.perf_counter() - start > max_wall_time:
+                message = f"wall-time limit: stopped after {max_wall_time:g} s at t = {k * dt:g} s"
                 break
             u, info = controller.control(k * dt, x)
             with np.errstate(all="ignore"):

@@ -143,6 +143,7 @@ def run_benchmark(
         progress=progress,
         executor="dask" if scheduler else executor,
         scheduler=scheduler,
+        log=log,
     )
     phase("grid")
     if accuracy:

@@ -3,13 +3,14 @@ parameters, with success, stall and collision rates and the median time to goal.
 
 from __future__ import annotations
 
+import difflib
 import itertools
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from cdfbench.exceptions import CdfbenchError
+from cdfbench.exceptions import CdfbenchError, ParameterError
 
 
 def parse_param(text: str) -> tuple[str, list]:
@@ -40,6 +41,7 @@ def run_sweep(
     suite_options=None,
     jobs: int = 1,
     progress: bool = True,
+    rerun: bool = False,
 ):
     """Run the grid for every combination of ``params`` ({name: [values]}) and summarise.
 
@@ -47,10 +49,19 @@ def run_sweep(
         (summary DataFrame with one row per combination, path of the results CSV).
     """
     from cdfbench.bench.grid import build_grid, run_grid
+    from cdfbench.controllers.registry import controller_class, controller_defaults
     from cdfbench.studies.basins import default_solver
 
     if not 1 <= len(params) <= 2:
         raise CdfbenchError("sweep over one or two parameters")
+    known = controller_defaults(controller_class(controller))  # UnknownName for a bad name
+    for name in params:
+        if name not in known:
+            close = difflib.get_close_matches(name, sorted(known), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise ParameterError(
+                f"{controller} has no parameter '{name}'{hint}; its parameters: {', '.join(known)}"
+            )
     solver = solver or default_solver(controller)
     names = list(params)
     combos = [dict(zip(names, values)) for values in itertools.product(*params.values())]
@@ -65,7 +76,7 @@ def run_sweep(
             controller_params={controller: combo},
         )
     out = Path(out_dir)
-    csv = run_grid(cells, out, jobs=jobs, progress=progress)
+    csv = run_grid(cells, out, jobs=jobs, progress=progress, rerun=rerun)
     frame = pd.read_csv(csv)
     frame = frame[frame["run_id"].isin({c.run_id for c in cells})]
     by_id = {c.run_id: c.params for c in cells}
