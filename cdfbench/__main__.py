@@ -294,6 +294,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(prog="cdfbench", description=__doc__)
     parser.add_argument("--version", action="version", version=f"cdfbench {__version__}")
+    plugin_help = "import MODULE first (its register_controller calls add controllers); repeatable"
+    parser.add_argument("--plugin", action="append", metavar="MODULE", help=plugin_help)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a grid and write results/ and reports/")
     run.add_argument(
@@ -302,6 +304,9 @@ def make_parser() -> argparse.ArgumentParser:
         help="suite(s): duffing, dubins, random_obstacles (default: all)",
     )
     run.add_argument("--scenario", action="append", metavar="FILE", help="a scenario file")
+    run.add_argument(
+        "--plugin", dest="sub_plugin", action="append", metavar="MODULE", help=plugin_help
+    )
     run.add_argument("--controllers", type=_names, help="comma-separated (default: all registered)")
     run.add_argument(
         "--solvers",
@@ -375,6 +380,9 @@ def make_parser() -> argparse.ArgumentParser:
     report.set_defaults(func=cmd_report)
     lst = sub.add_parser("list", help="suites, controllers, systems and installed solvers")
     lst.add_argument("what", nargs="?", choices=["suites", "controllers", "systems", "solvers"])
+    lst.add_argument(
+        "--plugin", dest="sub_plugin", action="append", metavar="MODULE", help=plugin_help
+    )
     lst.set_defaults(func=cmd_list)
     check = sub.add_parser("check-scenario", help="validate scenario files")
     check.add_argument("files", nargs="+")
@@ -440,6 +448,11 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = make_parser().parse_args(argv)
     try:
+        from cdfbench.controllers.registry import load_entry_points, load_plugin
+
+        load_entry_points()
+        for module in (args.plugin or []) + (getattr(args, "sub_plugin", None) or []):
+            load_plugin(module)
         return args.func(args)
     except CdfbenchError as exc:
         print(f"cdfbench: error: {exc}", file=sys.stderr)

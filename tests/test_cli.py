@@ -207,3 +207,99 @@ def test_list_controllers_prints_every_parameter_and_its_default(capsys):
                 assert "None" not in shown[0]  # a None default says what it becomes
     assert "eta: the scenario's handover_radius" in blocks["qp_cdf"]
     assert "goal_radius: the scenario's handover_radius" in blocks["grad_rho"]
+
+
+def test_ctrl_c_stops_the_workers_at_once_and_the_rerun_resumes(tmp_path):
+    """SIGINT to the command (not to its workers): exit 130 at once, the finished runs
+    kept, and the same command runs only the rest."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    command = [sys.executable, "-m", "cdfbench", "run", "--suite", "random_obstacles",
+               "--fields", "1", "--starts", "2", "--solvers", "piqp", "--controllers",
+               "qp_cdf,clf_cbf_qp", "--jobs", "2", "--out", str(tmp_path), "--no-accuracy",
+               "--no-progress"]  # fmt: skip
+    csv = tmp_path / "results" / "results.csv"
+    proc = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (csv.exists() and len(csv.read_text().splitlines()) >= 2):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=30)
+    assert time.monotonic() - sent < 5  # measured 0.2 s; generous for a loaded machine
+    stderr = proc.stderr.read()
+    assert proc.returncode == 130 and "interrupted; finished runs are kept" in stderr
+    assert "Traceback" not in stderr
+    kept = len(csv.read_text().splitlines()) - 1
+    assert 1 <= kept < 12
+    again = subprocess.run(command, capture_output=True, text=True, env=os.environ)
+    assert again.returncode == 0, again.stderr
+    assert f"reused {kept} of 12 runs" in again.stderr
+    assert len(csv.read_text().splitlines()) - 1 == 12
+
+
+PLUGIN = '''
+import numpy as np
+from cdfbench import register_controller
+from cdfbench.controllers.base import Controller, QPStatus, StepInfo
+
+
+class Hold(Controller):
+    name = "hold"
+
+    def reset(self, scenario):
+        self.n_u = scenario.design_system.n_u
+
+    def control(self, t, x):
+        return np.zeros(self.n_u), StepInfo(QPStatus.NO_QP, mode="closed_form")
+
+
+register_controller("hold", Hold)
+'''
+
+
+def _cli(args, tmp_path, **env):
+    import os
+    import subprocess
+    import sys
+
+    return subprocess.run(
+        [sys.executable, "-m", "cdfbench", *args],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(tmp_path), **env},
+    )
+
+
+def test_a_plugin_module_adds_controllers_the_cli_runs(tmp_path):
+    (tmp_path / "myctl.py").write_text(PLUGIN)
+    listed = _cli(["--plugin", "myctl", "list"], tmp_path)
+    assert listed.returncode == 0 and "hold" in listed.stdout
+    ran = _cli(["run", "--plugin", "myctl", "--controllers", "hold", "--suite", "dubins",
+                "--out", "o", "--no-progress", "--no-accuracy"], tmp_path)  # fmt: skip
+    assert ran.returncode == 0, ran.stderr
+    assert "stalled" in (tmp_path / "o" / "results" / "results.csv").read_text()
+    missing = _cli(["--plugin", "nosuch", "list"], tmp_path)
+    assert missing.returncode == 2 and missing.stderr.count("\n") == 1
+    assert "cannot import plugin 'nosuch': ModuleNotFoundError" in missing.stderr
+
+
+def test_an_installed_package_ships_controllers_by_entry_point(tmp_path):
+    """A package's ``[project.entry-points."cdfbench.controllers"]`` table: the CLI sees
+    its controllers without --plugin (here a dist-info on the path stands for the install)."""
+    (tmp_path / "myctl.py").write_text(PLUGIN.replace('register_controller("hold", Hold)', ""))
+    info = tmp_path / "myctl-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: myctl\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[cdfbench.controllers]\nhold = myctl:Hold\n")
+    listed = _cli(["list"], tmp_path)
+    assert listed.returncode == 0 and "hold" in listed.stdout, listed.stderr
+    (info / "entry_points.txt").write_text("[cdfbench.controllers]\nhold = myctl:Nope\n")
+    broken = _cli(["list"], tmp_path)
+    assert broken.returncode == 2 and "entry point 'hold = myctl:Nope'" in broken.stderr

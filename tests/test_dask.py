@@ -83,3 +83,31 @@ def test_dask_local_cluster_executor(tmp_path):
     pd.testing.assert_frame_equal(
         serial[REPRODUCIBLE_COLUMNS], frame[REPRODUCIBLE_COLUMNS], check_exact=True
     )
+
+
+def test_a_scheduler_without_workers_is_refused_quickly(tmp_path):
+    import time
+
+    from cdfbench.exceptions import CdfbenchError
+
+    cluster = distributed.LocalCluster(n_workers=0, dashboard_address=None, processes=False)
+    try:
+        start = time.perf_counter()
+        with pytest.raises(CdfbenchError, match="has no workers"):
+            run_grid(grid()[:2], tmp_path, executor="dask", scheduler=cluster.scheduler_address,
+                     progress=False)  # fmt: skip
+        assert time.perf_counter() - start < 15
+    finally:
+        cluster.close()
+
+
+def test_an_unreachable_scheduler_gets_a_message_within_seconds(tmp_path):
+    import time
+
+    from cdfbench.exceptions import CdfbenchError
+
+    start = time.perf_counter()
+    with pytest.raises(CdfbenchError, match="cannot reach the Dask scheduler"):
+        run_grid(grid()[:2], tmp_path, executor="dask", scheduler="tcp://127.0.0.1:9",
+                 progress=False)  # fmt: skip
+    assert time.perf_counter() - start < 15

@@ -15,6 +15,7 @@ from cdfbench.exceptions import CdfbenchError, UnknownName
 
 EXECUTORS = ("serial", "processes", "dask")
 DASK_RETRIES = 3  # a cell whose worker died is run again on another, up to this often
+DASK_CONNECT_TIMEOUT = 5.0  # s to reach a scheduler, and then to see its first worker
 
 
 def _job(run_cell: Callable, cell, traces_dir):
@@ -28,13 +29,23 @@ def run_serial(run_cell: Callable, cells, traces_dir) -> Iterator:
 
 
 def run_processes(run_cell: Callable, cells, traces_dir, jobs: int) -> Iterator:
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    """In ``jobs`` local processes. On Ctrl-C (or any exit before the end) the queued runs
+    are cancelled and the workers terminated at once, not waited for: the finished runs
+    are already written, and the same command resumes."""
+    pool = ProcessPoolExecutor(max_workers=jobs)
+    try:
         pending = {pool.submit(_job, run_cell, c, traces_dir) for c in cells}
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in finished:
                 run_id, (row, path) = future.result()
                 yield run_id, row, path
+    finally:
+        workers = list(getattr(pool, "_processes", {}).values())  # before shutdown forgets
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in workers:
+            if process.is_alive():
+                process.terminate()
 
 
 def run_dask(
@@ -51,7 +62,7 @@ def run_dask(
         raise CdfbenchError("the dask executor needs Dask: pip install -e '.[dask]'") from None
     with dask.config.set({"distributed.scheduler.allowed-failures": DASK_RETRIES}):
         if scheduler:
-            client, cluster = Client(scheduler), None
+            client, cluster = _connect(Client, scheduler), None
         else:
             cluster = LocalCluster(
                 n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None
@@ -77,6 +88,27 @@ def run_dask(
             client.close()
             if cluster is not None:
                 cluster.close()
+
+
+def _connect(Client, address: str):
+    """A client of the scheduler at ``address`` that has a worker, or a clear error within
+    about 2 x DASK_CONNECT_TIMEOUT (an unreachable address; a scheduler with no workers)."""
+    try:
+        client = Client(address, timeout=f"{DASK_CONNECT_TIMEOUT}s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise CdfbenchError(
+            f"cannot reach the Dask scheduler at {address} within {DASK_CONNECT_TIMEOUT:g} s "
+            f"({type(exc).__name__}); is `dask scheduler` running there?"
+        ) from None
+    try:
+        client.wait_for_workers(1, timeout=DASK_CONNECT_TIMEOUT)
+    except (OSError, TimeoutError):
+        client.close()
+        raise CdfbenchError(
+            f"the Dask scheduler at {address} has no workers (none joined within "
+            f"{DASK_CONNECT_TIMEOUT:g} s): start some with `dask worker {address}`"
+        ) from None
+    return client
 
 
 def execute(

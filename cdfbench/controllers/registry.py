@@ -22,6 +22,40 @@ def _register_baselines() -> None:
 
 _register_baselines()
 
+ENTRY_POINT_GROUP = "cdfbench.controllers"  # a package ships controllers: name = "module:Class"
+
+
+def load_entry_points() -> list[str]:
+    """Register the controllers installed packages declare in the ``cdfbench.controllers``
+    entry-point group; returns their names. A broken entry point raises a CdfbenchError
+    naming it (never skipped silently)."""
+    from importlib.metadata import entry_points
+
+    names = []
+    for point in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            cls = point.load()
+            register_controller(point.name, cls)
+        except Exception as exc:  # the plugin's own error, whatever it is
+            raise CdfbenchError(
+                f"entry point '{point.name} = {point.value}' ({ENTRY_POINT_GROUP}) cannot be "
+                f"loaded: {type(exc).__name__}: {exc}"
+            ) from None
+        names.append(point.name)
+    return names
+
+
+def load_plugin(module: str) -> None:
+    """Import ``module`` (its ``register_controller`` calls register its controllers)."""
+    import importlib
+
+    try:
+        importlib.import_module(module)
+    except Exception as exc:
+        raise CdfbenchError(
+            f"cannot import plugin '{module}': {type(exc).__name__}: {exc}"
+        ) from None
+
 
 class Derived(str):
     """A default that is computed (from the scenario or other parameters), not a value."""
