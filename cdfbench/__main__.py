@@ -1,5 +1,5 @@
-"""cdfbench command line: run | report | list | check-scenario | paper | basins | sweep |
-compare | perf."""
+"""cdfbench command line: run | report | list | check-scenario | paper | basins | frames |
+sweep | compare | reproduce | perf."""
 
 from __future__ import annotations
 
@@ -278,6 +278,31 @@ def cmd_compare(args) -> int:
     return 1 if differences else 0  # like diff: 1 when the outcomes differ
 
 
+def cmd_reproduce(args) -> int:
+    import tempfile
+
+    from cdfbench.studies.benchmark import run_benchmark
+    from cdfbench.studies.compare import compare_runs
+
+    reference = Path(args.against)
+    if not (reference / "results" / "results.csv").is_file():
+        raise CdfbenchError(
+            f"{reference}: no results/results.csv to reproduce (give the repository's root, "
+            "or a directory `run --out` wrote)"
+        )
+    if args.out:
+        out = Path(args.out)
+        if out.exists() and any(out.iterdir()):
+            raise CdfbenchError(f"{out}: not empty; a reproduction starts from nothing")
+    else:
+        out = Path(tempfile.mkdtemp(prefix="cdfbench-reproduce-"))
+    print(f"cdfbench: reproducing {reference} in {out}", file=sys.stderr)
+    run_benchmark(out, jobs=args.jobs, progress=not args.no_progress, quick=args.quick)
+    text, differences = compare_runs(reference, out)
+    print(text)
+    return 1 if differences else 0
+
+
 def cmd_perf(args) -> int:
     from cdfbench.studies.perf import perf_report
 
@@ -439,6 +464,19 @@ def make_parser() -> argparse.ArgumentParser:
     compare.add_argument("a", help="a run directory (with results/ and reports/)")
     compare.add_argument("b")
     compare.set_defaults(func=cmd_compare)
+    reproduce = sub.add_parser(
+        "reproduce",
+        help="rerun the default grid in a scratch directory and compare it with the "
+        "committed results, cell by cell and map by map (exit 1 on a difference)",
+    )
+    reproduce.add_argument(
+        "--against", default=".", help="the run to reproduce (default: . , the repository)"
+    )
+    reproduce.add_argument("--out", help="an empty directory (default: a new temporary one)")
+    reproduce.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
+    reproduce.add_argument("--quick", action="store_true", help="the --quick grid (a smoke test)")
+    reproduce.add_argument("--no-progress", action="store_true")
+    reproduce.set_defaults(func=cmd_reproduce)
     perf = sub.add_parser("perf", help="measure the fast path's speed-ups (ratios)")
     perf.add_argument("--out", default="reports/perf.txt", help="also write the text here")
     perf.set_defaults(func=cmd_perf)

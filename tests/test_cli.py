@@ -303,3 +303,18 @@ def test_an_installed_package_ships_controllers_by_entry_point(tmp_path):
     (info / "entry_points.txt").write_text("[cdfbench.controllers]\nhold = myctl:Nope\n")
     broken = _cli(["list"], tmp_path)
     assert broken.returncode == 2 and "entry point 'hold = myctl:Nope'" in broken.stderr
+
+
+def test_reproduce_compares_a_fresh_run_with_the_reference(tmp_path):
+    reference = tmp_path / "ref"
+    assert main(["run", "--quick", "--out", str(reference), "--no-progress"]) == 0
+    assert main(["reproduce", "--quick", "--against", str(reference),
+                 "--out", str(tmp_path / "a"), "--no-progress"]) == 0  # fmt: skip
+    csv = reference / "results" / "results.csv"
+    text = csv.read_text().splitlines()
+    text[1] = text[1].replace(",reached,", ",stalled,", 1)
+    csv.write_text("\n".join(text) + "\n")
+    assert main(["reproduce", "--quick", "--against", str(reference),
+                 "--out", str(tmp_path / "b"), "--no-progress"]) == 1  # fmt: skip
+    assert main(["reproduce", "--quick", "--against", str(reference),
+                 "--out", str(tmp_path / "b")]) == 2  # not empty  # fmt: skip
