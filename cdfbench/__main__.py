@@ -217,6 +217,35 @@ def cmd_basins(args) -> int:
     return 0
 
 
+def _nearest_existing(path: Path) -> Path:
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _out_dir(text: str) -> str:
+    """An argparse type for an output directory: a directory, or a path whose nearest
+    existing parent is a writable directory (checked before any run starts)."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a file; give a directory")
+    base = _nearest_existing(path.absolute())
+    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text!r}: cannot write in {base}")
+    return text
+
+
+def _out_file(text: str) -> str:
+    """An argparse type for an output file: not a directory, in a writable place."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a directory; give a file name")
+    base = _nearest_existing(path.absolute().parent)
+    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text!r}: cannot write in {base}")
+    return text
+
+
 def _positive_int(text: str) -> int:
     """An argparse type: a whole number >= 1 (argparse turns the error into exit 2)."""
     try:
@@ -317,7 +346,9 @@ def cmd_perf(args) -> int:
 def make_parser() -> argparse.ArgumentParser:
     from cdfbench._version import __version__
 
-    parser = argparse.ArgumentParser(prog="cdfbench", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="cdfbench", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     parser.add_argument("--version", action="version", version=f"cdfbench {__version__}")
     plugin_help = "import MODULE first (its register_controller calls add controllers); repeatable"
     parser.add_argument("--plugin", action="append", metavar="MODULE", help=plugin_help)
@@ -381,7 +412,7 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument("--rerun", action="store_true", help="rerun cells already in the results")
     run.add_argument("--traces", action="store_true", help="also write per-step traces (NPZ)")
     run.add_argument("--quick", action="store_true", help="a small grid, under a minute")
-    run.add_argument("--out", help="write DIR/results and DIR/reports instead")
+    run.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
     run.add_argument("--no-progress", action="store_true")
     run.add_argument(
         "--no-basins", action="store_true", help="skip the basin maps of the default report"
@@ -400,7 +431,9 @@ def make_parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="rebuild the report from a results CSV")
     report.add_argument("results", nargs="?", default="results/results.csv")
     report.add_argument(
-        "--out", help="where the report goes (default: reports/ beside the results' directory)"
+        "--out",
+        type=_out_dir,
+        help="where the report goes (default: reports/ beside the results' directory)",
     )
     report.set_defaults(func=cmd_report)
     lst = sub.add_parser("list", help="suites, controllers, systems and installed solvers")
@@ -413,7 +446,7 @@ def make_parser() -> argparse.ArgumentParser:
     check.add_argument("files", nargs="+")
     check.set_defaults(func=cmd_check)
     paper = sub.add_parser("paper", help="reproduce the paper's Figs. 1-3")
-    paper.add_argument("--out", default="reports/figures")
+    paper.add_argument("--out", type=_out_dir, default="reports/figures")
     paper.add_argument("--solver", default="cdf_exact")
     paper.set_defaults(func=cmd_paper)
     basins = sub.add_parser("basins", help="outcome maps over a grid of initial states")
@@ -433,14 +466,14 @@ def make_parser() -> argparse.ArgumentParser:
         help="the car's initial headings: facing the goal, seeded random, or both maps",
     )
     basins.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
-    basins.add_argument("--out", default="reports")
+    basins.add_argument("--out", type=_out_dir, default="reports")
     basins.set_defaults(func=cmd_basins)
     frames = sub.add_parser("frames", help="outcome spread of rotated and reflected scenes")
     frames.add_argument("--seed", type=int, default=0, help="random_obstacles seed")
     frames.add_argument("--fields", type=_positive_int, default=4)
     frames.add_argument("--starts", type=_positive_int, default=6, help="starts per field")
-    frames.add_argument("--results", default="results", help="where frames.csv goes")
-    frames.add_argument("--out", default="reports", help="where frames.md goes")
+    frames.add_argument("--results", type=_out_dir, default="results", help="where frames.csv goes")
+    frames.add_argument("--out", type=_out_dir, default="reports", help="where frames.md goes")
     frames.set_defaults(func=cmd_frames)
     sweep = sub.add_parser("sweep", help="rates against one or two controller parameters")
     sweep.add_argument("--suite", default="random_obstacles")
@@ -454,7 +487,7 @@ def make_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--fields", type=_positive_int, default=4)
     sweep.add_argument("--starts", type=_positive_int, default=4)
     sweep.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
-    sweep.add_argument("--out", default="reports/sweep")
+    sweep.add_argument("--out", type=_out_dir, default="reports/sweep")
     sweep.add_argument("--no-progress", action="store_true")
     sweep.add_argument(
         "--rerun", action="store_true", help="run every cell again (stale rows set aside)"
@@ -472,14 +505,23 @@ def make_parser() -> argparse.ArgumentParser:
     reproduce.add_argument(
         "--against", default=".", help="the run to reproduce (default: . , the repository)"
     )
-    reproduce.add_argument("--out", help="an empty directory (default: a new temporary one)")
+    reproduce.add_argument(
+        "--out", type=_out_dir, help="an empty directory (default: a new temporary one)"
+    )
     reproduce.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
     reproduce.add_argument("--quick", action="store_true", help="the --quick grid (a smoke test)")
     reproduce.add_argument("--no-progress", action="store_true")
     reproduce.set_defaults(func=cmd_reproduce)
     perf = sub.add_parser("perf", help="measure the fast path's speed-ups (ratios)")
-    perf.add_argument("--out", default="reports/perf.txt", help="also write the text here")
+    perf.add_argument(
+        "--out", type=_out_file, default="reports/perf.txt", help="also write the text here"
+    )
     perf.set_defaults(func=cmd_perf)
+    for command in sub.choices.values():  # every option's help shows its default
+        command.formatter_class = argparse.ArgumentDefaultsHelpFormatter
+        for action in command._actions:
+            if action.help is None and action.default not in (None, argparse.SUPPRESS):
+                action.help = action.dest.replace("_", " ")  # so the default is shown
     return parser
 
 

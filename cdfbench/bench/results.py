@@ -163,7 +163,12 @@ class ResultsFile:
     def read(self) -> pd.DataFrame:
         if not self.path.exists() or self.path.stat().st_size == 0:
             return pd.DataFrame(columns=COLUMN_NAMES)
-        text = self.path.read_text()
+        if self.path.is_dir():
+            raise ResultsError(f"{self.path}: is a directory, not a results file")
+        try:
+            text = self.path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            raise ResultsError(f"{self.path}: is not a results file (not UTF-8 text)") from None
         lines = text.splitlines(keepends=True)
         if lines and not lines[-1].endswith("\n"):
             lines = lines[:-1]  # torn by a crash mid-write
