@@ -211,6 +211,10 @@ def cmd_basins(args) -> int:
                     seed=args.seed,
                 )
             )
+    if not sections:
+        raise CdfbenchError(
+            "--headings random maps the car only; none of the scenarios asked for is a car"
+        )
     text = "\n".join(sections)
     (Path(args.out) / "basins.md").write_text(text + "\n")
     print(text)
@@ -223,6 +227,18 @@ def _nearest_existing(path: Path) -> Path:
     return path
 
 
+def _writable(base: Path) -> bool:
+    """Whether a file can be created in the directory ``base`` (tried, then removed: the
+    permission bits say nothing for root or on special file systems)."""
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=base):
+            return True
+    except OSError:
+        return False
+
+
 def _out_dir(text: str) -> str:
     """An argparse type for an output directory: a directory, or a path whose nearest
     existing parent is a writable directory (checked before any run starts)."""
@@ -230,7 +246,7 @@ def _out_dir(text: str) -> str:
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is a file; give a directory")
     base = _nearest_existing(path.absolute())
-    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+    if not base.is_dir() or not _writable(base):
         raise argparse.ArgumentTypeError(f"{text!r}: cannot write in {base}")
     return text
 
@@ -241,9 +257,20 @@ def _out_file(text: str) -> str:
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is a directory; give a file name")
     base = _nearest_existing(path.absolute().parent)
-    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+    if not base.is_dir() or not _writable(base):
         raise argparse.ArgumentTypeError(f"{text!r}: cannot write in {base}")
     return text
+
+
+def _seed(text: str) -> int:
+    """An argparse type: a seed, a whole number >= 0 (numpy's generators take no other)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
+    return value
 
 
 def _positive_int(text: str) -> int:
@@ -457,7 +484,7 @@ def make_parser() -> argparse.ArgumentParser:
         "--controllers", type=_names, help="comma-separated (default: all applicable)"
     )
     basins.add_argument(
-        "--seed", type=int, default=0, help="random_obstacles seed, and the random headings'"
+        "--seed", type=_seed, default=0, help="random_obstacles seed, and the random headings'"
     )
     basins.add_argument(
         "--headings",
@@ -469,7 +496,7 @@ def make_parser() -> argparse.ArgumentParser:
     basins.add_argument("--out", type=_out_dir, default="reports")
     basins.set_defaults(func=cmd_basins)
     frames = sub.add_parser("frames", help="outcome spread of rotated and reflected scenes")
-    frames.add_argument("--seed", type=int, default=0, help="random_obstacles seed")
+    frames.add_argument("--seed", type=_seed, default=0, help="random_obstacles seed")
     frames.add_argument("--fields", type=_positive_int, default=4)
     frames.add_argument("--starts", type=_positive_int, default=6, help="starts per field")
     frames.add_argument("--results", type=_out_dir, default="results", help="where frames.csv goes")

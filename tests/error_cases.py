@@ -1,25 +1,53 @@
-"""Every bad input cdfbench has been tried on, with the message it gets.
+"""Every bad input cdfbench has been tried on, driven through the command line.
 
-``python tests/error_cases.py`` writes docs/errors.md from these cases;
-``tests/test_errors_doc.py`` checks each message and that the document is current.
+Each case runs ``python -m cdfbench ...`` as a subprocess in a fresh directory (scenario
+files are written there and checked with ``check-scenario``), and records the exit status
+and what it printed on stderr. ``python tests/error_cases.py > docs/errors.md`` writes the
+catalogue; ``tests/test_errors_doc.py`` checks every case (exit 2, one message, no
+traceback) and that the document is current.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
+import copy
+import os
+import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
+
+import tomli_w
 
 sys.path.insert(0, str(Path(__file__).parent))
 
 from test_scenario_files import CASES as FILE_CASES  # noqa: E402
 from test_scenario_files import mutate  # noqa: E402
 
-from cdfbench.__main__ import main  # noqa: E402
-from cdfbench.bench.scenario_files import load_scenario, parse_scenario  # noqa: E402
-from cdfbench.exceptions import ScenarioError  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = (ROOT / "examples" / "dubins_three_obstacles.toml").read_text()
+
+
+@dataclass(frozen=True)
+class Case:
+    """A command line, the files it needs, and a phrase its message must contain."""
+
+    description: str
+    argv: tuple[str, ...]
+    expected: str
+    files: dict = field(default_factory=dict)  # name -> text (str) or bytes
+    setup: tuple[tuple[str, ...], ...] = ()  # commands run first (must succeed)
+
+
+def _toml(data) -> str:
+    return tomli_w.dumps(data)
+
+
+def _example(old: str, new: str) -> str:
+    assert old in EXAMPLE, old
+    return EXAMPLE.replace(old, new)
 
 
 def _describe(path, value):
@@ -27,122 +55,335 @@ def _describe(path, value):
     return f"`{key}` removed" if value is KeyError else f"`{key} = {value!r}`"
 
 
-def scenario_case(path, value):
-    def run():
-        try:
-            parse_scenario(mutate(path, value), "bad.toml")
-        except ScenarioError as exc:
-            return 2, str(exc)
-        return 0, ""
-
-    return run
+def _file_case(description, text, expected) -> Case:
+    return Case(f"scenario file: {description}", ("check-scenario", "s.toml"), expected,
+                {"s.toml": text})  # fmt: skip
 
 
-def cli_case(argv, setup=None):
-    def run():
-        with tempfile.TemporaryDirectory() as tmp:
-            args = [a.replace("{tmp}", tmp) for a in argv]
-            if setup:
-                setup(Path(tmp))
-            err = io.StringIO()
-            with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-                code = main(args)
-            return code, err.getvalue().strip().replace(tmp, "TMP")
-
-    return run
-
-
-def file_case(text):
-    def run():
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "s.toml"
-            path.write_text(text)
-            try:
-                load_scenario(path)
-            except ScenarioError as exc:
-                return 2, str(exc).replace(tmp, "TMP")
-        return 0, ""
-
-    return run
-
-
-CASES = [
-    (f"scenario file: {_describe(path, value)}", scenario_case(path, value), expected)
+SCENARIO_CASES = [
+    _file_case(_describe(path, value), _toml(copy.deepcopy(mutate(path, value))), expected)
     for path, value, expected in FILE_CASES
 ] + [
-    ("scenario file: not TOML", file_case("name = [unclosed\n"), "is not valid TOML"),
-    (
-        "scenario file: several problems at once",
-        file_case('schema_version = 1\nname = ""\n'),
+    _file_case("not TOML", "name = [unclosed\n", "is not valid TOML"),
+    _file_case(
+        "several problems at once",
+        'schema_version = 1\nname = ""\n',
         "name must be a non-empty string",
-    ),
-    (
-        "`run --suite dufing`",
-        cli_case(["run", "--suite", "dufing", "--out", "{tmp}"]),
-        "Did you mean 'duffing'",
-    ),
-    (
-        "`run --controllers qp_cfd`",
-        cli_case(["run", "--controllers", "qp_cfd", "--out", "{tmp}"]),
-        "Did you mean 'qp_cdf'",
-    ),
-    (
-        "`run --solvers piqq`",
-        cli_case(["run", "--solvers", "piqq", "--out", "{tmp}"]),
-        "solver 'piqq' not in",
-    ),
-    (
-        "`run --solvers scs` (not installed)",
-        cli_case(["run", "--solvers", "scs", "--out", "{tmp}"]),
-        "pip install 'qpsolvers[scs]'",
-    ),
-    (
-        "`run --settings precise`",
-        cli_case(["run", "--settings", "precise", "--out", "{tmp}"]),
-        "settings preset 'precise' not in",
-    ),
-    (
-        "`run --scenario missing.toml`",
-        cli_case(["run", "--scenario", "{tmp}/missing.toml", "--out", "{tmp}"]),
-        "cannot be read",
-    ),
-    (
-        "`report` of a missing results file",
-        cli_case(["report", "{tmp}/none.csv"]),
-        "no such results file",
-    ),
-    (
-        "`check-scenario` of a file with problems",
-        cli_case(
-            ["check-scenario", "{tmp}/b.toml"],
-            lambda d: (d / "b.toml").write_text('schema_version = 1\nname = "b"\n'),
-        ),
-        "system is missing",
-    ),
+    ),  # fmt: skip
+    _file_case("not UTF-8", b'schema_version = 1\nname = "\xff"\n', "is not UTF-8 text"),
+    _file_case(
+        "`[controllers.qp_cdf] alpah = 0.2`",
+        _example("alpha = 0.2", "alpah = 0.2"),
+        "unknown parameter 'alpah' (did you mean 'alpha'?)",
+    ),  # fmt: skip
+    _file_case(
+        "`[controllers.qp_cdf] alpha = -1`",
+        _example("alpha = 0.2", "alpha = -1"),
+        "alpha must be a number > 0, got -1",
+    ),  # fmt: skip
+    _file_case(
+        '`[controllers.clf_cbf_qp] gamma = "fast"`',
+        _example("gamma = 0.5", 'gamma = "fast"'),
+        "gamma must be a number > 0, got 'fast'",
+    ),  # fmt: skip
+    _file_case(
+        '`[heading] speed = "fast"`',
+        _example('speed = "aligned"', 'speed = "fast"'),
+        "speed must be one of ['aligned', 'paper']",
+    ),  # fmt: skip
+    _file_case(
+        "`[heading] k = -1`", _example("k = 10.0", "k = -1.0"), "heading: k must be a number > 0"
+    ),  # fmt: skip
+    _file_case(
+        "`[heading] guard_gain = 500` (>= 1 / dt)",
+        _example('speed = "aligned"', 'speed = "aligned"\nguard_gain = 500.0'),
+        "guard_gain must be < 1 / dt = 100",
+    ),  # fmt: skip
+    _file_case(
+        "`body_radius = -0.1`",
+        _example("body_radius = 0.1", "body_radius = -0.1"),
+        "body_radius must be >= 0",
+    ),  # fmt: skip
+    _file_case(
+        "`body_radius = 2.0` (a start inside a grown obstacle)",
+        _example("body_radius = 0.1", "body_radius = 2.0"),
+        "is inside obstacles[0] grown by the body radius",
+    ),  # fmt: skip
+    _file_case(
+        '`handover_radius = "near"`',
+        _example("handover_radius = 0.05", 'handover_radius = "near"'),
+        "handover_radius must be a number",
+    ),  # fmt: skip
+    _file_case(
+        "`dt = 1e-9` (2.5e10 steps)", _example("dt = 0.01", "dt = 1e-9"), "over the per-run limit"
+    ),  # fmt: skip
+    _file_case(
+        "`heading.speeed`",
+        _example('speed = "aligned"', 'speeed = "aligned"'),
+        "heading.speeed is not a known key",
+    ),  # fmt: skip
 ]
+
+GOOD = {"good.toml": EXAMPLE}
+OLD_RESULTS = {"o/results/results.csv": "run_id,status\nabc,reached\n"}
+QUICK = ("run", "--quick", "--out", "o", "--no-progress", "--no-accuracy")
+
+CLI_CASES = [
+    Case(
+        "`run --suite dufing`", ("run", "--suite", "dufing", "--out", "o"), "Did you mean 'duffing'"
+    ),
+    Case(
+        "`run --controllers qp_cfd`",
+        ("run", "--controllers", "qp_cfd", "--out", "o"),
+        "Did you mean 'qp_cdf'",
+    ),  # fmt: skip
+    Case(
+        "`run --controllers ,` (empty)",
+        ("run", "--controllers", ",", "--out", "o"),
+        "expected one or more comma-separated names",
+    ),  # fmt: skip
+    Case(
+        "`run --solvers piqq`", ("run", "--solvers", "piqq", "--out", "o"), "solver 'piqq' not in"
+    ),
+    Case(
+        "`run --solvers scs` (not installed)",
+        ("run", "--solvers", "scs", "--out", "o"),
+        "pip install 'qpsolvers[scs]'",
+    ),  # fmt: skip
+    Case(
+        "`run --settings precise`",
+        ("run", "--settings", "precise", "--out", "o"),
+        "settings preset 'precise' not in",
+    ),  # fmt: skip
+    Case(
+        "`run --scenario missing.toml`",
+        ("run", "--scenario", "missing.toml", "--out", "o"),
+        "cannot be read",
+    ),  # fmt: skip
+    Case(
+        "`run --scenario DIR` (a directory)",
+        ("run", "--scenario", ".", "--out", "o"),
+        "is a directory, not a scenario file",
+    ),  # fmt: skip
+    Case(
+        "`run --scenario` with a bad controller parameter",
+        ("run", "--scenario", "bad.toml", "--out", "o"),
+        "unknown parameter 'alpah'",
+        {"bad.toml": _example("alpha = 0.2", "alpah = 0.2")},
+    ),  # fmt: skip
+    Case("`run --jobs 0`", ("run", "--jobs", "0"), "argument --jobs: must be a whole number >= 1"),
+    Case("`run --fields 0`", ("run", "--fields", "0"), "argument --fields: must be a whole number"),
+    Case("`run --starts -1`", ("run", "--starts", "-1"), "argument --starts: must be a whole"),
+    Case("`run --seeds 5:2` (reversed)", ("run", "--seeds", "5:2"), "start < stop"),
+    Case("`run --seeds abc`", ("run", "--seeds", "abc"), "seeds must look like 3, 0:10"),
+    Case(
+        "`run --study-starts 0`", ("run", "--study-starts", "0"), "expected a count >= 1 or 'all'"
+    ),
+    Case("`run --executor spark`", ("run", "--executor", "spark"), "invalid choice: 'spark'"),
+    Case(
+        "`run --scheduler` unreachable",
+        ("run", "--quick", "--scheduler", "tcp://127.0.0.1:9", "--out", "o", "--no-accuracy"),
+        "cannot reach the Dask scheduler at tcp://127.0.0.1:9 within 5 s",
+    ),  # fmt: skip
+    Case("`run --out FILE`", ("run", "--out", "good.toml"), "is a file; give a directory", GOOD),
+    Case("`run --out` unwritable", ("run", "--out", "/proc/cdfbench"), "cannot write in /proc"),
+    Case(
+        "`run` into results of another version",
+        QUICK,
+        "is not a results file of this cdfbench version",
+        OLD_RESULTS,
+    ),  # fmt: skip
+    Case(
+        "`run` into results of a changed scenario",
+        QUICK,
+        "from a changed scenario",
+        setup=(
+            QUICK,
+            (
+                "-c",
+                "import pandas as p; f = p.read_csv('o/results/results.csv'); "
+                "f['scenario_hash'] = 'x'; f.to_csv('o/results/results.csv', "
+                "index=False)",
+            ),
+        ),
+    ),  # fmt: skip
+    Case("`run --bogus`", ("run", "--bogus"), "unrecognized arguments: --bogus"),
+    Case("`report` of a missing results file", ("report", "none.csv"), "no such results file"),
+    Case("`report DIR` without results", ("report", "."), "a directory without results.csv"),
+    Case(
+        "`report` of a foreign CSV",
+        ("report", "r.csv"),
+        "is not a results file of this cdfbench version",
+        {"r.csv": "a,b\n1,2\n"},
+    ),  # fmt: skip
+    Case(
+        "`report` of a non-UTF-8 file",
+        ("report", "r.csv"),
+        "not UTF-8 text",
+        {"r.csv": b"\xff\xfe\x00"},
+    ),  # fmt: skip
+    Case("`report --out FILE`", ("report", "r.csv", "--out", "good.toml"), "is a file", GOOD),
+    Case("`list bogus`", ("list", "bogus"), "invalid choice: 'bogus'"),
+    Case(
+        "`check-scenario` of a file with several problems",
+        ("check-scenario", "b.toml"),
+        "system is missing",
+        {"b.toml": 'schema_version = 1\nname = "b"\n'},
+    ),  # fmt: skip
+    Case("`check-scenario` of a missing file", ("check-scenario", "none.toml"), "cannot be read"),
+    Case(
+        "`check-scenario` goes on after a bad file",
+        ("check-scenario", "c.toml", "good.toml"),
+        "is not UTF-8 text",
+        {"c.toml": b"\xff", **GOOD},
+    ),  # fmt: skip
+    Case(
+        "`check-scenario` with no file", ("check-scenario",), "the following arguments are required"
+    ),
+    Case(
+        "`paper --solver piqq`", ("paper", "--solver", "piqq", "--out", "f"), "solver 'piqq' not in"
+    ),
+    Case("`paper --out FILE`", ("paper", "--out", "good.toml"), "is a file", GOOD),
+    Case("`basins --resolution 0`", ("basins", "--resolution", "0"), "must be a whole number >= 1"),
+    Case(
+        "`basins --suite bogus`",
+        ("basins", "--suite", "bogus", "--out", "o"),
+        "suite 'bogus' not in",
+    ),
+    Case(
+        "`basins --controllers bogus`",
+        (
+            "basins",
+            "--suite",
+            "dubins",
+            "--controllers",
+            "bogus",
+            "--resolution",
+            "2",
+            "--out",
+            "o",
+        ),
+        "controller 'bogus' not in",
+    ),  # fmt: skip
+    Case("`basins --headings sideways`", ("basins", "--headings", "sideways"), "invalid choice"),
+    Case(
+        "`basins --scenario missing.toml`",
+        ("basins", "--scenario", "none.toml", "--out", "o"),
+        "cannot be read",
+    ),  # fmt: skip
+    Case("`frames --fields 0`", ("frames", "--fields", "0"), "must be a whole number >= 1"),
+    Case("`frames --starts abc`", ("frames", "--starts", "abc"), "must be a whole number >= 1"),
+    Case("`frames --out FILE`", ("frames", "--out", "good.toml"), "is a file", GOOD),
+    Case(
+        "`sweep --param beta` (no values)",
+        ("sweep", "--param", "beta"),
+        "--param must look like name=v1,v2,...",
+    ),  # fmt: skip
+    Case(
+        "`sweep --param alpah=0.1`",
+        ("sweep", "--param", "alpah=0.1", "--out", "o"),
+        "qp_cdf has no parameter 'alpah' (did you mean 'alpha'?)",
+    ),  # fmt: skip
+    Case(
+        "`sweep --controller bogus`",
+        ("sweep", "--controller", "bogus", "--param", "k=1"),
+        "controller 'bogus' not in",
+    ),  # fmt: skip
+    Case(
+        "`sweep` over three parameters",
+        ("sweep", "--param", "beta=0.1", "--param", "eps=0.001", "--param", "eta=0.1"),
+        "sweep over one or two parameters",
+    ),  # fmt: skip
+    Case(
+        "`sweep --suite bogus`",
+        ("sweep", "--suite", "bogus", "--param", "beta=0.1", "--out", "o"),
+        "suite 'bogus' not in",
+    ),  # fmt: skip
+    Case("`sweep` without --param", ("sweep",), "the following arguments are required: --param"),
+    Case("`compare` of missing directories", ("compare", "a", "b"), "a: no results/results.csv"),
+    Case(
+        "`compare` with one argument", ("compare", "a"), "the following arguments are required: b"
+    ),
+    Case(
+        "`reproduce --against DIR` without results",
+        ("reproduce", "--against", "."),
+        "no results/results.csv to reproduce",
+    ),  # fmt: skip
+    Case(
+        "`reproduce --out` not empty",
+        ("reproduce", "--against", "o", "--out", "."),
+        "not empty; a reproduction starts from nothing",
+        setup=(QUICK,),
+    ),  # fmt: skip
+    Case("`perf --out DIR`", ("perf", "--out", "."), "is a directory; give a file name"),
+    Case(
+        "`--plugin nosuch`",
+        ("--plugin", "nosuch", "list"),
+        "cannot import plugin 'nosuch': ModuleNotFoundError",
+    ),  # fmt: skip
+    Case(
+        "`--plugin` that raises",
+        ("--plugin", "broken", "list"),
+        "cannot import plugin 'broken': ZeroDivisionError",
+        {"broken.py": "1 / 0\n"},
+    ),  # fmt: skip
+    Case("no command", (), "the following arguments are required: command"),
+    Case("`runn` (unknown command)", ("runn",), "invalid choice: 'runn'"),
+]
+
+CASES = SCENARIO_CASES + CLI_CASES
+
+
+def _cdfbench(args, cwd):
+    prefix = [sys.executable] if args[:1] == ("-c",) else [sys.executable, "-m", "cdfbench"]
+    env = {**os.environ, "PYTHONPATH": str(cwd)}
+    return subprocess.run([*prefix, *args], cwd=cwd, capture_output=True, text=True, env=env,
+                          timeout=300)  # fmt: skip
+
+
+def run_case(case: Case) -> tuple[int, str]:
+    """(exit status, stderr with the scratch directory written TMP)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, text in case.files.items():
+            path = Path(tmp) / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(text if isinstance(text, bytes) else text.encode())
+        for command in case.setup:
+            done = _cdfbench(command, tmp)
+            assert done.returncode == 0, (case.description, command, done.stderr)
+        done = _cdfbench(case.argv, tmp)
+        return done.returncode, done.stderr.strip().replace(tmp, "TMP")
+
+
+@cache
+def outcomes() -> tuple[tuple[int, str], ...]:
+    """Every case's outcome, two subprocesses at a time (computed once per session)."""
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return tuple(pool.map(run_case, CASES))
 
 
 def document() -> str:
     lines = [
         "# Errors",
         "",
-        "Every bad input tried, and the message it gets (exit status 2 on the command "
-        "line, `ScenarioError` in Python; no traceback). Generated by "
-        "`python tests/error_cases.py > docs/errors.md`; `tests/test_errors_doc.py` "
-        "checks each row.",
+        "Every bad input tried, and the message it gets: each row is a `python -m cdfbench` "
+        "command run as a subprocess in a scratch directory (scenario files written there "
+        "and checked with `check-scenario`); exit status 2, one message per problem, no "
+        "traceback. Generated by `python tests/error_cases.py > docs/errors.md`; "
+        "`tests/test_errors_doc.py` checks each row.",
         "",
         "Faults during a run (a solver that raises, returns nothing or NaN; a "
         "non-finite state; a user system that raises) do not stop the grid: the run "
         "gets status `error` with `error_type` and `error_msg`, or `solver_error` steps "
-        "with the fallback, and the report counts them (`tests/test_faults.py`).",
+        "with the fallback, and the report counts them (`tests/test_faults.py`); `run` "
+        "then exits 1 and says how many (`--allow-errors`: 0).",
         "",
         "| input | exit | message |",
         "|---|---|---|",
     ]
-    for description, run, _ in CASES:
-        code, message = run()
+    for case, (code, message) in zip(CASES, outcomes()):
         text = message.replace("|", "/").replace("\n", "<br>")
-        lines.append(f"| {description} | {code} | {text} |")
+        lines.append(f"| {case.description} | {code} | {text} |")
     return "\n".join(lines) + "\n"
 
 

@@ -243,7 +243,7 @@ def test_ctrl_c_stops_the_workers_at_once_and_the_rerun_resumes(tmp_path):
     assert len(csv.read_text().splitlines()) - 1 == 12
 
 
-PLUGIN = '''
+PLUGIN = """
 import numpy as np
 from cdfbench import register_controller
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo
@@ -260,7 +260,7 @@ class Hold(Controller):
 
 
 register_controller("hold", Hold)
-'''
+"""
 
 
 def _cli(args, tmp_path, **env):

@@ -1,25 +1,37 @@
-"""Each bad input's message, and docs/errors.md as generated from them."""
+"""Each bad input, through the command line: exit 2, its message, no traceback; and
+docs/errors.md as generated from them."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
-from error_cases import CASES, document
+from error_cases import CASES, document, outcomes
+
+from cdfbench.__main__ import make_parser
 
 DOC = Path(__file__).parent.parent / "docs" / "errors.md"
 
 
-def test_enough_cases():
-    assert len(CASES) >= 25
+def test_enough_cases_and_every_command():
+    assert len(CASES) >= 60
+    commands = set(make_parser()._subparsers._group_actions[0].choices)
+    tried = {arg for case in CASES for arg in case.argv[:3] if arg in commands}
+    assert tried == commands, commands - tried
 
 
-@pytest.mark.parametrize("description, run, expected", CASES, ids=[c[0][:50] for c in CASES])
-def test_message(description, run, expected):
-    code, message = run()
-    assert code == 2
-    assert expected in message
+@pytest.mark.parametrize("index", range(len(CASES)), ids=[c.description[:50] for c in CASES])
+def test_message(index):
+    case, (code, message) = CASES[index], outcomes()[index]
+    assert code == 2, message
+    assert case.expected in message
     assert "Traceback" not in message
+    lines = message.splitlines()
+    if case.argv[:1] == ("check-scenario",) and len(case.argv) > 1:  # a line per problem
+        assert all(line.split(":")[0].endswith(".toml") for line in lines), message
+        assert len(lines) == 1 or "several problems" in case.description, message
+    else:  # one error line (argparse also prints its usage; run, what it was about to do)
+        assert sum("error:" in line for line in lines) == 1, message
 
 
 def test_document_is_current():

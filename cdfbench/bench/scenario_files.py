@@ -122,7 +122,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
             )
         else:
             problems.unknown("system.", spec, SYSTEM_KEYS[spec["name"]])
-            params = {k: v for k, v in spec.items() if k != "name"}
+            params = {k: v for k, v in spec.items() if k in SYSTEM_KEYS[spec["name"]] - {"name"}}
             if "n" in params and (not isinstance(params["n"], int) or params["n"] < 1):
                 problems.add("system.n", f"must be an integer >= 1, got {params['n']!r}")
             elif (
@@ -274,12 +274,25 @@ def load_scenario(path) -> Scenario:
 
 
 def check_controllers(scenario, source: str) -> None:
-    """Build and reset every controller the scenario's [controllers] table names, so that an
-    unknown or out-of-range parameter is found before any run (ScenarioError naming the
-    file and the table)."""
-    from cdfbench.controllers import CONTROLLERS, is_applicable, make_controller, solver_applies
+    """Build and reset every controller that applies to the scenario (with its [controllers]
+    table) and the car's heading law, so that an unknown or out-of-range parameter, or a
+    scenario value a controller refuses (a hand-over radius below QP-CDF's eps), is found
+    before any run (ScenarioError naming the file and the table)."""
+    from cdfbench.controllers import (
+        CONTROLLERS,
+        HeadingLaw,
+        is_applicable,
+        make_controller,
+        solver_applies,
+    )
 
-    for name in scenario.controllers:
+    if scenario.system.name == "dubins":  # the [heading] table, as every planar controller's
+        try:
+            law = HeadingLaw(CONTROLLERS["grad_rho"](), **dict(scenario.heading))
+            law.reset(scenario)
+        except (CdfbenchError, TypeError) as exc:
+            raise ScenarioError(f"{source}: {exc}") from None  # "heading: ..." already
+    for name in list(CONTROLLERS):
         cls = CONTROLLERS[name]
         if not is_applicable(name, scenario):
             continue

@@ -6,9 +6,10 @@ theta~ = atan2(u2, u1), omega = d(theta~)/dt - k wrap(theta - theta~), and the s
   the projection of u on the heading: the car never moves forward while facing away from u,
   and its velocity v e_theta never has a component against u. A guard then caps v so that
   no obstacle function falls faster than c' = -guard_gain c along the heading: with
-  guard_gain dt < 1 the next state, and the segment to it, stay outside every (grown)
-  circle or ellipse (c is a convex quadratic, so c(p + s v e) >= (1 - guard_gain s) c), the
-  guarantee the planar controller gives its single integrator;
+  guard_gain dt < 1 the next Euler state, and the segment to it, stay outside every (grown)
+  circle or ellipse (c is a convex quadratic, so c(p + s v e) >= (1 - guard_gain s) c). The
+  guarantee is the guard's own, whatever the planar controller does (for a function
+  obstacle it is only a first-order one);
 - ``speed="paper"``: v = ||u|| whatever the heading error (the paper's law; from a heading
   far from u it drives at full speed in the wrong direction).
 

@@ -34,7 +34,7 @@ from cdfbench.solvers.cdf_rows import cdf_rows
 from cdfbench.solvers.cdf_step import LOCAL, NONFINITE, qp_cdf_control, work_arrays
 from cdfbench.solvers.packed_scene import sphere_arrays, system_code
 
-NOMINAL_BLOCKS = ("all", "first")  # the first is the default (docs/decisions.md D8)
+NOMINAL_BLOCKS = ("all", "first")  # "all" is the default (docs/decisions.md D8)
 
 
 class QPCDF(QPController):

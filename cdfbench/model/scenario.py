@@ -181,6 +181,11 @@ class Scenario:
                 raise ScenarioError(f"{where}: obstacles[{k}] acts on {ob.dims}, beyond the state")
             if ob.contains(goal_state):
                 raise ScenarioError(f"{where}: the target is inside obstacles[{k}]")
+            if self.body_radius > 0 and ob.grown(self.body_radius).contains(goal_state):
+                raise ScenarioError(
+                    f"{where}: the target is inside obstacles[{k}] grown by the body radius "
+                    f"{self.body_radius} (what the controllers avoid)"
+                )
             for i, x0 in enumerate(self.initial_states):
                 if ob.contains(x0):
                     raise ScenarioError(f"{where}: initial_states[{i}] is inside obstacles[{k}]")

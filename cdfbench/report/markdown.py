@@ -325,8 +325,9 @@ def handover_statement(runs: pd.DataFrame) -> str:
     by_suite = _radii(runs, "handover_radius")
     parts = ", ".join(f"{s} {'/'.join(f'{v:g}' for v in r) or 'none'}" for s, r in by_suite.items())
     return (
-        "every controller applies the LQR u = u_eq - K (x - x_T) within the same radius of "
-        f"the target in each scenario: {parts}"
+        "every controller hands over to the LQR u = u_eq - K (x - x_T) (the native car "
+        "CBF-QP: to its nominal, unfiltered) within the same radius of the target in each "
+        f"scenario: {parts}"
     )
 
 
@@ -465,10 +466,11 @@ def write_report(
         lines += [
             "## Frame invariance",
             "",
-            "The scenes of `results/frames.csv` (random fields of the suite's seed 0) "
+            "The scenes of `results/frames.csv` (random fields of the random suite) "
             "rotated by 90, 180 and 270 degrees, swapped and reflected (the input box's "
             "symmetries: box frames), and rotated by 30 and 45 degrees (turned frames: the "
-            "box turns with the scene), each start run by every variant (batched). Per "
+            "scene turns, the input box |u_i| <= u_max stays), each start run by every "
+            "variant (batched; a variant that reached from no start shows no spread). Per "
             "variant: the starts whose outcome differs from the unmoved scene's in any "
             "frame of the group, the relative spread (max - min) / median of time to goal "
             "over the starts reached in every frame, and the largest spread of clearance.",

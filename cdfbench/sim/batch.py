@@ -194,7 +194,10 @@ def _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps,
 
 
 def supports(scenario) -> bool:
-    """True if the batched path covers this scenario (system and obstacle shapes)."""
+    """True if the batched path covers this scenario (system, obstacle shapes, and the
+    Euler scheme: the compiled loops step with Euler only)."""
+    if scenario.integrator != "euler":
+        return False
     system = scenario.design_system  # for the car: its planar single integrator
     spheres = sphere_arrays(scenario.grown_obstacles, system.n_x)
     return system_code(system) is not None and spheres is not None
@@ -212,8 +215,9 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     if not supports(scenario):
         raise CdfbenchError(
             "the batched path covers single integrators, the Duffing oscillator and the car "
-            f"with circle/sphere obstacles; {scenario.system.name} with "
-            f"{[type(o).__name__ for o in scenario.obstacles]} is not covered"
+            f"with circle/sphere obstacles, Euler steps; {scenario.system.name} with "
+            f"{[type(o).__name__ for o in scenario.obstacles]}, {scenario.integrator} steps, "
+            "is not covered"
         )
     car = isinstance(scenario.system, DubinsCar)
     qp = controller.inner if car else controller

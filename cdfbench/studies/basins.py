@@ -71,7 +71,9 @@ def start_grid(scenario, resolution: int, region=None, headings: str = "goal", s
         states = np.column_stack([plane, heading])
     else:
         states = plane.copy()
-    inside = np.array([any(ob.contains(s) for ob in scenario.obstacles) for s in states])
+    # inside an obstacle grown by the body: refused as a start by every scenario, not run
+    grown = scenario.grown_obstacles
+    inside = np.array([any(ob.contains(s) for ob in grown) for s in states])
     inside |= scenario.distance_to_goal(states) <= scenario.goal_tolerance
     return states, plane, inside
 

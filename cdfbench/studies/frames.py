@@ -29,10 +29,10 @@ def rotation(degrees: float) -> np.ndarray:
 
 
 # frame name -> orthogonal map of the plane; the first group keeps the input box
-BOX_FRAMES = {
-    "rot90": rotation(90),
-    "rot180": rotation(180),
-    "rot270": rotation(270),
+BOX_FRAMES = {  # exact integer matrices: cos(90 deg) = 6e-17 would be a frame change too
+    "rot90": np.array([[0.0, -1.0], [1.0, 0.0]]),
+    "rot180": np.array([[-1.0, 0.0], [0.0, -1.0]]),
+    "rot270": np.array([[0.0, 1.0], [-1.0, 0.0]]),
     "swap": np.array([[0.0, 1.0], [1.0, 0.0]]),
     "flip_x": np.diag([-1.0, 1.0]),
 }
