@@ -244,3 +244,6 @@ def test_batched_car_collisions_equal_one_at_a_time():
     assert np.all((batch["min_clearance"][:3] < 0) & (batch["min_clearance"][:3] > -0.02))
     safe = rollout_batch(aligned, x0s, make_controller("qp_cdf", aligned, solver="cdf_exact"))
     assert "collision" not in set(safe["status"]) and np.all(safe["min_clearance"] > 0)
+    for i, x0 in enumerate(x0s):  # the aligned law, compiled and one at a time
+        traj = rollout(aligned, make_controller("qp_cdf", aligned, solver="cdf_exact"), x0)
+        assert_same_run(safe, i, aligned, traj, final_atol=1e-9)

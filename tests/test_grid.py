@@ -279,3 +279,14 @@ def test_a_results_file_of_another_version_is_refused_before_any_run(tmp_path):
     run_grid(cells, tmp_path, progress=False, rerun=True)
     assert (tmp_path / "results.csv.stale").read_text() == "run_id,status\nabc,reached\n"
     assert list(pd.read_csv(tmp_path / "results.csv").columns) == COLUMN_NAMES
+
+
+def test_docs_results_lists_every_column_as_the_code_defines_it():
+    from pathlib import Path
+
+    from cdfbench.bench.results import COLUMNS
+
+    doc = (Path(__file__).parent.parent / "docs" / "results.md").read_text()
+    for name, dtype, unit, meaning in COLUMNS:
+        text = meaning.replace(" | ", " / ").replace("|", "/")  # a table cell holds no bar
+        assert f"| `{name}` | {dtype} | {unit or '-'} | {text} |" in doc, name

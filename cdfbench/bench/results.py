@@ -12,13 +12,14 @@ import pandas as pd
 
 from cdfbench.exceptions import ResultsError
 
-# (name, dtype, unit, meaning); docs/results.md is generated from this table.
+# (name, dtype, unit, meaning); docs/results.md lists them (tests/test_grid.py checks it).
 COLUMNS: list[tuple[str, str, str, str]] = [
     (
         "run_id",
         "str",
         "",
-        "key of the cell: hash of scenario, controller and its parameters, solver, settings, seed, start",
+        "key of the cell: hash of scenario, controller and its parameters, solver, settings, "
+        "seed, start and the cdfbench version",
     ),
     ("suite", "str", "", "suite name, or the scenario file's path"),
     ("scenario", "str", "", "scenario name"),
@@ -51,12 +52,18 @@ COLUMNS: list[tuple[str, str, str, str]] = [
         "reached | collision | stalled | timeout | diverged | error | not_applicable",
     ),
     ("success", "bool", "", "status == reached"),
-    ("collided", "bool", "", "the state entered an obstacle"),
+    (
+        "collided",
+        "bool",
+        "",
+        "the path (the segment between two states, swept by the body) touched an obstacle",
+    ),
     (
         "min_clearance",
         "float",
         "state units",
-        "minimum signed distance to the nearest obstacle surface (negative inside)",
+        "minimum signed distance from the path (every segment between two states) to the "
+        "nearest obstacle surface, minus the body radius (negative inside)",
     ),
     (
         "mean_clearance",
