@@ -239,16 +239,21 @@ def _writable(base: Path) -> bool:
         return False
 
 
+def _writable_from(text: str, path: Path) -> str:
+    """``text`` if a file can be created where ``path`` (absolute) would go."""
+    base = _nearest_existing(path)
+    if not base.is_dir() or not _writable(base):
+        raise argparse.ArgumentTypeError(f"{text!r}: cannot write in {base}")
+    return text
+
+
 def _out_dir(text: str) -> str:
     """An argparse type for an output directory: a directory, or a path whose nearest
     existing parent is a writable directory (checked before any run starts)."""
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is a file; give a directory")
-    base = _nearest_existing(path.absolute())
-    if not base.is_dir() or not _writable(base):
-        raise argparse.ArgumentTypeError(f"{text!r}: cannot write in {base}")
-    return text
+    return _writable_from(text, path.absolute())
 
 
 def _out_file(text: str) -> str:
@@ -256,32 +261,27 @@ def _out_file(text: str) -> str:
     path = Path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is a directory; give a file name")
-    base = _nearest_existing(path.absolute().parent)
-    if not base.is_dir() or not _writable(base):
-        raise argparse.ArgumentTypeError(f"{text!r}: cannot write in {base}")
-    return text
+    return _writable_from(text, path.absolute().parent)
 
 
-def _seed(text: str) -> int:
-    """An argparse type: a seed, a whole number >= 0 (numpy's generators take no other)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
-    return value
+def _whole_number(minimum: int):
+    """An argparse type: a whole number >= ``minimum`` (argparse turns the error into
+    exit 2)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = minimum - 1
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be a whole number >= {minimum}, got {text!r}")
+        return value
+
+    return parse
 
 
-def _positive_int(text: str) -> int:
-    """An argparse type: a whole number >= 1 (argparse turns the error into exit 2)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}")
-    return value
+_seed = _whole_number(0)  # numpy's generators take no other seeds
+_positive_int = _whole_number(1)
 
 
 def cmd_frames(args) -> int:

@@ -5,6 +5,12 @@ from __future__ import annotations
 import difflib
 
 
+def did_you_mean(name: str, known) -> str:
+    """' (did you mean 'x'?)' for the closest of ``known``, or '' if none is close."""
+    close = difflib.get_close_matches(str(name), sorted(known), n=1)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
 class CdfbenchError(Exception):
     """Root of all errors cdfbench raises on purpose."""
 

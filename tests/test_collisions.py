@@ -8,12 +8,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from test_rollout import Constant  # a controller that returns one control
 
 from cdfbench import Scenario, SingleIntegrator, make_controller, rollout
 from cdfbench.bench.suites.dubins import dubins_scenario
 from cdfbench.bench.suites.duffing import duffing_scenario
 from cdfbench.bench.suites.random_obstacles import random_scenarios
-from cdfbench.controllers.base import Controller, QPStatus, StepInfo
 from cdfbench.exceptions import ScenarioError
 from cdfbench.model.obstacles import Ellipse, FunctionObstacle, Sphere, path_clearance
 from cdfbench.sim.batch import rollout_batch
@@ -102,19 +102,6 @@ def test_path_clearance_counts_the_segments_and_prunes_exactly(rng):
     assert path_clearance([ellipse], path) == pytest.approx(min(segments), abs=1e-12)
     assert path_clearance([ellipse], path) <= float(np.min(ellipse.clearance(path)))
     assert path_clearance([], path) == math.inf
-
-
-class Constant(Controller):
-    name = "constant"
-
-    def __init__(self, u):
-        self.u = np.asarray(u, dtype=float)
-
-    def reset(self, scenario):
-        pass
-
-    def control(self, t, x):
-        return self.u, StepInfo(QPStatus.NO_QP, mode="closed_form")
 
 
 def test_a_rollout_catches_a_collision_between_samples():

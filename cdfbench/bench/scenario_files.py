@@ -6,12 +6,11 @@ and the reason; see docs/scenarios.md for the format.
 
 from __future__ import annotations
 
-import difflib
 import math
 import tomllib
 from pathlib import Path
 
-from cdfbench.exceptions import CdfbenchError, ScenarioError
+from cdfbench.exceptions import CdfbenchError, ScenarioError, did_you_mean
 from cdfbench.model.obstacles import Ellipse, Sphere
 from cdfbench.model.scenario import Scenario
 from cdfbench.model.systems import SYSTEMS
@@ -60,9 +59,7 @@ class _Problems:
 
     def unknown(self, where: str, keys, allowed) -> None:
         for key in sorted(set(keys) - set(allowed)):
-            close = difflib.get_close_matches(key, sorted(allowed), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            self.add(f"{where}{key}", f"is not a known key{hint}")
+            self.add(f"{where}{key}", f"is not a known key{did_you_mean(key, allowed)}")
 
     def raise_if_any(self) -> None:
         if self.messages:
@@ -115,8 +112,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         if not isinstance(spec, dict) or "name" not in spec:
             problems.add("system", "must be a table with a 'name'")
         elif spec["name"] not in SYSTEMS:
-            close = difflib.get_close_matches(str(spec["name"]), sorted(SYSTEMS), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            hint = did_you_mean(spec["name"], SYSTEMS)
             problems.add(
                 "system.name", f"must be one of {sorted(SYSTEMS)}, got {spec['name']!r}{hint}"
             )
@@ -222,8 +218,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
 
         for cname in controllers:
             if cname not in CONTROLLERS:
-                close = difflib.get_close_matches(cname, sorted(CONTROLLERS), n=1)
-                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                hint = did_you_mean(cname, CONTROLLERS)
                 problems.add(f"controllers.{cname}", f"is not a known controller{hint}")
     heading = data.get("heading", {})
     if not isinstance(heading, dict):

@@ -5,7 +5,13 @@ from __future__ import annotations
 from cdfbench.controllers.base import Controller
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_cdf import QPCDF
-from cdfbench.exceptions import CdfbenchError, NotApplicable, ParameterError, UnknownName
+from cdfbench.exceptions import (
+    CdfbenchError,
+    NotApplicable,
+    ParameterError,
+    UnknownName,
+    did_you_mean,
+)
 from cdfbench.model.systems import DubinsCar
 
 CONTROLLERS: dict[str, type[Controller]] = {"qp_cdf": QPCDF}
@@ -176,12 +182,9 @@ def make_controller(name: str, scenario, solver: str | None = None, **params) ->
     known = controller_defaults(cls)
     unknown = sorted(set(merged) - set(known) - {"solver"})
     if unknown:
-        import difflib
-
-        close = difflib.get_close_matches(unknown[0], sorted(known), n=1)
-        hint = f" (did you mean '{close[0]}'?)" if close else ""
         raise ParameterError(
-            f"{name}: unknown parameter '{unknown[0]}'{hint}; its parameters: {', '.join(known)}"
+            f"{name}: unknown parameter '{unknown[0]}'{did_you_mean(unknown[0], known)}; its "
+            f"parameters: {', '.join(known)}"
         )
     controller = cls(**merged)
     if isinstance(scenario.system, DubinsCar) and not cls.drives_car_directly:

@@ -3,14 +3,13 @@ parameters, with success, stall and collision rates and the median time to goal.
 
 from __future__ import annotations
 
-import difflib
 import itertools
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from cdfbench.exceptions import CdfbenchError, ParameterError
+from cdfbench.exceptions import CdfbenchError, ParameterError, did_you_mean
 
 
 def parse_param(text: str) -> tuple[str, list]:
@@ -57,10 +56,9 @@ def run_sweep(
     known = controller_defaults(controller_class(controller))  # UnknownName for a bad name
     for name in params:
         if name not in known:
-            close = difflib.get_close_matches(name, sorted(known), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
             raise ParameterError(
-                f"{controller} has no parameter '{name}'{hint}; its parameters: {', '.join(known)}"
+                f"{controller} has no parameter '{name}'{did_you_mean(name, known)}; its "
+                f"parameters: {', '.join(known)}"
             )
     solver = solver or default_solver(controller)
     names = list(params)
