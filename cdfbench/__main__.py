@@ -1,5 +1,5 @@
-"""cdfbench command line: run | report | list | check-scenario | paper | basins | frames |
-sweep | compare | reproduce | perf."""
+"""cdfbench command line: run | study | report | list | check-scenario | paper | basins |
+frames | sweep | compare | reproduce | perf."""
 
 from __future__ import annotations
 
@@ -41,6 +41,31 @@ def _seeds(text: str) -> list[int]:
     return seeds
 
 
+def _formats(text: str) -> list[str]:
+    """'png,svg' -> ['png', 'svg']: figure formats matplotlib writes here."""
+    from cdfbench.report.plots import FORMATS
+
+    chosen = _csv(text)
+    bad = [f for f in chosen if f not in FORMATS]
+    if not chosen or bad:
+        raise argparse.ArgumentTypeError(
+            f"figure formats are a comma-separated choice of {', '.join(FORMATS)}; got {text!r}"
+        )
+    return list(dict.fromkeys(chosen))
+
+
+def _dpi(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 30 <= value <= 1200:
+        raise argparse.ArgumentTypeError(
+            f"--dpi takes a whole number from 30 to 1200, got {text!r}"
+        )
+    return value
+
+
 def _study_starts(text: str) -> int | None:
     if text == "all":
         return None
@@ -78,6 +103,9 @@ def cmd_run(args) -> int:
             qpsolvers_only=args.qpsolvers_only,
             accuracy=not args.no_accuracy,
             basins=not args.no_basins,
+            study=not args.no_study,
+            formats=args.format,
+            dpi=args.dpi,
         )
     except KeyboardInterrupt:
         results = Path(args.out or ".") / "results" / "results.csv"
@@ -101,6 +129,52 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_study(args) -> int:
+    from dataclasses import replace
+
+    from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, SYSTEMS, run_study
+
+    size = QUICK_SIZE if args.quick else DEFAULT_SIZE
+    changes = {
+        k: getattr(args, k)
+        for k in ("fields", "starts", "train_fields", "train_starts", "budget")
+        if getattr(args, k) is not None
+    }
+    systems = _csv(args.systems) if args.systems else list(SYSTEMS)
+    unknown = [s for s in systems if s not in SYSTEMS]
+    if unknown:
+        from cdfbench.exceptions import did_you_mean
+
+        raise CdfbenchError(
+            f"the study has no system '{unknown[0]}'{did_you_mean(unknown[0], SYSTEMS)}; "
+            f"its systems: {', '.join(SYSTEMS)}"
+        )
+    kwargs = {}
+    if args.controllers:
+        kwargs["controllers"] = _csv(args.controllers)
+    try:
+        path = run_study(
+            args.out,
+            systems=systems,
+            size=replace(size, **changes),
+            eval_seed=args.eval_seed,
+            train_seed=args.train_seed,
+            tune=not args.no_tune,
+            jobs=args.jobs,
+            rerun=args.rerun,
+            progress=not args.no_progress,
+            formats=args.format,
+            dpi=args.dpi,
+            **kwargs,
+        )
+    except KeyboardInterrupt:
+        print("\ncdfbench: interrupted; finished pieces are kept and the same command "
+              "resumes", file=sys.stderr)  # fmt: skip
+        return 130
+    print(f"cdfbench: wrote {path}", file=sys.stderr)
+    return 0
+
+
 def cmd_report(args) -> int:
     from cdfbench.report.markdown import write_report
 
@@ -116,7 +190,7 @@ def cmd_report(args) -> int:
     if not results.exists():
         raise CdfbenchError(f"{results}: no such results file; run `python -m cdfbench run` first")
     out = args.out or results.parent.parent / "reports"
-    print(write_report(results, out))
+    print(write_report(results, out, formats=args.format, dpi=args.dpi))
     return 0
 
 
@@ -370,6 +444,13 @@ def cmd_perf(args) -> int:
     return 0
 
 
+def _figure_options(parser) -> None:
+    parser.add_argument(
+        "--format", type=_formats, default=["png"], help="figure formats, e.g. png,svg"
+    )
+    parser.add_argument("--dpi", type=_dpi, default=150, help="resolution of raster figures")
+
+
 def make_parser() -> argparse.ArgumentParser:
     from cdfbench._version import __version__
 
@@ -454,7 +535,43 @@ def make_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="exit 0 even if runs ended in error (default: exit 1 and say how many)",
     )
+    run.add_argument(
+        "--no-study", action="store_true", help="skip the comparison study of the default run"
+    )
+    _figure_options(run)
     run.set_defaults(func=cmd_run)
+    study = sub.add_parser(
+        "study", help="the paired comparison study: tuned and default controllers, per system"
+    )
+    study.add_argument("--systems", type=_names, help="comma-separated (default: all)")
+    study.add_argument(
+        "--controllers", type=_names, help="comma-separated (default: qp_cdf,clf_cbf_qp,grad_rho)"
+    )
+    for name, default, what in (
+        ("fields", 50, "evaluation fields per system"),
+        ("starts", 20, "starts per evaluation field"),
+        ("train-fields", 10, "training fields"),
+        ("train-starts", 10, "starts per training field"),
+        ("budget", 24, "configurations each controller runs in tuning"),
+    ):
+        study.add_argument(
+            f"--{name}", type=_positive_int, help=f"{what} (default {default}; --quick: smaller)"
+        )
+    study.add_argument("--eval-seed", type=_seed, default=100, help="evaluation seed")
+    study.add_argument("--train-seed", type=_seed, default=1, help="training seed")
+    study.add_argument("--no-tune", action="store_true", help="defaults only, no tuning")
+    study.add_argument("--quick", action="store_true", help="a small study, seconds")
+    study.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=os.cpu_count() or 1,
+        help="processes for the runs that cannot be batched",
+    )
+    study.add_argument("--rerun", action="store_true", help="run every piece again")
+    study.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
+    study.add_argument("--no-progress", action="store_true")
+    _figure_options(study)
+    study.set_defaults(func=cmd_study)
     report = sub.add_parser("report", help="rebuild the report from a results CSV")
     report.add_argument("results", nargs="?", default="results/results.csv")
     report.add_argument(
@@ -462,6 +579,7 @@ def make_parser() -> argparse.ArgumentParser:
         type=_out_dir,
         help="where the report goes (default: reports/ beside the results' directory)",
     )
+    _figure_options(report)
     report.set_defaults(func=cmd_report)
     lst = sub.add_parser("list", help="suites, controllers, systems and installed solvers")
     lst.add_argument("what", nargs="?", choices=["suites", "controllers", "systems", "solvers"])

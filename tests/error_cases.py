@@ -327,6 +327,29 @@ CLI_CASES = [
         "cannot import plugin 'broken': ZeroDivisionError",
         {"broken.py": "1 / 0\n"},
     ),  # fmt: skip
+    Case("`run --format gif`", ("run", "--format", "gif"), "figure formats are a comma-separated"),
+    Case("`run --dpi 5`", ("run", "--dpi", "5"), "--dpi takes a whole number from 30 to 1200"),
+    Case(
+        "`study --systems unicycle`",
+        ("study", "--systems", "unicycle", "--out", "o"),
+        "the study has no system 'unicycle'",
+    ),  # fmt: skip
+    Case(
+        "`study --controllers qp_cfd`",
+        ("study", "--controllers", "qp_cfd", "--out", "o"),
+        "Did you mean 'qp_cdf'",
+    ),  # fmt: skip
+    Case(
+        "`study` with equal training and evaluation seeds",
+        ("study", "--train-seed", "7", "--eval-seed", "7", "--out", "o"),
+        "the training and evaluation seeds must differ",
+    ),  # fmt: skip
+    Case(
+        "`study --controllers cbf_qp_native --systems single_integrator` (not applicable)",
+        ("study", "--controllers", "cbf_qp_native", "--systems", "single_integrator", "--out", "o"),
+        "applies to none of the systems",
+    ),  # fmt: skip
+    Case("`study --budget 0`", ("study", "--budget", "0"), "argument --budget: must be a whole"),
     Case("no command", (), "the following arguments are required: command"),
     Case("`runn` (unknown command)", ("runn",), "invalid choice: 'runn'"),
 ]

@@ -16,8 +16,8 @@ from cdfbench.sim.batch import rollout_batch, supports
 from cdfbench.sim.metrics import trajectory_metrics
 
 BATCH_COLUMNS = {
-    "status", "n_steps", "qp_infeasible_steps", "min_clearance", "final_state", "time_to_goal",
-    "wall_time_s",
+    "status", "n_steps", "qp_infeasible_steps", "min_clearance", "path_length",
+    "control_effort", "final_state", "time_to_goal", "wall_time_s",
 }  # fmt: skip
 
 
@@ -29,6 +29,8 @@ def assert_same_run(batch, i, scenario, traj, final_atol=1e-12, final_rtol=0.0):
     assert batch["n_steps"][i] == row["n_steps"]
     assert batch["qp_infeasible_steps"][i] == row["qp_infeasible_steps"]
     assert batch["min_clearance"][i] == pytest.approx(row["min_clearance"], rel=1e-9, abs=1e-12)
+    assert batch["path_length"][i] == pytest.approx(row["path_length"], rel=1e-9, abs=1e-12)
+    assert batch["control_effort"][i] == pytest.approx(row["control_effort"], rel=1e-9, abs=1e-12)
     if traj.status == "reached":
         assert batch["time_to_goal"][i] == pytest.approx(row["time_to_goal"], rel=1e-12)
     else:

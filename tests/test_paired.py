@@ -6,11 +6,13 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from cdfbench.studies.paired import (
+from cdfbench.report.paired import (
     cluster_bootstrap,
+    cluster_mean_interval,
     hodges_lehmann,
     holm,
     mcnemar_exact,
+    minimum_detectable_difference,
     wilcoxon_paired,
 )
 
@@ -65,3 +67,36 @@ def test_holm_step_down_on_a_worked_example():
     # sorted 0.005, 0.01, 0.03, 0.04 -> x4, x3, x2, x1 = 0.02, 0.03, 0.06, 0.04 -> monotone
     assert holm(p) == pytest.approx([0.03, 0.06, 0.06, 0.02])
     assert holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])  # 2 x 0.5, then monotone, capped
+
+
+def walsh_median(d):
+    """The definition: the median of the n(n+1)/2 Walsh averages, formed one by one."""
+    d = np.asarray(d, dtype=float)
+    i, j = np.triu_indices(d.size)
+    return float(np.median((d[i] + d[j]) / 2.0))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 7, 50, 301])
+def test_fast_hodges_lehmann_equals_the_walsh_median(n):
+    rng = np.random.default_rng(n)
+    for d in (rng.normal(size=n), rng.integers(-3, 4, size=n).astype(float), np.full(n, 2.5)):
+        assert hodges_lehmann(d) == pytest.approx(walsh_median(d), rel=1e-12, abs=1e-12)
+
+
+def test_cluster_mean_interval_is_the_cluster_bootstrap_of_the_mean():
+    rng = np.random.default_rng(3)
+    clusters = np.repeat(np.arange(12), rng.integers(3, 9, size=12))
+    values = rng.random(clusters.size) < np.repeat(rng.random(12), np.bincount(clusters))
+    mean, lo, hi, se = cluster_mean_interval(clusters, values, n_resamples=999, seed=4)
+    assert mean == pytest.approx(values.mean())
+    assert (lo, hi) == pytest.approx(
+        cluster_bootstrap(clusters, values, np.mean, n_resamples=999, seed=4), abs=1e-12
+    )
+    assert 0 < se < 0.5 and lo <= mean <= hi
+
+
+def test_minimum_detectable_difference_is_2_8_standard_errors():
+    assert minimum_detectable_difference(0.01) == pytest.approx(
+        (stats.norm.ppf(0.975) + stats.norm.ppf(0.8)) * 0.01
+    )
+    assert minimum_detectable_difference(0.01) == pytest.approx(0.028, abs=2e-4)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -11,6 +13,35 @@ from matplotlib.patches import Ellipse as EllipsePatch
 
 from cdfbench.model.density import Density
 from cdfbench.model.obstacles import Ellipse, Sphere
+
+# one colour per controller in every figure (colour-blind safe: Okabe and Ito's palette)
+CONTROLLER_COLOURS = {
+    "qp_cdf": "#0072B2",
+    "clf_cbf_qp": "#D55E00",
+    "grad_rho": "#009E73",
+    "cbf_qp_native": "#CC79A7",
+}
+_SPARE_COLOURS = ("#E69F00", "#56B4E9", "#F0E442", "#000000", "#999999")
+FORMATS = ("png", "svg", "pdf")
+
+
+def controller_colour(name: str) -> str:
+    """The controller's colour; controllers without one (plugins) get a spare by name."""
+    if name in CONTROLLER_COLOURS:
+        return CONTROLLER_COLOURS[name]
+    return _SPARE_COLOURS[sum(map(ord, name)) % len(_SPARE_COLOURS)]
+
+
+def save_figure(fig, directory, stem: str, formats: Sequence[str] = ("png",), dpi: int = 150):
+    """Write ``fig`` as ``directory/stem.<format>`` for each format (atomically) and return
+    the file name of the first, for the markdown to link."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    for fmt in formats:
+        tmp = directory / f"{stem}.tmp.{fmt}"
+        fig.savefig(tmp, dpi=dpi, format=fmt)
+        os.replace(tmp, directory / f"{stem}.{fmt}")
+    return f"{stem}.{formats[0]}"
 
 
 def draw_obstacles(ax, obstacles, sensing: bool = True) -> None:

@@ -72,6 +72,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
     code, damping = int(prm[CODE]), prm[DAMPING]
     stopped = infeasible = 0
     min_clear = np.inf
+    length = effort = 0.0  # path length of the plane coordinates; sum of |applied u|^2 dt
     status = 3
     k = 0
     for k in range(n_steps + 1):
@@ -82,6 +83,11 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
         if not finite:
             status = 4
             break
+        if k > 0:
+            step_length = 0.0
+            for i in range(n):
+                step_length += (x[i] - prev[i]) ** 2
+            length += math.sqrt(step_length)
         inside = False  # the segment prev -> x (x itself at k = 0) meets a (grown) sphere
         for o in range(obs.shape[0]):
             dd = along = 0.0
@@ -170,27 +176,32 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
                                   + (x[1] - obs[o, 1]) * math.sin(x[2]))  # fmt: skip
                     if rate < 0.0:
                         v = min(v, sim[GUARD] * max(c_o, 0.0) / -rate)
+            effort += (v * v + omega * omega) * dt  # the car's inputs (v, omega)
             x[0] = prev[0] + dt * (math.cos(prev[2]) * v)
             x[1] = prev[1] + dt * (math.sin(prev[2]) * v)
             x[2] = prev[2] + dt * omega
         elif code == SINGLE_INTEGRATOR:
+            for i in range(m):
+                effort += u[i] * u[i] * dt
             for i in range(n):
                 x[i] = prev[i] + dt * u[i]
         else:  # DUFFING; x1^3 written as in Duffing.f
+            effort += u[0] * u[0] * dt
             cube = prev[0] * prev[0] * prev[0]
             x[0] = prev[0] + dt * prev[1]
             x[1] = prev[1] + dt * (prev[0] - cube - damping * prev[1] + u[0])
     out_x[:] = x
-    return status, k, infeasible, min_clear
+    return status, k, infeasible, min_clear, length, effort
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
-           min_clear, final):  # fmt: skip
+           min_clear, length, effort, final):  # fmt: skip
     for j in prange(X0.shape[0]):
-        st, k, inf, mc = _one(X0[j], sim, prm, law, obs, target, P, K, u_eq, C, lo, hi,
-                              final[j])  # fmt: skip
+        st, k, inf, mc, pl, ef = _one(X0[j], sim, prm, law, obs, target, P, K, u_eq, C, lo, hi,
+                                      final[j])  # fmt: skip
         status[j], steps[j], infeasible[j], min_clear[j] = st, k, inf, mc
+        length[j], effort[j] = pl, ef
 
 
 def supports(scenario) -> bool:
@@ -210,6 +221,7 @@ def rollout_batch(scenario, x0s, controller) -> dict:
 
     Returns:
         dict of arrays: status (str), n_steps, qp_infeasible_steps, min_clearance,
+        path_length, control_effort (as :func:`cdfbench.sim.metrics.trajectory_metrics`),
         final_state, time_to_goal (NaN unless reached), and wall_time_s for the batch.
     """
     if not supports(scenario):
@@ -269,10 +281,11 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     steps = np.empty(B, dtype=np.int64)
     infeasible = np.empty(B, dtype=np.int64)
     min_clear = np.empty(B)
+    length, effort = np.empty(B), np.empty(B)
     final = np.empty_like(X0)
     start = time.perf_counter()
     _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
-           min_clear, final)  # fmt: skip
+           min_clear, length, effort, final)  # fmt: skip
     wall = time.perf_counter() - start
     names = np.array(STATUS)[status]
     return {
@@ -280,6 +293,8 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         "n_steps": steps,
         "qp_infeasible_steps": infeasible,
         "min_clearance": min_clear,
+        "path_length": length,
+        "control_effort": effort,
         "final_state": final,
         "time_to_goal": np.where(names == "reached", steps * scenario.dt, np.nan),
         "wall_time_s": wall,

@@ -1,5 +1,5 @@
 """The default benchmark, as ``python -m cdfbench run`` runs it: the grid, the solver-accuracy
-table, the basin maps and the report, each phase timed."""
+table, the comparison study, the basin maps and the report, each phase timed."""
 
 from __future__ import annotations
 
@@ -93,14 +93,17 @@ def run_benchmark(
     qpsolvers_only: bool = False,
     accuracy: bool = True,
     basins: bool = True,
+    study: bool = True,
+    formats: Sequence[str] = ("png",),
+    dpi: int = 150,
     log: Callable[[str], None] = _stderr,
 ) -> tuple[Path, Path]:
     """Run the benchmark into ``out/results`` and ``out/reports`` (``results/`` and
     ``reports/`` without ``out``) and return the results CSV's and the report's paths.
 
-    With no suite and no scenario file, every suite runs and the report gets its basin maps
-    (``quick``: a small grid, no maps). Finished runs stay in the results file if the run is
-    interrupted, and the same call resumes.
+    With no suite and no scenario file, every suite runs and the report gets the comparison
+    study and the basin maps (``quick``: a small grid and study, no maps). Finished runs stay
+    in the results file if the run is interrupted, and the same call resumes.
     """
     from cdfbench.bench.grid import build_grid, run_grid
     from cdfbench.report.markdown import write_report
@@ -152,6 +155,23 @@ def run_benchmark(
         table = measure_accuracy(states_per_scenario=20 if quick else 100)
         table.to_csv(results_dir / "accuracy.csv", index=False)
         phase("accuracy table")
+    if study and default_grid and qpsolvers_only:
+        log("no comparison study: it runs through the batched paths, which --qpsolvers-only "
+            "turns off (`python -m cdfbench study` runs it)")  # fmt: skip
+    elif study and default_grid:
+        from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, run_study
+
+        run_study(
+            out,
+            size=QUICK_SIZE if quick else DEFAULT_SIZE,
+            jobs=jobs,
+            rerun=rerun,
+            progress=progress,
+            formats=formats,
+            dpi=dpi,
+            log=log,
+        )
+        phase("comparison study")
     if basins and default_grid and not quick:
         write_default_basins(reports_dir, jobs, fast=not qpsolvers_only, log=log)
         phase("basin maps")
@@ -159,6 +179,6 @@ def run_benchmark(
 
         write_frames(results_dir, reports_dir)
         phase("frame study")
-    report = write_report(csv_path, reports_dir)
+    report = write_report(csv_path, reports_dir, formats=formats, dpi=dpi)
     phase("report")
     return csv_path, report

@@ -1,0 +1,184 @@
+"""Paired comparisons of two controllers on the same (scene, start) pairs.
+
+The statistics the comparison study reports, each from ``scipy.stats`` where it has one:
+success by McNemar's exact test (a binomial test on the discordant pairs), a continuous
+metric by the Wilcoxon signed-rank test on the pairs both reached with the Hodges-Lehmann
+shift, and intervals by a bootstrap that resamples scenes (clusters), never single runs,
+because the runs of one field share its obstacles. Holm's step-down correction is the one
+piece written here: scipy has no Holm, and it is five lines (tested on a worked example).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from scipy import stats
+
+
+def mcnemar_exact(a_success, b_success) -> dict:
+    """Paired success of a and b: the discordant counts (a only, b only), the exact
+    two-sided p-value, and the difference in success rate."""
+    a, b = np.asarray(a_success, dtype=bool), np.asarray(b_success, dtype=bool)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError("a_success and b_success must be paired 1-D arrays")
+    a_only, b_only = int(np.sum(a & ~b)), int(np.sum(~a & b))
+    discordant = a_only + b_only
+    p = stats.binomtest(a_only, discordant, 0.5).pvalue if discordant else 1.0
+    return {
+        "n": int(a.size),
+        "a_only": a_only,
+        "b_only": b_only,
+        "p": float(p),
+        "difference": float(a.mean() - b.mean()) if a.size else float("nan"),
+    }
+
+
+@njit(cache=True)
+def _walsh_count(d, s):
+    """How many Walsh sums d_i + d_j (i <= j) of the sorted ``d`` are <= s (two pointers)."""
+    n, count, j = d.size, 0, d.size - 1
+    for i in range(n):
+        while j >= i and d[i] + d[j] > s:
+            j -= 1
+        if j < i:
+            break
+        count += j - i + 1
+    return count
+
+
+@njit(cache=True)
+def _walsh_snap(d, s):
+    """The largest Walsh sum <= s of the sorted ``d``."""
+    best, j = -np.inf, d.size - 1
+    for i in range(d.size):
+        while j >= i and d[i] + d[j] > s:
+            j -= 1
+        if j < i:
+            break
+        best = max(best, d[i] + d[j])
+    return best
+
+
+@njit(cache=True)
+def _walsh_kth(d, k):
+    """The k-th smallest (1-based) Walsh sum of the sorted ``d``: bisection on the value with
+    an O(n) count, then the largest sum at or below the bracket's top (exact)."""
+    lo = 2.0 * d[0] - 1.0 - abs(2.0 * d[0])  # below every sum: count 0 < k
+    hi = 2.0 * d[-1]  # every sum: count N >= k
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        if _walsh_count(d, mid) >= k:
+            hi = mid
+        else:
+            lo = mid
+    return _walsh_snap(d, hi)
+
+
+@njit(cache=True)
+def _hodges_lehmann_sorted(d):
+    n = d.size
+    total = n * (n + 1) // 2
+    if total % 2:
+        return _walsh_kth(d, (total + 1) // 2) / 2.0
+    return (_walsh_kth(d, total // 2) + _walsh_kth(d, total // 2 + 1)) / 4.0
+
+
+def hodges_lehmann(differences) -> float:
+    """The Hodges-Lehmann shift of paired differences: the median of the Walsh averages
+    (d_i + d_j) / 2, i <= j (the estimate that goes with the signed-rank test). Selected
+    in O(n log n) without forming the n(n+1)/2 averages, so a bootstrap can afford it
+    (0.1 ms instead of 9 ms at n = 800; equal to the sorted averages' median in the tests)."""
+    d = np.sort(np.asarray(differences, dtype=float))
+    if d.size == 0:
+        return float("nan")
+    return float(_hodges_lehmann_sorted(d))
+
+
+def wilcoxon_paired(a, b) -> dict:
+    """Signed-rank test of a - b on the pairs where both are finite, with the
+    Hodges-Lehmann shift (a's minus b's)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    both = np.isfinite(a) & np.isfinite(b)
+    d = a[both] - b[both]
+    if d.size == 0 or np.all(d == 0):
+        return {"pairs": int(d.size), "shift": hodges_lehmann(d), "p": 1.0}
+    return {
+        "pairs": int(d.size),
+        "shift": hodges_lehmann(d),
+        "p": float(stats.wilcoxon(d).pvalue),
+    }
+
+
+def cluster_bootstrap(clusters, values, statistic, *, n_resamples=2000, seed=0, level=0.95):
+    """A percentile interval of ``statistic(values[rows])`` when whole clusters (scenes) are
+    resampled with replacement: ``clusters`` labels each row of ``values``. Resampling is
+    ``scipy.stats.bootstrap`` over the cluster labels."""
+    clusters = np.asarray(clusters)
+    labels = np.unique(clusters)
+    rows = {label: np.flatnonzero(clusters == label) for label in labels}
+    values = np.asarray(values)
+
+    def pooled(sample):
+        picked = np.concatenate([rows[labels[int(k)]] for k in sample])
+        return statistic(values[picked])
+
+    result = stats.bootstrap(
+        (np.arange(labels.size),),
+        pooled,
+        vectorized=False,
+        n_resamples=n_resamples,
+        confidence_level=level,
+        method="percentile",
+        random_state=seed,
+    )
+    ci = result.confidence_interval
+    return float(ci.low), float(ci.high)
+
+
+def cluster_mean_interval(clusters, values, *, n_resamples=2000, seed=0, level=0.95):
+    """(mean, low, high, standard error) of the pooled mean of ``values`` when clusters
+    are resampled: the same bootstrap as :func:`cluster_bootstrap` with ``np.mean``,
+    vectorised over the clusters' sums and sizes (the study takes hundreds of these)."""
+    clusters, values = np.asarray(clusters), np.asarray(values, dtype=float)
+    labels, index = np.unique(clusters, return_inverse=True)
+    sums = np.bincount(index, weights=values, minlength=labels.size)
+    sizes = np.bincount(index, minlength=labels.size).astype(float)
+    mean = float(values.mean()) if values.size else float("nan")
+    if labels.size < 2 or np.all(values == values.flat[0]):
+        return mean, mean, mean, 0.0
+
+    def pooled(sample, axis=-1):
+        k = sample.astype(int)
+        return sums[k].sum(axis=axis) / sizes[k].sum(axis=axis)
+
+    result = stats.bootstrap(
+        (np.arange(labels.size),),
+        pooled,
+        vectorized=True,
+        n_resamples=n_resamples,
+        confidence_level=level,
+        method="percentile",
+        random_state=seed,
+    )
+    ci = result.confidence_interval
+    return mean, float(ci.low), float(ci.high), float(result.standard_error)
+
+
+def minimum_detectable_difference(standard_error: float, alpha=0.05, power=0.8) -> float:
+    """The smallest true difference a two-sided level-``alpha`` test detects with
+    probability ``power`` when its estimate has ``standard_error``:
+    (z_{1-alpha/2} + z_{power}) * SE (2.80 SE at 0.05 and 0.8)."""
+    return float((stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(power)) * standard_error)
+
+
+def holm(pvalues) -> np.ndarray:
+    """Holm's step-down adjusted p-values (family-wise error), in the input's order."""
+    p = np.asarray(pvalues, dtype=float)
+    order = np.argsort(p)
+    m = p.size
+    adjusted = np.maximum.accumulate((m - np.arange(m)) * p[order])
+    out = np.empty(m)
+    out[order] = np.minimum(adjusted, 1.0)
+    return out

@@ -1,0 +1,375 @@
+"""The comparison study: every controller on the same starts, per system, tuned and not.
+
+For each system, each controller runs its configurations (:mod:`cdfbench.studies.tuning`)
+on the training scenes (seed ``train_seed``), the chosen one is written to
+``results/tuned.toml``, and then its defaults and its tuned parameters run on the
+evaluation scenes (seed ``eval_seed``, disjoint fields): the same (scene, start) pairs for
+every controller, so every comparison is paired. Runs go through the batched compiled paths
+where a controller has one (:func:`cdfbench.studies.basins.runs_batched`), else one at a
+time. Each finished piece is stored under ``results/study/parts/`` by a key of its scenes'
+content, the controller, its parameters and the cdfbench version, so an interrupted study
+resumes and a changed one never mixes with old pieces. ``results/study/runs.csv`` holds
+one row per run with the scenes' difficulty features; the report's tables and findings are
+computed from it (:mod:`cdfbench.report.study_tables`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cdfbench._version import __version__
+from cdfbench.exceptions import CdfbenchError
+
+SYSTEMS = ("single_integrator", "dubins", "dubins_random_heading", "duffing")
+DEFAULT_CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "grad_rho")
+EVAL_SEED, TRAIN_SEED = 100, 1  # fields are default_rng([seed, index]): disjoint streams
+DUFFING_BOX = ((-2.0, 2.0), (-2.0, 2.0))  # where the Duffing study draws its starts
+
+
+@dataclass(frozen=True)
+class StudySize:
+    """Fields x starts on the evaluation and training seeds, and the tuning budget."""
+
+    fields: int = 50
+    starts: int = 20
+    train_fields: int = 10
+    train_starts: int = 10
+    budget: int = 24
+
+
+DEFAULT_SIZE = StudySize()
+QUICK_SIZE = StudySize(fields=4, starts=5, train_fields=2, train_starts=5, budget=3)
+
+
+def _stderr(message: str) -> None:
+    print(f"cdfbench: {message}", file=sys.stderr)
+
+
+def duffing_starts(seed: int, count: int, scenario) -> np.ndarray:
+    """``count`` starts drawn uniformly from :data:`DUFFING_BOX` by
+    ``default_rng([seed, 0])``, outside every sensing region and the goal tolerance."""
+    rng = np.random.default_rng([seed, 0])
+    chosen: list[np.ndarray] = []
+    while len(chosen) < count:
+        p = np.array([rng.uniform(*DUFFING_BOX[0]), rng.uniform(*DUFFING_BOX[1])])
+        outside = all(float(ob.b(p)) > 0.0 for ob in scenario.obstacles)
+        if outside and scenario.distance_to_goal(p) > 10 * scenario.goal_tolerance:
+            chosen.append(p)
+    return np.array(chosen)
+
+
+def study_scenes(system: str, seed: int, fields: int, starts: int) -> list:
+    """The scenes of one system: ``fields`` random fields of ``starts`` starts each; for
+    "duffing", the paper's scene with ``fields * starts`` random starts (one scene: its
+    intervals resample starts, there being no fields to resample)."""
+    from cdfbench.bench.suites.duffing import duffing_scenario
+    from cdfbench.bench.suites.random_obstacles import random_scenarios
+
+    if system == "duffing":
+        base = duffing_scenario()
+        starts_ = duffing_starts(seed, fields * starts, base)
+        return [replace(duffing_scenario(initial_states=starts_), name=f"duffing_s{seed}")]
+    if system not in SYSTEMS:
+        raise CdfbenchError(f"the study has no system '{system}' (known: {', '.join(SYSTEMS)})")
+    return random_scenarios(seed, n_fields=fields, n_starts=starts, systems=(system,))
+
+
+def _one_at_a_time(args):
+    from cdfbench.controllers import make_controller
+    from cdfbench.sim.metrics import trajectory_metrics
+    from cdfbench.sim.rollout import rollout
+
+    scene, name, solver, params, x0 = args
+    traj = rollout(scene, make_controller(name, scene, solver=solver, **params), x0)
+    row = trajectory_metrics(traj, scene)
+    return {k: row[k] for k in RUN_METRICS} | {"wall_time_s": row["wall_time_s"]}
+
+
+RUN_METRICS = (
+    "status",
+    "time_to_goal",
+    "min_clearance",
+    "path_length",
+    "control_effort",
+    "n_steps",
+)
+
+
+def run_scene(scene, name: str, params: dict, *, fast: bool = True, jobs: int = 1) -> pd.DataFrame:
+    """Every start of ``scene`` under controller ``name`` with ``params``: one row per
+    start (the metrics of :data:`RUN_METRICS`), and the scene's compute time per step."""
+    from cdfbench.controllers import make_controller
+    from cdfbench.sim.batch import rollout_batch
+    from cdfbench.studies.basins import default_solver, runs_batched
+
+    solver = default_solver(name, fast, scene)
+    states = np.asarray(scene.initial_states, dtype=float)
+    rows: list[dict] = [{} for _ in states]
+    wall, steps = 0.0, 0
+    todo = list(range(len(states)))
+    if fast and runs_batched(name, solver, scene):
+        out = rollout_batch(scene, states, make_controller(name, scene, solver=solver, **params))
+        for i in range(len(states)):
+            rows[i] = {k: out[k][i] for k in RUN_METRICS}
+        wall, steps = out["wall_time_s"], int(out["n_steps"].sum())
+        todo = [i for i in todo if out["status"][i] == "infeasible"]  # the fallback's cases
+    args = [(scene, name, solver, params, states[i]) for i in todo]
+    if jobs > 1 and len(args) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            results = list(pool.map(_one_at_a_time, args))
+    else:
+        results = [_one_at_a_time(a) for a in args]
+    for i, row in zip(todo, results):
+        wall += row.pop("wall_time_s")
+        steps += int(row["n_steps"])
+        rows[i] = row
+    frame = pd.DataFrame(rows)
+    frame.insert(0, "start", np.arange(len(states)))
+    frame["solver"] = solver or "none"
+    frame["step_time_us"] = 1e6 * wall / steps if steps else math.nan
+    return frame
+
+
+def derived_metrics(frame: pd.DataFrame, scenes: dict) -> pd.DataFrame:
+    """success, collided, time_charged (time to goal, the horizon for a failure) and spl
+    (success weighted by straight-line over actual path length, Anderson et al. 2018)."""
+    frame = frame.copy()
+    frame["success"] = frame["status"] == "reached"
+    frame["collided"] = frame["status"] == "collision"
+    horizon = frame["scene"].map({k: s.horizon for k, s in scenes.items()})
+    frame["time_charged"] = frame["time_to_goal"].where(frame["success"], horizon)
+    straight = np.array(
+        [
+            float(scenes[s].distance_to_goal(scenes[s].initial_states[i]))
+            for s, i in zip(frame["scene"], frame["start"])
+        ]
+    )
+    path = frame["path_length"].to_numpy(float)
+    frame["spl"] = np.where(frame["success"], straight / np.maximum(path, straight), 0.0)
+    return frame
+
+
+class PartStore:
+    """Finished pieces of a study by content key, so reruns resume and never mix."""
+
+    def __init__(self, directory: Path):
+        self.directory = directory
+
+    @staticmethod
+    def key(scenes, name: str, params: dict, fast: bool) -> str:
+        text = json.dumps(
+            {
+                "version": __version__,
+                "scenes": [s.fingerprint() for s in scenes],
+                "controller": name,
+                "params": params,
+                "fast": fast,
+            },
+            sort_keys=True,
+        )
+        return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+    def get(self, key: str) -> pd.DataFrame | None:
+        path = self.directory / f"{key}.csv"
+        return pd.read_csv(path) if path.exists() else None
+
+    def put(self, key: str, frame: pd.DataFrame) -> None:
+        self.directory.mkdir(parents=True, exist_ok=True)
+        tmp = self.directory / f"{key}.csv.tmp"
+        frame.to_csv(tmp, index=False)
+        os.replace(tmp, self.directory / f"{key}.csv")
+
+
+def run_piece(scenes, name, params, store: PartStore, *, fast=True, jobs=1) -> pd.DataFrame:
+    """One controller and parameter set on a list of scenes (stored, or run and stored)."""
+    key = store.key(scenes, name, params, fast)
+    frame = store.get(key)
+    if frame is None:
+        parts = []
+        for index, scene in enumerate(scenes):
+            part = run_scene(scene, name, params, fast=fast, jobs=jobs)
+            part.insert(0, "scene", scene.name)
+            part.insert(1, "field", index)
+            parts.append(part)
+        frame = pd.concat(parts, ignore_index=True)
+        store.put(key, frame)
+    frame["status"] = frame["status"].astype(str)
+    return frame
+
+
+def features(scenes) -> pd.DataFrame:
+    """The difficulty features of every (scene, start) (:mod:`cdfbench.bench.difficulty`)."""
+    from cdfbench.bench.difficulty import scene_features, start_features
+
+    rows = []
+    for scene in scenes:
+        common = scene_features(scene)
+        for i, x0 in enumerate(scene.initial_states):
+            rows.append({"scene": scene.name, "start": i, **common, **start_features(scene, x0)})
+    return pd.DataFrame(rows)
+
+
+def write_toml(path: Path, tuned: dict) -> None:
+    import tomli_w
+
+    tmp = path.with_suffix(".toml.tmp")
+    tmp.write_text(
+        "# written by `python -m cdfbench study`: the configuration each controller chose on\n"
+        "# the training seed, per system (an empty table: its defaults won)\n"
+        + tomli_w.dumps(tuned)
+    )
+    os.replace(tmp, path)
+
+
+def run_study(
+    out: str | Path | None = None,
+    *,
+    systems: Sequence[str] = SYSTEMS,
+    controllers: Sequence[str] = DEFAULT_CONTROLLERS,
+    size: StudySize = DEFAULT_SIZE,
+    eval_seed: int = EVAL_SEED,
+    train_seed: int = TRAIN_SEED,
+    tune: bool = True,
+    fast: bool = True,
+    jobs: int = 1,
+    rerun: bool = False,
+    progress: bool = True,
+    formats: Sequence[str] = ("png",),
+    dpi: int = 150,
+    log: Callable[[str], None] = _stderr,
+) -> Path:
+    """Run the study into ``out/results/study/`` and ``out/reports/study.md`` and return
+    the report section's path."""
+    from tqdm import tqdm
+
+    from cdfbench.controllers import is_applicable
+    from cdfbench.controllers.registry import controller_class
+    from cdfbench.report.study_tables import write_study_report
+    from cdfbench.studies.tuning import choose, configurations
+
+    if train_seed == eval_seed:
+        raise CdfbenchError("the training and evaluation seeds must differ")
+    from cdfbench.studies.tuning import SEARCH_SPACES
+
+    for name in controllers:
+        controller_class(name)  # an unknown name: UnknownName, with a did-you-mean
+        if tune and name not in SEARCH_SPACES:
+            raise CdfbenchError(
+                f"no tuning ranges for controller '{name}' (studies/tuning.py SEARCH_SPACES); "
+                "--no-tune runs it with its defaults"
+            )
+    results = Path(out) / "results" if out else Path("results")
+    reports = Path(out) / "reports" if out else Path("reports")
+    study_dir = results / "study"
+    store = PartStore(study_dir / "parts")
+    if rerun and store.directory.exists():
+        for path in store.directory.glob("*.csv"):
+            path.unlink()
+    plan = []  # (system, controller, train scenes, eval scenes)
+    for system in systems:
+        train = study_scenes(system, train_seed, size.train_fields, size.train_starts)
+        evaluate = study_scenes(system, eval_seed, size.fields, size.starts)
+        for name in controllers:
+            if is_applicable(name, evaluate[0]):
+                plan.append((system, name, train, evaluate))
+    if not plan:
+        raise CdfbenchError(
+            f"the controllers {', '.join(controllers)} apply to none of the systems "
+            f"{', '.join(systems)}"
+        )
+    pieces = sum((size.budget if tune else 0) + (2 if tune else 1) for _ in plan)
+    log(
+        f"study: {len(plan)} (system, controller) pairs, {pieces} pieces; "
+        f"{size.fields} x {size.starts} evaluation starts (seed {eval_seed}), "
+        f"{size.train_fields} x {size.train_starts} training starts (seed {train_seed}), "
+        f"budget {size.budget if tune else 0} configurations each"
+    )
+    bar = tqdm(total=pieces, unit="piece", disable=not progress, file=sys.stderr)
+    tuning_rows, eval_frames, tuned = [], [], {}
+    clock = time.perf_counter()
+    scenes_by_name = {}
+    try:
+        for system, name, train, evaluate in plan:
+            scenes_by_name.update({s.name: s for s in train + evaluate})
+            chosen: dict = {}
+            if tune:
+                configs = configurations(name, size.budget)
+                summary = []
+                for index, params in enumerate(configs):
+                    bar.set_postfix_str(f"{system} {name} config {index}", refresh=False)
+                    runs = run_piece(train, name, params, store, fast=fast, jobs=jobs)
+                    runs = derived_metrics(runs, scenes_by_name)
+                    summary.append(
+                        {
+                            "system": system,
+                            "controller": name,
+                            "config": index,
+                            "params": json.dumps(params, sort_keys=True),
+                            "runs": len(runs),
+                            "success": float(runs["success"].mean()),
+                            "collisions": int(runs["collided"].sum()),
+                            "time_charged": float(runs["time_charged"].mean()),
+                            "median_clearance": float(runs["min_clearance"].median()),
+                        }
+                    )
+                    bar.update(1)
+                table = pd.DataFrame(summary)
+                best = choose(table)
+                table["chosen"] = table["config"] == best
+                tuning_rows.append(table)
+                chosen = configs[best]
+                tuned.setdefault(system, {})[name] = chosen
+            settings = [("defaults", {})] + ([("tuned", chosen)] if tune else [])
+            for setting, params in settings:
+                bar.set_postfix_str(f"{system} {name} {setting}", refresh=False)
+                runs = run_piece(evaluate, name, params, store, fast=fast, jobs=jobs)
+                runs.insert(0, "system", system)
+                runs.insert(1, "controller", name)
+                runs.insert(2, "setting", setting)
+                runs["params"] = json.dumps(params, sort_keys=True)
+                eval_frames.append(derived_metrics(runs, scenes_by_name))
+                bar.update(1)
+    finally:
+        bar.close()
+    log(f"study runs done in {time.perf_counter() - clock:.1f} s")
+    study_dir.mkdir(parents=True, exist_ok=True)
+    runs = pd.concat(eval_frames, ignore_index=True)
+    # the unit the intervals resample: a field; the Duffing study's one scene has only starts
+    runs["cluster"] = np.where(runs["system"] == "duffing", runs["start"], runs["field"])
+    eval_scenes = list({s.name: s for _, _, _, ev in plan for s in ev}.values())
+    runs = runs.merge(features(eval_scenes), on=["scene", "start"], how="left")
+    tmp = study_dir / "runs.csv.tmp"
+    runs.to_csv(tmp, index=False)
+    os.replace(tmp, study_dir / "runs.csv")
+    tuning = pd.concat(tuning_rows, ignore_index=True) if tuning_rows else pd.DataFrame()
+    if tune:
+        tuning.to_csv(study_dir / "tuning.csv", index=False)
+        write_toml(results / "tuned.toml", tuned)
+    (study_dir / "study.json").write_text(
+        json.dumps(
+            {
+                "size": asdict(size),
+                "eval_seed": eval_seed,
+                "train_seed": train_seed,
+                "systems": list(systems),
+                "controllers": list(controllers),
+                "tuned": tune,
+                "cdfbench": __version__,
+            },
+            indent=2,
+        )
+    )
+    return write_study_report(study_dir, reports, formats=formats, dpi=dpi)

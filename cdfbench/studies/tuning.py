@@ -1,0 +1,60 @@
+"""Equal tuning budgets: every controller gets the same number of configurations.
+
+Configuration 0 is the controller's defaults; the others are a seeded Latin hypercube
+(``scipy.stats.qmc.LatinHypercube``) over the log-scaled ranges of :data:`SEARCH_SPACES`,
+which bracket the values the controllers' authors and their published code use
+(``docs/study.md``). Every configuration runs on the training scenes; the one chosen has
+the fewest collisions, then the shortest mean time with failures charged at the horizon.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.stats import qmc
+
+from cdfbench.exceptions import CdfbenchError
+
+# controller -> parameter -> (low, high), sampled log-uniformly
+SEARCH_SPACES: dict[str, dict[str, tuple[float, float]]] = {
+    "qp_cdf": {"alpha": (0.05, 2.0), "beta": (1e-4, 1e-1)},
+    "clf_cbf_qp": {"c": (0.05, 2.0), "gamma": (0.1, 3.0), "p": (1.0, 1000.0)},
+    "grad_rho": {"k": (10.0, 500.0), "alpha": (0.05, 2.0)},
+    "cbf_qp_native": {"gamma0": (0.1, 5.0), "gamma1": (0.1, 5.0), "k_v": (0.5, 20.0)},
+}
+
+
+def configurations(controller: str, budget: int, seed: int = 0) -> list[dict]:
+    """``budget`` parameter sets: ``{}`` (the defaults) first, then a Latin hypercube of
+    ``budget - 1`` points of the controller's search space, 4 significant digits."""
+    if controller not in SEARCH_SPACES:
+        raise CdfbenchError(
+            f"no tuning ranges for controller '{controller}' (known: {sorted(SEARCH_SPACES)})"
+        )
+    if budget < 1:
+        raise CdfbenchError(f"the tuning budget must be at least 1, got {budget}")
+    space = SEARCH_SPACES[controller]
+    names = list(space)
+    configs: list[dict] = [{}]
+    if budget > 1:
+        # one stream per controller: adding a controller leaves the others' draws unchanged
+        stream = seed * 1000 + sorted(SEARCH_SPACES).index(controller)
+        unit = qmc.LatinHypercube(d=len(names), seed=np.random.default_rng(stream))
+        points = unit.random(budget - 1)
+        lows = np.log([space[p][0] for p in names])
+        highs = np.log([space[p][1] for p in names])
+        for point in np.exp(lows + points * (highs - lows)):
+            configs.append({p: float(f"{v:.4g}") for p, v in zip(names, point)})
+    return configs
+
+
+def choose(summary) -> int:
+    """The chosen configuration of one controller's training summary (rows: config,
+    collisions, time_charged): fewest collisions, then the shortest mean charged time,
+    then the lowest index (the defaults win ties)."""
+    ranked = summary.sort_values(["collisions", "time_charged", "config"], kind="stable")
+    best = ranked.iloc[0]
+    if not math.isfinite(best["time_charged"]):
+        raise CdfbenchError("no configuration finished a training run")
+    return int(best["config"])

@@ -1,0 +1,185 @@
+"""The comparison study: reruns give the same tables, pieces resume and never mix, the
+tuning budget is equal, and the difficulty features, Pareto fronts and performance profiles
+are right on hand-built cases."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cdfbench.bench.difficulty import scene_features, start_features
+from cdfbench.model.obstacles import Sphere
+from cdfbench.model.scenario import Scenario
+from cdfbench.model.systems import SingleIntegrator
+from cdfbench.report.study_figures import pareto_mask, performance_profile
+from cdfbench.report.study_tables import paired_table
+from cdfbench.studies.study import StudySize, run_study
+from cdfbench.studies.tuning import SEARCH_SPACES, choose, configurations
+
+TINY = StudySize(fields=3, starts=4, train_fields=2, train_starts=3, budget=3)
+SYSTEMS = ("single_integrator", "duffing")
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study")
+    run_study(out, systems=SYSTEMS, size=TINY, progress=False, log=lambda m: None)
+    return out
+
+
+def test_a_rerun_with_the_same_seeds_gives_the_same_tables(tiny_study, tmp_path):
+    run_study(tmp_path, systems=SYSTEMS, size=TINY, progress=False, log=lambda m: None)
+    first = pd.read_csv(tiny_study / "results" / "study" / "runs.csv")
+    again = pd.read_csv(tmp_path / "results" / "study" / "runs.csv")
+    timing = ["step_time_us"]  # wall-clock: the one column a rerun may change
+    pd.testing.assert_frame_equal(first.drop(columns=timing), again.drop(columns=timing))
+    findings = (tiny_study / "reports" / "findings.md").read_text()
+    assert findings == (tmp_path / "reports" / "findings.md").read_text()
+    assert (tiny_study / "results" / "tuned.toml").read_text() == (
+        tmp_path / "results" / "tuned.toml"
+    ).read_text()
+
+
+def test_every_controller_runs_the_same_starts_and_the_same_budget(tiny_study):
+    runs = pd.read_csv(tiny_study / "results" / "study" / "runs.csv")
+    for system, group in runs.groupby("system"):
+        starts = {
+            key: set(zip(g["scene"], g["start"]))
+            for key, g in group.groupby(["controller", "setting"])
+        }
+        assert len(set(map(frozenset, starts.values()))) == 1, system  # paired
+    expected = {"single_integrator": 3 * 4, "duffing": 3 * 4}
+    for (system, _, _), g in runs.groupby(["system", "controller", "setting"]):
+        assert len(g) == expected[system]
+    tuning = pd.read_csv(tiny_study / "results" / "study" / "tuning.csv")
+    assert set(tuning.groupby(["system", "controller"]).size()) == {TINY.budget}
+    tuned = tomllib.loads((tiny_study / "results" / "tuned.toml").read_text())
+    chosen = tuning[tuning["chosen"]]
+    for r in chosen.itertuples():
+        params = tuned[r.system][r.controller]
+        assert params == __import__("json").loads(r.params)
+
+
+def test_pieces_resume_and_a_changed_scene_is_a_new_piece(tmp_path):
+    small = StudySize(fields=2, starts=3, train_fields=1, train_starts=3, budget=2)
+    quiet = {"systems": ("duffing",), "progress": False, "log": lambda m: None}
+    run_study(tmp_path, size=small, **quiet)
+    parts = tmp_path / "results" / "study" / "parts"
+    before = {p.name: p.stat().st_mtime_ns for p in parts.glob("*.csv")}
+    run_study(tmp_path, size=small, **quiet)
+    after = {p.name: p.stat().st_mtime_ns for p in parts.glob("*.csv")}
+    assert after == before  # nothing ran again, nothing rewritten
+    bigger = StudySize(fields=2, starts=4, train_fields=1, train_starts=3, budget=2)
+    run_study(tmp_path, size=bigger, **quiet)
+    new = set(p.name for p in parts.glob("*.csv")) - set(before)
+    assert len(new) == 2 * 2  # the evaluation scenes changed: two settings of two controllers
+    runs = pd.read_csv(tmp_path / "results" / "study" / "runs.csv")
+    assert set(runs.groupby(["controller", "setting"]).size()) == {2 * 4}  # no old rows
+
+
+def test_the_report_opens_with_findings_computed_from_the_runs(tiny_study):
+    findings = (tiny_study / "reports" / "findings.md").read_text()
+    runs = pd.read_csv(tiny_study / "results" / "study" / "runs.csv")
+    si = runs[(runs["system"] == "single_integrator") & (runs["setting"] == "tuned")]
+    rate = si[si["controller"] == "clf_cbf_qp"]["success"].mean()
+    assert f"clf_cbf_qp reached {100 * rate:.1f}%" in findings
+    assert "McNemar p =" in findings and "Hodges-Lehmann" in findings
+    study = (tiny_study / "reports" / "study.md").read_text()
+    for figure in ("study_pareto.png", "study_difficulty_single_integrator.png",
+                   "study_profiles_duffing.png"):  # fmt: skip
+        assert f"figures/{figure}" in study
+        assert (tiny_study / "reports" / "figures" / figure).stat().st_size > 10_000
+
+
+def test_configurations_are_seeded_in_range_and_start_with_the_defaults():
+    for name, space in SEARCH_SPACES.items():
+        configs = configurations(name, 24)
+        assert len(configs) == 24 and configs[0] == {}
+        assert configs == configurations(name, 24)
+        for config in configs[1:]:
+            assert set(config) == set(space)
+            for key, value in config.items():
+                lo, hi = space[key]
+                assert lo * (1 - 1e-3) <= value <= hi * (1 + 1e-3)
+        # a Latin hypercube: each parameter's 23 draws fall in 23 different strata
+        for key, (lo, hi) in space.items():
+            u = (np.log([c[key] for c in configs[1:]]) - math.log(lo)) / math.log(hi / lo)
+            strata = np.clip((u * 23).astype(int), 0, 22)
+            assert len(set(strata)) >= 21  # rounding to 4 digits may move an edge draw
+
+
+def test_choose_takes_the_fewest_collisions_then_the_shortest_charged_time():
+    summary = pd.DataFrame(
+        {"config": [0, 1, 2, 3], "collisions": [0, 2, 0, 0], "time_charged": [9.0, 5.0, 7.0, 7.0]}
+    )
+    assert choose(summary) == 2  # 1 is faster but collides; 2 and 3 tie: the lower index
+
+
+def test_pareto_front_of_a_hand_made_set():
+    time = np.array([10.0, 12.0, 8.0, 15.0, 8.0])
+    clearance = np.array([0.5, 0.6, 0.2, 0.55, 0.1])
+    assert list(pareto_mask(time, clearance)) == [True, True, True, False, False]
+
+
+def test_performance_profile_of_a_hand_made_table():
+    costs = pd.DataFrame({"a": [1.0, 2.0, np.nan, np.nan], "b": [2.0, 2.0, 4.0, np.nan]})
+    profile = performance_profile(costs, np.array([1.0, 2.0, 10.0]))
+    # problem 4 nobody solved: dropped; a best on 1 and 2 (tie), fails 3; b best on 2 and 3
+    assert profile["a"].tolist() == pytest.approx([2 / 3, 2 / 3, 2 / 3])
+    assert profile["b"].tolist() == pytest.approx([2 / 3, 1.0, 1.0])
+
+
+def two_circle_scene(starts):
+    return Scenario(
+        name="gap",
+        system=SingleIntegrator(2),
+        target=(10.0, 0.0),
+        initial_states=starts,
+        obstacles=(Sphere((5.0, 1.0), 0.7, 1.2), Sphere((5.0, -1.0), 0.7, 1.2)),
+        u_min=-2.0,
+        u_max=2.0,
+    )
+
+
+def test_difficulty_features_of_a_gap_between_two_circles():
+    scene = two_circle_scene([(0.0, 0.0), (0.0, 1.0), (0.0, 4.0)])
+    features = scene_features(scene)
+    assert features["n_obstacles"] == 2 and features["ring_overlaps"] == 1  # 2 < 1.2 + 1.2
+    through = start_features(scene, (0.0, 0.0))  # the line passes between the two circles
+    assert through["line_blocked"] is False and through["line_ring_overlap"] is True
+    assert through["narrowest_gap"] == pytest.approx(2.0 - 0.7 - 0.7)
+    hit = start_features(scene, (0.0, 1.0))  # y = 1 -> 0 crosses the upper circle
+    assert hit["line_blocked"] is True
+    above = start_features(scene, (0.0, 4.0))  # passes above both: between no pair
+    assert math.isnan(above["narrowest_gap"])
+    # the covered fraction: two discs of radius 0.7 in the box of the sensing rings, starts, goal
+    box = (10.0 - 0.0) * (4.0 - (-2.2))
+    assert features["area_covered"] == pytest.approx(2 * math.pi * 0.7**2 / box, rel=0.03)
+
+
+def test_paired_table_counts_discordant_pairs_and_holm_adjusts():
+    rng = np.random.default_rng(0)
+    rows = []
+    for controller, rate in (("qp_cdf", 0.6), ("clf_cbf_qp", 0.95)):
+        for field in range(10):
+            for start in range(20):
+                success = rng.random() < rate
+                rows.append({
+                    "controller": controller, "setting": "defaults", "scene": f"f{field}",
+                    "start": start, "cluster": field, "success": success,
+                    "time_to_goal": 8.0 + rng.random() if success else np.nan,
+                    "min_clearance": rng.random(), "path_length": 10 + rng.random(),
+                    "control_effort": 20 + rng.random(),
+                })  # fmt: skip
+    runs = pd.DataFrame(rows)
+    table = paired_table(runs, "defaults").iloc[0]
+    a = runs[runs["controller"] == "qp_cdf"]["success"].to_numpy()
+    b = runs[runs["controller"] == "clf_cbf_qp"]["success"].to_numpy()
+    assert (table["a_only"], table["b_only"]) == (int(np.sum(a & ~b)), int(np.sum(~a & b)))
+    assert table["difference_lo"] < table["difference"] < table["difference_hi"]
+    assert table["p_success_holm"] >= table["p_success"]
+    assert table["mdd"] > 0 and table["time_to_goal_pairs"] == int(np.sum(a & b))
