@@ -256,7 +256,7 @@ def cmd_paper(args) -> int:
 
     from cdfbench.studies.paper import reproduce_paper
 
-    print(json.dumps(reproduce_paper(args.out, args.solver), indent=1))
+    print(json.dumps(reproduce_paper(args.out, args.solver, args.format, args.dpi), indent=1))
     return 0
 
 
@@ -283,6 +283,8 @@ def cmd_basins(args) -> int:
                     controllers=_csv(args.controllers) if args.controllers else None,
                     headings=headings,
                     seed=args.seed,
+                    formats=args.format,
+                    dpi=args.dpi,
                 )
             )
     if not sections:
@@ -593,6 +595,7 @@ def make_parser() -> argparse.ArgumentParser:
     paper = sub.add_parser("paper", help="reproduce the paper's Figs. 1-3")
     paper.add_argument("--out", type=_out_dir, default="reports/figures")
     paper.add_argument("--solver", default="cdf_exact")
+    _figure_options(paper)
     paper.set_defaults(func=cmd_paper)
     basins = sub.add_parser("basins", help="outcome maps over a grid of initial states")
     basins.add_argument("--suite", action="append", help="duffing, dubins, random_obstacles")
@@ -612,6 +615,7 @@ def make_parser() -> argparse.ArgumentParser:
     )
     basins.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
     basins.add_argument("--out", type=_out_dir, default="reports")
+    _figure_options(basins)
     basins.set_defaults(func=cmd_basins)
     frames = sub.add_parser("frames", help="outcome spread of rotated and reflected scenes")
     frames.add_argument("--seed", type=_seed, default=0, help="random_obstacles seed")

@@ -183,3 +183,12 @@ def test_paired_table_counts_discordant_pairs_and_holm_adjusts():
     assert table["difference_lo"] < table["difference"] < table["difference_hi"]
     assert table["p_success_holm"] >= table["p_success"]
     assert table["mdd"] > 0 and table["time_to_goal_pairs"] == int(np.sum(a & b))
+
+
+def test_docs_results_lists_every_study_column(tiny_study):
+    from pathlib import Path
+
+    doc = (Path(__file__).parent.parent / "docs" / "results.md").read_text()
+    section = doc[doc.index("## The comparison study") :]
+    for column in pd.read_csv(tiny_study / "results" / "study" / "runs.csv").columns:
+        assert f"| `{column}` |" in section, column

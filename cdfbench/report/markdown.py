@@ -167,30 +167,42 @@ def scenario_of(suite: str, seed: int, name: str):
     return next((s for s in scenarios if s.name == name), None)
 
 
-def _paths_figures(frame: pd.DataFrame, paths_dir: Path, fig_dir: Path) -> list[tuple[str, str]]:
-    """Paths of every controller: one figure per paper scenario, a grid of random fields."""
-    from matplotlib.figure import Figure
+def _main_solver(rows: pd.DataFrame) -> str:
+    """The solver that ran the most of a controller's starts: its main solver (the others
+    ran the solver study's first start only)."""
+    counts = rows["solver"].value_counts()
+    return str(sorted(counts.index[counts == counts.max()])[0])
 
-    from cdfbench.report.plots import draw_obstacles
+
+def _paths_figures(frame: pd.DataFrame, paths_dir: Path, fig_dir: Path) -> list[tuple[str, str]]:
+    """Paths of every controller with its main solver: one figure per paper scenario, a
+    grid of random fields."""
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    from cdfbench.report.plots import controller_colour, draw_obstacles
 
     out = []
     ran = frame[frame["status"] != "not_applicable"]
-    preferred = ran.sort_values("solver", key=lambda s: s.map({"piqp": 0, "none": 0}).fillna(1))
-    groups = list(preferred.groupby(["suite", "seed", "scenario"], sort=False))
+    groups = list(ran.groupby(["suite", "seed", "scenario"], sort=False))
     randoms = [
         g for g in groups if g[0][0] == "random_obstacles" and g[0][2].endswith("single_integrator")
     ][:6]
     others = [g for g in groups if g[0][0] != "random_obstacles"]
+    status_handles = [
+        Line2D([], [], color=_status_colour(s), label=s)
+        for s in ("reached", "collision", "stalled", "timeout")
+    ]
     for (suite, seed, name), g in others:
         scenario = scenario_of(suite, seed, name)
         if scenario is None:
             continue
         controllers = list(dict.fromkeys(g["controller"]))
-        fig = Figure(figsize=(3.6 * len(controllers), 3.6), layout="constrained")
+        fig = Figure(figsize=(3.8 * len(controllers), 3.8), layout="constrained")
         axes = np.atleast_1d(fig.subplots(1, len(controllers)))
         for ax, controller in zip(axes, controllers):
             rows = g[g["controller"] == controller]
-            solver = rows["solver"].iloc[0]
+            solver = _main_solver(rows)
             for r in rows[rows["solver"] == solver].to_dict("records"):
                 path = paths_dir / f"{r['run_id']}.npy"
                 if path.exists():
@@ -199,18 +211,17 @@ def _paths_figures(frame: pd.DataFrame, paths_dir: Path, fig_dir: Path) -> list[
                     ax.plot(p[0, 0], p[0, 1], "o", ms=3, color="k")
             draw_obstacles(ax, scenario.obstacles)
             ax.plot(*scenario.target[:2], "*", color="limegreen", ms=12, mec="k", zorder=6)
-            ax.set(title=f"{controller} ({solver})", aspect="equal")
+            ax.set(title=f"{controller} ({solver})", aspect="equal", xlabel="$x_1$",
+                   ylabel="$x_2$")  # fmt: skip
             ax.tick_params(labelsize=7)
-        fig.suptitle(
-            f"{name}: paths (green reached, red collision, orange stalled, grey other)", fontsize=9
-        )
+            ax.legend(handles=status_handles, fontsize=6, loc="best", framealpha=0.8)
+        fig.suptitle(f"{name}: every start's path, coloured by outcome", fontsize=9)
         out.append((name, _save(fig, fig_dir / f"paths_{name}.png")))
     if randoms:
         controllers = list(dict.fromkeys(pd.concat([g for _, g in randoms])["controller"]))
-        colours = dict(zip(controllers, ["tab:blue", "tab:red", "tab:green", "tab:purple"]))
         cols = min(3, len(randoms))
         rows_n = int(np.ceil(len(randoms) / cols))
-        fig = Figure(figsize=(4.2 * cols, 3.2 * rows_n), layout="constrained")
+        fig = Figure(figsize=(4.4 * cols, 3.5 * rows_n), layout="constrained")
         axes = np.atleast_1d(fig.subplots(rows_n, cols)).ravel()
         for ax, ((suite, seed, name), g) in zip(axes, randoms):
             scenario = scenario_of(suite, seed, name)
@@ -218,7 +229,7 @@ def _paths_figures(frame: pd.DataFrame, paths_dir: Path, fig_dir: Path) -> list[
                 rows = g[g["controller"] == controller]
                 if rows.empty:
                     continue
-                solver = rows["solver"].iloc[0]
+                solver = _main_solver(rows)
                 for i, r in enumerate(rows[rows["solver"] == solver].to_dict("records")):
                     path = paths_dir / f"{r['run_id']}.npy"
                     if path.exists():
@@ -229,17 +240,17 @@ def _paths_figures(frame: pd.DataFrame, paths_dir: Path, fig_dir: Path) -> list[
                             p[:, 1],
                             ls,
                             lw=1.0,
-                            color=colours[controller],
-                            label=controller if i == 0 else None,
+                            color=controller_colour(controller),
+                            label=f"{controller} ({solver})" if i == 0 else None,
                         )
             if scenario is not None:
                 draw_obstacles(ax, scenario.obstacles)
                 ax.plot(*scenario.target[:2], "*", color="limegreen", ms=11, mec="k", zorder=6)
-            ax.set(title=name, aspect="equal")
+            ax.set(title=name, aspect="equal", xlabel="$x_1$", ylabel="$x_2$")
             ax.tick_params(labelsize=7)
+            ax.legend(fontsize=6, loc="best", framealpha=0.8)
         for ax in axes[len(randoms) :]:
             ax.set_axis_off()
-        axes[0].legend(fontsize=7)
         fig.suptitle("random fields (single integrator): solid reached, dotted not", fontsize=9)
         out.append(("random_obstacles", _save(fig, fig_dir / "paths_random_fields.png")))
     return out

@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle as CirclePatch
 from matplotlib.patches import Ellipse as EllipsePatch
+from matplotlib.patches import Patch
 
 from cdfbench.model.density import Density
 from cdfbench.model.obstacles import Ellipse, Sphere
@@ -149,7 +150,8 @@ def plot_paths(
     draw_obstacles(ax, scenario.obstacles)
     for i, traj in enumerate(trajectories):
         label = labels[i] if labels else None
-        ax.plot(traj.x[:, dims[0]], traj.x[:, dims[1]], lw=1.4, label=label, zorder=5)
+        ax.plot(traj.x[:, dims[0]], traj.x[:, dims[1]], lw=1.4, label=label, zorder=5,
+                color=f"C{i % 10}")  # fmt: skip
         ax.plot(traj.x[0, dims[0]], traj.x[0, dims[1]], "o", ms=4, color="k", zorder=6)
     ax.plot(*scenario.target[:2], marker="*", color="limegreen", ms=14, mec="k", zorder=7)
     if xlim is not None:
@@ -162,10 +164,15 @@ def plot_paths(
     return fig if fig is not None else ax.figure
 
 
-def plot_duffing_figure(trajectories, scenario, labels) -> Figure:
-    """The paper's Fig. 2: (a) trajectories over the drift field, (b) their controls."""
-    fig = Figure(figsize=(10, 4.3), layout="constrained")
-    ax_paths, ax_u = fig.subplots(1, 2, width_ratios=(1.0, 1.2))
+def plot_duffing_figure(trajectories, scenario, labels, smooth: float = 0.2) -> Figure:
+    """The paper's Fig. 2: (a) trajectories over the drift field, (b) their controls, one
+    row per start: the control of every step (thin; QP-CDF chatters against the bounds near
+    the obstacle) and its moving mean over ``smooth`` seconds (thick)."""
+    from scipy.ndimage import uniform_filter1d
+
+    fig = Figure(figsize=(11, 5.4), layout="constrained")
+    left, right = fig.subfigures(1, 2, width_ratios=(1.0, 1.15))
+    ax_paths = left.subplots()
     plot_paths(
         trajectories,
         scenario,
@@ -176,10 +183,22 @@ def plot_duffing_figure(trajectories, scenario, labels) -> Figure:
         ax=ax_paths,
         title="(a) QP-CDF trajectories",
     )
-    for traj, label in zip(trajectories, labels):
-        ax_u.plot(traj.t[:-1], traj.u[:, 0], lw=1.0, label=label)
-    ax_u.set(xlabel="t [s]", ylabel="u", title="(b) control", ylim=(-2.2, 2.2))
-    ax_u.grid(alpha=0.3)
+    axes = np.atleast_1d(right.subplots(len(trajectories), 1, sharex=True))
+    window = max(1, round(smooth / scenario.dt))
+    for i, (ax, traj, label) in enumerate(zip(axes, trajectories, labels)):
+        colour = f"C{i}"
+        u = traj.u[:, 0]
+        ax.plot(traj.t[:-1], u, lw=0.4, color=colour, alpha=0.35)
+        ax.plot(traj.t[:-1], uniform_filter1d(u, window), lw=1.3, color=colour, label=label)
+        ax.set_ylim(-2.3, 2.3)
+        ax.set_yticks([-2, 0, 2])
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6, loc="upper right", handlelength=1.0, framealpha=0.8)
+    axes[-1].set_xlabel("t [s]")
+    right.supylabel("u (bounds +-2)", fontsize=9)
+    right.suptitle(f"(b) control: every step (thin), {smooth:g} s moving mean (thick)",
+                   fontsize=10)  # fmt: skip
     return fig
 
 
@@ -212,10 +231,17 @@ def plot_success_rates(summary) -> Figure:
         rate = rows["success_rate"].to_numpy()
         # a Wilson bound can round past the rate by an ulp: matplotlib refuses negative bars
         err = np.clip(np.vstack([rate - rows["success_lo"], rows["success_hi"] - rate]), 0, None)
-        ax.bar(range(len(rows)), rate, yerr=err, capsize=3, color="tab:blue", alpha=0.8)
+        colours = [controller_colour(c) for c in rows["controller"]]
+        ax.bar(range(len(rows)), rate, yerr=err, capsize=3, color=colours, alpha=0.85)
         ax.set_xticks(range(len(rows)), labels, rotation=70, fontsize=7)
-        ax.set(title=suite, ylim=(0, 1.05))
+        ax.set(title=suite, ylim=(0, 1.05), xlabel="controller, solver")
         ax.grid(axis="y", alpha=0.3)
+        names = list(dict.fromkeys(rows["controller"]))
+        ax.legend(
+            handles=[Patch(color=controller_colour(c), label=c) for c in names],
+            fontsize=7,
+            loc="lower left",
+        )
     axes[0].set_ylabel("success rate (95% CI)")
     return fig
 
@@ -227,7 +253,18 @@ def plot_solve_times(frame) -> Figure:
     fig = Figure(figsize=(max(6.0, 0.7 * len(groups) + 2), 3.8), layout="constrained")
     ax = fig.add_subplot()
     if groups:
-        ax.boxplot([g["solve_time_median_us"].to_numpy() for _, g in groups], whis=(5, 95))
+        boxes = ax.boxplot(
+            [g["solve_time_median_us"].to_numpy() for _, g in groups],
+            whis=(5, 95),
+            patch_artist=True,
+        )
+        for box, ((controller, _), _) in zip(boxes["boxes"], groups):
+            box.set(facecolor=controller_colour(controller), alpha=0.6)
+        names = list(dict.fromkeys(c for (c, _), _ in groups))
+        ax.legend(
+            handles=[Patch(color=controller_colour(c), alpha=0.6, label=c) for c in names],
+            fontsize=7,
+        )
         ax.set_xticks(
             range(1, len(groups) + 1),
             [f"{c}\n{s}" for (c, s), _ in groups],
@@ -236,6 +273,7 @@ def plot_solve_times(frame) -> Figure:
         )
     ax.set(
         yscale="log",
+        xlabel="controller, solver",
         ylabel="median solve time per step [us]",
         title="solve time per QP step (per-run medians; whiskers p5-p95)",
     )

@@ -280,6 +280,8 @@ def write_basins(
     fast: bool = True,
     headings: str = "goal",
     seed: int = 0,
+    formats=("png",),
+    dpi: int = 150,
 ) -> str:
     """Run every applicable controller's basin map of ``scenario``; write the CSVs under
     ``out_dir/basins/``, one figure ``out_dir/figures/basins_<name>.png``, and return the
@@ -341,7 +343,8 @@ def write_basins(
             f"{int(fr['n'].iloc[0])} | {cell('reached')} | {cell('stalled')} | "
             f"{cell('collision')} | {cell('timeout')} |"
         )
-    figure = f"basins_{label}.png"
-    fig.savefig(out / "figures" / figure, dpi=100)
+    from cdfbench.report.plots import save_figure
+
+    figure = save_figure(fig, out / "figures", f"basins_{label}", formats, dpi)
     lines += ["", f"![basins {label}](figures/{figure})", ""]
     return "\n".join(lines)

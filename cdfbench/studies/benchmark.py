@@ -39,7 +39,9 @@ def grid_solvers(solvers, *, quick: bool = False, qpsolvers_only: bool = False):
     return [s for s in base if s not in own and s in qpsolvers.available_solvers]
 
 
-def write_default_basins(reports_dir, jobs: int, fast: bool = True, log=_stderr) -> Path:
+def write_default_basins(
+    reports_dir, jobs: int, fast: bool = True, log=_stderr, formats=("png",), dpi: int = 150
+) -> Path:
     """The default report's basin maps, 30 x 30: the Duffing scene, random field 0, and
     field 0 for the car facing the goal and at random headings."""
     from cdfbench.bench.suites import suite_scenarios
@@ -64,6 +66,8 @@ def write_default_basins(reports_dir, jobs: int, fast: bool = True, log=_stderr)
                 resolutions=DEFAULT_BASINS,
                 fast=fast,
                 headings=headings,
+                formats=formats,
+                dpi=dpi,
             )
         )
     path = Path(reports_dir) / "basins.md"
@@ -173,7 +177,9 @@ def run_benchmark(
         )
         phase("comparison study")
     if basins and default_grid and not quick:
-        write_default_basins(reports_dir, jobs, fast=not qpsolvers_only, log=log)
+        write_default_basins(
+            reports_dir, jobs, fast=not qpsolvers_only, log=log, formats=formats, dpi=dpi
+        )
         phase("basin maps")
         from cdfbench.studies.frames import write_frames
 

@@ -9,7 +9,12 @@ from cdfbench.bench.suites.dubins import dubins_scenario
 from cdfbench.bench.suites.duffing import duffing_scenario
 from cdfbench.controllers import make_controller
 from cdfbench.model.systems import DubinsCar
-from cdfbench.report.plots import plot_density, plot_dubins_figure, plot_duffing_figure
+from cdfbench.report.plots import (
+    plot_density,
+    plot_dubins_figure,
+    plot_duffing_figure,
+    save_figure,
+)
 from cdfbench.sim.metrics import trajectory_metrics
 from cdfbench.sim.rollout import rollout
 
@@ -106,8 +111,11 @@ def car_start_sample(n_starts: int = 200, seed: int = 0) -> list[dict]:
     return rows
 
 
-def reproduce_paper(out_dir="reports/figures", solver: str = "cdf_exact") -> dict:
-    """Run the Duffing (7 starts) and Dubins examples with QP-CDF; save the three figures.
+def reproduce_paper(
+    out_dir="reports/figures", solver: str = "cdf_exact", formats=("png",), dpi: int = 150
+) -> dict:
+    """Run the Duffing (7 starts) and Dubins examples with QP-CDF; save the three figures
+    in each of ``formats``.
 
     Returns:
         {"duffing": [summary per start], "dubins": [summary], "dubins_sample": the car
@@ -135,9 +143,9 @@ def reproduce_paper(out_dir="reports/figures", solver: str = "cdf_exact") -> dic
     fig3 = plot_dubins_figure(car_run, dubins)
     paths = []
     for fig, name in zip((fig1, fig2, fig3), FIGURES):
-        path = out / name
-        fig.savefig(path, dpi=130)
-        paths.append(str(path))
+        stem = Path(name).stem
+        save_figure(fig, out, stem, formats, dpi)
+        paths += [str(out / f"{stem}.{fmt}") for fmt in formats]
     return {
         "duffing": [summarise(t, duffing) for t in duffing_runs],
         "dubins": [summarise(car_run, dubins)],
