@@ -60,9 +60,7 @@ def _dpi(text: str) -> int:
     except ValueError:
         value = 0
     if not 30 <= value <= 1200:
-        raise argparse.ArgumentTypeError(
-            f"--dpi takes a whole number from 30 to 1200, got {text!r}"
-        )
+        raise argparse.ArgumentTypeError(f"expected a whole number from 30 to 1200, got {text!r}")
     return value
 
 

@@ -328,7 +328,7 @@ CLI_CASES = [
         {"broken.py": "1 / 0\n"},
     ),  # fmt: skip
     Case("`run --format gif`", ("run", "--format", "gif"), "figure formats are a comma-separated"),
-    Case("`run --dpi 5`", ("run", "--dpi", "5"), "--dpi takes a whole number from 30 to 1200"),
+    Case("`run --dpi 5`", ("run", "--dpi", "5"), "--dpi: expected a whole number from 30 to 1200"),
     Case(
         "`study --systems unicycle`",
         ("study", "--systems", "unicycle", "--out", "o"),
@@ -347,7 +347,7 @@ CLI_CASES = [
     Case(
         "`study --controllers cbf_qp_native --systems single_integrator` (not applicable)",
         ("study", "--controllers", "cbf_qp_native", "--systems", "single_integrator", "--out", "o"),
-        "applies to none of the systems",
+        "apply to none of the systems",
     ),  # fmt: skip
     Case("`study --budget 0`", ("study", "--budget", "0"), "argument --budget: must be a whole"),
     Case("no command", (), "the following arguments are required: command"),

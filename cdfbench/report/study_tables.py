@@ -106,7 +106,8 @@ def compare(pairs: pd.DataFrame) -> dict:
         "difference": diff,
         "difference_lo": lo,
         "difference_hi": hi,
-        "mdd": minimum_detectable_difference(se),
+        # no spread (no discordant pair in any resample): no power statement to make
+        "mdd": minimum_detectable_difference(se) if se > 0 else math.nan,
         "a_only": test["a_only"],
         "b_only": test["b_only"],
         "p_success": test["p"],
@@ -206,7 +207,7 @@ def paired_markdown(table: pd.DataFrame, a: str = REFERENCE, label: str = "again
         lines.append(
             f"| {r[label]} | {r['n']} | {_pct(r['success_a'])} / {_pct(r['success_b'])} | "
             f"{_pp(r['difference'])} [{_pp(r['difference_lo'])}, {_pp(r['difference_hi'])}] | "
-            f"{100 * r['mdd']:.1f} | {r['a_only']} / {r['b_only']} | "
+            f"{_num(100 * r['mdd'], '.1f')} | {r['a_only']} / {r['b_only']} | "
             f"{fmt_p(r['p_success_holm'])} | {cells} |"
         )
     return lines
@@ -229,14 +230,18 @@ def system_findings(system: str, meta: dict, summary, paired, tuning, runs) -> l
         for r in table.to_dict("records"):
             other = rows.loc[(r["against"], setting)]
             found.append(
-                f"On {r['n']:,} paired {system} starts ({fields} {clusters}, seed "
+                f"On {r['n']:,} paired {system} starts ({fields:,} {clusters}, seed "
                 f"{meta['eval_seed']}, {setting} parameters), {r['against']} reached "
                 f"{_interval(other, 'success', _pct)} and {REFERENCE} "
                 f"{_interval(ref, 'success', _pct)}; discordant pairs {r['a_only']} "
                 f"({REFERENCE} only) vs {r['b_only']} ({r['against']} only), McNemar p = "
                 f"{fmt_p(r['p_success_holm'])} (Holm); difference {_pp(r['difference'])} pp "
-                f"[{_pp(r['difference_lo'])}, {_pp(r['difference_hi'])}], detectable from "
-                f"{100 * r['mdd']:.1f} pp."
+                f"[{_pp(r['difference_lo'])}, {_pp(r['difference_hi'])}]"
+                + (
+                    f", detectable from {100 * r['mdd']:.1f} pp."
+                    if math.isfinite(r["mdd"])
+                    else "."
+                )
             )
             if r["time_to_goal_pairs"]:
                 found.append(
@@ -335,12 +340,16 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
                 *paired_markdown(table),
                 "",
             ]
-        if len(paired):
-            mdd = max(t["mdd"].max() for t in paired.values())
+        mdds = [m for t in paired.values() for m in t["mdd"] if math.isfinite(m)]
+        if mdds:
+            mdd = max(mdds)
             lines += [
                 f"MDD: the smallest difference in success rate these {per:,} pairs detect at "
                 f"alpha 0.05 with power 0.8 (2.80 x the bootstrap standard error of the paired "
-                f"difference); at most {100 * mdd:.1f} pp here.",
+                f"difference; '-' where no pair is discordant); at most {100 * mdd:.1f} pp "
+                "here. McNemar's and Wilcoxon's p-values treat the pairs as independent; the "
+                "intervals resample the fields, so where the two disagree (a small p, an "
+                "interval that holds 0) the interval is the one that counts the fields.",
                 "",
             ]
         if tuned is not None:
