@@ -9,6 +9,7 @@ from scipy import stats
 from cdfbench.report.paired import (
     cluster_bootstrap,
     cluster_mean_interval,
+    cluster_signed_rank,
     hodges_lehmann,
     holm,
     mcnemar_exact,
@@ -43,7 +44,7 @@ def test_wilcoxon_uses_the_pairs_both_have_and_scipys_test():
     result = wilcoxon_paired(a, b)
     d = np.array([1.0, -0.5, 2.0, 4.0, 1.5])
     assert result["pairs"] == 5
-    assert result["p"] == pytest.approx(stats.wilcoxon(d).pvalue)
+    assert result["p"] == pytest.approx(stats.wilcoxon(d, zero_method="pratt").pvalue)
     assert result["shift"] == pytest.approx(hodges_lehmann(d))
     assert wilcoxon_paired(a, a)["p"] == 1.0
 
@@ -100,3 +101,25 @@ def test_minimum_detectable_difference_is_2_8_standard_errors():
         (stats.norm.ppf(0.975) + stats.norm.ppf(0.8)) * 0.01
     )
     assert minimum_detectable_difference(0.01) == pytest.approx(0.028, abs=2e-4)
+
+
+def test_cluster_signed_rank_counts_each_cluster_once():
+    clusters = np.repeat(np.arange(8), 25)
+    d = np.zeros(200)
+    d[:25] = 1.0  # one field differs on every start: 25 discordant pairs, one field
+    assert cluster_signed_rank(clusters, d) == pytest.approx(
+        stats.wilcoxon(np.r_[1.0, np.zeros(7)], zero_method="pratt").pvalue
+    )
+    assert cluster_signed_rank(clusters, d) > 0.3  # McNemar on the pairs: p = 6e-8
+    assert stats.binomtest(25, 25).pvalue < 1e-7
+    assert cluster_signed_rank(clusters, np.zeros(200)) == 1.0
+
+
+def test_degenerate_intervals_are_exact_over_clusters_or_none():
+    clusters = np.repeat(np.arange(50), 20)
+    mean, lo, hi, _ = cluster_mean_interval(clusters, np.zeros(1000), rate=True)
+    assert (mean, lo) == (0.0, 0.0)
+    assert hi == pytest.approx(stats.binomtest(0, 50).proportion_ci(method="exact").high)
+    assert hi == pytest.approx(0.0711, abs=1e-3)
+    assert np.isnan(cluster_mean_interval(clusters, np.zeros(1000))[1])  # not a rate
+    assert np.isnan(cluster_mean_interval(np.zeros(10), np.ones(10), rate=True)[1])

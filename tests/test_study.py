@@ -192,3 +192,25 @@ def test_docs_results_lists_every_study_column(tiny_study):
     section = doc[doc.index("## The comparison study") :]
     for column in pd.read_csv(tiny_study / "results" / "study" / "runs.csv").columns:
         assert f"| `{column}` |" in section, column
+
+
+def test_repeated_names_count_once_and_one_controller_has_no_paired_table(tmp_path):
+    quiet = {"size": TINY, "progress": False, "log": lambda m: None}
+    run_study(tmp_path, systems=("duffing", "duffing"), controllers=("qp_cdf", "qp_cdf"),
+              **quiet)  # fmt: skip
+    runs = pd.read_csv(tmp_path / "results" / "study" / "runs.csv")
+    assert len(runs) == 2 * 3 * 4  # one system, one controller, two settings, 12 starts
+    assert "Paired," not in (tmp_path / "reports" / "study.md").read_text()
+
+
+def test_a_study_without_tuning_leaves_no_earlier_tuning_beside_it(tiny_study, tmp_path):
+    import shutil
+
+    shutil.copytree(tiny_study, tmp_path, dirs_exist_ok=True)
+    assert (tmp_path / "results" / "tuned.toml").exists()
+    run_study(tmp_path, systems=("duffing",), size=TINY, tune=False, progress=False,
+              log=lambda m: None)  # fmt: skip
+    assert not (tmp_path / "results" / "tuned.toml").exists()
+    assert not (tmp_path / "results" / "study" / "tuning.csv").exists()
+    figures = {p.name for p in (tmp_path / "reports" / "figures").glob("study_*")}
+    assert figures == {"study_profiles_duffing.png"}  # the other systems' are gone

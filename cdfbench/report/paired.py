@@ -98,7 +98,9 @@ def hodges_lehmann(differences) -> float:
 
 def wilcoxon_paired(a, b) -> dict:
     """Signed-rank test of a - b on the pairs where both are finite, with the
-    Hodges-Lehmann shift (a's minus b's)."""
+    Hodges-Lehmann shift (a's minus b's). Zero differences are ranked (Pratt's method)
+    rather than dropped, as the shift keeps them too (time steps of 0.01 s make ties
+    common)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     both = np.isfinite(a) & np.isfinite(b)
     d = a[both] - b[both]
@@ -107,7 +109,7 @@ def wilcoxon_paired(a, b) -> dict:
     return {
         "pairs": int(d.size),
         "shift": hodges_lehmann(d),
-        "p": float(stats.wilcoxon(d).pvalue),
+        "p": float(stats.wilcoxon(d, zero_method="pratt").pvalue),
     }
 
 
@@ -137,17 +139,32 @@ def cluster_bootstrap(clusters, values, statistic, *, n_resamples=2000, seed=0, 
     return float(ci.low), float(ci.high)
 
 
-def cluster_mean_interval(clusters, values, *, n_resamples=2000, seed=0, level=0.95):
+def cluster_mean_interval(
+    clusters, values, *, n_resamples=2000, seed=0, level=0.95, rate: bool = False
+):
     """(mean, low, high, standard error) of the pooled mean of ``values`` when clusters
     are resampled: the same bootstrap as :func:`cluster_bootstrap` with ``np.mean``,
-    vectorised over the clusters' sums and sizes (the study takes hundreds of these)."""
+    vectorised over the clusters' sums and sizes (the study takes hundreds of these).
+
+    Where the bootstrap has no spread it gives no interval (NaN), except for a ``rate``
+    that is 0 or 1 everywhere: there the exact (Clopper-Pearson) interval of 0 or k
+    successes in k clusters, each cluster counted once, the conservative bound that
+    still respects the clusters (a 0 of 1,000 runs in 50 fields bounds the rate by 7.1%,
+    not 0.4%)."""
     clusters, values = np.asarray(clusters), np.asarray(values, dtype=float)
     labels, index = np.unique(clusters, return_inverse=True)
     sums = np.bincount(index, weights=values, minlength=labels.size)
     sizes = np.bincount(index, minlength=labels.size).astype(float)
     mean = float(values.mean()) if values.size else float("nan")
-    if labels.size < 2 or np.all(values == values.flat[0]):
-        return mean, mean, mean, 0.0
+    nan = float("nan")
+    if labels.size < 2:
+        return mean, nan, nan, nan
+    if np.all(values == values.flat[0]):
+        if rate and values.flat[0] in (0.0, 1.0):
+            k = int(values.flat[0]) * labels.size
+            ci = stats.binomtest(k, labels.size).proportion_ci(level, method="exact")
+            return mean, float(ci.low), float(ci.high), nan
+        return mean, nan, nan, nan
 
     def pooled(sample, axis=-1):
         k = sample.astype(int)
@@ -166,9 +183,23 @@ def cluster_mean_interval(clusters, values, *, n_resamples=2000, seed=0, level=0
     return mean, float(ci.low), float(ci.high), float(result.standard_error)
 
 
+def cluster_signed_rank(clusters, differences) -> float:
+    """The signed-rank test across clusters: each cluster's mean paired difference is one
+    observation (``scipy.stats.wilcoxon``, zeros ranked as Pratt), so a field counts
+    once however many of its starts differ. p = 1 with no nonzero cluster."""
+    clusters, d = np.asarray(clusters), np.asarray(differences, dtype=float)
+    if d.size == 0:
+        return float("nan")
+    labels, index = np.unique(clusters, return_inverse=True)
+    means = np.bincount(index, weights=d) / np.bincount(index)
+    if np.all(means == 0):
+        return 1.0
+    return float(stats.wilcoxon(means, zero_method="pratt").pvalue)
+
+
 def minimum_detectable_difference(standard_error: float, alpha=0.05, power=0.8) -> float:
-    """The smallest true difference a two-sided level-``alpha`` test detects with
-    probability ``power`` when its estimate has ``standard_error``:
+    """The smallest true difference a two-sided level-``alpha`` Wald-type test of an
+    estimate with ``standard_error`` detects with probability ``power``:
     (z_{1-alpha/2} + z_{power}) * SE (2.80 SE at 0.05 and 0.8)."""
     return float((stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(power)) * standard_error)
 

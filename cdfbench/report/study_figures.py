@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
-from matplotlib.ticker import NullFormatter, ScalarFormatter
+from matplotlib.ticker import NullFormatter
 
 from cdfbench.report.plots import controller_colour
 
@@ -32,7 +32,9 @@ def plot_pareto(tuning: pd.DataFrame) -> Figure:
     fig = Figure(figsize=(4.2 * len(systems), 3.9), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(systems)))
     for ax, system in zip(axes, systems):
-        rows = tuning[tuning["system"] == system]
+        everything = tuning[tuning["system"] == system]
+        rows = everything[everything["success"] > 0]  # a configuration that never reached
+        hidden = len(everything) - len(rows)  # has no time; its clearance says nothing
         for name, group in rows.groupby("controller", sort=False):
             colour = controller_colour(name)
             t, c = group["time_charged"].to_numpy(), group["median_clearance"].to_numpy()
@@ -49,7 +51,10 @@ def plot_pareto(tuning: pd.DataFrame) -> Figure:
         ax.scatter([], [], marker="s", facecolor="none", edgecolor="k", label="defaults")
         ax.scatter([], [], marker="*", s=80, color="0.6", edgecolor="k", label="chosen")
         ax.set(
-            title=system,
+            title=system
+            + (
+                f" ({hidden} configurations that never reached not drawn)" if hidden else ""
+            ),  # fmt: skip
             xlabel="mean time to goal, failures at the horizon [s]",
             ylabel=f"median minimum clearance [{DISTANCE}]",
         )
@@ -67,7 +72,11 @@ def difficulty_bins(runs: pd.DataFrame) -> dict[str, pd.Series]:
                  labels=["<0.25", "0.25-0.5", "0.5-1", ">=1"])  # fmt: skip
     gap = gap.cat.add_categories("none").fillna("none")
     overlaps = runs["ring_overlaps"].clip(upper=4).astype("Int64").astype(str).replace("4", "4+")
+    area = pd.cut(runs["area_covered"], (0.0, 0.1, 0.15, 0.2, 1.0), right=False,
+                  labels=["<0.1", "0.1-0.15", "0.15-0.2", ">=0.2"])  # fmt: skip
     return {
+        "line to the goal blocked": runs["line_blocked"].map({True: "yes", False: "no"}),
+        "fraction of the area covered": area.astype(str).replace("nan", "none"),
         "overlapping pairs of sensing rings": overlaps,
         "the line to the goal crosses two rings": runs["line_ring_overlap"].map(
             {True: "yes", False: "no"}
@@ -81,8 +90,8 @@ def plot_difficulty(runs: pd.DataFrame, title: str) -> Figure:
     """Success rate by bin of each difficulty feature, one line per controller; the tick
     labels carry each bin's number of starts."""
     bins = difficulty_bins(runs)
-    fig = Figure(figsize=(15, 3.8), layout="constrained")
-    axes = fig.subplots(1, len(bins), sharey=True)
+    fig = Figure(figsize=(12.5, 7.2), layout="constrained")
+    axes = fig.subplots(2, 3, sharey=True).ravel()
     for ax, (feature, labels) in zip(axes, bins.items()):
         frame = runs.assign(_bin=labels.to_numpy())
         order = sorted(frame["_bin"].dropna().unique(), key=_bin_key)
@@ -97,12 +106,14 @@ def plot_difficulty(runs: pd.DataFrame, title: str) -> Figure:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="lower left")
     axes[0].set_ylabel("success rate")
+    axes[3].set_ylabel("success rate")
     fig.suptitle(title)
     return fig
 
 
 def _bin_key(label: str):
-    order = {"no": 0, "yes": 1, "<0.25": 0, "0.25-0.5": 1, "0.5-1": 2, ">=1": 3, "none": 4}
+    order = {"no": 0, "yes": 1, "<0.25": 0, "0.25-0.5": 1, "0.5-1": 2, ">=1": 3, "none": 4,
+             "<0.1": 0, "0.1-0.15": 1, "0.15-0.2": 2, ">=0.2": 3}  # fmt: skip
     if label in order:
         return (0, order[label])
     return (1, float(label.rstrip("+")))
@@ -141,7 +152,8 @@ def plot_profiles(panels: dict[str, pd.DataFrame], title: str) -> Figure:
             title=f"{label} ({len(costs.dropna(how='all'))} problems)",
             ylim=(-0.02, 1.02),
         )
-        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ticks = [t for t in (1, 1.1, 1.25, 1.5, 2, 3, 5, 10, 20, 50, 100) if t <= top]
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7, loc="lower right")

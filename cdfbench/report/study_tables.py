@@ -20,6 +20,7 @@ import pandas as pd
 from cdfbench.report.paired import (
     cluster_bootstrap,
     cluster_mean_interval,
+    cluster_signed_rank,
     hodges_lehmann,
     holm,
     mcnemar_exact,
@@ -71,7 +72,11 @@ def controller_summary(runs: pd.DataFrame) -> pd.DataFrame:
         }
         for column in ("success", "collided", "time_charged", "spl"):
             mean, lo, hi, _ = cluster_mean_interval(
-                g["cluster"], g[column].astype(float), n_resamples=RESAMPLES, seed=SEED
+                g["cluster"],
+                g[column].astype(float),
+                n_resamples=RESAMPLES,
+                seed=SEED,
+                rate=column in ("success", "collided"),
             )
             row |= {column: mean, f"{column}_lo": lo, f"{column}_hi": hi}
         reached = g[g["success"]]
@@ -111,6 +116,9 @@ def compare(pairs: pd.DataFrame) -> dict:
         "a_only": test["a_only"],
         "b_only": test["b_only"],
         "p_success": test["p"],
+        "p_success_fields": cluster_signed_rank(
+            pairs["cluster"], a_success.astype(float) - b_success
+        ),
     }
     both = pairs[pairs["success_a"] & pairs["success_b"]]
     for column in METRICS:
@@ -126,6 +134,7 @@ def compare(pairs: pd.DataFrame) -> dict:
             f"{column}_lo": lo,
             f"{column}_hi": hi,
             f"p_{column}": result["p"],
+            f"p_{column}_fields": cluster_signed_rank(both["cluster"], d),
         }
     return row
 
@@ -135,9 +144,19 @@ def paired_table(runs: pd.DataFrame, setting: str) -> pd.DataFrame:
     over every p-value of the table."""
     others = [c for c in dict.fromkeys(runs["controller"]) if c != REFERENCE]
     rows = [{"against": b, **compare(_pairs(runs, REFERENCE, b, setting, setting))} for b in others]
+    if not rows:
+        return pd.DataFrame()
     table = pd.DataFrame(rows)
-    _holm_columns(table, ["p_success", *(f"p_{c}" for c in METRICS)])
+    _holm_columns(table, P_COLUMNS)
     return table
+
+
+P_COLUMNS = [
+    "p_success",
+    "p_success_fields",
+    *(f"p_{c}" for c in METRICS),
+    *(f"p_{c}_fields" for c in METRICS),
+]
 
 
 def tuning_table(runs: pd.DataFrame) -> pd.DataFrame:
@@ -146,8 +165,10 @@ def tuning_table(runs: pd.DataFrame) -> pd.DataFrame:
         {"controller": c, **compare(_pairs(runs, c, c, "tuned", "defaults"))}
         for c in dict.fromkeys(runs["controller"])
     ]
+    if not rows:
+        return pd.DataFrame()
     table = pd.DataFrame(rows)
-    _holm_columns(table, ["p_success", *(f"p_{c}" for c in METRICS)])
+    _holm_columns(table, P_COLUMNS)
     return table
 
 
@@ -163,7 +184,17 @@ def _holm_columns(table: pd.DataFrame, columns: list[str]) -> None:
 
 
 def _interval(row, column, fmt) -> str:
-    return f"{fmt(row[column])} [{fmt(row[f'{column}_lo'])}, {fmt(row[f'{column}_hi'])}]"
+    lo, hi = row[f"{column}_lo"], row[f"{column}_hi"]
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return f"{fmt(row[column])} [no interval]"
+    return f"{fmt(row[column])} [{fmt(lo)}, {fmt(hi)}]"
+
+
+def _pp_interval(row, column: str = "difference") -> str:
+    """A difference in points with its interval, or why it has none."""
+    if math.isfinite(row[f"{column}_lo"]):
+        return f"{_pp(row[column])} pp [{_pp(row[f'{column}_lo'])}, {_pp(row[f'{column}_hi'])}]"
+    return f"{_pp(row[column])} pp (no interval: no pair differs)"
 
 
 def summary_markdown(summary: pd.DataFrame) -> list[str]:
@@ -191,7 +222,8 @@ def _shift_cell(r, column) -> str:
         return "no pairs"
     return (
         f"{_num(r[f'{column}_shift'])} [{_num(r[f'{column}_lo'])}, {_num(r[f'{column}_hi'])}]"
-        f" ({r[f'{column}_pairs']}), p {fmt_p(r[f'p_{column}_holm'])}"
+        f" ({r[f'{column}_pairs']}), p {fmt_p(r[f'p_{column}_holm'])} / "
+        f"{fmt_p(r[f'p_{column}_fields_holm'])}"
     )
 
 
@@ -199,7 +231,7 @@ def paired_markdown(table: pd.DataFrame, a: str = REFERENCE, label: str = "again
     head = " | ".join(f"{lab} [{unit}]" for lab, unit in METRICS.values())
     lines = [
         f"| {a} against | n | success {a} / other | difference [95% CI] (pp) | MDD (pp) | "
-        f"discordant: {a} only / other only | McNemar p | {head} |",
+        f"discordant: {a} only / other only | McNemar p / fields p | {head} |",
         "|---|---|---|---|---|---|---|" + "---|" * len(METRICS),
     ]
     for r in table.to_dict("records"):
@@ -208,7 +240,7 @@ def paired_markdown(table: pd.DataFrame, a: str = REFERENCE, label: str = "again
             f"| {r[label]} | {r['n']} | {_pct(r['success_a'])} / {_pct(r['success_b'])} | "
             f"{_pp(r['difference'])} [{_pp(r['difference_lo'])}, {_pp(r['difference_hi'])}] | "
             f"{_num(100 * r['mdd'], '.1f')} | {r['a_only']} / {r['b_only']} | "
-            f"{fmt_p(r['p_success_holm'])} | {cells} |"
+            f"{fmt_p(r['p_success_holm'])} / {fmt_p(r['p_success_fields_holm'])} | {cells} |"
         )
     return lines
 
@@ -217,28 +249,36 @@ def _label(setting: str, has_tuned: bool) -> str:
     return setting if has_tuned else "defaults"
 
 
+def _success_test(r, unit: str) -> str:
+    """The success comparison's tests: across clusters first (it counts each once), then
+    McNemar's on the pairs, both Holm-adjusted."""
+    return (
+        f"signed-rank p = {fmt_p(r['p_success_fields_holm'])} across {unit}, McNemar p = "
+        f"{fmt_p(r['p_success_holm'])} on the pairs (Holm)"
+    )
+
+
 def system_findings(system: str, meta: dict, summary, paired, tuning, runs) -> list[str]:
     """One sentence per finding, each with its numbers, interval and test."""
     setting = "tuned" if "tuned" in set(summary["setting"]) else "defaults"
     fields = runs["cluster"].nunique()
-    clusters = "starts" if system == "duffing" else "fields"
+    unit = "starts" if system == "duffing" else "fields"
     found = []
     rows = summary.set_index(["controller", "setting"])
     ref = rows.loc[(REFERENCE, setting)] if (REFERENCE, setting) in rows.index else None
     table = paired.get(setting)
-    if ref is not None and table is not None:
+    if ref is not None and table is not None and len(table):
         for r in table.to_dict("records"):
             other = rows.loc[(r["against"], setting)]
             found.append(
-                f"On {r['n']:,} paired {system} starts ({fields:,} {clusters}, seed "
+                f"On {r['n']:,} paired {system} starts ({fields:,} {unit}, seed "
                 f"{meta['eval_seed']}, {setting} parameters), {r['against']} reached "
                 f"{_interval(other, 'success', _pct)} and {REFERENCE} "
-                f"{_interval(ref, 'success', _pct)}; discordant pairs {r['a_only']} "
-                f"({REFERENCE} only) vs {r['b_only']} ({r['against']} only), McNemar p = "
-                f"{fmt_p(r['p_success_holm'])} (Holm); difference {_pp(r['difference'])} pp "
-                f"[{_pp(r['difference_lo'])}, {_pp(r['difference_hi'])}]"
+                f"{_interval(ref, 'success', _pct)}: {REFERENCE} minus {r['against']} "
+                f"{_pp_interval(r)}; discordant pairs {r['a_only']} ({REFERENCE} only) vs "
+                f"{r['b_only']} ({r['against']} only); {_success_test(r, unit)}"
                 + (
-                    f", detectable from {100 * r['mdd']:.1f} pp."
+                    f"; the design detects differences from {100 * r['mdd']:.1f} pp."
                     if math.isfinite(r["mdd"])
                     else "."
                 )
@@ -248,33 +288,43 @@ def system_findings(system: str, meta: dict, summary, paired, tuning, runs) -> l
                     f"On the {r['time_to_goal_pairs']:,} {system} pairs both reached, "
                     f"{REFERENCE}'s time to goal minus {r['against']}'s is "
                     f"{_num(r['time_to_goal_shift'])} s [{_num(r['time_to_goal_lo'])}, "
-                    f"{_num(r['time_to_goal_hi'])}] (Hodges-Lehmann, Wilcoxon p = "
-                    f"{fmt_p(r['p_time_to_goal_holm'])}); charging failures the horizon, "
-                    f"the mean times are {_interval(ref, 'time_charged', _num)} s and "
-                    f"{_interval(other, 'time_charged', _num)} s."
+                    f"{_num(r['time_to_goal_hi'])}] (Hodges-Lehmann; signed-rank p = "
+                    f"{fmt_p(r['p_time_to_goal_fields_holm'])} across {unit}, "
+                    f"{fmt_p(r['p_time_to_goal_holm'])} on the pairs); charging failures "
+                    f"the horizon, the mean times are {_interval(ref, 'time_charged', _num)} s "
+                    f"and {_interval(other, 'time_charged', _num)} s."
                 )
     collided = summary[summary["collided"] > 0]
-    if len(collided):
-        for r in collided.to_dict("records"):
-            found.append(
-                f"{r['controller']} ({r['setting']}) collided on {system} in "
-                f"{_interval(r, 'collided', _pct)} of {r['n']:,} starts."
-            )
-    else:
+    for r in collided.to_dict("records"):
         found.append(
-            f"No controller collided on the {len(runs):,} {system} runs "
-            f"({summary['n'].iloc[0]:,} starts per row)."
+            f"{r['controller']} ({r['setting']}) collided on {system} in "
+            f"{_interval(r, 'collided', _pct)} of {r['n']:,} starts."
         )
-    if tuning is not None:
+    if not len(collided):
+        worst = summary["collided_hi"].max()
+        bound = f" (each row's rate below {_pct(worst)}, 95%)" if math.isfinite(worst) else ""
+        found.append(
+            f"No controller collided on the {len(runs):,} {system} runs"
+            f"{bound}, {summary['n'].iloc[0]:,} starts per row."
+        )
+    if tuning is not None and len(tuning):
         for r in tuning.to_dict("records"):
-            if r["a_only"] + r["b_only"] == 0:
-                continue
-            found.append(
-                f"Tuning moved {r['controller']}'s {system} success from "
-                f"{_pct(r['success_b'])} to {_pct(r['success_a'])} "
-                f"({_pp(r['difference'])} pp [{_pp(r['difference_lo'])}, "
-                f"{_pp(r['difference_hi'])}], McNemar p = {fmt_p(r['p_success_holm'])})."
-            )
+            moved = r["a_only"] + r["b_only"] > 0
+            if moved:
+                found.append(
+                    f"Tuning moved {r['controller']}'s {system} success from "
+                    f"{_pct(r['success_b'])} to {_pct(r['success_a'])} ({_pp_interval(r)}; "
+                    f"{_success_test(r, unit)})."
+                )
+            if r["min_clearance_pairs"] and abs(r["min_clearance_shift"]) > 0:
+                found.append(
+                    f"Tuning changed {r['controller']}'s {system} minimum clearance by "
+                    f"{_num(r['min_clearance_shift'])} [{_num(r['min_clearance_lo'])}, "
+                    f"{_num(r['min_clearance_hi'])}] state units and its time to goal by "
+                    f"{_num(r['time_to_goal_shift'])} s [{_num(r['time_to_goal_lo'])}, "
+                    f"{_num(r['time_to_goal_hi'])}] (Hodges-Lehmann, tuned minus defaults, "
+                    f"{r['min_clearance_pairs']:,} pairs both reached)."
+                )
     crossing = runs[(runs["controller"] == REFERENCE) & (runs["setting"] == setting)]
     if len(crossing) and crossing["line_ring_overlap"].nunique() == 2:
         rate = crossing.groupby("line_ring_overlap")["success"].agg(["mean", "size"])
@@ -300,6 +350,8 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
     tuning_csv = study_dir / "tuning.csv"
     tuning = pd.read_csv(tuning_csv) if meta["tuned"] and tuning_csv.exists() else None
     size = meta["size"]
+    for old in fig_dir.glob("study_*.*"):  # figures of an earlier study's systems
+        old.unlink()
     findings, sections = [], []
     for system in dict.fromkeys(runs["system"]):
         sys_runs = runs[runs["system"] == system]
@@ -331,28 +383,31 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
             "",
         ]
         for setting, table in paired.items():
+            if not len(table):
+                continue
             lines += [
                 f"Paired, {setting} parameters (differences are {REFERENCE} minus the other; "
                 "metric columns: Hodges-Lehmann shift [bootstrap 95% CI over the "
-                f"{unit}, {HL_RESAMPLES} resamples] (pairs both reached), Wilcoxon p; "
-                "p-values Holm-adjusted within the table):",
+                f"{unit}, {HL_RESAMPLES} resamples] (pairs both reached), p on the pairs / "
+                f"across the {unit}; p-values Holm-adjusted within the table):",
                 "",
                 *paired_markdown(table),
                 "",
             ]
-        mdds = [m for t in paired.values() for m in t["mdd"] if math.isfinite(m)]
+        mdds = [m for t in paired.values() if len(t) for m in t["mdd"] if math.isfinite(m)]
         if mdds:
             mdd = max(mdds)
             lines += [
                 f"MDD: the smallest difference in success rate these {per:,} pairs detect at "
-                f"alpha 0.05 with power 0.8 (2.80 x the bootstrap standard error of the paired "
-                f"difference; '-' where no pair is discordant); at most {100 * mdd:.1f} pp "
-                "here. McNemar's and Wilcoxon's p-values treat the pairs as independent; the "
-                "intervals resample the fields, so where the two disagree (a small p, an "
-                "interval that holds 0) the interval is the one that counts the fields.",
+                "alpha 0.05 with power 0.8 by a Wald test with the field bootstrap's standard "
+                "error (2.80 SE; '-' where no pair is discordant); at most "
+                f"{100 * mdd:.1f} pp here: the {clusters} {unit}, not the {per:,} starts, set "
+                "it. Each p cell gives the test on the pairs (McNemar; Wilcoxon) and then the "
+                "signed-rank test across the fields, which counts a field once: where they "
+                "disagree, the second and the intervals are the ones that respect the fields.",
                 "",
             ]
-        if tuned is not None:
+        if tuned is not None and len(tuned):
             lines += [
                 "Tuned against defaults, each controller on the same starts:",
                 "",
@@ -389,16 +444,24 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
             f"{meta['train_seed']}); chosen: fewest collisions, then the shortest mean time with "
             "failures at the horizon. Written to `results/tuned.toml`.",
             "",
-            "| system | controller | chosen parameters | training success | collisions | "
-            "mean time, failures at the horizon [s] |",
-            "|---|---|---|---|---|---|",
+            "| system | controller | chosen parameters | at a range's edge | training "
+            "success | collisions | mean time, failures at the horizon [s] | the runner-up's "
+            "mean time is longer by [s] |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for r in chosen.to_dict("records"):
             params = json.loads(r["params"]) or "defaults"
+            edge = r["at_edge"] if isinstance(r["at_edge"], str) and r["at_edge"] else "-"
             tuning_lines.append(
-                f"| {r['system']} | {r['controller']} | {params} | {_pct(r['success'])} | "
-                f"{r['collisions']} | {_num(r['time_charged'])} |"
+                f"| {r['system']} | {r['controller']} | {params} | {edge} | "
+                f"{_pct(r['success'])} | {r['collisions']} | {_num(r['time_charged'])} | "
+                f"{_num(r['runner_up_gap'])} |"
             )
+        tuning_lines += [
+            "",
+            "A runner-up within a few hundredths of a second means the training set cannot "
+            "tell the two apart: the tuned row is one good configuration, not a unique optimum.",
+        ]
         name = save_figure(plot_pareto(tuning), fig_dir, "study_pareto", formats, dpi)
         tuning_lines += ["", f"![tuning Pareto fronts](figures/{name})", ""]
     body = [

@@ -15,6 +15,7 @@ computed from it (:mod:`cdfbench.report.study_tables`).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -162,6 +163,19 @@ def derived_metrics(frame: pd.DataFrame, scenes: dict) -> pd.DataFrame:
     return frame
 
 
+@functools.cache
+def code_fingerprint() -> str:
+    """A hash of the package's and the baselines' sources: a stored piece is reused only
+    by the code that ran it (a version number does not change between commits)."""
+    root = Path(__file__).resolve().parents[2]
+    digest = hashlib.sha256()
+    for package in ("cdfbench", "baselines"):
+        for path in sorted((root / package).rglob("*.py")):
+            digest.update(path.relative_to(root).as_posix().encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 class PartStore:
     """Finished pieces of a study by content key, so reruns resume and never mix."""
 
@@ -173,6 +187,7 @@ class PartStore:
         text = json.dumps(
             {
                 "version": __version__,
+                "code": code_fingerprint(),
                 "scenes": [s.fingerprint() for s in scenes],
                 "controller": name,
                 "params": params,
@@ -258,8 +273,9 @@ def run_study(
     from cdfbench.controllers import is_applicable
     from cdfbench.controllers.registry import controller_class
     from cdfbench.report.study_tables import write_study_report
-    from cdfbench.studies.tuning import choose, configurations
+    from cdfbench.studies.tuning import at_edge, choose, configurations
 
+    systems, controllers = list(dict.fromkeys(systems)), list(dict.fromkeys(controllers))
     if train_seed == eval_seed:
         raise CdfbenchError("the training and evaluation seeds must differ")
     from cdfbench.studies.tuning import SEARCH_SPACES
@@ -329,6 +345,14 @@ def run_study(
                 table = pd.DataFrame(summary)
                 best = choose(table)
                 table["chosen"] = table["config"] == best
+                table["at_edge"] = ",".join(at_edge(name, configs[best]))
+                rivals = table[(table["collisions"] == table.loc[best, "collisions"])
+                               & ~table["chosen"]]  # fmt: skip
+                table["runner_up_gap"] = (
+                    float(rivals["time_charged"].min() - table.loc[best, "time_charged"])
+                    if len(rivals)
+                    else math.nan
+                )
                 tuning_rows.append(table)
                 chosen = configs[best]
                 tuned.setdefault(system, {})[name] = chosen
@@ -358,6 +382,9 @@ def run_study(
     if tune:
         tuning.to_csv(study_dir / "tuning.csv", index=False)
         write_toml(results / "tuned.toml", tuned)
+    else:  # a study without tuning leaves no earlier study's choices beside its runs
+        for stale in (study_dir / "tuning.csv", results / "tuned.toml"):
+            stale.unlink(missing_ok=True)
     (study_dir / "study.json").write_text(
         json.dumps(
             {

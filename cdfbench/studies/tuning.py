@@ -18,9 +18,9 @@ from cdfbench.exceptions import CdfbenchError
 
 # controller -> parameter -> (low, high), sampled log-uniformly
 SEARCH_SPACES: dict[str, dict[str, tuple[float, float]]] = {
-    "qp_cdf": {"alpha": (0.05, 2.0), "beta": (1e-4, 1e-1)},
+    "qp_cdf": {"alpha": (0.05, 5.0), "beta": (1e-4, 1e-1)},
     "clf_cbf_qp": {"c": (0.05, 2.0), "gamma": (0.1, 3.0), "p": (1.0, 1000.0)},
-    "grad_rho": {"k": (10.0, 500.0), "alpha": (0.05, 2.0)},
+    "grad_rho": {"k": (10.0, 5000.0), "alpha": (0.05, 5.0)},
     "cbf_qp_native": {"gamma0": (0.1, 5.0), "gamma1": (0.1, 5.0), "k_v": (0.5, 20.0)},
 }
 
@@ -58,3 +58,16 @@ def choose(summary) -> int:
     if not math.isfinite(best["time_charged"]):
         raise CdfbenchError("no configuration finished a training run")
     return int(best["config"])
+
+
+def at_edge(controller: str, params: dict, margin: float = 0.05) -> list[str]:
+    """The parameters of ``params`` within ``margin`` of a bound of the search range (in
+    log scale): a choice there says the range may cut off better values."""
+    space = SEARCH_SPACES.get(controller, {})
+    edges = []
+    for name, value in params.items():
+        lo, hi = space[name]
+        u = (math.log(value) - math.log(lo)) / (math.log(hi) - math.log(lo))
+        if u < margin or u > 1 - margin:
+            edges.append(name)
+    return edges
