@@ -1,5 +1,5 @@
 """cdfbench command line: run | study | report | list | check-scenario | paper | basins |
-frames | sweep | compare | reproduce | perf."""
+diagnose | frames | sweep | compare | reproduce | perf."""
 
 from __future__ import annotations
 
@@ -255,6 +255,31 @@ def cmd_paper(args) -> int:
     from cdfbench.studies.paper import reproduce_paper
 
     print(json.dumps(reproduce_paper(args.out, args.solver, args.format, args.dpi), indent=1))
+    return 0
+
+
+def cmd_diagnose(args) -> int:
+    from cdfbench.bench.scenario_files import load_scenario
+    from cdfbench.bench.suites import suite_scenarios
+    from cdfbench.studies.diagnose import write_diagnosis
+
+    scenarios = [load_scenario(p) for p in args.scenario or ()]
+    for suite in args.suite or ([] if scenarios else ["random_obstacles"]):
+        scenarios += suite_scenarios(suite, args.seed)
+    out = write_diagnosis(
+        scenarios,
+        args.out,
+        resolution=args.resolution,
+        controllers=_csv(args.controllers) if args.controllers else None,
+        formats=args.format,
+        dpi=args.dpi,
+        log=lambda line: print(f"cdfbench: {line}", file=sys.stderr),
+    )
+    import pandas as pd
+
+    points = pd.read_csv(out / "critical_points.csv")
+    print(points.to_string(index=False) if len(points) else "no critical points")
+    print(f"cdfbench: wrote {out}", file=sys.stderr)
     return 0
 
 
@@ -615,6 +640,21 @@ def make_parser() -> argparse.ArgumentParser:
     basins.add_argument("--out", type=_out_dir, default="reports")
     _figure_options(basins)
     basins.set_defaults(func=cmd_basins)
+    diagnose = sub.add_parser(
+        "diagnose", help="critical points of rho, QP-CDF's infeasible set, the certificate"
+    )
+    diagnose.add_argument("--suite", action="append", help="duffing, dubins, random_obstacles")
+    diagnose.add_argument("--scenario", action="append", metavar="FILE")
+    diagnose.add_argument("--seed", type=_seed, default=0, help="random_obstacles seed")
+    diagnose.add_argument(
+        "--resolution", type=_positive_int, default=100, help="grid points per axis of the maps"
+    )
+    diagnose.add_argument(
+        "--controllers", type=_names, help="certificates of (default: qp_cdf,clf_cbf_qp,grad_rho)"
+    )
+    diagnose.add_argument("--out", type=_out_dir, default="reports", help="writes OUT/diagnosis/")
+    _figure_options(diagnose)
+    diagnose.set_defaults(func=cmd_diagnose)
     frames = sub.add_parser("frames", help="outcome spread of rotated and reflected scenes")
     frames.add_argument("--seed", type=_seed, default=0, help="random_obstacles seed")
     frames.add_argument("--fields", type=_positive_int, default=4)

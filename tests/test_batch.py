@@ -12,12 +12,13 @@ from cdfbench import duffing_scenario, make_controller, rollout
 from cdfbench.bench.suites.dubins import dubins_scenario
 from cdfbench.bench.suites.random_obstacles import random_scenarios
 from cdfbench.exceptions import CdfbenchError
-from cdfbench.sim.batch import rollout_batch, supports
-from cdfbench.sim.metrics import trajectory_metrics
+from cdfbench.sim.batch import TAIL_TIME, rollout_batch, supports
+from cdfbench.sim.metrics import tail_stats, trajectory_metrics
 
 BATCH_COLUMNS = {
     "status", "n_steps", "qp_infeasible_steps", "min_clearance", "path_length",
-    "control_effort", "final_state", "time_to_goal", "wall_time_s",
+    "control_effort", "final_state", "time_to_goal", "wall_time_s", "tail_path", "tail_net",
+    "tail_infeasible",
 }  # fmt: skip
 
 
@@ -31,6 +32,10 @@ def assert_same_run(batch, i, scenario, traj, final_atol=1e-12, final_rtol=0.0):
     assert batch["min_clearance"][i] == pytest.approx(row["min_clearance"], rel=1e-9, abs=1e-12)
     assert batch["path_length"][i] == pytest.approx(row["path_length"], rel=1e-9, abs=1e-12)
     assert batch["control_effort"][i] == pytest.approx(row["control_effort"], rel=1e-9, abs=1e-12)
+    tail = tail_stats(traj, scenario, TAIL_TIME)
+    assert batch["tail_path"][i] == pytest.approx(tail["tail_path"], rel=1e-9, abs=1e-12)
+    assert batch["tail_net"][i] == pytest.approx(tail["tail_net"], rel=1e-9, abs=1e-12)
+    assert batch["tail_infeasible"][i] == tail["tail_infeasible"]
     if traj.status == "reached":
         assert batch["time_to_goal"][i] == pytest.approx(row["time_to_goal"], rel=1e-12)
     else:

@@ -258,6 +258,52 @@ def _success_test(r, unit: str) -> str:
     )
 
 
+CAUSE_WORDS = {
+    "trap": "at a trap of rho",
+    "boundary_equilibrium": "at a boundary equilibrium",
+    "infeasible_sliding": "sliding along the infeasible set",
+    "periodic_tail": "in a periodic tail",
+    "moving_at_horizon": "still moving at the horizon",
+    "stopped_elsewhere": "stopped elsewhere",
+    "collision": "in a collision",
+    "diverged": "diverged",
+}
+
+
+def causes_markdown(runs: pd.DataFrame) -> list[str]:
+    """Failed runs by cause (docs/study.md, "Failure causes"), per controller and setting."""
+    failed = runs[runs["status"] != "reached"]
+    if not len(failed) or "failure_cause" not in failed:
+        return []
+    table = (
+        failed.groupby(["controller", "setting"])["failure_cause"]
+        .value_counts()
+        .unstack(fill_value=0)
+    )
+    causes = list(table.columns)
+    lines = [
+        "| controller | setting | failed | "
+        + " | ".join(c.replace("_", " ") for c in causes)
+        + " |",
+        "|---|---|---|" + "---|" * len(causes),
+    ]
+    for (controller, setting), row in table.iterrows():
+        cells = " | ".join(str(int(row[c])) for c in causes)
+        lines.append(f"| {controller} | {setting} | {int(row.sum())} | {cells} |")
+    return lines
+
+
+def _cause_finding(system: str, runs: pd.DataFrame, setting: str) -> list[str]:
+    found = []
+    for name, g in runs[(runs["setting"] == setting) & (runs["status"] != "reached")].groupby(
+        "controller", sort=False
+    ):
+        counts = g["failure_cause"].value_counts()
+        parts = ", ".join(f"{n} {CAUSE_WORDS.get(c, c)}" for c, n in counts.items())
+        found.append(f"{name}'s {len(g):,} failed {system} runs ({setting}) ended: {parts}.")
+    return found
+
+
 def system_findings(system: str, meta: dict, summary, paired, tuning, runs) -> list[str]:
     """One sentence per finding, each with its numbers, interval and test."""
     setting = "tuned" if "tuned" in set(summary["setting"]) else "defaults"
@@ -325,6 +371,8 @@ def system_findings(system: str, meta: dict, summary, paired, tuning, runs) -> l
                     f"{_num(r['time_to_goal_hi'])}] (Hodges-Lehmann, tuned minus defaults, "
                     f"{r['min_clearance_pairs']:,} pairs both reached)."
                 )
+    if "failure_cause" in runs:
+        found += _cause_finding(system, runs, setting)
     crossing = runs[(runs["controller"] == REFERENCE) & (runs["setting"] == setting)]
     if len(crossing) and crossing["line_ring_overlap"].nunique() == 2:
         rate = crossing.groupby("line_ring_overlap")["success"].agg(["mean", "size"])
@@ -412,6 +460,16 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
                 "Tuned against defaults, each controller on the same starts:",
                 "",
                 *paired_markdown(tuned.rename(columns={"controller": "c"}), "tuned", "c"),
+                "",
+            ]
+        causes = causes_markdown(sys_runs)
+        if causes:
+            lines += [
+                "Failed runs by cause (a trap of rho, a boundary equilibrium, sliding along the "
+                "infeasible set, a periodic tail, moving or stopped elsewhere; thresholds in "
+                "`docs/study.md`):",
+                "",
+                *causes,
                 "",
             ]
         shown = sys_runs[sys_runs["setting"] == settings[-1]]

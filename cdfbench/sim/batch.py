@@ -38,7 +38,8 @@ GR_K, GR_ALPHA, GR_RADIUS, GR_BOUND = range(1, 5)  # grad rho's
 
 # indices into the packed simulation settings of _one (from CAR on: the car's heading law)
 N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS = range(5)
-CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED, ALIGNED, GUARD = range(5, 12)
+CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED, ALIGNED, GUARD, TAIL = range(5, 13)
+TAIL_TIME = 5.0  # s: the window of the tail statistics (sim.metrics.tail_stats)
 
 
 @njit(cache=True, error_model="numpy")
@@ -49,7 +50,7 @@ def _wrap(a):
 
 
 @njit(cache=True, error_model="numpy")
-def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
+def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail):
     """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s, or the
     CLF-CBF-QP's when law[KIND] is CLF_CBF_QP, its infeasible QPs relaxed exactly (status 5:
     a relaxed QP over MAX_SOFT obstacles, which the one-at-a-time path must handle), or
@@ -73,6 +74,9 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
     stopped = infeasible = 0
     min_clear = np.inf
     length = effort = 0.0  # path length of the plane coordinates; sum of |applied u|^2 dt
+    tail = int(sim[TAIL])  # the last `tail` steps: their path, net move and infeasible QPs
+    ring = np.empty((tail + 1, n))
+    segments, flags = np.zeros(tail), np.zeros(tail)
     status = 3
     k = 0
     for k in range(n_steps + 1):
@@ -88,6 +92,9 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
             for i in range(n):
                 step_length += (x[i] - prev[i]) ** 2
             length += math.sqrt(step_length)
+            segments[k % tail] = math.sqrt(step_length)
+        for i in range(n):
+            ring[k % (tail + 1), i] = x[i]
         inside = False  # the segment prev -> x (x itself at k = 0) meets a (grown) sphere
         for o in range(obs.shape[0]):
             dd = along = 0.0
@@ -122,11 +129,13 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
             break
         for i in range(n):
             plane[i] = x[i]
+        flags[k % tail] = 0.0
         if kind == QP_CDF:
             step = qp_cdf_control(plane, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec,
                                   active, u)  # fmt: skip
             if step[0] == INFEASIBLE:
                 infeasible += 1
+                flags[k % tail] = 1.0
         elif kind == GRAD_RHO:  # as baselines.density_gradient.DensityGradient.control
             if math.sqrt(dist) <= law[GR_RADIUS]:
                 lqr_control(plane, target, K, u_eq, lo, hi, u)  # lo, hi: -inf, inf
@@ -152,6 +161,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
                     status = 5
                     break
                 infeasible += 1
+                flags[k % tail] = 1.0
             for i in range(m):
                 u[i] = min(max(cbf_w[i], lo[i]), hi[i])
         for i in range(x.size):
@@ -191,15 +201,20 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x):
             x[0] = prev[0] + dt * prev[1]
             x[1] = prev[1] + dt * (prev[0] - cube - damping * prev[1] + u[0])
     out_x[:] = x
+    back = ring[(k - min(k, tail)) % (tail + 1)]
+    net = 0.0
+    for i in range(n):
+        net += (x[i] - back[i]) ** 2
+    out_tail[0], out_tail[1], out_tail[2] = segments.sum(), math.sqrt(net), flags.sum()
     return status, k, infeasible, min_clear, length, effort
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
-           min_clear, length, effort, final):  # fmt: skip
+           min_clear, length, effort, final, tails):  # fmt: skip
     for j in prange(X0.shape[0]):
         st, k, inf, mc, pl, ef = _one(X0[j], sim, prm, law, obs, target, P, K, u_eq, C, lo, hi,
-                                      final[j])  # fmt: skip
+                                      final[j], tails[j])  # fmt: skip
         status[j], steps[j], infeasible[j], min_clear[j] = st, k, inf, mc
         length[j], effort[j] = pl, ef
 
@@ -222,7 +237,9 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     Returns:
         dict of arrays: status (str), n_steps, qp_infeasible_steps, min_clearance,
         path_length, control_effort (as :func:`cdfbench.sim.metrics.trajectory_metrics`),
-        final_state, time_to_goal (NaN unless reached), and wall_time_s for the batch.
+        final_state, tail_path, tail_net, tail_infeasible (as
+        :func:`cdfbench.sim.metrics.tail_stats` over :data:`TAIL_TIME`), time_to_goal
+        (NaN unless reached), and wall_time_s for the batch.
     """
     if not supports(scenario):
         raise CdfbenchError(
@@ -276,16 +293,17 @@ def rollout_batch(scenario, x0s, controller) -> dict:
                if car else [0.0] * 6)  # fmt: skip
     sim = np.array([scenario.n_steps, scenario.dt, scenario.goal_tolerance,
                     scenario.stall_speed, round(scenario.stall_time / scenario.dt), float(car),
-                    *heading], dtype=float)  # fmt: skip
+                    *heading, max(1, round(TAIL_TIME / scenario.dt))], dtype=float)  # fmt: skip
     status = np.empty(B, dtype=np.int64)
     steps = np.empty(B, dtype=np.int64)
     infeasible = np.empty(B, dtype=np.int64)
     min_clear = np.empty(B)
     length, effort = np.empty(B), np.empty(B)
     final = np.empty_like(X0)
+    tails = np.empty((B, 3))
     start = time.perf_counter()
     _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
-           min_clear, length, effort, final)  # fmt: skip
+           min_clear, length, effort, final, tails)  # fmt: skip
     wall = time.perf_counter() - start
     names = np.array(STATUS)[status]
     return {
@@ -296,6 +314,9 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         "path_length": length,
         "control_effort": effort,
         "final_state": final,
+        "tail_path": tails[:, 0],
+        "tail_net": tails[:, 1],
+        "tail_infeasible": tails[:, 2].astype(np.int64),
         "time_to_goal": np.where(names == "reached", steps * scenario.dt, np.nan),
         "wall_time_s": wall,
     }

@@ -73,3 +73,21 @@ def trajectory_metrics(traj, scenario) -> dict:
         "wall_time_s": float(traj.wall_time),
         "error_msg": traj.message,
     }
+
+
+def tail_stats(traj, scenario, window: float = 5.0) -> dict:
+    """The last ``window`` seconds of a run: ``tail_path`` (path length in the goal
+    coordinates), ``tail_net`` (distance between its first and last points) and
+    ``tail_infeasible`` (steps whose QP was infeasible). A periodic tail (a limit cycle,
+    chattering) has a long path and a short net move; the failure causes read these."""
+    steps = max(1, round(window / scenario.dt))
+    positions = traj.x[:, list(scenario.system.goal_dims)]
+    last = len(positions) - 1
+    w = min(last, steps)
+    tail = positions[last - w :]
+    infos = traj.infos[len(traj.infos) - w :] if w else []
+    return {
+        "tail_path": float(np.sum(np.linalg.norm(np.diff(tail, axis=0), axis=1))),
+        "tail_net": float(np.linalg.norm(tail[-1] - tail[0])),
+        "tail_infeasible": sum(i.qp_status is QPStatus.INFEASIBLE for i in infos),
+    }

@@ -88,12 +88,15 @@ def study_scenes(system: str, seed: int, fields: int, starts: int) -> list:
 
 def _one_at_a_time(args):
     from cdfbench.controllers import make_controller
-    from cdfbench.sim.metrics import trajectory_metrics
+    from cdfbench.sim.batch import TAIL_TIME
+    from cdfbench.sim.metrics import tail_stats, trajectory_metrics
     from cdfbench.sim.rollout import rollout
 
     scene, name, solver, params, x0 = args
     traj = rollout(scene, make_controller(name, scene, solver=solver, **params), x0)
-    row = trajectory_metrics(traj, scene)
+    row = trajectory_metrics(traj, scene) | tail_stats(traj, scene, TAIL_TIME)
+    final = traj.x[-1][list(scene.system.goal_dims)]
+    row |= {"final_x1": float(final[0]), "final_x2": float(final[1])}
     return {k: row[k] for k in RUN_METRICS} | {"wall_time_s": row["wall_time_s"]}
 
 
@@ -104,6 +107,11 @@ RUN_METRICS = (
     "path_length",
     "control_effort",
     "n_steps",
+    "final_x1",
+    "final_x2",
+    "tail_path",
+    "tail_net",
+    "tail_infeasible",
 )
 
 
@@ -121,6 +129,7 @@ def run_scene(scene, name: str, params: dict, *, fast: bool = True, jobs: int = 
     todo = list(range(len(states)))
     if fast and runs_batched(name, solver, scene):
         out = rollout_batch(scene, states, make_controller(name, scene, solver=solver, **params))
+        out["final_x1"], out["final_x2"] = out["final_state"][:, 0], out["final_state"][:, 1]
         for i in range(len(states)):
             rows[i] = {k: out[k][i] for k in RUN_METRICS}
         wall, steps = out["wall_time_s"], int(out["n_steps"].sum())
@@ -223,6 +232,24 @@ def run_piece(scenes, name, params, store: PartStore, *, fast=True, jobs=1) -> p
         store.put(key, frame)
     frame["status"] = frame["status"].astype(str)
     return frame
+
+
+def add_causes(runs: pd.DataFrame, scenes: dict, name: str, params: dict) -> pd.DataFrame:
+    """The failure_cause column (:mod:`cdfbench.studies.causes`) of one controller's runs."""
+    from cdfbench.sim.batch import TAIL_TIME
+    from cdfbench.studies.causes import failure_causes
+    from cdfbench.studies.diagnose import design_controller
+
+    runs = runs.copy()
+    runs["failure_cause"] = ""
+    for scene_name, group in runs.groupby("scene", sort=False):
+        if group["status"].eq("reached").all():
+            continue
+        scene = scenes[scene_name]
+        controller = design_controller(scene, name, **params)
+        steps = max(1, round(TAIL_TIME / scene.dt))
+        runs.loc[group.index, "failure_cause"] = failure_causes(scene, group, controller, steps)
+    return runs
 
 
 def features(scenes) -> pd.DataFrame:
@@ -364,6 +391,7 @@ def run_study(
                 runs.insert(1, "controller", name)
                 runs.insert(2, "setting", setting)
                 runs["params"] = json.dumps(params, sort_keys=True)
+                runs = add_causes(runs, scenes_by_name, name, params)
                 eval_frames.append(derived_metrics(runs, scenes_by_name))
                 bar.update(1)
     finally:

@@ -1,0 +1,228 @@
+"""Critical points of the density: where grad log rho = 0 in the free space.
+
+Outside every sensing region rho = V^-alpha has no critical point (its gradient points at
+the target), so every critical point lies where a bump Psi_k bends rho; a strict local
+maximum other than the target is a trap: a gradient-following controller that reaches it
+stops there. Found by ``scipy.optimize.root`` from seeded starts spread over the sensing
+regions (and the region around them), classified by the eigenvalues of the Hessian of
+log rho (a central difference of the analytic gradient; at a critical point it has the
+signs of rho's own Hessian, since grad rho = rho grad log rho).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import optimize
+
+HESSIAN_STEP = 1e-6  # relative step of the Hessian's central differences
+GRAD_TOL = 1e-8  # |grad log rho| at an accepted root
+MERGE = 1e-5  # roots closer than this are one point
+EIG_TOL = 1e-7  # an eigenvalue this close to 0 makes the point degenerate
+
+
+def hessian_log_rho(density, x) -> np.ndarray:
+    """The Hessian of log rho at x: central differences of the analytic gradient,
+    symmetrised."""
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    H = np.empty((n, n))
+    for i in range(n):
+        h = HESSIAN_STEP * max(1.0, abs(x[i]))
+        e = np.zeros(n)
+        e[i] = h
+        H[:, i] = (density.grad_log_rho(x + e) - density.grad_log_rho(x - e)) / (2 * h)
+    return 0.5 * (H + H.T)
+
+
+def classify(eigenvalues) -> str:
+    """ "maximum" (a trap), "minimum", "saddle" or "degenerate"."""
+    eig = np.asarray(eigenvalues)
+    if np.any(np.abs(eig) <= EIG_TOL * max(1.0, float(np.max(np.abs(eig))))):
+        return "degenerate"
+    if np.all(eig < 0):
+        return "maximum"
+    if np.all(eig > 0):
+        return "minimum"
+    return "saddle"
+
+
+def _reach(ob) -> float:
+    radius = getattr(ob, "sensing_radius", None)
+    if radius is not None:
+        return float(radius)
+    axes = getattr(ob, "sensing_axes", None)
+    return float(np.max(axes)) if axes is not None else 1.0
+
+
+def seeds(density, per_obstacle: int, seed: int, labelled: bool = False):
+    """Starts for the root search: ``per_obstacle`` points uniform in each sensing
+    region's bounding box, kept where that region holds them and outside the obstacles
+    (``default_rng(seed)``); with ``labelled``, also the index of the region of each."""
+    rng = np.random.default_rng(seed)
+    n = density.target.size
+    points, labels = [], []
+    for k, ob in enumerate(density.obstacles):
+        centre = np.zeros(n)
+        centre[: ob.center.size] = ob.center
+        reach = _reach(ob)
+        box = rng.uniform(-reach, reach, (8 * per_obstacle, n)) + centre
+        ring = (np.asarray(ob.b(box)) <= 0) & (np.asarray(ob.c(box)) > 0)
+        kept = box[ring][:per_obstacle]
+        points.append(kept)
+        labels.append(np.full(len(kept), k))
+    pool = np.vstack(points) if points else np.empty((0, n))
+    if labelled:
+        return pool, (np.concatenate(labels) if labels else np.empty(0, int))
+    return pool
+
+
+ASCENT_STEPS, ASCENT_STEP = 400, 0.05  # the vectorised ascent that finds the maxima' basins
+SETTLED = 50  # an ascent that moved less than 4 steps in its last SETTLED steps has settled
+
+
+def _ascend(density, x: np.ndarray) -> np.ndarray:
+    """Normalised gradient ascent of log rho from every row of x at once: maxima attract
+    it (saddles do not), so its end points seed the search for traps."""
+    x = x.copy()
+    for step in range(ASCENT_STEPS):
+        if step == ASCENT_STEPS - SETTLED:
+            before = x.copy()
+        _, g = density.evaluate(x)
+        g = np.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
+        x += ASCENT_STEP * g / np.maximum(1.0, np.linalg.norm(g, axis=1))[:, None]
+    settled = np.linalg.norm(x - before, axis=1) < 4 * ASCENT_STEP  # not still travelling
+    return x[settled]
+
+
+def _candidates(density, per_obstacle: int, seed: int) -> np.ndarray:
+    """Seeds where |grad log rho| is smallest: in each sensing region, 50 x
+    ``per_obstacle`` points are evaluated at once and its ``per_obstacle`` smallest-
+    gradient ones kept, each a tenth of the region's reach from the others (a critical
+    point's neighbours have small gradients, so a seed in each basin suffices)."""
+    pool, labels = seeds(density, 50 * per_obstacle, seed, labelled=True)
+    if not len(pool):
+        return pool
+    norms = np.linalg.norm(np.nan_to_num(density.grad_log_rho(pool), nan=np.inf), axis=1)
+    picked: list[np.ndarray] = []
+    for k, ob in enumerate(density.obstacles):
+        spacing, mine = 0.1 * _reach(ob), []
+        for i in np.flatnonzero(labels == k)[np.argsort(norms[labels == k])]:
+            if len(mine) >= per_obstacle:
+                break
+            if all(np.linalg.norm(pool[i] - q) > spacing for q in mine):
+                mine.append(pool[i])
+        picked += mine
+    return np.array(picked)
+
+
+NEWTON_STEPS, NEWTON_MAX_STEP = 60, 0.1  # the vectorised, damped Newton of every seed
+
+
+def _hessians(density, X: np.ndarray) -> np.ndarray:
+    """Hessians of log rho at every row of X (central differences, vectorised)."""
+    n = X.shape[1]
+    H = np.empty((len(X), n, n))
+    for i in range(n):
+        h = HESSIAN_STEP * np.maximum(1.0, np.abs(X[:, i]))
+        E = np.zeros_like(X)
+        E[:, i] = h
+        H[:, :, i] = (density.grad_log_rho(X + E) - density.grad_log_rho(X - E)) / (2 * h[:, None])
+    return 0.5 * (H + np.swapaxes(H, 1, 2))
+
+
+def _newton(density, X: np.ndarray) -> np.ndarray:
+    """Damped Newton steps on grad log rho = 0 from every row of X at once (steps capped
+    at NEWTON_MAX_STEP); returns the rows where the gradient nearly vanished."""
+    X = X.copy()
+    for _ in range(NEWTON_STEPS):
+        if not len(X):
+            break
+        g = density.grad_log_rho(X)
+        H = _hessians(density, X)
+        ok = np.all(np.isfinite(g), axis=1) & np.all(np.isfinite(H), axis=(1, 2))
+        X, g, H = X[ok], g[ok], H[ok]
+        ok = np.abs(np.linalg.det(H)) > 1e-300
+        X, g, H = X[ok], g[ok], H[ok]
+        step = np.linalg.solve(H, g[..., None])[..., 0]
+        norm = np.linalg.norm(step, axis=1)
+        X = X - step * np.minimum(1.0, NEWTON_MAX_STEP / np.maximum(norm, 1e-300))[:, None]
+    if not len(X):
+        return X
+    g = density.grad_log_rho(X)
+    return X[np.all(np.isfinite(g), axis=1) & (np.linalg.norm(g, axis=1) < 1e-6)]
+
+
+def critical_points(density, *, per_obstacle: int = 64, seed: int = 0) -> list[dict]:
+    """The critical points of rho outside the obstacles: one dict per point with ``kind``
+    (maximum = trap, minimum, saddle, degenerate), ``x``, ``log_rho``, ``grad_norm``,
+    ``hessian_eigenvalues`` (ascending) and ``rings`` (sensing regions that hold it).
+
+    A damped Newton iteration runs from ``per_obstacle`` seeds per sensing region, from the
+    smallest-gradient points of each (:func:`_candidates`) and from the end points of a
+    gradient ascent (which the maxima attract) at once; ``scipy.optimize.root`` polishes
+    each distinct point it found."""
+    if not density.obstacles:
+        return []
+    climbed = _ascend(density, seeds(density, 2 * per_obstacle, seed + 1))
+    starts = np.vstack(
+        [seeds(density, per_obstacle, seed), _candidates(density, 16, seed + 2), climbed]
+    )
+    roots = _newton(density, starts)
+    if len(roots):  # one polish per distinct point
+        roots = roots[np.unique(np.round(roots / 1e-4), axis=0, return_index=True)[1]]
+    found: list[np.ndarray] = []
+    for x0 in roots:
+        sol = optimize.root(
+            density.grad_log_rho,
+            x0,
+            jac=lambda x: hessian_log_rho(density, x),
+            method="hybr",
+            options={"maxfev": 100},
+        )
+        x = sol.x
+        if not np.all(np.isfinite(x)):
+            continue
+        if np.linalg.norm(density.grad_log_rho(x)) > GRAD_TOL:
+            continue
+        if any(float(ob.c(x)) <= 0 for ob in density.obstacles):
+            continue  # inside an obstacle: rho = 0 there
+        if not any(float(ob.b(x)) <= 0 for ob in density.obstacles):
+            continue  # outside every ring grad log rho = -alpha grad V / V != 0: escaped
+        if any(np.linalg.norm(x - y) < MERGE for y in found):
+            continue
+        found.append(x)
+    points = []
+    for x in sorted(found, key=lambda p: tuple(p)):
+        eig = np.linalg.eigvalsh(hessian_log_rho(density, x))
+        points.append(
+            {
+                "kind": classify(eig),
+                "x": [float(v) for v in x],
+                "log_rho": float(density.log_rho(x)),
+                "grad_norm": float(np.linalg.norm(density.grad_log_rho(x))),
+                "hessian_eigenvalues": [float(v) for v in eig],
+                "rings": int(sum(float(ob.b(x)) <= 0 for ob in density.obstacles)),
+            }
+        )
+    return points
+
+
+def traps(density, **options) -> np.ndarray:
+    """The strict local maxima of rho other than the target, (k, n)."""
+    points = [p["x"] for p in critical_points(density, **options) if p["kind"] == "maximum"]
+    return np.array(points).reshape(-1, density.target.size)
+
+
+def settle(density, X: np.ndarray, radius: float) -> np.ndarray:
+    """For each row of X, whether a strict local maximum of rho (a trap) lies within
+    ``radius``: the damped Newton iteration from the row, then the Hessian's signs."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    found = np.zeros(len(X), dtype=bool)
+    for i, x in enumerate(X):
+        roots = _newton(density, x[None, :])
+        if not len(roots) or np.linalg.norm(roots[0] - x) > radius:
+            continue
+        if any(float(ob.c(roots[0])) <= 0 for ob in density.obstacles):
+            continue
+        found[i] = classify(np.linalg.eigvalsh(hessian_log_rho(density, roots[0]))) == "maximum"
+    return found
