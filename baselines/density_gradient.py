@@ -77,3 +77,16 @@ class DensityGradient(Controller):
             u = u * (self.u_bound / largest)
         elapsed = (time.perf_counter_ns() - start) * 1e-9
         return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode=mode)
+
+    def control_many(self, X) -> np.ndarray:
+        """The controls of :meth:`control` at every row of X at once (the diagnosis maps
+        the law over a grid; ``tests/test_diagnose.py`` checks it row by row)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        U = self.k * self.density.grad_rho(X)
+        local = np.linalg.norm(X - self.target, axis=1) <= self.goal_radius
+        for i in np.flatnonzero(local):
+            U[i] = self.lqr(X[i])
+        largest = np.max(np.abs(U), axis=1)
+        scale = np.where(largest > self.u_bound, self.u_bound / np.maximum(largest, 1e-300), 1.0)
+        return U * scale[:, None]
+

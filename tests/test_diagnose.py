@@ -109,3 +109,19 @@ def test_diagnose_command_writes_the_critical_points(tmp_path):
     summary = pd.read_csv(tmp_path / "diagnosis" / "summary.csv")
     assert 0 <= summary["certificate_fails_qp_cdf"].iloc[0] <= 1
     assert (tmp_path / "diagnosis" / "diagnosis_duffing.png").exists()
+
+
+def test_the_vectorised_certificate_equals_the_one_point_certificate():
+    from cdfbench.bench.suites import suite_scenarios
+    from cdfbench.studies.diagnose import certificate_map, design_controller, grid
+
+    scene = suite_scenarios("random_obstacles", 0)[0]
+    xy, _, free = grid(scene, 15)
+    controller = design_controller(scene, "grad_rho")
+    density = design_controller(scene, "qp_cdf").density
+    fast = certificate_map(scene, "grad_rho", density, xy, free)
+    rows = np.flatnonzero(free)[::7]
+    assert np.allclose(controller.control_many(xy[rows]),
+                       [controller.control(0, x)[0] for x in xy[rows]], rtol=1e-12, atol=1e-15)  # fmt: skip
+    slow = [certificate(controller, scene.design().system, density, xy[i]) for i in rows]
+    assert fast[rows] == pytest.approx(slow, rel=1e-9, abs=1e-9)

@@ -83,12 +83,30 @@ def certificate(controller, system, density, x, step: float = CERTIFICATE_STEP) 
 
 
 def certificate_map(scenario, name: str, density, points, mask) -> np.ndarray:
-    """:func:`certificate` of controller ``name`` at the masked points; NaN elsewhere."""
+    """:func:`certificate` of controller ``name`` at the masked points; NaN elsewhere. A
+    controller with ``control_many`` (a closed form) is evaluated on all points at once."""
     controller = design_controller(scenario, name)
     system = scenario.design().system
     out = np.full(len(points), np.nan)
-    for i in np.flatnonzero(mask):
-        out[i] = certificate(controller, system, density, points[i])
+    idx = np.flatnonzero(mask)
+    if not len(idx):
+        return out
+    X = points[idx]
+    many = getattr(controller, "control_many", None)
+    if many is None:
+        out[idx] = [certificate(controller, system, density, x) for x in X]
+        return out
+
+    def field(Y):
+        U = many(Y)
+        return np.array([system.f(y) + system.g(y) @ u for y, u in zip(Y, U)])
+
+    div = np.zeros(len(X))
+    for i in range(X.shape[1]):
+        E = np.zeros_like(X)
+        E[:, i] = CERTIFICATE_STEP
+        div += (field(X + E)[:, i] - field(X - E)[:, i]) / (2 * CERTIFICATE_STEP)
+    out[idx] = div + np.einsum("ij,ij->i", density.grad_log_rho(X), field(X))
     return out
 
 

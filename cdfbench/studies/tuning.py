@@ -18,9 +18,9 @@ from cdfbench.exceptions import CdfbenchError
 
 # controller -> parameter -> (low, high), sampled log-uniformly
 SEARCH_SPACES: dict[str, dict[str, tuple[float, float]]] = {
-    "qp_cdf": {"alpha": (0.05, 5.0), "beta": (1e-4, 1e-1)},
-    "clf_cbf_qp": {"c": (0.05, 2.0), "gamma": (0.1, 3.0), "p": (1.0, 1000.0)},
-    "grad_rho": {"k": (10.0, 5000.0), "alpha": (0.05, 5.0)},
+    "qp_cdf": {"alpha": (0.05, 20.0), "beta": (1e-4, 1e-1)},
+    "clf_cbf_qp": {"c": (0.01, 2.0), "gamma": (0.1, 10.0), "p": (1.0, 1000.0)},
+    "grad_rho": {"k": (10.0, 20000.0), "alpha": (0.05, 20.0)},
     "cbf_qp_native": {"gamma0": (0.1, 5.0), "gamma1": (0.1, 5.0), "k_v": (0.5, 20.0)},
 }
 
