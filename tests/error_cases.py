@@ -350,6 +350,19 @@ CLI_CASES = [
         "apply to none of the systems",
     ),  # fmt: skip
     Case("`study --budget 0`", ("study", "--budget", "0"), "argument --budget: must be a whole"),
+    Case(
+        "`diagnose --scenario missing.toml`",
+        ("diagnose", "--scenario", "missing.toml", "--out", "o"),
+        "cannot be read",
+    ),  # fmt: skip
+    Case(
+        "`diagnose --suite bogus`", ("diagnose", "--suite", "bogus", "--out", "o"), "suite 'bogus'"
+    ),
+    Case(
+        "`diagnose --resolution 0`",
+        ("diagnose", "--resolution", "0"),
+        "argument --resolution: must be a whole number",
+    ),  # fmt: skip
     Case("no command", (), "the following arguments are required: command"),
     Case("`runn` (unknown command)", ("runn",), "invalid choice: 'runn'"),
 ]

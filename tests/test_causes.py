@@ -10,7 +10,7 @@ from cdfbench.bench.suites import suite_scenarios
 from cdfbench.controllers import make_controller
 from cdfbench.model.critical_points import traps
 from cdfbench.sim.batch import rollout_batch
-from cdfbench.studies.causes import failure_causes
+from cdfbench.sim.causes import failure_causes
 from cdfbench.studies.diagnose import design_controller
 
 

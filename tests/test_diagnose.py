@@ -121,7 +121,7 @@ def test_the_vectorised_certificate_equals_the_one_point_certificate():
     density = design_controller(scene, "qp_cdf").density
     fast = certificate_map(scene, "grad_rho", density, xy, free)
     rows = np.flatnonzero(free)[::7]
-    assert np.allclose(controller.control_many(xy[rows]),
-                       [controller.control(0, x)[0] for x in xy[rows]], rtol=1e-12, atol=1e-15)  # fmt: skip
+    one_by_one = [controller.control(0, x)[0] for x in xy[rows]]
+    assert np.allclose(controller.control_many(xy[rows]), one_by_one, rtol=1e-12, atol=1e-15)
     slow = [certificate(controller, scene.design().system, density, xy[i]) for i in rows]
     assert fast[rows] == pytest.approx(slow, rel=1e-9, abs=1e-9)

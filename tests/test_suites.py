@@ -97,3 +97,27 @@ def test_suites_and_files_build_the_same_controllers():
             for controller, s in zip(built, (scenario, loaded)):
                 controller.reset(s)
             assert built[0].params() == built[1].params(), (suite, name)
+
+
+def test_disjoint_rings_keep_every_pair_of_sensing_discs_apart():
+    import itertools
+
+    import numpy as np
+
+    from cdfbench.bench.difficulty import scene_features
+    from cdfbench.bench.suites.random_obstacles import random_scenarios
+    from cdfbench.exceptions import ScenarioError
+
+    scenes = random_scenarios(7, n_fields=20, systems=("single_integrator",), rings="disjoint")
+    for scene in scenes:
+        assert scene.name.endswith("_disjoint_rings")
+        assert 2 <= len(scene.obstacles) <= 4
+        for a, b in itertools.combinations(scene.obstacles, 2):
+            assert np.linalg.norm(a.center - b.center) > a.sensing_radius + b.sensing_radius + 0.2
+        assert scene_features(scene)["ring_overlaps"] == 0
+    overlapping = random_scenarios(7, n_fields=20, systems=("single_integrator",))
+    assert sum(scene_features(s)["ring_overlaps"] for s in overlapping) > 0
+    import pytest
+
+    with pytest.raises(ScenarioError, match="rings must be one of"):
+        random_scenarios(7, n_fields=1, rings="apart")

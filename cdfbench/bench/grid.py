@@ -246,6 +246,7 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
         )
         return row, None
     row.update(trajectory_metrics(traj, scenario))
+    row["failure_cause"] = run_cause(traj, scenario, controller)
     if traj.status == "error":
         row["error_type"] = traj.message.split(":", 1)[0]
     if traces_dir is not None:
@@ -254,6 +255,25 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
     stride = max(1, int(np.ceil(len(traj.x) / PATH_POINTS)))
     path = np.vstack([traj.x[::stride], traj.x[-1:]])[:, dims[:2]].astype(np.float32)
     return row, path
+
+
+def run_cause(traj, scenario, controller) -> str:
+    """The failure cause of one run (:mod:`cdfbench.sim.causes`); "" if it reached or
+    errored. The car's planar controller (its density, its P) is the heading law's inner."""
+    import pandas as pd
+
+    from cdfbench.sim.batch import TAIL_TIME
+    from cdfbench.sim.causes import failure_causes
+    from cdfbench.sim.metrics import tail_stats
+
+    if traj.status in ("reached", "error"):
+        return ""
+    final = traj.x[-1][list(scenario.system.goal_dims)]
+    row = {"status": traj.status, "final_x1": final[0], "final_x2": final[1],
+           **tail_stats(traj, scenario, TAIL_TIME)}  # fmt: skip
+    planar = getattr(controller, "inner", controller)
+    steps = max(1, round(TAIL_TIME / scenario.dt))
+    return failure_causes(scenario, pd.DataFrame([row]), planar, steps)[0]
 
 
 def _set_aside_mixed_rows(results: ResultsFile, cells, rerun: bool) -> None:

@@ -59,6 +59,14 @@ COLUMNS: list[tuple[str, str, str, str]] = [
         "the path (the segment between two states, swept by the body) touched an obstacle",
     ),
     (
+        "failure_cause",
+        "str",
+        "",
+        "why a run that did not reach failed: collision, diverged, boundary_equilibrium, trap, "
+        "infeasible_sliding, periodic_tail, moving_at_horizon, stopped_elsewhere "
+        "(docs/study.md); empty if it reached, errored or did not apply",
+    ),
+    (
         "min_clearance",
         "float",
         "state units",

@@ -19,6 +19,7 @@ import pandas as pd
 from cdfbench.controllers import make_controller
 from cdfbench.model.systems import DubinsCar
 from cdfbench.report.stats import wilson_interval
+from cdfbench.studies.defaults import default_region, default_solver, runs_batched
 
 OUTCOME_COLOURS = {
     "reached": "#4daf4a",
@@ -29,21 +30,6 @@ OUTCOME_COLOURS = {
     "error": "#a65628",
     "inside": "#bbbbbb",
 }
-
-
-def default_region(scenario, margin: float = 1.0):
-    """A box around the obstacles, the target and the scenario's starts (plane coordinates)."""
-    dims = list(scenario.system.goal_dims)[:2]
-    points = [scenario.target[:2]] + [x0[dims] for x0 in scenario.initial_states]
-    for ob in scenario.obstacles:
-        c = ob.center[:2]
-        r = getattr(ob, "sensing_radius", None) or float(np.max(ob.sensing_axes))
-        points += [c - r, c + r]
-    points = np.array(points)
-    return (
-        (float(points[:, 0].min() - margin), float(points[:, 0].max() + margin)),
-        (float(points[:, 1].min() - margin), float(points[:, 1].max() + margin)),
-    )
 
 
 HEADINGS = ("goal", "random")  # the car's initial headings on a map
@@ -79,13 +65,16 @@ def start_grid(scenario, resolution: int, region=None, headings: str = "goal", s
 
 
 def _one(args):
+    from cdfbench.sim.batch import TAIL_TIME
+    from cdfbench.sim.metrics import tail_stats
     from cdfbench.sim.rollout import rollout
 
     scenario, name, solver, x0 = args
     controller = make_controller(name, scenario, solver=solver)
     traj = rollout(scenario, controller, x0)
     dims = list(scenario.system.goal_dims)[:2]
-    return traj.status, float(traj.t[-1]), traj.x[-1][dims]
+    tail = tail_stats(traj, scenario, TAIL_TIME)
+    return traj.status, float(traj.t[-1]), traj.x[-1][dims], tuple(tail.values())
 
 
 def basin_map(
@@ -101,7 +90,8 @@ def basin_map(
     seed: int = 0,
 ) -> pd.DataFrame:
     """One row per grid start: x1, x2, the car's initial heading (theta0), status ("inside"
-    for starts in an obstacle or at the goal), time (s), and the final position.
+    for starts in an obstacle or at the goal), time (s), the final position, the last 5 s's
+    tail statistics and the failure cause (:mod:`cdfbench.sim.causes`).
     ``batched=False`` runs every start one at a time (the qpsolvers path); ``headings`` and
     ``seed``: see :func:`start_grid`."""
     from cdfbench.sim.batch import rollout_batch
@@ -111,6 +101,7 @@ def basin_map(
     status = np.full(len(states), "inside", dtype=object)
     time_s = np.full(len(states), np.nan)
     final = np.full((len(states), 2), np.nan)
+    tails = np.full((len(states), 3), np.nan)
     if batched and runs_batched(controller, solver, scenario):
         result = rollout_batch(
             scenario, states[todo], make_controller(controller, scenario, solver=solver)
@@ -118,6 +109,9 @@ def basin_map(
         status[todo] = result["status"]
         time_s[todo] = result["n_steps"] * scenario.dt
         final[todo] = result["final_state"][:, :2]
+        tails[todo] = np.column_stack(
+            [result["tail_path"], result["tail_net"], result["tail_infeasible"]]
+        )
         todo = todo[result["status"] == "infeasible"]  # these need the fallback: one at a time
     if len(todo):
         args = [(scenario, controller, solver, states[i]) for i in todo]
@@ -126,9 +120,9 @@ def basin_map(
                 outcomes = list(pool.map(_one, args, chunksize=max(1, len(args) // (8 * jobs))))
         else:
             outcomes = [_one(a) for a in args]
-        for i, (st, t, xf) in zip(todo, outcomes):
-            status[i], time_s[i], final[i] = st, t, xf
-    return pd.DataFrame(
+        for i, (st, t, xf, tail) in zip(todo, outcomes):
+            status[i], time_s[i], final[i], tails[i] = st, t, xf, tail
+    frame = pd.DataFrame(
         {
             "x1": plane[:, 0],
             "x2": plane[:, 1],
@@ -137,8 +131,27 @@ def basin_map(
             "time_s": time_s,
             "final_x1": final[:, 0],
             "final_x2": final[:, 1],
+            "tail_path": tails[:, 0],
+            "tail_net": tails[:, 1],
+            "tail_infeasible": tails[:, 2],
         }
     )
+    from cdfbench.sim.batch import TAIL_TIME
+    from cdfbench.sim.causes import failure_causes
+    from cdfbench.studies.diagnose import design_controller
+
+    frame["failure_cause"] = ""
+    failed = frame.index[~frame["status"].isin(["inside", "reached"])]
+    if len(failed):
+        from cdfbench.controllers import is_applicable
+
+        steps = max(1, round(TAIL_TIME / scenario.dt))
+        planar = is_applicable(controller, scenario.design())  # else: no density, P = I
+        design = design_controller(scenario, controller) if planar else None
+        frame.loc[failed, "failure_cause"] = failure_causes(
+            scenario, frame.loc[failed], design, steps
+        )
+    return frame
 
 
 def outcome_fractions(frame: pd.DataFrame) -> pd.DataFrame:
@@ -162,8 +175,10 @@ def outcome_fractions(frame: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def plot_basin(frame: pd.DataFrame, scenario, title: str = "", ax=None):
-    """The map coloured by outcome, obstacles and target drawn, stall points marked."""
+def plot_basin(frame: pd.DataFrame, scenario, title: str = "", ax=None, traps=None,
+               infeasible=None):  # fmt: skip
+    """The map coloured by outcome, obstacles and target drawn, stall points marked; the
+    density's traps (red X) and QP-CDF's infeasible set (hatched) when given."""
     from matplotlib.colors import ListedColormap
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
@@ -206,51 +221,39 @@ def plot_basin(frame: pd.DataFrame, scenario, title: str = "", ax=None):
         )
     ax.plot(*scenario.target[:2], "*", color="yellow", ms=14, mec="k", zorder=9)
     present = [s for s in names if (frame["status"] == s).any()]
-    ax.legend(
-        handles=[Patch(color=OUTCOME_COLOURS[s], label=s) for s in present],
-        fontsize=7,
-        loc="upper left",
-        framealpha=0.8,
-    )
+    handles = [Patch(color=OUTCOME_COLOURS[s], label=s) for s in present]
+    if traps is not None and len(traps):
+        ax.scatter(traps[:, 0], traps[:, 1], marker="X", s=70, c="red", edgecolor="white",
+                   zorder=10, label="trap of rho")  # fmt: skip
+        handles.append(ax.collections[-1])
+    if infeasible is not None and np.any(infeasible):
+        ax.contourf(xs, ys, infeasible.reshape(len(ys), len(xs)).astype(float), levels=[0.5, 1.5],
+                    colors="none", hatches=["////"], zorder=7)  # fmt: skip
+        handles.append(Patch(facecolor="none", hatch="////", label="QP-CDF infeasible"))
+    ax.legend(handles=handles, fontsize=7, loc="upper left", framealpha=0.8)
     ax.set(title=title, xlabel="$x_1$", ylabel="$x_2$")
     return fig if fig is not None else ax.figure
-
-
-def default_solver(controller: str, fast: bool = True, scenario=None) -> str | None:
-    """The controller's own exact solver if ``fast`` (QP-CDF's cdf_exact, CLF-CBF-QP's
-    cbf_exact) and it applies to ``scenario``, else the fastest installed qpsolvers backend."""
-    import qpsolvers
-
-    from cdfbench.controllers import CONTROLLERS, solver_applies
-
-    cls = CONTROLLERS[controller]
-    if not cls.uses_qp:
-        return None
-    own = cls.extra_solvers[0] if cls.extra_solvers else None
-    if fast and own and (scenario is None or solver_applies(controller, own, scenario)):
-        return own
-    return next(
-        s
-        for s in ("daqp", "piqp", "quadprog", "clarabel", "osqp")
-        if s in qpsolvers.available_solvers
-    )
-
-
-def runs_batched(controller: str, solver: str | None, scenario) -> bool:
-    """Whether :func:`basin_map` runs this controller and solver in the batched path."""
-    from cdfbench.sim.batch import supports
-
-    batchable = (controller == "qp_cdf" and solver == "cdf_exact") or controller in (
-        "clf_cbf_qp",
-        "grad_rho",
-    )
-    return batchable and supports(scenario)
 
 
 def solver_label(controller: str, scenario, fast: bool = True) -> str:
     solver = default_solver(controller, fast, scenario)
     batched = fast and runs_batched(controller, solver, scenario)
     return (solver or "closed form") + (", batched" if batched else "")
+
+
+def _traps_and_infeasible(scenario, maps):
+    """The traps of QP-CDF's density (plane points) and, on QP-CDF's map grid, where its
+    QP is infeasible; (None, None) for scenes that are not planar or have no QP-CDF map."""
+    from cdfbench.model.critical_points import traps as find_traps
+    from cdfbench.studies.diagnose import design_controller, infeasible_set
+
+    if scenario.design().system.n_x != 2 or "qp_cdf" not in maps:
+        return None, None
+    trap_points = find_traps(design_controller(scenario, "qp_cdf").density)
+    frame = maps["qp_cdf"][0]
+    plane = frame[["x1", "x2"]].to_numpy(float)
+    free = (frame["status"] != "inside").to_numpy()
+    return trap_points, infeasible_set(scenario, plane, free)
 
 
 def basin_scenarios(suites=None, scenario_files=(), seed: int = 0) -> list:
@@ -326,13 +329,18 @@ def write_basins(
         f"### {label}",
         "",
         *([f"Initial headings: {start_note[headings]}.", ""] if car else []),
-        "| controller | solver | grid | starts | reached | stalled | collision | timeout |",
-        "|---|---|---|---|---|---|---|---|",
+        "| controller | solver | grid | starts | reached | stalled | collision | timeout | "
+        "failures by cause |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
+    traps, infeasible = _traps_and_infeasible(scenario, maps)
     for ax, (name, (frame, res)) in zip(axes, maps.items()):
         solver = solver_label(name, scenario, fast)
-        plot_basin(frame, scenario, f"{name} ({solver})", ax=ax)
+        plot_basin(frame, scenario, f"{name} ({solver})", ax=ax, traps=traps,
+                   infeasible=infeasible if name == "qp_cdf" else None)  # fmt: skip
         fr = outcome_fractions(frame).set_index("status")
+        causes = frame.loc[frame["failure_cause"] != "", "failure_cause"].value_counts()
+        by_cause = ", ".join(f"{c.replace('_', ' ')} {n}" for c, n in causes.items()) or "-"
 
         def cell(status, fr=fr):
             r = fr.loc[status]
@@ -341,7 +349,7 @@ def write_basins(
         lines.append(
             f"| {name} | {solver} | {res} x {res} | "
             f"{int(fr['n'].iloc[0])} | {cell('reached')} | {cell('stalled')} | "
-            f"{cell('collision')} | {cell('timeout')} |"
+            f"{cell('collision')} | {cell('timeout')} | {by_cause} |"
         )
     from cdfbench.report.plots import save_figure
 

@@ -28,7 +28,7 @@ CERTIFIED = ("qp_cdf", "clf_cbf_qp", "grad_rho")  # the controllers of the desig
 
 def design_controller(scenario, name: str, **params):
     """Controller ``name`` built for the scenario's design system (the car's plane), reset."""
-    from cdfbench.studies.basins import default_solver
+    from cdfbench.studies.defaults import default_solver
 
     design = scenario.design()
     controller = make_controller(name, design, solver=default_solver(name, True, design), **params)
@@ -39,7 +39,7 @@ def design_controller(scenario, name: str, **params):
 def grid(scenario, resolution: int, region=None):
     """(points (N, 2), shape, free mask): the plane's grid, free = outside every grown
     obstacle (2-D design systems only)."""
-    from cdfbench.studies.basins import default_region
+    from cdfbench.studies.defaults import default_region
 
     design = scenario.design()
     if design.system.n_x != 2:

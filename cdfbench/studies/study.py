@@ -32,7 +32,13 @@ import pandas as pd
 from cdfbench._version import __version__
 from cdfbench.exceptions import CdfbenchError
 
-SYSTEMS = ("single_integrator", "dubins", "dubins_random_heading", "duffing")
+SYSTEMS = (
+    "single_integrator",
+    "single_integrator_disjoint_rings",  # the same suite, sensing rings kept apart
+    "dubins",
+    "dubins_random_heading",
+    "duffing",
+)
 DEFAULT_CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "grad_rho")
 EVAL_SEED, TRAIN_SEED = 100, 1  # fields are default_rng([seed, index]): disjoint streams
 DUFFING_BOX = ((-2.0, 2.0), (-2.0, 2.0))  # where the Duffing study draws its starts
@@ -83,6 +89,9 @@ def study_scenes(system: str, seed: int, fields: int, starts: int) -> list:
         return [replace(duffing_scenario(initial_states=starts_), name=f"duffing_s{seed}")]
     if system not in SYSTEMS:
         raise CdfbenchError(f"the study has no system '{system}' (known: {', '.join(SYSTEMS)})")
+    if system == "single_integrator_disjoint_rings":
+        return random_scenarios(seed, n_fields=fields, n_starts=starts,
+                                systems=("single_integrator",), rings="disjoint")  # fmt: skip
     return random_scenarios(seed, n_fields=fields, n_starts=starts, systems=(system,))
 
 
@@ -235,9 +244,9 @@ def run_piece(scenes, name, params, store: PartStore, *, fast=True, jobs=1) -> p
 
 
 def add_causes(runs: pd.DataFrame, scenes: dict, name: str, params: dict) -> pd.DataFrame:
-    """The failure_cause column (:mod:`cdfbench.studies.causes`) of one controller's runs."""
+    """The failure_cause column (:mod:`cdfbench.sim.causes`) of one controller's runs."""
     from cdfbench.sim.batch import TAIL_TIME
-    from cdfbench.studies.causes import failure_causes
+    from cdfbench.sim.causes import failure_causes
     from cdfbench.studies.diagnose import design_controller
 
     runs = runs.copy()

@@ -16,6 +16,7 @@ from cdfbench.model.scenario import Scenario
 from cdfbench.model.systems import DubinsCar, SingleIntegrator
 
 GOAL = (10.0, 0.0)
+RINGS = ("any", "disjoint")
 START_BOX = ((-0.5, 0.5), (-3.0, 3.0))  # x1, x2 ranges of the starts
 OBSTACLE_BOX = ((2.5, 7.5), (-3.5, 3.5))  # x1, x2 ranges of the obstacle centres
 
@@ -23,24 +24,32 @@ OBSTACLE_BOX = ((2.5, 7.5), (-3.5, 3.5))  # x1, x2 ranges of the obstacle centre
 def random_field(
     rng: np.random.Generator,
     *,
-    n_obstacles: tuple[int, int] = (3, 6),
+    n_obstacles: tuple[int, int] | None = None,
     radius: tuple[float, float] = (0.5, 1.2),
     sensing_margin: float = 0.5,
     overlap: bool = False,
     clear: float = 0.2,
     n_starts: int = 2,
     max_tries: int = 10_000,
+    rings: str = "any",
 ):
     """Obstacles (circles) and starts; starts and goal lie outside every sensing ring.
 
     Args:
-        n_obstacles: inclusive range of the number of circles.
+        n_obstacles: inclusive range of the number of circles (default 3-6; with disjoint
+            rings 2-4, what fits in the obstacle box).
         radius: range of the radii.
         sensing_margin: sensing radius minus radius.
         overlap: allow circles to overlap (else they keep ``clear`` apart).
+        rings: "any", or "disjoint": the sensing rings keep ``clear`` apart too (where two
+            rings overlap, rho can have a trap; ``docs/study.md``).
         clear: extra distance the start and goal keep from every sensing ring.
         n_starts: starts per field.
     """
+    if rings not in RINGS:
+        raise ScenarioError(f"rings must be one of {RINGS}, got {rings!r}")
+    if n_obstacles is None:  # six disjoint rings do not fit in the obstacle box
+        n_obstacles = (3, 6) if rings == "any" else (2, 4)
     goal = np.array(GOAL)
     count = int(rng.integers(n_obstacles[0], n_obstacles[1] + 1))
     obstacles: list[Sphere] = []
@@ -53,6 +62,11 @@ def random_field(
             continue
         if not overlap and any(
             np.linalg.norm(centre - ob.center) <= r + ob.radius + clear for ob in obstacles
+        ):
+            continue
+        if rings == "disjoint" and any(
+            np.linalg.norm(centre - ob.center) <= r + sensing_margin + ob.sensing_radius + clear
+            for ob in obstacles
         ):
             continue
         obstacles.append(Sphere(centre, r, r + sensing_margin))
@@ -78,6 +92,7 @@ def random_scenarios(
     systems=("single_integrator", "dubins", "dubins_random_heading"),
     overlap: bool = False,
     horizon: float = 30.0,
+    rings: str = "any",
 ) -> list[Scenario]:
     """``n_fields`` fields of ``n_starts`` starts, each for every system in ``systems``.
 
@@ -88,7 +103,7 @@ def random_scenarios(
     scenarios = []
     for index in range(n_fields):
         rng = np.random.default_rng([seed, index])
-        obstacles, starts = random_field(rng, n_starts=n_starts, overlap=overlap)
+        obstacles, starts = random_field(rng, n_starts=n_starts, overlap=overlap, rings=rings)
         for system_name in systems:
             if system_name == "single_integrator":
                 system, states, extra = SingleIntegrator(2), starts, {}
@@ -106,7 +121,8 @@ def random_scenarios(
                 raise ScenarioError(f"random_obstacles has no system '{system_name}'")
             scenarios.append(
                 Scenario(
-                    name=f"random_s{seed}_f{index}_{system_name}",
+                    name=f"random_s{seed}_f{index}_{system_name}"
+                    + ("_disjoint_rings" if rings == "disjoint" else ""),
                     system=system,
                     target=GOAL,
                     initial_states=states,

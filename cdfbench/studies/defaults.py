@@ -1,0 +1,52 @@
+"""What the studies run by default: the region around a scene, each controller's main
+solver, and whether a controller and solver have the batched compiled path."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def default_region(scenario, margin: float = 1.0):
+    """A box around the obstacles, the target and the scenario's starts (plane coordinates)."""
+    dims = list(scenario.system.goal_dims)[:2]
+    points = [scenario.target[:2]] + [x0[dims] for x0 in scenario.initial_states]
+    for ob in scenario.obstacles:
+        c = ob.center[:2]
+        r = getattr(ob, "sensing_radius", None) or float(np.max(ob.sensing_axes))
+        points += [c - r, c + r]
+    points = np.array(points)
+    return (
+        (float(points[:, 0].min() - margin), float(points[:, 0].max() + margin)),
+        (float(points[:, 1].min() - margin), float(points[:, 1].max() + margin)),
+    )
+
+
+def default_solver(controller: str, fast: bool = True, scenario=None) -> str | None:
+    """The controller's own exact solver if ``fast`` (QP-CDF's cdf_exact, CLF-CBF-QP's
+    cbf_exact) and it applies to ``scenario``, else the fastest installed qpsolvers backend."""
+    import qpsolvers
+
+    from cdfbench.controllers import CONTROLLERS, solver_applies
+
+    cls = CONTROLLERS[controller]
+    if not cls.uses_qp:
+        return None
+    own = cls.extra_solvers[0] if cls.extra_solvers else None
+    if fast and own and (scenario is None or solver_applies(controller, own, scenario)):
+        return own
+    return next(
+        s
+        for s in ("daqp", "piqp", "quadprog", "clarabel", "osqp")
+        if s in qpsolvers.available_solvers
+    )
+
+
+def runs_batched(controller: str, solver: str | None, scenario) -> bool:
+    """Whether :func:`basin_map` runs this controller and solver in the batched path."""
+    from cdfbench.sim.batch import supports
+
+    batchable = (controller == "qp_cdf" and solver == "cdf_exact") or controller in (
+        "clf_cbf_qp",
+        "grad_rho",
+    )
+    return batchable and supports(scenario)
