@@ -568,9 +568,9 @@ def make_parser() -> argparse.ArgumentParser:
     study = sub.add_parser(
         "study", help="the paired comparison study: tuned and default controllers, per system"
     )
-    study.add_argument("--systems", type=_names, help="comma-separated (default: all)")
+    study.add_argument("--systems", type=_names, help="comma-separated; None: all five")
     study.add_argument(
-        "--controllers", type=_names, help="comma-separated (default: qp_cdf,clf_cbf_qp,grad_rho)"
+        "--controllers", type=_names, help="comma-separated; None: qp_cdf,clf_cbf_qp,grad_rho"
     )
     for name, default, what in (
         ("fields", 50, "evaluation fields per system"),
@@ -580,7 +580,7 @@ def make_parser() -> argparse.ArgumentParser:
         ("budget", 24, "configurations each controller runs in tuning"),
     ):
         study.add_argument(
-            f"--{name}", type=_positive_int, help=f"{what} (default {default}; --quick: smaller)"
+            f"--{name}", type=_positive_int, help=f"{what}; None: {default} (--quick: fewer)"
         )
     study.add_argument("--eval-seed", type=_seed, default=100, help="evaluation seed")
     study.add_argument("--train-seed", type=_seed, default=1, help="training seed")

@@ -215,14 +215,34 @@ def traps(density, **options) -> np.ndarray:
 
 def settle(density, X: np.ndarray, radius: float) -> np.ndarray:
     """For each row of X, whether a strict local maximum of rho (a trap) lies within
-    ``radius``: the damped Newton iteration from the row, then the Hessian's signs."""
-    X = np.atleast_2d(np.asarray(X, dtype=float))
-    found = np.zeros(len(X), dtype=bool)
-    for i, x in enumerate(X):
-        roots = _newton(density, x[None, :])
-        if not len(roots) or np.linalg.norm(roots[0] - x) > radius:
+    ``radius``: the damped Newton iteration from every row at once, then the Hessian's
+    signs at the points it reached."""
+    X0 = np.atleast_2d(np.asarray(X, dtype=float))
+    Y = X0.copy()
+    alive = np.ones(len(Y), dtype=bool)
+    for _ in range(NEWTON_STEPS):
+        rows = np.flatnonzero(alive)
+        if not len(rows):
+            break
+        g = density.grad_log_rho(Y[rows])
+        H = _hessians(density, Y[rows])
+        ok = np.all(np.isfinite(g), axis=1) & np.all(np.isfinite(H), axis=(1, 2))
+        ok &= np.abs(np.linalg.det(np.where(ok[:, None, None], H, 1.0))) > 1e-300
+        alive[rows[~ok]] = False
+        rows, g, H = rows[ok], g[ok], H[ok]
+        if not len(rows):
+            break
+        step = np.linalg.solve(H, g[..., None])[..., 0]
+        norm = np.linalg.norm(step, axis=1)
+        Y[rows] -= step * np.minimum(1.0, NEWTON_MAX_STEP / np.maximum(norm, 1e-300))[:, None]
+    found = np.zeros(len(Y), dtype=bool)
+    for i in np.flatnonzero(alive):
+        y = Y[i]
+        if np.linalg.norm(y - X0[i]) > radius or not np.all(np.isfinite(y)):
             continue
-        if any(float(ob.c(roots[0])) <= 0 for ob in density.obstacles):
+        if np.linalg.norm(density.grad_log_rho(y)) > 1e-6:
             continue
-        found[i] = classify(np.linalg.eigvalsh(hessian_log_rho(density, roots[0]))) == "maximum"
+        if any(float(ob.c(y)) <= 0 for ob in density.obstacles):
+            continue
+        found[i] = classify(np.linalg.eigvalsh(hessian_log_rho(density, y))) == "maximum"
     return found

@@ -460,6 +460,22 @@ def write_report(
     study_md = out / "study.md"
     if study_md.exists():
         lines += [study_md.read_text().rstrip(), ""]
+    failed = frame[~frame["status"].isin(["reached", "not_applicable", "error"])]
+    if len(failed) and "failure_cause" in failed:
+        table = failed.groupby(["suite", "controller"])["failure_cause"].value_counts()
+        lines += [
+            "## Why runs failed",
+            "",
+            "Each failed run of the grid by cause (`docs/study.md`, failure causes; the "
+            "study's and the basin maps' failures are tabulated with them):",
+            "",
+            "| suite | controller | failed | causes |",
+            "|---|---|---|---|",
+        ]
+        for (suite, controller), group in table.groupby(level=[0, 1]):
+            causes = ", ".join(f"{c.replace('_', ' ')} {n}" for (_, _, c), n in group.items())
+            lines.append(f"| {suite} | {controller} | {int(group.sum())} | {causes} |")
+        lines.append("")
     na = frame[frame["status"] == "not_applicable"]
     if len(na):
         pairs = sorted({f"{c} on {s}" for c, s in zip(na["controller"], na["system"])})

@@ -544,4 +544,7 @@ def _profiles(runs: pd.DataFrame) -> dict[str, pd.DataFrame]:
     time = runs.pivot_table(index=PAIR_KEY, columns="controller", values="time_to_goal",
                             aggfunc="first", dropna=False)  # fmt: skip
     per_step = runs.groupby(["scene", "controller"])["step_time_us"].first().unstack()
-    return {"time to goal": time, "compute time per step": per_step}
+    panels = {"time to goal": time}
+    if len(per_step) >= 5:  # one scene (Duffing) is one problem: no profile to draw
+        panels["compute time per step"] = per_step
+    return panels

@@ -63,19 +63,26 @@ def failure_causes(scene, runs: pd.DataFrame, controller=None, tail_steps: int =
     P = np.asarray(P if P is not None else np.eye(2), dtype=float)
     if P.shape != (2, 2):
         P = np.eye(2)
+    rows = list(runs.itertuples(index=False))
+    positions = np.array([[r.final_x1, r.final_x2] for r in rows], dtype=float).reshape(-1, 2)
+    stopped = np.array([r.status not in ("reached", "collision", "diverged") for r in rows])
+    boundary = np.array(
+        [bool(s) and _boundary_equilibrium(scene, p, P) for s, p in zip(stopped, positions)]
+    )
+    trap = np.zeros(len(rows), dtype=bool)
+    check = np.flatnonzero(stopped & ~boundary)
+    if density is not None and len(check):
+        trap[check] = settle(density, positions[check], TRAP_RADIUS)
     causes = []
-    for r in runs.itertuples(index=False):
+    for i, r in enumerate(rows):
         status = r.status
         if status == "reached":
             causes.append("")
-            continue
-        if status in ("collision", "diverged"):
+        elif status in ("collision", "diverged"):
             causes.append(status)
-            continue
-        position = np.array([r.final_x1, r.final_x2], dtype=float)
-        if _boundary_equilibrium(scene, position, P):
+        elif boundary[i]:
             causes.append("boundary_equilibrium")
-        elif density is not None and settle(density, position, TRAP_RADIUS)[0]:
+        elif trap[i]:
             causes.append("trap")
         elif r.tail_infeasible > SLIDING_SHARE * tail_steps:
             causes.append("infeasible_sliding")
