@@ -21,6 +21,7 @@ def test_clf_cbf_qp_basin_shows_the_stalled_region():
     assert fractions.loc["collision", "count"] == 0
     stalled = frame[frame["status"] == "stalled"]
     assert np.allclose(stalled["x2"], 0.0)
+    assert (stalled["failure_cause"] == "boundary_equilibrium").all()  # Reis et al.'s
     # hand-checked starts: the map's outcome is a direct rollout's
     for x0 in ([-3.0, 0.0], [-4.0, 0.5], [-2.0, -1.0]):
         row = frame[(frame["x1"] == x0[0]) & (frame["x2"] == x0[1])].iloc[0]

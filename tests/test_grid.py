@@ -131,6 +131,9 @@ def test_user_controller_runs_through_the_harness(tmp_path):
     assert len(frame) == 1 and frame["solver"].iloc[0] == "none"
     # the straight line crosses an obstacle: the heading law's guard stops the car in front
     assert frame["status"].iloc[0] == "stalled" and frame["min_clearance"].iloc[0] > 0
+    # stopped where the line meets the circle off its centre: the pull to the goal and the
+    # circle's normal are not opposed (cosine -0.87 > -0.9), so not a boundary equilibrium
+    assert frame["failure_cause"].iloc[0] == "stopped_elsewhere"
 
 
 def test_a_run_that_raises_is_an_error_row(tmp_path):

@@ -214,3 +214,13 @@ def test_a_study_without_tuning_leaves_no_earlier_tuning_beside_it(tiny_study, t
     assert not (tmp_path / "results" / "study" / "tuning.csv").exists()
     figures = {p.name for p in (tmp_path / "reports" / "figures").glob("study_*")}
     assert figures == {"study_profiles_duffing.png"}  # the other systems' are gone
+
+
+def test_every_failed_run_has_a_cause(tiny_study):
+    from cdfbench.sim.causes import CAUSES
+
+    runs = pd.read_csv(tiny_study / "results" / "study" / "runs.csv", keep_default_na=False)
+    failed = runs[runs["status"] != "reached"]
+    assert len(failed)  # the tiny study has failures (QP-CDF's traps)
+    assert failed["failure_cause"].isin(CAUSES).all()
+    assert (runs.loc[runs["status"] == "reached", "failure_cause"] == "").all()

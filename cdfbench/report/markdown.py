@@ -515,6 +515,39 @@ def write_report(
             basins_md.read_text(),
             "",
         ]
+    diagnosis = out / "diagnosis" / "summary.csv"
+    if diagnosis.exists():
+        summary_rows = pd.read_csv(diagnosis)
+        lines += [
+            "## Diagnosis",
+            "",
+            "Written by `python -m cdfbench diagnose` (`docs/study.md`, failure causes): the "
+            "critical points of QP-CDF's density (`diagnosis/critical_points.csv`), where its "
+            "QP is infeasible, and the share of the free grid (outside the hand-over ball) "
+            "where div(rho (f + g u)) < 0 for the control each controller applies.",
+            "",
+            "| scene | traps | saddles | QP-CDF infeasible | certificate fails: "
+            + " / ".join(
+                c.removeprefix("certificate_fails_")
+                for c in summary_rows.columns
+                if c.startswith("certificate_fails_")
+            )  # fmt: skip
+            + " |",
+            "|---|---|---|---|---|",
+        ]
+        for r in summary_rows.to_dict("records"):
+            fails = " / ".join(
+                f"{v:.1%}" for k, v in r.items() if k.startswith("certificate_fails_")
+            )
+            lines.append(
+                f"| {r['scenario']} | {r['traps']} | {r['saddles']} | "
+                f"{r.get('infeasible_fraction', float('nan')):.1%} | {fails} |"
+            )
+        lines.append("")
+        for r in summary_rows.to_dict("records"):
+            figure = f"diagnosis/diagnosis_{r['scenario']}.png"
+            if (out / figure).exists():
+                lines += [f"![diagnosis {r['scenario']}]({figure})", ""]
     frames_md = out / "frames.md"
     if frames_md.exists():
         lines += [

@@ -17,8 +17,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-# planar runs stop within 0.1 of a trap (241 of 386 failures, the measurement); the
-# car stops 0.12-0.24 short (its speed, u projected on the heading, vanishes first)
+# measured on random field 0: all 1,359 QP-CDF stalls of 2,000 planar starts stop at one
+# point 0.112 from the trap (the closed loop's equilibrium, not the maximum itself); the car
+# stops 0.12-0.24 from it (its speed, u projected on the heading, vanishes first)
 TRAP_RADIUS = 0.3
 BOUNDARY_CLEARANCE = 0.05
 OPPOSED = -0.9

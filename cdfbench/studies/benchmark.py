@@ -181,6 +181,12 @@ def run_benchmark(
             reports_dir, jobs, fast=not qpsolvers_only, log=log, formats=formats, dpi=dpi
         )
         phase("basin maps")
+        from cdfbench.bench.suites import suite_scenarios
+        from cdfbench.studies.diagnose import write_diagnosis
+
+        scenes = suite_scenarios("duffing") + suite_scenarios("random_obstacles", 0)[:1]
+        write_diagnosis(scenes, reports_dir, formats=formats, dpi=dpi, log=log)
+        phase("diagnosis")
         from cdfbench.studies.frames import write_frames
 
         write_frames(results_dir, reports_dir)

@@ -183,7 +183,7 @@ def plot_diagnosis(scenario, result):
             ax.scatter(pts[:, 0], pts[:, 1], marker=marker, s=60, c=colour, edgecolor="k",
                        zorder=9, label=label)  # fmt: skip
     ax.scatter([], [], marker="s", c="#ff7f00", alpha=0.55, label="QP-CDF infeasible")
-    titles = ["rho, critical points, infeasible set"]
+    titles = [f"{scenario.name}: rho, critical points, infeasible set"]
     for ax, name in zip(axes[1:], names):
         values = result["maps"][name]
         code = np.where(np.isnan(values), np.nan, (values < 0).astype(float))
@@ -201,7 +201,6 @@ def plot_diagnosis(scenario, result):
         ax.set(title=title, xlabel="$x_1$", ylabel="$x_2$", aspect="equal",
                xlim=(X.min(), X.max()), ylim=(Y.min(), Y.max()))  # fmt: skip
     axes[0].legend(fontsize=7, loc="upper left", framealpha=0.8)
-    fig.suptitle(f"{scenario.name}: diagnosis")
     return fig
 
 
