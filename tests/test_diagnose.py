@@ -125,3 +125,15 @@ def test_the_vectorised_certificate_equals_the_one_point_certificate():
     assert np.allclose(controller.control_many(xy[rows]), one_by_one, rtol=1e-12, atol=1e-15)
     slow = [certificate(controller, scene.design().system, density, xy[i]) for i in rows]
     assert fast[rows] == pytest.approx(slow, rel=1e-9, abs=1e-9)
+
+
+def test_critical_points_in_three_dimensions():
+    """The 2-D pair of overlapping rings as spheres in 3-D: the same points on the plane
+    z = 0, where the 2-D trap turns into a saddle (rho grows off the plane there)."""
+    obstacles = [Sphere((5.0, 1.2, 0.0), 1.0, 2.0), Sphere((5.0, -1.2, 0.0), 1.0, 2.0)]
+    density = Density(obstacles, (10.0, 0.0, 0.0), np.eye(3), 0.2)
+    points = critical_points(density)
+    assert points and all(abs(p["x"][2]) < 1e-8 for p in points)
+    between = [p for p in points if abs(p["x"][1]) < 1e-8 and p["x"][0] < 4.0]
+    assert len(between) == 1 and between[0]["x"][0] == pytest.approx(3.508, abs=1e-3)
+    assert between[0]["kind"] == "saddle" and between[0]["hessian_eigenvalues"][-1] > 0
