@@ -266,11 +266,22 @@ def cmd_diagnose(args) -> int:
     scenarios = [load_scenario(p) for p in args.scenario or ()]
     for suite in args.suite or ([] if scenarios else ["random_obstacles"]):
         scenarios += suite_scenarios(suite, args.seed)
+    from cdfbench.studies.diagnose import CERTIFIED
+
+    asked = _csv(args.controllers) if args.controllers else None
+    for name in asked or ():
+        if name not in CERTIFIED:
+            from cdfbench.exceptions import did_you_mean
+
+            raise CdfbenchError(
+                f"no certificate for controller '{name}'{did_you_mean(name, CERTIFIED)}; "
+                f"diagnose certifies {', '.join(CERTIFIED)}"
+            )
     out = write_diagnosis(
         scenarios,
         args.out,
         resolution=args.resolution,
-        controllers=_csv(args.controllers) if args.controllers else None,
+        controllers=asked,
         formats=args.format,
         dpi=args.dpi,
         log=lambda line: print(f"cdfbench: {line}", file=sys.stderr),
@@ -647,7 +658,7 @@ def make_parser() -> argparse.ArgumentParser:
     diagnose.add_argument("--scenario", action="append", metavar="FILE")
     diagnose.add_argument("--seed", type=_seed, default=0, help="random_obstacles seed")
     diagnose.add_argument(
-        "--resolution", type=_positive_int, default=100, help="grid points per axis of the maps"
+        "--resolution", type=_whole_number(2), default=100, help="grid points per axis of the maps"
     )
     diagnose.add_argument(
         "--controllers", type=_names, help="certificates of (default: qp_cdf,clf_cbf_qp,grad_rho)"

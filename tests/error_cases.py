@@ -359,9 +359,14 @@ CLI_CASES = [
         "`diagnose --suite bogus`", ("diagnose", "--suite", "bogus", "--out", "o"), "suite 'bogus'"
     ),
     Case(
-        "`diagnose --resolution 0`",
-        ("diagnose", "--resolution", "0"),
-        "argument --resolution: must be a whole number",
+        "`diagnose --resolution 1`",
+        ("diagnose", "--resolution", "1"),
+        "argument --resolution: must be a whole number >= 2",
+    ),  # fmt: skip
+    Case(
+        "`diagnose --controllers nonsense`",
+        ("diagnose", "--controllers", "nonsense", "--out", "o"),
+        "no certificate for controller 'nonsense'",
     ),  # fmt: skip
     Case("no command", (), "the following arguments are required: command"),
     Case("`runn` (unknown command)", ("runn",), "invalid choice: 'runn'"),

@@ -49,3 +49,22 @@ def test_tail_rules():
     assert failure_causes(scene, _rows("timeout", far, (4.0, 3.0, 400))) == ["infeasible_sliding"]
     assert failure_causes(scene, _rows("reached", far)) == [""]
     assert failure_causes(scene, _rows("collision", far)) == ["collision"]
+
+
+def test_creeping_solver_failures_and_density_controllers_on_an_edge():
+    scene = collinear_scenario()
+    far = (-3.0, 2.5)
+    # 0.02 in 5 s: 0.004 units/s, below the creeping speed, not a cycle (net ~ path)
+    assert failure_causes(scene, _rows("timeout", far, (0.021, 0.02, 0))) == ["creeping"]
+    rows = _rows("stalled", far)
+    rows["tail_solver_failures"] = 400
+    assert failure_causes(scene, rows) == ["solver_failure"]
+    # grad rho stopped on the obstacle's edge in front of it: rho ~ 0 there, no CLF, so
+    # not Reis et al.'s equilibrium (the same place is one for CLF-CBF-QP)
+    edge = _rows("stalled", (-1.0, 0.0))
+    assert failure_causes(scene, edge, design_controller(scene, "grad_rho")) != [
+        "boundary_equilibrium"
+    ]
+    assert failure_causes(scene, edge, design_controller(scene, "clf_cbf_qp")) == [
+        "boundary_equilibrium"
+    ]

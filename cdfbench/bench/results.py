@@ -62,9 +62,10 @@ COLUMNS: list[tuple[str, str, str, str]] = [
         "failure_cause",
         "str",
         "",
-        "why a run that did not reach failed: collision, diverged, boundary_equilibrium, trap, "
-        "infeasible_sliding, periodic_tail, moving_at_horizon, stopped_elsewhere "
-        "(docs/study.md); empty if it reached, errored or did not apply",
+        "why a run that did not reach failed: collision, diverged, solver_failure, "
+        "boundary_equilibrium, trap, infeasible_sliding, periodic_tail, creeping, "
+        "moving_at_horizon, stopped_elsewhere (docs/study.md); empty if it reached, errored "
+        "or did not apply",
     ),
     (
         "min_clearance",

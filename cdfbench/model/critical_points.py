@@ -62,8 +62,10 @@ def seeds(density, per_obstacle: int, seed: int, labelled: bool = False):
     n = density.target.size
     points, labels = [], []
     for k, ob in enumerate(density.obstacles):
+        if not hasattr(ob, "center"):  # a FunctionObstacle: no region to seed from
+            continue
         centre = np.zeros(n)
-        centre[: ob.center.size] = ob.center
+        centre[list(ob.dims)] = ob.center
         reach = _reach(ob)
         box = rng.uniform(-reach, reach, (8 * per_obstacle, n)) + centre
         ring = (np.asarray(ob.b(box)) <= 0) & (np.asarray(ob.c(box)) > 0)
@@ -105,6 +107,8 @@ def _candidates(density, per_obstacle: int, seed: int) -> np.ndarray:
     norms = np.linalg.norm(np.nan_to_num(density.grad_log_rho(pool), nan=np.inf), axis=1)
     picked: list[np.ndarray] = []
     for k, ob in enumerate(density.obstacles):
+        if not np.any(labels == k):
+            continue
         spacing, mine = 0.1 * _reach(ob), []
         for i in np.flatnonzero(labels == k)[np.argsort(norms[labels == k])]:
             if len(mine) >= per_obstacle:
@@ -152,7 +156,9 @@ def _newton(density, X: np.ndarray) -> np.ndarray:
     return X[np.all(np.isfinite(g), axis=1) & (np.linalg.norm(g, axis=1) < 1e-6)]
 
 
-def critical_points(density, *, per_obstacle: int = 64, seed: int = 0) -> list[dict]:
+def critical_points(
+    density, *, per_obstacle: int = 64, seed: int = 0, maxima_only: bool = False
+) -> list[dict]:
     """The critical points of rho outside the obstacles: one dict per point with ``kind``
     (maximum = trap, minimum, saddle, degenerate), ``x``, ``log_rho``, ``grad_norm``,
     ``hessian_eigenvalues`` (ascending) and ``rings`` (sensing regions that hold it).
@@ -164,9 +170,12 @@ def critical_points(density, *, per_obstacle: int = 64, seed: int = 0) -> list[d
     if not density.obstacles:
         return []
     climbed = _ascend(density, seeds(density, 2 * per_obstacle, seed + 1))
-    starts = np.vstack(
-        [seeds(density, per_obstacle, seed), _candidates(density, 16, seed + 2), climbed]
-    )
+    if maxima_only:  # the ascent's end points are the maxima's basins: enough for traps
+        starts = climbed
+    else:
+        starts = np.vstack(
+            [seeds(density, per_obstacle, seed), _candidates(density, 16, seed + 2), climbed]
+        )
     roots = _newton(density, starts)
     if len(roots):  # one polish per distinct point
         roots = roots[np.unique(np.round(roots / 1e-4), axis=0, return_index=True)[1]]
@@ -209,40 +218,36 @@ def critical_points(density, *, per_obstacle: int = 64, seed: int = 0) -> list[d
 
 def traps(density, **options) -> np.ndarray:
     """The strict local maxima of rho other than the target, (k, n)."""
+    options.setdefault("maxima_only", True)
     points = [p["x"] for p in critical_points(density, **options) if p["kind"] == "maximum"]
     return np.array(points).reshape(-1, density.target.size)
 
 
-def settle(density, X: np.ndarray, radius: float) -> np.ndarray:
-    """For each row of X, whether a strict local maximum of rho (a trap) lies within
-    ``radius``: the damped Newton iteration from every row at once, then the Hessian's
-    signs at the points it reached."""
-    X0 = np.atleast_2d(np.asarray(X, dtype=float))
-    Y = X0.copy()
-    alive = np.ones(len(Y), dtype=bool)
-    for _ in range(NEWTON_STEPS):
-        rows = np.flatnonzero(alive)
-        if not len(rows):
-            break
-        g = density.grad_log_rho(Y[rows])
-        H = _hessians(density, Y[rows])
-        ok = np.all(np.isfinite(g), axis=1) & np.all(np.isfinite(H), axis=(1, 2))
-        ok &= np.abs(np.linalg.det(np.where(ok[:, None, None], H, 1.0))) > 1e-300
-        alive[rows[~ok]] = False
-        rows, g, H = rows[ok], g[ok], H[ok]
-        if not len(rows):
-            break
-        step = np.linalg.solve(H, g[..., None])[..., 0]
-        norm = np.linalg.norm(step, axis=1)
-        Y[rows] -= step * np.minimum(1.0, NEWTON_MAX_STEP / np.maximum(norm, 1e-300))[:, None]
-    found = np.zeros(len(Y), dtype=bool)
-    for i in np.flatnonzero(alive):
-        y = Y[i]
-        if np.linalg.norm(y - X0[i]) > radius or not np.all(np.isfinite(y)):
-            continue
-        if np.linalg.norm(density.grad_log_rho(y)) > 1e-6:
-            continue
-        if any(float(ob.c(y)) <= 0 for ob in density.obstacles):
-            continue
-        found[i] = classify(np.linalg.eigvalsh(hessian_log_rho(density, y))) == "maximum"
-    return found
+def ascent_ends(density, X: np.ndarray) -> np.ndarray:
+    """Where the normalised gradient ascent of log rho from each row of X ends (rows that
+    reach the target or leave the free space end NaN); a row in a trap's basin ends within
+    a few steps of the trap."""
+    Y = np.atleast_2d(np.asarray(X, dtype=float)).copy()
+    for _ in range(ASCENT_STEPS):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            _, g = density.evaluate(Y)
+        g = np.where(np.isfinite(g), g, np.nan)
+        Y += ASCENT_STEP * g / np.maximum(1.0, np.linalg.norm(g, axis=1))[:, None]
+    return Y
+
+
+_TRAPS: dict = {}
+
+
+def cached_traps(density) -> np.ndarray:
+    """:func:`traps` of a density, remembered by its obstacles, target, P and alpha (the
+    failure causes ask the same scene's density many times)."""
+    key = (
+        repr([ob.spec() for ob in density.obstacles]),
+        density.target.tobytes(),
+        density.P.tobytes(),
+        density.alpha,
+    )
+    if key not in _TRAPS:
+        _TRAPS[key] = traps(density, per_obstacle=24)
+    return _TRAPS[key]

@@ -263,6 +263,8 @@ CAUSE_WORDS = {
     "boundary_equilibrium": "at a boundary equilibrium",
     "infeasible_sliding": "sliding along the infeasible set",
     "periodic_tail": "in a periodic tail",
+    "creeping": "creeping (below 0.01 units/s at the horizon)",
+    "solver_failure": "stopped by a failing solver",
     "moving_at_horizon": "still moving at the horizon",
     "stopped_elsewhere": "stopped elsewhere",
     "collision": "in a collision",
@@ -466,8 +468,8 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
         if causes:
             lines += [
                 "Failed runs by cause (a trap of rho, a boundary equilibrium, sliding along the "
-                "infeasible set, a periodic tail, moving or stopped elsewhere; thresholds in "
-                "`docs/study.md`):",
+                "infeasible set, a periodic tail, creeping, moving, or stopped elsewhere; "
+                "thresholds in `docs/study.md`):",
                 "",
                 *causes,
                 "",

@@ -90,4 +90,5 @@ def tail_stats(traj, scenario, window: float = 5.0) -> dict:
         "tail_path": float(np.sum(np.linalg.norm(np.diff(tail, axis=0), axis=1))),
         "tail_net": float(np.linalg.norm(tail[-1] - tail[0])),
         "tail_infeasible": sum(i.qp_status is QPStatus.INFEASIBLE for i in infos),
+        "tail_solver_failures": sum(i.qp_status is QPStatus.SOLVER_ERROR for i in infos),
     }

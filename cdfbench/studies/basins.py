@@ -74,7 +74,8 @@ def _one(args):
     traj = rollout(scenario, controller, x0)
     dims = list(scenario.system.goal_dims)[:2]
     tail = tail_stats(traj, scenario, TAIL_TIME)
-    return traj.status, float(traj.t[-1]), traj.x[-1][dims], tuple(tail.values())
+    return (traj.status, float(traj.t[-1]), traj.x[-1][dims],
+            (tail["tail_path"], tail["tail_net"], tail["tail_infeasible"]))  # fmt: skip
 
 
 def basin_map(

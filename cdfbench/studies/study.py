@@ -121,6 +121,7 @@ RUN_METRICS = (
     "tail_path",
     "tail_net",
     "tail_infeasible",
+    "tail_solver_failures",
 )
 
 
@@ -139,6 +140,7 @@ def run_scene(scene, name: str, params: dict, *, fast: bool = True, jobs: int = 
     if fast and runs_batched(name, solver, scene):
         out = rollout_batch(scene, states, make_controller(name, scene, solver=solver, **params))
         out["final_x1"], out["final_x2"] = out["final_state"][:, 0], out["final_state"][:, 1]
+        out["tail_solver_failures"] = np.zeros(len(states), dtype=int)  # exact solvers
         for i in range(len(states)):
             rows[i] = {k: out[k][i] for k in RUN_METRICS}
         wall, steps = out["wall_time_s"], int(out["n_steps"].sum())
