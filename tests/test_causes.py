@@ -57,7 +57,7 @@ def test_creeping_solver_failures_and_density_controllers_on_an_edge():
     # 0.02 in 5 s: 0.004 units/s, below the creeping speed, not a cycle (net ~ path)
     assert failure_causes(scene, _rows("timeout", far, (0.021, 0.02, 0))) == ["creeping"]
     rows = _rows("stalled", far)
-    rows["tail_solver_failures"] = 400
+    rows["tail_solver_failures"] = 200  # the stall window: 2 s of failures
     assert failure_causes(scene, rows) == ["solver_failure"]
     # grad rho stopped on the obstacle's edge in front of it: rho ~ 0 there, no CLF, so
     # not Reis et al.'s equilibrium (the same place is one for CLF-CBF-QP)

@@ -96,7 +96,10 @@ def failure_causes(scene, runs: pd.DataFrame, controller=None, tail_steps: int =
     causes = []
     for i, r in enumerate(rows):
         status = r.status
-        solver_failed = getattr(r, "tail_solver_failures", 0) > SLIDING_SHARE * tail_steps
+        # most of the tail, or every step of a stall's stopped window (u = 0 stops it)
+        solver_failed = getattr(r, "tail_solver_failures", 0) >= min(
+            SLIDING_SHARE * tail_steps, round(scene.stall_time / scene.dt)
+        )
         if status == "reached":
             causes.append("")
         elif status in ("collision", "diverged"):
