@@ -219,7 +219,7 @@ def test_ctrl_c_stops_the_workers_at_once_and_the_rerun_resumes(tmp_path):
     import time
 
     command = [sys.executable, "-m", "cdfbench", "run", "--suite", "random_obstacles",
-               "--fields", "1", "--starts", "2", "--solvers", "piqp", "--controllers",
+               "--fields", "2", "--starts", "4", "--solvers", "piqp", "--controllers",
                "qp_cdf,clf_cbf_qp", "--jobs", "2", "--out", str(tmp_path), "--no-accuracy",
                "--no-progress"]  # fmt: skip
     csv = tmp_path / "results" / "results.csv"
@@ -231,16 +231,18 @@ def test_ctrl_c_stops_the_workers_at_once_and_the_rerun_resumes(tmp_path):
     sent = time.monotonic()
     proc.send_signal(signal.SIGINT)
     proc.wait(timeout=30)
-    assert time.monotonic() - sent < 5  # measured 0.2 s; generous for a loaded machine
+    # measured 0.2 s alone, 5.4-6.7 s inside the whole suite on a fresh clone; the grid's
+    # 48 runs take ~12 s more, so a bound of 10 s still tells "at once" from "at the end"
+    assert time.monotonic() - sent < 10
     stderr = proc.stderr.read()
     assert proc.returncode == 130 and "interrupted; finished runs are kept" in stderr
     assert "Traceback" not in stderr
     kept = len(csv.read_text().splitlines()) - 1
-    assert 1 <= kept < 12
+    assert 1 <= kept < 48
     again = subprocess.run(command, capture_output=True, text=True, env=os.environ)
     assert again.returncode == 0, again.stderr
-    assert f"reused {kept} of 12 runs" in again.stderr
-    assert len(csv.read_text().splitlines()) - 1 == 12
+    assert f"reused {kept} of 48 runs" in again.stderr
+    assert len(csv.read_text().splitlines()) - 1 == 48
 
 
 PLUGIN = """
