@@ -223,7 +223,12 @@ def test_ctrl_c_stops_the_workers_at_once_and_the_rerun_resumes(tmp_path):
                "qp_cdf,clf_cbf_qp", "--jobs", "2", "--out", str(tmp_path), "--no-accuracy",
                "--no-progress"]  # fmt: skip
     csv = tmp_path / "results" / "results.csv"
-    proc = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
+
+    def foreground():  # as a shell starts a foreground command: SIGINT at its default
+        signal.signal(signal.SIGINT, signal.SIG_DFL)  # a background CI job inherits SIG_IGN
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+    proc = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, preexec_fn=foreground)
     deadline = time.monotonic() + 120
     while not (csv.exists() and len(csv.read_text().splitlines()) >= 2):
         assert proc.poll() is None and time.monotonic() < deadline
@@ -231,9 +236,9 @@ def test_ctrl_c_stops_the_workers_at_once_and_the_rerun_resumes(tmp_path):
     sent = time.monotonic()
     proc.send_signal(signal.SIGINT)
     proc.wait(timeout=30)
-    # measured 0.2 s alone, 5.4-6.7 s inside the whole suite on a fresh clone; the grid's
-    # 48 runs take ~12 s more, so a bound of 10 s still tells "at once" from "at the end"
-    assert time.monotonic() - sent < 10
+    # measured 0.2 s; the grid's 48 runs take ~12 s more, so 5 s tells "at once" from "at
+    # the end" on a loaded machine too
+    assert time.monotonic() - sent < 5
     stderr = proc.stderr.read()
     assert proc.returncode == 130 and "interrupted; finished runs are kept" in stderr
     assert "Traceback" not in stderr
