@@ -82,18 +82,28 @@ ASCENT_STEPS, ASCENT_STEP = 400, 0.05  # the vectorised ascent that finds the ma
 SETTLED = 50  # an ascent that moved less than 4 steps in its last SETTLED steps has settled
 
 
+def _climb(density, X: np.ndarray, steps: int, drop_nonfinite: bool) -> np.ndarray:
+    """``steps`` normalised gradient-ascent steps of log rho from every row of X at once.
+    Where the gradient is not finite a row stops (``drop_nonfinite``: becomes NaN)."""
+    Y = np.atleast_2d(np.asarray(X, dtype=float)).copy()
+    for _ in range(steps):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            _, g = density.evaluate(Y)
+        if drop_nonfinite:
+            g = np.where(np.isfinite(g), g, np.nan)
+        else:
+            g = np.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
+        Y += ASCENT_STEP * g / np.maximum(1.0, np.linalg.norm(g, axis=1))[:, None]
+    return Y
+
+
 def _ascend(density, x: np.ndarray) -> np.ndarray:
     """Normalised gradient ascent of log rho from every row of x at once: maxima attract
-    it (saddles do not), so its end points seed the search for traps."""
-    x = x.copy()
-    for step in range(ASCENT_STEPS):
-        if step == ASCENT_STEPS - SETTLED:
-            before = x.copy()
-        _, g = density.evaluate(x)
-        g = np.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
-        x += ASCENT_STEP * g / np.maximum(1.0, np.linalg.norm(g, axis=1))[:, None]
-    settled = np.linalg.norm(x - before, axis=1) < 4 * ASCENT_STEP  # not still travelling
-    return x[settled]
+    it (saddles do not), so its settled end points seed the search for traps."""
+    before = _climb(density, x, ASCENT_STEPS - SETTLED, drop_nonfinite=False)
+    after = _climb(density, before, SETTLED, drop_nonfinite=False)
+    settled = np.linalg.norm(after - before, axis=1) < 4 * ASCENT_STEP  # not travelling
+    return after[settled]
 
 
 def _candidates(density, per_obstacle: int, seed: int) -> np.ndarray:
@@ -227,13 +237,7 @@ def ascent_ends(density, X: np.ndarray) -> np.ndarray:
     """Where the normalised gradient ascent of log rho from each row of X ends (rows that
     reach the target or leave the free space end NaN); a row in a trap's basin ends within
     a few steps of the trap."""
-    Y = np.atleast_2d(np.asarray(X, dtype=float)).copy()
-    for _ in range(ASCENT_STEPS):
-        with np.errstate(invalid="ignore", divide="ignore"):
-            _, g = density.evaluate(Y)
-        g = np.where(np.isfinite(g), g, np.nan)
-        Y += ASCENT_STEP * g / np.maximum(1.0, np.linalg.norm(g, axis=1))[:, None]
-    return Y
+    return _climb(density, X, ASCENT_STEPS, drop_nonfinite=True)
 
 
 _TRAPS: dict = {}
