@@ -10,3 +10,15 @@ from .clf_cbf_qp import (
 from .density_gradient import (
     DensityGradient as DensityGradient,
 )
+from .navigation_function import (
+    NavigationFunction as NavigationFunction,
+)
+from .nominal import (
+    Nominal as Nominal,
+)
+from .potential_field import (
+    PotentialField as PotentialField,
+)
+from .rotated_clf_cbf_qp import (
+    RotatedCLFCBFQP as RotatedCLFCBFQP,
+)

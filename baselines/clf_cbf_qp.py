@@ -131,6 +131,9 @@ class CLFCBFQP(QPController):
     def reference(self, x):
         return self.lqr(x)
 
+    def adjust_rows(self, x, G) -> None:
+        """A variant's change to the compiled rows (G[0]: the CLF row) before the solve."""
+
     def build_qp(self, t, x):
         """Variables [u, delta]; rows: the CLF, then one CBF row per obstacle."""
         m = self.n_u
@@ -179,6 +182,7 @@ class CLFCBFQP(QPController):
             self._barrier_min, self._uncontrolled = clf_cbf_rows(
                 x, self.target, self.P, lqr.K, lqr.u_eq, obs, self.c, self.p, self.gamma,
                 code, damping, self.u_min, self.u_max, H, q, G, h)  # fmt: skip
+            self.adjust_rows(x, G)
         else:
             problem, _ = self.build_qp(t, x)
             dense_rows(problem, H, q, G, h)

@@ -89,4 +89,3 @@ class DensityGradient(Controller):
         largest = np.max(np.abs(U), axis=1)
         scale = np.where(largest > self.u_bound, self.u_bound / np.maximum(largest, 1e-300), 1.0)
         return U * scale[:, None]
-

@@ -21,8 +21,14 @@ def _register_baselines() -> None:
     from baselines.cbf_qp_native import CBFQPNative
     from baselines.clf_cbf_qp import CLFCBFQP
     from baselines.density_gradient import DensityGradient
+    from baselines.navigation_function import NavigationFunction
+    from baselines.nominal import Nominal
+    from baselines.potential_field import PotentialField
+    from baselines.rotated_clf_cbf_qp import RotatedCLFCBFQP
 
-    for cls in (CLFCBFQP, CBFQPNative, DensityGradient):
+    baselines = (CLFCBFQP, RotatedCLFCBFQP, CBFQPNative, DensityGradient, PotentialField,
+                 NavigationFunction, Nominal)  # fmt: skip
+    for cls in baselines:
         CONTROLLERS[cls.name] = cls
 
 
@@ -83,6 +89,8 @@ DERIVED_DEFAULTS = {
     "k": "the scenario's heading k",
     "omega_max": "the scenario's heading omega_max",
     "v_max": "the scenario's heading v_max",
+    "influence": "each obstacle's sensing-ring width",
+    "conic_radius": "none (quadratic everywhere)",
 }
 
 
@@ -92,9 +100,8 @@ def controller_defaults(cls: type) -> dict[str, object]:
     (:data:`DERIVED_DEFAULTS`). The same defaults hold for suites and scenario files."""
     import inspect
 
-    from cdfbench.controllers.qp_base import QPController
-
-    classes = [cls, QPController] if issubclass(cls, QPController) else [cls]
+    # the class and every base that adds keywords (a variant passes its own on: **options)
+    classes = [k for k in cls.__mro__ if "__init__" in vars(k) and k not in (Controller, object)]
     found: dict[str, object] = {}
     for klass in classes:
         for name, p in inspect.signature(klass.__init__).parameters.items():

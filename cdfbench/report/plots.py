@@ -21,8 +21,12 @@ CONTROLLER_COLOURS = {
     "clf_cbf_qp": "#D55E00",
     "grad_rho": "#009E73",
     "cbf_qp_native": "#CC79A7",
+    "clf_cbf_qp_rotated": "#E69F00",
+    "apf": "#56B4E9",
+    "nav_fn": "#F0E442",
+    "nominal": "#000000",
 }
-_SPARE_COLOURS = ("#E69F00", "#56B4E9", "#F0E442", "#000000", "#999999")
+_SPARE_COLOURS = ("#999999", "#882255", "#44AA99", "#117733", "#332288")
 FORMATS = ("png", "svg", "pdf")
 
 

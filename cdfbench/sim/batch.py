@@ -19,7 +19,11 @@ import numpy as np
 from numba import njit, prange
 
 from baselines.clf_cbf_qp import CLFCBFQP
+from baselines.closed_form import ClosedFormController
+from baselines.closed_form_laws import APF, NAVIGATION, NOMINAL, closed_form_control
 from baselines.density_gradient import DensityGradient
+from baselines.nominal import Nominal
+from baselines.rotated_clf_cbf_qp import RotatedCLFCBFQP, rotate_clf_row
 from cdfbench.controllers.qp_cdf import QPCDF
 from cdfbench.exceptions import CdfbenchError
 from cdfbench.model.systems import DubinsCar
@@ -31,9 +35,11 @@ from cdfbench.solvers.cdf_step import CODE, DAMPING, lqr_control, qp_cdf_control
 from cdfbench.solvers.packed_scene import DUFFING, SINGLE_INTEGRATOR, sphere_arrays, system_code
 
 STATUS = ("reached", "collision", "stalled", "timeout", "diverged", "infeasible")
-QP_CDF, CLF_CBF_QP, GRAD_RHO = 0, 1, 2  # the controllers the batched path runs
+QP_CDF, CLF_CBF_QP, GRAD_RHO = 0, 1, 2  # the controllers the batched path runs, and
+CLOSED_FORM = (NOMINAL, APF, NAVIGATION)  # the laws of baselines.closed_form_laws
 # the baselines' parameters in the packed vector law: its kind, then
-KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA, CBF_W = range(6)  # CLF-CBF-QP's
+KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA, CBF_W, CLF_THETA = range(7)  # CLF-CBF-QP's (theta:
+# the rotated variant's theta_max, 0 for the plain one)
 GR_K, GR_ALPHA, GR_RADIUS, GR_BOUND = range(1, 5)  # grad rho's
 
 # indices into the packed simulation settings of _one (from CAR on: the car's heading law)
@@ -136,6 +142,8 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
             if step[0] == INFEASIBLE:
                 infeasible += 1
                 flags[k % tail] = 1.0
+        elif kind >= NOMINAL:  # as baselines.closed_form.ClosedFormController.control
+            closed_form_control(plane, law, obs, target, K, u_eq, lo, hi, u)
         elif kind == GRAD_RHO:  # as baselines.density_gradient.DensityGradient.control
             if math.sqrt(dist) <= law[GR_RADIUS]:
                 lqr_control(plane, target, K, u_eq, lo, hi, u)  # lo, hi: -inf, inf
@@ -155,6 +163,8 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
         else:
             clf_cbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P], law[CBF_GAMMA],
                          code, damping, lo, hi, cbf_H, cbf_q, cbf_G, cbf_h)  # fmt: skip
+            if law[CLF_THETA] > 0.0:
+                rotate_clf_row(plane, obs, law[CLF_THETA], cbf_G)
             if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w, warm):
                 n_obs = obs.shape[0]
                 if solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, law[CBF_W], cbf_w) < 0:
@@ -263,7 +273,8 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         prm[CODE], prm[DAMPING] = system_code(design), getattr(design, "damping", 0.0)
         if qp.fallback != "relaxed":
             raise CdfbenchError("the batched path runs CLF-CBF-QP with the 'relaxed' fallback only")
-        law = np.array([CLF_CBF_QP, qp.c, qp.p, qp.gamma, qp.eta, qp.relax_weight])
+        theta = qp.theta_max if isinstance(qp, RotatedCLFCBFQP) else 0.0
+        law = np.array([CLF_CBF_QP, qp.c, qp.p, qp.gamma, qp.eta, qp.relax_weight, theta])
         target, P, K, u_eq = qp.target, qp.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
         C, lo, hi = np.zeros((1, 1)), qp.u_min, qp.u_max
     elif isinstance(qp, DensityGradient):
@@ -278,6 +289,14 @@ def rollout_batch(scenario, x0s, controller) -> dict:
             -np.full(qp.system.n_u, np.inf),
             np.full(qp.system.n_u, np.inf),
         )
+    elif isinstance(qp, ClosedFormController | Nominal):
+        design = qp.system
+        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, design.n_x)
+        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
+        prm = np.zeros(9)
+        prm[CODE], prm[DAMPING] = system_code(design), getattr(design, "damping", 0.0)
+        law, target, K, u_eq, P = qp.law, qp.target, qp.K, qp.lqr.u_eq, qp.lqr.P
+        C, lo, hi = np.zeros((1, 1)), qp.lo, qp.hi
     elif isinstance(qp, QPCDF):
         if getattr(qp, "fallback", None) != "relaxed":
             raise CdfbenchError("the batched path runs QP-CDF with the 'relaxed' fallback only")
@@ -286,7 +305,7 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         prm, obs, target, P, K, u_eq, C, lo, hi = qp._kernel[:9]
         law = np.zeros(6)
     else:
-        raise CdfbenchError(f"the batched path runs qp_cdf, clf_cbf_qp and grad_rho, not {qp.name}")
+        raise CdfbenchError(f"the batched path does not run {qp.name}")
     aligned = car and controller.speed == "aligned"
     heading = ([controller.k, controller.omega_max, controller.v_max, controller.min_speed,
                 float(aligned), controller.guard_gain if aligned else 0.0]

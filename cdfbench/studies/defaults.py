@@ -45,8 +45,9 @@ def runs_batched(controller: str, solver: str | None, scenario) -> bool:
     """Whether :func:`basin_map` runs this controller and solver in the batched path."""
     from cdfbench.sim.batch import supports
 
-    batchable = (controller == "qp_cdf" and solver == "cdf_exact") or controller in (
-        "clf_cbf_qp",
-        "grad_rho",
-    )
+    batchable = (controller == "qp_cdf" and solver == "cdf_exact") or controller in BATCHED
     return batchable and supports(scenario)
+
+
+# the controllers with a batched compiled law whatever their solver (the exact one serves)
+BATCHED = ("clf_cbf_qp", "clf_cbf_qp_rotated", "grad_rho", "apf", "nav_fn", "nominal")

@@ -123,12 +123,75 @@ def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200
     return {name: float(np.median(v)) for name, v in samples.items()}
 
 
+def _random_field():
+    from cdfbench.bench.suites.random_obstacles import random_scenarios
+
+    return random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
+
+
+def controller_steps(count: int = 200, inner: int = 20) -> dict:
+    """Median seconds per ``control()`` call of every registered controller that applies to
+    the 2-D random field 0, with its main solver: per state, the controllers take turns
+    (warm, then ``inner`` timed calls), so machine noise hits all of them alike."""
+    from cdfbench.controllers import CONTROLLERS, is_applicable
+    from cdfbench.studies.defaults import default_solver
+
+    scenario = _random_field()
+    controllers = {}
+    for name in CONTROLLERS:
+        if is_applicable(name, scenario):
+            solver = default_solver(name, True, scenario)
+            controller = make_controller(name, scenario, solver=solver)
+            controller.reset(scenario)
+            controllers[f"{name} ({solver or 'closed form'})"] = controller
+    rng = np.random.default_rng(1)
+    states = [
+        x
+        for x in rng.uniform(-1.0, 11.0, size=(count * 4, 2))
+        if all(ob.c(x) > 0.01 for ob in scenario.obstacles)
+    ][:count]
+    samples = {name: [] for name in controllers}
+    for x in states:
+        for name, controller in controllers.items():
+            controller.control(0.0, x)
+            start = time.perf_counter_ns()
+            for _ in range(inner):
+                controller.control(0.0, x)
+            samples[name].append((time.perf_counter_ns() - start) * 1e-9 / inner)
+    return {name: float(np.median(v)) for name, v in samples.items()}
+
+
+def batched_rates(size: int = 1000) -> dict:
+    """Controller steps per second of batched rollouts of every controller with a batched
+    path, the same ``size`` starts on the 2-D random field 0 (all cores)."""
+    from cdfbench.bench.suites.random_obstacles import START_BOX
+    from cdfbench.controllers import CONTROLLERS, is_applicable
+    from cdfbench.sim.batch import rollout_batch
+    from cdfbench.studies.defaults import default_solver, runs_batched
+
+    scenario = _random_field()
+    rng = np.random.default_rng(2)
+    x0s = rng.uniform(
+        [START_BOX[0][0], START_BOX[1][0]], [START_BOX[0][1], START_BOX[1][1]], size=(size, 2)
+    )
+    out = {}
+    for name in CONTROLLERS:
+        solver = default_solver(name, True, scenario) if is_applicable(name, scenario) else None
+        if not (is_applicable(name, scenario) and runs_batched(name, solver, scenario)):
+            continue
+        ctrl = make_controller(name, scenario, solver=solver)
+        rollout_batch(scenario, x0s[:2], ctrl)  # compile
+        result = rollout_batch(scenario, x0s, ctrl)
+        out[name] = float(result["n_steps"].sum() / result["wall_time_s"])
+    return out
+
+
 def batched_throughput(sizes=(1, 100, 10_000)) -> dict:
     """Controller steps per second of batched QP-CDF rollouts on a 2-D random field."""
-    from cdfbench.bench.suites.random_obstacles import START_BOX, random_scenarios
+    from cdfbench.bench.suites.random_obstacles import START_BOX
     from cdfbench.sim.batch import rollout_batch
 
-    scenario = random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
+    scenario = _random_field()
     ctrl = make_controller("qp_cdf", scenario, solver="cdf_exact")
     rng = np.random.default_rng(0)
     rollout_batch(scenario, scenario.initial_states, ctrl)  # compile
@@ -208,6 +271,21 @@ def perf_report() -> str:
     )
     for size, rate in batched_throughput().items():
         lines.append(f"  B = {size:>6}: {rate:12,.0f} controller steps / s")
+    lines.append("")
+    lines.append(
+        "control() of every controller on the 2-D random field 0 (median over 200 states; "
+        "the controllers take turns per state, 20 calls each):"
+    )
+    per_step = controller_steps()
+    reference = next(v for k, v in per_step.items() if k.startswith("qp_cdf"))
+    for name, seconds in sorted(per_step.items(), key=lambda kv: kv[1]):
+        lines.append(f"  {name:<42} {seconds * 1e6:9.2f} us   {seconds / reference:7.2f} x QP-CDF")
+    lines.append("")
+    lines.append(
+        f"Batched rollouts of every controller, the same 1,000 starts ({os.cpu_count()} cores):"
+    )
+    for name, rate in sorted(batched_rates().items(), key=lambda kv: -kv[1]):
+        lines.append(f"  {name:<24} {rate:12,.0f} controller steps / s")
     lines.append("")
     lines.append("Compiled QP-CDF step [us] by state dimension n (rows) and obstacles K (columns):")
     scaling = step_scaling()

@@ -39,7 +39,15 @@ SYSTEMS = (
     "dubins_random_heading",
     "duffing",
 )
-DEFAULT_CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "grad_rho")
+DEFAULT_CONTROLLERS = (
+    "qp_cdf",
+    "clf_cbf_qp",
+    "grad_rho",
+    "clf_cbf_qp_rotated",
+    "apf",
+    "nav_fn",
+    "nominal",
+)
 EVAL_SEED, TRAIN_SEED = 100, 1  # fields are default_rng([seed, index]): disjoint streams
 DUFFING_BOX = ((-2.0, 2.0), (-2.0, 2.0))  # where the Duffing study draws its starts
 

@@ -10,6 +10,7 @@ the fewest collisions, then the shortest mean time with failures charged at the 
 from __future__ import annotations
 
 import math
+import zlib
 
 import numpy as np
 from scipy.stats import qmc
@@ -22,12 +23,22 @@ SEARCH_SPACES: dict[str, dict[str, tuple[float, float]]] = {
     "clf_cbf_qp": {"c": (0.01, 2.0), "gamma": (0.1, 10.0), "p": (1.0, 1000.0)},
     "grad_rho": {"k": (10.0, 20000.0), "alpha": (0.05, 20.0)},
     "cbf_qp_native": {"gamma0": (0.1, 5.0), "gamma1": (0.1, 5.0), "k_v": (0.5, 20.0)},
+    "clf_cbf_qp_rotated": {
+        "c": (0.01, 2.0),
+        "gamma": (0.1, 10.0),
+        "p": (1.0, 1000.0),
+        "theta_max": (0.05, 1.57),
+    },
+    "apf": {"k_att": (0.1, 30.0), "k_rep": (1e-3, 10.0), "influence": (0.1, 3.0)},
+    "nav_fn": {"kappa": (1.0, 30.0), "gain": (10.0, 1e9)},
+    "nominal": {},  # nothing to tune: its one configuration is the LQR
 }
 
 
 def configurations(controller: str, budget: int, seed: int = 0) -> list[dict]:
     """``budget`` parameter sets: ``{}`` (the defaults) first, then a Latin hypercube of
-    ``budget - 1`` points of the controller's search space, 4 significant digits."""
+    ``budget - 1`` points of the controller's search space, 4 significant digits (a
+    controller with no parameters, the nominal, has its one set)."""
     if controller not in SEARCH_SPACES:
         raise CdfbenchError(
             f"no tuning ranges for controller '{controller}' (known: {sorted(SEARCH_SPACES)})"
@@ -37,9 +48,10 @@ def configurations(controller: str, budget: int, seed: int = 0) -> list[dict]:
     space = SEARCH_SPACES[controller]
     names = list(space)
     configs: list[dict] = [{}]
-    if budget > 1:
-        # one stream per controller: adding a controller leaves the others' draws unchanged
-        stream = seed * 1000 + sorted(SEARCH_SPACES).index(controller)
+    if budget > 1 and names:
+        # one stream per controller, from its name: adding a controller leaves the others'
+        # draws unchanged (an index into the sorted names shifted them)
+        stream = [seed, zlib.crc32(controller.encode())]
         unit = qmc.LatinHypercube(d=len(names), seed=np.random.default_rng(stream))
         points = unit.random(budget - 1)
         lows = np.log([space[p][0] for p in names])

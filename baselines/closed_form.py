@@ -1,0 +1,84 @@
+"""What the closed-form baselines share: the hand-over, the bound, the packed scene, and
+one compiled kernel per law (:mod:`baselines.closed_form_laws`) for both paths."""
+
+from __future__ import annotations
+
+import time
+from typing import ClassVar
+
+import numpy as np
+
+from cdfbench.controllers.base import Controller, QPStatus, StepInfo, check_number, handover_radius
+from cdfbench.exceptions import ControllerError
+from cdfbench.model.lqr import compute_lqr
+from cdfbench.model.systems import SingleIntegrator
+from cdfbench.solvers.packed_scene import sphere_arrays
+
+from .closed_form_laws import closed_form_control
+
+
+class ClosedFormController(Controller):
+    """Base of the closed-form laws on a single integrator among sphere obstacles.
+
+    Within ``goal_radius`` of the target the LQR takes over (the scenario's
+    ``handover_radius`` by default, as for every controller); elsewhere the law's velocity is
+    rescaled so that max_i |u_i| <= ``u_bound`` with its direction kept (as grad rho does).
+    Subclasses give the law's kind and parameters (:meth:`law_parameters`).
+    """
+
+    kind: ClassVar[int]
+
+    @classmethod
+    def applies_to(cls, system) -> bool:
+        return isinstance(system, SingleIntegrator)
+
+    def __init__(self, *, goal_radius: float | None = None, u_bound: float | None = None):
+        self._goal_radius = None
+        if goal_radius is not None:
+            self._goal_radius = check_number(self.name, "goal_radius", goal_radius, strict=False)
+        self.goal_radius = self._goal_radius  # the scenario's hand-over radius once reset
+        self._u_bound = None if u_bound is None else check_number(self.name, "u_bound", u_bound)
+
+    def law_parameters(self, scenario) -> list[float]:
+        """The law's parameters after [kind, hand-over radius, bound]."""
+        raise NotImplementedError
+
+    def reset(self, scenario) -> None:
+        if not self.applies_to(scenario.system):
+            raise ControllerError(f"{self.name} is defined for single integrators only")
+        spheres = sphere_arrays(scenario.grown_obstacles, scenario.system.n_x)
+        if spheres is None:
+            raise ControllerError(f"{self.name} is defined among circle/sphere obstacles only")
+        centres, r2, rs2 = spheres
+        self.obs = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
+        self.system = scenario.system
+        self.target = np.asarray(scenario.target, dtype=float)
+        self.lqr = compute_lqr(self.system, self.target)
+        self.K = np.ascontiguousarray(self.lqr.K)
+        self.goal_radius = handover_radius(self._goal_radius, scenario)
+        self.u_bound = float(np.min(scenario.u_max) if self._u_bound is None else self._u_bound)
+        self.lo, self.hi = np.asarray(scenario.u_min, float), np.asarray(scenario.u_max, float)
+        head = [float(self.kind), self.goal_radius, self.u_bound]
+        self.law = np.array(head + list(self.law_parameters(scenario)), dtype=float)
+
+    def control(self, t, x):
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.system.n_x,) or not np.all(np.isfinite(x)):
+            raise ControllerError(f"{self.name} got a state it cannot use: {x}")
+        start = time.perf_counter_ns()
+        u = np.empty(self.system.n_u)
+        closed_form_control(x, self.law, self.obs, self.target, self.K, self.lqr.u_eq, self.lo,
+                            self.hi, u)  # fmt: skip
+        elapsed = (time.perf_counter_ns() - start) * 1e-9
+        local = np.linalg.norm(x - self.target) <= self.goal_radius
+        mode = "local" if local else "closed_form"
+        return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode=mode)
+
+    def control_many(self, X) -> np.ndarray:
+        """:meth:`control` at every row of X (the diagnosis maps the law over a grid)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        U = np.empty((X.shape[0], self.system.n_u))
+        for i, x in enumerate(X):
+            closed_form_control(x, self.law, self.obs, self.target, self.K, self.lqr.u_eq,
+                                self.lo, self.hi, U[i])  # fmt: skip
+        return U

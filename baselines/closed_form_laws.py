@@ -1,0 +1,156 @@
+"""The compiled closed-form laws: the nominal LQR, the artificial potential field and the
+navigation function, one kernel each and one dispatcher.
+
+The controllers' ``control`` and the batched loop (:mod:`cdfbench.sim.batch`) call the same
+kernels, so the two paths cannot drift apart. Obstacles come packed as rows
+``[centre (n), r^2, r_s^2]`` (sphere obstacles; r_s the sensing radius) and each law as a
+float vector ``[kind, hand-over radius, bound, parameters...]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+NOMINAL, APF, NAVIGATION = 3, 4, 5  # law kinds (0-2 are QP-CDF, CLF-CBF-QP, grad rho)
+KIND, RADIUS, BOUND = range(3)  # every closed-form law vector starts so
+# then the potential field's: attractive gain, conic radius (<= 0: quadratic), repulsive
+# gain, influence distance (<= 0: each obstacle's sensing-ring width)
+K_ATT, CONIC, K_REP, INFLUENCE = range(3, 7)
+# the navigation function's: kappa, gain, workspace radius, then the workspace centre (n)
+KAPPA, GAIN, R0, Q0 = range(3, 7)
+CLOSEST = 1e-9  # the repulsion's distance floor (the collision check stops a run sooner)
+
+
+@njit(cache=True, error_model="numpy")
+def apf_field(x, law, obs, target, out):
+    """out = -grad(U_att + U_rep) (Khatib 1986): U_att = k/2 d^2 (conic beyond the conic
+    radius d*: k d* d - k d*^2 / 2), U_rep = k_rep/2 (1/rho - 1/rho0)^2 within rho0 of each
+    obstacle's surface, rho = ||x - c|| - r."""
+    n = x.size
+    d = 0.0
+    for i in range(n):
+        d += (x[i] - target[i]) ** 2
+    d = math.sqrt(d)
+    scale = law[K_ATT]
+    if law[CONIC] > 0.0 and d > law[CONIC]:
+        scale *= law[CONIC] / d
+    for i in range(n):
+        out[i] = -scale * (x[i] - target[i])
+    for o in range(obs.shape[0]):
+        dist = 0.0
+        for i in range(n):
+            dist += (x[i] - obs[o, i]) ** 2
+        dist = math.sqrt(dist)
+        radius = math.sqrt(obs[o, n])
+        rho0 = law[INFLUENCE] if law[INFLUENCE] > 0.0 else math.sqrt(obs[o, n + 1]) - radius
+        rho = dist - radius
+        if rho >= rho0 or dist == 0.0:
+            continue
+        rho = max(rho, CLOSEST)
+        push = law[K_REP] * (1.0 / rho - 1.0 / rho0) / (rho * rho)
+        for i in range(n):
+            out[i] += push * (x[i] - obs[o, i]) / dist
+
+
+@njit(cache=True, error_model="numpy")
+def navigation_gradient(x, law, obs, target, out):
+    """out = grad phi at x, phi = gamma / (gamma^kappa + beta)^(1/kappa) (Rimon and
+    Koditschek 1992) in workspace units y = (x - q0) / R0: gamma = ||y - y_T||^2,
+    beta = (1 - ||y||^2) prod_k (||y - c_k||^2 - r_k^2); NaN where beta <= 0 would make
+    the base negative."""
+    n = x.size
+    radius0, kappa = law[R0], law[KAPPA]
+    y = np.empty(n)
+    yt = np.empty(n)
+    for i in range(n):
+        y[i] = (x[i] - law[Q0 + i]) / radius0
+        yt[i] = (target[i] - law[Q0 + i]) / radius0
+    gamma = 0.0
+    for i in range(n):
+        gamma += (y[i] - yt[i]) ** 2
+    # beta and its gradient by the product rule, one factor at a time
+    b0 = 1.0
+    for i in range(n):
+        b0 -= y[i] * y[i]
+    beta = b0
+    grad_beta = np.empty(n)
+    for i in range(n):
+        grad_beta[i] = -2.0 * y[i]
+    for o in range(obs.shape[0]):
+        bk = -obs[o, n] / (radius0 * radius0)
+        for i in range(n):
+            bk += (y[i] - (obs[o, i] - law[Q0 + i]) / radius0) ** 2
+        for i in range(n):
+            ci = (obs[o, i] - law[Q0 + i]) / radius0
+            grad_beta[i] = grad_beta[i] * bk + beta * 2.0 * (y[i] - ci)
+        beta *= bk
+    s = gamma**kappa + beta
+    if not (s > 0.0):
+        for i in range(n):
+            out[i] = np.nan
+        return
+    front = s ** (-1.0 / kappa - 1.0)
+    for i in range(n):
+        out[i] = front * (beta * 2.0 * (y[i] - yt[i]) - gamma / kappa * grad_beta[i]) / radius0
+
+
+@njit(cache=True, error_model="numpy")
+def navigation_value(x, law, obs, target):
+    """phi at x (for tests and the spurious-minimum search)."""
+    n = x.size
+    radius0, kappa = law[R0], law[KAPPA]
+    gamma, beta = 0.0, 1.0
+    for i in range(n):
+        y = (x[i] - law[Q0 + i]) / radius0
+        gamma += (y - (target[i] - law[Q0 + i]) / radius0) ** 2
+        beta -= y * y
+    for o in range(obs.shape[0]):
+        bk = -obs[o, n] / (radius0 * radius0)
+        for i in range(n):
+            bk += ((x[i] - obs[o, i]) / radius0) ** 2
+        beta *= bk
+    return gamma / (gamma**kappa + beta) ** (1.0 / kappa)
+
+
+@njit(cache=True, error_model="numpy")
+def closed_form_control(x, law, obs, target, K, u_eq, lo, hi, out):
+    """The control of a closed-form law at x: the LQR within the hand-over radius, the
+    law elsewhere; then rescaled so that max_i |u_i| <= the bound, direction kept (as
+    grad rho), except the nominal, which is the LQR clipped to the box [lo, hi]."""
+    kind = int(law[KIND])
+    n = x.size
+    d = 0.0
+    for i in range(n):
+        d += (x[i] - target[i]) ** 2
+    if kind == NOMINAL:
+        for i in range(out.size):
+            v = u_eq[i]
+            for k in range(n):
+                v -= K[i, k] * (x[k] - target[k])
+            out[i] = min(max(v, lo[i]), hi[i])
+        return
+    if math.sqrt(d) <= law[RADIUS]:
+        for i in range(out.size):
+            v = u_eq[i]
+            for k in range(n):
+                v -= K[i, k] * (x[k] - target[k])
+            out[i] = v
+    elif kind == APF:
+        apf_field(x, law, obs, target, out)
+    else:
+        navigation_gradient(x, law, obs, target, out)
+        for i in range(n):
+            out[i] *= -law[GAIN]
+    largest = 0.0
+    for i in range(out.size):
+        if not math.isfinite(out[i]):  # outside the navigation function's workspace
+            for j in range(out.size):
+                out[j] = 0.0
+            return
+        largest = max(largest, abs(out[i]))
+    if largest > law[BOUND]:
+        for i in range(out.size):
+            out[i] *= law[BOUND] / largest

@@ -1,0 +1,99 @@
+r"""CLF-CBF-QP with the CLF gradient rotated near the obstacles, after Reis, Aguiar and
+Tabuada (IEEE L-CSS 2021, arXiv 2003.07819): a CBF-QP variant built to leave the boundary
+equilibria the plain CLF-CBF-QP introduces.
+
+The plain QP parks where grad V and grad h_k are collinear (the start, the obstacle's centre
+and the goal on one line). Rotating grad V in the CLF row by an angle that grows as the state
+enters an obstacle's sensing ring makes the CLF ask for motion round the obstacle, so at such
+a point the CBF row no longer cancels it:
+
+.. math::
+
+    \theta(x) = \theta_{max} \max_k \operatorname{clip}\!\left(1 - \frac{h_k(x)}{r_{s,k}^2 -
+    r_k^2}, 0, 1\right), \qquad (R(\theta)\,\nabla V)^\top u - \delta \le -c V,
+
+with the same cost, CBF rows, box and hand-over as :class:`baselines.clf_cbf_qp.CLFCBFQP`.
+The rotation is counter-clockwise (one fixed sense, so symmetric starts go round the same
+side), and it acts only inside the sensing rings, where the other controllers see the
+obstacle. This is cdfbench's reading of the construction (docs/baselines.md): the rotation
+schedule, linear in h_k over the ring, is our choice.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from cdfbench.controllers.base import check_number
+from cdfbench.exceptions import ControllerError, ParameterError
+from cdfbench.model.systems import SingleIntegrator
+from cdfbench.solvers.packed_scene import sphere_arrays
+
+from .clf_cbf_qp import CLFCBFQP
+
+
+@njit(cache=True, error_model="numpy")
+def rotation_angle(x, obs, theta_max):
+    """theta(x) for sphere rows [centre (2), r^2, r_s^2]."""
+    share = 0.0
+    for o in range(obs.shape[0]):
+        h = (x[0] - obs[o, 0]) ** 2 + (x[1] - obs[o, 1]) ** 2 - obs[o, 2]
+        ring = obs[o, 3] - obs[o, 2]
+        share = max(share, min(max(1.0 - h / ring, 0.0), 1.0))
+    return theta_max * share
+
+
+@njit(cache=True, error_model="numpy")
+def rotate_clf_row(x, obs, theta_max, G):
+    """G[0, :2] (the CLF row's grad V^T g, for g = I) rotated by theta(x)."""
+    theta = rotation_angle(x, obs, theta_max)
+    if theta == 0.0:
+        return
+    c, s = math.cos(theta), math.sin(theta)
+    a, b = G[0, 0], G[0, 1]
+    G[0, 0], G[0, 1] = c * a - s * b, s * a + c * b
+
+
+class RotatedCLFCBFQP(CLFCBFQP):
+    """CLF-CBF-QP with the CLF row's gradient rotated by theta(x) (module docstring).
+
+    Args:
+        theta_max: the rotation at an obstacle's boundary [rad], in [0, pi/2]; 0 is the
+            plain CLF-CBF-QP.
+        the rest: as :class:`~baselines.clf_cbf_qp.CLFCBFQP`.
+    """
+
+    name = "clf_cbf_qp_rotated"
+
+    @classmethod
+    def applies_to(cls, system) -> bool:
+        return isinstance(system, SingleIntegrator) and system.n_x == 2
+
+    def __init__(self, solver: str, *, theta_max: float = 1.2, **options):
+        super().__init__(solver, **options)
+        self.theta_max = check_number(self.name, "theta_max", theta_max, strict=False)
+        if self.theta_max > math.pi / 2:
+            raise ParameterError(f"{self.name}: theta_max must be <= pi/2, got {theta_max}")
+
+    def params(self) -> dict:
+        return super().params() | {"theta_max": self.theta_max}
+
+    def reset(self, scenario) -> None:
+        spheres = sphere_arrays(scenario.grown_obstacles, 2)
+        if not self.applies_to(scenario.system) or spheres is None:
+            raise ControllerError(
+                f"{self.name} is defined for a planar single integrator among circles"
+            )
+        centres, r2, rs2 = spheres
+        self.rings = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
+        super().reset(scenario)
+
+    def adjust_rows(self, x, G) -> None:
+        rotate_clf_row(x, self.rings, self.theta_max, G)
+
+    def build_qp(self, t, x):
+        problem, relaxable = super().build_qp(t, x)
+        rotate_clf_row(x, self.rings, self.theta_max, problem.G)
+        return problem, relaxable
