@@ -10,6 +10,12 @@ from .clf_cbf_qp import (
 from .density_gradient import (
     DensityGradient as DensityGradient,
 )
+from .hocbf import (
+    HOCBF as HOCBF,
+)
+from .mpc_cbf import (
+    MPCCBF as MPCCBF,
+)
 from .navigation_function import (
     NavigationFunction as NavigationFunction,
 )

@@ -23,6 +23,7 @@ import qpsolvers
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.exceptions import ControllerError, InfeasibleQP
+from cdfbench.model.systems import DoubleIntegrator
 from cdfbench.solvers.cbf_exact import (
     MAX_SOFT,
     UNCONTROLLED,
@@ -56,6 +57,12 @@ class CLFCBFQP(QPController):
 
     name = "clf_cbf_qp"
     extra_solvers = (EXACT,)
+
+    @classmethod
+    def applies_to(cls, system) -> bool:
+        """Relative degree one: on the double integrator L_g h = 0 for a position barrier, so
+        every CBF row would be uncontrolled (the HOCBF is its row there)."""
+        return not isinstance(system, DoubleIntegrator)
 
     @classmethod
     def solver_applies(cls, solver: str, system) -> bool:
@@ -131,8 +138,14 @@ class CLFCBFQP(QPController):
     def reference(self, x):
         return self.lqr(x)
 
-    def adjust_rows(self, x, G) -> None:
-        """A variant's change to the compiled rows (G[0]: the CLF row) before the solve."""
+    def compiled_rows(self, x, H, q, G, h) -> tuple[float, int]:
+        """Fill the dense QP (H, q, G, h) at x in compiled code, as :meth:`build_qp` poses it
+        (a variant overrides both); returns (smallest barrier value, uncontrolled rows)."""
+        obs, code, damping = self._compiled
+        lqr = self.lqr
+        c, p, gamma = self.c, self.p, self.gamma
+        return clf_cbf_rows(x, self.target, self.P, lqr.K, lqr.u_eq, obs, c, p, gamma, code,
+                            damping, self.u_min, self.u_max, H, q, G, h)  # fmt: skip
 
     def build_qp(self, t, x):
         """Variables [u, delta]; rows: the CLF, then one CBF row per obstacle."""
@@ -177,12 +190,7 @@ class CLFCBFQP(QPController):
         m, n_obs = self.n_u, len(self.scenario.grown_obstacles)
         start = time.perf_counter_ns()
         if self._compiled is not None:
-            obs, code, damping = self._compiled
-            lqr = self.lqr
-            self._barrier_min, self._uncontrolled = clf_cbf_rows(
-                x, self.target, self.P, lqr.K, lqr.u_eq, obs, self.c, self.p, self.gamma,
-                code, damping, self.u_min, self.u_max, H, q, G, h)  # fmt: skip
-            self.adjust_rows(x, G)
+            self._barrier_min, self._uncontrolled = self.compiled_rows(x, H, q, G, h)
         else:
             problem, _ = self.build_qp(t, x)
             dense_rows(problem, H, q, G, h)

@@ -90,8 +90,10 @@ class RotatedCLFCBFQP(CLFCBFQP):
         self.rings = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
         super().reset(scenario)
 
-    def adjust_rows(self, x, G) -> None:
+    def compiled_rows(self, x, H, q, G, h):
+        found = super().compiled_rows(x, H, q, G, h)
         rotate_clf_row(x, self.rings, self.theta_max, G)
+        return found
 
     def build_qp(self, t, x):
         problem, relaxable = super().build_qp(t, x)

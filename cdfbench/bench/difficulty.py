@@ -22,12 +22,12 @@ LINE_SAMPLES = 400  # points along the start-goal segment
 
 
 def _plane(x, scenario) -> np.ndarray:
-    return np.asarray(x, dtype=float)[..., list(scenario.system.goal_dims)]
+    return np.asarray(x, dtype=float)[..., list(scenario.system.position_dims)]
 
 
 def _box(scenario) -> tuple[np.ndarray, np.ndarray]:
     """The smallest box holding the target, the starts and every sensing region."""
-    points = [np.asarray(scenario.target, dtype=float)]
+    points = [np.asarray(scenario.target_position, dtype=float)]
     points += [_plane(x0, scenario) for x0 in scenario.initial_states]
     for ob in scenario.obstacles:
         reach = getattr(ob, "sensing_radius", None)
@@ -80,7 +80,7 @@ def start_features(scenario, x0) -> dict:
     between no pair of obstacles) of the straight segment from ``x0`` to the target."""
     obstacles = scenario.grown_obstacles
     start = _plane(x0, scenario)
-    goal = np.asarray(scenario.target, dtype=float)
+    goal = np.asarray(scenario.target_position, dtype=float)
     blocked = any(ob.segment_hits(start, goal) for ob in obstacles)
     line = start + np.linspace(0.0, 1.0, LINE_SAMPLES)[:, None] * (goal - start)
     rings = np.zeros(LINE_SAMPLES, dtype=int)

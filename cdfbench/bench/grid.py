@@ -251,7 +251,7 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
         row["error_type"] = traj.message.split(":", 1)[0]
     if traces_dir is not None:
         write_trace(Path(traces_dir) / f"{cell.run_id}.npz", traj)
-    dims = list(scenario.system.goal_dims)
+    dims = list(scenario.system.position_dims)
     stride = max(1, int(np.ceil(len(traj.x) / PATH_POINTS)))
     path = np.vstack([traj.x[::stride], traj.x[-1:]])[:, dims[:2]].astype(np.float32)
     return row, path
@@ -268,7 +268,7 @@ def run_cause(traj, scenario, controller) -> str:
 
     if traj.status in ("reached", "error"):
         return ""
-    final = traj.x[-1][list(scenario.system.goal_dims)]
+    final = traj.x[-1][list(scenario.system.position_dims)]
     row = {"status": traj.status, "final_x1": final[0], "final_x2": final[1],
            **tail_stats(traj, scenario, TAIL_TIME)}  # fmt: skip
     planar = getattr(controller, "inner", controller)

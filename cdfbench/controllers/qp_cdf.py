@@ -32,7 +32,7 @@ from cdfbench.solvers import cdf_exact
 from cdfbench.solvers.cdf_exact import max_slack, solve_cdf_exact, violation
 from cdfbench.solvers.cdf_rows import cdf_rows
 from cdfbench.solvers.cdf_step import LOCAL, NONFINITE, qp_cdf_control, work_arrays
-from cdfbench.solvers.packed_scene import sphere_arrays, system_code
+from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays, system_code
 
 NOMINAL_BLOCKS = ("all", "first")  # "all" is the default (docs/decisions.md D8)
 
@@ -126,7 +126,7 @@ class QPCDF(QPController):
         system = self.system
         obstacles = scenario.grown_obstacles
         self.density = Density(obstacles, self.target, self.P_V, self.alpha)
-        code, spheres = system_code(system), sphere_arrays(obstacles, system.n_x)
+        code, spheres = system_code(system), sphere_arrays(obstacles, obstacle_width(system))
         self._fast = None
         if code is not None and spheres is not None:
             self._fast = (*spheres, code, getattr(system, "damping", 0.0))

@@ -21,13 +21,15 @@ def _register_baselines() -> None:
     from baselines.cbf_qp_native import CBFQPNative
     from baselines.clf_cbf_qp import CLFCBFQP
     from baselines.density_gradient import DensityGradient
+    from baselines.hocbf import HOCBF
+    from baselines.mpc_cbf import MPCCBF
     from baselines.navigation_function import NavigationFunction
     from baselines.nominal import Nominal
     from baselines.potential_field import PotentialField
     from baselines.rotated_clf_cbf_qp import RotatedCLFCBFQP
 
-    baselines = (CLFCBFQP, RotatedCLFCBFQP, CBFQPNative, DensityGradient, PotentialField,
-                 NavigationFunction, Nominal)  # fmt: skip
+    baselines = (CLFCBFQP, RotatedCLFCBFQP, HOCBF, MPCCBF, CBFQPNative, DensityGradient,
+                 PotentialField, NavigationFunction, Nominal)  # fmt: skip
     for cls in baselines:
         CONTROLLERS[cls.name] = cls
 
@@ -102,12 +104,13 @@ def controller_defaults(cls: type) -> dict[str, object]:
 
     # the class and every base that adds keywords (a variant passes its own on: **options)
     classes = [k for k in cls.__mro__ if "__init__" in vars(k) and k not in (Controller, object)]
+    dropped = getattr(cls, "dropped_parameters", ())  # a base's keyword the variant refuses
     found: dict[str, object] = {}
     for klass in classes:
         for name, p in inspect.signature(klass.__init__).parameters.items():
             if p.kind is not p.KEYWORD_ONLY and not (klass is HeadingLaw and name != "inner"):
                 continue
-            if p.default is p.empty or name in found:
+            if p.default is p.empty or name in found or name in dropped:
                 continue
             derived = Derived(DERIVED_DEFAULTS.get(name, "None"))
             found[name] = derived if p.default is None else p.default

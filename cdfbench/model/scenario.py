@@ -129,6 +129,13 @@ class Scenario:
     def n_steps(self) -> int:
         return int(round(self.horizon / self.dt))
 
+    @property
+    def target_position(self) -> np.ndarray:
+        """The target's position coordinates (``system.position_dims``): the target itself
+        unless it also fixes a velocity (the double integrator's rest)."""
+        goal = list(self.system.goal_dims)
+        return self.target[[goal.index(d) for d in self.system.position_dims]]
+
     def distance_to_goal(self, x) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         return np.linalg.norm(x[..., list(self.system.goal_dims)] - self.target, axis=-1)

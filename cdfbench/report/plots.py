@@ -136,7 +136,7 @@ def plot_paths(
     if ax is None:
         fig = Figure(figsize=(5.2, 4.4), layout="constrained")
         ax = fig.add_subplot()
-    dims = list(scenario.system.goal_dims)[:2]
+    dims = list(scenario.system.position_dims)[:2]
     if drift is not None and xlim is not None and ylim is not None:
         X, Y = np.meshgrid(np.linspace(*xlim, 40), np.linspace(*ylim, 40))
         F = np.array([drift(np.array([a, b])) for a, b in zip(X.ravel(), Y.ravel())])

@@ -5,7 +5,8 @@ Each trajectory is an independent compiled loop over its steps (the controller's
 rows and the exact QP-CDF solve, the CLF-CBF rows and the exact small QP, or grad rho; the
 Euler step; the outcome checks of :func:`cdfbench.sim.rollout.rollout`); numba's ``prange``
 spreads the B loops over the cores. Covers the single integrator (any n), the Duffing
-oscillator and the Dubins car (through the heading law) with sphere obstacles, the QP
+oscillator, the double integrator (spheres on its position) and the Dubins car (through the
+heading law) with sphere obstacles, the QP
 controllers with the relaxed fallback. The outcomes equal the one-at-a-time path
 (``cdf_exact``, ``cbf_exact``; ``tests/test_batch.py``).
 """
@@ -22,6 +23,7 @@ from baselines.clf_cbf_qp import CLFCBFQP
 from baselines.closed_form import ClosedFormController
 from baselines.closed_form_laws import APF, NAVIGATION, NOMINAL, closed_form_control
 from baselines.density_gradient import DensityGradient
+from baselines.hocbf import HOCBF, hocbf_rows
 from baselines.nominal import Nominal
 from baselines.rotated_clf_cbf_qp import RotatedCLFCBFQP, rotate_clf_row
 from cdfbench.controllers.qp_cdf import QPCDF
@@ -32,14 +34,24 @@ from cdfbench.solvers.cbf_exact import clf_cbf_rows, cold_start, solve_relaxed_q
 from cdfbench.solvers.cdf_exact import INFEASIBLE
 from cdfbench.solvers.cdf_rows import grad_rho_sphere
 from cdfbench.solvers.cdf_step import CODE, DAMPING, lqr_control, qp_cdf_control, work_arrays
-from cdfbench.solvers.packed_scene import DUFFING, SINGLE_INTEGRATOR, sphere_arrays, system_code
+from cdfbench.solvers.packed_scene import (
+    DOUBLE_INTEGRATOR,
+    DUFFING,
+    SINGLE_INTEGRATOR,
+    obstacle_width,
+    sphere_arrays,
+    system_code,
+)
 
 STATUS = ("reached", "collision", "stalled", "timeout", "diverged", "infeasible")
 QP_CDF, CLF_CBF_QP, GRAD_RHO = 0, 1, 2  # the controllers the batched path runs, and
 CLOSED_FORM = (NOMINAL, APF, NAVIGATION)  # the laws of baselines.closed_form_laws
 # the baselines' parameters in the packed vector law: its kind, then
 KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA, CBF_W, CLF_THETA = range(7)  # CLF-CBF-QP's (theta:
-# the rotated variant's theta_max, 0 for the plain one)
+# the rotated variant's theta_max, 0 for the plain one); the HOCBF's: the same, gamma1 in
+# CBF_GAMMA and gamma2 in
+HOCBF_GAMMA2 = CLF_THETA
+HOCBF_KIND = 6
 GR_K, GR_ALPHA, GR_RADIUS, GR_BOUND = range(1, 5)  # grad rho's
 
 # indices into the packed simulation settings of _one (from CAR on: the car's heading law)
@@ -62,7 +74,8 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
     a relaxed QP over MAX_SOFT obstacles, which the one-at-a-time path must handle), or
     grad rho's when it is GRAD_RHO."""
     car = sim[CAR] > 0.0
-    n = 2 if car else x0.size  # the coordinates of the controller, the goal, the obstacles
+    n = 2 if car else x0.size  # the coordinates of the controller and the goal
+    nd = obs.shape[1] - 2  # the position's: the obstacles', the path's (n but for the DI)
     m = lo.size
     work, vec, active = work_arrays(n, m)
     kind = int(law[KIND])
@@ -81,7 +94,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
     min_clear = np.inf
     length = effort = 0.0  # path length of the plane coordinates; sum of |applied u|^2 dt
     tail = int(sim[TAIL])  # the last `tail` steps: their path, net move and infeasible QPs
-    ring = np.empty((tail + 1, n))
+    ring = np.empty((tail + 1, nd))
     segments, flags = np.zeros(tail), np.zeros(tail)
     status = 3
     k = 0
@@ -95,24 +108,24 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
             break
         if k > 0:
             step_length = 0.0
-            for i in range(n):
+            for i in range(nd):
                 step_length += (x[i] - prev[i]) ** 2
             length += math.sqrt(step_length)
             segments[k % tail] = math.sqrt(step_length)
-        for i in range(n):
+        for i in range(nd):
             ring[k % (tail + 1), i] = x[i]
         inside = False  # the segment prev -> x (x itself at k = 0) meets a (grown) sphere
         for o in range(obs.shape[0]):
             dd = along = 0.0
-            for i in range(n):
+            for i in range(nd):
                 dd += (x[i] - prev[i]) ** 2
                 along += (obs[o, i] - prev[i]) * (x[i] - prev[i])
             t = min(max(along / dd, 0.0), 1.0) if dd > 0.0 else 0.0
             s = 0.0
-            for i in range(n):
+            for i in range(nd):
                 s += (prev[i] + t * (x[i] - prev[i]) - obs[o, i]) ** 2
-            min_clear = min(min_clear, math.sqrt(s) - math.sqrt(obs[o, n]))
-            if s - obs[o, n] <= 0.0:
+            min_clear = min(min_clear, math.sqrt(s) - math.sqrt(obs[o, nd]))
+            if s - obs[o, nd] <= 0.0:
                 inside = True
         if inside:
             status = 1
@@ -125,7 +138,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
             break
         if k > 0:
             speed = 0.0
-            for i in range(n):
+            for i in range(nd):
                 speed += (x[i] - prev[i]) ** 2
             stopped = stopped + 1 if math.sqrt(speed) / dt < sim[STALL_SPEED] else 0
             if stopped >= sim[STALL_STEPS]:
@@ -142,13 +155,27 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
             if step[0] == INFEASIBLE:
                 infeasible += 1
                 flags[k % tail] = 1.0
+        elif kind == HOCBF_KIND and math.sqrt(dist) <= law[CLF_ETA]:
+            lqr_control(plane, target, K, u_eq, lo, hi, u)
+        elif kind == HOCBF_KIND:  # as baselines.hocbf.HOCBF with cbf_exact
+            hocbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P], law[CBF_GAMMA],
+                       law[HOCBF_GAMMA2], lo, hi, cbf_H, cbf_q, cbf_G, cbf_h)  # fmt: skip
+            if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w, warm):
+                n_obs = obs.shape[0]
+                if solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, law[CBF_W], cbf_w) < 0:
+                    status = 5
+                    break
+                infeasible += 1
+                flags[k % tail] = 1.0
+            for i in range(m):
+                u[i] = min(max(cbf_w[i], lo[i]), hi[i])
         elif kind >= NOMINAL:  # as baselines.closed_form.ClosedFormController.control
             closed_form_control(plane, law, obs, target, K, u_eq, lo, hi, u)
         elif kind == GRAD_RHO:  # as baselines.density_gradient.DensityGradient.control
             if math.sqrt(dist) <= law[GR_RADIUS]:
                 lqr_control(plane, target, K, u_eq, lo, hi, u)  # lo, hi: -inf, inf
             else:
-                grad_rho_sphere(plane, obs[:, :n], obs[:, n], obs[:, n + 1], target, P,
+                grad_rho_sphere(plane, obs[:, :nd], obs[:, nd], obs[:, nd + 1], target, P,
                                 law[GR_ALPHA], u)  # fmt: skip
                 for i in range(m):
                     u[i] *= law[GR_K]
@@ -191,7 +218,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
             v = min(speed, sim[V_MAX])
             if sim[GUARD] > 0.0:  # as HeadingLaw._guard: c' >= -guard_gain c, each sphere
                 for o in range(obs.shape[0]):
-                    c_o = (x[0] - obs[o, 0]) ** 2 + (x[1] - obs[o, 1]) ** 2 - obs[o, n]
+                    c_o = (x[0] - obs[o, 0]) ** 2 + (x[1] - obs[o, 1]) ** 2 - obs[o, nd]
                     rate = 2.0 * ((x[0] - obs[o, 0]) * math.cos(x[2])
                                   + (x[1] - obs[o, 1]) * math.sin(x[2]))  # fmt: skip
                     if rate < 0.0:
@@ -205,6 +232,11 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
                 effort += u[i] * u[i] * dt
             for i in range(n):
                 x[i] = prev[i] + dt * u[i]
+        elif code == DOUBLE_INTEGRATOR:  # p' = v, v' = u, as DoubleIntegrator.dynamics
+            for i in range(m):
+                effort += u[i] * u[i] * dt
+                x[i] = prev[i] + dt * prev[m + i]
+                x[m + i] = prev[m + i] + dt * u[i]
         else:  # DUFFING; x1^3 written as in Duffing.f
             effort += u[0] * u[0] * dt
             cube = prev[0] * prev[0] * prev[0]
@@ -213,7 +245,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
     out_x[:] = x
     back = ring[(k - min(k, tail)) % (tail + 1)]
     net = 0.0
-    for i in range(n):
+    for i in range(nd):
         net += (x[i] - back[i]) ** 2
     out_tail[0], out_tail[1], out_tail[2] = segments.sum(), math.sqrt(net), flags.sum()
     return status, k, infeasible, min_clear, length, effort
@@ -235,7 +267,7 @@ def supports(scenario) -> bool:
     if scenario.integrator != "euler":
         return False
     system = scenario.design_system  # for the car: its planar single integrator
-    spheres = sphere_arrays(scenario.grown_obstacles, system.n_x)
+    spheres = sphere_arrays(scenario.grown_obstacles, obstacle_width(system))
     return system_code(system) is not None and spheres is not None
 
 
@@ -263,7 +295,18 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     X0 = np.ascontiguousarray(np.asarray(x0s, dtype=float).reshape(-1, scenario.system.n_x))
     B = X0.shape[0]
     controller.reset(scenario)
-    if isinstance(qp, CLFCBFQP):
+    if isinstance(qp, HOCBF):
+        design = qp.system
+        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))
+        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
+        prm = np.zeros(9)
+        prm[CODE] = DOUBLE_INTEGRATOR
+        if qp.fallback != "relaxed":
+            raise CdfbenchError("the batched path runs the HOCBF with the 'relaxed' fallback only")
+        law = np.array([HOCBF_KIND, qp.c, qp.p, qp.gamma1, qp.eta, qp.relax_weight, qp.gamma2])
+        target, P, K, u_eq = qp.target, qp.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
+        C, lo, hi = np.zeros((1, 1)), qp.u_min, qp.u_max
+    elif isinstance(qp, CLFCBFQP):
         if qp.system.n_u > 2:
             raise CdfbenchError("the batched CLF-CBF-QP handles at most 2 inputs")
         design = qp.system
@@ -291,7 +334,7 @@ def rollout_batch(scenario, x0s, controller) -> dict:
         )
     elif isinstance(qp, ClosedFormController | Nominal):
         design = qp.system
-        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, design.n_x)
+        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
         prm = np.zeros(9)
         prm[CODE], prm[DAMPING] = system_code(design), getattr(design, "damping", 0.0)

@@ -23,8 +23,7 @@ def trajectory_metrics(traj, scenario) -> dict:
     Undefined metrics are NaN (time to goal of a run that never reached), never dropped.
     """
     dt = scenario.dt
-    goal_dims = list(scenario.system.goal_dims)
-    positions = traj.x[:, goal_dims]
+    positions = traj.x[:, list(scenario.system.position_dims)]
     body = scenario.body_radius  # clearances are from the body's surface
     clearance = min_clearance(scenario.obstacles, traj.x) - body
     in_sensing = np.zeros(len(traj.x), dtype=bool)
@@ -81,7 +80,7 @@ def tail_stats(traj, scenario, window: float = 5.0) -> dict:
     ``tail_infeasible`` (steps whose QP was infeasible). A periodic tail (a limit cycle,
     chattering) has a long path and a short net move; the failure causes read these."""
     steps = max(1, round(window / scenario.dt))
-    positions = traj.x[:, list(scenario.system.goal_dims)]
+    positions = traj.x[:, list(scenario.system.position_dims)]
     last = len(positions) - 1
     w = min(last, steps)
     tail = positions[last - w :]

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from cdfbench.controllers.base import Controller, StepInfo
 from cdfbench.exceptions import CdfbenchError
+from cdfbench.model.obstacles import Sphere
 
 OUTCOMES = ("reached", "collision", "stalled", "timeout", "diverged", "error")
 DIVERGED = 1e12  # a state coordinate beyond this counts as diverged (before it overflows)
@@ -47,6 +50,38 @@ class Trajectory:
     meta: dict = field(default_factory=dict)
 
 
+def _packed_spheres(obstacles):
+    """(centres, radii) and their common coordinates if every obstacle is a sphere on the
+    same coordinates (the compiled segment test serves), else (None, None)."""
+    if not obstacles or not all(type(ob) is Sphere for ob in obstacles):
+        return None, None
+    dims = obstacles[0].dims
+    if any(ob.dims != dims for ob in obstacles):
+        return None, None
+    centres = np.array([ob.center for ob in obstacles], dtype=float)
+    return (centres, np.array([ob.radius for ob in obstacles])), list(dims)
+
+
+@njit(cache=True, error_model="numpy")
+def _segment_clearance(p0, p1, centres, radii):
+    """min over spheres of Sphere.segment_clearance(p0, p1): the distance from each centre
+    to the closest point of the segment, minus the radius (the same arithmetic)."""
+    dd = 0.0
+    for i in range(p0.size):
+        dd += (p1[i] - p0[i]) ** 2
+    best = np.inf
+    for o in range(centres.shape[0]):
+        along = 0.0
+        for i in range(p0.size):
+            along += (centres[o, i] - p0[i]) * (p1[i] - p0[i])
+        t = min(max(along / dd, 0.0), 1.0) if dd > 0.0 else 0.0
+        s = 0.0
+        for i in range(p0.size):
+            s += (p0[i] + t * (p1[i] - p0[i]) - centres[o, i]) ** 2
+        best = min(best, math.sqrt(s) - radii[o])
+    return best
+
+
 def rollout(
     scenario,
     controller: Controller,
@@ -73,10 +108,11 @@ def rollout(
     x = np.asarray(x0, dtype=float).copy()
     xs, us, infos = [x.copy()], [], []
     status, message = "timeout", ""
-    goal_dims = list(system.goal_dims)
+    position_dims = list(system.position_dims)
     stall_steps = int(round(scenario.stall_time / dt))
     stopped = 0
     body = scenario.body_radius
+    spheres, sphere_dims = _packed_spheres(scenario.obstacles)
     try:
         controller.reset(scenario)
         for k in range(scenario.n_steps + 1):
@@ -84,14 +120,18 @@ def rollout(
                 status = "diverged"
                 break
             previous = xs[-2] if k > 0 else x  # the segment since the last sample
-            if any(ob.segment_hits(previous, x, body) for ob in scenario.obstacles):
+            if spheres is not None:
+                hit = _segment_clearance(previous[sphere_dims], x[sphere_dims], *spheres) <= body
+            else:
+                hit = any(ob.segment_hits(previous, x, body) for ob in scenario.obstacles)
+            if hit:
                 status = "collision"
                 break
             if scenario.distance_to_goal(x) <= scenario.goal_tolerance:
                 status = "reached"
                 break
             if k > 0:
-                speed = np.linalg.norm(x[goal_dims] - xs[-2][goal_dims]) / dt
+                speed = np.linalg.norm(x[position_dims] - xs[-2][position_dims]) / dt
                 stopped = stopped + 1 if speed < scenario.stall_speed else 0
                 if stopped >= stall_steps:
                     status = "stalled"

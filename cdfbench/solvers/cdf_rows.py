@@ -1,7 +1,8 @@
 """The QP-CDF density rows at the n + 1 points in one compiled call (circles / n-spheres).
 
 Covers the built-in single integrator (and so the Dubins plane) and the Duffing
-oscillator with sphere obstacles acting on the whole state; other systems and shapes use
+oscillator with sphere obstacles acting on the whole state, and the double integrator with
+spheres on its position block (the centres' width says which); other systems and shapes use
 the general rows of :mod:`cdfbench.model.density`. ``tests/test_cdf_step.py`` checks the two
 agree. Also the gradient of rho for circles (``grad_rho_sphere``), the compiled law of the
 grad rho baseline.
@@ -13,7 +14,7 @@ import math
 
 from numba import njit
 
-from cdfbench.solvers.packed_scene import SINGLE_INTEGRATOR
+from cdfbench.solvers.packed_scene import DOUBLE_INTEGRATOR, SINGLE_INTEGRATOR
 
 
 @njit(cache=True, error_model="numpy")
@@ -25,6 +26,7 @@ def cdf_rows(
     scratch: at least 2 n floats (no allocation here: the batched loops call this per step).
     """
     n = x.size
+    nd = centres.shape[1]  # the obstacles' coordinates: the first nd of the state
     z = scratch[:n]
     grad = scratch[n : 2 * n]
     for j in range(n + 1):
@@ -47,7 +49,7 @@ def cdf_rows(
         inside = False
         for k in range(centres.shape[0]):
             s = 0.0
-            for i in range(n):
+            for i in range(nd):
                 s += (z[i] - centres[k, i]) ** 2
             c = s - r2[k]
             bb = s - rs2[k]
@@ -60,7 +62,7 @@ def cdf_rows(
                 one_minus_psi = 1.0 / (1.0 + math.exp(-phi)) if phi > -700.0 else 0.0
                 if one_minus_psi > 0.0:
                     dlog_dm = one_minus_psi * width * width * (1.0 / (c * c) + 1.0 / (bb * bb))
-                    for i in range(n):  # grad m = (c grad b - b grad c) / width^2 = 2 dz / width
+                    for i in range(nd):  # grad m = (c grad b - b grad c) / width^2 = 2 dz / width
                         grad[i] += dlog_dm * 2.0 * (z[i] - centres[k, i]) / width
         if inside:
             active[j] = False
@@ -70,6 +72,13 @@ def cdf_rows(
             for i in range(n):
                 A[j, i] = grad[i]
             b[j] = beta
+        elif code == DOUBLE_INTEGRATOR:  # f = (v, 0), g = (0; I), div f = 0
+            m = n // 2
+            drift = 0.0
+            for i in range(m):
+                A[j, i] = grad[m + i]
+                drift += grad[i] * z[m + i]
+            b[j] = beta - drift
         else:  # DUFFING: f = (x2, x1 - x1^3 - d x2), g = e2, div f = -d
             f0 = z[1]
             f1 = z[0] - z[0] * z[0] * z[0] - damping * z[1]

@@ -77,7 +77,8 @@ def qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active
             for j in range(blocks):
                 R[j, i] = v
     beta = prm[BETA]
-    cdf_rows(x, prm[EPS], obs[:, :n], obs[:, n], obs[:, n + 1], target, P, prm[ALPHA], beta,
+    nd = obs.shape[1] - 2  # the obstacles' coordinates (the position block, or all n)
+    cdf_rows(x, prm[EPS], obs[:, :nd], obs[:, nd], obs[:, nd + 1], target, P, prm[ALPHA], beta,
              int(prm[CODE]), prm[DAMPING], A, b, active, rows_scratch)  # fmt: skip
     beta_p = beta - prm[S_MIN]
     status, _, _ = solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, solver_scratch)

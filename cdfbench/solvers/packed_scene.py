@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from cdfbench.model.obstacles import Sphere
-from cdfbench.model.systems import Duffing, SingleIntegrator
+from cdfbench.model.systems import DoubleIntegrator, Duffing, SingleIntegrator
 
-SINGLE_INTEGRATOR, DUFFING = 0, 1
+SINGLE_INTEGRATOR, DUFFING, DOUBLE_INTEGRATOR = 0, 1, 2
 
 
 def system_code(system) -> int | None:
@@ -16,14 +16,23 @@ def system_code(system) -> int | None:
         return SINGLE_INTEGRATOR
     if type(system) is Duffing:
         return DUFFING
+    if type(system) is DoubleIntegrator:
+        return DOUBLE_INTEGRATOR
     return None
 
 
-def sphere_arrays(obstacles, n_x: int):
-    """(centres, r^2, r_s^2) if every obstacle is a sphere on the whole state, else None."""
-    if not all(type(ob) is Sphere and ob.dims == tuple(range(n_x)) for ob in obstacles):
+def obstacle_width(system) -> int:
+    """How many leading state coordinates the compiled kernels' spheres act on: the
+    position block of a double integrator, else the whole state."""
+    return system.n if type(system) is DoubleIntegrator else system.n_x
+
+
+def sphere_arrays(obstacles, width: int):
+    """(centres, r^2, r_s^2) if every obstacle is a sphere on the state's first ``width``
+    coordinates (:func:`obstacle_width`), else None."""
+    if not all(type(ob) is Sphere and ob.dims == tuple(range(width)) for ob in obstacles):
         return None
-    centres = np.array([ob.center for ob in obstacles], dtype=float).reshape(-1, n_x)
+    centres = np.array([ob.center for ob in obstacles], dtype=float).reshape(-1, width)
     r2 = np.array([ob.radius**2 for ob in obstacles], dtype=float)
     rs2 = np.array([ob.sensing_radius**2 for ob in obstacles], dtype=float)
     return centres, r2, rs2

@@ -72,7 +72,7 @@ def _one(args):
     scenario, name, solver, x0 = args
     controller = make_controller(name, scenario, solver=solver)
     traj = rollout(scenario, controller, x0)
-    dims = list(scenario.system.goal_dims)[:2]
+    dims = list(scenario.system.position_dims)[:2]
     tail = tail_stats(traj, scenario, TAIL_TIME)
     return (traj.status, float(traj.t[-1]), traj.x[-1][dims],
             (tail["tail_path"], tail["tail_net"], tail["tail_infeasible"]))  # fmt: skip

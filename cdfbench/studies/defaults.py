@@ -8,7 +8,7 @@ import numpy as np
 
 def default_region(scenario, margin: float = 1.0):
     """A box around the obstacles, the target and the scenario's starts (plane coordinates)."""
-    dims = list(scenario.system.goal_dims)[:2]
+    dims = list(scenario.system.position_dims)[:2]
     points = [scenario.target[:2]] + [x0[dims] for x0 in scenario.initial_states]
     for ob in scenario.obstacles:
         c = ob.center[:2]
@@ -23,7 +23,8 @@ def default_region(scenario, margin: float = 1.0):
 
 def default_solver(controller: str, fast: bool = True, scenario=None) -> str | None:
     """The controller's own exact solver if ``fast`` (QP-CDF's cdf_exact, CLF-CBF-QP's
-    cbf_exact) and it applies to ``scenario``, else the fastest installed qpsolvers backend."""
+    cbf_exact) and it applies to ``scenario``, else the controller's ``preferred_solver``
+    if installed (MPC-CBF: piqp, as its issue asks), else the fastest installed backend."""
     import qpsolvers
 
     from cdfbench.controllers import CONTROLLERS, solver_applies
@@ -34,6 +35,9 @@ def default_solver(controller: str, fast: bool = True, scenario=None) -> str | N
     own = cls.extra_solvers[0] if cls.extra_solvers else None
     if fast and own and (scenario is None or solver_applies(controller, own, scenario)):
         return own
+    preferred = getattr(cls, "preferred_solver", None)
+    if preferred in qpsolvers.available_solvers:
+        return preferred
     return next(
         s
         for s in ("daqp", "piqp", "quadprog", "clarabel", "osqp")
@@ -50,4 +54,4 @@ def runs_batched(controller: str, solver: str | None, scenario) -> bool:
 
 
 # the controllers with a batched compiled law whatever their solver (the exact one serves)
-BATCHED = ("clf_cbf_qp", "clf_cbf_qp_rotated", "grad_rho", "apf", "nav_fn", "nominal")
+BATCHED = ("clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf", "grad_rho", "apf", "nav_fn", "nominal")

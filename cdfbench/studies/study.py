@@ -38,7 +38,11 @@ SYSTEMS = (
     "dubins",
     "dubins_random_heading",
     "duffing",
+    "double_integrator",  # the same kind of fields, circles on the position, starts at rest
 )
+# systems whose controllers run one at a time (no batched path): a smaller sample per
+# study size, as fractions of the fields and starts (decision Y9)
+SMALL_SAMPLE = {"double_integrator": (0.2, 0.5, 0.3, 0.4)}
 DEFAULT_CONTROLLERS = (
     "qp_cdf",
     "clf_cbf_qp",
@@ -47,7 +51,13 @@ DEFAULT_CONTROLLERS = (
     "apf",
     "nav_fn",
     "nominal",
+    "hocbf",
+    "mpc_cbf",
 )
+# where a default controller runs in the default study: MPC-CBF solves a qpsolvers QP every
+# period, ~0.1 s a run, 440 s per planar system at the default size, so by default only on
+# its authors' system; --controllers mpc_cbf runs it wherever it applies (decision Y10)
+DEFAULT_ONLY_ON = {"mpc_cbf": ("double_integrator",)}
 EVAL_SEED, TRAIN_SEED = 100, 1  # fields are default_rng([seed, index]): disjoint streams
 DUFFING_BOX = ((-2.0, 2.0), (-2.0, 2.0))  # where the Duffing study draws its starts
 
@@ -65,6 +75,20 @@ class StudySize:
 
 DEFAULT_SIZE = StudySize()
 QUICK_SIZE = StudySize(fields=4, starts=5, train_fields=2, train_starts=5, budget=3)
+
+
+def system_size(system: str, size: StudySize) -> StudySize:
+    """The study size of one system: ``size``, or for a system of :data:`SMALL_SAMPLE`
+    its fractions of the fields and starts (at least one each); the budget is the same."""
+    if system not in SMALL_SAMPLE:
+        return size
+    share = SMALL_SAMPLE[system]
+    counts = (size.fields, size.starts, size.train_fields, size.train_starts)
+    fields, starts, train_fields, train_starts = (
+        max(1, round(c * f)) for c, f in zip(counts, share)
+    )
+    return replace(size, fields=fields, starts=starts, train_fields=train_fields,
+                   train_starts=train_starts)  # fmt: skip
 
 
 def _stderr(message: str) -> None:
@@ -97,6 +121,8 @@ def study_scenes(system: str, seed: int, fields: int, starts: int) -> list:
         return [replace(duffing_scenario(initial_states=starts_), name=f"duffing_s{seed}")]
     if system not in SYSTEMS:
         raise CdfbenchError(f"the study has no system '{system}' (known: {', '.join(SYSTEMS)})")
+    if system == "double_integrator":
+        return random_scenarios(seed, n_fields=fields, n_starts=starts, systems=(system,))
     if system == "single_integrator_disjoint_rings":
         return random_scenarios(seed, n_fields=fields, n_starts=starts,
                                 systems=("single_integrator",), rings="disjoint")  # fmt: skip
@@ -112,7 +138,7 @@ def _one_at_a_time(args):
     scene, name, solver, params, x0 = args
     traj = rollout(scene, make_controller(name, scene, solver=solver, **params), x0)
     row = trajectory_metrics(traj, scene) | tail_stats(traj, scene, TAIL_TIME)
-    final = traj.x[-1][list(scene.system.goal_dims)]
+    final = traj.x[-1][list(scene.system.position_dims)]
     row |= {"final_x1": float(final[0]), "final_x2": float(final[1])}
     return {k: row[k] for k in RUN_METRICS} | {"wall_time_s": row["wall_time_s"]}
 
@@ -299,7 +325,7 @@ def run_study(
     out: str | Path | None = None,
     *,
     systems: Sequence[str] = SYSTEMS,
-    controllers: Sequence[str] = DEFAULT_CONTROLLERS,
+    controllers: Sequence[str] | None = None,
     size: StudySize = DEFAULT_SIZE,
     eval_seed: int = EVAL_SEED,
     train_seed: int = TRAIN_SEED,
@@ -313,7 +339,8 @@ def run_study(
     log: Callable[[str], None] = _stderr,
 ) -> Path:
     """Run the study into ``out/results/study/`` and ``out/reports/study.md`` and return
-    the report section's path."""
+    the report section's path. ``controllers`` None: :data:`DEFAULT_CONTROLLERS`, each on
+    the systems it applies to (those of :data:`DEFAULT_ONLY_ON` only there)."""
     from tqdm import tqdm
 
     from cdfbench.controllers import is_applicable
@@ -321,6 +348,8 @@ def run_study(
     from cdfbench.report.study_tables import write_study_report
     from cdfbench.studies.tuning import at_edge, choose, configurations
 
+    restricted = DEFAULT_ONLY_ON if controllers is None else {}
+    controllers = DEFAULT_CONTROLLERS if controllers is None else controllers
     systems, controllers = list(dict.fromkeys(systems)), list(dict.fromkeys(controllers))
     if train_seed == eval_seed:
         raise CdfbenchError("the training and evaluation seeds must differ")
@@ -342,9 +371,12 @@ def run_study(
             path.unlink()
     plan = []  # (system, controller, train scenes, eval scenes)
     for system in systems:
-        train = study_scenes(system, train_seed, size.train_fields, size.train_starts)
-        evaluate = study_scenes(system, eval_seed, size.fields, size.starts)
+        sized = system_size(system, size)
+        train = study_scenes(system, train_seed, sized.train_fields, sized.train_starts)
+        evaluate = study_scenes(system, eval_seed, sized.fields, sized.starts)
         for name in controllers:
+            if name in restricted and system not in restricted[name]:
+                continue
             if is_applicable(name, evaluate[0]):
                 plan.append((system, name, train, evaluate))
     if not plan:

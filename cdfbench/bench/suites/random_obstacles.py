@@ -13,7 +13,7 @@ import numpy as np
 from cdfbench.exceptions import ScenarioError
 from cdfbench.model.obstacles import Sphere
 from cdfbench.model.scenario import Scenario
-from cdfbench.model.systems import DubinsCar, SingleIntegrator
+from cdfbench.model.systems import DoubleIntegrator, DubinsCar, SingleIntegrator
 
 GOAL = (10.0, 0.0)
 RINGS = ("any", "disjoint")
@@ -117,23 +117,31 @@ def random_scenarios(
                     )
                 states = [np.array([p[0], p[1], h]) for p, h in zip(starts, headings)]
                 extra = {"heading": {"k": 10.0, "omega_max": 10.0, "v_max": 2 * math.sqrt(2)}}
+            elif system_name == "double_integrator":  # at rest, circles on the position
+                system = DoubleIntegrator(2)
+                states = [np.array([p[0], p[1], 0.0, 0.0]) for p in starts]
+                extra = {"target": (*GOAL, 0.0, 0.0)}
             else:
                 raise ScenarioError(f"random_obstacles has no system '{system_name}'")
+            field = obstacles
+            if system_name == "double_integrator":
+                field = [
+                    Sphere(ob.center, ob.radius, ob.sensing_radius, (0, 1)) for ob in obstacles
+                ]
             scenarios.append(
                 Scenario(
                     name=f"random_s{seed}_f{index}_{system_name}"
                     + ("_disjoint_rings" if rings == "disjoint" else ""),
                     system=system,
-                    target=GOAL,
                     initial_states=states,
-                    obstacles=obstacles,
+                    obstacles=field,
                     dt=0.01,
                     horizon=horizon,
                     goal_tolerance=0.025,
                     u_min=-2.0,
                     u_max=2.0,
                     handover_radius=0.05,
-                    **extra,
+                    **({"target": GOAL} | extra),
                 )
             )
     return scenarios

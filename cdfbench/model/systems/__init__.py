@@ -3,6 +3,7 @@
 from cdfbench.exceptions import UnknownName
 from cdfbench.model.systems.base import ControlAffineSystem as ControlAffineSystem
 from cdfbench.model.systems.base import UserSystem as UserSystem
+from cdfbench.model.systems.double_integrator import DoubleIntegrator as DoubleIntegrator
 from cdfbench.model.systems.dubins import DubinsCar as DubinsCar
 from cdfbench.model.systems.duffing import Duffing as Duffing
 from cdfbench.model.systems.integrator import SingleIntegrator as SingleIntegrator
@@ -11,6 +12,7 @@ SYSTEMS = {
     "duffing": Duffing,
     "single_integrator": SingleIntegrator,
     "dubins": DubinsCar,
+    "double_integrator": DoubleIntegrator,
 }
 
 

@@ -33,6 +33,12 @@ class ControlAffineSystem:
     def goal_dims(self) -> tuple[int, ...]:
         return tuple(range(self.n_x))
 
+    @property
+    def position_dims(self) -> tuple[int, ...]:
+        """The coordinates of the position: paths, speeds, plots and obstacles' plane. The
+        goal's coordinates unless the goal also fixes a velocity (the double integrator)."""
+        return self.goal_dims
+
     def spec(self) -> dict:
         """Name and parameters, as in a scenario file's [system] table."""
         return {"name": self.name}

@@ -1,0 +1,200 @@
+r"""MPC with discrete-time CBF constraints (after Zeng, Zhang and Sreenath 2021, the
+HybridRobotics MPC-CBF double-integrator example), one QP per sampling period.
+
+Over a horizon of N steps of the exact zero-order-hold discretisation x_{k+1} = A x_k + B u_k
+(period T, the controller's own), it minimises
+
+.. math::
+
+    \sum_{k=1}^{N-1} e_k^\top Q e_k + e_N^\top Q_N e_N + \sum_{k=0}^{N-1} u_k^\top R u_k,
+    \quad e_k = x_k - x_T,
+
+subject to the input box and, for every obstacle and k, h(x_{k+1}) >= (1 - gamma) h(x_k).
+The barrier h_o = c_o (||p - c||^2 - r^2 for a circle) is linearised at the previous
+solution's predicted states (shifted by one period; the LQR's rollout at the first solve),
+which makes the constraints linear in the inputs: one QP in the N m inputs (the states
+eliminated), solved through qpsolvers (piqp by default). h is convex, so its tangent
+under-estimates it and a sample that satisfies the linear row is outside the obstacle.
+Between samples the input is held; the closed loop is checked at every integration step
+like every other controller's, so a collision between samples counts.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import qpsolvers
+import scipy.linalg
+
+from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
+from cdfbench.controllers.qp_base import QPController
+from cdfbench.exceptions import ParameterError
+from cdfbench.model.systems import DoubleIntegrator, SingleIntegrator
+
+
+def discretise(A: np.ndarray, B: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """The exact zero-order-hold pair (A_d, B_d) of x' = A x + B u over ``period``."""
+    n, m = B.shape
+    block = np.zeros((n + m, n + m))
+    block[:n, :n], block[:n, n:] = A, B
+    full = scipy.linalg.expm(block * period)
+    return full[:n, :n], full[:n, n:]
+
+
+class MPCCBF(QPController):
+    """MPC-CBF on a linear system (the single and double integrators), module docstring.
+
+    Args:
+        solver: a qpsolvers backend (default in the studies: piqp).
+        horizon: N, the prediction steps.
+        period: T [s], the sampling period: one QP every T, the input held between.
+        gamma: the discrete CBF decay, in (0, 1].
+        q, terminal, r: Q = q I, Q_N = terminal I, R = r I.
+        eta: the hand-over radius (default: the scenario's), as every controller.
+        u_min, u_max, fallback, relax_weight, strict, solver_settings: as the other QP
+            controllers; the CBF rows are the relaxable ones.
+    """
+
+    name = "mpc_cbf"
+    preferred_solver = "piqp"  # the studies' default backend (qpsolvers' piqp takes no warm start)
+
+    @classmethod
+    def applies_to(cls, system) -> bool:
+        return isinstance(system, SingleIntegrator | DoubleIntegrator)
+
+    def __init__(
+        self,
+        solver: str,
+        *,
+        horizon: int = 8,
+        period: float = 0.2,
+        gamma: float = 0.3,
+        q: float = 10.0,
+        terminal: float = 100.0,
+        r: float = 1.0,
+        eta: float | None = None,
+        u_min=None,
+        u_max=None,
+        **qp_options,
+    ):
+        super().__init__(solver, **qp_options)
+        if (
+            isinstance(horizon, bool)
+            or not isinstance(horizon, int | float)
+            or horizon != int(horizon)
+            or horizon < 1
+        ):
+            raise ParameterError(f"{self.name}: horizon must be an integer >= 1, got {horizon!r}")
+        self.horizon = int(horizon)
+        self.period = check_number(self.name, "period", period)
+        self.gamma = check_number(self.name, "gamma", gamma)
+        if self.gamma > 1.0:
+            raise ParameterError(f"{self.name}: gamma must be in (0, 1], got {gamma}")
+        self.q = check_number(self.name, "q", q)
+        self.terminal = check_number(self.name, "terminal", terminal)
+        self.r = check_number(self.name, "r", r)
+        self._eta = None if eta is None else check_number(self.name, "eta", eta, strict=False)
+        self.eta = self._eta
+        self.set_design(u_min, u_max)
+
+    def params(self) -> dict:
+        return {
+            "horizon": self.horizon,
+            "period": self.period,
+            "gamma": self.gamma,
+            "q": self.q,
+            "terminal": self.terminal,
+            "r": self.r,
+            "eta": self.eta,
+            "fallback": self.fallback,
+        }
+
+    def reset(self, scenario) -> None:
+        self.eta = handover_radius(self._eta, scenario)
+        self.reset_design(scenario)
+        n, m, N = self.system.n_x, self.n_u, self.horizon
+        A, B = self.system.jacobians(self.target, self.lqr.u_eq)
+        self.A, self.B = discretise(A, B, self.period)
+        # X = Phi x0 + Gamma U, X = [x_1 .. x_N], U = [u_0 .. u_{N-1}]
+        self.Phi = np.vstack([np.linalg.matrix_power(self.A, k) for k in range(1, N + 1)])
+        self.Gamma = np.zeros((N * n, N * m))
+        for k in range(1, N + 1):
+            for j in range(k):
+                block = np.linalg.matrix_power(self.A, k - 1 - j) @ self.B
+                self.Gamma[(k - 1) * n : k * n, j * m : (j + 1) * m] = block
+        weights = np.concatenate([np.full((N - 1) * n, self.q), np.full(n, self.terminal)])
+        self.Qbar = np.diag(weights)
+        self.H = 2.0 * (self.Gamma.T @ self.Qbar @ self.Gamma + self.r * np.eye(N * m))
+        self.X_T = np.tile(self.target, N)
+        self.lb, self.ub = np.tile(self.u_min, N), np.tile(self.u_max, N)
+        self._plan = None  # the last solution's inputs (N, m)
+        self._next_solve, self._held = -math.inf, None
+
+    def reference(self, x):
+        return self.lqr(x)
+
+    def _guess(self, x: np.ndarray) -> np.ndarray:
+        """The predicted states x_0 .. x_N the barriers are linearised at: the last plan
+        shifted by a period (its last input repeated), or the LQR's rollout."""
+        n, N = self.system.n_x, self.horizon
+        if self._plan is None:
+            states, xk = [x], x
+            for _ in range(N):
+                xk = self.A @ xk + self.B @ np.clip(self.lqr(xk), self.u_min, self.u_max)
+                states.append(xk)
+            return np.array(states)
+        U = np.vstack([self._plan[1:], self._plan[-1:]]).reshape(-1)
+        X = (self.Phi @ x + self.Gamma @ U).reshape(N, n)
+        return np.vstack([x, X])
+
+    def build_qp(self, t, x):
+        """Variables: the N m inputs; rows: one discrete CBF row per obstacle and step."""
+        n, N = self.system.n_x, self.horizon
+        free = self.Phi @ x  # the states' part that does not depend on U
+        q = 2.0 * self.Gamma.T @ self.Qbar @ (free - self.X_T)
+        points = self._guess(x)  # x_0 = x, then the predicted x_1 .. x_N
+        offsets = np.vstack([x, free.reshape(N, n)])  # x_k's U-free part, k = 0..N
+        blocks = np.vstack([np.zeros((1, n, N * self.n_u)), self.Gamma.reshape(N, n, -1)])
+        keep = 1.0 - self.gamma
+        rows, rhs = [], []
+        self._barrier_min = math.inf
+        for ob in self.scenario.grown_obstacles:
+            a = ob.grad_c(points)  # (N + 1, n): the tangent of h at each linearisation point
+            lin = (
+                np.einsum("kn,kn->k", a, offsets) + ob.c(points) - np.einsum("kn,kn->k", a, points)
+            )
+            a_gamma = np.einsum("kn,knj->kj", a, blocks)  # h_lin(x_k) = a_gamma_k U + lin_k
+            rows.append(-(a_gamma[1:] - keep * a_gamma[:-1]))  # h(x_{k+1}) >= keep h(x_k)
+            rhs.append(lin[1:] - keep * lin[:-1])
+            self._barrier_min = min(self._barrier_min, float(ob.c(x)))
+        problem = qpsolvers.Problem(self.H, q, np.vstack(rows), np.concatenate(rhs),
+                                    lb=self.lb, ub=self.ub)  # fmt: skip
+        return problem, np.arange(N * len(rows))
+
+    def control(self, t, x):
+        x = self.check_state(x, self.system.n_x)
+        if self.eta > 0 and np.linalg.norm(x - self.target) <= self.eta:
+            return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver, mode="local")
+        if self._held is not None and t < self._next_solve - 1e-9:
+            start = time.perf_counter_ns()
+            u = self._held
+            info = StepInfo(
+                QPStatus.NO_QP,
+                self.solver,
+                build_time=(time.perf_counter_ns() - start) * 1e-9,
+                mode="hold",
+            )
+            return u, info
+        u, info = self.solve_step(
+            t, x, barrier_min=self._barrier_min if hasattr(self, "_barrier_min") else math.nan
+        )
+        solution = self.last_solution
+        if solution is not None and np.all(np.isfinite(solution[: self.horizon * self.n_u])):
+            self._plan = np.asarray(solution[: self.horizon * self.n_u]).reshape(
+                self.horizon, self.n_u
+            )
+        self._held = u
+        self._next_solve = t + self.period
+        return u, info
