@@ -32,6 +32,10 @@ class ClosedFormController(Controller):
     def applies_to(cls, system) -> bool:
         return isinstance(system, SingleIntegrator)
 
+    @classmethod
+    def applies_to_obstacles(cls, obstacles, system) -> bool:
+        return sphere_arrays(obstacles, system.n_x) is not None
+
     def __init__(self, *, goal_radius: float | None = None, u_bound: float | None = None):
         self._goal_radius = None
         if goal_radius is not None:

@@ -98,6 +98,11 @@ class HOCBF(CLFCBFQP):
     def applies_to(cls, system) -> bool:
         return isinstance(system, DoubleIntegrator)
 
+    @classmethod
+    def applies_to_obstacles(cls, obstacles, system) -> bool:
+        positions = tuple(range(getattr(system, "n", 0)))
+        return all(type(ob) is Sphere and ob.dims == positions for ob in obstacles)
+
     def __init__(self, solver: str, *, gamma1: float = 1.0, gamma2: float = 1.0, **options):
         if "gamma" in options:
             raise ParameterError(f"{self.name} has gamma1 and gamma2, not gamma")

@@ -11,7 +11,8 @@ Over a horizon of N steps of the exact zero-order-hold discretisation x_{k+1} = 
 
 subject to the input box and, for every obstacle and k, h(x_{k+1}) >= (1 - gamma) h(x_k).
 The barrier h_o = c_o (||p - c||^2 - r^2 for a circle) is linearised at the previous
-solution's predicted states (shifted by one period; the LQR's rollout at the first solve),
+solution's predicted states (shifted by one period; the LQR's rollout at the first solve;
+a predicted state inside the obstacle moved to the surface point facing the state),
 which makes the constraints linear in the inputs: one QP in the N m inputs (the states
 eliminated), solved through qpsolvers (piqp by default). h is convex, so its tangent
 under-estimates it and a sample that satisfies the linear row is outside the obstacle.
@@ -31,6 +32,7 @@ import scipy.linalg
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.exceptions import ParameterError
+from cdfbench.model.obstacles import Sphere
 from cdfbench.model.systems import DoubleIntegrator, SingleIntegrator
 
 
@@ -41,6 +43,27 @@ def discretise(A: np.ndarray, B: np.ndarray, period: float) -> tuple[np.ndarray,
     block[:n, :n], block[:n, n:] = A, B
     full = scipy.linalg.expm(block * period)
     return full[:n, :n], full[:n, n:]
+
+
+def _outside(ob, points: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The linearisation points of obstacle ``ob``: each predicted state, but one inside the
+    obstacle moved to the surface point facing the current state x (a sphere; else to x),
+    where the tangent is the supporting half-space on x's side (the tangent at a point
+    inside excludes nearly everything, and a radial projection past the centre lands on
+    the far side)."""
+    at = points.copy()
+    inside = ob.c(points) <= 0.0
+    inside[0] = False  # x_0 is the measured state: exact
+    if not inside.any():
+        return at
+    if isinstance(ob, Sphere):  # the surface point facing the current state
+        dims = list(ob.dims)
+        ray = x[dims] - ob.center
+        for k in np.flatnonzero(inside):
+            at[k, dims] = ob.center + ob.radius * ray / np.linalg.norm(ray)
+    else:
+        at[inside] = x
+    return at
 
 
 class MPCCBF(QPController):
@@ -80,14 +103,10 @@ class MPCCBF(QPController):
         **qp_options,
     ):
         super().__init__(solver, **qp_options)
-        if (
-            isinstance(horizon, bool)
-            or not isinstance(horizon, int | float)
-            or horizon != int(horizon)
-            or horizon < 1
-        ):
-            raise ParameterError(f"{self.name}: horizon must be an integer >= 1, got {horizon!r}")
-        self.horizon = int(horizon)
+        steps = check_number(self.name, "horizon", horizon)
+        if steps != int(steps):
+            raise ParameterError(f"{self.name}: horizon must be an integer, got {horizon!r}")
+        self.horizon = int(steps)
         self.period = check_number(self.name, "period", period)
         self.gamma = check_number(self.name, "gamma", gamma)
         if self.gamma > 1.0:
@@ -161,7 +180,8 @@ class MPCCBF(QPController):
         rows, rhs = [], []
         self._barrier_min = math.inf
         for ob in self.scenario.grown_obstacles:
-            a = ob.grad_c(points)  # (N + 1, n): the tangent of h at each linearisation point
+            at = _outside(ob, points, x)
+            a = ob.grad_c(at)  # (N + 1, n): the tangent of h at each linearisation point
             lin = (
                 np.einsum("kn,kn->k", a, offsets) + ob.c(points) - np.einsum("kn,kn->k", a, points)
             )

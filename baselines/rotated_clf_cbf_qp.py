@@ -71,6 +71,10 @@ class RotatedCLFCBFQP(CLFCBFQP):
     def applies_to(cls, system) -> bool:
         return isinstance(system, SingleIntegrator) and system.n_x == 2
 
+    @classmethod
+    def applies_to_obstacles(cls, obstacles, system) -> bool:
+        return sphere_arrays(obstacles, 2) is not None
+
     def __init__(self, solver: str, *, theta_max: float = 1.2, **options):
         super().__init__(solver, **options)
         self.theta_max = check_number(self.name, "theta_max", theta_max, strict=False)

@@ -20,18 +20,26 @@ CASES = [  # controller, solver, scene
     ("clf_cbf_qp", "piqp", "planar"),
     ("grad_rho", None, "planar"),
     ("cbf_qp_native", "piqp", "car"),
+    ("clf_cbf_qp_rotated", "cbf_exact", "planar"),
+    ("apf", None, "planar"),
+    ("nav_fn", None, "planar"),
+    ("mpc_cbf", "piqp", "planar"),
+    ("hocbf", "cbf_exact", "double"),
+    ("qp_cdf", "cdf_exact", "double"),
 ]
+HAS_NO_HANDOVER = {"nominal"}  # the LQR everywhere: there is nothing to hand over
 
 
 def scene(kind, radius):
     if kind == "car":
         return replace(dubins_scenario(), handover_radius=radius)
-    field = random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
+    system = "double_integrator" if kind == "double" else "single_integrator"
+    field = random_scenarios(0, n_fields=1, systems=(system,))[0]
     return replace(field, handover_radius=radius)
 
 
 def test_every_registered_controller_is_covered():
-    assert {c for c, _, _ in CASES} == set(CONTROLLERS)
+    assert {c for c, _, _ in CASES} | HAS_NO_HANDOVER == set(CONTROLLERS)
 
 
 @pytest.mark.parametrize("name,solver,kind", CASES)
@@ -40,8 +48,9 @@ def test_inside_the_radius_every_controller_applies_the_lqr(name, solver, kind, 
     scenario = scene(kind, radius)
     ctrl = make_controller(name, scenario, solver=solver)
     ctrl.reset(scenario)
-    offset = np.array([-0.6, 0.8])  # a unit vector
     target = scenario.target
+    offset = np.zeros(target.size)
+    offset[:2] = [-0.6, 0.8]  # a unit vector (at rest for the double integrator)
     inside = target + 0.9 * radius * offset
     outside = target + 1.2 * radius * offset
     if kind == "car":

@@ -231,5 +231,8 @@ def test_where_they_apply_and_bad_parameters():
     ellipses = load_scenario(
         Path(__file__).parent.parent / "examples" / "dubins_three_obstacles.toml"
     )
-    with pytest.raises(ControllerError, match="circle"):
-        reset("apf", ellipses)
+    with pytest.raises(NotApplicable, match="circles"):
+        make_controller("apf", ellipses)
+    apf = make_controller("apf", collinear_scenario())
+    with pytest.raises(ControllerError, match="circle"):  # reset on a scene it was not built for
+        apf.reset(ellipses.design())

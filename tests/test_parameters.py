@@ -17,15 +17,24 @@ ZERO_ALLOWED = {
     "goal_radius",
     "min_speed",
     "guard_gain",
+    "theta_max",  # no rotation: the plain CLF-CBF-QP
+    "k_rep",  # no repulsion
 }  # a radius or threshold may be 0: off
+LOWER = {"kappa": 1}  # a navigation function's exponent is at least 1
 
 
 def numeric_parameters(cls):
     """(name, default) of every keyword parameter with a number as default, the QP base's
     included (its ``**qp_options``)."""
     found = {}
-    for klass in (cls, QPController) if issubclass(cls, QPController) else (cls,):
+    dropped = getattr(cls, "dropped_parameters", ())
+    classes = [k for k in cls.__mro__ if "__init__" in vars(k) and k.__module__ != "builtins"]
+    for klass in classes:
+        if klass.__name__ == "Controller":
+            continue
         for name, p in inspect.signature(klass.__init__).parameters.items():
+            if name in dropped:
+                continue
             default = p.default
             optional_number = default is None and str(p.annotation) == "float | None"
             if optional_number or (
@@ -50,15 +59,18 @@ CASES = [
 
 def test_every_controller_has_checked_parameters():
     names = {case[0] for case in CASES}
-    assert names == {"qp_cdf", "clf_cbf_qp", "cbf_qp_native", "grad_rho", "HeadingLaw"}
-    assert len(CASES) >= 30
+    assert names == set(CONTROLLERS) - {"nominal"} | {"HeadingLaw"}  # the nominal has none
+    assert len(CASES) >= 50
 
 
 def message(owner, param, value):
     """The whole message, anchored: the owner, the parameter, its range, the value given."""
     name = "heading" if owner == "HeadingLaw" else owner
-    sign = ">=" if param in ZERO_ALLOWED else ">"
-    return rf"^{re.escape(name)}: {param} must be a number {sign} 0, got {re.escape(repr(value))}$"
+    sign = ">=" if param in ZERO_ALLOWED or param in LOWER else ">"
+    low = LOWER.get(param, 0)
+    return (
+        rf"^{re.escape(name)}: {param} must be a number {sign} {low}, got {re.escape(repr(value))}$"
+    )
 
 
 @pytest.mark.parametrize("owner,cls,param,default", CASES, ids=[f"{c[0]}.{c[2]}" for c in CASES])

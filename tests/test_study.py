@@ -56,7 +56,9 @@ def test_every_controller_runs_the_same_starts_and_the_same_budget(tiny_study):
     for (system, _, _), g in runs.groupby(["system", "controller", "setting"]):
         assert len(g) == expected[system]
     tuning = pd.read_csv(tiny_study / "results" / "study" / "tuning.csv")
-    assert set(tuning.groupby(["system", "controller"]).size()) == {TINY.budget}
+    sizes = tuning.groupby(["system", "controller"]).size()
+    assert set(sizes.drop(index="nominal", level="controller")) == {TINY.budget}
+    assert set(sizes.xs("nominal", level="controller")) == {1}  # nothing to tune
     tuned = tomllib.loads((tiny_study / "results" / "tuned.toml").read_text())
     chosen = tuning[tuning["chosen"]]
     for r in chosen.itertuples():
@@ -98,7 +100,7 @@ def test_the_report_opens_with_findings_computed_from_the_runs(tiny_study):
 def test_configurations_are_seeded_in_range_and_start_with_the_defaults():
     for name, space in SEARCH_SPACES.items():
         configs = configurations(name, 24)
-        assert len(configs) == 24 and configs[0] == {}
+        assert len(configs) == (24 if space else 1) and configs[0] == {}  # nominal: no knobs
         assert configs == configurations(name, 24)
         for config in configs[1:]:
             assert set(config) == set(space)
@@ -110,6 +112,23 @@ def test_configurations_are_seeded_in_range_and_start_with_the_defaults():
             u = (np.log([c[key] for c in configs[1:]]) - math.log(lo)) / math.log(hi / lo)
             strata = np.clip((u * 23).astype(int), 0, 22)
             assert len(set(strata)) >= 21  # rounding to 4 digits may move an edge draw
+
+
+def test_a_new_controller_leaves_the_others_configurations_unchanged(monkeypatch):
+    before = {name: configurations(name, 24) for name in SEARCH_SPACES}
+    monkeypatch.setitem(SEARCH_SPACES, "aaa_new", {"k": (1.0, 10.0)})
+    for name, configs in before.items():
+        assert configurations(name, 24) == configs
+
+
+def test_the_double_integrator_study_is_smaller_and_mpc_cbf_runs_there_by_default():
+    from cdfbench.studies.study import DEFAULT_ONLY_ON, DEFAULT_SIZE, system_size
+
+    small = system_size("double_integrator", DEFAULT_SIZE)
+    assert (small.fields, small.starts, small.train_fields, small.train_starts) == (10, 10, 3, 4)
+    assert small.budget == DEFAULT_SIZE.budget  # the same tuning budget
+    assert system_size("single_integrator", DEFAULT_SIZE) == DEFAULT_SIZE
+    assert DEFAULT_ONLY_ON["mpc_cbf"] == ("double_integrator",)
 
 
 def test_choose_takes_the_fewest_collisions_then_the_shortest_charged_time():

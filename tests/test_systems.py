@@ -6,13 +6,21 @@ import numpy as np
 import pytest
 
 from cdfbench.model.lqr import compute_lqr
-from cdfbench.model.systems import DubinsCar, Duffing, SingleIntegrator, UserSystem
+from cdfbench.model.systems import (
+    DoubleIntegrator,
+    DubinsCar,
+    Duffing,
+    SingleIntegrator,
+    UserSystem,
+)
 
 SYSTEMS = {
     "duffing": Duffing(0.1),
     "duffing_damped": Duffing(0.7),
     "single_integrator_3": SingleIntegrator(3),
     "dubins": DubinsCar(),
+    "double_integrator": DoubleIntegrator(2),
+    "double_integrator_3": DoubleIntegrator(3),
 }
 
 

@@ -99,6 +99,12 @@ class Controller:
         return True
 
     @classmethod
+    def applies_to_obstacles(cls, obstacles, system) -> bool:
+        """Whether the controller is defined among these (grown) obstacles on ``system``
+        (a law built for circles says no to an ellipse: "not applicable", not an error)."""
+        return True
+
+    @classmethod
     def solver_applies(cls, solver: str, system) -> bool:
         """Whether ``solver`` can solve this controller's QP on ``system`` (the grid offers
         only those); a structure-exploiting solver may handle only some shapes."""

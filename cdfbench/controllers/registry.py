@@ -146,7 +146,8 @@ def controlled_system(name: str, scenario):
 
 
 def is_applicable(name: str, scenario) -> bool:
-    return controller_class(name).applies_to(controlled_system(name, scenario))
+    cls, system = controller_class(name), controlled_system(name, scenario)
+    return cls.applies_to(system) and cls.applies_to_obstacles(scenario.grown_obstacles, system)
 
 
 def solver_applies(name: str, solver: str, scenario) -> bool:
@@ -157,8 +158,10 @@ def solver_applies(name: str, solver: str, scenario) -> bool:
 def why_not_applicable(name: str, scenario, solver: str | None = None) -> str:
     """Why controller ``name`` (with ``solver``) cannot run on ``scenario``; "" if it can."""
     system = controlled_system(name, scenario)
-    if not is_applicable(name, scenario):
+    if not controller_class(name).applies_to(system):
         return f"controller '{name}' does not apply to {scenario.system.name}"
+    if not is_applicable(name, scenario):
+        return f"controller '{name}' does not apply among these obstacles (circles/spheres only)"
     if solver not in (None, "none") and not solver_applies(name, solver, scenario):
         return (
             f"solver '{solver}' does not solve {name}'s QP on {system.name} ({system.n_u} inputs)"

@@ -29,6 +29,8 @@ from cdfbench.report.paired import (
 )
 
 REFERENCE = "qp_cdf"
+BARRIER_REFERENCE = "clf_cbf_qp"  # the established filter: the baselines' second table
+NEW_BASELINES = ("clf_cbf_qp_rotated", "apf", "nav_fn", "nominal", "grad_rho")
 SETTINGS = ("defaults", "tuned")
 METRICS = {  # paired continuous metrics: column -> (label, unit)
     "time_to_goal": ("time to goal", "s"),
@@ -139,11 +141,14 @@ def compare(pairs: pd.DataFrame) -> dict:
     return row
 
 
-def paired_table(runs: pd.DataFrame, setting: str) -> pd.DataFrame:
-    """QP-CDF against every other controller of one system at ``setting``, Holm-adjusted
-    over every p-value of the table."""
-    others = [c for c in dict.fromkeys(runs["controller"]) if c != REFERENCE]
-    rows = [{"against": b, **compare(_pairs(runs, REFERENCE, b, setting, setting))} for b in others]
+def paired_table(runs: pd.DataFrame, setting: str, reference: str = REFERENCE,
+                 against=None) -> pd.DataFrame:  # fmt: skip
+    """``reference`` (QP-CDF) against every other controller of one system (or those of
+    ``against``) at ``setting``, Holm-adjusted over every p-value of the table."""
+    others = [c for c in dict.fromkeys(runs["controller"]) if c != reference]
+    if against is not None:
+        others = [c for c in others if c in against]
+    rows = [{"against": b, **compare(_pairs(runs, reference, b, setting, setting))} for b in others]
     if not rows:
         return pd.DataFrame()
     table = pd.DataFrame(rows)
@@ -417,14 +422,15 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
         clusters = sys_runs["cluster"].nunique()
         per = len(sys_runs) // max(1, len(summary))
         unit = "starts of the one scene" if system == "duffing" else "fields"
+        sized = meta.get("sizes", {}).get(system, size)
         lines = [
             f"### {system}",
             "",
             f"{per:,} starts per row: "
             + (
-                f"{size['fields'] * size['starts']:,} seeded starts of the paper's scene"
+                f"{sized['fields'] * sized['starts']:,} seeded starts of the paper's scene"
                 if system == "duffing"
-                else f"{size['fields']} fields x {size['starts']} starts"
+                else f"{sized['fields']} fields x {sized['starts']} starts"
             )
             + f", seed {meta['eval_seed']}. Intervals: 95% percentile bootstrap over the "
             f"{clusters} {unit} ({RESAMPLES} resamples).",
@@ -442,6 +448,17 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
                 f"across the {unit}; p-values Holm-adjusted within the table):",
                 "",
                 *paired_markdown(table),
+                "",
+            ]
+        last = settings[-1]
+        versus = [c for c in NEW_BASELINES if c in set(sys_runs["controller"])]
+        if BARRIER_REFERENCE in set(sys_runs["controller"]) and versus:
+            against_clf = paired_table(sys_runs, last, BARRIER_REFERENCE, versus)
+            lines += [
+                f"Paired, {last} parameters, {BARRIER_REFERENCE} against the other baselines "
+                f"(differences are {BARRIER_REFERENCE} minus the other; columns as above):",
+                "",
+                *paired_markdown(against_clf, BARRIER_REFERENCE),
                 "",
             ]
         mdds = [m for t in paired.values() if len(t) for m in t["mdd"] if math.isfinite(m)]
@@ -524,6 +541,8 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
         ]
         name = save_figure(plot_pareto(tuning), fig_dir, "study_pareto", formats, dpi)
         tuning_lines += ["", f"![tuning Pareto fronts](figures/{name})", ""]
+    kappa_csv = study_dir / "nav_kappa.csv"
+    kappa_lines = navigation_kappa_markdown(pd.read_csv(kappa_csv)) if kappa_csv.exists() else []
     body = [
         "## Comparison study",
         "",
@@ -531,6 +550,7 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
         "columns are defined in `docs/results.md` (study section).",
         "",
         *sections,
+        *kappa_lines,
         *tuning_lines,
     ]
     reports.mkdir(parents=True, exist_ok=True)
@@ -538,6 +558,30 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
     path = reports / "study.md"
     path.write_text("\n".join(body) + "\n")
     return path
+
+
+def navigation_kappa_markdown(check: pd.DataFrame) -> list[str]:
+    """The section on kappa (:mod:`cdfbench.studies.navigation`): per kappa, the fields where
+    phi has a spurious minimum, so it is not a navigation function there."""
+    seeds = int(check["grid"].iloc[0])
+    lines = [
+        "### Navigation function: where kappa is too small",
+        "",
+        f"phi with exponent kappa is a navigation function only above a scene-dependent bound. "
+        f"On {check['field'].nunique()} evaluation fields, normalised gradient descent of phi "
+        f"from a {seeds} x {seeds} grid of free starts found local minima away from the goal "
+        "(each such field: phi is not a navigation function there, and u = -K grad phi can "
+        "park in them):",
+        "",
+        "| kappa | fields with a spurious minimum | minima found |",
+        "|---|---|---|",
+    ]
+    for kappa, group in check.groupby("kappa"):
+        bad = int((group["spurious_minima"] > 0).sum())
+        lines.append(
+            f"| {kappa:g} | {bad} of {len(group)} | {int(group['spurious_minima'].sum())} |"
+        )
+    return lines + [""]
 
 
 def _profiles(runs: pd.DataFrame) -> dict[str, pd.DataFrame]:

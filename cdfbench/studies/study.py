@@ -58,6 +58,7 @@ DEFAULT_CONTROLLERS = (
 # period, ~0.1 s a run, 440 s per planar system at the default size, so by default only on
 # its authors' system; --controllers mpc_cbf runs it wherever it applies (decision Y10)
 DEFAULT_ONLY_ON = {"mpc_cbf": ("double_integrator",)}
+KAPPA_FIELDS = 10  # evaluation fields of the navigation function's kappa check
 EVAL_SEED, TRAIN_SEED = 100, 1  # fields are default_rng([seed, index]): disjoint streams
 DUFFING_BOX = ((-2.0, 2.0), (-2.0, 2.0))  # where the Duffing study draws its starts
 
@@ -457,6 +458,15 @@ def run_study(
     tmp = study_dir / "runs.csv.tmp"
     runs.to_csv(tmp, index=False)
     os.replace(tmp, study_dir / "runs.csv")
+    kappa_csv = study_dir / "nav_kappa.csv"
+    kappa_csv.unlink(missing_ok=True)
+    if "single_integrator" in systems and any(n == "nav_fn" for _, n, _, _ in plan):
+        from cdfbench.studies.navigation import kappa_check
+
+        chosen = tuned.get("single_integrator", {}).get("nav_fn", {})
+        kappas = sorted({1.0, 2.0, 4.0, 8.0, float(chosen.get("kappa", 4.0))})
+        fields = study_scenes("single_integrator", eval_seed, min(size.fields, KAPPA_FIELDS), 1)
+        kappa_check(fields, kappas).to_csv(kappa_csv, index=False)
     tuning = pd.concat(tuning_rows, ignore_index=True) if tuning_rows else pd.DataFrame()
     if tune:
         tuning.to_csv(study_dir / "tuning.csv", index=False)
@@ -468,6 +478,7 @@ def run_study(
         json.dumps(
             {
                 "size": asdict(size),
+                "sizes": {system: asdict(system_size(system, size)) for system in systems},
                 "eval_seed": eval_seed,
                 "train_seed": train_seed,
                 "systems": list(systems),
