@@ -9,7 +9,6 @@ import re
 import pytest
 
 from cdfbench.controllers import CONTROLLERS, HeadingLaw
-from cdfbench.controllers.qp_base import QPController
 from cdfbench.exceptions import ParameterError
 
 ZERO_ALLOWED = {
