@@ -111,6 +111,12 @@ def installed_solvers(wanted: Sequence[str] | None = None) -> list[str]:
     return list(wanted)
 
 
+# registered controllers the default grid leaves out (``--controllers`` still runs them)
+NOT_IN_DEFAULT_GRID = {
+    "clf_cbf_qp_rotated": "its QP has CLF-CBF-QP's shape, whose solver study the grid has",
+}
+
+
 def build_grid(
     suites: Iterable[str] = ("duffing", "dubins", "random_obstacles"),
     controllers: Sequence[str] | None = None,
@@ -133,7 +139,7 @@ def build_grid(
     from cdfbench.bench.scenario_files import check_controllers, load_scenario
     from cdfbench.solvers.qp import SETTINGS_PRESETS
 
-    controllers = list(controllers or CONTROLLERS)
+    controllers = list(controllers or [c for c in CONTROLLERS if c not in NOT_IN_DEFAULT_GRID])
     for name in controllers:
         if name not in CONTROLLERS:
             raise UnknownName("controller", name, CONTROLLERS)

@@ -40,6 +40,7 @@ SYSTEM_KEYS = {
     "duffing": {"name", "damping"},
     "single_integrator": {"name", "n"},
     "dubins": {"name"},
+    "double_integrator": {"name", "n"},
 }
 OBSTACLE_KEYS = {
     "circle": {"shape", "center", "radius", "sensing_radius"},
@@ -182,7 +183,8 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
             problems.add(f"{where}.shape", f"must be one of {sorted(OBSTACLE_KEYS)}, got {shape!r}")
             continue
         problems.unknown(f"{where}.", ob, OBSTACLE_KEYS[shape])
-        dims = 2 if system is not None and system.name == "dubins" else n_x
+        # obstacles act on the position: the car's plane, the double integrator's p
+        dims = len(system.position_dims) if system is not None else n_x
         centre = _vector(problems, f"{where}.center", ob.get("center"), dims)
         before = len(problems.messages)
         try:

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from cdfbench.controllers import make_controller
-from cdfbench.model.systems import DubinsCar
+from cdfbench.model.systems import DoubleIntegrator, DubinsCar
 from cdfbench.report.stats import wilson_interval
 from cdfbench.studies.defaults import default_region, default_solver, runs_batched
 
@@ -39,7 +39,8 @@ def start_grid(scenario, resolution: int, region=None, headings: str = "goal", s
     """(states, plane points, inside): a resolution x resolution grid of starts.
 
     The car starts facing the goal (``headings="goal"``) or at headings drawn uniformly
-    from [-pi, pi) by ``numpy.random.default_rng(seed)`` (``"random"``).
+    from [-pi, pi) by ``numpy.random.default_rng(seed)`` (``"random"``); the double
+    integrator at rest.
     """
     if headings not in HEADINGS:
         raise ValueError(f"headings must be one of {HEADINGS}, got {headings!r}")
@@ -55,6 +56,8 @@ def start_grid(scenario, resolution: int, region=None, headings: str = "goal", s
         else:
             heading = np.random.default_rng(seed).uniform(-np.pi, np.pi, len(plane))
         states = np.column_stack([plane, heading])
+    elif isinstance(system, DoubleIntegrator):  # at rest
+        states = np.column_stack([plane, np.zeros((len(plane), system.n_x - 2))])
     else:
         states = plane.copy()
     # inside an obstacle grown by the body: refused as a start by every scenario, not run

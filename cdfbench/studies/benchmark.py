@@ -14,7 +14,17 @@ DEFAULT_SUITES = ("duffing", "dubins", "random_obstacles")
 QUICK_SUITES = ("dubins", "random_obstacles")
 QUICK_OPTIONS = {"random_obstacles": {"n_fields": 1, "n_starts": 1}}
 QUICK_SOLVERS = ("piqp", "cdf_exact")
-DEFAULT_BASINS = {"qp_cdf": 30, "grad_rho": 30, "clf_cbf_qp": 30}  # grid points per axis
+DEFAULT_BASINS = {  # grid points per axis (MPC-CBF runs one start at a time: fewer)
+    "qp_cdf": 30,
+    "grad_rho": 30,
+    "clf_cbf_qp": 30,
+    "clf_cbf_qp_rotated": 30,
+    "apf": 30,
+    "nav_fn": 30,
+    "nominal": 30,
+    "hocbf": 30,
+    "mpc_cbf": 12,
+}
 
 
 def _stderr(message: str) -> None:
@@ -42,17 +52,21 @@ def grid_solvers(solvers, *, quick: bool = False, qpsolvers_only: bool = False):
 def write_default_basins(
     reports_dir, jobs: int, fast: bool = True, log=_stderr, formats=("png",), dpi: int = 150
 ) -> Path:
-    """The default report's basin maps, 30 x 30: the Duffing scene, random field 0, and
-    field 0 for the car facing the goal and at random headings."""
+    """The default report's basin maps, 30 x 30 (MPC-CBF 12 x 12): the Duffing scene, random
+    field 0, field 0 for the car facing the goal and at random headings, and field 0 for the
+    double integrator (starts at rest)."""
     from cdfbench.bench.suites import suite_scenarios
+    from cdfbench.bench.suites.random_obstacles import random_scenarios
     from cdfbench.studies.basins import write_basins
 
     duffing = suite_scenarios("duffing")[0]
     fields = suite_scenarios("random_obstacles", 0)
     field = next(s for s in fields if s.system.name == "single_integrator")
     car = next(s for s in fields if s.system.name == "dubins")
+    double = random_scenarios(0, n_fields=1, systems=("double_integrator",))[0]
     sections = []
-    for scenario, headings in ((duffing, "goal"), (field, "goal"), (car, "goal"), (car, "random")):
+    scenes = ((duffing, "goal"), (field, "goal"), (car, "goal"), (car, "random"), (double, "goal"))
+    for scenario, headings in scenes:
         log(
             f"basin maps of {scenario.name}"
             + (" at random headings" if headings == "random" else "")

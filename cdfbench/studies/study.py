@@ -385,7 +385,7 @@ def run_study(
             f"the controllers {', '.join(controllers)} apply to none of the systems "
             f"{', '.join(systems)}"
         )
-    pieces = sum((size.budget if tune else 0) + (2 if tune else 1) for _ in plan)
+    pieces = sum((len(configurations(n, size.budget)) + 2 if tune else 1) for _, n, _, _ in plan)
     log(
         f"study: {len(plan)} (system, controller) pairs, {pieces} pieces; "
         f"{size.fields} x {size.starts} evaluation starts (seed {eval_seed}), "
