@@ -22,7 +22,8 @@ class ClosedFormController(Controller):
 
     Within ``goal_radius`` of the target the LQR takes over (the scenario's
     ``handover_radius`` by default, as for every controller); elsewhere the law's velocity is
-    rescaled so that max_i |u_i| <= ``u_bound`` with its direction kept (as grad rho does).
+    rescaled so that max_i |u_i| <= ``u_bound`` with its direction kept (as grad rho does;
+    by default the largest symmetric box inside the scenario's).
     Subclasses give the law's kind and parameters (:meth:`law_parameters`).
     """
 
@@ -60,7 +61,8 @@ class ClosedFormController(Controller):
         self.lqr = compute_lqr(self.system, self.target)
         self.K = np.ascontiguousarray(self.lqr.K)
         self.goal_radius = handover_radius(self._goal_radius, scenario)
-        self.u_bound = float(np.min(scenario.u_max) if self._u_bound is None else self._u_bound)
+        box = min(np.min(scenario.u_max), np.min(-np.asarray(scenario.u_min)))  # symmetric inside
+        self.u_bound = float(box if self._u_bound is None else self._u_bound)
         self.lo, self.hi = np.asarray(scenario.u_min, float), np.asarray(scenario.u_max, float)
         head = [float(self.kind), self.goal_radius, self.u_bound]
         self.law = np.array(head + list(self.law_parameters(scenario)), dtype=float)

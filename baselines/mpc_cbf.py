@@ -15,7 +15,9 @@ solution's predicted states (shifted by one period; the LQR's rollout at the fir
 a predicted state inside the obstacle moved to the surface point facing the state),
 which makes the constraints linear in the inputs: one QP in the N m inputs (the states
 eliminated), solved through qpsolvers (piqp by default). h is convex, so its tangent
-under-estimates it and a sample that satisfies the linear row is outside the obstacle.
+under-estimates it and a sample that satisfies the linear row is outside the obstacle; the
+right side, (1 - gamma) times the tangent at x_k, is linearised too, so the decay enforced is
+that of the tangents.
 Between samples the input is held; the closed loop is checked at every integration step
 like every other controller's, so a collision between samples counts.
 """
@@ -31,8 +33,8 @@ import scipy.linalg
 
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import QPController
-from cdfbench.exceptions import ParameterError
-from cdfbench.model.obstacles import Sphere
+from cdfbench.exceptions import ControllerError, ParameterError
+from cdfbench.model.obstacles import Ellipse, Sphere
 from cdfbench.model.systems import DoubleIntegrator, SingleIntegrator
 
 
@@ -66,6 +68,9 @@ def _outside(ob, points: np.ndarray, x: np.ndarray) -> np.ndarray:
     return at
 
 
+MAX_HORIZON = 200  # steps: the condensed QP's matrices grow as N^2
+
+
 class MPCCBF(QPController):
     """MPC-CBF on a linear system (the single and double integrators), module docstring.
 
@@ -87,6 +92,11 @@ class MPCCBF(QPController):
     def applies_to(cls, system) -> bool:
         return isinstance(system, SingleIntegrator | DoubleIntegrator)
 
+    @classmethod
+    def applies_to_obstacles(cls, obstacles, system) -> bool:
+        """Circles and ellipses: their c is convex, so a tangent row under-estimates it."""
+        return all(isinstance(ob, Sphere | Ellipse) for ob in obstacles)
+
     def __init__(
         self,
         solver: str,
@@ -104,8 +114,10 @@ class MPCCBF(QPController):
     ):
         super().__init__(solver, **qp_options)
         steps = check_number(self.name, "horizon", horizon)
-        if steps != int(steps):
-            raise ParameterError(f"{self.name}: horizon must be an integer, got {horizon!r}")
+        if steps != int(steps) or steps > MAX_HORIZON:
+            raise ParameterError(
+                f"{self.name}: horizon must be an integer <= {MAX_HORIZON}, got {horizon!r}"
+            )
         self.horizon = int(steps)
         self.period = check_number(self.name, "period", period)
         self.gamma = check_number(self.name, "gamma", gamma)
@@ -131,6 +143,12 @@ class MPCCBF(QPController):
         }
 
     def reset(self, scenario) -> None:
+        ratio = self.period / scenario.dt
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+            raise ControllerError(
+                f"{self.name}: period {self.period:g} s is not a multiple of the scenario's "
+                f"dt = {scenario.dt:g} s (the input is held over whole steps)"
+            )
         self.eta = handover_radius(self._eta, scenario)
         self.reset_design(scenario)
         n, m, N = self.system.n_x, self.n_u, self.horizon
@@ -182,9 +200,8 @@ class MPCCBF(QPController):
         for ob in self.scenario.grown_obstacles:
             at = _outside(ob, points, x)
             a = ob.grad_c(at)  # (N + 1, n): the tangent of h at each linearisation point
-            lin = (
-                np.einsum("kn,kn->k", a, offsets) + ob.c(points) - np.einsum("kn,kn->k", a, points)
-            )
+            # h_lin(x_k) = h(at_k) + a_k (x_k - at_k): the tangent at the linearisation point
+            lin = np.einsum("kn,kn->k", a, offsets) + ob.c(at) - np.einsum("kn,kn->k", a, at)
             a_gamma = np.einsum("kn,knj->kj", a, blocks)  # h_lin(x_k) = a_gamma_k U + lin_k
             rows.append(-(a_gamma[1:] - keep * a_gamma[:-1]))  # h(x_{k+1}) >= keep h(x_k)
             rhs.append(lin[1:] - keep * lin[:-1])
@@ -207,9 +224,10 @@ class MPCCBF(QPController):
                 mode="hold",
             )
             return u, info
-        u, info = self.solve_step(
-            t, x, barrier_min=self._barrier_min if hasattr(self, "_barrier_min") else math.nan
+        barrier_min = min(
+            (float(ob.c(x)) for ob in self.scenario.grown_obstacles), default=math.nan
         )
+        u, info = self.solve_step(t, x, barrier_min=barrier_min)
         solution = self.last_solution
         if solution is not None and np.all(np.isfinite(solution[: self.horizon * self.n_u])):
             self._plan = np.asarray(solution[: self.horizon * self.n_u]).reshape(

@@ -13,8 +13,9 @@ from .closed_form_laws import NAVIGATION
 def workspace_ball(scenario, margin: float) -> tuple[np.ndarray, float]:
     """The sphere world's outer boundary: the ball around the box that holds the target,
     the starts and every obstacle's sensing region (plane coordinates), its radius the
-    box's half-diagonal plus ``margin``. A basin map's region (that box grown by 1) lies
-    inside it when margin >= 1."""
+    box's half-diagonal plus ``margin``. A basin map's region (that box grown by 1 on each
+    side) lies inside it when margin >= sqrt(2) (the default 1.5); outside it phi is not
+    defined and the law returns u = 0."""
     points = [np.asarray(scenario.target, float)]
     points += [np.asarray(x0, float) for x0 in scenario.initial_states]
     for ob in scenario.grown_obstacles:

@@ -1,6 +1,7 @@
-r"""CLF-CBF-QP with the CLF gradient rotated near the obstacles, after Reis, Aguiar and
-Tabuada (IEEE L-CSS 2021, arXiv 2003.07819): a CBF-QP variant built to leave the boundary
-equilibria the plain CLF-CBF-QP introduces.
+r"""CLF-CBF-QP with the CLF gradient rotated near the obstacles: a heuristic inspired by Reis,
+Aguiar and Tabuada (IEEE L-CSS 2021, arXiv 2003.07819), who rotate the CLF itself (its shape a
+controller state) to remove the boundary equilibria the plain CLF-CBF-QP introduces; rotating
+only the gradient in the CLF row keeps the QP and carries none of their guarantees.
 
 The plain QP parks where grad V and grad h_k are collinear (the start, the obstacle's centre
 and the goal on one line). Rotating grad V in the CLF row by an angle that grows as the state
@@ -15,8 +16,8 @@ a point the CBF row no longer cancels it:
 with the same cost, CBF rows, box and hand-over as :class:`baselines.clf_cbf_qp.CLFCBFQP`.
 The rotation is counter-clockwise (one fixed sense, so symmetric starts go round the same
 side), and it acts only inside the sensing rings, where the other controllers see the
-obstacle. This is cdfbench's reading of the construction (docs/baselines.md): the rotation
-schedule, linear in h_k over the ring, is our choice.
+obstacle. Inside a ring the row no longer asks V to decrease (docs/baselines.md); the
+rotation schedule, linear in h_k over the ring, is our choice.
 """
 
 from __future__ import annotations

@@ -142,6 +142,8 @@ def test_mpc_cbf_discretisation_hold_and_first_step_safety():
     problem, _ = reset("mpc_cbf", scene, solver="piqp", gamma=0.3).build_qp(0.0, x)  # as solved
     plan = mpc.last_solution
     assert np.all(problem.G @ plan <= problem.h + 1e-6)  # every linear row holds
+    predicted = (mpc.Phi @ x + mpc.Gamma @ plan).reshape(mpc.horizon, 4)
+    assert all(h(xk) > 0 for xk in predicted)  # the whole plan stays outside the circle
     clarabel = reset("mpc_cbf", scene, solver="clarabel", gamma=0.3)
     assert clarabel.control(0.0, x)[0] == pytest.approx(u0, abs=1e-4)
 

@@ -197,7 +197,7 @@ def make_controller(name: str, scenario, solver: str | None = None, **params) ->
     if unknown:
         raise ParameterError(
             f"{name}: unknown parameter '{unknown[0]}'{did_you_mean(unknown[0], known)}; its "
-            f"parameters: {', '.join(known)}"
+            f"parameters: {', '.join(known) or 'none'}"
         )
     controller = cls(**merged)
     if isinstance(scenario.system, DubinsCar) and not cls.drives_car_directly:

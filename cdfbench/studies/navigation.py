@@ -59,11 +59,12 @@ def spurious_minima(scenario, kappa: float, seeds: int = SEEDS) -> np.ndarray:
     lo, hi = nav.q0 - nav.R0 / math.sqrt(2), nav.q0 + nav.R0 / math.sqrt(2)
     axes = [np.linspace(lo[i], hi[i], seeds) for i in range(2)]
     X = np.array(np.meshgrid(*axes)).reshape(2, -1).T
-    X = X[[all(ob.c(x) > 0.0 for ob in scenario.obstacles) for x in X]]
+    grown = scenario.grown_obstacles  # the obstacles phi is built on
+    X = X[[all(ob.c(x) > 0.0 for ob in grown) for x in X]]
     ends, moved = np.empty_like(X), np.empty(len(X))
     _descend(np.ascontiguousarray(X), nav.law, nav.obs, nav.target, STEPS, STEP, ends, moved)
     keep = (moved < SETTLED) & (np.linalg.norm(ends - nav.target, axis=1) > GOAL_NEAR)
-    keep &= np.array([all(ob.c(x) > 0.0 for ob in scenario.obstacles) for x in ends])
+    keep &= np.array([all(ob.c(x) > 0.0 for ob in grown) for x in ends], dtype=bool)
     found: list[np.ndarray] = []
     for x in ends[keep]:
         if all(np.linalg.norm(x - y) > 5 * STEP for y in found):

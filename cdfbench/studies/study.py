@@ -465,7 +465,9 @@ def run_study(
 
         chosen = tuned.get("single_integrator", {}).get("nav_fn", {})
         kappas = sorted({1.0, 2.0, 4.0, 8.0, float(chosen.get("kappa", 4.0))})
-        fields = study_scenes("single_integrator", eval_seed, min(size.fields, KAPPA_FIELDS), 1)
+        # the evaluation scenes themselves (all their starts: phi's workspace holds them)
+        fields = study_scenes("single_integrator", eval_seed, min(size.fields, KAPPA_FIELDS),
+                              size.starts)  # fmt: skip
         kappa_check(fields, kappas).to_csv(kappa_csv, index=False)
     tuning = pd.concat(tuning_rows, ignore_index=True) if tuning_rows else pd.DataFrame()
     if tune:

@@ -29,7 +29,7 @@ SEARCH_SPACES: dict[str, dict[str, tuple[float, float]]] = {
         "p": (1.0, 1000.0),
         "theta_max": (0.05, 1.57),
     },
-    "apf": {"k_att": (0.1, 30.0), "k_rep": (1e-3, 10.0), "influence": (0.1, 3.0)},
+    "apf": {"k_att": (0.1, 30.0), "k_rep": (1e-3, 10.0), "influence": (0.05, 0.5)},
     "nav_fn": {"kappa": (1.0, 30.0), "gain": (10.0, 1e9)},
     "hocbf": {"gamma1": (0.1, 10.0), "gamma2": (0.1, 10.0), "c": (0.01, 2.0), "p": (1.0, 1000.0)},
     "mpc_cbf": {"gamma": (0.05, 1.0), "q": (1.0, 100.0), "terminal": (10.0, 1000.0)},
