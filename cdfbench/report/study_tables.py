@@ -311,6 +311,12 @@ def _cause_finding(system: str, runs: pd.DataFrame, setting: str) -> list[str]:
     return found
 
 
+def _tuned_is_default(runs: pd.DataFrame) -> set[str]:
+    """The controllers whose tuned parameters are their defaults ({}): the two rows are one."""
+    tuned = runs[runs["setting"] == "tuned"]
+    return {c for c, g in tuned.groupby("controller") if set(g["params"]) == {"{}"}}
+
+
 def system_findings(system: str, meta: dict, summary, paired, tuning, runs) -> list[str]:
     """One sentence per finding, each with its numbers, interval and test."""
     setting = "tuned" if "tuned" in set(summary["setting"]) else "defaults"
@@ -348,9 +354,13 @@ def system_findings(system: str, meta: dict, summary, paired, tuning, runs) -> l
                     f"and {_interval(other, 'time_charged', _num)} s."
                 )
     collided = summary[summary["collided"] > 0]
+    same = _tuned_is_default(runs)  # its tuned row repeats the defaults' runs: said once
     for r in collided.to_dict("records"):
+        if r["setting"] == "tuned" and r["controller"] in same:
+            continue
+        setting = "defaults, also chosen by tuning" if r["controller"] in same else r["setting"]
         found.append(
-            f"{r['controller']} ({r['setting']}) collided on {system} in "
+            f"{r['controller']} ({setting}) collided on {system} in "
             f"{_interval(r, 'collided', _pct)} of {r['n']:,} starts."
         )
     if not len(collided):
