@@ -123,20 +123,22 @@ def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200
     return {name: float(np.median(v)) for name, v in samples.items()}
 
 
-def _random_field():
+def _random_field(system: str = "single_integrator"):
     from cdfbench.bench.suites.random_obstacles import random_scenarios
 
-    return random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
+    return random_scenarios(0, n_fields=1, systems=(system,))[0]
 
 
-def controller_steps(count: int = 200, inner: int = 20) -> dict:
+def controller_steps(system: str = "single_integrator", count: int = 200, inner: int = 20) -> dict:
     """Median seconds per ``control()`` call of every registered controller that applies to
-    the 2-D random field 0, with its main solver: per state, the controllers take turns
-    (warm, then ``inner`` timed calls), so machine noise hits all of them alike."""
+    random field 0 of ``system``, with its main solver: per state, the controllers take
+    turns (warm, then ``inner`` timed calls), so machine noise hits all of them alike. The
+    calls are 10 s apart, so a sampled controller (MPC-CBF) solves at each: its number is a
+    solve, not a held step."""
     from cdfbench.controllers import CONTROLLERS, is_applicable
     from cdfbench.studies.defaults import default_solver
 
-    scenario = _random_field()
+    scenario = _random_field(system)
     controllers = {}
     for name in CONTROLLERS:
         if is_applicable(name, scenario):
@@ -145,35 +147,40 @@ def controller_steps(count: int = 200, inner: int = 20) -> dict:
             controller.reset(scenario)
             controllers[f"{name} ({solver or 'closed form'})"] = controller
     rng = np.random.default_rng(1)
+    n_x = scenario.system.n_x
+    planes = rng.uniform(-1.0, 11.0, size=(count * 4, 2))
+    speeds = rng.uniform(-1.0, 1.0, size=(count * 4, n_x - 2))  # the double integrator's v
     states = [
-        x
-        for x in rng.uniform(-1.0, 11.0, size=(count * 4, 2))
-        if all(ob.c(x) > 0.01 for ob in scenario.obstacles)
+        x for x in np.hstack([planes, speeds]) if all(ob.c(x) > 0.01 for ob in scenario.obstacles)
     ][:count]
     samples = {name: [] for name in controllers}
+    clock = 0.0
     for x in states:
         for name, controller in controllers.items():
-            controller.control(0.0, x)
+            clock += 10.0
+            controller.control(clock, x)
             start = time.perf_counter_ns()
             for _ in range(inner):
-                controller.control(0.0, x)
+                clock += 10.0
+                controller.control(clock, x)
             samples[name].append((time.perf_counter_ns() - start) * 1e-9 / inner)
     return {name: float(np.median(v)) for name, v in samples.items()}
 
 
-def batched_rates(size: int = 1000) -> dict:
+def batched_rates(size: int = 1000, system: str = "single_integrator") -> dict:
     """Controller steps per second of batched rollouts of every controller with a batched
-    path, the same ``size`` starts on the 2-D random field 0 (all cores)."""
+    path, the same ``size`` starts (at rest) on random field 0 of ``system`` (all cores)."""
     from cdfbench.bench.suites.random_obstacles import START_BOX
     from cdfbench.controllers import CONTROLLERS, is_applicable
     from cdfbench.sim.batch import rollout_batch
     from cdfbench.studies.defaults import default_solver, runs_batched
 
-    scenario = _random_field()
+    scenario = _random_field(system)
     rng = np.random.default_rng(2)
     x0s = rng.uniform(
         [START_BOX[0][0], START_BOX[1][0]], [START_BOX[0][1], START_BOX[1][1]], size=(size, 2)
     )
+    x0s = np.hstack([x0s, np.zeros((size, scenario.system.n_x - 2))])
     out = {}
     for name in CONTROLLERS:
         solver = default_solver(name, True, scenario) if is_applicable(name, scenario) else None
@@ -272,21 +279,25 @@ def perf_report() -> str:
     for size, rate in batched_throughput().items():
         lines.append(f"  B = {size:>6}: {rate:12,.0f} controller steps / s")
     lines.append("")
-    lines.append(
-        "control() of every controller on the 2-D random field 0 (median over 200 states; "
-        "the controllers take turns per state, 20 calls each):"
-    )
-    per_step = controller_steps()
-    reference = next(v for k, v in per_step.items() if k.startswith("qp_cdf"))
-    for name, seconds in sorted(per_step.items(), key=lambda kv: kv[1]):
-        lines.append(f"  {name:<42} {seconds * 1e6:9.2f} us   {seconds / reference:7.2f} x QP-CDF")
-    lines.append("")
-    lines.append(
-        f"Batched rollouts of every controller, the same 1,000 starts ({os.cpu_count()} cores):"
-    )
-    for name, rate in sorted(batched_rates().items(), key=lambda kv: -kv[1]):
-        lines.append(f"  {name:<24} {rate:12,.0f} controller steps / s")
-    lines.append("")
+    for system in ("single_integrator", "double_integrator"):
+        lines.append(
+            f"control() of every controller on random field 0, {system} (median over 200 "
+            "states; the controllers take turns per state, 20 calls each, MPC-CBF solving at "
+            "each):"
+        )
+        per_step = controller_steps(system)
+        reference = next(v for k, v in per_step.items() if k.startswith("qp_cdf"))
+        for name, seconds in sorted(per_step.items(), key=lambda kv: kv[1]):
+            ratio = seconds / reference
+            lines.append(f"  {name:<42} {seconds * 1e6:9.2f} us   {ratio:7.2f} x QP-CDF")
+        lines.append("")
+        lines.append(
+            f"Batched rollouts, {system}, the same 1,000 starts for every controller "
+            f"({os.cpu_count()} cores):"
+        )
+        for name, rate in sorted(batched_rates(system=system).items(), key=lambda kv: -kv[1]):
+            lines.append(f"  {name:<24} {rate:12,.0f} controller steps / s")
+        lines.append("")
     lines.append("Compiled QP-CDF step [us] by state dimension n (rows) and obstacles K (columns):")
     scaling = step_scaling()
     counts = sorted({k for _, k in scaling})
