@@ -521,10 +521,10 @@ def make_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--seeds", type=_seeds, default=[0], help="3, 0:10 or 1,5 (default 0)")
     run.add_argument(
-        "--fields", type=_positive_int, help="random_obstacles: fields per seed (default 4)"
+        "--fields", type=_positive_int, help="seeded suites: fields per seed (default 4)"
     )
     run.add_argument(
-        "--starts", type=_positive_int, help="random_obstacles: starts per field (default 2)"
+        "--starts", type=_positive_int, help="seeded suites: starts per field (the suite's default)"
     )
     run.add_argument(
         "--jobs", type=_positive_int, default=os.cpu_count() or 1, help="parallel processes"

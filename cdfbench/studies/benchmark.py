@@ -132,10 +132,13 @@ def run_benchmark(
     if not suites:
         suites = () if scenario_files else (QUICK_SUITES if quick else DEFAULT_SUITES)
     options = dict(QUICK_OPTIONS) if quick else {}
-    if fields or starts:
-        random = dict(options.get("random_obstacles", {}))
-        random.update({k: v for k, v in (("n_fields", fields), ("n_starts", starts)) if v})
-        options["random_obstacles"] = random
+    if fields or starts:  # every seeded suite takes n_fields and n_starts
+        from cdfbench.bench.suites import SEEDED
+
+        for suite in SEEDED:
+            sized = dict(options.get(suite, {}))
+            sized.update({k: v for k, v in (("n_fields", fields), ("n_starts", starts)) if v})
+            options[suite] = sized
     cells = build_grid(
         suites=suites,
         controllers=controllers,

@@ -1,14 +1,19 @@
 """Built-in scenario suites by name: each is a function seed -> list of Scenarios."""
 
-from cdfbench.bench.suites import dubins, duffing, random_obstacles
+from cdfbench.bench.suites import dubins, duffing, random_obstacles, scene_classes
 from cdfbench.exceptions import UnknownName
 
 SUITES = {
     "duffing": duffing.scenarios,
     "dubins": dubins.scenarios,
     "random_obstacles": random_obstacles.scenarios,
+    "head_on": scene_classes.head_on,
+    "u_trap": scene_classes.u_trap,
+    "corridor": scene_classes.corridor,
+    "poisson_forest": scene_classes.poisson_forest,
 }
-SEEDED = {"random_obstacles"}  # the others ignore the seed: they run once, at seed 0
+# the others ignore the seed: they run once, at seed 0
+SEEDED = {"random_obstacles", "head_on", "u_trap", "corridor", "poisson_forest"}
 
 
 def suite_scenarios(name: str, seed: int = 0, **options):

@@ -1,0 +1,165 @@
+"""Scene classes built to provoke the known failures, seeded, for the planar single
+integrator (and the car through the heading law, ``systems=("dubins",)``).
+
+- **head_on**: one circle on the line from start to goal; the starts sit at lateral offsets
+  0 .. 0.5 of the radius (offset 0 is the collinear boundary-equilibrium probe).
+- **u_trap**: a U of overlapping circles on an arc, open away from the goal (towards the
+  starts: the cup catches a descent) or towards it.
+- **corridor**: a wall of overlapping circles across the way with one passage of width
+  ``gap`` (the narrow-passage probe).
+- **poisson_forest**: circles at the points of a Poisson process of intensity ``intensity``
+  (per unit area) over the obstacle box (Karaman and Frazzoli 2012); the starts are drawn
+  outside every sensing ring.
+
+Every field is drawn from ``numpy.random.default_rng([seed, index])``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cdfbench.exceptions import ScenarioError
+from cdfbench.model.obstacles import Sphere
+from cdfbench.model.scenario import Scenario
+from cdfbench.model.systems import DubinsCar, SingleIntegrator
+
+GOAL = (10.0, 0.0)
+SENSING_MARGIN = 0.5  # sensing radius minus radius, as in the random fields
+OBSTACLE_BOX = ((2.5, 7.5), (-3.5, 3.5))
+OPENINGS = ("away", "towards")
+
+
+def _scenario(name, obstacles, starts, system_name, goal=GOAL, horizon=30.0):
+    if system_name == "single_integrator":
+        system, states, extra = SingleIntegrator(2), [np.asarray(p, float) for p in starts], {}
+    elif system_name == "dubins":
+        system = DubinsCar()
+        states = [
+            np.array([p[0], p[1], math.atan2(goal[1] - p[1], goal[0] - p[0])]) for p in starts
+        ]
+        extra = {"heading": {"k": 10.0, "omega_max": 10.0, "v_max": 2 * math.sqrt(2)}}
+    else:
+        raise ScenarioError(f"the scene classes have no system '{system_name}'")
+    return Scenario(name=f"{name}_{system_name}", system=system, target=goal,
+                    initial_states=states, obstacles=obstacles, dt=0.01, horizon=horizon,
+                    goal_tolerance=0.025, u_min=-2.0, u_max=2.0, handover_radius=0.05,
+                    **extra)  # fmt: skip
+
+
+def head_on(seed: int = 0, *, n_fields: int = 4, n_starts: int = 6, max_offset: float = 0.5,
+            systems=("single_integrator",)) -> list[Scenario]:  # fmt: skip
+    """One circle (radius uniform in [0.8, 1.2], centre (5, 0)) between the starts at
+    x = 0 and the goal (10, 0); the starts' lateral offsets are 0 .. ``max_offset`` radii."""
+    scenes = []
+    for index in range(n_fields):
+        rng = np.random.default_rng([seed, index])
+        r = float(rng.uniform(0.8, 1.2))
+        obstacle = Sphere((5.0, 0.0), r, r + SENSING_MARGIN)
+        starts = [(0.0, f * r) for f in np.linspace(0.0, max_offset, n_starts)]
+        for system in systems:
+            scenes.append(_scenario(f"head_on_s{seed}_f{index}", [obstacle], starts, system))
+    return scenes
+
+
+def u_trap_obstacles(rng, opening: str) -> list[Sphere]:
+    """Overlapping circles (radius 0.4) every ~0.5 along an arc of radius uniform in
+    [1.6, 2.2] round (5, 0), with a gap of 120 degrees facing the starts (``"away"`` from the
+    goal) or the goal (``"towards"``)."""
+    if opening not in OPENINGS:
+        raise ScenarioError(f"opening must be one of {OPENINGS}, got {opening!r}")
+    arc = float(rng.uniform(1.6, 2.2))
+    facing = math.pi if opening == "away" else 0.0  # the direction the cup opens to
+    half_gap = math.radians(60.0)
+    span = 2 * math.pi - 2 * half_gap
+    count = max(2, math.ceil(span * arc / 0.5) + 1)
+    angles = facing + half_gap + np.linspace(0.0, span, count)
+    centre = np.array([5.0, 0.0])
+    return [Sphere(centre + arc * np.array([math.cos(a), math.sin(a)]), 0.4, 0.4 + SENSING_MARGIN)
+            for a in angles]  # fmt: skip
+
+
+def u_trap(seed: int = 0, *, n_fields: int = 4, n_starts: int = 5, opening: str = "away",
+           systems=("single_integrator",)) -> list[Scenario]:  # fmt: skip
+    """A U-shaped trap between the starts (x = 0, |y| <= 1) and the goal."""
+    scenes = []
+    for index in range(n_fields):
+        rng = np.random.default_rng([seed, index])
+        obstacles = u_trap_obstacles(rng, opening)
+        starts = [(0.0, float(y)) for y in rng.uniform(-1.0, 1.0, n_starts)]
+        for system in systems:
+            name = f"u_trap_{opening}_s{seed}_f{index}"
+            scenes.append(_scenario(name, obstacles, starts, system))
+    return scenes
+
+
+def corridor_obstacles(rng, gap: float) -> tuple[list[Sphere], float]:
+    """A wall at x = 5 of circles (radius 0.5, centres 0.8 apart, so they overlap) from
+    y = -4.5 to 4.5, with one passage of width ``gap`` centred at a height uniform in
+    [-1.5, 1.5]; returns the circles and the passage's centre height."""
+    if not gap > 0:
+        raise ScenarioError(f"gap must be > 0, got {gap}")
+    r, step = 0.5, 0.8
+    middle = float(rng.uniform(-1.5, 1.5))
+    edge = gap / 2 + r  # the centre of a circle beside the passage
+    above = np.arange(middle + edge, 4.5 + 1e-9, step)
+    below = np.arange(middle - edge, -4.5 - 1e-9, -step)
+    centres = [(5.0, float(y)) for y in np.concatenate([below[::-1], above])]
+    return [Sphere(c, r, r + SENSING_MARGIN) for c in centres], middle
+
+
+def corridor(seed: int = 0, *, n_fields: int = 4, n_starts: int = 5, gap: float = 1.5,
+             systems=("single_integrator",)) -> list[Scenario]:  # fmt: skip
+    """A wall with one passage of width ``gap`` between the starts (x = 0, |y| <= 2) and the
+    goal."""
+    scenes = []
+    for index in range(n_fields):
+        rng = np.random.default_rng([seed, index])
+        obstacles, _ = corridor_obstacles(rng, gap)
+        starts = [(0.0, float(y)) for y in rng.uniform(-2.0, 2.0, n_starts)]
+        for system in systems:
+            name = f"corridor_w{gap:g}_s{seed}_f{index}"
+            scenes.append(_scenario(name, obstacles, starts, system))
+    return scenes
+
+
+def poisson_obstacles(rng, intensity: float, radius=(0.3, 0.6)) -> list[Sphere]:
+    """Circles at a Poisson process of ``intensity`` per unit area over the obstacle box
+    (their count Poisson(intensity x area), centres uniform), radii uniform in ``radius``;
+    a circle whose sensing ring would reach the goal is dropped."""
+    if not intensity >= 0:
+        raise ScenarioError(f"intensity must be >= 0, got {intensity}")
+    (x0, x1), (y0, y1) = OBSTACLE_BOX
+    count = int(rng.poisson(intensity * (x1 - x0) * (y1 - y0)))
+    centres = rng.uniform([x0, y0], [x1, y1], size=(count, 2))
+    radii = rng.uniform(*radius, size=count)
+    goal = np.array(GOAL)
+    return [Sphere(c, float(r), float(r) + SENSING_MARGIN) for c, r in zip(centres, radii)
+            if np.linalg.norm(c - goal) > r + SENSING_MARGIN + 0.2]  # fmt: skip
+
+
+def poisson_forest(seed: int = 0, *, n_fields: int = 4, n_starts: int = 5, intensity: float = 0.2,
+                   systems=("single_integrator",)) -> list[Scenario]:  # fmt: skip
+    """A Poisson forest of ``intensity`` circles per unit area; starts in x in [-0.5, 0.5],
+    |y| <= 3, outside every sensing ring."""
+    scenes = []
+    for index in range(n_fields):
+        rng = np.random.default_rng([seed, index])
+        obstacles = poisson_obstacles(rng, intensity)
+        starts = []
+        for _ in range(10_000):
+            if len(starts) == n_starts:
+                break
+            p = rng.uniform([-0.5, -3.0], [0.5, 3.0])
+            if all(np.linalg.norm(p - ob.center) > ob.sensing_radius + 0.2 for ob in obstacles):
+                starts.append(p)
+        else:
+            raise ScenarioError(f"could not place {n_starts} starts in the forest")
+        for system in systems:
+            name = f"poisson_l{intensity:g}_s{seed}_f{index}"
+            scenes.append(_scenario(name, obstacles, starts, system))
+    return scenes
+
+
+__all__ = ["corridor", "head_on", "poisson_forest", "u_trap"]
