@@ -41,6 +41,7 @@ from .model.scenario import (
 )
 from .model.systems import SYSTEMS as SYSTEMS
 from .model.systems import ControlAffineSystem as ControlAffineSystem
+from .model.systems import DoubleIntegrator as DoubleIntegrator
 from .model.systems import DubinsCar as DubinsCar
 from .model.systems import Duffing as Duffing
 from .model.systems import SingleIntegrator as SingleIntegrator

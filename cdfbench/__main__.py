@@ -489,6 +489,9 @@ def _figure_options(parser) -> None:
 
 def make_parser() -> argparse.ArgumentParser:
     from cdfbench._version import __version__
+    from cdfbench.bench.suites import SUITES
+
+    SUITE_NAMES = list(SUITES)  # noqa: N806 (read by the help texts below)
 
     parser = argparse.ArgumentParser(
         prog="cdfbench", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
@@ -501,7 +504,7 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--suite",
         action="append",
-        help="suite(s): duffing, dubins, random_obstacles (default: all)",
+        help=f"suite(s): {', '.join(SUITE_NAMES)} (default: duffing, dubins, random_obstacles)",
     )
     run.add_argument("--scenario", action="append", metavar="FILE", help="a scenario file")
     run.add_argument(
@@ -632,7 +635,7 @@ def make_parser() -> argparse.ArgumentParser:
     _figure_options(paper)
     paper.set_defaults(func=cmd_paper)
     basins = sub.add_parser("basins", help="outcome maps over a grid of initial states")
-    basins.add_argument("--suite", action="append", help="duffing, dubins, random_obstacles")
+    basins.add_argument("--suite", action="append", help=", ".join(SUITE_NAMES))
     basins.add_argument("--scenario", action="append", metavar="FILE")
     basins.add_argument("--resolution", type=_positive_int, default=40, help="grid points per axis")
     basins.add_argument(
@@ -654,7 +657,7 @@ def make_parser() -> argparse.ArgumentParser:
     diagnose = sub.add_parser(
         "diagnose", help="critical points of rho, QP-CDF's infeasible set, the certificate"
     )
-    diagnose.add_argument("--suite", action="append", help="duffing, dubins, random_obstacles")
+    diagnose.add_argument("--suite", action="append", help=", ".join(SUITE_NAMES))
     diagnose.add_argument("--scenario", action="append", metavar="FILE")
     diagnose.add_argument("--seed", type=_seed, default=0, help="random_obstacles seed")
     diagnose.add_argument(

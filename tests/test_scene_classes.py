@@ -12,7 +12,7 @@ from cdfbench.bench.suites import SUITES, suite_scenarios
 from cdfbench.bench.suites.scene_classes import poisson_obstacles
 from cdfbench.exceptions import ScenarioError
 
-CLASSES = ("head_on", "u_trap", "corridor", "poisson_forest")
+CLASSES = ("head_on", "u_trap", "u_trap_towards", "corridor", "poisson_forest")
 
 
 @pytest.mark.parametrize("name", CLASSES)
@@ -22,7 +22,8 @@ def test_seeded_and_registered(name):
     assert first == [s.fingerprint() for s in suite_scenarios(name, 3)]
     assert first != [s.fingerprint() for s in suite_scenarios(name, 4)]
     for scene in suite_scenarios(name, 3, systems=("single_integrator", "dubins")):
-        scene.validate()  # starts and goal outside every obstacle
+        for x0 in scene.initial_states:  # every start outside every sensing ring
+            assert all(ob.b(x0[:2]) > 0 for ob in scene.obstacles), scene.name
 
 
 def test_head_on_starts_are_offset_0_to_half_a_radius_and_all_blocked():
@@ -45,13 +46,19 @@ def test_u_trap_opens_where_it_says(opening, facing):
         assert not inside(centre)  # the cup
         assert not inside(centre + [facing * arc, 0.0])  # the open side
         assert inside(centre - [facing * arc, 0.0])  # the closed side
-        assert scene_features(scene)["ring_overlaps"] > 0  # the circles' rings overlap
+        centres = np.array([ob.center for ob in scene.obstacles])
+        steps = np.linalg.norm(np.diff(centres, axis=0), axis=1)
+        assert np.all(steps < 2 * scene.obstacles[0].radius)  # neighbours overlap: no holes
+        angles = np.arctan2(*(centres - centre)[[0, -1]].T[::-1])
+        mouth = np.degrees(np.abs(np.angle(np.exp(1j * (angles[0] - angles[1])))))
+        assert mouth == pytest.approx(120.0)  # the gap between the arc's two ends
 
 
 @pytest.mark.parametrize("gap", [0.8, 1.5])
 def test_corridor_passage_has_the_gap_width(gap):
     for scene in suite_scenarios("corridor", 1, gap=gap):
         ys = sorted(ob.center[1] for ob in scene.obstacles)
+        assert ys[0] < -11 and ys[-1] > 11  # the wall spans the way, not just the starts
         widths = np.diff(ys) - 2 * scene.obstacles[0].radius
         assert widths.max() == pytest.approx(gap)  # the passage
         assert np.all(np.sort(widths)[:-1] < 0)  # every other pair overlaps: a wall
@@ -66,7 +73,8 @@ def test_corridor_passage_has_the_gap_width(gap):
 def test_poisson_forest_count_follows_the_intensity():
     counts = [len(poisson_obstacles(np.random.default_rng([s, 0]), 0.3)) for s in range(300)]
     area = 5.0 * 7.0
-    assert np.mean(counts) == pytest.approx(0.3 * area, rel=0.08)  # minus those near the goal
+    assert np.mean(counts) == pytest.approx(0.3 * area, rel=0.08)
+    assert 0.8 < np.var(counts) / np.mean(counts) < 1.2  # Poisson: variance = mean
     assert len(poisson_obstacles(np.random.default_rng(0), 0.0)) == 0
     with pytest.raises(ScenarioError, match="intensity"):
         poisson_obstacles(np.random.default_rng(0), -1.0)
@@ -82,3 +90,5 @@ def test_bad_class_options_say_so():
         suite_scenarios("u_trap", 0, opening="sideways")
     with pytest.raises(ScenarioError, match="gap"):
         suite_scenarios("corridor", 0, gap=0.0)
+    with pytest.raises(ScenarioError, match="gap"):
+        suite_scenarios("corridor", 0, gap=9.0)  # no wall left on one side

@@ -212,6 +212,43 @@ def batched_throughput(sizes=(1, 100, 10_000)) -> dict:
     return out
 
 
+def qp_scaling(dims=(2, 3, 5, 10), count: int = 5, samples: int = 60, inner: int = 5) -> dict:
+    """Median seconds per ``control()`` of QP-CDF and CLF-CBF-QP on the n-D single
+    integrator with ``count`` spheres, both through qpsolvers' piqp (like for like: the
+    exact CLF-CBF solver takes at most 2 inputs), and QP-CDF's own cdf_exact; the three
+    take turns per state. QP-CDF's QP has (n + 1) n variables, CLF-CBF-QP's n + 1."""
+    from cdfbench.model.obstacles import Sphere
+    from cdfbench.model.scenario import Scenario
+    from cdfbench.model.systems import SingleIntegrator
+
+    out = {}
+    for n in dims:
+        rng = np.random.default_rng(n)
+        spheres = [Sphere(rng.uniform(1.0, 5.0, n), 0.3, 0.6) for _ in range(count)]
+        scenario = Scenario(name="s", system=SingleIntegrator(n), target=np.full(n, 6.0),
+                            initial_states=(np.zeros(n),), obstacles=spheres)  # fmt: skip
+        ways = {
+            "qp_cdf, cdf_exact": make_controller("qp_cdf", scenario, solver="cdf_exact"),
+            "qp_cdf, piqp": make_controller("qp_cdf", scenario, solver="piqp"),
+            "clf_cbf_qp, piqp": make_controller("clf_cbf_qp", scenario, solver="piqp"),
+        }
+        for controller in ways.values():
+            controller.reset(scenario)
+        states = [x for x in rng.uniform(0, 6, size=(samples * 3, n))
+                  if all(ob.c(x) > 0.01 for ob in spheres)][:samples]  # fmt: skip
+        times = {way: [] for way in ways}
+        for x in states:
+            for way, controller in ways.items():
+                controller.control(0.0, x)
+                start = time.perf_counter_ns()
+                for _ in range(inner):
+                    controller.control(0.0, x)
+                times[way].append((time.perf_counter_ns() - start) * 1e-9 / inner)
+        for way, values in times.items():
+            out[(n, way)] = float(np.median(values))
+    return out
+
+
 def step_scaling(dims=(2, 5, 10), counts=(1, 5, 20), samples: int = 300, repeat=50) -> dict:
     """Median seconds per compiled QP-CDF step for the n-D single integrator with K spheres."""
     from cdfbench.model.obstacles import Sphere
@@ -304,4 +341,16 @@ def perf_report() -> str:
     lines.append("  n \\ K " + "".join(f"{k:>9}" for k in counts))
     for n in sorted({n for n, _ in scaling}):
         lines.append(f"  {n:>5} " + "".join(f"{scaling[(n, k)] * 1e6:9.2f}" for k in counts))
+    lines.append("")
+    lines.append(
+        "control() [us] on the n-D single integrator with 5 spheres (median over 60 states, "
+        "taking turns; QP-CDF's QP has (n + 1) n variables, CLF-CBF-QP's n + 1):"
+    )
+    qp = qp_scaling()
+    ways = list(dict.fromkeys(way for _, way in qp))
+    lines.append("  n      " + "".join(f"{way:>20}" for way in ways) + "   CLF / QP-CDF (piqp)")
+    for n in sorted({n for n, _ in qp}):
+        ratio = qp[(n, "clf_cbf_qp, piqp")] / qp[(n, "qp_cdf, piqp")]
+        cells = "".join(f"{qp[(n, way)] * 1e6:20.2f}" for way in ways)
+        lines.append(f"  {n:>5}  {cells}   {ratio:8.2f}")
     return "\n".join(lines)

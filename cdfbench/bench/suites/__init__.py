@@ -9,11 +9,12 @@ SUITES = {
     "random_obstacles": random_obstacles.scenarios,
     "head_on": scene_classes.head_on,
     "u_trap": scene_classes.u_trap,
+    "u_trap_towards": scene_classes.u_trap_towards,
     "corridor": scene_classes.corridor,
     "poisson_forest": scene_classes.poisson_forest,
 }
 # the others ignore the seed: they run once, at seed 0
-SEEDED = {"random_obstacles", "head_on", "u_trap", "corridor", "poisson_forest"}
+SEEDED = {"random_obstacles", "head_on", "u_trap", "u_trap_towards", "corridor", "poisson_forest"}
 
 
 def suite_scenarios(name: str, seed: int = 0, **options):

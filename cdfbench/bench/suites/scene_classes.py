@@ -29,6 +29,8 @@ GOAL = (10.0, 0.0)
 SENSING_MARGIN = 0.5  # sensing radius minus radius, as in the random fields
 OBSTACLE_BOX = ((2.5, 7.5), (-3.5, 3.5))
 OPENINGS = ("away", "towards")
+WALL = 12.0  # the corridor's wall spans |y| <= WALL
+MAX_GAP = 6.0  # a wider passage is no corridor
 
 
 def _scenario(name, obstacles, starts, system_name, goal=GOAL, horizon=30.0):
@@ -96,15 +98,16 @@ def u_trap(seed: int = 0, *, n_fields: int = 4, n_starts: int = 5, opening: str 
 
 def corridor_obstacles(rng, gap: float) -> tuple[list[Sphere], float]:
     """A wall at x = 5 of circles (radius 0.5, centres 0.8 apart, so they overlap) from
-    y = -4.5 to 4.5, with one passage of width ``gap`` centred at a height uniform in
-    [-1.5, 1.5]; returns the circles and the passage's centre height."""
-    if not gap > 0:
-        raise ScenarioError(f"gap must be > 0, got {gap}")
+    y = -12 to 12, with one passage of width ``gap`` centred at a height uniform in
+    [-1.5, 1.5]; returns the circles and the passage's centre height. Round the wall's end
+    is at least 2.5 times the straight line from any start (not forbidden, not counted)."""
+    if not 0 < gap <= MAX_GAP:
+        raise ScenarioError(f"gap must be in (0, {MAX_GAP:g}], got {gap}")
     r, step = 0.5, 0.8
     middle = float(rng.uniform(-1.5, 1.5))
     edge = gap / 2 + r  # the centre of a circle beside the passage
-    above = np.arange(middle + edge, 4.5 + 1e-9, step)
-    below = np.arange(middle - edge, -4.5 - 1e-9, -step)
+    above = np.arange(middle + edge, WALL + 1e-9, step)
+    below = np.arange(middle - edge, -WALL - 1e-9, -step)
     centres = [(5.0, float(y)) for y in np.concatenate([below[::-1], above])]
     return [Sphere(c, r, r + SENSING_MARGIN) for c in centres], middle
 
@@ -126,8 +129,9 @@ def corridor(seed: int = 0, *, n_fields: int = 4, n_starts: int = 5, gap: float 
 
 def poisson_obstacles(rng, intensity: float, radius=(0.3, 0.6)) -> list[Sphere]:
     """Circles at a Poisson process of ``intensity`` per unit area over the obstacle box
-    (their count Poisson(intensity x area), centres uniform), radii uniform in ``radius``;
-    a circle whose sensing ring would reach the goal is dropped."""
+    (their count Poisson(intensity x area), centres uniform), radii uniform in ``radius``.
+    A circle whose ring would reach the goal is dropped (a guard: in the default box none
+    can)."""
     if not intensity >= 0:
         raise ScenarioError(f"intensity must be >= 0, got {intensity}")
     (x0, x1), (y0, y1) = OBSTACLE_BOX
@@ -162,4 +166,9 @@ def poisson_forest(seed: int = 0, *, n_fields: int = 4, n_starts: int = 5, inten
     return scenes
 
 
-__all__ = ["corridor", "head_on", "poisson_forest", "u_trap"]
+def u_trap_towards(seed: int = 0, **options) -> list[Scenario]:
+    """:func:`u_trap` open towards the goal (the cup's closed back faces the starts)."""
+    return u_trap(seed, opening="towards", **options)
+
+
+__all__ = ["corridor", "head_on", "poisson_forest", "u_trap", "u_trap_towards"]
