@@ -206,9 +206,10 @@ class MPCCBF(QPController):
             rows.append(-(a_gamma[1:] - keep * a_gamma[:-1]))  # h(x_{k+1}) >= keep h(x_k)
             rhs.append(lin[1:] - keep * lin[:-1])
             self._barrier_min = min(self._barrier_min, float(ob.c(x)))
-        problem = qpsolvers.Problem(self.H, q, np.vstack(rows), np.concatenate(rhs),
-                                    lb=self.lb, ub=self.ub)  # fmt: skip
-        return problem, np.arange(N * len(rows))
+        G = np.vstack(rows) if rows else np.zeros((0, N * self.n_u))  # no obstacle: no row
+        h = np.concatenate(rhs) if rhs else np.zeros(0)
+        problem = qpsolvers.Problem(self.H, q, G, h, lb=self.lb, ub=self.ub)
+        return problem, np.arange(len(h))
 
     def control(self, t, x):
         x = self.check_state(x, self.system.n_x)

@@ -148,6 +148,14 @@ def test_mpc_cbf_discretisation_hold_and_first_step_safety():
     assert clarabel.control(0.0, x)[0] == pytest.approx(u0, abs=1e-4)
 
 
+def test_mpc_cbf_without_obstacles_is_the_mpc():
+    from dataclasses import replace
+
+    scene = replace(one_circle(), obstacles=())
+    traj = rollout(scene, make_controller("mpc_cbf", scene, solver="piqp"), scene.initial_states[0])
+    assert traj.status == "reached"
+
+
 def test_where_they_apply():
     scene = one_circle()
     with pytest.raises(NotApplicable):
