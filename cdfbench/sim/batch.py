@@ -155,20 +155,31 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
             if step[0] == INFEASIBLE:
                 infeasible += 1
                 flags[k % tail] = 1.0
-        elif kind == HOCBF_KIND and math.sqrt(dist) <= law[CLF_ETA]:
-            lqr_control(plane, target, K, u_eq, lo, hi, u)
-        elif kind == HOCBF_KIND:  # as baselines.hocbf.HOCBF with cbf_exact
-            hocbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P], law[CBF_GAMMA],
-                       law[HOCBF_GAMMA2], lo, hi, cbf_H, cbf_q, cbf_G, cbf_h)  # fmt: skip
-            if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w, warm):
-                n_obs = obs.shape[0]
-                if solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, law[CBF_W], cbf_w) < 0:
-                    status = 5
-                    break
-                infeasible += 1
-                flags[k % tail] = 1.0
-            for i in range(m):
-                u[i] = min(max(cbf_w[i], lo[i]), hi[i])
+        elif kind == CLF_CBF_QP or kind == HOCBF_KIND:  # the CBF-QPs cbf_exact solves
+            if math.sqrt(dist) <= law[CLF_ETA]:
+                lqr_control(plane, target, K, u_eq, lo, hi, u)
+            else:
+                if kind == HOCBF_KIND:  # as baselines.hocbf.HOCBF
+                    hocbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P],
+                               law[CBF_GAMMA], law[HOCBF_GAMMA2], lo, hi, cbf_H, cbf_q, cbf_G,
+                               cbf_h)  # fmt: skip
+                else:  # as baselines.clf_cbf_qp.CLFCBFQP (and its rotated variant)
+                    clf_cbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P],
+                                 law[CBF_GAMMA], code, damping, lo, hi, cbf_H, cbf_q, cbf_G,
+                                 cbf_h)  # fmt: skip
+                    if law[CLF_THETA] > 0.0:
+                        rotate_clf_row(plane, obs, law[CLF_THETA], cbf_G)
+                if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w, warm):
+                    n_obs = obs.shape[0]
+                    relaxed = solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, law[CBF_W],
+                                               cbf_w)  # fmt: skip
+                    if relaxed < 0:
+                        status = 5
+                        break
+                    infeasible += 1
+                    flags[k % tail] = 1.0
+                for i in range(m):
+                    u[i] = min(max(cbf_w[i], lo[i]), hi[i])
         elif kind >= NOMINAL:  # as baselines.closed_form.ClosedFormController.control
             closed_form_control(plane, law, obs, target, K, u_eq, lo, hi, u)
         elif kind == GRAD_RHO:  # as baselines.density_gradient.DensityGradient.control
@@ -185,22 +196,6 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
             if largest > law[GR_BOUND]:
                 for i in range(m):
                     u[i] *= law[GR_BOUND] / largest
-        elif math.sqrt(dist) <= law[CLF_ETA]:
-            lqr_control(plane, target, K, u_eq, lo, hi, u)
-        else:
-            clf_cbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P], law[CBF_GAMMA],
-                         code, damping, lo, hi, cbf_H, cbf_q, cbf_G, cbf_h)  # fmt: skip
-            if law[CLF_THETA] > 0.0:
-                rotate_clf_row(plane, obs, law[CLF_THETA], cbf_G)
-            if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w, warm):
-                n_obs = obs.shape[0]
-                if solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, law[CBF_W], cbf_w) < 0:
-                    status = 5
-                    break
-                infeasible += 1
-                flags[k % tail] = 1.0
-            for i in range(m):
-                u[i] = min(max(cbf_w[i], lo[i]), hi[i])
         for i in range(x.size):
             prev[i] = x[i]
         if car:  # the heading law, then the car's Euler step
