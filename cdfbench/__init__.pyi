@@ -36,6 +36,7 @@ from .model.obstacles import Circle as Circle
 from .model.obstacles import Ellipse as Ellipse
 from .model.obstacles import FunctionObstacle as FunctionObstacle
 from .model.obstacles import Sphere as Sphere
+from .model.perturbation import Perturbation as Perturbation
 from .model.scenario import (
     Scenario as Scenario,
 )

@@ -97,7 +97,7 @@ SCENARIO_CASES = [
     _file_case(
         "`[heading] guard_gain = 500` (>= 1 / dt)",
         _example('speed = "aligned"', 'speed = "aligned"\nguard_gain = 500.0'),
-        "guard_gain must be < 1 / dt = 100",
+        "guard_gain must be < 1 / (control step) = 100",
     ),  # fmt: skip
     _file_case(
         "`body_radius = -0.1`",

@@ -146,5 +146,7 @@ def test_the_guard_is_off_at_zero_and_checked_against_dt():
         else:
             assert v == expected
     too_fast = HeadingLaw(Scripted([(2.0, 0.0)]), guard_gain=100.0)
-    with pytest.raises(ParameterError, match=r"guard_gain must be < 1 / dt = 100, got 100.0"):
+    with pytest.raises(
+        ParameterError, match=r"guard_gain must be < 1 / \(control step\) = 100, got 100.0"
+    ):
         too_fast.reset(scenario)

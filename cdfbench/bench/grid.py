@@ -238,7 +238,12 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
             params["solver_settings"] = preset_settings(cell.settings, solver)
         controller = make_controller(cell.controller, scenario, solver=solver, **params)
         row["params"] = json.dumps(controller.params(), sort_keys=True, default=repr)
-        traj = rollout(scenario, controller, scenario.initial_states[cell.start_index])
+        traj = rollout(
+            scenario,
+            controller,
+            scenario.initial_states[cell.start_index],
+            start_index=cell.start_index,
+        )
         # after the reset: the parameters that depend on the scenario are resolved
         row["params"] = json.dumps(controller.params(), sort_keys=True, default=repr)
         row["handover_radius"] = handover_of(controller)

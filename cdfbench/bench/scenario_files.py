@@ -12,6 +12,7 @@ from pathlib import Path
 
 from cdfbench.exceptions import CdfbenchError, ScenarioError, did_you_mean
 from cdfbench.model.obstacles import Ellipse, Sphere
+from cdfbench.model.perturbation import DISTURBANCE_KINDS, NOISE_KINDS, SCALE_KEY, Perturbation
 from cdfbench.model.scenario import Scenario
 from cdfbench.model.systems import SYSTEMS
 
@@ -35,6 +36,12 @@ TOP_KEYS = {
     "stall_time": False,
     "body_radius": False,
     "handover_radius": False,
+    "measurement_noise": False,
+    "disturbance": False,
+    "model_error": False,
+    "control_period": False,
+    "control_delay": False,
+    "perturbation_seed": False,
 }
 SYSTEM_KEYS = {
     "duffing": {"name", "damping"},
@@ -47,6 +54,7 @@ OBSTACLE_KEYS = {
     "ellipse": {"shape", "center", "axes", "angle", "sensing_axes", "sensing_margin"},
 }
 HEADING_KEYS = {"k", "omega_max", "v_max", "min_speed", "speed", "guard_gain"}
+MODEL_ERROR_KEYS = {"damping", "input_gain"}
 
 
 class _Problems:
@@ -91,6 +99,68 @@ def _vector(problems, key, value, size=None):
         problems.add(key, f"must have {size} entries, got {len(out)}")
         return None
     return out
+
+
+def _random_table(problems, data, table: str, kinds) -> tuple[str, list | None]:
+    """(kind, scale) of a [measurement_noise] or [disturbance] table ("none", None if
+    absent): ``kind`` and the one scale key that kind takes (sigma, bound or bias)."""
+    spec = data.get(table)
+    if spec is None:
+        return "none", None
+    if not isinstance(spec, dict):
+        problems.add(table, "must be a table")
+        return "none", None
+    kind = spec.get("kind")
+    if kind not in kinds[1:]:
+        problems.add(f"{table}.kind", f"must be one of {list(kinds[1:])}, got {kind!r}")
+        return "none", None
+    key = SCALE_KEY[kind]
+    problems.unknown(f"{table}.", spec, {"kind", key})
+    if key not in spec:
+        problems.add(f"{table}.{key}", f"is missing (a number, or one per state, for {kind!r})")
+        return "none", None
+    value = spec[key]
+    scale = (
+        _vector(problems, f"{table}.{key}", value)
+        if isinstance(value, list)
+        else _number(problems, f"{table}.{key}", value)
+    )
+    if scale is None:
+        return "none", None
+    scale = scale if isinstance(scale, list) else [scale]
+    if kind != "bias" and any(v < 0 for v in scale):
+        problems.add(f"{table}.{key}", f"must be >= 0, got {value!r}")
+        return "none", None
+    return kind, scale
+
+
+def _perturbation(problems, data) -> Perturbation | None:
+    """The run's perturbation from the scenario's keys (None: a problem was recorded)."""
+    before = len(problems.messages)
+    noise, noise_scale = _random_table(problems, data, "measurement_noise", NOISE_KINDS)
+    kind, scale = _random_table(problems, data, "disturbance", DISTURBANCE_KINDS)
+    kwargs: dict = {"noise": noise, "noise_scale": noise_scale or (),
+                    "disturbance": kind, "disturbance_scale": scale or ()}  # fmt: skip
+    error = data.get("model_error", {})
+    if not isinstance(error, dict):
+        problems.add("model_error", "must be a table")
+        error = {}
+    problems.unknown("model_error.", error, MODEL_ERROR_KEYS)
+    for key in sorted(MODEL_ERROR_KEYS & set(error)):
+        kwargs[key] = _number(problems, f"model_error.{key}", error[key], positive=True)
+    for key in ("control_period", "control_delay"):
+        if key in data:
+            kwargs[key] = _number(problems, key, data[key])
+            if kwargs[key] is not None and kwargs[key] < 0:
+                problems.add(key, f"must be >= 0, got {data[key]!r}")
+    if "perturbation_seed" in data:
+        seed = data["perturbation_seed"]
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            problems.add("perturbation_seed", f"must be an integer >= 0, got {seed!r}")
+        kwargs["seed"] = seed
+    if len(problems.messages) > before:
+        return None
+    return Perturbation(**kwargs)
 
 
 def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
@@ -227,6 +297,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         problems.add("heading", "must be a table")
         heading = {}
     problems.unknown("heading.", heading, HEADING_KEYS)
+    perturbation = _perturbation(problems, data)
 
     problems.raise_if_any()
     kwargs = {k: v for k, v in scalars.items() if v is not None}
@@ -242,6 +313,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
             obstacles=obstacles,
             controllers=controllers,
             heading=heading,
+            perturbation=perturbation,
             **kwargs,
         )
     except ScenarioError as exc:  # cross-field checks: a start inside an obstacle, ...

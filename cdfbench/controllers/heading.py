@@ -46,7 +46,8 @@ class HeadingLaw(Controller):
         v_max: speed saturation.
         min_speed: below this ||u|| the heading reference is held (atan2 is undefined at 0).
         speed: the speed law, one of :data:`SPEED_LAWS` (see the module docstring).
-        guard_gain: the aligned law's guard, 1/s (0 turns it off); must be < 1 / dt.
+        guard_gain: the aligned law's guard, 1/s (0 turns it off); must be < 1 / (the control
+            step: dt, or the control period).
     """
 
     def __init__(
@@ -81,10 +82,11 @@ class HeadingLaw(Controller):
         }
 
     def reset(self, scenario) -> None:
-        self.dt = scenario.dt
+        self.dt = scenario.control_step  # dt, or the control period of a zero-order hold
         if self.guard_gain * self.dt >= 1.0:
             raise ParameterError(
-                f"heading: guard_gain must be < 1 / dt = {1.0 / self.dt:g}, got {self.guard_gain}"
+                f"heading: guard_gain must be < 1 / (control step) = {1.0 / self.dt:g}, got "
+                f"{self.guard_gain}"
             )
         self._guarded = scenario.grown_obstacles if self.speed == "aligned" else ()
         self.inner.reset(scenario.design())

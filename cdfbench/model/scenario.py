@@ -12,6 +12,7 @@ import numpy as np
 
 from cdfbench.exceptions import ScenarioError
 from cdfbench.model.obstacles import Obstacle
+from cdfbench.model.perturbation import NOMINAL, Perturbation
 from cdfbench.model.systems import ControlAffineSystem, DubinsCar
 
 MAX_STEPS = 10_000_000  # horizon / dt beyond this is refused: hours per run (decision S8)
@@ -44,6 +45,8 @@ class Scenario:
             positions (not the Duffing oscillator's phase plane).
         handover_radius: within this distance of the target every controller applies the
             LQR u = u_eq - K (x - x_T) (the paper's eta-ball); 0 disables the hand-over.
+        perturbation: measurement noise, disturbance, model error, control period and
+            delay (:class:`~cdfbench.model.perturbation.Perturbation`; default none).
     """
 
     name: str
@@ -63,6 +66,7 @@ class Scenario:
     stall_time: float = 2.0
     body_radius: float = 0.0
     handover_radius: float = 0.05
+    perturbation: Perturbation = NOMINAL
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -110,12 +114,26 @@ class Scenario:
             "stall_time": self.stall_time,
             "body_radius": self.body_radius,
             "handover_radius": self.handover_radius,
-        }
+        } | self.perturbation.spec()  # nothing for a nominal run: its fingerprint is kept
 
     def fingerprint(self) -> str:
         """A short hash of :meth:`spec`: a changed scenario never matches an old result."""
         text = json.dumps(self.spec(), sort_keys=True, default=repr)
         return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+    @property
+    def control_step(self) -> float:
+        """Seconds between control updates: ``dt`` unless a control period is set."""
+        return self.dt * self.perturbation.period_steps(self.dt)
+
+    def as_modelled(self) -> Scenario:
+        """The scenario the controllers are designed on: the system with the model error
+        of :attr:`perturbation` (the damping; the input gain acts in the plant only)."""
+        scale = self.perturbation.damping
+        if scale == 1.0:
+            return self
+        system = type(self.system)(damping=self.system.damping * scale)
+        return dataclasses.replace(self, system=system)
 
     @property
     def grown_obstacles(self) -> tuple[Obstacle, ...]:
@@ -181,6 +199,12 @@ class Scenario:
             raise ScenarioError(f"{where}: u_min must be < u_max")
         if self.integrator not in ("euler", "rk4"):
             raise ScenarioError(f"{where}: integrator must be 'euler' or 'rk4'")
+        if not isinstance(self.perturbation, Perturbation):
+            raise ScenarioError(f"{where}: perturbation must be a Perturbation")
+        try:
+            self.perturbation.check(sys_.n_x, self.dt, sys_.name, hasattr(sys_, "damping"))
+        except ScenarioError as exc:
+            raise ScenarioError(f"{where}: {exc}") from None
         goal_state = np.zeros(sys_.n_x)
         goal_state[list(sys_.goal_dims)] = self.target
         for k, ob in enumerate(self.obstacles):

@@ -57,6 +57,9 @@ GR_K, GR_ALPHA, GR_RADIUS, GR_BOUND = range(1, 5)  # grad rho's
 # indices into the packed simulation settings of _one (from CAR on: the car's heading law)
 N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS = range(5)
 CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED, ALIGNED, GUARD, TAIL = range(5, 13)
+# the perturbation's (cdfbench.model.perturbation): steps per control update and of delay,
+# the plant's input gain and damping, the control step (dt times the period)
+PERIOD, DELAY, GAIN, PLANT_DAMPING, CONTROL_STEP = range(13, 18)
 TAIL_TIME = 5.0  # s: the window of the tail statistics (sim.metrics.tail_stats)
 
 
@@ -68,11 +71,13 @@ def _wrap(a):
 
 
 @njit(cache=True, error_model="numpy")
-def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail):
+def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturbance, out_x,
+         out_tail):  # fmt: skip
     """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s, or the
     CLF-CBF-QP's when law[KIND] is CLF_CBF_QP, its infeasible QPs relaxed exactly (status 5:
     a relaxed QP over MAX_SOFT obstacles, which the one-at-a-time path must handle), or
-    grad rho's when it is GRAD_RHO."""
+    grad rho's when it is GRAD_RHO. The perturbations as in :func:`cdfbench.sim.rollout.
+    rollout`: ``noise`` and ``disturbance`` have a row per step, or none (off)."""
     car = sim[CAR] > 0.0
     n = 2 if car else x0.size  # the coordinates of the controller and the goal
     nd = obs.shape[1] - 2  # the position's: the obstacles', the path's (n but for the DI)
@@ -85,6 +90,12 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
     cbf_G, cbf_h = np.empty((n_cbf, m + 1)), np.empty(n_cbf)
     u = np.empty(m)
     plane = np.empty(n)
+    seen, rates = np.empty(x0.size), np.empty(x0.size)
+    period, delay, gain = int(sim[PERIOD]), int(sim[DELAY]), sim[GAIN]
+    n_applied = 2 if car else m  # the plant's inputs: (v, omega) for the car
+    history = np.zeros((delay + 1, n_applied))  # the last controls, for the delay
+    applied, command = np.zeros(n_applied), np.zeros(n_applied)
+    has_noise, has_disturbance = noise.shape[0] > 0, disturbance.shape[0] > 0
     x = x0.copy()
     prev = x0.copy()
     reference, has_reference = 0.0, False
@@ -146,97 +157,112 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
                 break
         if k == n_steps:
             break
-        for i in range(n):
-            plane[i] = x[i]
         flags[k % tail] = 0.0
-        if kind == QP_CDF:
-            step = qp_cdf_control(plane, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec,
-                                  active, u)  # fmt: skip
-            if step[0] == INFEASIBLE:
-                infeasible += 1
-                flags[k % tail] = 1.0
-        elif kind == CLF_CBF_QP or kind == HOCBF_KIND:  # the CBF-QPs cbf_exact solves
-            if math.sqrt(dist) <= law[CLF_ETA]:
-                lqr_control(plane, target, K, u_eq, lo, hi, u)
-            else:
-                if kind == HOCBF_KIND:  # as baselines.hocbf.HOCBF
-                    hocbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P],
-                               law[CBF_GAMMA], law[HOCBF_GAMMA2], lo, hi, cbf_H, cbf_q, cbf_G,
-                               cbf_h)  # fmt: skip
-                else:  # as baselines.clf_cbf_qp.CLFCBFQP (and its rotated variant)
-                    clf_cbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P],
-                                 law[CBF_GAMMA], code, damping, lo, hi, cbf_H, cbf_q, cbf_G,
-                                 cbf_h)  # fmt: skip
-                    if law[CLF_THETA] > 0.0:
-                        rotate_clf_row(plane, obs, law[CLF_THETA], cbf_G)
-                if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w, warm):
-                    n_obs = obs.shape[0]
-                    relaxed = solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, law[CBF_W],
-                                               cbf_w)  # fmt: skip
-                    if relaxed < 0:
-                        status = 5
-                        break
+        if k % period == 0:  # a control update (else the plant holds its input)
+            for i in range(x.size):
+                seen[i] = x[i] + noise[k, i] if has_noise else x[i]
+            dist = 0.0
+            for i in range(n):
+                plane[i] = seen[i]
+                dist += (seen[i] - target[i]) ** 2
+            if kind == QP_CDF:
+                step = qp_cdf_control(plane, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec,
+                                      active, u)  # fmt: skip
+                if step[0] == INFEASIBLE:
                     infeasible += 1
                     flags[k % tail] = 1.0
+            elif kind == CLF_CBF_QP or kind == HOCBF_KIND:  # the CBF-QPs cbf_exact solves
+                if math.sqrt(dist) <= law[CLF_ETA]:
+                    lqr_control(plane, target, K, u_eq, lo, hi, u)
+                else:
+                    if kind == HOCBF_KIND:  # as baselines.hocbf.HOCBF
+                        hocbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P],
+                                   law[CBF_GAMMA], law[HOCBF_GAMMA2], lo, hi, cbf_H, cbf_q, cbf_G,
+                                   cbf_h)  # fmt: skip
+                    else:  # as baselines.clf_cbf_qp.CLFCBFQP (and its rotated variant)
+                        clf_cbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P],
+                                     law[CBF_GAMMA], code, damping, lo, hi, cbf_H, cbf_q, cbf_G,
+                                     cbf_h)  # fmt: skip
+                        if law[CLF_THETA] > 0.0:
+                            rotate_clf_row(plane, obs, law[CLF_THETA], cbf_G)
+                    if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w, warm):
+                        n_obs = obs.shape[0]
+                        relaxed = solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, law[CBF_W],
+                                                   cbf_w)  # fmt: skip
+                        if relaxed < 0:
+                            status = 5
+                            break
+                        infeasible += 1
+                        flags[k % tail] = 1.0
+                    for i in range(m):
+                        u[i] = min(max(cbf_w[i], lo[i]), hi[i])
+            elif kind >= NOMINAL:  # as baselines.closed_form.ClosedFormController.control
+                closed_form_control(plane, law, obs, target, K, u_eq, lo, hi, u)
+            elif kind == GRAD_RHO:  # as baselines.density_gradient.DensityGradient.control
+                if math.sqrt(dist) <= law[GR_RADIUS]:
+                    lqr_control(plane, target, K, u_eq, lo, hi, u)  # lo, hi: -inf, inf
+                else:
+                    grad_rho_sphere(plane, obs[:, :nd], obs[:, nd], obs[:, nd + 1], target, P,
+                                    law[GR_ALPHA], u)  # fmt: skip
+                    for i in range(m):
+                        u[i] *= law[GR_K]
+                largest = 0.0
                 for i in range(m):
-                    u[i] = min(max(cbf_w[i], lo[i]), hi[i])
-        elif kind >= NOMINAL:  # as baselines.closed_form.ClosedFormController.control
-            closed_form_control(plane, law, obs, target, K, u_eq, lo, hi, u)
-        elif kind == GRAD_RHO:  # as baselines.density_gradient.DensityGradient.control
-            if math.sqrt(dist) <= law[GR_RADIUS]:
-                lqr_control(plane, target, K, u_eq, lo, hi, u)  # lo, hi: -inf, inf
+                    largest = max(largest, abs(u[i]))
+                if largest > law[GR_BOUND]:
+                    for i in range(m):
+                        u[i] *= law[GR_BOUND] / largest
+            if car:  # the heading law (on the seen state) gives the car's (v, omega)
+                speed = math.hypot(u[0], u[1])
+                if speed > sim[MIN_SPEED]:
+                    new_reference = math.atan2(u[1], u[0])
+                else:
+                    new_reference = reference if has_reference else seen[2]
+                rate = (
+                    _wrap(new_reference - reference) / sim[CONTROL_STEP] if has_reference else 0.0
+                )
+                reference, has_reference = new_reference, True
+                omega = rate - sim[HEAD_K] * _wrap(seen[2] - reference)
+                omega = min(max(omega, -sim[OMEGA_MAX]), sim[OMEGA_MAX])
+                if sim[ALIGNED] > 0.0:  # speed="aligned": u projected on the heading
+                    speed = max(0.0, u[0] * math.cos(seen[2]) + u[1] * math.sin(seen[2]))
+                v = min(speed, sim[V_MAX])
+                if sim[GUARD] > 0.0:  # as HeadingLaw._guard: c' >= -guard_gain c, each sphere
+                    for o in range(obs.shape[0]):
+                        c_o = (seen[0] - obs[o, 0]) ** 2 + (seen[1] - obs[o, 1]) ** 2 - obs[o, nd]
+                        rate = 2.0 * ((seen[0] - obs[o, 0]) * math.cos(seen[2])
+                                      + (seen[1] - obs[o, 1]) * math.sin(seen[2]))  # fmt: skip
+                        if rate < 0.0:
+                            v = min(v, sim[GUARD] * max(c_o, 0.0) / -rate)
+                command[0], command[1] = v, omega
             else:
-                grad_rho_sphere(plane, obs[:, :nd], obs[:, nd], obs[:, nd + 1], target, P,
-                                law[GR_ALPHA], u)  # fmt: skip
                 for i in range(m):
-                    u[i] *= law[GR_K]
-            largest = 0.0
-            for i in range(m):
-                largest = max(largest, abs(u[i]))
-            if largest > law[GR_BOUND]:
-                for i in range(m):
-                    u[i] *= law[GR_BOUND] / largest
+                    command[i] = u[i]
+        for i in range(n_applied):  # the command of `delay` steps ago (0 before), held
+            history[k % (delay + 1), i] = command[i]
+            applied[i] = history[(k - delay) % (delay + 1), i] if k >= delay else 0.0
         for i in range(x.size):
             prev[i] = x[i]
-        if car:  # the heading law, then the car's Euler step
-            speed = math.hypot(u[0], u[1])
-            if speed > sim[MIN_SPEED]:
-                new_reference = math.atan2(u[1], u[0])
-            else:
-                new_reference = reference if has_reference else x[2]
-            rate = _wrap(new_reference - reference) / dt if has_reference else 0.0
-            reference, has_reference = new_reference, True
-            omega = rate - sim[HEAD_K] * _wrap(x[2] - reference)
-            omega = min(max(omega, -sim[OMEGA_MAX]), sim[OMEGA_MAX])
-            if sim[ALIGNED] > 0.0:  # speed="aligned": u projected on the heading
-                speed = max(0.0, u[0] * math.cos(x[2]) + u[1] * math.sin(x[2]))
-            v = min(speed, sim[V_MAX])
-            if sim[GUARD] > 0.0:  # as HeadingLaw._guard: c' >= -guard_gain c, each sphere
-                for o in range(obs.shape[0]):
-                    c_o = (x[0] - obs[o, 0]) ** 2 + (x[1] - obs[o, 1]) ** 2 - obs[o, nd]
-                    rate = 2.0 * ((x[0] - obs[o, 0]) * math.cos(x[2])
-                                  + (x[1] - obs[o, 1]) * math.sin(x[2]))  # fmt: skip
-                    if rate < 0.0:
-                        v = min(v, sim[GUARD] * max(c_o, 0.0) / -rate)
-            effort += (v * v + omega * omega) * dt  # the car's inputs (v, omega)
-            x[0] = prev[0] + dt * (math.cos(prev[2]) * v)
-            x[1] = prev[1] + dt * (math.sin(prev[2]) * v)
-            x[2] = prev[2] + dt * omega
+        if car:  # the plant's inputs: (v, omega) for the car
+            effort += (applied[0] * applied[0] + applied[1] * applied[1]) * dt
+        else:
+            for i in range(m):
+                effort += applied[i] * applied[i] * dt
+        if car:  # x' = f(x) + g(x) (gain u), as each system's dynamics
+            v, omega = gain * applied[0], gain * applied[1]
+            rates[0], rates[1], rates[2] = math.cos(prev[2]) * v, math.sin(prev[2]) * v, omega
         elif code == SINGLE_INTEGRATOR:
-            for i in range(m):
-                effort += u[i] * u[i] * dt
             for i in range(n):
-                x[i] = prev[i] + dt * u[i]
-        elif code == DOUBLE_INTEGRATOR:  # p' = v, v' = u, as DoubleIntegrator.dynamics
+                rates[i] = gain * applied[i]
+        elif code == DOUBLE_INTEGRATOR:  # p' = v, v' = u
             for i in range(m):
-                effort += u[i] * u[i] * dt
-                x[i] = prev[i] + dt * prev[m + i]
-                x[m + i] = prev[m + i] + dt * u[i]
-        else:  # DUFFING; x1^3 written as in Duffing.f
-            effort += u[0] * u[0] * dt
+                rates[i], rates[m + i] = prev[m + i], gain * applied[i]
+        else:  # DUFFING; x1^3 written as in Duffing.f, the plant's own damping
             cube = prev[0] * prev[0] * prev[0]
-            x[0] = prev[0] + dt * prev[1]
-            x[1] = prev[1] + dt * (prev[0] - cube - damping * prev[1] + u[0])
+            rates[0] = prev[1]
+            rates[1] = prev[0] - cube - sim[PLANT_DAMPING] * prev[1] + gain * applied[0]
+        for i in range(x.size):  # the Euler step, the disturbance held over it
+            x[i] = prev[i] + dt * (rates[i] + disturbance[k, i] if has_disturbance else rates[i])
     out_x[:] = x
     back = ring[(k - min(k, tail)) % (tail + 1)]
     net = 0.0
@@ -247,13 +273,26 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, out_x, out_tail)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
-           min_clear, length, effort, final, tails):  # fmt: skip
+def _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturbance, status,
+           steps, infeasible, min_clear, length, effort, final, tails):  # fmt: skip
     for j in prange(X0.shape[0]):
         st, k, inf, mc, pl, ef = _one(X0[j], sim, prm, law, obs, target, P, K, u_eq, C, lo, hi,
-                                      final[j], tails[j])  # fmt: skip
+                                      noise[j], disturbance[j], final[j], tails[j])  # fmt: skip
         status[j], steps[j], infeasible[j], min_clear[j] = st, k, inf, mc
         length[j], effort[j] = pl, ef
+
+
+def _streams(scenario, B: int, start_indices) -> tuple[np.ndarray, np.ndarray]:
+    """(B, L, n_x) noise and disturbance rows of each start, L = 0 where one is off."""
+    n_x, n_steps = scenario.system.n_x, scenario.n_steps
+    indices = range(B) if start_indices is None else [int(i) for i in start_indices]
+    drawn = [scenario.perturbation.streams(scenario.name, i, n_steps, n_x) for i in indices]
+    return tuple(
+        np.ascontiguousarray([d[which] for d in drawn])
+        if drawn and drawn[0][which] is not None
+        else np.zeros((B, 0, n_x))
+        for which in (0, 1)
+    )
 
 
 def supports(scenario) -> bool:
@@ -266,10 +305,11 @@ def supports(scenario) -> bool:
     return system_code(system) is not None and spheres is not None
 
 
-def rollout_batch(scenario, x0s, controller) -> dict:
+def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     """Roll out every state of ``x0s`` (B, n_x) with ``controller`` (QP-CDF, CLF-CBF-QP or
     grad rho, as
-    :func:`cdfbench.make_controller` builds it for the scenario; reset here).
+    :func:`cdfbench.make_controller` builds it for the scenario; reset here). The
+    scenario's perturbation draws the streams of ``start_indices`` (default 0 .. B-1).
 
     Returns:
         dict of arrays: status (str), n_steps, qp_infeasible_steps, min_clearance,
@@ -289,7 +329,7 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     qp = controller.inner if car else controller
     X0 = np.ascontiguousarray(np.asarray(x0s, dtype=float).reshape(-1, scenario.system.n_x))
     B = X0.shape[0]
-    controller.reset(scenario)
+    controller.reset(scenario.as_modelled())
     if isinstance(qp, HOCBF):
         design = qp.system
         centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))
@@ -348,9 +388,14 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     heading = ([controller.k, controller.omega_max, controller.v_max, controller.min_speed,
                 float(aligned), controller.guard_gain if aligned else 0.0]
                if car else [0.0] * 6)  # fmt: skip
-    sim = np.array([scenario.n_steps, scenario.dt, scenario.goal_tolerance,
-                    scenario.stall_speed, round(scenario.stall_time / scenario.dt), float(car),
-                    *heading, max(1, round(TAIL_TIME / scenario.dt))], dtype=float)  # fmt: skip
+    perturbation, dt = scenario.perturbation, scenario.dt
+    plant = [perturbation.period_steps(dt), perturbation.delay_steps(dt),
+             perturbation.input_gain, getattr(scenario.system, "damping", 0.0),
+             scenario.control_step]  # fmt: skip
+    sim = np.array([scenario.n_steps, dt, scenario.goal_tolerance,
+                    scenario.stall_speed, round(scenario.stall_time / dt), float(car),
+                    *heading, max(1, round(TAIL_TIME / dt)), *plant], dtype=float)  # fmt: skip
+    noise, disturbance = _streams(scenario, B, start_indices)
     status = np.empty(B, dtype=np.int64)
     steps = np.empty(B, dtype=np.int64)
     infeasible = np.empty(B, dtype=np.int64)
@@ -359,8 +404,8 @@ def rollout_batch(scenario, x0s, controller) -> dict:
     final = np.empty_like(X0)
     tails = np.empty((B, 3))
     start = time.perf_counter()
-    _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, status, steps, infeasible,
-           min_clear, length, effort, final, tails)  # fmt: skip
+    _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturbance, status,
+           steps, infeasible, min_clear, length, effort, final, tails)  # fmt: skip
     wall = time.perf_counter() - start
     names = np.array(STATUS)[status]
     return {

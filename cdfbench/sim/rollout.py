@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from cdfbench.controllers.base import Controller, StepInfo
+from cdfbench.controllers.base import Controller, QPStatus, StepInfo
 from cdfbench.exceptions import CdfbenchError
 from cdfbench.model.obstacles import Sphere
 
@@ -18,15 +18,21 @@ DIVERGED = 1e12  # a state coordinate beyond this counts as diverged (before it 
 MAX_WALL_TIME = 600.0  # s: a run still going after this ends "timeout" (decision S8)
 
 
-def step_euler(system, x, u, dt):
-    return x + dt * system.dynamics(x, u)
+def step_euler(system, x, u, dt, d=None):
+    """One Euler step of x' = f(x) + g(x) u (+ d, a disturbance held over the step)."""
+    rate = system.dynamics(x, u)
+    return x + dt * (rate if d is None else rate + d)
 
 
-def step_rk4(system, x, u, dt):
-    k1 = system.dynamics(x, u)
-    k2 = system.dynamics(x + 0.5 * dt * k1, u)
-    k3 = system.dynamics(x + 0.5 * dt * k2, u)
-    k4 = system.dynamics(x + dt * k3, u)
+def step_rk4(system, x, u, dt, d=None):
+    def rate(y):
+        r = system.dynamics(y, u)
+        return r if d is None else r + d
+
+    k1 = rate(x)
+    k2 = rate(x + 0.5 * dt * k1)
+    k3 = rate(x + 0.5 * dt * k2)
+    k4 = rate(x + dt * k3)
     return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
@@ -89,6 +95,7 @@ def rollout(
     *,
     integrator: str | None = None,
     max_wall_time: float = MAX_WALL_TIME,
+    start_index: int = 0,
 ) -> Trajectory:
     """Run ``controller`` on ``scenario`` from ``x0`` until an outcome.
 
@@ -100,6 +107,12 @@ def rollout(
     the latter with a message). A :class:`CdfbenchError` raised by the
     controller or the system ends it with status "error" and the message; other exceptions
     propagate (the harness records them).
+
+    The scenario's :class:`~cdfbench.model.perturbation.Perturbation` applies: the
+    controller is designed on :meth:`Scenario.as_modelled`, sees the state plus the noise,
+    updates every ``control_period`` (the plant holds the input in between; the records of
+    held steps have mode "held") and acts ``control_delay`` late; the plant steps with the
+    input gain and the disturbance. Its streams are those of start ``start_index``.
     """
     start = time.perf_counter()
     system = scenario.system
@@ -113,8 +126,16 @@ def rollout(
     stopped = 0
     body = scenario.body_radius
     spheres, sphere_dims = _packed_spheres(scenario.obstacles)
+    perturbation = scenario.perturbation
+    noise, disturbance = perturbation.streams(
+        scenario.name, start_index, scenario.n_steps, system.n_x
+    )
+    period, delay = perturbation.period_steps(dt), perturbation.delay_steps(dt)
+    gain = perturbation.input_gain
+    computed: list[np.ndarray] = []  # the controls by step, for the delay
+    held = StepInfo(QPStatus.NO_QP, mode="held")
     try:
-        controller.reset(scenario)
+        controller.reset(scenario.as_modelled())
         for k in range(scenario.n_steps + 1):
             if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > DIVERGED:
                 status = "diverged"
@@ -141,10 +162,21 @@ def rollout(
             if k % 256 == 255 and time.perf_counter() - start > max_wall_time:
                 message = f"wall-time limit: stopped after {max_wall_time:g} s at t = {k * dt:g} s"
                 break
-            u, info = controller.control(k * dt, x)
+            if k % period == 0:
+                seen = x if noise is None else x + noise[k]
+                u, info = controller.control(k * dt, seen)
+                u = np.asarray(u, dtype=float)
+            else:
+                info = held
+            if delay:
+                computed.append(u)
+                applied = computed[k - delay] if k >= delay else np.zeros(system.n_u)
+            else:
+                applied = u
+            d = None if disturbance is None else disturbance[k]
             with np.errstate(all="ignore"):
-                x = stepper(system, x, np.asarray(u, dtype=float), dt)
-            us.append(np.asarray(u, dtype=float))
+                x = stepper(system, x, applied if gain == 1.0 else gain * applied, dt, d)
+            us.append(applied)
             infos.append(info)
             xs.append(x.copy())
     except CdfbenchError as exc:

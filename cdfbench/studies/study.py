@@ -136,8 +136,9 @@ def _one_at_a_time(args):
     from cdfbench.sim.metrics import tail_stats, trajectory_metrics
     from cdfbench.sim.rollout import rollout
 
-    scene, name, solver, params, x0 = args
-    traj = rollout(scene, make_controller(name, scene, solver=solver, **params), x0)
+    scene, name, solver, params, index = args
+    controller = make_controller(name, scene, solver=solver, **params)
+    traj = rollout(scene, controller, scene.initial_states[index], start_index=index)
     row = trajectory_metrics(traj, scene) | tail_stats(traj, scene, TAIL_TIME)
     final = traj.x[-1][list(scene.system.position_dims)]
     row |= {"final_x1": float(final[0]), "final_x2": float(final[1])}
@@ -180,7 +181,7 @@ def run_scene(scene, name: str, params: dict, *, fast: bool = True, jobs: int = 
             rows[i] = {k: out[k][i] for k in RUN_METRICS}
         wall, steps = out["wall_time_s"], int(out["n_steps"].sum())
         todo = [i for i in todo if out["status"][i] == "infeasible"]  # the fallback's cases
-    args = [(scene, name, solver, params, states[i]) for i in todo]
+    args = [(scene, name, solver, params, i) for i in todo]
     if jobs > 1 and len(args) > 1:
         from concurrent.futures import ProcessPoolExecutor
 
