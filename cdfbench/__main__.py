@@ -173,6 +173,42 @@ def cmd_study(args) -> int:
     return 0
 
 
+def cmd_robustness(args) -> int:
+    from cdfbench.studies.robustness import DEFAULT_SWEEPS, run_sweeps
+    from cdfbench.studies.sweep import parse_param
+
+    params = dict(parse_param(p) for p in args.param) if args.param else DEFAULT_SWEEPS[0]
+    if args.param and len(params) != len(args.param):
+        raise CdfbenchError("--param names a parameter twice")
+    stem = f"{args.suite}__{'__'.join(params)}"
+    report = Path(args.out or ".") / "reports" / "robustness" / f"{stem}.md"
+    try:
+        path = run_sweeps(
+            args.out,
+            [params],
+            report,
+            suite=args.suite,
+            controllers=_csv(args.controllers),
+            seed=args.seed,
+            fields=args.fields,
+            starts=args.starts,
+            noise_seed=args.noise_seed,
+            tuned=False if args.defaults else (args.tuned or True),
+            jobs=args.jobs,
+            rerun=args.rerun,
+            progress=not args.no_progress,
+            formats=args.format,
+            dpi=args.dpi,
+        )
+    except KeyboardInterrupt:
+        print("\ncdfbench: interrupted; finished pieces are kept and the same command "
+              "resumes", file=sys.stderr)  # fmt: skip
+        return 130
+    print(path.read_text())
+    print(f"cdfbench: wrote {path}", file=sys.stderr)
+    return 0
+
+
 def cmd_report(args) -> int:
     from cdfbench.report.markdown import write_report
 
@@ -354,6 +390,13 @@ def _writable_from(text: str, path: Path) -> str:
     base = _nearest_existing(path)
     if not base.is_dir() or not _writable(base):
         raise argparse.ArgumentTypeError(f"{text!r}: cannot write in {base}")
+    return text
+
+
+def _in_file(text: str) -> str:
+    """``text`` if it names an existing file."""
+    if not Path(text).is_file():
+        raise argparse.ArgumentTypeError(f"{text!r}: no such file")
     return text
 
 
@@ -582,9 +625,11 @@ def make_parser() -> argparse.ArgumentParser:
     study = sub.add_parser(
         "study", help="the paired comparison study: tuned and default controllers, per system"
     )
-    study.add_argument("--systems", type=_names, help="comma-separated; None: all five")
+    study.add_argument("--systems", type=_names, help="comma-separated; None: all of them")
     study.add_argument(
-        "--controllers", type=_names, help="comma-separated; None: qp_cdf,clf_cbf_qp,grad_rho"
+        "--controllers",
+        type=_names,
+        help="comma-separated; None: every default controller where it applies (docs/study.md)",
     )
     for name, default, what in (
         ("fields", 50, "evaluation fields per system"),
@@ -611,6 +656,44 @@ def make_parser() -> argparse.ArgumentParser:
     study.add_argument("--no-progress", action="store_true")
     _figure_options(study)
     study.set_defaults(func=cmd_study)
+    from cdfbench.studies.robustness import DEFAULT_CONTROLLERS, PARAMETERS
+
+    robust = sub.add_parser(
+        "robustness",
+        help="rates under noise, disturbance, model error, hold, delay, dt and integrator",
+        epilog="parameters: " + "; ".join(f"{k}: {v}" for k, v in PARAMETERS.items()),
+    )
+    robust.add_argument(
+        "--suite",
+        default="single_integrator",
+        help="a study system (its evaluation scenes) or a suite: " + ", ".join(SUITE_NAMES),
+    )
+    robust.add_argument(
+        "--param",
+        action="append",
+        help="name=v1,v2,... (once or twice); None: measurement_noise.sigma=0,0.005,0.01,0.02,"
+        "0.05,0.1",
+    )
+    robust.add_argument(
+        "--controllers", type=_names, default=",".join(DEFAULT_CONTROLLERS), help="comma-separated"
+    )
+    robust.add_argument("--seed", type=_seed, help="the scenes' seed; None: the study's 100")
+    robust.add_argument("--fields", type=_positive_int, help="None: the study's size")
+    robust.add_argument("--starts", type=_positive_int, help="None: the study's size")
+    robust.add_argument("--noise-seed", type=_seed, default=0, help="the perturbations' seed")
+    which = robust.add_mutually_exclusive_group()
+    which.add_argument(
+        "--tuned",
+        type=_in_file,
+        help="tuned parameters (a tuned.toml); None: results/tuned.toml if the study wrote it",
+    )
+    which.add_argument("--defaults", action="store_true", help="every controller's defaults")
+    robust.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
+    robust.add_argument("--rerun", action="store_true", help="run every piece again")
+    robust.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
+    robust.add_argument("--no-progress", action="store_true")
+    _figure_options(robust)
+    robust.set_defaults(func=cmd_robustness)
     report = sub.add_parser("report", help="rebuild the report from a results CSV")
     report.add_argument("results", nargs="?", default="results/results.csv")
     report.add_argument(

@@ -265,6 +265,7 @@ def _status_colour(status: str) -> str:
 STUDY_FILES = (
     "findings.md",
     "study.md",
+    "robustness.md",
     "basins.md",
     "frames.md",
     "perf.txt",
@@ -460,6 +461,9 @@ def write_report(
     study_md = out / "study.md"
     if study_md.exists():
         lines += [study_md.read_text().rstrip(), ""]
+    robustness_md = out / "robustness.md"
+    if robustness_md.exists():
+        lines += [robustness_md.read_text().rstrip(), ""]
     failed = frame[~frame["status"].isin(["reached", "not_applicable", "error"])]
     if len(failed) and "failure_cause" in failed:
         table = failed.groupby(["suite", "controller"])["failure_cause"].value_counts()

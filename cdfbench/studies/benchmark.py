@@ -193,6 +193,22 @@ def run_benchmark(
             log=log,
         )
         phase("comparison study")
+        from cdfbench.studies.robustness import DEFAULT_SWEEPS, QUICK_SWEEPS, run_sweeps
+
+        run_sweeps(
+            out,
+            QUICK_SWEEPS if quick else DEFAULT_SWEEPS,
+            reports_dir / "robustness.md",
+            fields=4 if quick else None,
+            starts=5 if quick else None,
+            jobs=jobs,
+            rerun=rerun,
+            progress=progress,
+            formats=formats,
+            dpi=dpi,
+            log=log,
+        )
+        phase("robustness")
     if basins and default_grid and not quick:
         write_default_basins(
             reports_dir, jobs, fast=not qpsolvers_only, log=log, formats=formats, dpi=dpi

@@ -1,0 +1,252 @@
+"""The robustness section: rates by perturbation level with scene-resampled intervals, the
+level where each controller's collision rate first passes 1%, paired differences against
+QP-CDF at each level, and the figures of collision and success against the level.
+
+Everything here is computed from the runs written by
+:func:`cdfbench.studies.robustness.run_robustness`; nothing is typed in by hand.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cdfbench.report.paired import cluster_mean_interval, holm, mcnemar_exact
+from cdfbench.report.plots import save_figure
+from cdfbench.report.study_tables import RESAMPLES, SEED, _pct, _pp, fmt_p
+
+REFERENCE = "qp_cdf"
+THRESHOLD = 0.01
+NOT_LEVELS = {"suite", "controller", "scene", "field", "start", "status", "time_to_goal",
+              "min_clearance", "path_length", "control_effort", "n_steps", "step_time_us",
+              "solver", "params", "success", "collided", "depth", "cluster"}  # fmt: skip
+
+
+def level_columns(runs: pd.DataFrame) -> list[str]:
+    """The swept parameters: the columns that are not run metrics, in sweep order."""
+    return [c for c in runs.columns if c not in NOT_LEVELS]
+
+
+def summarise(runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per (level, controller): success and collision rates with 95% intervals
+    that resample scenes, the deepest and median penetration of the collisions, and the
+    median time to goal of the successes."""
+    levels = level_columns(runs)
+    rows = []
+    for key, g in runs.groupby([*levels, "controller"], sort=False):
+        row = dict(zip([*levels, "controller"], key))
+        row |= {"n": len(g), "clusters": g["cluster"].nunique()}
+        for column in ("success", "collided"):
+            mean, lo, hi, _ = cluster_mean_interval(g["cluster"], g[column].astype(float),
+                                                    n_resamples=RESAMPLES, seed=SEED, rate=True)  # fmt: skip
+            row |= {column: mean, f"{column}_lo": lo, f"{column}_hi": hi}
+        hits = g.loc[g["collided"], "depth"]
+        row["depth_max"] = float(hits.max()) if len(hits) else 0.0
+        row["depth_median"] = float(hits.median()) if len(hits) else 0.0
+        row["time_success_median"] = float(g.loc[g["success"], "time_to_goal"].median())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def first_crossing(summary: pd.DataFrame, threshold: float = THRESHOLD) -> pd.DataFrame:
+    """Per controller (and value of a second swept parameter): the smallest level of the
+    first parameter at which the collision rate exceeds ``threshold``, with the rate there
+    and at the level below (NaN where it never does)."""
+    levels = level_columns_of_summary(summary)
+    first, rest = levels[0], levels[1:]
+    rows = []
+    for key, g in summary.groupby([*rest, "controller"], sort=False):
+        g = g.sort_values(first)
+        over = g[g["collided"] > threshold]
+        row = dict(zip([*rest, "controller"], key if isinstance(key, tuple) else (key,)))
+        if len(over):
+            at = over.iloc[0]
+            below = g[g[first] < at[first]]
+            row |= {
+                "level": at[first],
+                "collided": at["collided"],
+                "collided_lo": at["collided_lo"],
+                "collided_hi": at["collided_hi"],
+                "below": below[first].iloc[-1] if len(below) else math.nan,
+                "collided_below": below["collided"].iloc[-1] if len(below) else math.nan,
+            }
+        else:
+            row |= {"level": math.nan, "highest_tried": g[first].max(),
+                    "collided": g["collided"].iloc[-1]}  # fmt: skip
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def level_columns_of_summary(summary: pd.DataFrame) -> list[str]:
+    stats = {"controller", "n", "clusters", "depth_max", "depth_median", "time_success_median"}
+    stats |= {f"{c}{s}" for c in ("success", "collided") for s in ("", "_lo", "_hi")}
+    return [c for c in summary.columns if c not in stats]
+
+
+def paired_against(runs: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFrame:
+    """At each level, ``reference`` against every other controller on the same starts:
+    the difference in success and in collision rate (pp, scene-resampled intervals) and
+    McNemar's exact p on each, Holm-adjusted over the table."""
+    levels = level_columns(runs)
+    key = ["scene", "start"]
+    rows = []
+    for level, g in runs.groupby(levels, sort=False):
+        level = level if isinstance(level, tuple) else (level,)
+        mine = g[g["controller"] == reference]
+        if mine.empty:
+            continue
+        for other in [c for c in dict.fromkeys(g["controller"]) if c != reference]:
+            theirs = g[g["controller"] == other]
+            pairs = mine.merge(theirs, on=[*key, "cluster"], suffixes=("_a", "_b"))
+            row = dict(zip(levels, level)) | {"against": other, "n": len(pairs)}
+            for column in ("success", "collided"):
+                a, b = pairs[f"{column}_a"].to_numpy(bool), pairs[f"{column}_b"].to_numpy(bool)
+                diff, lo, hi, _ = cluster_mean_interval(pairs["cluster"], a.astype(float) - b,
+                                                        n_resamples=RESAMPLES, seed=SEED)  # fmt: skip
+                row |= {column: diff, f"{column}_lo": lo, f"{column}_hi": hi,
+                        f"p_{column}": mcnemar_exact(a, b)["p"]}  # fmt: skip
+            rows.append(row)
+    table = pd.DataFrame(rows)
+    if len(table):
+        p = table[["p_success", "p_collided"]].to_numpy(float).ravel()
+        table[["p_success", "p_collided"]] = holm(p).reshape(-1, 2)
+    return table
+
+
+def plot_rates(summary: pd.DataFrame, title: str):
+    """Collision and success rates against the first swept parameter, one line per
+    controller (and per value of a second), with the scene-resampled 95% intervals."""
+    from matplotlib.figure import Figure
+
+    levels = level_columns_of_summary(summary)
+    first, rest = levels[0], levels[1:]
+    fig = Figure(figsize=(9.0, 3.4), layout="constrained")
+    axes = fig.subplots(1, 2)
+    values = sorted(summary[first].unique(), key=_order)
+    position = {v: i for i, v in enumerate(values)}
+    for key, g in summary.groupby([*rest, "controller"], sort=False):
+        label = " ".join(str(k) for k in (key if isinstance(key, tuple) else (key,)))
+        g = g.sort_values(first, key=lambda s: s.map(position))
+        x = g[first].map(position).to_numpy(float)
+        for ax, column in zip(axes, ("collided", "success")):
+            mean = g[column].to_numpy(float)
+            low = np.nan_to_num(mean - g[f"{column}_lo"].to_numpy(float))
+            high = np.nan_to_num(g[f"{column}_hi"].to_numpy(float) - mean)
+            ax.errorbar(x, mean, yerr=[low, high], marker="o", capsize=3, label=label)
+    for ax, name in zip(axes, ("collision rate", "success rate")):
+        ax.set_xticks(range(len(values)), [str(v) for v in values])
+        ax.set(xlabel=first, ylabel=name, ylim=(-0.03, 1.03))
+        ax.grid(alpha=0.3)
+    axes[0].axhline(THRESHOLD, color="0.5", lw=0.8, ls=":")
+    axes[1].legend(fontsize=8)
+    fig.suptitle(title, fontsize=9)
+    return fig
+
+
+def _order(value):
+    return (0, float(value)) if isinstance(value, int | float) else (1, str(value))
+
+
+def _cell(row, column: str, fmt=_pct) -> str:
+    lo, hi = row[f"{column}_lo"], row[f"{column}_hi"]
+    if math.isfinite(lo) and math.isfinite(hi):
+        return f"{fmt(row[column])} [{fmt(lo).rstrip('%')}, {fmt(hi)}]"
+    return fmt(row[column])
+
+
+def sweep_markdown(runs: pd.DataFrame, figure: str | None, formats=("png",), dpi=150) -> list[str]:
+    """The markdown of one sweep (its runs as written by ``run_robustness``)."""
+    summary = summarise(runs)
+    levels = level_columns(runs)
+    suite = runs["suite"].iloc[0]
+    starts = runs.groupby(levels + ["controller"]).size().iloc[0]
+    clusters = runs["cluster"].nunique()
+    unit = "scenes" if runs["scene"].nunique() > 1 else "starts"
+    lines = [
+        f"### {suite}: {' x '.join(levels)}",
+        "",
+        f"{starts} starts per level and controller ({clusters} {unit}), the same for every "
+        f"controller and every level; intervals are 95%, resampling {unit}. Depth: how far "
+        "the point went inside on the step that touched (the run stops there).",
+        "",
+        "| " + " | ".join(levels) + " | controller | success | collision | deepest | "
+        "median time to goal [s] |",
+        "|" + "---|" * (len(levels) + 5),
+    ]
+    for r in summary.to_dict("records"):
+        lines.append(
+            "| " + " | ".join(str(r[c]) for c in levels) + f" | {r['controller']} | "
+            f"{_cell(r, 'success')} | {_cell(r, 'collided')} | {r['depth_max']:.3g} | "
+            f"{r['time_success_median']:.2f} |"
+        )
+    crossing = first_crossing(summary)
+    first = levels[0]
+    lines += ["", f"Where the collision rate first exceeds {100 * THRESHOLD:g}%:", ""]
+    for r in crossing.to_dict("records"):
+        where = "".join(f" ({c} = {r[c]})" for c in levels[1:])
+        if math.isfinite(r["level"]):
+            below = (f"; {_pct(r['collided_below'])} at {r['below']}"
+                     if math.isfinite(r["below"]) else "")  # fmt: skip
+            lines.append(
+                f"- **{r['controller']}**{where}: at {first} = {r['level']} "
+                f"({_cell(r, 'collided')}{below})"
+            )
+        else:
+            lines.append(
+                f"- **{r['controller']}**{where}: not up to {first} = {r['highest_tried']} "
+                f"({_pct(r['collided'])} there)"
+            )
+    table = paired_against(runs)
+    if len(table):
+        lines += [
+            "",
+            f"{REFERENCE} minus each other controller on the same starts (pp; McNemar's "
+            "exact p, Holm-adjusted over the table):",
+            "",
+            "| " + " | ".join(levels) + " | against | success | p | collision | p |",
+            "|" + "---|" * (len(levels) + 5),
+        ]
+        for r in table.to_dict("records"):
+            lines.append(
+                "| " + " | ".join(str(r[c]) for c in levels) + f" | {r['against']} | "
+                f"{_cell(r, 'success', _pp)} | {fmt_p(r['p_success'])} | "
+                f"{_cell(r, 'collided', _pp)} | {fmt_p(r['p_collided'])} |"
+            )
+    if figure:
+        lines += ["", f"![{suite} {' x '.join(levels)}](figures/{figure})"]
+    return lines + [""]
+
+
+def write_robustness_report(paths, out: Path, *, formats=("png",), dpi=150) -> Path:
+    """The robustness section, at ``out``, from the sweeps' runs CSVs ``paths``; its
+    figures go to ``figures/`` beside it."""
+    out = Path(out)
+    reports_dir = out.parent
+    fig_dir = reports_dir / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    lines = [
+        "## Robustness",
+        "",
+        "The study's evaluation scenes run again with the state the controller sees "
+        "perturbed, the plant pushed, the model wrong, the control held or late, or the "
+        "integration changed (`python -m cdfbench robustness`, `docs/robustness.md`). "
+        "Every controller meets the same draws on the same start, so each level is paired.",
+        "",
+    ]
+    for path in paths:
+        runs = pd.read_csv(path)
+        if runs.empty:
+            continue
+        levels = level_columns(runs)
+        stem = f"robustness_{path.stem}"
+        title = f"{runs['suite'].iloc[0]}: {' x '.join(levels)}"
+        name = save_figure(plot_rates(summarise(runs), title), fig_dir, stem, formats, dpi)
+        lines += sweep_markdown(runs, name, formats, dpi)
+    out.write_text("\n".join(lines))
+    return out
+
+
+__all__ = ["first_crossing", "paired_against", "summarise", "write_robustness_report"]

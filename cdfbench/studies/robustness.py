@@ -1,0 +1,266 @@
+"""Robustness: the study's scenes run again under measurement noise, disturbance, model
+error, a slower or later controller, and other integration steps and schemes.
+
+Every controller meets the same perturbation on the same start (the streams of
+:class:`~cdfbench.model.perturbation.Perturbation` are keyed by scene and start), so each
+level is a paired comparison, and a larger sigma scales the same draws. A level of 0
+noise or disturbance, gain 1, and the default dt and period is the nominal scene itself
+(a test shows the runs are bit-identical), so the sweep's first level is the study's run.
+Finished pieces are stored by content key under ``results/robustness/parts/``: an
+interrupted sweep resumes, and a changed one never mixes with old pieces.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cdfbench.exceptions import CdfbenchError, ScenarioError, did_you_mean
+
+PARAMETERS = {
+    "measurement_noise.sigma": "Gaussian noise on the state the controller sees: its standard "
+    "deviation, every component",
+    "measurement_noise.bound": "uniform noise on [-b, b], every component",
+    "disturbance.sigma": "Gaussian d in x' = f + g u + d, drawn each step and held over it",
+    "disturbance.bound": "uniform d on [-b, b], each step",
+    "disturbance.bias": "a constant d, every component",
+    "model_error.damping": "the controller's damping over the plant's (Duffing)",
+    "model_error.input_gain": "the plant applies this times the commanded input",
+    "control_period": "s between control updates, the input held in between",
+    "control_delay": "s from a control's computation to its application",
+    "dt": "the integration step, s (the horizon kept)",
+    "integrator": "'euler' or 'rk4'",
+}
+DEFAULT_CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "apf")
+REFERENCE = "qp_cdf"
+THRESHOLD = 0.01  # the collision rate whose first crossing the report gives per controller
+# the default run's sweeps, on the study's single-integrator evaluation scenes
+DEFAULT_SWEEPS = (
+    {"measurement_noise.sigma": [0.0, 0.005, 0.01, 0.02, 0.05, 0.1]},
+    {"dt": [0.005, 0.01, 0.02]},
+)
+QUICK_SWEEPS = ({"measurement_noise.sigma": [0.0, 0.05]},)
+RUN_COLUMNS = ("status", "time_to_goal", "min_clearance", "path_length", "control_effort",
+               "n_steps", "step_time_us", "solver")  # fmt: skip
+
+
+def _stderr(message: str) -> None:
+    print(f"cdfbench: {message}", file=sys.stderr)
+
+
+def check_sweep(params: dict) -> None:
+    """One or two known parameters, numbers for all but the integrator."""
+    if not 1 <= len(params) <= 2:
+        raise CdfbenchError("robustness sweeps one or two parameters at a time")
+    for name, values in params.items():
+        if name not in PARAMETERS:
+            raise CdfbenchError(
+                f"robustness has no parameter '{name}'{did_you_mean(name, PARAMETERS)}; "
+                f"known: {', '.join(PARAMETERS)}"
+            )
+        for value in values:
+            if name == "integrator":
+                if value not in ("euler", "rk4"):
+                    raise CdfbenchError(f"integrator must be 'euler' or 'rk4', got {value!r}")
+            elif isinstance(value, str) or not math.isfinite(value):
+                raise CdfbenchError(f"{name} takes numbers, got {value!r}")
+    kinds = [n.split(".")[0] for n in params if "." in n]
+    if len(kinds) != len(set(kinds)):
+        raise CdfbenchError(f"{' and '.join(params)} set the same perturbation: sweep one")
+
+
+def perturbed(scene, setting: dict, seed: int = 0):
+    """``scene`` under ``setting`` ({parameter: value}); a zero level leaves that
+    perturbation off (the same run, shown bit-identical by the tests)."""
+    kwargs: dict = {}
+    scene_kwargs: dict = {}
+    for name, value in setting.items():
+        table, _, key = name.partition(".")
+        if table == "measurement_noise" and value != 0:
+            kind = "gaussian" if key == "sigma" else "uniform"
+            kwargs |= {"noise": kind, "noise_scale": float(value)}
+        elif table == "disturbance" and value != 0:
+            kind = {"sigma": "gaussian", "bound": "uniform", "bias": "bias"}[key]
+            kwargs |= {"disturbance": kind, "disturbance_scale": float(value)}
+        elif table == "model_error":
+            kwargs[key] = float(value)
+        elif name in ("control_period", "control_delay"):
+            kwargs[name] = float(value)
+        elif name in ("dt", "integrator"):
+            scene_kwargs[name] = float(value) if name == "dt" else value
+    perturbation = replace(scene.perturbation, **kwargs)
+    if perturbation.noise != "none" or perturbation.disturbance != "none":
+        perturbation = replace(perturbation, seed=seed)  # only random draws need a seed
+    return replace(scene, perturbation=perturbation, **scene_kwargs)
+
+
+def robustness_scenes(suite: str, seed: int, fields: int | None, starts: int | None):
+    """The scenes of ``suite``: a study system's evaluation scenes (the study's sizes,
+    unless ``fields``/``starts`` are given) or a named suite's (its seeded generator)."""
+    from cdfbench.bench.suites import SEEDED, SUITES, suite_scenarios
+    from cdfbench.studies.study import DEFAULT_SIZE, SYSTEMS, study_scenes, system_size
+
+    if suite in SYSTEMS:
+        size = system_size(suite, DEFAULT_SIZE)
+        return study_scenes(suite, seed, fields or size.fields, starts or size.starts)
+    if suite not in SUITES:
+        known = [*SYSTEMS, *sorted(SUITES)]
+        raise CdfbenchError(
+            f"robustness has no suite '{suite}'{did_you_mean(suite, known)}; the study's "
+            f"systems ({', '.join(SYSTEMS)}) or a suite ({', '.join(sorted(SUITES))})"
+        )
+    options = {}
+    if suite in SEEDED:
+        options = {k: v for k, v in (("n_fields", fields), ("n_starts", starts)) if v}
+    return suite_scenarios(suite, seed, **options)
+
+
+def load_tuned(path: Path | None, system: str) -> dict:
+    """{controller: parameters} of ``system`` in a tuned.toml ({} without one)."""
+    if path is None or not path.exists():
+        return {}
+    try:
+        return tomllib.loads(path.read_text()).get(system, {})
+    except tomllib.TOMLDecodeError as exc:
+        raise CdfbenchError(f"{path}: not a tuned-parameters file: {exc}") from None
+
+
+def run_robustness(
+    out: str | Path | None = None,
+    *,
+    suite: str = "single_integrator",
+    params: dict,
+    controllers: Sequence[str] = DEFAULT_CONTROLLERS,
+    seed: int | None = None,
+    fields: int | None = None,
+    starts: int | None = None,
+    noise_seed: int = 0,
+    tuned: str | Path | None | bool = True,
+    jobs: int = 1,
+    rerun: bool = False,
+    progress: bool = True,
+    log: Callable[[str], None] = _stderr,
+) -> tuple[pd.DataFrame, Path]:
+    """Every controller on every level of ``params`` ({name: [values]}, one or two names).
+
+    ``tuned``: True reads ``out/results/tuned.toml`` when it exists (the study's choice on
+    its training seed), a path reads that file, False or None runs the defaults. Returns
+    the runs (one row per controller, level and start) and the CSV they are written to,
+    ``out/results/robustness/<suite>__<names>.csv``."""
+    from tqdm import tqdm
+
+    from cdfbench.controllers import is_applicable
+    from cdfbench.controllers.registry import controller_class
+    from cdfbench.studies.study import EVAL_SEED, PartStore, run_piece
+
+    check_sweep(params)
+    for name in controllers:
+        controller_class(name)  # UnknownName, with a did-you-mean
+    results = Path(out) / "results" if out else Path("results")
+    scenes = robustness_scenes(suite, EVAL_SEED if seed is None else seed, fields, starts)
+    system = _system_of(suite, scenes)
+    tuned_path = results / "tuned.toml" if tuned is True else (Path(tuned) if tuned else None)
+    if tuned_path is not None and tuned is not True and not tuned_path.exists():
+        raise CdfbenchError(f"--tuned {tuned_path}: no such file")
+    chosen = load_tuned(tuned_path, system)
+    names = list(params)
+    combos = [dict(zip(names, values)) for values in itertools.product(*params.values())]
+    for combo in combos:  # every level is valid for these scenes, before anything runs
+        try:
+            perturbed(scenes[0], combo, noise_seed)
+        except ScenarioError as exc:
+            raise CdfbenchError(f"{_label(combo)}: {exc}") from None
+    applicable = [c for c in controllers if is_applicable(c, scenes[0])]
+    if not applicable:
+        raise CdfbenchError(f"none of {', '.join(controllers)} applies to {suite}")
+    where = f"{tuned_path} [{system}]" if chosen else "their defaults"
+    log(
+        f"robustness: {suite}, {len(scenes)} scenes x {len(scenes[0].initial_states)} starts, "
+        f"{len(combos)} levels of {' x '.join(names)}, controllers "
+        f"{', '.join(applicable)} with the parameters of {where}"
+    )
+    store = PartStore(results / "robustness" / "parts")
+    if rerun and store.directory.exists():
+        for path in store.directory.glob("*.csv"):
+            path.unlink()
+    frames = []
+    bar = tqdm(total=len(combos) * len(applicable), unit="piece", disable=not progress,
+               file=sys.stderr)  # fmt: skip
+    clock = time.perf_counter()
+    for combo in combos:
+        level = [perturbed(s, combo, noise_seed) for s in scenes]
+        for name in applicable:
+            bar.set_postfix_str(f"{name} {_label(combo)}", refresh=False)
+            values = dict(chosen.get(name, {}))
+            runs = run_piece(level, name, values, store, jobs=jobs)
+            runs = runs[["scene", "field", "start", *RUN_COLUMNS]].copy()
+            runs.insert(0, "controller", name)
+            for index, (key, value) in enumerate(combo.items()):
+                runs.insert(1 + index, key, value)
+            runs["params"] = json.dumps(values, sort_keys=True)
+            frames.append(runs)
+            bar.update()
+    bar.close()
+    frame = pd.concat(frames, ignore_index=True)
+    frame.insert(0, "suite", suite)
+    frame["success"] = frame["status"] == "reached"
+    frame["collided"] = frame["status"] == "collision"
+    # how far the body got in: the clearance of the step that touched (<= one step's travel)
+    frame["depth"] = np.where(frame["collided"], np.maximum(0.0, -frame["min_clearance"]), 0.0)
+    frame["cluster"] = frame["field"] if frame["scene"].nunique() > 1 else frame["start"]
+    directory = results / "robustness"
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"{suite}__{'__'.join(names)}.csv"
+    tmp = path.with_suffix(".csv.tmp")
+    frame.to_csv(tmp, index=False)
+    tmp.replace(path)
+    log(f"robustness: {len(frame)} runs in {time.perf_counter() - clock:.1f} s -> {path}")
+    return frame, path
+
+
+def run_sweeps(
+    out: str | Path | None,
+    sweeps: Sequence[dict],
+    report: str | Path,
+    *,
+    formats: Sequence[str] = ("png",),
+    dpi: int = 150,
+    **options,
+) -> Path:
+    """Each sweep of ``sweeps`` by :func:`run_robustness` (``options``), then the section
+    of the report at ``report`` from exactly these sweeps."""
+    from cdfbench.report.robustness_tables import write_robustness_report
+
+    paths = [run_robustness(out, params=params, **options)[1] for params in sweeps]
+    Path(report).parent.mkdir(parents=True, exist_ok=True)
+    return write_robustness_report(paths, Path(report), formats=formats, dpi=dpi)
+
+
+def _system_of(suite: str, scenes) -> str:
+    from cdfbench.studies.study import SYSTEMS
+
+    return suite if suite in SYSTEMS else scenes[0].system.name
+
+
+def _label(combo: dict) -> str:
+    return ", ".join(f"{k} = {v}" for k, v in combo.items())
+
+
+__all__ = [
+    "PARAMETERS",
+    "check_sweep",
+    "perturbed",
+    "robustness_scenes",
+    "run_robustness",
+    "run_sweeps",
+]
