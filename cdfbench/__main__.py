@@ -672,7 +672,7 @@ def make_parser() -> argparse.ArgumentParser:
         "--param",
         action="append",
         help="name=v1,v2,... (once or twice); None: measurement_noise.sigma=0,0.005,0.01,0.02,"
-        "0.05,0.1",
+        "0.03,0.05,0.1",
     )
     robust.add_argument(
         "--controllers", type=_names, default=",".join(DEFAULT_CONTROLLERS), help="comma-separated"

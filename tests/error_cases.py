@@ -300,6 +300,102 @@ CLI_CASES = [
         "suite 'bogus' not in",
     ),  # fmt: skip
     Case("`sweep` without --param", ("sweep",), "the following arguments are required: --param"),
+    Case(
+        "`robustness --param noise=0.1`",
+        ("robustness", "--param", "noise=0.1"),
+        "robustness has no parameter 'noise'",
+    ),  # fmt: skip
+    Case(
+        "`robustness --param measurement_noise.sigma=abc`",
+        ("robustness", "--param", "measurement_noise.sigma=abc"),
+        "measurement_noise.sigma takes numbers, got 'abc'",
+    ),  # fmt: skip
+    Case(
+        "`robustness` over three parameters",
+        (
+            "robustness",
+            "--param",
+            "dt=0.01",
+            "--param",
+            "control_period=0.1",
+            "--param",
+            "control_delay=0.1",
+        ),
+        "robustness sweeps one or two parameters at a time",
+    ),  # fmt: skip
+    Case(
+        "`robustness` with two noise parameters",
+        (
+            "robustness",
+            "--param",
+            "measurement_noise.sigma=0.1",
+            "--param",
+            "measurement_noise.bound=0.1",
+        ),
+        "set the same perturbation: sweep one",
+    ),  # fmt: skip
+    Case(
+        "`robustness --param integrator=heun`",
+        ("robustness", "--param", "integrator=heun"),
+        "integrator must be 'euler' or 'rk4', got 'heun'",
+    ),  # fmt: skip
+    Case(
+        "`robustness --param control_period=0.015` (not a multiple of dt)",
+        (
+            "robustness",
+            "--fields",
+            "1",
+            "--starts",
+            "2",
+            "--out",
+            "o",
+            "--param",
+            "control_period=0.015",
+        ),
+        "control_period = 0.015 s is not a whole number of steps dt = 0.01 s",
+    ),  # fmt: skip
+    Case(
+        "`robustness --param model_error.damping=2` on the single integrator",
+        (
+            "robustness",
+            "--fields",
+            "1",
+            "--starts",
+            "2",
+            "--out",
+            "o",
+            "--param",
+            "model_error.damping=2",
+        ),
+        "single_integrator has no damping",
+    ),  # fmt: skip
+    Case(
+        "`robustness --suite bogus`",
+        ("robustness", "--suite", "bogus", "--out", "o"),
+        "robustness has no suite 'bogus'",
+    ),  # fmt: skip
+    Case(
+        "`robustness --controllers bogus`",
+        ("robustness", "--controllers", "bogus", "--out", "o"),
+        "controller 'bogus' not in",
+    ),  # fmt: skip
+    Case(
+        "`robustness --tuned missing.toml`",
+        ("robustness", "--tuned", "missing.toml"),
+        "'missing.toml': no such file",
+    ),  # fmt: skip
+    Case(
+        "`robustness --tuned FILE --defaults`",
+        ("robustness", "--tuned", "good.toml", "--defaults"),
+        "not allowed with argument",
+        GOOD,
+    ),  # fmt: skip
+    Case(
+        "`robustness --tuned` a file that is not TOML",
+        ("robustness", "--fields", "1", "--starts", "2", "--out", "o", "--tuned", "bad.toml"),
+        "bad.toml: not a tuned-parameters file",
+        {"bad.toml": "[single_integrator\n"},
+    ),  # fmt: skip
     Case("`compare` of missing directories", ("compare", "a", "b"), "a: no results/results.csv"),
     Case(
         "`compare` with one argument", ("compare", "a"), "the following arguments are required: b"

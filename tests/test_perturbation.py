@@ -7,6 +7,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from cdfbench import (
@@ -291,3 +292,57 @@ def test_heading_law_differences_over_the_control_period():
     law.reset(scene)
     assert law.dt == pytest.approx(0.05)
     assert math.isclose(replace(dubins_scenario()).control_step, 0.01)
+
+
+NOISY_FILE = """
+schema_version = 1
+name = "noisy_field"
+target = [0.0, 0.0]
+initial_states = [[-5.0, 0.4], [-5.0, -1.2], [-4.0, 2.5]]
+horizon = 15.0
+control_period = 0.02
+[system]
+name = "single_integrator"
+[[obstacles]]
+shape = "circle"
+center = [-2.5, 0.0]
+radius = 1.0
+sensing_radius = 1.5
+[measurement_noise]
+kind = "gaussian"
+sigma = 0.04
+[disturbance]
+kind = "uniform"
+bound = 0.3
+"""
+
+
+def test_the_grid_gives_the_same_perturbed_runs_on_every_executor(tmp_path):
+    """Each cell draws its start's streams, wherever it runs."""
+    pytest.importorskip("distributed")
+    from cdfbench.bench.grid import build_grid, run_grid
+    from cdfbench.bench.results import REPRODUCIBLE_COLUMNS
+
+    path = tmp_path / "noisy.toml"
+    path.write_text(NOISY_FILE)
+    cells = build_grid(scenario_files=[str(path)], controllers=["qp_cdf", "clf_cbf_qp"],
+                       solvers=["cdf_exact", "cbf_exact"])  # fmt: skip
+    frames = {
+        executor: pd.read_csv(
+            run_grid(cells, tmp_path / executor, executor=executor, jobs=2, progress=False)
+        )  # fmt: skip
+        for executor in ("serial", "processes", "dask")
+    }
+    assert set(frames["serial"]["status"]) - {"not_applicable"}
+    for executor in ("processes", "dask"):
+        pd.testing.assert_frame_equal(
+            frames["serial"][REPRODUCIBLE_COLUMNS].sort_index(),
+            frames[executor][REPRODUCIBLE_COLUMNS].sort_index(),
+            check_exact=True,
+        )
+    nominal = tmp_path / "nominal.toml"
+    nominal.write_text(NOISY_FILE.split("[measurement_noise]")[0])
+    plain = build_grid(scenario_files=[str(nominal)], controllers=["qp_cdf"], solvers=["cdf_exact"])
+    rows = pd.read_csv(run_grid(plain, tmp_path / "plain", executor="serial", progress=False))
+    noisy = frames["serial"][frames["serial"]["controller"] == "qp_cdf"]
+    assert not np.allclose(rows["min_clearance"], noisy["min_clearance"])  # the noise acts

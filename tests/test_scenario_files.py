@@ -77,6 +77,18 @@ CASES = [
     (("obstacles", 0, "center"), [1.0], "obstacles[0].center must have 2 entries"),
     (("obstacles", 0, "radious"), 1.0, "did you mean 'radius'?"),
     (("controllers",), {"qp_cfd": {"alpha": 0.1}}, "controllers.qp_cfd is not a known controller"),
+    (("measurement_noise",), {"kind": "laplace", "sigma": 0.1}, "measurement_noise.kind must be"),
+    (("measurement_noise",), {"kind": "gaussian", "sigma": -0.1}, "sigma must be >= 0"),
+    (("measurement_noise",), {"kind": "uniform", "bound": [0.1] * 3}, "noise_scale: has 3 entries"),
+    (("disturbance",), {"kind": "gaussian"}, "disturbance.sigma is missing"),
+    (("disturbance",), {"kind": "bias", "bias": 1.0, "sigma": 1.0}, "sigma is not a known key"),
+    (("disturbance",), 0.3, "disturbance must be a table"),
+    (("model_error",), {"damping": 2.0}, "model_error.damping: single_integrator has no damping"),
+    (("model_error",), {"input_gain": 0.0}, "model_error.input_gain must be > 0"),
+    (("model_error",), {"stifness": 2.0}, "model_error.stifness is not a known key"),
+    (("control_period",), 0.015, "control_period = 0.015 s is not a whole number of steps"),
+    (("control_delay",), -0.01, "control_delay must be >= 0"),
+    (("perturbation_seed",), -1, "perturbation_seed must be an integer >= 0"),
 ]
 
 

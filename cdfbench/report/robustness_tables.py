@@ -40,8 +40,9 @@ def summarise(runs: pd.DataFrame) -> pd.DataFrame:
         row = dict(zip([*levels, "controller"], key))
         row |= {"n": len(g), "clusters": g["cluster"].nunique()}
         for column in ("success", "collided"):
-            mean, lo, hi, _ = cluster_mean_interval(g["cluster"], g[column].astype(float),
-                                                    n_resamples=RESAMPLES, seed=SEED, rate=True)  # fmt: skip
+            mean, lo, hi, _ = cluster_mean_interval(
+                g["cluster"], g[column].astype(float), n_resamples=RESAMPLES, seed=SEED, rate=True
+            )
             row |= {column: mean, f"{column}_lo": lo, f"{column}_hi": hi}
         hits = g.loc[g["collided"], "depth"]
         row["depth_max"] = float(hits.max()) if len(hits) else 0.0
@@ -104,8 +105,9 @@ def paired_against(runs: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFra
             row = dict(zip(levels, level)) | {"against": other, "n": len(pairs)}
             for column in ("success", "collided"):
                 a, b = pairs[f"{column}_a"].to_numpy(bool), pairs[f"{column}_b"].to_numpy(bool)
-                diff, lo, hi, _ = cluster_mean_interval(pairs["cluster"], a.astype(float) - b,
-                                                        n_resamples=RESAMPLES, seed=SEED)  # fmt: skip
+                diff, lo, hi, _ = cluster_mean_interval(
+                    pairs["cluster"], a.astype(float) - b, n_resamples=RESAMPLES, seed=SEED
+                )
                 row |= {column: diff, f"{column}_lo": lo, f"{column}_hi": hi,
                         f"p_{column}": mcnemar_exact(a, b)["p"]}  # fmt: skip
             rows.append(row)

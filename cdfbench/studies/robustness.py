@@ -46,8 +46,8 @@ REFERENCE = "qp_cdf"
 THRESHOLD = 0.01  # the collision rate whose first crossing the report gives per controller
 # the default run's sweeps, on the study's single-integrator evaluation scenes
 DEFAULT_SWEEPS = (
-    {"measurement_noise.sigma": [0.0, 0.005, 0.01, 0.02, 0.05, 0.1]},
-    {"dt": [0.005, 0.01, 0.02]},
+    {"measurement_noise.sigma": [0.0, 0.005, 0.01, 0.02, 0.03, 0.05, 0.1]},
+    {"dt": [0.005, 0.01, 0.02, 0.05]},
 )
 QUICK_SWEEPS = ({"measurement_noise.sigma": [0.0, 0.05]},)
 RUN_COLUMNS = ("status", "time_to_goal", "min_clearance", "path_length", "control_effort",
@@ -179,7 +179,8 @@ def run_robustness(
         try:
             perturbed(scenes[0], combo, noise_seed)
         except ScenarioError as exc:
-            raise CdfbenchError(f"{_label(combo)}: {exc}") from None
+            reason = str(exc).removeprefix(f"scenario '{scenes[0].name}': ")
+            raise CdfbenchError(f"{_label(combo)} on {suite}: {reason}") from None
     applicable = [c for c in controllers if is_applicable(c, scenes[0])]
     if not applicable:
         raise CdfbenchError(f"none of {', '.join(controllers)} applies to {suite}")
