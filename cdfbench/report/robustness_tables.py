@@ -20,6 +20,7 @@ from cdfbench.report.study_tables import RESAMPLES, SEED, _pct, _pp, fmt_p
 
 REFERENCE = "qp_cdf"
 THRESHOLD = 0.01
+EXPLAIN_WINDOW = 10  # as cdfbench.studies.robustness (the report may not import studies)
 NOT_LEVELS = {"suite", "controller", "scene", "field", "start", "status", "time_to_goal",
               "min_clearance", "path_length", "control_effort", "n_steps", "step_time_us",
               "solver", "params", "success", "collided", "depth", "cluster"}  # fmt: skip
@@ -57,7 +58,11 @@ def first_crossing(summary: pd.DataFrame, threshold: float = THRESHOLD) -> pd.Da
     first parameter at which the collision rate exceeds ``threshold``, with the rate there
     and at the level below (NaN where it never does)."""
     levels = level_columns_of_summary(summary)
-    first, rest = levels[0], levels[1:]
+    numeric = [c for c in levels if pd.api.types.is_numeric_dtype(summary[c])]
+    if not numeric:  # only the integrator: no order to cross in
+        return pd.DataFrame()
+    first = numeric[0]
+    rest = [c for c in levels if c != first]
     rows = []
     for key, g in summary.groupby([*rest, "controller"], sort=False):
         g = g.sort_values(first)
@@ -159,8 +164,9 @@ def _cell(row, column: str, fmt=_pct) -> str:
     return fmt(row[column])
 
 
-def sweep_markdown(runs: pd.DataFrame, figure: str | None, formats=("png",), dpi=150) -> list[str]:
-    """The markdown of one sweep (its runs as written by ``run_robustness``)."""
+def sweep_markdown(runs: pd.DataFrame, figure: str | None, explained=None) -> list[str]:
+    """The markdown of one sweep (its runs as written by ``run_robustness``, and the
+    replayed collisions of ``seen_inside`` if given)."""
     summary = summarise(runs)
     levels = level_columns(runs)
     suite = runs["suite"].iloc[0]
@@ -170,7 +176,9 @@ def sweep_markdown(runs: pd.DataFrame, figure: str | None, formats=("png",), dpi
     lines = [
         f"### {suite}: {' x '.join(levels)}",
         "",
-        f"{starts} starts per level and controller ({clusters} {unit}), the same for every "
+        f"{starts} starts per level and controller"
+        + (f" ({clusters} scenes)" if unit == "scenes" else "")
+        + ", the same for every "
         f"controller and every level; intervals are 95%, resampling {unit}. Depth: how far "
         "the point went inside on the step that touched (the run stops there).",
         "",
@@ -185,10 +193,12 @@ def sweep_markdown(runs: pd.DataFrame, figure: str | None, formats=("png",), dpi
             f"{r['time_success_median']:.2f} |"
         )
     crossing = first_crossing(summary)
-    first = levels[0]
-    lines += ["", f"Where the collision rate first exceeds {100 * THRESHOLD:g}%:", ""]
+    numeric = [c for c in levels if pd.api.types.is_numeric_dtype(summary[c])]
+    first = numeric[0] if len(crossing) else None
+    if first is not None:
+        lines += ["", f"Where the collision rate first exceeds {100 * THRESHOLD:g}%:", ""]
     for r in crossing.to_dict("records"):
-        where = "".join(f" ({c} = {r[c]})" for c in levels[1:])
+        where = "".join(f" ({c} = {r[c]})" for c in levels if c != first)
         if math.isfinite(r["level"]):
             below = (f"; {_pct(r['collided_below'])} at {r['below']}"
                      if math.isfinite(r["below"]) else "")  # fmt: skip
@@ -216,6 +226,25 @@ def sweep_markdown(runs: pd.DataFrame, figure: str | None, formats=("png",), dpi
                 "| " + " | ".join(str(r[c]) for c in levels) + f" | {r['against']} | "
                 f"{_cell(r, 'success', _pp)} | {fmt_p(r['p_success'])} | "
                 f"{_cell(r, 'collided', _pp)} | {fmt_p(r['p_collided'])} |"
+            )
+    if explained is not None and len(explained):
+        level = " and ".join(f"{c} = {explained[c].iloc[0]}" for c in levels)
+        lines += [
+            "",
+            f"Why they collided at {level}: collisions replayed one at a time, recording "
+            "what each control update saw (the last "
+            f"{EXPLAIN_WINDOW} updates before the contact):",
+            "",
+        ]
+        for r in explained.to_dict("records"):
+            share = r["towards_share"]
+            towards = ""
+            if math.isfinite(share):
+                towards = (f"; of the updates that saw it inside, {100 * share:.0f}% pushed "
+                           "further in (towards the obstacle's centre)")  # fmt: skip
+            lines.append(
+                f"- **{r['controller']}**: {r['seen_inside']} of {r['replayed']} replayed "
+                f"collisions (of {r['collisions']}) saw a state inside an obstacle{towards}."
             )
     if figure:
         lines += ["", f"![{suite} {' x '.join(levels)}](figures/{figure})"]
@@ -246,7 +275,9 @@ def write_robustness_report(paths, out: Path, *, formats=("png",), dpi=150) -> P
         stem = f"robustness_{path.stem}"
         title = f"{runs['suite'].iloc[0]}: {' x '.join(levels)}"
         name = save_figure(plot_rates(summarise(runs), title), fig_dir, stem, formats, dpi)
-        lines += sweep_markdown(runs, name, formats, dpi)
+        explained = path.parent / (path.name.removesuffix(".csv") + ".collisions.csv")
+        table = pd.read_csv(explained) if explained.exists() else None
+        lines += sweep_markdown(runs, name, table)
     out.write_text("\n".join(lines))
     return out
 

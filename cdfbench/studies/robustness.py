@@ -225,8 +225,74 @@ def run_robustness(
     tmp = path.with_suffix(".csv.tmp")
     frame.to_csv(tmp, index=False)
     tmp.replace(path)
+    explained = collisions_path(path)
+    if len(names) == 1 and names[0].startswith("measurement_noise"):  # why they collided
+        top = {names[0]: max(params[names[0]])}
+        seen_inside(frame, {s.name: s for s in scenes}, top, noise_seed).to_csv(
+            explained, index=False
+        )
+    elif explained.exists():
+        explained.unlink()  # a stale one from an earlier sweep of the same name
     log(f"robustness: {len(frame)} runs in {time.perf_counter() - clock:.1f} s -> {path}")
     return frame, path
+
+
+EXPLAIN_SAMPLE, EXPLAIN_WINDOW = 30, 10  # collisions replayed per controller; updates looked at
+
+
+def seen_inside(
+    runs: pd.DataFrame,
+    scenes: dict,
+    combo: dict,
+    noise_seed: int = 0,
+    sample: int = EXPLAIN_SAMPLE,
+    window: int = EXPLAIN_WINDOW,
+) -> pd.DataFrame:
+    """Why noisy runs collide: up to ``sample`` collisions per controller at the level
+    ``combo`` are replayed one at a time, recording the state each control update saw.
+    Per controller: how many had a seen state inside an obstacle (grown by the body) in
+    their last ``window`` updates, and of the updates that saw a state inside, the share
+    whose input pointed further in (towards that obstacle's centre). Inside an obstacle
+    QP-CDF's density and its gradient are 0, so its constraint says nothing there
+    (docs/robustness.md)."""
+    from cdfbench.controllers import make_controller
+    from cdfbench.sim.rollout import rollout
+    from cdfbench.studies.basins import default_solver
+
+    mask = np.ones(len(runs), dtype=bool)
+    for key, value in combo.items():
+        mask &= runs[key].to_numpy() == value
+    rows = []
+    for name, group in runs[mask & runs["collided"].to_numpy()].groupby("controller", sort=False):
+        picked = group.sample(min(sample, len(group)), random_state=0)
+        inside = towards = updates = 0
+        for r in picked.itertuples():
+            scene = perturbed(scenes[r.scene], combo, noise_seed)
+            controller = make_controller(name, scene, solver=default_solver(name, True, scene),
+                                         **json.loads(r.params))  # fmt: skip
+            seen: list = []
+            control = controller.control
+
+            def recording(t, x, control=control, seen=seen):
+                u, info = control(t, x)
+                seen.append((np.array(x), np.array(u, dtype=float)))
+                return u, info
+
+            controller.control = recording
+            rollout(scene, controller, scene.initial_states[r.start], start_index=r.start)
+            dims = list(scene.system.position_dims)
+            hits = [(x, u, ob) for x, u in seen[-window:] for ob in scene.grown_obstacles
+                    if ob.contains(x)]  # fmt: skip
+            inside += bool(hits)
+            for x, u, ob in hits:
+                if u.size == len(dims):  # planar inputs (not the car's (v, omega))
+                    updates += 1
+                    towards += float(u @ (np.asarray(ob.center) - x[dims])) > 0
+        rows.append({"controller": name, "collisions": len(group), "replayed": len(picked),
+                     "seen_inside": inside, "towards_share": towards / updates if updates
+                     else math.nan, **combo})  # fmt: skip
+    columns = ["controller", "collisions", "replayed", "seen_inside", "towards_share", *combo]
+    return pd.DataFrame(rows, columns=columns)
 
 
 def run_sweeps(
@@ -245,6 +311,11 @@ def run_sweeps(
     paths = [run_robustness(out, params=params, **options)[1] for params in sweeps]
     Path(report).parent.mkdir(parents=True, exist_ok=True)
     return write_robustness_report(paths, Path(report), formats=formats, dpi=dpi)
+
+
+def collisions_path(runs_csv: Path) -> Path:
+    """Where :func:`seen_inside`'s table of a sweep's runs CSV goes."""
+    return runs_csv.parent / (runs_csv.name.removesuffix(".csv") + ".collisions.csv")
 
 
 def _system_of(suite: str, scenes) -> str:
