@@ -100,7 +100,7 @@ class CBFQPNative(QPController):
         }
 
     def reset(self, scenario) -> None:
-        self.scenario, self.dt = scenario, scenario.dt
+        self.scenario, self.dt = scenario, scenario.control_step  # its speed's integration
         self.eta = handover_radius(self._eta, scenario)
         self.target = np.asarray(scenario.target, dtype=float)
         self.planar_lqr = compute_lqr(SingleIntegrator(2), scenario.target)

@@ -370,6 +370,43 @@ CLI_CASES = [
         "single_integrator has no damping",
     ),  # fmt: skip
     Case(
+        "`robustness --param dt=0.01,0.010` (a repeated level)",
+        ("robustness", "--param", "dt=0.01,0.010"),
+        "dt repeats a value",
+    ),  # fmt: skip
+    Case(
+        "`robustness --suite dubins --param control_period=0.1` (beyond the car's guard)",
+        (
+            "robustness",
+            "--suite",
+            "dubins",
+            "--fields",
+            "1",
+            "--starts",
+            "2",
+            "--out",
+            "o",
+            "--param",
+            "control_period=0.1",
+        ),
+        "control_period = 0.1: qp_cdf: heading: guard_gain must be < 1 / (control step) = 10",
+    ),  # fmt: skip
+    Case(
+        "`robustness --param control_delay=0,1e9` (past the horizon)",
+        (
+            "robustness",
+            "--fields",
+            "1",
+            "--starts",
+            "2",
+            "--out",
+            "o",
+            "--param",
+            "control_delay=0,1e9",
+        ),
+        "control_delay = 1e+09 s is over the horizon",
+    ),  # fmt: skip
+    Case(
         "`robustness --suite bogus`",
         ("robustness", "--suite", "bogus", "--out", "o"),
         "robustness has no suite 'bogus'",

@@ -107,6 +107,15 @@ def test_batched_perturbed_car_and_duffing_equal_one_at_a_time(case):
             assert_same_run(batch, i, scene, traj)
 
 
+def test_batched_duffing_with_model_error_equals_one_at_a_time():
+    scene = replace(duffing_scenario(), perturbation=Perturbation(damping=3.0), horizon=8.0)
+    x0s = np.array(scene.initial_states)
+    for name in ("qp_cdf", "clf_cbf_qp"):
+        batch = rollout_batch(scene, x0s, controller(name, scene))
+        for i, x0 in enumerate(x0s):
+            assert_same_run(batch, i, scene, rollout(scene, controller(name, scene), x0))
+
+
 def test_streams_are_keyed_by_scene_and_start_and_scale_with_sigma():
     small = Perturbation(noise="gaussian", noise_scale=0.01, seed=3)
     large = replace(small, noise_scale=(0.04,))
@@ -280,6 +289,10 @@ def test_scenario_files_take_the_perturbation_keys():
         assert expected in text
     with pytest.raises(ScenarioError, match=r"control_period = 0.015 s is not a whole number"):
         parse_scenario(base | {"control_period": 0.015}, "p.toml")
+    with pytest.raises(ScenarioError, match="control_delay = 60 s is over the horizon"):
+        parse_scenario(base | {"control_delay": 60.0}, "d.toml")
+    with pytest.raises(ScenarioError, match="perturbation_seed must be an integer >= 0"):
+        Perturbation(seed=-1)
     with pytest.raises(ScenarioError, match="noise_scale: has 3 entries"):
         parse_scenario(base | {"measurement_noise": {"kind": "gaussian", "sigma": [1, 2, 3]}})
 

@@ -44,20 +44,24 @@ def test_levels_map_onto_the_scenario():
         ({"integrator": ["heun"]}, "must be 'euler' or 'rk4'"),
         ({"disturbance.sigma": [0.1], "disturbance.bias": [0.1]}, "the same perturbation"),
         ({}, "one or two"),
+        ({"dt": [0.01, 0.010]}, "repeats a value"),
     ):
         with pytest.raises(CdfbenchError, match=message):
             check_sweep(bad)
 
 
 def synthetic_runs():
-    """Two controllers, two fields of 50 starts, three noise levels; 'b' collides on
-    the k-th level in k * 5 of each field's starts, 'a' never."""
+    """Two controllers, two fields of 50 starts, three noise levels; 'b' collides in 0,
+    1 (exactly 1%) and 10 of the 100 starts, 'a' never."""
     rows = []
     for level_index, sigma in enumerate((0.0, 0.01, 0.05)):
         for field in range(2):
             for start in range(50):
                 for name in ("a", "b"):
-                    hit = name == "b" and start < 5 * level_index
+                    if level_index == 2:
+                        hit = name == "b" and start < 5
+                    else:  # one start of level 1
+                        hit = name == "b" and (level_index, field, start) == (1, 0, 0)
                     rows.append({"suite": "s", "controller": name, "measurement_noise.sigma": sigma,
                                  "scene": f"f{field}", "field": field, "start": start,
                                  "status": "collision" if hit else "reached",
@@ -77,16 +81,17 @@ def test_summary_crossing_and_paired_differences_from_the_runs():
     runs = synthetic_runs()
     summary = summarise(runs)
     b = summary[summary["controller"] == "b"].set_index("measurement_noise.sigma")
-    assert list(b["collided"]) == [0.0, 0.1, 0.2] and list(b["n"]) == [100] * 3
+    assert list(b["collided"]) == [0.0, 0.01, 0.1] and list(b["n"]) == [100] * 3
     assert b.loc[0.05, "depth_max"] == pytest.approx(0.01)
-    crossing = first_crossing(summary).set_index("controller")
-    assert crossing.loc["b", "level"] == 0.01 and crossing.loc["b", "collided_below"] == 0.0
+    crossing = first_crossing(summary).set_index("controller")  # 1% is not past 1%
+    assert crossing.loc["b", "level"] == 0.05 and crossing.loc["b", "collided_below"] == 0.01
     assert math.isnan(crossing.loc["a", "level"]) and crossing.loc["a", "highest_tried"] == 0.05
     runs["controller"] = runs["controller"].replace({"a": "qp_cdf"})
     table = paired_against(runs).set_index("measurement_noise.sigma")
-    assert table.loc[0.05, "collided"] == pytest.approx(-0.2)  # qp_cdf minus b
-    assert table.loc[0.05, "success"] == pytest.approx(0.2)
-    assert table.loc[0.05, "p_collided"] < 1e-4 and table.loc[0.0, "p_collided"] == 1.0
+    assert table.loc[0.05, "collided"] == pytest.approx(-0.1)  # qp_cdf minus b
+    assert table.loc[0.05, "success"] == pytest.approx(0.1)
+    assert table.loc[0.05, "p_collided"] < 0.05 and table.loc[0.0, "p_collided"] == 1.0
+    assert table.loc[0.05, "p_collided_scenes"] >= 0.5  # two scenes cannot show it
 
 
 def test_inside_an_obstacle_qp_cdf_applies_its_nominal_and_the_barriers_push_out():

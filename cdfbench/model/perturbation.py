@@ -52,9 +52,9 @@ class Perturbation:
         control_period: seconds between control updates, held in between (zero-order
             hold); 0: every integration step. A multiple of ``dt``.
         control_delay: seconds from a control's computation to its application (the
-            plant's input is the equilibrium input before the first arrives). A
-            multiple of ``dt``.
-        seed: the streams' seed.
+            plant's input is 0, the built-in systems' equilibrium input, before the
+            first arrives). A multiple of ``dt``.
+        seed: the streams' seed (an integer >= 0).
     """
 
     noise: str = "none"
@@ -92,6 +92,8 @@ class Perturbation:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ScenarioError(f"{name} must be a finite number >= 0, got {value}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ScenarioError(f"perturbation_seed must be an integer >= 0, got {self.seed!r}")
 
     @property
     def is_nominal(self) -> bool:
@@ -116,14 +118,18 @@ class Perturbation:
             out["perturbation_seed"] = self.seed
         return out
 
-    def check(self, n_x: int, dt: float, system_name: str, has_damping: bool) -> None:
-        """Sizes against the system and periods against ``dt`` (ScenarioError)."""
+    def check(self, n_x: int, dt: float, system_name: str, has_damping: bool,
+              horizon: float = math.inf) -> None:  # fmt: skip
+        """Sizes against the system, periods against ``dt`` and the horizon (ScenarioError)."""
         for name in ("noise_scale", "disturbance_scale"):
             size = len(getattr(self, name))
             if size not in (0, 1, n_x):
                 raise ScenarioError(f"{name}: has {size} entries, {system_name} has {n_x} states")
         if self.damping != 1.0 and not has_damping:
             raise ScenarioError(f"model_error.damping: {system_name} has no damping")
+        for name in ("control_period", "control_delay"):
+            if getattr(self, name) > horizon:
+                raise ScenarioError(f"{name} = {getattr(self, name):g} s is over the horizon")
         self.period_steps(dt)
         self.delay_steps(dt)
 

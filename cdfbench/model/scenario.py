@@ -202,7 +202,9 @@ class Scenario:
         if not isinstance(self.perturbation, Perturbation):
             raise ScenarioError(f"{where}: perturbation must be a Perturbation")
         try:
-            self.perturbation.check(sys_.n_x, self.dt, sys_.name, hasattr(sys_, "damping"))
+            self.perturbation.check(
+                sys_.n_x, self.dt, sys_.name, hasattr(sys_, "damping"), self.horizon
+            )
         except ScenarioError as exc:
             raise ScenarioError(f"{where}: {exc}") from None
         goal_state = np.zeros(sys_.n_x)

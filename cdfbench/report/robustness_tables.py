@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cdfbench.report.paired import cluster_mean_interval, holm, mcnemar_exact
+from cdfbench.report.paired import cluster_mean_interval, cluster_signed_rank, holm, mcnemar_exact
 from cdfbench.report.plots import save_figure
 from cdfbench.report.study_tables import RESAMPLES, SEED, _pct, _pp, fmt_p
 
@@ -32,17 +32,19 @@ def level_columns(runs: pd.DataFrame) -> list[str]:
 
 
 def summarise(runs: pd.DataFrame) -> pd.DataFrame:
-    """One row per (level, controller): success and collision rates with 95% intervals
-    that resample scenes, the deepest and median penetration of the collisions, and the
-    median time to goal of the successes."""
+    """One row per (level, controller): success, collision and unfinished (stalled or
+    timed out) rates with 95% intervals that resample scenes, the deepest and median
+    penetration of the collisions, and the median time to goal of the successes."""
     levels = level_columns(runs)
     rows = []
     for key, g in runs.groupby([*levels, "controller"], sort=False):
         row = dict(zip([*levels, "controller"], key))
         row |= {"n": len(g), "clusters": g["cluster"].nunique()}
-        for column in ("success", "collided"):
+        for column in ("success", "collided", "unfinished"):
+            unfinished = g["status"].isin(["stalled", "timeout"])
+            values = unfinished if column == "unfinished" else g[column]
             mean, lo, hi, _ = cluster_mean_interval(
-                g["cluster"], g[column].astype(float), n_resamples=RESAMPLES, seed=SEED, rate=True
+                g["cluster"], values.astype(float), n_resamples=RESAMPLES, seed=SEED, rate=True
             )
             row |= {column: mean, f"{column}_lo": lo, f"{column}_hi": hi}
         hits = g.loc[g["collided"], "depth"]
@@ -58,8 +60,8 @@ def first_crossing(summary: pd.DataFrame, threshold: float = THRESHOLD) -> pd.Da
     first parameter at which the collision rate exceeds ``threshold``, with the rate there
     and at the level below (NaN where it never does)."""
     levels = level_columns_of_summary(summary)
-    numeric = [c for c in levels if pd.api.types.is_numeric_dtype(summary[c])]
-    if not numeric:  # only the integrator: no order to cross in
+    numeric = [c for c in levels if c in sizes(summary)]
+    if not numeric:  # the integrator, a model error: no size to grow
         return pd.DataFrame()
     first = numeric[0]
     rest = [c for c in levels if c != first]
@@ -88,14 +90,24 @@ def first_crossing(summary: pd.DataFrame, threshold: float = THRESHOLD) -> pd.Da
 
 def level_columns_of_summary(summary: pd.DataFrame) -> list[str]:
     stats = {"controller", "n", "clusters", "depth_max", "depth_median", "time_success_median"}
-    stats |= {f"{c}{s}" for c in ("success", "collided") for s in ("", "_lo", "_hi")}
+    stats |= {f"{c}{s}" for c in ("success", "collided", "unfinished") for s in ("", "_lo", "_hi")}
     return [c for c in summary.columns if c not in stats]
+
+
+def sizes(frame: pd.DataFrame) -> list[str]:
+    """The swept parameters that are sizes of a perturbation (larger: more perturbed):
+    noise, disturbance, hold, delay and dt; not the integrator, nor a model error, whose
+    nominal value (1) sits inside its range."""
+    grown = ("measurement_noise", "disturbance", "control_period", "control_delay", "dt")
+    return [c for c in frame.columns if c.split(".")[0] in grown]
 
 
 def paired_against(runs: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFrame:
     """At each level, ``reference`` against every other controller on the same starts:
     the difference in success and in collision rate (pp, scene-resampled intervals) and
-    McNemar's exact p on each, Holm-adjusted over the table."""
+    McNemar's exact p on each (the pairs) and the signed-rank p across scenes (each
+    scene's mean difference once: the test that respects the clustering), all
+    Holm-adjusted over the table."""
     levels = level_columns(runs)
     key = ["scene", "start"]
     rows = []
@@ -106,7 +118,8 @@ def paired_against(runs: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFra
             continue
         for other in [c for c in dict.fromkeys(g["controller"]) if c != reference]:
             theirs = g[g["controller"] == other]
-            pairs = mine.merge(theirs, on=[*key, "cluster"], suffixes=("_a", "_b"))
+            pairs = mine.merge(theirs, on=[*key, "cluster"], suffixes=("_a", "_b"),
+                               validate="one_to_one")  # fmt: skip
             row = dict(zip(levels, level)) | {"against": other, "n": len(pairs)}
             for column in ("success", "collided"):
                 a, b = pairs[f"{column}_a"].to_numpy(bool), pairs[f"{column}_b"].to_numpy(bool)
@@ -114,12 +127,15 @@ def paired_against(runs: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFra
                     pairs["cluster"], a.astype(float) - b, n_resamples=RESAMPLES, seed=SEED
                 )
                 row |= {column: diff, f"{column}_lo": lo, f"{column}_hi": hi,
-                        f"p_{column}": mcnemar_exact(a, b)["p"]}  # fmt: skip
+                        f"p_{column}": mcnemar_exact(a, b)["p"],
+                        f"p_{column}_scenes": cluster_signed_rank(pairs["cluster"],
+                                                                  a.astype(float) - b)}  # fmt: skip
             rows.append(row)
     table = pd.DataFrame(rows)
     if len(table):
-        p = table[["p_success", "p_collided"]].to_numpy(float).ravel()
-        table[["p_success", "p_collided"]] = holm(p).reshape(-1, 2)
+        columns = ["p_success", "p_success_scenes", "p_collided", "p_collided_scenes"]
+        p = table[columns].to_numpy(float).ravel()
+        table[columns] = holm(p).reshape(-1, len(columns))
     return table
 
 
@@ -164,47 +180,60 @@ def _cell(row, column: str, fmt=_pct) -> str:
     return fmt(row[column])
 
 
+def _time(x: float) -> str:
+    return f"{x:.2f}" if math.isfinite(x) else "-"
+
+
 def sweep_markdown(runs: pd.DataFrame, figure: str | None, explained=None) -> list[str]:
     """The markdown of one sweep (its runs as written by ``run_robustness``, and the
     replayed collisions of ``seen_inside`` if given)."""
     summary = summarise(runs)
     levels = level_columns(runs)
     suite = runs["suite"].iloc[0]
-    starts = runs.groupby(levels + ["controller"]).size().iloc[0]
+    groups = runs.groupby([*levels, "controller"], sort=False)
+    sizes_ = groups.size()
+    pairs = {frozenset(zip(g["scene"], g["start"])) for _, g in groups}
+    same = "the same for every controller and every level" if len(pairs) == 1 else (
+        "NOT the same starts for every controller and level")  # fmt: skip
+    count = f"{sizes_.iloc[0]}" if sizes_.nunique() == 1 else f"{sizes_.min()}-{sizes_.max()}"
     clusters = runs["cluster"].nunique()
     unit = "scenes" if runs["scene"].nunique() > 1 else "starts"
     lines = [
         f"### {suite}: {' x '.join(levels)}",
         "",
-        f"{starts} starts per level and controller"
+        f"{count} starts per level and controller"
         + (f" ({clusters} scenes)" if unit == "scenes" else "")
-        + ", the same for every "
-        f"controller and every level; intervals are 95%, resampling {unit}. Depth: how far "
-        "the point went inside on the step that touched (the run stops there).",
+        + f", {same}; intervals are 95%, resampling {unit}. Depth: how far the point went "
+        "inside on the step that touched (the run stops there); time: the median of each "
+        "controller's own successes.",
         "",
-        "| " + " | ".join(levels) + " | controller | success | collision | deepest | "
-        "median time to goal [s] |",
-        "|" + "---|" * (len(levels) + 5),
+        "| "
+        + " | ".join(levels)
+        + " | controller | success | collision | stalled or timed out | depth: "
+        "deepest, median | median time to goal [s] |",
+        "|" + "---|" * (len(levels) + 6),
     ]
     for r in summary.to_dict("records"):
         lines.append(
             "| " + " | ".join(str(r[c]) for c in levels) + f" | {r['controller']} | "
-            f"{_cell(r, 'success')} | {_cell(r, 'collided')} | {r['depth_max']:.3g} | "
-            f"{r['time_success_median']:.2f} |"
+            f"{_cell(r, 'success')} | {_cell(r, 'collided')} | {_pct(r['unfinished'])} | "
+            f"{r['depth_max']:.3g}, {r['depth_median']:.3g} | {_time(r['time_success_median'])} |"
         )
     crossing = first_crossing(summary)
-    numeric = [c for c in levels if pd.api.types.is_numeric_dtype(summary[c])]
-    first = numeric[0] if len(crossing) else None
+    first = next((c for c in levels if c in sizes(summary)), None) if len(crossing) else None
     if first is not None:
         lines += ["", f"Where the collision rate first exceeds {100 * THRESHOLD:g}%:", ""]
     for r in crossing.to_dict("records"):
         where = "".join(f" ({c} = {r[c]})" for c in levels if c != first)
-        if math.isfinite(r["level"]):
-            below = (f"; {_pct(r['collided_below'])} at {r['below']}"
-                     if math.isfinite(r["below"]) else "")  # fmt: skip
+        if math.isfinite(r["level"]) and math.isfinite(r["below"]):
             lines.append(
                 f"- **{r['controller']}**{where}: at {first} = {r['level']} "
-                f"({_cell(r, 'collided')}{below})"
+                f"({_cell(r, 'collided')}; {_pct(r['collided_below'])} at {r['below']})"
+            )
+        elif math.isfinite(r["level"]):
+            lines.append(
+                f"- **{r['controller']}**{where}: already at the lowest level, {first} = "
+                f"{r['level']} ({_cell(r, 'collided')})"
             )
         else:
             lines.append(
@@ -215,8 +244,9 @@ def sweep_markdown(runs: pd.DataFrame, figure: str | None, explained=None) -> li
     if len(table):
         lines += [
             "",
-            f"{REFERENCE} minus each other controller on the same starts (pp; McNemar's "
-            "exact p, Holm-adjusted over the table):",
+            f"{REFERENCE} minus each other controller on the same starts (pp). p: McNemar's "
+            "exact test on the pairs / the signed-rank test across scenes (each scene once), "
+            "Holm-adjusted over the table:",
             "",
             "| " + " | ".join(levels) + " | against | success | p | collision | p |",
             "|" + "---|" * (len(levels) + 5),
@@ -224,16 +254,17 @@ def sweep_markdown(runs: pd.DataFrame, figure: str | None, explained=None) -> li
         for r in table.to_dict("records"):
             lines.append(
                 "| " + " | ".join(str(r[c]) for c in levels) + f" | {r['against']} | "
-                f"{_cell(r, 'success', _pp)} | {fmt_p(r['p_success'])} | "
-                f"{_cell(r, 'collided', _pp)} | {fmt_p(r['p_collided'])} |"
+                f"{_cell(r, 'success', _pp)} | {fmt_p(r['p_success'])} / "
+                f"{fmt_p(r['p_success_scenes'])} | {_cell(r, 'collided', _pp)} | "
+                f"{fmt_p(r['p_collided'])} / {fmt_p(r['p_collided_scenes'])} |"
             )
     if explained is not None and len(explained):
         level = " and ".join(f"{c} = {explained[c].iloc[0]}" for c in levels)
         lines += [
             "",
             f"Why they collided at {level}: collisions replayed one at a time, recording "
-            "what each control update saw (the last "
-            f"{EXPLAIN_WINDOW} updates before the contact):",
+            f"what each control update saw and the true state then (the last {EXPLAIN_WINDOW} "
+            "updates before the contact):",
             "",
         ]
         for r in explained.to_dict("records"):
@@ -241,7 +272,8 @@ def sweep_markdown(runs: pd.DataFrame, figure: str | None, explained=None) -> li
             towards = ""
             if math.isfinite(share):
                 towards = (f"; of the updates that saw it inside, {100 * share:.0f}% pushed "
-                           "further in (towards the obstacle's centre)")  # fmt: skip
+                           "further in (towards that obstacle's centre from the true "
+                           "position)")  # fmt: skip
             lines.append(
                 f"- **{r['controller']}**: {r['seen_inside']} of {r['replayed']} replayed "
                 f"collisions (of {r['collisions']}) saw a state inside an obstacle{towards}."
@@ -261,10 +293,10 @@ def write_robustness_report(paths, out: Path, *, formats=("png",), dpi=150) -> P
     lines = [
         "## Robustness",
         "",
-        "The study's evaluation scenes run again with the state the controller sees "
-        "perturbed, the plant pushed, the model wrong, the control held or late, or the "
-        "integration changed (`python -m cdfbench robustness`, `docs/robustness.md`). "
-        "Every controller meets the same draws on the same start, so each level is paired.",
+        "Each sweep's scenes run again with the state the controller sees perturbed, the "
+        "plant pushed, the model wrong, the control held or late, or the integration "
+        "changed (`python -m cdfbench robustness`, `docs/robustness.md`). Every controller "
+        "meets the same draws on the same start, so each level is paired.",
         "",
     ]
     for path in paths:

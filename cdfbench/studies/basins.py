@@ -72,9 +72,9 @@ def _one(args):
     from cdfbench.sim.metrics import tail_stats
     from cdfbench.sim.rollout import rollout
 
-    scenario, name, solver, x0 = args
+    scenario, name, solver, x0, index = args
     controller = make_controller(name, scenario, solver=solver)
-    traj = rollout(scenario, controller, x0)
+    traj = rollout(scenario, controller, x0, start_index=index)  # a perturbation's streams
     dims = list(scenario.system.position_dims)[:2]
     tail = tail_stats(traj, scenario, TAIL_TIME)
     return (traj.status, float(traj.t[-1]), traj.x[-1][dims],
@@ -108,7 +108,10 @@ def basin_map(
     tails = np.full((len(states), 3), np.nan)
     if batched and runs_batched(controller, solver, scenario):
         result = rollout_batch(
-            scenario, states[todo], make_controller(controller, scenario, solver=solver)
+            scenario,
+            states[todo],
+            make_controller(controller, scenario, solver=solver),
+            start_indices=todo,
         )
         status[todo] = result["status"]
         time_s[todo] = result["n_steps"] * scenario.dt
@@ -118,7 +121,7 @@ def basin_map(
         )
         todo = todo[result["status"] == "infeasible"]  # these need the fallback: one at a time
     if len(todo):
-        args = [(scenario, controller, solver, states[i]) for i in todo]
+        args = [(scenario, controller, solver, states[i], i) for i in todo]
         if jobs > 1:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
                 outcomes = list(pool.map(_one, args, chunksize=max(1, len(args) // (8 * jobs))))

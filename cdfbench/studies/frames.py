@@ -110,7 +110,8 @@ def frame_runs(scenarios, variants: dict | None = None, frames: dict | None = No
                 status = list(out["status"])
                 ttg, clearance = list(out["time_to_goal"]), list(out["min_clearance"])
                 for i in np.flatnonzero(out["status"] == "infeasible"):
-                    traj = rollout(moved, make_controller(name, moved, solver, **params), X0[i])
+                    controller = make_controller(name, moved, solver, **params)
+                    traj = rollout(moved, controller, X0[i], start_index=i)
                     m = trajectory_metrics(traj, moved)
                     status[i], ttg[i], clearance[i] = (
                         m["status"],

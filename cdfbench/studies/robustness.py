@@ -74,6 +74,9 @@ def check_sweep(params: dict) -> None:
                     raise CdfbenchError(f"integrator must be 'euler' or 'rk4', got {value!r}")
             elif isinstance(value, str) or not math.isfinite(value):
                 raise CdfbenchError(f"{name} takes numbers, got {value!r}")
+        seen = [v if isinstance(v, str) else float(v) for v in values]
+        if len(set(seen)) != len(seen):  # a repeated level would pair a start with itself
+            raise CdfbenchError(f"{name} repeats a value: {', '.join(map(str, values))}")
     kinds = [n.split(".")[0] for n in params if "." in n]
     if len(kinds) != len(set(kinds)):
         raise CdfbenchError(f"{' and '.join(params)} set the same perturbation: sweep one")
@@ -159,8 +162,9 @@ def run_robustness(
     ``out/results/robustness/<suite>__<names>.csv``."""
     from tqdm import tqdm
 
-    from cdfbench.controllers import is_applicable
+    from cdfbench.controllers import is_applicable, make_controller
     from cdfbench.controllers.registry import controller_class
+    from cdfbench.studies.basins import default_solver
     from cdfbench.studies.study import EVAL_SEED, PartStore, run_piece
 
     check_sweep(params)
@@ -184,6 +188,15 @@ def run_robustness(
     applicable = [c for c in controllers if is_applicable(c, scenes[0])]
     if not applicable:
         raise CdfbenchError(f"none of {', '.join(controllers)} applies to {suite}")
+    for combo in combos:  # and every controller takes every level (e.g. a hold its guard allows)
+        scene = perturbed(scenes[0], combo, noise_seed)
+        for name in applicable:
+            try:
+                controller = make_controller(name, scene, solver=default_solver(name, True, scene),
+                                             **chosen.get(name, {}))  # fmt: skip
+                controller.reset(scene.as_modelled())
+            except CdfbenchError as exc:
+                raise CdfbenchError(f"{_label(combo)}: {name}: {exc}") from None
     where = f"{tuned_path} [{system}]" if chosen else "their defaults"
     log(
         f"robustness: {suite}, {len(scenes)} scenes x {len(scenes[0].initial_states)} starts, "
@@ -191,9 +204,7 @@ def run_robustness(
         f"{', '.join(applicable)} with the parameters of {where}"
     )
     store = PartStore(results / "robustness" / "parts")
-    if rerun and store.directory.exists():
-        for path in store.directory.glob("*.csv"):
-            path.unlink()
+    study_store = PartStore(results / "study" / "parts")  # the nominal level's pieces
     frames = []
     bar = tqdm(total=len(combos) * len(applicable), unit="piece", disable=not progress,
                file=sys.stderr)  # fmt: skip
@@ -203,7 +214,8 @@ def run_robustness(
         for name in applicable:
             bar.set_postfix_str(f"{name} {_label(combo)}", refresh=False)
             values = dict(chosen.get(name, {}))
-            runs = run_piece(level, name, values, store, jobs=jobs)
+            runs = run_piece(level, name, values, store, jobs=jobs, refresh=rerun,
+                             also=(study_store,))  # fmt: skip
             runs = runs[["scene", "field", "start", *RUN_COLUMNS]].copy()
             runs.insert(0, "controller", name)
             for index, (key, value) in enumerate(combo.items()):
@@ -249,12 +261,13 @@ def seen_inside(
     window: int = EXPLAIN_WINDOW,
 ) -> pd.DataFrame:
     """Why noisy runs collide: up to ``sample`` collisions per controller at the level
-    ``combo`` are replayed one at a time, recording the state each control update saw.
-    Per controller: how many had a seen state inside an obstacle (grown by the body) in
-    their last ``window`` updates, and of the updates that saw a state inside, the share
-    whose input pointed further in (towards that obstacle's centre). Inside an obstacle
-    QP-CDF's density and its gradient are 0, so its constraint says nothing there
-    (docs/robustness.md)."""
+    ``combo`` are replayed one at a time, recording the state each control update saw
+    and the true state then. Per controller: how many replays (of those that collided
+    again, as they must) saw a state inside an obstacle (grown by the body) in their last
+    ``window`` updates, and over the updates that did, the share whose planar input (the
+    car's before its heading law) pointed further into that obstacle at the true position.
+    Inside an obstacle QP-CDF's density and its gradient are 0, so its constraint says
+    nothing there (docs/robustness.md)."""
     from cdfbench.controllers import make_controller
     from cdfbench.sim.rollout import rollout
     from cdfbench.studies.basins import default_solver
@@ -265,7 +278,7 @@ def seen_inside(
     rows = []
     for name, group in runs[mask & runs["collided"].to_numpy()].groupby("controller", sort=False):
         picked = group.sample(min(sample, len(group)), random_state=0)
-        inside = towards = updates = 0
+        replayed = inside = towards = updates = 0
         for r in picked.itertuples():
             scene = perturbed(scenes[r.scene], combo, noise_seed)
             controller = make_controller(name, scene, solver=default_solver(name, True, scene),
@@ -275,20 +288,24 @@ def seen_inside(
 
             def recording(t, x, control=control, seen=seen):
                 u, info = control(t, x)
-                seen.append((np.array(x), np.array(u, dtype=float)))
+                planar = u if info.design_u is None else info.design_u
+                seen.append((t, np.array(x), np.array(planar, dtype=float)))
                 return u, info
 
             controller.control = recording
-            rollout(scene, controller, scene.initial_states[r.start], start_index=r.start)
+            traj = rollout(scene, controller, scene.initial_states[r.start], start_index=r.start)
+            if traj.status != "collision":
+                continue  # not the run that was recorded (cannot happen: tests/test_perturbation)
+            replayed += 1
             dims = list(scene.system.position_dims)
-            hits = [(x, u, ob) for x, u in seen[-window:] for ob in scene.grown_obstacles
+            hits = [(t, u, ob) for t, x, u in seen[-window:] for ob in scene.grown_obstacles
                     if ob.contains(x)]  # fmt: skip
             inside += bool(hits)
-            for x, u, ob in hits:
-                if u.size == len(dims):  # planar inputs (not the car's (v, omega))
-                    updates += 1
-                    towards += float(u @ (np.asarray(ob.center) - x[dims])) > 0
-        rows.append({"controller": name, "collisions": len(group), "replayed": len(picked),
+            for t, u, ob in hits:
+                true = traj.x[int(round(t / scene.dt))][dims]
+                updates += 1
+                towards += float(u @ (np.asarray(ob.center) - true)) > 0
+        rows.append({"controller": name, "collisions": len(group), "replayed": replayed,
                      "seen_inside": inside, "towards_share": towards / updates if updates
                      else math.nan, **combo})  # fmt: skip
     columns = ["controller", "collisions", "replayed", "seen_inside", "towards_share", *combo]

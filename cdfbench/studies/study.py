@@ -264,10 +264,15 @@ class PartStore:
         os.replace(tmp, self.directory / f"{key}.csv")
 
 
-def run_piece(scenes, name, params, store: PartStore, *, fast=True, jobs=1) -> pd.DataFrame:
-    """One controller and parameter set on a list of scenes (stored, or run and stored)."""
+def run_piece(scenes, name, params, store: PartStore, *, fast=True, jobs=1, refresh=False,
+              also=()) -> pd.DataFrame:  # fmt: skip
+    """One controller and parameter set on a list of scenes (stored, or run and stored).
+    ``refresh`` runs it again; ``also``: other stores a stored piece may come from (read
+    only: the key is of the content, so a piece is the same wherever it was stored)."""
     key = store.key(scenes, name, params, fast)
-    frame = store.get(key)
+    frame = None
+    if not refresh:
+        frame = next((f for s in (store, *also) if (f := s.get(key)) is not None), None)
     if frame is None:
         parts = []
         for index, scene in enumerate(scenes):
