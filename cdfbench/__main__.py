@@ -209,6 +209,34 @@ def cmd_robustness(args) -> int:
     return 0
 
 
+def cmd_scene_classes(args) -> int:
+    from cdfbench.studies.scene_study import write_scene_study
+
+    try:
+        path = write_scene_study(
+            args.out,
+            Path(args.out or ".") / "reports",
+            classes=_csv(args.classes),
+            controllers=_csv(args.controllers),
+            fields=args.fields,
+            starts=args.starts,
+            seed=args.seed,
+            sweeps=not args.no_sweeps,
+            tuned=False if args.defaults else (args.tuned or True),
+            jobs=args.jobs,
+            rerun=args.rerun,
+            progress=not args.no_progress,
+            formats=args.format,
+            dpi=args.dpi,
+        )
+    except KeyboardInterrupt:
+        print("\ncdfbench: interrupted; finished pieces are kept and the same command "
+              "resumes", file=sys.stderr)  # fmt: skip
+        return 130
+    print(f"cdfbench: wrote {path}", file=sys.stderr)
+    return 0
+
+
 def cmd_report(args) -> int:
     from cdfbench.report.markdown import write_report
 
@@ -694,6 +722,36 @@ def make_parser() -> argparse.ArgumentParser:
     robust.add_argument("--no-progress", action="store_true")
     _figure_options(robust)
     robust.set_defaults(func=cmd_robustness)
+    from cdfbench.studies import scene_study
+
+    scenes = sub.add_parser(
+        "scene-classes",
+        help="every planar controller on the head-on, U-trap, corridor and forest scenes",
+    )
+    scenes.add_argument("--classes", type=_names, default=",".join(scene_study.CLASSES))
+    scenes.add_argument(
+        "--controllers", type=_names, default=",".join(scene_study.CONTROLLERS),
+        help="comma-separated (mpc_cbf runs one start at a time: slow)",
+    )  # fmt: skip
+    scenes.add_argument("--fields", type=_positive_int, default=scene_study.FIELDS)
+    scenes.add_argument("--starts", type=_positive_int, default=scene_study.STARTS)
+    scenes.add_argument("--seed", type=_seed, help="the scenes' seed; None: the study's 100")
+    scenes.add_argument(
+        "--no-sweeps", action="store_true", help="no intensity and gap sweeps, the classes only"
+    )
+    which = scenes.add_mutually_exclusive_group()
+    which.add_argument(
+        "--tuned",
+        type=_in_file,
+        help="tuned parameters (a tuned.toml); None: results/tuned.toml if the study wrote it",
+    )
+    which.add_argument("--defaults", action="store_true", help="every controller's defaults")
+    scenes.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
+    scenes.add_argument("--rerun", action="store_true", help="run every piece again")
+    scenes.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
+    scenes.add_argument("--no-progress", action="store_true")
+    _figure_options(scenes)
+    scenes.set_defaults(func=cmd_scene_classes)
     report = sub.add_parser("report", help="rebuild the report from a results CSV")
     report.add_argument("results", nargs="?", default="results/results.csv")
     report.add_argument(

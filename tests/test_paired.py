@@ -107,9 +107,14 @@ def test_cluster_signed_rank_counts_each_cluster_once():
     clusters = np.repeat(np.arange(8), 25)
     d = np.zeros(200)
     d[:25] = 1.0  # one field differs on every start: 25 discordant pairs, one field
-    assert cluster_signed_rank(clusters, d) == pytest.approx(
-        stats.wilcoxon(np.r_[1.0, np.zeros(7)], zero_method="pratt").pvalue
+    assert cluster_signed_rank(clusters, d) == pytest.approx(  # zeros: the normal approximation
+        stats.wilcoxon(np.r_[1.0, np.zeros(7)], zero_method="pratt", method="asymptotic").pvalue
     )
+    distinct = np.repeat(np.arange(1.0, 9.0) * np.r_[1, -1, 1, 1, -1, 1, 1, 1], 25)
+    assert cluster_signed_rank(clusters, distinct) == pytest.approx(  # no ties: scipy's exact
+        stats.wilcoxon(np.arange(1.0, 9.0) * np.r_[1, -1, 1, 1, -1, 1, 1, 1]).pvalue
+    )
+    assert cluster_signed_rank(clusters, -distinct) == cluster_signed_rank(clusters, distinct)
     assert cluster_signed_rank(clusters, d) > 0.3  # McNemar on the pairs: p = 6e-8
     assert stats.binomtest(25, 25).pvalue < 1e-7
     assert cluster_signed_rank(clusters, np.zeros(200)) == 1.0

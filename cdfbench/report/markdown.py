@@ -266,6 +266,7 @@ STUDY_FILES = (
     "findings.md",
     "study.md",
     "robustness.md",
+    "scene_classes.md",
     "basins.md",
     "frames.md",
     "perf.txt",
@@ -461,9 +462,9 @@ def write_report(
     study_md = out / "study.md"
     if study_md.exists():
         lines += [study_md.read_text().rstrip(), ""]
-    robustness_md = out / "robustness.md"
-    if robustness_md.exists():
-        lines += [robustness_md.read_text().rstrip(), ""]
+    for section in ("scene_classes.md", "robustness.md"):
+        if (out / section).exists():
+            lines += [(out / section).read_text().rstrip(), ""]
     failed = frame[~frame["status"].isin(["reached", "not_applicable", "error"])]
     if len(failed) and "failure_cause" in failed:
         table = failed.groupby(["suite", "controller"])["failure_cause"].value_counts()

@@ -11,7 +11,7 @@ piece written here: scipy has no Holm, and it is five lines (tested on a worked 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from scipy import stats
 
 
@@ -113,12 +113,32 @@ def wilcoxon_paired(a, b) -> dict:
     }
 
 
+@njit(cache=True, parallel=True)
+def _hodges_lehmann_resamples(picks, starts, sizes, values, out):
+    """Hodges-Lehmann of each resample: row r of ``picks`` names clusters, whose values
+    are ``values[starts[c]:starts[c] + sizes[c]]``; pooled, sorted, then the shift."""
+    for r in prange(picks.shape[0]):
+        total = 0
+        for j in range(picks.shape[1]):
+            total += sizes[picks[r, j]]
+        pooled = np.empty(total)
+        at = 0
+        for j in range(picks.shape[1]):
+            c = picks[r, j]
+            pooled[at : at + sizes[c]] = values[starts[c] : starts[c] + sizes[c]]
+            at += sizes[c]
+        pooled.sort()
+        out[r] = _hodges_lehmann_sorted(pooled) if total else np.nan
+
+
 def cluster_bootstrap(clusters, values, statistic, *, n_resamples=2000, seed=0, level=0.95):
     """A percentile interval of ``statistic(values[rows])`` when whole clusters (scenes) are
     resampled with replacement: ``clusters`` labels each row of ``values``. Resampling is
-    ``scipy.stats.bootstrap`` over the cluster labels."""
+    ``scipy.stats.bootstrap`` over the cluster labels; for :func:`hodges_lehmann` the
+    resamples are evaluated together, compiled and in parallel (the study takes hundreds
+    of these intervals: 70 s of the default run otherwise), on the same draws."""
     clusters = np.asarray(clusters)
-    labels = np.unique(clusters)
+    labels, index = np.unique(clusters, return_inverse=True)
     rows = {label: np.flatnonzero(clusters == label) for label in labels}
     values = np.asarray(values)
 
@@ -126,10 +146,24 @@ def cluster_bootstrap(clusters, values, statistic, *, n_resamples=2000, seed=0, 
         picked = np.concatenate([rows[labels[int(k)]] for k in sample])
         return statistic(values[picked])
 
+    vectorized = statistic is hodges_lehmann
+    if vectorized:
+        order = np.argsort(index, kind="stable")
+        grouped = np.ascontiguousarray(values[order], dtype=float)
+        sizes = np.bincount(index, minlength=labels.size)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+
+        def pooled(sample, axis=-1):  # noqa: F811 (the vectorised form of the same)
+            picks = np.ascontiguousarray(np.moveaxis(sample, axis, -1).astype(np.int64))
+            flat = picks.reshape(-1, picks.shape[-1])
+            out = np.empty(flat.shape[0])
+            _hodges_lehmann_resamples(flat, starts, sizes, grouped, out)
+            return out.reshape(picks.shape[:-1])
+
     result = stats.bootstrap(
         (np.arange(labels.size),),
         pooled,
-        vectorized=False,
+        vectorized=vectorized,
         n_resamples=n_resamples,
         confidence_level=level,
         method="percentile",
@@ -194,7 +228,28 @@ def cluster_signed_rank(clusters, differences) -> float:
     means = np.bincount(index, weights=d) / np.bincount(index)
     if np.all(means == 0):
         return 1.0
-    return float(stats.wilcoxon(means, zero_method="pratt").pvalue)
+    return _signed_rank(means)
+
+
+_SIGNED_RANK: dict[tuple, float] = {}  # p by sorted cluster means
+
+
+def _signed_rank(means: np.ndarray) -> float:
+    """The two-sided signed-rank p of ``means``, computed once per set of values (their
+    order does not matter, and their negation has the same p: a success difference is
+    often minus the collision one). With zeros or ties the normal approximation with
+    Pratt's adjustment, as scipy takes beyond 13 clusters: below, its exact permutation
+    test costs 0.35 s a call, and the scene tables make hundreds (decision Y12)."""
+    key, flipped = tuple(np.sort(means)), tuple(np.sort(-means))
+    for known in (key, flipped):
+        if known in _SIGNED_RANK:
+            return _SIGNED_RANK[known]
+    magnitudes = np.abs(means)
+    tied = np.any(magnitudes == 0) or np.unique(magnitudes).size < magnitudes.size
+    method = "asymptotic" if tied else "auto"
+    p = float(stats.wilcoxon(means, zero_method="pratt", method=method).pvalue)
+    _SIGNED_RANK[key] = p
+    return p
 
 
 def minimum_detectable_difference(standard_error: float, alpha=0.05, power=0.8) -> float:

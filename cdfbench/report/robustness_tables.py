@@ -184,9 +184,11 @@ def _time(x: float) -> str:
     return f"{x:.2f}" if math.isfinite(x) else "-"
 
 
-def sweep_markdown(runs: pd.DataFrame, figure: str | None, explained=None) -> list[str]:
+def sweep_markdown(runs: pd.DataFrame, figure: str | None, explained=None,
+                   title: str | None = None) -> list[str]:  # fmt: skip
     """The markdown of one sweep (its runs as written by ``run_robustness``, and the
-    replayed collisions of ``seen_inside`` if given)."""
+    replayed collisions of ``seen_inside`` if given), under ``title`` (default: the suite
+    and the swept parameters)."""
     summary = summarise(runs)
     levels = level_columns(runs)
     suite = runs["suite"].iloc[0]
@@ -199,7 +201,7 @@ def sweep_markdown(runs: pd.DataFrame, figure: str | None, explained=None) -> li
     clusters = runs["cluster"].nunique()
     unit = "scenes" if runs["scene"].nunique() > 1 else "starts"
     lines = [
-        f"### {suite}: {' x '.join(levels)}",
+        title or f"### {suite}: {' x '.join(levels)}",
         "",
         f"{count} starts per level and controller"
         + (f" ({clusters} scenes)" if unit == "scenes" else "")

@@ -209,6 +209,22 @@ def run_benchmark(
             log=log,
         )
         phase("robustness")
+        from cdfbench.studies import scene_study
+
+        scene_study.write_scene_study(
+            out,
+            reports_dir,
+            fields=scene_study.QUICK_FIELDS if quick else scene_study.RUN_FIELDS,
+            starts=scene_study.QUICK_STARTS if quick else scene_study.RUN_STARTS,
+            sweeps=not quick,
+            jobs=jobs,
+            rerun=rerun,
+            progress=progress,
+            formats=formats,
+            dpi=dpi,
+            log=log,
+        )
+        phase("scene classes")
     if basins and default_grid and not quick:
         write_default_basins(
             reports_dir, jobs, fast=not qpsolvers_only, log=log, formats=formats, dpi=dpi

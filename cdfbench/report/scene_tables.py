@@ -1,0 +1,55 @@
+"""The scene classes' section: a table per class with every controller that applies, the
+paired differences against QP-CDF, and success against the swept class options (the
+Poisson forest's intensity, the corridor's gap), from the CSVs of
+:func:`cdfbench.studies.scene_study.run_scene_study`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from cdfbench.report.plots import save_figure
+from cdfbench.report.robustness_tables import plot_rates, summarise, sweep_markdown
+
+TITLES = {
+    "head_on": "Head-on: one circle on the line to the goal, starts offset 0 .. 0.5 radii",
+    "u_trap": "U-trap open away from the goal (the starts face its closed back)",
+    "u_trap_towards": "U-trap open towards the goal",
+    "corridor": "Corridor: a wall with one passage (gap 1.5 unless swept)",
+    "poisson_forest": "Poisson forest (intensity 0.2 per unit area unless swept)",
+}
+OPTIONS = {"intensity": "the forest's intensity (circles per unit area)", "gap": "the gap width"}
+
+
+def write_scene_report(paths, out: Path, *, formats=("png",), dpi=150) -> Path:
+    """``out`` (``reports/scene_classes.md``), figures beside it in ``figures/``."""
+    out = Path(out)
+    fig_dir = out.parent / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    lines = [
+        "## Scene classes",
+        "",
+        "Scenes built to provoke the known failures (`docs/study.md`, scene classes; "
+        "decisions SC1-SC6), every planar controller with the parameters it chose on the "
+        "study's random training fields: no tuning on the classes.",
+        "",
+    ]
+    for path in map(Path, paths):
+        runs = pd.read_csv(path)
+        if "scene_class" in runs.columns:
+            for name, group in runs.groupby("scene_class", sort=False):
+                title = f"### {TITLES.get(name, name)}"
+                lines += sweep_markdown(group.reset_index(drop=True), None, title=title)
+        else:
+            suite, option = path.stem.split("__")
+            stem = f"scene_{path.stem}"
+            fig = plot_rates(summarise(runs), f"{suite}: success against {OPTIONS[option]}")
+            name = save_figure(fig, fig_dir, stem, formats, dpi)
+            title = f"### {TITLES[suite].split(' (')[0].split(':')[0]}: against {OPTIONS[option]}"
+            lines += sweep_markdown(runs, name, title=title)
+    out.write_text("\n".join(lines))
+    return out
+
+
+__all__ = ["write_scene_report"]

@@ -1,0 +1,166 @@
+"""The scene classes in the study: every planar controller on the head-on, U-trap,
+corridor and Poisson-forest scenes, and success against the forest's intensity and the
+corridor's gap.
+
+The classes are single-integrator scenes, so each controller runs with the parameters it
+chose on the study's random training fields (``results/tuned.toml``, table
+``single_integrator``): the classes test how that choice transfers to the failures they
+are built to provoke, with no tuning on them (decision SC6). Every controller runs the
+same (scene, start) pairs, through the batched compiled loops where it has one; finished
+pieces are stored by content key under ``results/scene_classes/parts/``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import pandas as pd
+
+from cdfbench.exceptions import CdfbenchError
+
+CLASSES = ("head_on", "u_trap", "u_trap_towards", "corridor", "poisson_forest")
+# the swept class options: success against them is a figure of the report
+SWEEPS = {
+    "poisson_forest": ("intensity", (0.05, 0.1, 0.2, 0.3, 0.4)),
+    "corridor": ("gap", (0.8, 1.0, 1.5, 2.0, 3.0)),
+}
+# the study's default controllers that have a batched path on the plane (MPC-CBF runs one
+# start at a time: --controllers adds it)
+CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "clf_cbf_qp_rotated", "apf", "nav_fn", "grad_rho",
+               "nominal")  # fmt: skip
+FIELDS, STARTS = 10, 10  # per class, the command's default
+RUN_FIELDS, RUN_STARTS = 6, 5  # the default run's: 18 s of its budget (decision SC6)
+QUICK_FIELDS, QUICK_STARTS = 2, 3
+RUN_COLUMNS = ("status", "time_to_goal", "min_clearance", "path_length", "control_effort",
+               "n_steps", "step_time_us", "solver")  # fmt: skip
+
+
+def _stderr(message: str) -> None:
+    print(f"cdfbench: {message}", file=sys.stderr)
+
+
+def _runs(scenes, controllers, chosen, store, level: dict, *, rerun, jobs) -> pd.DataFrame:
+    """Every controller on ``scenes``, one row per start, with the ``level`` columns."""
+    from cdfbench.controllers import is_applicable
+    from cdfbench.studies.study import run_piece
+
+    frames = []
+    for name in controllers:
+        if not is_applicable(name, scenes[0]):
+            continue
+        values = dict(chosen.get(name, {}))
+        runs = run_piece(scenes, name, values, store, jobs=jobs, refresh=rerun)
+        runs = runs[["scene", "field", "start", *RUN_COLUMNS]].copy()
+        runs.insert(0, "controller", name)
+        for index, (key, value) in enumerate(level.items()):
+            runs.insert(1 + index, key, value)
+        runs["params"] = json.dumps(values, sort_keys=True)
+        frames.append(runs)
+    return pd.concat(frames, ignore_index=True)
+
+
+def _finish(frame: pd.DataFrame, suite: str, path: Path) -> Path:
+    """The derived columns of the robustness tables, written atomically to ``path``."""
+    frame.insert(0, "suite", suite)
+    frame["success"] = frame["status"] == "reached"
+    frame["collided"] = frame["status"] == "collision"
+    frame["depth"] = (-frame["min_clearance"]).clip(lower=0.0).where(frame["collided"], 0.0)
+    frame["cluster"] = frame["scene"]  # fields: each scene is one field of one class
+    tmp = path.with_suffix(".csv.tmp")
+    frame.to_csv(tmp, index=False)
+    tmp.replace(path)
+    return path
+
+
+def run_scene_study(
+    out: str | Path | None = None,
+    *,
+    classes: Sequence[str] = CLASSES,
+    controllers: Sequence[str] = CONTROLLERS,
+    fields: int = FIELDS,
+    starts: int = STARTS,
+    seed: int | None = None,
+    sweeps: bool = True,
+    tuned: bool | str | Path | None = True,
+    jobs: int = 1,
+    rerun: bool = False,
+    progress: bool = True,
+    log: Callable[[str], None] = _stderr,
+) -> list[Path]:
+    """The classes' runs (``results/scene_classes/classes.csv``, a ``scene_class`` column)
+    and, with ``sweeps``, one CSV per swept option (``<class>__<option>.csv``).
+
+    ``tuned`` as in :func:`cdfbench.studies.robustness.run_robustness`; the evaluation seed
+    is the study's unless ``seed`` is given."""
+    from tqdm import tqdm
+
+    from cdfbench.bench.suites import suite_scenarios
+    from cdfbench.controllers.registry import controller_class
+    from cdfbench.studies.robustness import load_tuned
+    from cdfbench.studies.study import EVAL_SEED, PartStore
+
+    for name in classes:
+        if name not in CLASSES:
+            from cdfbench.exceptions import did_you_mean
+
+            raise CdfbenchError(
+                f"no scene class '{name}'{did_you_mean(name, CLASSES)}; the classes: "
+                f"{', '.join(CLASSES)}"
+            )
+    for name in controllers:
+        controller_class(name)
+    seed = EVAL_SEED if seed is None else seed
+    results = Path(out) / "results" if out else Path("results")
+    tuned_path = results / "tuned.toml" if tuned is True else (Path(tuned) if tuned else None)
+    if tuned_path is not None and tuned is not True and not tuned_path.exists():
+        raise CdfbenchError(f"--tuned {tuned_path}: no such file")
+    chosen = load_tuned(tuned_path, "single_integrator")
+    where = f"{tuned_path} [single_integrator]" if chosen else "their defaults"
+    directory = results / "scene_classes"
+    directory.mkdir(parents=True, exist_ok=True)
+    store = PartStore(directory / "parts")
+    plan = [(c, {}) for c in classes]
+    if sweeps:
+        plan += [(c, {SWEEPS[c][0]: v}) for c in classes if c in SWEEPS for v in SWEEPS[c][1]]
+    log(
+        f"scene classes: {', '.join(classes)}, {fields} x {starts} starts each (seed {seed}); "
+        f"{len(plan) - len(classes)} swept levels; controllers with the parameters of {where}"
+    )
+    clock = time.perf_counter()
+    bar = tqdm(total=len(plan), unit="scene set", disable=not progress, file=sys.stderr)
+    frames: dict[str, list[pd.DataFrame]] = {}
+    for name, option in plan:
+        bar.set_postfix_str(f"{name} {option}", refresh=False)
+        scenes = suite_scenarios(name, seed, n_fields=fields, n_starts=starts, **option)
+        level = option if option else {"scene_class": name}
+        key = f"{name}__{next(iter(option))}" if option else "classes"
+        frames.setdefault(key, []).append(
+            _runs(scenes, controllers, chosen, store, level, rerun=rerun, jobs=jobs)
+        )
+        bar.update()
+    bar.close()
+    paths = []
+    for key, parts in frames.items():
+        suite = key.split("__")[0] if key != "classes" else "scene classes"
+        frame = pd.concat(parts, ignore_index=True)
+        paths.append(_finish(frame, suite, directory / f"{key}.csv"))
+    log(f"scene classes: {sum(len(pd.read_csv(p)) for p in paths)} runs in "
+        f"{time.perf_counter() - clock:.1f} s")  # fmt: skip
+    return paths
+
+
+def write_scene_study(out, reports_dir, *, formats=("png",), dpi=150, **options) -> Path:
+    """Run :func:`run_scene_study` and write its report section,
+    ``reports_dir/scene_classes.md``."""
+    from cdfbench.report.scene_tables import write_scene_report
+
+    paths = run_scene_study(out, **options)
+    return write_scene_report(paths, Path(reports_dir) / "scene_classes.md", formats=formats,
+                              dpi=dpi)  # fmt: skip
+
+
+__all__ = ["CLASSES", "SWEEPS", "run_scene_study", "write_scene_study"]

@@ -1,0 +1,62 @@
+"""The scene classes in the study: the same starts for every controller, a table per
+class, and the intensity and gap sweeps."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from cdfbench import suite_scenarios
+from cdfbench.controllers import is_applicable
+from cdfbench.exceptions import CdfbenchError, UnknownName
+from cdfbench.studies.scene_study import CLASSES, CONTROLLERS, SWEEPS, write_scene_study
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("scenes")
+    report = write_scene_study(out, out / "reports", fields=2, starts=2, tuned=False,
+                               progress=False, log=lambda m: None)  # fmt: skip
+    return out, report
+
+
+def test_every_class_has_every_applicable_controller_on_the_same_starts(study):
+    out, _ = study
+    runs = pd.read_csv(out / "results" / "scene_classes" / "classes.csv")
+    assert list(dict.fromkeys(runs["scene_class"])) == list(CLASSES)
+    for _, group in runs.groupby("scene_class"):
+        starts = {c: set(zip(g["scene"], g["start"])) for c, g in group.groupby("controller")}
+        assert set(starts) == set(CONTROLLERS)  # every one applies to planar scenes
+        assert len({frozenset(s) for s in starts.values()}) == 1  # the same starts
+        assert len(next(iter(starts.values()))) == 4  # 2 fields x 2 starts
+    assert runs["status"].isin(["reached", "collision", "stalled", "timeout"]).all()
+
+
+def test_the_sweeps_run_every_level_on_their_own_scenes(study):
+    out, report = study
+    for suite, (option, values) in SWEEPS.items():
+        runs = pd.read_csv(out / "results" / "scene_classes" / f"{suite}__{option}.csv")
+        assert sorted(runs[option].unique()) == sorted(values)
+        assert runs.groupby(option)["scene"].nunique().eq(2).all()
+        assert (out / "reports" / "figures" / f"scene_{suite}__{option}.png").exists()
+    text = report.read_text()
+    assert text.startswith("## Scene classes")
+    for heading in ("### Head-on", "### U-trap open away", "### U-trap open towards",
+                    "### Corridor", "### Poisson forest", "against the forest's intensity",
+                    "against the gap width"):  # fmt: skip
+        assert heading in text
+
+
+def test_the_forest_grows_with_the_intensity(study):
+    counts = [sum(len(s.obstacles) for s in suite_scenarios("poisson_forest", 100, n_fields=4,
+              n_starts=2, intensity=v)) for v in SWEEPS["poisson_forest"][1]]  # fmt: skip
+    assert counts == sorted(counts) and counts[-1] > 3 * counts[0]
+
+
+def test_bad_names_are_refused():
+    with pytest.raises(CdfbenchError, match="no scene class 'u_trp'.*did you mean 'u_trap'"):
+        write_scene_study(None, "/tmp", classes=["u_trp"])
+    with pytest.raises(UnknownName):
+        write_scene_study(None, "/tmp", controllers=["bogus"])
+    head_on = suite_scenarios("head_on")[0]
+    assert all(is_applicable(c, head_on) for c in CONTROLLERS)
