@@ -407,6 +407,21 @@ CLI_CASES = [
         "control_delay = 1e+09 s is over the horizon",
     ),  # fmt: skip
     Case(
+        "`scene-classes --classes u_trp`",
+        ("scene-classes", "--classes", "u_trp", "--out", "o"),
+        "no scene class 'u_trp' (did you mean 'u_trap'?)",
+    ),  # fmt: skip
+    Case(
+        "`scene-classes --controllers bogus`",
+        ("scene-classes", "--controllers", "bogus", "--out", "o"),
+        "controller 'bogus' not in",
+    ),  # fmt: skip
+    Case(
+        "`scene-classes --fields 0`",
+        ("scene-classes", "--fields", "0"),
+        "must be a whole number >= 1",
+    ),  # fmt: skip
+    Case(
         "`robustness --suite bogus`",
         ("robustness", "--suite", "bogus", "--out", "o"),
         "robustness has no suite 'bogus'",
