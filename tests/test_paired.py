@@ -107,9 +107,15 @@ def test_cluster_signed_rank_counts_each_cluster_once():
     clusters = np.repeat(np.arange(8), 25)
     d = np.zeros(200)
     d[:25] = 1.0  # one field differs on every start: 25 discordant pairs, one field
-    assert cluster_signed_rank(clusters, d) == pytest.approx(  # zeros: the normal approximation
-        stats.wilcoxon(np.r_[1.0, np.zeros(7)], zero_method="pratt", method="asymptotic").pvalue
+    assert cluster_signed_rank(clusters, d) == pytest.approx(  # zeros: the exact sign flips
+        stats.wilcoxon(np.r_[1.0, np.zeros(7)], zero_method="pratt").pvalue
     )
+    six = np.repeat(np.arange(6), 10)  # six equal positive fields: the exact p is 2 / 2^6
+    assert cluster_signed_rank(six, np.ones(60)) == pytest.approx(2 / 64)
+    tied = np.repeat([0.5, 0.5, -0.2, 1.0, 0.0, 0.3, 0.3], 3)
+    assert cluster_signed_rank(np.repeat(np.arange(7), 3), tied) == pytest.approx(
+        stats.wilcoxon(np.array([0.5, 0.5, -0.2, 1.0, 0.0, 0.3, 0.3]), zero_method="pratt").pvalue
+    )  # scipy's own exact permutation test on the same means
     distinct = np.repeat(np.arange(1.0, 9.0) * np.r_[1, -1, 1, 1, -1, 1, 1, 1], 25)
     assert cluster_signed_rank(clusters, distinct) == pytest.approx(  # no ties: scipy's exact
         stats.wilcoxon(np.arange(1.0, 9.0) * np.r_[1, -1, 1, 1, -1, 1, 1, 1]).pvalue

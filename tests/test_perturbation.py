@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 import pytest
+from test_batch import assert_same_run
 
 from cdfbench import (
     Controller,
@@ -27,7 +28,6 @@ from cdfbench.model.obstacles import Circle
 from cdfbench.model.scenario import Scenario
 from cdfbench.model.systems import SingleIntegrator
 from cdfbench.sim.batch import rollout_batch
-from tests.test_batch import assert_same_run
 
 SOLVER = {"qp_cdf": "cdf_exact", "clf_cbf_qp": "cbf_exact"}
 PERTURBED = {

@@ -237,17 +237,26 @@ _SIGNED_RANK: dict[tuple, float] = {}  # p by sorted cluster means
 def _signed_rank(means: np.ndarray) -> float:
     """The two-sided signed-rank p of ``means``, computed once per set of values (their
     order does not matter, and their negation has the same p: a success difference is
-    often minus the collision one). With zeros or ties the normal approximation with
-    Pratt's adjustment, as scipy takes beyond 13 clusters: below, its exact permutation
-    test costs 0.35 s a call, and the scene tables make hundreds (decision Y12)."""
+    often minus the collision one). With zeros or ties and at most 13 clusters, the exact
+    test over all 2^n sign flips, as scipy's wilcoxon would run it, but through
+    ``scipy.stats.permutation_test`` with a vectorised statistic (0.35 s a call the other
+    way, and the scene tables make hundreds; decision Y12)."""
     key, flipped = tuple(np.sort(means)), tuple(np.sort(-means))
     for known in (key, flipped):
         if known in _SIGNED_RANK:
             return _SIGNED_RANK[known]
     magnitudes = np.abs(means)
     tied = np.any(magnitudes == 0) or np.unique(magnitudes).size < magnitudes.size
-    method = "asymptotic" if tied else "auto"
-    p = float(stats.wilcoxon(means, zero_method="pratt", method=method).pvalue)
+    if tied and means.size <= 13:
+        ranks = stats.rankdata(magnitudes)  # Pratt: zeros take ranks and add nothing
+
+        def positive_ranks(x, axis=-1):  # the signed-rank statistic of sign-flipped x
+            return np.sum(np.where(np.moveaxis(x, axis, -1) > 0, ranks, 0.0), axis=-1)
+
+        p = float(stats.permutation_test((means,), positive_ranks, permutation_type="samples",
+                                         vectorized=True, n_resamples=np.inf).pvalue)  # fmt: skip
+    else:  # scipy's choice: exact without ties, the normal approximation beyond 13
+        p = float(stats.wilcoxon(means, zero_method="pratt").pvalue)
     _SIGNED_RANK[key] = p
     return p
 

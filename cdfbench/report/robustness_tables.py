@@ -175,7 +175,7 @@ def _order(value):
 
 def _cell(row, column: str, fmt=_pct) -> str:
     lo, hi = row[f"{column}_lo"], row[f"{column}_hi"]
-    if math.isfinite(lo) and math.isfinite(hi):
+    if math.isfinite(lo) and math.isfinite(hi) and lo < hi:  # a zero-width one says nothing
         return f"{fmt(row[column])} [{fmt(lo).rstrip('%')}, {fmt(hi)}]"
     return fmt(row[column])
 
@@ -194,18 +194,26 @@ def sweep_markdown(runs: pd.DataFrame, figure: str | None, explained=None,
     suite = runs["suite"].iloc[0]
     groups = runs.groupby([*levels, "controller"], sort=False)
     sizes_ = groups.size()
-    pairs = {frozenset(zip(g["scene"], g["start"])) for _, g in groups}
-    same = "the same for every controller and every level" if len(pairs) == 1 else (
-        "NOT the same starts for every controller and level")  # fmt: skip
+    starts = {key: frozenset(zip(g["scene"], g["start"])) for key, g in groups}
+    per_level: dict = {}
+    for key, pairs in starts.items():
+        per_level.setdefault(key[:-1], set()).add(pairs)
+    shared = all(len(v) == 1 for v in per_level.values())
+    across = len({next(iter(v)) for v in per_level.values()}) == 1
+    same = ("the same for every controller" + (" and every level" if across else " at each level")
+            if shared else "NOT the same for every controller")  # fmt: skip
     count = f"{sizes_.iloc[0]}" if sizes_.nunique() == 1 else f"{sizes_.min()}-{sizes_.max()}"
-    clusters = runs["cluster"].nunique()
-    unit = "scenes" if runs["scene"].nunique() > 1 else "starts"
+    scenes = groups["scene"].nunique().max()
+    by_start = runs["scene"].nunique() == 1 and (runs["cluster"] == runs["start"]).all()
+    unit = "starts" if by_start else "scenes"
+    resampling = (f"intervals are 95%, resampling {unit}" if runs["cluster"].nunique() > 1
+                  else "no intervals (one scene)")  # fmt: skip
     lines = [
         title or f"### {suite}: {' x '.join(levels)}",
         "",
         f"{count} starts per level and controller"
-        + (f" ({clusters} scenes)" if unit == "scenes" else "")
-        + f", {same}; intervals are 95%, resampling {unit}. Depth: how far the point went "
+        + (f" ({scenes} scenes)" if unit == "scenes" else "")
+        + f", {same}; {resampling}. Depth: how far the point went "
         "inside on the step that touched (the run stops there); time: the median of each "
         "controller's own successes.",
         "",
@@ -248,7 +256,8 @@ def sweep_markdown(runs: pd.DataFrame, figure: str | None, explained=None,
             "",
             f"{REFERENCE} minus each other controller on the same starts (pp). p: McNemar's "
             "exact test on the pairs / the signed-rank test across scenes (each scene once), "
-            "Holm-adjusted over the table:",
+            "Holm-adjusted together over every p of the table (so the scene-level ones, the "
+            "fewer the scenes, rarely survive):",
             "",
             "| " + " | ".join(levels) + " | against | success | p | collision | p |",
             "|" + "---|" * (len(levels) + 5),

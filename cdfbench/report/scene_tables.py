@@ -14,8 +14,9 @@ from cdfbench.report.robustness_tables import plot_rates, summarise, sweep_markd
 
 TITLES = {
     "head_on": "Head-on: one circle on the line to the goal, starts offset 0 .. 0.5 radii",
-    "u_trap": "U-trap open away from the goal (the starts face its closed back)",
-    "u_trap_towards": "U-trap open towards the goal",
+    "u_trap": "U-trap open away from the goal (its mouth faces the starts, the goal is behind "
+    "its closed back)",
+    "u_trap_towards": "U-trap open towards the goal (the starts face its closed back)",
     "corridor": "Corridor: a wall with one passage (gap 1.5 unless swept)",
     "poisson_forest": "Poisson forest (intensity 0.2 per unit area unless swept)",
 }
@@ -27,16 +28,19 @@ def write_scene_report(paths, out: Path, *, formats=("png",), dpi=150) -> Path:
     out = Path(out)
     fig_dir = out.parent / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
+    frames = [(Path(p), pd.read_csv(p)) for p in paths]
+    tuned = any((runs["params"] != "{}").any() for _, runs in frames)
+    which = ("with the parameters it chose on the study's random training fields (no tuning "
+             "on the classes)" if tuned else "with its defaults (no tuned parameters were "
+             "found)")  # fmt: skip
     lines = [
         "## Scene classes",
         "",
         "Scenes built to provoke the known failures (`docs/study.md`, scene classes; "
-        "decisions SC1-SC6), every planar controller with the parameters it chose on the "
-        "study's random training fields: no tuning on the classes.",
+        f"decisions SC1-SC6), every planar controller {which}.",
         "",
     ]
-    for path in map(Path, paths):
-        runs = pd.read_csv(path)
+    for path, runs in frames:
         if "scene_class" in runs.columns:
             for name, group in runs.groupby("scene_class", sort=False):
                 title = f"### {TITLES.get(name, name)}"

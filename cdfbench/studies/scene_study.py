@@ -33,7 +33,7 @@ SWEEPS = {
 CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "clf_cbf_qp_rotated", "apf", "nav_fn", "grad_rho",
                "nominal")  # fmt: skip
 FIELDS, STARTS = 10, 10  # per class, the command's default
-RUN_FIELDS, RUN_STARTS = 6, 5  # the default run's: 18 s of its budget (decision SC6)
+RUN_FIELDS, RUN_STARTS = 6, 5  # the default run's: 19 s of its budget (decision SC6)
 QUICK_FIELDS, QUICK_STARTS = 2, 3
 RUN_COLUMNS = ("status", "time_to_goal", "min_clearance", "path_length", "control_effort",
                "n_steps", "step_time_us", "solver")  # fmt: skip
@@ -45,13 +45,10 @@ def _stderr(message: str) -> None:
 
 def _runs(scenes, controllers, chosen, store, level: dict, *, rerun, jobs) -> pd.DataFrame:
     """Every controller on ``scenes``, one row per start, with the ``level`` columns."""
-    from cdfbench.controllers import is_applicable
     from cdfbench.studies.study import run_piece
 
     frames = []
     for name in controllers:
-        if not is_applicable(name, scenes[0]):
-            continue
         values = dict(chosen.get(name, {}))
         runs = run_piece(scenes, name, values, store, jobs=jobs, refresh=rerun)
         runs = runs[["scene", "field", "start", *RUN_COLUMNS]].copy()
@@ -111,8 +108,18 @@ def run_scene_study(
                 f"no scene class '{name}'{did_you_mean(name, CLASSES)}; the classes: "
                 f"{', '.join(CLASSES)}"
             )
+    from cdfbench.controllers import is_applicable
+
     for name in controllers:
         controller_class(name)
+    probe = suite_scenarios(classes[0], 0, n_fields=1, n_starts=1)[0]  # planar scenes, all
+    skipped = [c for c in controllers if not is_applicable(c, probe)]
+    controllers = [c for c in controllers if c not in skipped]
+    if not controllers:
+        raise CdfbenchError(f"none of {', '.join(skipped)} applies to the scene classes "
+                            "(single-integrator scenes)")  # fmt: skip
+    if skipped:
+        log(f"scene classes: {', '.join(skipped)} not applicable to single-integrator scenes")
     seed = EVAL_SEED if seed is None else seed
     results = Path(out) / "results" if out else Path("results")
     tuned_path = results / "tuned.toml" if tuned is True else (Path(tuned) if tuned else None)
