@@ -42,8 +42,6 @@ PARAMETERS = {
     "integrator": "'euler' or 'rk4'",
 }
 DEFAULT_CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "apf")
-REFERENCE = "qp_cdf"
-THRESHOLD = 0.01  # the collision rate whose first crossing the report gives per controller
 # the default run's sweeps, on the study's single-integrator evaluation scenes
 DEFAULT_SWEEPS = (
     {"measurement_noise.sigma": [0.0, 0.005, 0.01, 0.02, 0.03, 0.05, 0.1]},

@@ -35,8 +35,6 @@ CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "clf_cbf_qp_rotated", "apf", "nav_fn", "g
 FIELDS, STARTS = 10, 10  # per class, the command's default
 RUN_FIELDS, RUN_STARTS = 6, 5  # the default run's: 19 s of its budget (decision SC6)
 QUICK_FIELDS, QUICK_STARTS = 2, 3
-RUN_COLUMNS = ("status", "time_to_goal", "min_clearance", "path_length", "control_effort",
-               "n_steps", "step_time_us", "solver")  # fmt: skip
 
 
 def _stderr(message: str) -> None:
@@ -45,6 +43,7 @@ def _stderr(message: str) -> None:
 
 def _runs(scenes, controllers, chosen, store, level: dict, *, rerun, jobs) -> pd.DataFrame:
     """Every controller on ``scenes``, one row per start, with the ``level`` columns."""
+    from cdfbench.studies.robustness import RUN_COLUMNS
     from cdfbench.studies.study import run_piece
 
     frames = []
