@@ -165,7 +165,7 @@ def rollout(
             if k % period == 0:
                 seen = x if noise is None else x + noise[k]
                 u, info = controller.control(k * dt, seen)
-                u = np.asarray(u, dtype=float)
+                u = np.array(u, dtype=float)  # a copy: held and delayed, it must not change
             else:
                 info = held
             if delay:
