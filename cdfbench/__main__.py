@@ -558,6 +558,23 @@ def _figure_options(parser) -> None:
     parser.add_argument("--dpi", type=_dpi, default=150, help="resolution of raster figures")
 
 
+def _tuned_run_options(parser) -> None:
+    """The options robustness and scene-classes share, in their order: where the
+    parameters come from, jobs, rerun, out, progress and figures."""
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument(
+        "--tuned",
+        type=_in_file,
+        help="tuned parameters (a tuned.toml); None: results/tuned.toml if the study wrote it",
+    )
+    which.add_argument("--defaults", action="store_true", help="every controller's defaults")
+    parser.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
+    parser.add_argument("--rerun", action="store_true", help="run every piece again")
+    parser.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
+    parser.add_argument("--no-progress", action="store_true")
+    _figure_options(parser)
+
+
 def make_parser() -> argparse.ArgumentParser:
     from cdfbench._version import __version__
     from cdfbench.bench.suites import SUITES
@@ -709,18 +726,7 @@ def make_parser() -> argparse.ArgumentParser:
     robust.add_argument("--fields", type=_positive_int, help="None: the study's size")
     robust.add_argument("--starts", type=_positive_int, help="None: the study's size")
     robust.add_argument("--noise-seed", type=_seed, default=0, help="the perturbations' seed")
-    which = robust.add_mutually_exclusive_group()
-    which.add_argument(
-        "--tuned",
-        type=_in_file,
-        help="tuned parameters (a tuned.toml); None: results/tuned.toml if the study wrote it",
-    )
-    which.add_argument("--defaults", action="store_true", help="every controller's defaults")
-    robust.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
-    robust.add_argument("--rerun", action="store_true", help="run every piece again")
-    robust.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
-    robust.add_argument("--no-progress", action="store_true")
-    _figure_options(robust)
+    _tuned_run_options(robust)
     robust.set_defaults(func=cmd_robustness)
     from cdfbench.studies import scene_study
 
@@ -739,18 +745,7 @@ def make_parser() -> argparse.ArgumentParser:
     scenes.add_argument(
         "--no-sweeps", action="store_true", help="no intensity and gap sweeps, the classes only"
     )
-    which = scenes.add_mutually_exclusive_group()
-    which.add_argument(
-        "--tuned",
-        type=_in_file,
-        help="tuned parameters (a tuned.toml); None: results/tuned.toml if the study wrote it",
-    )
-    which.add_argument("--defaults", action="store_true", help="every controller's defaults")
-    scenes.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
-    scenes.add_argument("--rerun", action="store_true", help="run every piece again")
-    scenes.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
-    scenes.add_argument("--no-progress", action="store_true")
-    _figure_options(scenes)
+    _tuned_run_options(scenes)
     scenes.set_defaults(func=cmd_scene_classes)
     report = sub.add_parser("report", help="rebuild the report from a results CSV")
     report.add_argument("results", nargs="?", default="results/results.csv")

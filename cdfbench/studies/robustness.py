@@ -136,6 +136,47 @@ def load_tuned(path: Path | None, system: str) -> dict:
         raise CdfbenchError(f"{path}: not a tuned-parameters file: {exc}") from None
 
 
+def tuned_parameters(results: Path, tuned, system: str) -> tuple[dict, str]:
+    """(parameters by controller, where they came from) for ``tuned``: True reads
+    ``results/tuned.toml`` if the study wrote it, a path that file (which must exist),
+    False or None nothing (the defaults)."""
+    path = results / "tuned.toml" if tuned is True else (Path(tuned) if tuned else None)
+    if path is not None and tuned is not True and not path.exists():
+        raise CdfbenchError(f"--tuned {path}: no such file")
+    chosen = load_tuned(path, system)
+    return chosen, (f"{path} [{system}]" if chosen else "their defaults")
+
+
+def piece_rows(scenes, name: str, values: dict, store, level: dict, **options) -> pd.DataFrame:
+    """One controller's runs on ``scenes`` (:func:`cdfbench.studies.study.run_piece` with
+    ``options``), one row per start: the controller, the ``level`` columns, the run
+    columns and its parameters."""
+    from cdfbench.studies.study import run_piece
+
+    runs = run_piece(scenes, name, values, store, **options)
+    runs = runs[["scene", "field", "start", *RUN_COLUMNS]].copy()
+    runs.insert(0, "controller", name)
+    for index, (key, value) in enumerate(level.items()):
+        runs.insert(1 + index, key, value)
+    runs["params"] = json.dumps(values, sort_keys=True)
+    return runs
+
+
+def write_runs(frame: pd.DataFrame, suite: str, cluster, path: Path) -> Path:
+    """``frame`` with the columns the tables read (suite, success, collided, depth, and
+    ``cluster``: what the intervals resample), written atomically to ``path``."""
+    frame.insert(0, "suite", suite)
+    frame["success"] = frame["status"] == "reached"
+    frame["collided"] = frame["status"] == "collision"
+    # how far the body got in: the clearance of the step that touched (<= one step's travel)
+    frame["depth"] = np.where(frame["collided"], np.maximum(0.0, -frame["min_clearance"]), 0.0)
+    frame["cluster"] = frame[cluster] if isinstance(cluster, str) else cluster
+    tmp = path.with_suffix(".csv.tmp")
+    frame.to_csv(tmp, index=False)
+    tmp.replace(path)
+    return path
+
+
 def run_robustness(
     out: str | Path | None = None,
     *,
@@ -163,7 +204,7 @@ def run_robustness(
     from cdfbench.controllers import is_applicable, make_controller
     from cdfbench.controllers.registry import controller_class
     from cdfbench.studies.basins import default_solver
-    from cdfbench.studies.study import EVAL_SEED, PartStore, run_piece
+    from cdfbench.studies.study import EVAL_SEED, PartStore
 
     check_sweep(params)
     for name in controllers:
@@ -171,10 +212,7 @@ def run_robustness(
     results = Path(out) / "results" if out else Path("results")
     scenes = robustness_scenes(suite, EVAL_SEED if seed is None else seed, fields, starts)
     system = _system_of(suite, scenes)
-    tuned_path = results / "tuned.toml" if tuned is True else (Path(tuned) if tuned else None)
-    if tuned_path is not None and tuned is not True and not tuned_path.exists():
-        raise CdfbenchError(f"--tuned {tuned_path}: no such file")
-    chosen = load_tuned(tuned_path, system)
+    chosen, where = tuned_parameters(results, tuned, system)
     names = list(params)
     combos = [dict(zip(names, values)) for values in itertools.product(*params.values())]
     for combo in combos:  # every level is valid for these scenes, before anything runs
@@ -195,7 +233,6 @@ def run_robustness(
                 controller.reset(scene.as_modelled())
             except CdfbenchError as exc:
                 raise CdfbenchError(f"{_label(combo)}: {name}: {exc}") from None
-    where = f"{tuned_path} [{system}]" if chosen else "their defaults"
     log(
         f"robustness: {suite}, {len(scenes)} scenes x {len(scenes[0].initial_states)} starts, "
         f"{len(combos)} levels of {' x '.join(names)}, controllers "
@@ -212,29 +249,15 @@ def run_robustness(
         for name in applicable:
             bar.set_postfix_str(f"{name} {_label(combo)}", refresh=False)
             values = dict(chosen.get(name, {}))
-            runs = run_piece(level, name, values, store, jobs=jobs, refresh=rerun,
-                             also=(study_store,))  # fmt: skip
-            runs = runs[["scene", "field", "start", *RUN_COLUMNS]].copy()
-            runs.insert(0, "controller", name)
-            for index, (key, value) in enumerate(combo.items()):
-                runs.insert(1 + index, key, value)
-            runs["params"] = json.dumps(values, sort_keys=True)
-            frames.append(runs)
+            frames.append(piece_rows(level, name, values, store, combo, jobs=jobs,
+                                     refresh=rerun, also=(study_store,)))  # fmt: skip
             bar.update()
     bar.close()
     frame = pd.concat(frames, ignore_index=True)
-    frame.insert(0, "suite", suite)
-    frame["success"] = frame["status"] == "reached"
-    frame["collided"] = frame["status"] == "collision"
-    # how far the body got in: the clearance of the step that touched (<= one step's travel)
-    frame["depth"] = np.where(frame["collided"], np.maximum(0.0, -frame["min_clearance"]), 0.0)
-    frame["cluster"] = frame["field"] if frame["scene"].nunique() > 1 else frame["start"]
     directory = results / "robustness"
     directory.mkdir(parents=True, exist_ok=True)
-    path = directory / f"{suite}__{'__'.join(names)}.csv"
-    tmp = path.with_suffix(".csv.tmp")
-    frame.to_csv(tmp, index=False)
-    tmp.replace(path)
+    cluster = "field" if frame["scene"].nunique() > 1 else "start"  # Duffing: its starts
+    path = write_runs(frame, suite, cluster, directory / f"{suite}__{'__'.join(names)}.csv")
     explained = collisions_path(path)
     if len(names) == 1 and names[0].startswith("measurement_noise"):  # why they collided
         top = {names[0]: max(params[names[0]])}

@@ -12,7 +12,6 @@ pieces are stored by content key under ``results/scene_classes/parts/``.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -43,33 +42,11 @@ def _stderr(message: str) -> None:
 
 def _runs(scenes, controllers, chosen, store, level: dict, *, rerun, jobs) -> pd.DataFrame:
     """Every controller on ``scenes``, one row per start, with the ``level`` columns."""
-    from cdfbench.studies.robustness import RUN_COLUMNS
-    from cdfbench.studies.study import run_piece
+    from cdfbench.studies.robustness import piece_rows
 
-    frames = []
-    for name in controllers:
-        values = dict(chosen.get(name, {}))
-        runs = run_piece(scenes, name, values, store, jobs=jobs, refresh=rerun)
-        runs = runs[["scene", "field", "start", *RUN_COLUMNS]].copy()
-        runs.insert(0, "controller", name)
-        for index, (key, value) in enumerate(level.items()):
-            runs.insert(1 + index, key, value)
-        runs["params"] = json.dumps(values, sort_keys=True)
-        frames.append(runs)
+    frames = [piece_rows(scenes, name, dict(chosen.get(name, {})), store, level, jobs=jobs,
+                         refresh=rerun) for name in controllers]  # fmt: skip
     return pd.concat(frames, ignore_index=True)
-
-
-def _finish(frame: pd.DataFrame, suite: str, path: Path) -> Path:
-    """The derived columns of the robustness tables, written atomically to ``path``."""
-    frame.insert(0, "suite", suite)
-    frame["success"] = frame["status"] == "reached"
-    frame["collided"] = frame["status"] == "collision"
-    frame["depth"] = (-frame["min_clearance"]).clip(lower=0.0).where(frame["collided"], 0.0)
-    frame["cluster"] = frame["scene"]  # fields: each scene is one field of one class
-    tmp = path.with_suffix(".csv.tmp")
-    frame.to_csv(tmp, index=False)
-    tmp.replace(path)
-    return path
 
 
 def run_scene_study(
@@ -96,7 +73,7 @@ def run_scene_study(
 
     from cdfbench.bench.suites import suite_scenarios
     from cdfbench.controllers.registry import controller_class
-    from cdfbench.studies.robustness import load_tuned
+    from cdfbench.studies.robustness import tuned_parameters, write_runs
     from cdfbench.studies.study import EVAL_SEED, PartStore
 
     for name in classes:
@@ -121,11 +98,7 @@ def run_scene_study(
         log(f"scene classes: {', '.join(skipped)} not applicable to single-integrator scenes")
     seed = EVAL_SEED if seed is None else seed
     results = Path(out) / "results" if out else Path("results")
-    tuned_path = results / "tuned.toml" if tuned is True else (Path(tuned) if tuned else None)
-    if tuned_path is not None and tuned is not True and not tuned_path.exists():
-        raise CdfbenchError(f"--tuned {tuned_path}: no such file")
-    chosen = load_tuned(tuned_path, "single_integrator")
-    where = f"{tuned_path} [single_integrator]" if chosen else "their defaults"
+    chosen, where = tuned_parameters(results, tuned, "single_integrator")
     directory = results / "scene_classes"
     directory.mkdir(parents=True, exist_ok=True)
     store = PartStore(directory / "parts")
@@ -153,7 +126,8 @@ def run_scene_study(
     for key, parts in frames.items():
         suite = key.split("__")[0] if key != "classes" else "scene classes"
         frame = pd.concat(parts, ignore_index=True)
-        paths.append(_finish(frame, suite, directory / f"{key}.csv"))
+        # each scene is one field of one class: the intervals resample them
+        paths.append(write_runs(frame, suite, "scene", directory / f"{key}.csv"))
     log(f"scene classes: {sum(len(pd.read_csv(p)) for p in paths)} runs in "
         f"{time.perf_counter() - clock:.1f} s")  # fmt: skip
     return paths
