@@ -25,6 +25,18 @@ def _names(text: str) -> str:
     return text
 
 
+def _dims(text: str) -> str:
+    """An argparse type for the scaling family's dimensions: integers in 2..10, no repeats."""
+    parts = _csv(text)
+    if not parts or not all(p.isdigit() and 2 <= int(p) <= 10 for p in parts):
+        raise argparse.ArgumentTypeError(
+            f"expected dimensions in 2..10, e.g. 2,3,5,10, got {text!r}"
+        )
+    if len(set(map(int, parts))) < len(parts):
+        raise argparse.ArgumentTypeError(f"a dimension is repeated in {text!r}")
+    return text
+
+
 def _seeds(text: str) -> list[int]:
     """'3' -> [3]; '0:4' -> [0, 1, 2, 3]; '1,5' -> [1, 5]."""
     try:
@@ -209,25 +221,20 @@ def cmd_robustness(args) -> int:
     return 0
 
 
-def cmd_scene_classes(args) -> int:
-    from cdfbench.studies.scene_study import write_scene_study
-
+def _resumable(write, args, **options) -> int:
+    """Run a study section writer with the shared options of :func:`_tuned_run_options`;
+    an interrupt keeps the finished pieces (exit 130)."""
     try:
-        path = write_scene_study(
+        path = write(
             args.out,
             Path(args.out or ".") / "reports",
-            classes=_csv(args.classes),
-            controllers=_csv(args.controllers),
-            fields=args.fields,
-            starts=args.starts,
-            seed=args.seed,
-            sweeps=not args.no_sweeps,
             tuned=False if args.defaults else (args.tuned or True),
             jobs=args.jobs,
             rerun=args.rerun,
             progress=not args.no_progress,
             formats=args.format,
             dpi=args.dpi,
+            **options,
         )
     except KeyboardInterrupt:
         print("\ncdfbench: interrupted; finished pieces are kept and the same command "
@@ -235,6 +242,22 @@ def cmd_scene_classes(args) -> int:
         return 130
     print(f"cdfbench: wrote {path}", file=sys.stderr)
     return 0
+
+
+def cmd_scene_classes(args) -> int:
+    from cdfbench.studies.scene_study import write_scene_study
+
+    return _resumable(write_scene_study, args, classes=_csv(args.classes),
+                      controllers=_csv(args.controllers), fields=args.fields,
+                      starts=args.starts, seed=args.seed, sweeps=not args.no_sweeps)  # fmt: skip
+
+
+def cmd_scaling(args) -> int:
+    from cdfbench.studies.scaling_study import write_scaling_study
+
+    dims = [int(n) for n in _csv(args.dims)]
+    return _resumable(write_scaling_study, args, dims=dims, controllers=_csv(args.controllers),
+                      fields=args.fields, starts=args.starts, seed=args.seed)  # fmt: skip
 
 
 def cmd_report(args) -> int:
@@ -747,6 +770,19 @@ def make_parser() -> argparse.ArgumentParser:
     )
     _tuned_run_options(scenes)
     scenes.set_defaults(func=cmd_scene_classes)
+    from cdfbench.studies import scaling_study
+
+    scaling = sub.add_parser(
+        "scaling", help="success and per-step cost against n, the n-D single integrator"
+    )
+    scaling.add_argument("--dims", type=_dims, default=",".join(map(str, scaling_study.DIMS)),
+                         help="comma-separated dimensions in 2..10")  # fmt: skip
+    scaling.add_argument("--controllers", type=_names, default=",".join(scaling_study.CONTROLLERS))
+    scaling.add_argument("--fields", type=_positive_int, default=scaling_study.FIELDS)
+    scaling.add_argument("--starts", type=_positive_int, default=scaling_study.STARTS)
+    scaling.add_argument("--seed", type=_seed, help="the fields' seed; None: the study's 100")
+    _tuned_run_options(scaling)
+    scaling.set_defaults(func=cmd_scaling)
     report = sub.add_parser("report", help="rebuild the report from a results CSV")
     report.add_argument("results", nargs="?", default="results/results.csv")
     report.add_argument(

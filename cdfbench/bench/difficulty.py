@@ -17,6 +17,8 @@ import numpy as np
 
 from cdfbench.model.obstacles import Sphere
 
+FEATURES = ("n_obstacles", "area_covered", "ring_overlaps", "line_blocked", "line_ring_overlap",
+            "narrowest_gap")  # fmt: skip
 AREA_GRID = 200  # points per axis of the grid that measures the covered area
 LINE_SAMPLES = 400  # points along the start-goal segment
 

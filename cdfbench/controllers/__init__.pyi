@@ -4,6 +4,7 @@ whole by type checkers and IDEs."""
 from .base import Controller as Controller
 from .base import QPStatus as QPStatus
 from .base import StepInfo as StepInfo
+from .bicycle import BicycleLaw as BicycleLaw
 from .heading import HeadingLaw as HeadingLaw
 from .heading import wrap_angle as wrap_angle
 from .qp_cdf import (
@@ -13,6 +14,7 @@ from .registry import CONTROLLERS as CONTROLLERS
 from .registry import NotApplicable as NotApplicable
 from .registry import is_applicable as is_applicable
 from .registry import make_controller as make_controller
+from .registry import planar_law as planar_law
 from .registry import qp_controller_names as qp_controller_names
 from .registry import register_controller as register_controller
 from .registry import solver_applies as solver_applies

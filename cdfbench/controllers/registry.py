@@ -12,7 +12,7 @@ from cdfbench.exceptions import (
     UnknownName,
     did_you_mean,
 )
-from cdfbench.model.systems import DubinsCar
+from cdfbench.model.systems import DubinsCar, KinematicBicycle
 
 CONTROLLERS: dict[str, type[Controller]] = {"qp_cdf": QPCDF}
 
@@ -136,11 +136,21 @@ def controller_class(name: str) -> type[Controller]:
     return CONTROLLERS[name]
 
 
+def planar_law(system) -> type[HeadingLaw] | None:
+    """The law that drives ``system`` from a controller of its planar model (the car's
+    heading law, the bicycle's law), or None when controllers act on it directly."""
+    from cdfbench.controllers.bicycle import BicycleLaw
+
+    if isinstance(system, KinematicBicycle):
+        return BicycleLaw
+    return HeadingLaw if isinstance(system, DubinsCar) else None
+
+
 def controlled_system(name: str, scenario):
     """The system controller ``name`` computes its control for: the car's planar model when
     the heading law drives the car for it, else the scenario's system."""
     cls = controller_class(name)
-    if isinstance(scenario.system, DubinsCar) and not cls.drives_car_directly:
+    if planar_law(scenario.system) and not cls.drives_car_directly:
         return scenario.design_system
     return scenario.system
 
@@ -200,6 +210,7 @@ def make_controller(name: str, scenario, solver: str | None = None, **params) ->
             f"parameters: {', '.join(known) or 'none'}"
         )
     controller = cls(**merged)
-    if isinstance(scenario.system, DubinsCar) and not cls.drives_car_directly:
-        controller = HeadingLaw(controller, **dict(scenario.heading))
+    law = planar_law(scenario.system)
+    if law and not cls.drives_car_directly:
+        controller = law(controller, **dict(scenario.heading))
     return controller

@@ -13,7 +13,7 @@ import numpy as np
 from cdfbench.exceptions import ScenarioError
 from cdfbench.model.obstacles import Obstacle
 from cdfbench.model.perturbation import NOMINAL, Perturbation
-from cdfbench.model.systems import ControlAffineSystem, DubinsCar
+from cdfbench.model.systems import ControlAffineSystem
 
 MAX_STEPS = 10_000_000  # horizon / dt beyond this is refused: hours per run (decision S8)
 
@@ -82,11 +82,12 @@ class Scenario:
     @property
     def design_system(self) -> ControlAffineSystem:
         """The model controllers are designed on: the plane for the car, else the system."""
-        return self.system.planar_model if isinstance(self.system, DubinsCar) else self.system
+        return self.system.planar_model or self.system
 
     def design(self) -> Scenario:
-        """The scenario a single-integrator controller sees for a car (itself otherwise)."""
-        if not isinstance(self.system, DubinsCar):
+        """The scenario a single-integrator controller sees for a car or a bicycle (itself
+        otherwise)."""
+        if self.system.planar_model is None:
             return self
         return dataclasses.replace(
             self,

@@ -267,6 +267,7 @@ STUDY_FILES = (
     "study.md",
     "robustness.md",
     "scene_classes.md",
+    "scaling.md",
     "basins.md",
     "frames.md",
     "perf.txt",
@@ -462,7 +463,7 @@ def write_report(
     study_md = out / "study.md"
     if study_md.exists():
         lines += [study_md.read_text().rstrip(), ""]
-    for section in ("scene_classes.md", "robustness.md"):
+    for section in ("scene_classes.md", "scaling.md", "robustness.md"):
         if (out / section).exists():
             lines += [(out / section).read_text().rstrip(), ""]
     failed = frame[~frame["status"].isin(["reached", "not_applicable", "error"])]

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cdfbench.bench.difficulty import FEATURES
 from cdfbench.report.paired import cluster_mean_interval, cluster_signed_rank, holm, mcnemar_exact
 from cdfbench.report.plots import save_figure
 from cdfbench.report.study_tables import RESAMPLES, SEED, _pct, _pp, fmt_p
@@ -23,7 +24,7 @@ THRESHOLD = 0.01
 EXPLAIN_WINDOW = 10  # as cdfbench.studies.robustness (the report may not import studies)
 NOT_LEVELS = {"suite", "controller", "scene", "field", "start", "status", "time_to_goal",
               "min_clearance", "path_length", "control_effort", "n_steps", "step_time_us",
-              "solver", "params", "success", "collided", "depth", "cluster"}  # fmt: skip
+              "solver", "params", "success", "collided", "depth", "cluster", *FEATURES}  # fmt: skip
 
 
 def level_columns(runs: pd.DataFrame) -> list[str]:

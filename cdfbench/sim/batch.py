@@ -5,8 +5,8 @@ Each trajectory is an independent compiled loop over its steps (the controller's
 rows and the exact QP-CDF solve, the CLF-CBF rows and the exact small QP, or grad rho; the
 Euler step; the outcome checks of :func:`cdfbench.sim.rollout.rollout`); numba's ``prange``
 spreads the B loops over the cores. Covers the single integrator (any n), the Duffing
-oscillator, the double integrator (spheres on its position) and the Dubins car (through the
-heading law) with sphere obstacles, the QP
+oscillator, the double integrator (spheres on its position), the Dubins car and the kinematic
+bicycle (through their heading laws) with sphere obstacles, the QP
 controllers with the relaxed fallback. The outcomes equal the one-at-a-time path
 (``cdf_exact``, ``cbf_exact``; ``tests/test_batch.py``).
 """
@@ -28,7 +28,7 @@ from baselines.nominal import Nominal
 from baselines.rotated_clf_cbf_qp import RotatedCLFCBFQP, rotate_clf_row
 from cdfbench.controllers.qp_cdf import QPCDF
 from cdfbench.exceptions import CdfbenchError
-from cdfbench.model.systems import DubinsCar
+from cdfbench.model.systems import KinematicBicycle
 from cdfbench.sim.rollout import DIVERGED
 from cdfbench.solvers.cbf_exact import clf_cbf_rows, cold_start, solve_relaxed_qp, solve_small_qp
 from cdfbench.solvers.cdf_exact import INFEASIBLE
@@ -60,6 +60,8 @@ CAR, HEAD_K, OMEGA_MAX, V_MAX, MIN_SPEED, ALIGNED, GUARD, TAIL = range(5, 13)
 # the perturbation's (cdfbench.model.perturbation): steps per control update and of delay,
 # the plant's input gain and damping, the control step (dt times the period)
 PERIOD, DELAY, GAIN, PLANT_DAMPING, CONTROL_STEP = range(13, 18)
+# the bicycle's (cdfbench.controllers.bicycle.BicycleLaw, on top of the heading law's)
+BIKE, WHEELBASE, MAX_STEER, STEER_GAIN, MAX_STEER_RATE, CREEP = range(18, 24)
 TAIL_TIME = 5.0  # s: the window of the tail statistics (sim.metrics.tail_stats)
 
 
@@ -71,6 +73,18 @@ def _wrap(a):
 
 
 @njit(cache=True, error_model="numpy")
+def _guard(seen, v, obs, nd, gain):
+    """As HeadingLaw._guard: the largest speed <= v with c' >= -gain c for each sphere."""
+    for o in range(obs.shape[0]):
+        c_o = (seen[0] - obs[o, 0]) ** 2 + (seen[1] - obs[o, 1]) ** 2 - obs[o, nd]
+        rate = 2.0 * ((seen[0] - obs[o, 0]) * math.cos(seen[2])
+                      + (seen[1] - obs[o, 1]) * math.sin(seen[2]))  # fmt: skip
+        if rate < 0.0:
+            v = min(v, gain * max(c_o, 0.0) / -rate)
+    return v
+
+
+@njit(cache=True, error_model="numpy")
 def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturbance, out_x,
          out_tail):  # fmt: skip
     """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s, or the
@@ -78,7 +92,8 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturban
     a relaxed QP over MAX_SOFT obstacles, which the one-at-a-time path must handle), or
     grad rho's when it is GRAD_RHO. The perturbations as in :func:`cdfbench.sim.rollout.
     rollout`: ``noise`` and ``disturbance`` have a row per step, or none (off)."""
-    car = sim[CAR] > 0.0
+    car = sim[CAR] > 0.0  # a heading law drives the plant: the car's, or the bicycle's
+    bike = sim[BIKE] > 0.0
     n = 2 if car else x0.size  # the coordinates of the controller and the goal
     nd = obs.shape[1] - 2  # the position's: the obstacles', the path's (n but for the DI)
     m = lo.size
@@ -227,14 +242,20 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturban
                 if sim[ALIGNED] > 0.0:  # speed="aligned": u projected on the heading
                     speed = max(0.0, u[0] * math.cos(seen[2]) + u[1] * math.sin(seen[2]))
                 v = min(speed, sim[V_MAX])
-                if sim[GUARD] > 0.0:  # as HeadingLaw._guard: c' >= -guard_gain c, each sphere
-                    for o in range(obs.shape[0]):
-                        c_o = (seen[0] - obs[o, 0]) ** 2 + (seen[1] - obs[o, 1]) ** 2 - obs[o, nd]
-                        rate = 2.0 * ((seen[0] - obs[o, 0]) * math.cos(seen[2])
-                                      + (seen[1] - obs[o, 1]) * math.sin(seen[2]))  # fmt: skip
-                        if rate < 0.0:
-                            v = min(v, sim[GUARD] * max(c_o, 0.0) / -rate)
+                if sim[GUARD] > 0.0:
+                    v = _guard(seen, v, obs, nd, sim[GUARD])
                 command[0], command[1] = v, omega
+                if bike:  # as BicycleLaw.control: creep while turning, steer towards omega
+                    wanted = math.hypot(u[0], u[1])
+                    if v < sim[CREEP] and wanted > sim[MIN_SPEED]:
+                        v = min(sim[CREEP], wanted, sim[V_MAX])
+                        if sim[GUARD] > 0.0:
+                            v = _guard(seen, v, obs, nd, sim[GUARD])
+                    steer = math.atan(sim[WHEELBASE] * omega / max(v, sim[CREEP]))
+                    steer = min(max(steer, -sim[MAX_STEER]), sim[MAX_STEER])
+                    sigma = sim[STEER_GAIN] * (steer - seen[3])
+                    command[0] = v
+                    command[1] = min(max(sigma, -sim[MAX_STEER_RATE]), sim[MAX_STEER_RATE])
             else:
                 for i in range(m):
                     command[i] = u[i]
@@ -248,7 +269,11 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturban
         else:
             for i in range(m):
                 effort += applied[i] * applied[i] * dt
-        if car:  # x' = f(x) + g(x) (gain u), as each system's dynamics
+        if bike:  # x' = f(x) + g(x) (gain u), as each system's dynamics
+            v = gain * applied[0]
+            rates[0], rates[1] = math.cos(prev[2]) * v, math.sin(prev[2]) * v
+            rates[2], rates[3] = v * math.tan(prev[3]) / sim[WHEELBASE], gain * applied[1]
+        elif car:
             v, omega = gain * applied[0], gain * applied[1]
             rates[0], rates[1], rates[2] = math.cos(prev[2]) * v, math.sin(prev[2]) * v, omega
         elif code == SINGLE_INTEGRATOR:
@@ -325,7 +350,8 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
             f"{[type(o).__name__ for o in scenario.obstacles]}, {scenario.integrator} steps, "
             "is not covered"
         )
-    car = isinstance(scenario.system, DubinsCar)
+    car = scenario.system.planar_model is not None  # the car, the bicycle: a heading law
+    bike = isinstance(scenario.system, KinematicBicycle)
     qp = controller.inner if car else controller
     X0 = np.ascontiguousarray(np.asarray(x0s, dtype=float).reshape(-1, scenario.system.n_x))
     B = X0.shape[0]
@@ -392,9 +418,13 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     plant = [perturbation.period_steps(dt), perturbation.delay_steps(dt),
              perturbation.input_gain, getattr(scenario.system, "damping", 0.0),
              scenario.control_step]  # fmt: skip
+    bicycle = ([1.0, scenario.system.wheelbase, scenario.system.max_steer,
+                controller.steer_gain, controller.max_steer_rate, controller.creep_speed]
+               if bike else [0.0] * 6)  # fmt: skip
     sim = np.array([scenario.n_steps, dt, scenario.goal_tolerance,
                     scenario.stall_speed, round(scenario.stall_time / dt), float(car),
-                    *heading, max(1, round(TAIL_TIME / dt)), *plant], dtype=float)  # fmt: skip
+                    *heading, max(1, round(TAIL_TIME / dt)), *plant, *bicycle],
+                   dtype=float)  # fmt: skip
     noise, disturbance = _streams(scenario, B, start_indices)
     status = np.empty(B, dtype=np.int64)
     steps = np.empty(B, dtype=np.int64)

@@ -225,6 +225,21 @@ def run_benchmark(
             log=log,
         )
         phase("scene classes")
+        from cdfbench.studies import scaling_study
+
+        scaling_study.write_scaling_study(
+            out,
+            reports_dir,
+            fields=scaling_study.QUICK_FIELDS if quick else scaling_study.RUN_FIELDS,
+            starts=scaling_study.QUICK_STARTS if quick else scaling_study.RUN_STARTS,
+            jobs=jobs,
+            rerun=rerun,
+            progress=progress,
+            formats=formats,
+            dpi=dpi,
+            log=log,
+        )
+        phase("n-D scaling")
     if basins and default_grid and not quick:
         write_default_basins(
             reports_dir, jobs, fast=not qpsolvers_only, log=log, formats=formats, dpi=dpi

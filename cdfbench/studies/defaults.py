@@ -50,8 +50,11 @@ def runs_batched(controller: str, solver: str | None, scenario) -> bool:
     from cdfbench.sim.batch import supports
 
     batchable = (controller == "qp_cdf" and solver == "cdf_exact") or controller in BATCHED
+    if controller in SMALL_QP and scenario.design_system.n_u > 2:
+        return False  # the compiled small-QP solve takes at most 2 inputs
     return batchable and supports(scenario)
 
 
 # the controllers with a batched compiled law whatever their solver (the exact one serves)
+SMALL_QP = ("clf_cbf_qp", "clf_cbf_qp_rotated")  # batched through the 2-input exact solve
 BATCHED = ("clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf", "grad_rho", "apf", "nav_fn", "nominal")

@@ -37,12 +37,14 @@ SYSTEMS = (
     "single_integrator_disjoint_rings",  # the same suite, sensing rings kept apart
     "dubins",
     "dubins_random_heading",
+    "bicycle",  # the kinematic bicycle from the random headings: no turning in place
     "duffing",
     "double_integrator",  # the same kind of fields, circles on the position, starts at rest
 )
-# systems whose controllers run one at a time (no batched path): a smaller sample per
-# study size, as fractions of the fields and starts (decision Y9)
-SMALL_SAMPLE = {"double_integrator": (0.2, 0.5, 0.3, 0.4)}
+# a smaller sample per study size, as fractions of the fields, starts, training fields and
+# training starts: the double integrator's MPC-CBF runs one start at a time (decision Y9),
+# the bicycle fits the default run's budget at half the fields and starts (BI3)
+SMALL_SAMPLE = {"double_integrator": (0.2, 0.5, 0.3, 0.4), "bicycle": (0.4, 0.5, 0.3, 1.0)}
 DEFAULT_CONTROLLERS = (
     "qp_cdf",
     "clf_cbf_qp",

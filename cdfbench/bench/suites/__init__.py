@@ -1,12 +1,13 @@
 """Built-in scenario suites by name: each is a function seed -> list of Scenarios."""
 
-from cdfbench.bench.suites import dubins, duffing, random_obstacles, scene_classes
+from cdfbench.bench.suites import dubins, duffing, random_obstacles, random_spheres, scene_classes
 from cdfbench.exceptions import UnknownName
 
 SUITES = {
     "duffing": duffing.scenarios,
     "dubins": dubins.scenarios,
     "random_obstacles": random_obstacles.scenarios,
+    "random_spheres": random_spheres.random_spheres,
     "head_on": scene_classes.head_on,
     "u_trap": scene_classes.u_trap,
     "u_trap_towards": scene_classes.u_trap_towards,
@@ -14,7 +15,15 @@ SUITES = {
     "poisson_forest": scene_classes.poisson_forest,
 }
 # the others ignore the seed: they run once, at seed 0
-SEEDED = {"random_obstacles", "head_on", "u_trap", "u_trap_towards", "corridor", "poisson_forest"}
+SEEDED = {
+    "random_obstacles",
+    "random_spheres",
+    "head_on",
+    "u_trap",
+    "u_trap_towards",
+    "corridor",
+    "poisson_forest",
+}
 
 
 def suite_scenarios(name: str, seed: int = 0, **options):

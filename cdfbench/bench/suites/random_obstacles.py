@@ -13,7 +13,7 @@ import numpy as np
 from cdfbench.exceptions import ScenarioError
 from cdfbench.model.obstacles import Sphere
 from cdfbench.model.scenario import Scenario
-from cdfbench.model.systems import DoubleIntegrator, DubinsCar, SingleIntegrator
+from cdfbench.model.systems import DoubleIntegrator, DubinsCar, KinematicBicycle, SingleIntegrator
 
 GOAL = (10.0, 0.0)
 RINGS = ("any", "disjoint")
@@ -98,7 +98,8 @@ def random_scenarios(
 
     "dubins" starts the car facing the goal, "dubins_random_heading" from the same
     positions at headings drawn uniformly from [-pi, pi) by ``default_rng([seed, index, 1])``
-    (the facing start hides the heading law's behaviour when u points behind the car).
+    (the facing start hides the heading law's behaviour when u points behind the car);
+    "bicycle" starts the kinematic bicycle at those random headings, wheels straight.
     """
     scenarios = []
     for index in range(n_fields):
@@ -107,8 +108,8 @@ def random_scenarios(
         for system_name in systems:
             if system_name == "single_integrator":
                 system, states, extra = SingleIntegrator(2), starts, {}
-            elif system_name in ("dubins", "dubins_random_heading"):
-                system = DubinsCar()
+            elif system_name in ("dubins", "dubins_random_heading", "bicycle"):
+                system = KinematicBicycle() if system_name == "bicycle" else DubinsCar()
                 if system_name == "dubins":
                     headings = [math.atan2(GOAL[1] - p[1], GOAL[0] - p[0]) for p in starts]
                 else:
@@ -116,6 +117,8 @@ def random_scenarios(
                         -math.pi, math.pi, len(starts)
                     )
                 states = [np.array([p[0], p[1], h]) for p, h in zip(starts, headings)]
+                if system_name == "bicycle":  # the steering angle: straight
+                    states = [np.append(x, 0.0) for x in states]
                 extra = {"heading": {"k": 10.0, "omega_max": 10.0, "v_max": 2 * math.sqrt(2)}}
             elif system_name == "double_integrator":  # at rest, circles on the position
                 system = DoubleIntegrator(2)

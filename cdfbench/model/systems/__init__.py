@@ -3,6 +3,7 @@
 from cdfbench.exceptions import UnknownName
 from cdfbench.model.systems.base import ControlAffineSystem as ControlAffineSystem
 from cdfbench.model.systems.base import UserSystem as UserSystem
+from cdfbench.model.systems.bicycle import KinematicBicycle as KinematicBicycle
 from cdfbench.model.systems.double_integrator import DoubleIntegrator as DoubleIntegrator
 from cdfbench.model.systems.dubins import DubinsCar as DubinsCar
 from cdfbench.model.systems.duffing import Duffing as Duffing
@@ -13,6 +14,7 @@ SYSTEMS = {
     "single_integrator": SingleIntegrator,
     "dubins": DubinsCar,
     "double_integrator": DoubleIntegrator,
+    "bicycle": KinematicBicycle,
 }
 
 

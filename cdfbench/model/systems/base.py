@@ -26,6 +26,9 @@ class ControlAffineSystem:
 
     name: str = "system"
     goal_is_position: bool = False  # the goal coordinates are a position (a body can have a radius)
+    # the plane a law drives it through (the car's, the bicycle's): controllers are designed
+    # on this model and their planar velocity mapped to the inputs; None: controlled directly
+    planar_model: ControlAffineSystem | None = None
     n_x: int
     n_u: int
 
