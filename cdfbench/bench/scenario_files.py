@@ -42,18 +42,23 @@ TOP_KEYS = {
     "control_period": False,
     "control_delay": False,
     "perturbation_seed": False,
+    "generator": False,
 }
+GENERATED = ("target", "initial_states", "obstacles")  # what a [generator] table sets
 SYSTEM_KEYS = {
     "duffing": {"name", "damping"},
     "single_integrator": {"name", "n"},
     "dubins": {"name"},
     "double_integrator": {"name", "n"},
+    "bicycle": {"name", "wheelbase", "max_steer"},
 }
 OBSTACLE_KEYS = {
     "circle": {"shape", "center", "radius", "sensing_radius"},
     "ellipse": {"shape", "center", "axes", "angle", "sensing_axes", "sensing_margin"},
 }
 HEADING_KEYS = {"k", "omega_max", "v_max", "min_speed", "speed", "guard_gain"}
+BICYCLE_HEADING_KEYS = HEADING_KEYS | {"steer_gain", "max_steer_rate", "creep_speed"}
+GENERATOR_KEYS = {"suite", "seed", "field", "starts"}  # and the suite's own options
 MODEL_ERROR_KEYS = {"damping", "input_gain"}
 
 
@@ -163,13 +168,84 @@ def _perturbation(problems, data) -> Perturbation | None:
     return Perturbation(**kwargs)
 
 
+def _whole(problems, key, value, least: int) -> int | None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < least:
+        problems.add(key, f"must be an integer >= {least}, got {value!r}")
+        return None
+    return value
+
+
+def _generated(problems, data: dict) -> dict:
+    """``data`` with the target, starts and obstacles of the scene its [generator] table
+    names (a seeded suite's field ``field``), and that scene's settings wherever the file
+    gives none; the file's [system] picks the system of a planar suite."""
+    import inspect
+
+    from cdfbench.bench.suites import SEEDED, SUITES, suite_scenarios
+
+    spec = data["generator"]
+    if not isinstance(spec, dict):
+        problems.add("generator", "must be a table")
+        return data
+    for key in GENERATED:
+        if key in data:
+            problems.add(key, "is set by [generator]: give one or the other")
+    suites = sorted(SEEDED)
+    suite = spec.get("suite")
+    if suite not in SEEDED:
+        hint = did_you_mean(suite, suites) if isinstance(suite, str) else ""
+        problems.add("generator.suite", f"must be one of {suites}, got {suite!r}{hint}")
+        return data
+    seed = _whole(problems, "generator.seed", spec.get("seed", 0), 0)
+    field = _whole(problems, "generator.field", spec.get("field", 0), 0)
+    options = {k: v for k, v in spec.items() if k not in GENERATOR_KEYS}
+    fixed = ("n_fields", "n_starts", "systems")  # set by the keys above
+    known = [name for name, p in inspect.signature(SUITES[suite]).parameters.items()
+             if p.kind is p.KEYWORD_ONLY and name not in fixed]  # fmt: skip
+    problems.unknown("generator.", options, known)
+    if set(options) - set(known):
+        return data
+    if "starts" in spec:
+        options["n_starts"] = _whole(problems, "generator.starts", spec["starts"], 1)
+    system = data.get("system", {})
+    if isinstance(system, dict) and "name" in system and suite != "random_spheres":
+        options["systems"] = (system["name"],)
+    if None in (seed, field, options.get("n_starts", 0)):
+        return data
+    try:
+        scene = suite_scenarios(suite, seed, n_fields=field + 1, **options)[field]
+    except (ScenarioError, TypeError, ValueError) as exc:
+        message = str(exc).replace("()", "").replace("scenarios", suite)
+        problems.add("generator", f"cannot build {suite!r} field {field}: {message}")
+        return data
+    made = {
+        "system": scene.system.spec(),
+        "target": scene.target.tolist(),
+        "initial_states": [x0.tolist() for x0 in scene.initial_states],
+        "obstacles": [
+            {k: v for k, v in ob.spec().items() if k != "dims"} for ob in scene.obstacles
+        ],
+        "heading": dict(scene.heading),
+        "u_min": scene.u_min.tolist(),
+        "u_max": scene.u_max.tolist(),
+    }
+    made |= {k: getattr(scene, k) for k in ("dt", "horizon", "goal_tolerance", "handover_radius")}
+    given = {k: v for k, v in data.items() if k != "generator"}
+    if isinstance(system, dict) and set(system) <= {"name"}:
+        given.pop("system", None)  # the suite's system of that name, with its parameters
+    return made | given
+
+
 def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     """Build a Scenario from the parsed TOML table, or raise one ScenarioError listing all
     problems."""
     problems = _Problems(source)
+    generated = "generator" in data
+    if generated:
+        data = _generated(problems, data)
     problems.unknown("", data, TOP_KEYS)
     for key, required in TOP_KEYS.items():
-        if required and key not in data:
+        if required and key not in data and not (generated and key in (*GENERATED, "system")):
             problems.add(key, "is missing")
     if "schema_version" in data and data["schema_version"] != SCHEMA_VERSION:
         problems.add("schema_version", f"must be {SCHEMA_VERSION}, got {data['schema_version']!r}")
@@ -296,7 +372,9 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     if not isinstance(heading, dict):
         problems.add("heading", "must be a table")
         heading = {}
-    problems.unknown("heading.", heading, HEADING_KEYS)
+    bicycle = isinstance(spec, dict) and spec.get("name") == "bicycle"
+    keys = BICYCLE_HEADING_KEYS if bicycle else HEADING_KEYS
+    problems.unknown("heading.", heading, keys)
     perturbation = _perturbation(problems, data)
 
     problems.raise_if_any()
@@ -344,20 +422,21 @@ def load_scenario(path) -> Scenario:
 
 def check_controllers(scenario, source: str) -> None:
     """Build and reset every controller that applies to the scenario (with its [controllers]
-    table) and the car's heading law, so that an unknown or out-of-range parameter, or a
-    scenario value a controller refuses (a hand-over radius below QP-CDF's eps), is found
-    before any run (ScenarioError naming the file and the table)."""
+    table) and the car's or the bicycle's heading law, so that an unknown or out-of-range
+    parameter, or a scenario value a controller refuses (a hand-over radius below QP-CDF's
+    eps), is found before any run (ScenarioError naming the file and the table)."""
     from cdfbench.controllers import (
         CONTROLLERS,
-        HeadingLaw,
         is_applicable,
         make_controller,
+        planar_law,
         solver_applies,
     )
 
-    if scenario.system.name == "dubins":  # the [heading] table, as every planar controller's
+    law_class = planar_law(scenario.system)
+    if law_class is not None:  # the [heading] table, as every planar controller's
         try:
-            law = HeadingLaw(CONTROLLERS["grad_rho"](), **dict(scenario.heading))
+            law = law_class(CONTROLLERS["grad_rho"](), **dict(scenario.heading))
             law.reset(scenario)
         except (CdfbenchError, TypeError) as exc:
             raise ScenarioError(f"{source}: {exc}") from None  # "heading: ..." already

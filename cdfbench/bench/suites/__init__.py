@@ -6,7 +6,7 @@ from cdfbench.exceptions import UnknownName
 SUITES = {
     "duffing": duffing.scenarios,
     "dubins": dubins.scenarios,
-    "random_obstacles": random_obstacles.scenarios,
+    "random_obstacles": random_obstacles.random_scenarios,
     "random_spheres": random_spheres.random_spheres,
     "head_on": scene_classes.head_on,
     "u_trap": scene_classes.u_trap,

@@ -1,5 +1,6 @@
 """Scene classes built to provoke the known failures, seeded, for the planar single
-integrator (and the car through the heading law, ``systems=("dubins",)``).
+integrator (and the car or the bicycle through their heading laws, ``systems=("dubins",)``
+or ``("bicycle",)``, facing the goal).
 
 - **head_on**: one circle on the line from start to goal; the starts sit at lateral offsets
   0 .. 0.5 of the radius (offset 0 is the collinear boundary-equilibrium probe).
@@ -23,7 +24,7 @@ import numpy as np
 from cdfbench.exceptions import ScenarioError
 from cdfbench.model.obstacles import Sphere
 from cdfbench.model.scenario import Scenario
-from cdfbench.model.systems import DubinsCar, SingleIntegrator
+from cdfbench.model.systems import DubinsCar, KinematicBicycle, SingleIntegrator
 
 GOAL = (10.0, 0.0)
 SENSING_MARGIN = 0.5  # sensing radius minus radius, as in the random fields
@@ -36,11 +37,13 @@ MAX_GAP = 6.0  # a wider passage is no corridor
 def _scenario(name, obstacles, starts, system_name, goal=GOAL, horizon=30.0):
     if system_name == "single_integrator":
         system, states, extra = SingleIntegrator(2), [np.asarray(p, float) for p in starts], {}
-    elif system_name == "dubins":
-        system = DubinsCar()
+    elif system_name in ("dubins", "bicycle"):  # facing the goal (the bicycle: wheels straight)
+        system = DubinsCar() if system_name == "dubins" else KinematicBicycle()
         states = [
             np.array([p[0], p[1], math.atan2(goal[1] - p[1], goal[0] - p[0])]) for p in starts
         ]
+        if system_name == "bicycle":
+            states = [np.append(x, 0.0) for x in states]
         extra = {"heading": {"k": 10.0, "omega_max": 10.0, "v_max": 2 * math.sqrt(2)}}
     else:
         raise ScenarioError(f"the scene classes have no system '{system_name}'")
