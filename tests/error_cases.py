@@ -122,6 +122,27 @@ SCENARIO_CASES = [
         _example('speed = "aligned"', 'speeed = "aligned"'),
         "heading.speeed is not a known key",
     ),  # fmt: skip
+    _file_case(
+        "`[generator]` with an unknown suite",
+        'schema_version = 1\nname = "g"\n[generator]\nsuite = "poison_forest"\n',
+        "did you mean 'poisson_forest'",
+    ),  # fmt: skip
+    _file_case(
+        "`[generator]` and `target` both",
+        'schema_version = 1\nname = "g"\ntarget = [1.0, 0.0]\n[generator]\nsuite = "corridor"\n',
+        "target is set by [generator]",
+    ),  # fmt: skip
+    _file_case(
+        "`[generator]` with an option its suite lacks",
+        'schema_version = 1\nname = "g"\n[generator]\nsuite = "corridor"\nwid = 2.0\n',
+        "generator.wid is not a known key",
+    ),  # fmt: skip
+    _file_case(
+        "`system.max_steer = 2.0` (the bicycle's limit past pi/2)",
+        'schema_version = 1\nname = "b"\ntarget = [10.0, 0.0]\ninitial_states = [[0.0, 0.0, 0.0, '
+        '0.0]]\n[system]\nname = "bicycle"\nmax_steer = 2.0\n',
+        "bicycle max_steer must be in (0, pi/2)",
+    ),  # fmt: skip
 ]
 
 GOOD = {"good.toml": EXAMPLE}
@@ -420,6 +441,12 @@ CLI_CASES = [
         "`scene-classes --fields 0`",
         ("scene-classes", "--fields", "0"),
         "must be a whole number >= 1",
+    ),  # fmt: skip
+    Case("`scaling --dims 2,11`", ("scaling", "--dims", "2,11"), "expected dimensions in 2..10"),
+    Case(
+        "`scaling --controllers bogus`",
+        ("scaling", "--controllers", "bogus", "--dims", "2", "--out", "o"),
+        "controller 'bogus' not in",
     ),  # fmt: skip
     Case(
         "`robustness --suite bogus`",

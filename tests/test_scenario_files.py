@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cdfbench.bench.scenario_files import load_scenario, parse_scenario
@@ -122,3 +123,49 @@ def test_malformed_toml(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(ScenarioError, match="cannot be read"):
         load_scenario(tmp_path / "nope.toml")
+
+
+def test_a_generator_table_draws_the_suites_scene(tmp_path):
+    from cdfbench import suite_scenarios
+
+    path = tmp_path / "forest.toml"
+    path.write_text('schema_version = 1\nname = "f"\ndt = 0.02\n[system]\nname = "bicycle"\n'
+                    '[generator]\nsuite = "poisson_forest"\nseed = 3\nfield = 1\nstarts = 4\n'
+                    'intensity = 0.3\n')  # fmt: skip
+    scene = load_scenario(path)
+    want = suite_scenarios("poisson_forest", 3, n_fields=2, n_starts=4, intensity=0.3,
+                           systems=("bicycle",))[1]  # fmt: skip
+    assert scene.system.name == "bicycle" and scene.dt == 0.02 and want.dt == 0.01
+    assert [ob.spec() for ob in scene.obstacles] == [ob.spec() for ob in want.obstacles]
+    assert all(np.array_equal(a, b) for a, b in zip(scene.initial_states, want.initial_states))
+    assert np.array_equal(scene.target, want.target) and dict(scene.heading) == dict(want.heading)
+
+
+@pytest.mark.parametrize(
+    "generator,extra,message",
+    [
+        ('suite = "poison_forest"', "", "did you mean 'poisson_forest'"),
+        ('suite = "corridor"\nwid = 2.0', "", "generator.wid is not a known key"),
+        ('suite = "corridor"\ngap = 9.0', "", "gap must be in"),
+        ('suite = "corridor"\nfield = -1', "", "generator.field must be an integer >= 0"),
+        ('suite = "corridor"', "target = [1.0, 2.0]\n", "target is set by [generator]"),
+    ],
+)
+def test_bad_generator_tables_say_so(tmp_path, generator, extra, message):
+    path = tmp_path / "g.toml"
+    path.write_text(f'schema_version = 1\nname = "g"\n{extra}[generator]\n{generator}\n')
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert message in str(info.value) and "is missing" not in str(info.value)
+
+
+def test_the_bicycles_keys():
+    data = {"schema_version": 1, "name": "b", "target": [10.0, 0.0],
+            "initial_states": [[0.0, 0.0, 0.0, 0.0]],
+            "system": {"name": "bicycle", "wheelbase": 0.5, "max_steer": 0.4},
+            "heading": {"steer_gain": 10.0, "creep_speed": 0.2}}  # fmt: skip
+    scene = parse_scenario(data)
+    assert scene.system.wheelbase == 0.5 and scene.system.max_steer == 0.4
+    data["heading"] = {"steer_gian": 1.0}
+    with pytest.raises(ScenarioError, match="did you mean 'steer_gain'"):
+        parse_scenario(data)

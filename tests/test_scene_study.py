@@ -60,3 +60,14 @@ def test_bad_names_are_refused():
         write_scene_study(None, "/tmp", controllers=["bogus"])
     head_on = suite_scenarios("head_on")[0]
     assert all(is_applicable(c, head_on) for c in CONTROLLERS)
+
+
+def test_every_run_carries_its_scenes_difficulty_features(study):
+    from cdfbench.bench.difficulty import FEATURES
+
+    out, _ = study
+    runs = pd.read_csv(out / "results" / "scene_classes" / "classes.csv")
+    assert set(FEATURES) <= set(runs.columns)
+    head_on = runs[runs["scene_class"] == "head_on"]
+    assert head_on["line_blocked"].all() and (head_on["n_obstacles"] == 1).all()
+    assert "n_obstacles" not in open(out / "reports" / "scene_classes.md").read().split("|")[1]

@@ -10,6 +10,7 @@ from cdfbench.model.systems import (
     DoubleIntegrator,
     DubinsCar,
     Duffing,
+    KinematicBicycle,
     SingleIntegrator,
     UserSystem,
 )
@@ -21,6 +22,8 @@ SYSTEMS = {
     "dubins": DubinsCar(),
     "double_integrator": DoubleIntegrator(2),
     "double_integrator_3": DoubleIntegrator(3),
+    "bicycle": KinematicBicycle(),
+    "bicycle_long": KinematicBicycle(wheelbase=2.5, max_steer=0.5),
 }
 
 

@@ -34,13 +34,6 @@ def _stderr(message: str) -> None:
     print(f"cdfbench: {message}", file=sys.stderr)
 
 
-def with_features(frame: pd.DataFrame, scenes) -> pd.DataFrame:
-    """``frame`` with the difficulty features of its (scene, start) pairs."""
-    from cdfbench.studies.study import features
-
-    return frame.merge(features(scenes), on=["scene", "start"], how="left")
-
-
 def run_scaling(
     out: str | Path | None = None,
     *,
@@ -65,7 +58,7 @@ def run_scaling(
     from cdfbench.controllers.registry import controller_class
     from cdfbench.studies.perf import qp_scaling
     from cdfbench.studies.robustness import piece_rows, tuned_parameters, write_runs
-    from cdfbench.studies.study import EVAL_SEED, PartStore
+    from cdfbench.studies.study import EVAL_SEED, PartStore, with_features
 
     bad = [n for n in dims if n not in FAMILY]
     if bad or not dims:

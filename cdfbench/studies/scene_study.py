@@ -74,7 +74,7 @@ def run_scene_study(
     from cdfbench.bench.suites import suite_scenarios
     from cdfbench.controllers.registry import controller_class
     from cdfbench.studies.robustness import tuned_parameters, write_runs
-    from cdfbench.studies.study import EVAL_SEED, PartStore
+    from cdfbench.studies.study import EVAL_SEED, PartStore, with_features
 
     for name in classes:
         if name not in CLASSES:
@@ -117,9 +117,8 @@ def run_scene_study(
         scenes = suite_scenarios(name, seed, n_fields=fields, n_starts=starts, **option)
         level = option if option else {"scene_class": name}
         key = f"{name}__{next(iter(option))}" if option else "classes"
-        frames.setdefault(key, []).append(
-            _runs(scenes, controllers, chosen, store, level, rerun=rerun, jobs=jobs)
-        )
+        runs = _runs(scenes, controllers, chosen, store, level, rerun=rerun, jobs=jobs)
+        frames.setdefault(key, []).append(with_features(runs, scenes))
         bar.update()
     bar.close()
     paths = []

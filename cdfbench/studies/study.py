@@ -318,6 +318,11 @@ def features(scenes) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def with_features(frame: pd.DataFrame, scenes) -> pd.DataFrame:
+    """``frame`` with the difficulty features of its (scene, start) pairs."""
+    return frame.merge(features(scenes), on=["scene", "start"], how="left")
+
+
 def write_toml(path: Path, tuned: dict) -> None:
     import tomli_w
 
