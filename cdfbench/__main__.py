@@ -386,7 +386,7 @@ def cmd_basins(args) -> int:
 
     sections = []
     for scenario in basin_scenarios(args.suite, args.scenario or (), args.seed):
-        car = scenario.system.name == "dubins"
+        car = scenario.system.planar_model is not None  # the car, the bicycle: headings
         for headings in ("goal", "random") if args.headings == "both" else (args.headings,):
             if headings == "random" and not car:
                 continue

@@ -40,7 +40,8 @@ def test_batched_equals_one_at_a_time(fields, name, solver):
         controller = make_controller(name, scene, solver=solver)
         batch = rollout_batch(scene, np.array(scene.initial_states), controller)
         for i, x0 in enumerate(scene.initial_states):
-            assert_same_run(batch, i, scene, rollout(scene, controller, x0), final_atol=1e-9)
+            traj = rollout(scene, controller, x0)  # grad rho's sums run in another order
+            assert_same_run(batch, i, scene, traj, final_atol=1e-9 if name == "grad_rho" else 1e-12)
 
 
 def test_batched_equals_one_at_a_time_under_noise_and_a_delay(fields):
@@ -50,7 +51,7 @@ def test_batched_equals_one_at_a_time_under_noise_and_a_delay(fields):
     batch = rollout_batch(scene, np.array(scene.initial_states), controller)
     for i, x0 in enumerate(scene.initial_states):
         traj = rollout(scene, controller, x0, start_index=i)
-        assert_same_run(batch, i, scene, traj, final_atol=1e-9)
+        assert_same_run(batch, i, scene, traj)
 
 
 @pytest.mark.parametrize("name,solver", [("qp_cdf", "cdf_exact"), ("apf", None)])
@@ -94,3 +95,49 @@ def test_bad_parameters_are_refused(fields):
     controller = make_controller("apf", scene)
     with pytest.raises(CdfbenchError, match="steer_gain must be <= 1 / \\(control step\\) = 100"):
         controller.reset(scene)
+
+
+def test_f_and_g_match_the_exact_arc():
+    """At constant speed and steering angle the bicycle drives a circle of radius
+    L / tan(delta); the central difference of that exact motion is f + g u."""
+    bike, rng = KinematicBicycle(wheelbase=0.7, max_steer=0.8), np.random.default_rng(3)
+    for _ in range(20):
+        x = np.array([*rng.uniform(-3, 3, 2), rng.uniform(-math.pi, math.pi),
+                      rng.uniform(-0.7, 0.7)])  # fmt: skip
+        v = rng.uniform(-2, 2)
+
+        def exact(t, x=x, v=v):
+            radius = bike.wheelbase / math.tan(x[3])
+            theta = x[2] + v * t / radius
+            return np.array([x[0] + radius * (math.sin(theta) - math.sin(x[2])),
+                             x[1] - radius * (math.cos(theta) - math.cos(x[2])), theta,
+                             x[3]])  # fmt: skip
+
+        h = 1e-5
+        rate = (exact(h) - exact(-h)) / (2 * h)
+        sigma = rng.uniform(-1, 1)
+        rate[3] = sigma  # the steering angle moves at the steering rate
+        assert np.allclose(bike.dynamics(x, np.array([v, sigma])), rate, atol=1e-6)
+
+
+def test_the_plant_stops_the_steering_at_its_limit(fields):
+    """Noise on the seen steering angle makes the law's rate push past the limit; the
+    plant's stop holds delta there, batched and one at a time alike."""
+    noisy = Perturbation(noise="gaussian", noise_scale=(0.0, 0.0, 0.0, 0.5), seed=1)
+    scene = replace(fields[0], perturbation=noisy)
+    controller = make_controller("apf", scene)
+    batch = rollout_batch(scene, np.array(scene.initial_states), controller)
+    limit, reached = scene.system.max_steer, 0.0
+    for i, x0 in enumerate(scene.initial_states):
+        traj = rollout(scene, controller, x0, start_index=i)
+        assert_same_run(batch, i, scene, traj)
+        assert np.abs(traj.x[:, 3]).max() <= limit
+        reached = max(reached, np.abs(traj.x[:, 3]).max())
+    assert reached == limit  # the stop was met
+
+
+def test_a_start_past_the_steering_limit_is_refused(fields):
+    from cdfbench.exceptions import ScenarioError
+
+    with pytest.raises(ScenarioError, match="steering angle 1.4 is past the limit"):
+        replace(fields[0], initial_states=(np.array([0.0, 0.0, 0.0, 1.4]),))

@@ -84,6 +84,16 @@ def test_fast_hodges_lehmann_equals_the_walsh_median(n):
         assert hodges_lehmann(d) == pytest.approx(walsh_median(d), rel=1e-12, abs=1e-12)
 
 
+def test_fast_hodges_lehmann_is_exact_on_ties_and_both_parities():
+    """The selection lists the sums of a narrowed bracket; with ties a bisection point can
+    hold exactly k sums below it: every case equals the definition to the bit."""
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        n = int(rng.integers(1, 160))
+        d = np.round(rng.normal(size=n), int(rng.integers(0, 3)))
+        assert hodges_lehmann(d) == walsh_median(d)
+
+
 def test_cluster_mean_interval_is_the_cluster_bootstrap_of_the_mean():
     rng = np.random.default_rng(3)
     clusters = np.repeat(np.arange(12), rng.integers(3, 9, size=12))

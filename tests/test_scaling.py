@@ -64,7 +64,7 @@ def test_the_costs_and_the_report(study):
     costs = pd.read_csv(out / "results" / "scaling" / "step_cost.csv")
     assert set(costs["n"]) == {2, 3} and (costs["seconds"] > 0).all()
     text = report.read_text()
-    assert "| 3 | 12 | 4 |" in text  # QP-CDF's (n + 1) n variables beside CLF-CBF-QP's n + 1
+    assert "| 3 | 13 | 4 |" in text  # QP-CDF's (n + 1) n + 1 variables, CLF-CBF-QP's n + 1
     runs = pd.read_csv(out / "results" / "scaling" / "runs.csv")
     share = runs[runs["controller"] == "qp_cdf"].groupby("dimension")["line_blocked"].mean()
     assert f"{100 * share[3]:.0f}% at n = 3" in text

@@ -149,6 +149,9 @@ def test_a_generator_table_draws_the_suites_scene(tmp_path):
         ('suite = "corridor"\ngap = 9.0', "", "gap must be in"),
         ('suite = "corridor"\nfield = -1', "", "generator.field must be an integer >= 0"),
         ('suite = "corridor"', "target = [1.0, 2.0]\n", "target is set by [generator]"),
+        ('suite = "corridor"\ngap = true', "", "generator.gap must be a number"),
+        ('suite = "random_obstacles"\noverlap = 1', "", "generator.overlap must be true or false"),
+        ('suite = "random_spheres"', '[system]\nname = "dubins"\n', "must be 'single_integrator'"),
     ],
 )
 def test_bad_generator_tables_say_so(tmp_path, generator, extra, message):
@@ -169,3 +172,20 @@ def test_the_bicycles_keys():
     data["heading"] = {"steer_gian": 1.0}
     with pytest.raises(ScenarioError, match="did you mean 'steer_gain'"):
         parse_scenario(data)
+
+
+def test_a_generator_takes_the_field_it_names_on_one_system(tmp_path):
+    """random_obstacles builds three systems per field; the file's field is that field, on
+    the plane unless [system] says otherwise, and random_spheres takes n from [system]."""
+    from cdfbench.bench.suites.random_obstacles import random_scenarios
+
+    path = tmp_path / "r.toml"
+    path.write_text('schema_version = 1\nname = "r"\n[generator]\nsuite = "random_obstacles"\n'
+                    "field = 1\n")  # fmt: skip
+    want = random_scenarios(0, n_fields=2, systems=("single_integrator",))[1]
+    scene = load_scenario(path)
+    assert scene.system.name == "single_integrator"
+    assert [ob.spec() for ob in scene.obstacles] == [ob.spec() for ob in want.obstacles]
+    path.write_text('schema_version = 1\nname = "s"\n[system]\nname = "single_integrator"\n'
+                    'n = 5\n[generator]\nsuite = "random_spheres"\n')  # fmt: skip
+    assert load_scenario(path).system.n_x == 5

@@ -70,4 +70,8 @@ def test_every_run_carries_its_scenes_difficulty_features(study):
     assert set(FEATURES) <= set(runs.columns)
     head_on = runs[runs["scene_class"] == "head_on"]
     assert head_on["line_blocked"].all() and (head_on["n_obstacles"] == 1).all()
-    assert "n_obstacles" not in open(out / "reports" / "scene_classes.md").read().split("|")[1]
+    text = (out / "reports" / "scene_classes.md").read_text()
+    headers = [line for line in text.splitlines() if "| controller | success |" in line]
+    levels = {line.split(" | ")[0].lstrip("| ") for line in headers}
+    assert headers and all(line.split(" | ")[1] == "controller" for line in headers)
+    assert levels == {"scene_class", "gap", "intensity"}  # never a difficulty feature

@@ -184,6 +184,7 @@ def _generated(problems, data: dict) -> dict:
     from cdfbench.bench.suites import SEEDED, SUITES, suite_scenarios
 
     spec = data["generator"]
+    before = len(problems.messages)
     if not isinstance(spec, dict):
         problems.add("generator", "must be a table")
         return data
@@ -200,23 +201,41 @@ def _generated(problems, data: dict) -> dict:
     field = _whole(problems, "generator.field", spec.get("field", 0), 0)
     options = {k: v for k, v in spec.items() if k not in GENERATOR_KEYS}
     fixed = ("n_fields", "n_starts", "systems")  # set by the keys above
-    known = [name for name, p in inspect.signature(SUITES[suite]).parameters.items()
-             if p.kind is p.KEYWORD_ONLY and name not in fixed]  # fmt: skip
+    parameters = inspect.signature(SUITES[suite]).parameters
+    known = {name: p.default for name, p in parameters.items()
+             if p.kind is p.KEYWORD_ONLY and name not in fixed}  # fmt: skip
     problems.unknown("generator.", options, known)
     if set(options) - set(known):
         return data
+    for key, value in options.items():  # the type of the suite's default
+        default = known[key]
+        if isinstance(default, bool) and not isinstance(value, bool):
+            problems.add(f"generator.{key}", f"must be true or false, got {value!r}")
+        elif isinstance(default, int | float) and not isinstance(default, bool):
+            _number(problems, f"generator.{key}", value)
+        elif isinstance(default, str) and not isinstance(value, str):
+            problems.add(f"generator.{key}", f"must be a string, got {value!r}")
     if "starts" in spec:
         options["n_starts"] = _whole(problems, "generator.starts", spec["starts"], 1)
     system = data.get("system", {})
-    if isinstance(system, dict) and "name" in system and suite != "random_spheres":
-        options["systems"] = (system["name"],)
-    if None in (seed, field, options.get("n_starts", 0)):
+    name = system.get("name") if isinstance(system, dict) else None
+    if suite == "random_spheres":  # the n-D single integrator; its n from either table
+        if name not in (None, "single_integrator"):
+            problems.add(
+                "system.name", f"must be 'single_integrator' for random_spheres, got {name!r}"
+            )
+        if "n" in system and "n" in options and system["n"] != options["n"]:
+            problems.add("generator.n", f"differs from system.n ({system['n']!r})")
+        elif "n" in system:
+            options["n"] = system["n"]
+    elif "systems" in parameters:  # one scene per field: the file's system, else the plane's
+        options["systems"] = (name or "single_integrator",)
+    if len(problems.messages) > before:
         return data
     try:
         scene = suite_scenarios(suite, seed, n_fields=field + 1, **options)[field]
     except (ScenarioError, TypeError, ValueError) as exc:
-        message = str(exc).replace("()", "").replace("scenarios", suite)
-        problems.add("generator", f"cannot build {suite!r} field {field}: {message}")
+        problems.add("generator", f"cannot build {suite!r} field {field}: {exc}")
         return data
     made = {
         "system": scene.system.spec(),
@@ -231,8 +250,11 @@ def _generated(problems, data: dict) -> dict:
     }
     made |= {k: getattr(scene, k) for k in ("dt", "horizon", "goal_tolerance", "handover_radius")}
     given = {k: v for k, v in data.items() if k != "generator"}
-    if isinstance(system, dict) and set(system) <= {"name"}:
+    own = {"name", "n"} if suite == "random_spheres" else {"name"}
+    if isinstance(system, dict) and set(system) <= own:
         given.pop("system", None)  # the suite's system of that name, with its parameters
+    if isinstance(given.get("heading"), dict):  # the file's keys over the suite's
+        given["heading"] = made["heading"] | given["heading"]
     return made | given
 
 

@@ -11,8 +11,9 @@ jumps between the limits as omega changes sign at v = 0), inside the limit,
 
 and the steering rate tracks it, sigma = clip(steer_gain (delta_ref - delta), +-max_steer_rate).
 With steer_gain times the control step <= 1 each update moves delta at most to delta_ref,
-so |delta| <= max_steer holds along the Euler steps (a control delay can break this: the
-plant then applies rates computed for older angles).
+so the nominal Euler steps never reach the plant's steering stop (|delta| = max_steer,
+where :meth:`KinematicBicycle.project` clips); a delay, noise on the seen delta or an input
+gain can push a rate into the stop, and the plant then holds delta at the limit.
 """
 
 from __future__ import annotations

@@ -89,10 +89,14 @@ class Scenario:
         otherwise)."""
         if self.system.planar_model is None:
             return self
+        plane = self.perturbation  # per-component scales: the plane's components
+        plane = dataclasses.replace(plane, **{key: getattr(plane, key)[:2] for key in
+                                              ("noise_scale", "disturbance_scale")})  # fmt: skip
         return dataclasses.replace(
             self,
             system=self.system.planar_model,
             initial_states=tuple(x0[:2] for x0 in self.initial_states),
+            perturbation=plane,
         )
 
     def spec(self) -> dict:
@@ -178,6 +182,8 @@ class Scenario:
                 )
             if not np.all(np.isfinite(x0)):
                 raise ScenarioError(f"{where}: initial_states[{i}] is not finite")
+            if problem := sys_.state_problem(x0):
+                raise ScenarioError(f"{where}: initial_states[{i}]: {problem}")
         for name in ("dt", "horizon", "goal_tolerance", "stall_speed", "stall_time"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):

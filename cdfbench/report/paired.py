@@ -60,20 +60,56 @@ def _walsh_snap(d, s):
 
 
 @njit(cache=True)
-def _walsh_kth(d, k):
-    """The k-th smallest (1-based) Walsh sum of the sorted ``d``: bisection on the value with
-    an O(n) count, then the largest sum at or below the bracket's top (exact)."""
+def _walsh_next(d, s):
+    """The smallest Walsh sum > s of the sorted ``d`` (there must be one)."""
+    best, j = np.inf, d.size - 1
+    for i in range(d.size):  # j: the smallest index >= i with d_i + d_j > s
+        while j - 1 >= i and d[i] + d[j - 1] > s:
+            j -= 1
+        if j < i:
+            j = i
+        if d[i] + d[j] > s:
+            best = min(best, d[i] + d[j])
+    return best
+
+
+@njit(cache=True)
+def _walsh_kth(d, k, m):
+    """The k-th and m-th smallest (1-based, k <= m <= k + 1) Walsh sums of the sorted
+    ``d``, exactly: bisection on the value with an O(n) count until at most
+    max(n, 64) sums lie in the bracket (lo, hi], which holds both, then those sums are
+    listed and sorted (a bracket that floating point cannot split holds one value)."""
+    n = d.size
     lo = 2.0 * d[0] - 1.0 - abs(2.0 * d[0])  # below every sum: count 0 < k
-    hi = 2.0 * d[-1]  # every sum: count N >= k
-    for _ in range(200):
+    hi = 2.0 * d[-1]  # every sum: count N >= m
+    below, upto = 0, n * (n + 1) // 2  # the counts at lo and hi
+    while upto - below > max(n, 64):
         mid = 0.5 * (lo + hi)
         if mid <= lo or mid >= hi:
+            return hi, hi
+        count = _walsh_count(d, mid)
+        if count >= m:
+            hi, upto = mid, count
+        elif count < k:
+            lo, below = mid, count
+        else:  # count == k < m: the k-th is the largest sum <= mid, the m-th the next
+            hi, upto = mid, count
+            return _walsh_snap(d, mid), _walsh_next(d, mid)
+    inside = np.empty(upto - below)
+    at, first, last = 0, n - 1, n - 1  # for each i: the j >= i with lo < d_i + d_j <= hi
+    for i in range(n):
+        while last >= i and d[i] + d[last] > hi:
+            last -= 1
+        if last < i:
             break
-        if _walsh_count(d, mid) >= k:
-            hi = mid
-        else:
-            lo = mid
-    return _walsh_snap(d, hi)
+        first = min(first, last)
+        while first >= i and d[i] + d[first] > lo:
+            first -= 1
+        for j in range(max(first + 1, i), last + 1):
+            inside[at] = d[i] + d[j]
+            at += 1
+    inside.sort()
+    return inside[k - below - 1], inside[m - below - 1]
 
 
 @njit(cache=True)
@@ -81,8 +117,10 @@ def _hodges_lehmann_sorted(d):
     n = d.size
     total = n * (n + 1) // 2
     if total % 2:
-        return _walsh_kth(d, (total + 1) // 2) / 2.0
-    return (_walsh_kth(d, total // 2) + _walsh_kth(d, total // 2 + 1)) / 4.0
+        middle = (total + 1) // 2
+        return _walsh_kth(d, middle, middle)[0] / 2.0
+    a, b = _walsh_kth(d, total // 2, total // 2 + 1)
+    return (a + b) / 4.0
 
 
 def hodges_lehmann(differences) -> float:

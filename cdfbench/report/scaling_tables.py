@@ -12,7 +12,7 @@ import pandas as pd
 from cdfbench.report.plots import save_figure
 from cdfbench.report.robustness_tables import plot_rates, summarise, sweep_markdown
 
-QP_VARIABLES = {"qp_cdf": lambda n: (n + 1) * n, "clf_cbf_qp": lambda n: n + 1}
+QP_VARIABLES = {"qp_cdf": lambda n: (n + 1) * n + 1, "clf_cbf_qp": lambda n: n + 1}
 
 
 def cost_markdown(costs: pd.DataFrame) -> list[str]:
@@ -23,8 +23,11 @@ def cost_markdown(costs: pd.DataFrame) -> list[str]:
     shared = sorted({w.split(", ")[1] for w in ways if w.startswith("clf_cbf_qp")}
                     & {w.split(", ")[1] for w in ways if w.startswith("qp_cdf")})  # fmt: skip
     lines = [
-        "Median microseconds per control call (the ways take turns per state, so machine "
-        "noise hits all of them alike); QP variables: QP-CDF (n + 1) n, CLF-CBF-QP n + 1.",
+        "Median microseconds per control call at states in the sensing shells of each "
+        "dimension's first field (the ways take turns per state, so machine noise hits all "
+        "of them alike); QP variables: QP-CDF (n + 1) n + 1 (the input at the n + 1 points "
+        "of the trace's differences and the margin), CLF-CBF-QP n + 1 (the input and the "
+        "CLF's relaxation).",
         "",
         "| n | QP-CDF variables | CLF-CBF-QP variables | "
         + " | ".join(ways)
@@ -47,9 +50,20 @@ def write_scaling_report(runs_csv, costs_csv, out: Path, *, formats=("png",), dp
     fig_dir.mkdir(parents=True, exist_ok=True)
     runs = pd.read_csv(runs_csv)
     costs = pd.read_csv(costs_csv)
-    tuned = (runs["params"] != "{}").any()
-    which = ("the parameters it chose on the planar random training fields (no tuning per n)"
-             if tuned else "its defaults (no tuned parameters were found)")  # fmt: skip
+    tuned = sorted(c for c, g in runs.groupby("controller") if (g["params"] != "{}").any())
+    rest = sorted(set(runs["controller"]) - set(tuned))
+    which = (f"{', '.join(tuned)} with the parameters each chose on the planar random "
+             "training fields (no tuning per n)" if tuned else "")  # fmt: skip
+    if rest:
+        which += ("; " if which else "") + f"{', '.join(rest)} with their defaults"
+    solvers = runs.groupby(["controller", "dimension"])["solver"].agg(
+        lambda s: ", ".join(sorted(set(s)))
+    )
+    switched = [
+        f"{name} through " + "; ".join(f"{v} at n = {n}" for n, v in g.droplevel(0).items())
+        for name, g in solvers.groupby(level=0)
+        if g.nunique() > 1
+    ]
     fig = plot_rates(summarise(runs), "n-D single integrator: rates against the dimension n")
     name = save_figure(fig, fig_dir, "scaling_dimension", formats, dpi)
     one = runs[runs["controller"] == runs["controller"].iloc[0]]
@@ -60,7 +74,8 @@ def write_scaling_report(runs_csv, costs_csv, out: Path, *, formats=("png",), dp
         "",
         "Random sphere fields whose obstacles and starts keep near the axis to the goal "
         f"(`docs/study.md`, n-D scaling; decisions N1-N2): the straight way is blocked from "
-        f"{shares} of the starts. Every controller with {which}.",
+        f"{shares} of the starts. Controllers: {which}."
+        + (f" Solvers: {'; '.join(switched)} (the same QP)." if switched else ""),
         "",
     ]
     lines += sweep_markdown(runs, name, title="### Success against the dimension n")

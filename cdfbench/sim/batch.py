@@ -272,7 +272,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturban
         if bike:  # x' = f(x) + g(x) (gain u), as each system's dynamics
             v = gain * applied[0]
             rates[0], rates[1] = math.cos(prev[2]) * v, math.sin(prev[2]) * v
-            rates[2], rates[3] = v * math.tan(prev[3]) / sim[WHEELBASE], gain * applied[1]
+            rates[2], rates[3] = math.tan(prev[3]) / sim[WHEELBASE] * v, gain * applied[1]
         elif car:
             v, omega = gain * applied[0], gain * applied[1]
             rates[0], rates[1], rates[2] = math.cos(prev[2]) * v, math.sin(prev[2]) * v, omega
@@ -288,6 +288,8 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturban
             rates[1] = prev[0] - cube - sim[PLANT_DAMPING] * prev[1] + gain * applied[0]
         for i in range(x.size):  # the Euler step, the disturbance held over it
             x[i] = prev[i] + dt * (rates[i] + disturbance[k, i] if has_disturbance else rates[i])
+        if bike:  # the steering stop, as KinematicBicycle.project
+            x[3] = min(max(x[3], -sim[MAX_STEER]), sim[MAX_STEER])
     out_x[:] = x
     back = ring[(k - min(k, tail)) % (tail + 1)]
     net = 0.0
@@ -345,7 +347,8 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     """
     if not supports(scenario):
         raise CdfbenchError(
-            "the batched path covers single integrators, the Duffing oscillator and the car "
+            "the batched path covers single integrators, the Duffing oscillator, the double "
+            "integrator, the car and the bicycle "
             f"with circle/sphere obstacles, Euler steps; {scenario.system.name} with "
             f"{[type(o).__name__ for o in scenario.obstacles]}, {scenario.integrator} steps, "
             "is not covered"

@@ -21,7 +21,7 @@ MAX_WALL_TIME = 600.0  # s: a run still going after this ends "timeout" (decisio
 def step_euler(system, x, u, dt, d=None):
     """One Euler step of x' = f(x) + g(x) u (+ d, a disturbance held over the step)."""
     rate = system.dynamics(x, u)
-    return x + dt * (rate if d is None else rate + d)
+    return system.project(x + dt * (rate if d is None else rate + d))
 
 
 def step_rk4(system, x, u, dt, d=None):
@@ -33,7 +33,7 @@ def step_rk4(system, x, u, dt, d=None):
     k2 = rate(x + 0.5 * dt * k1)
     k3 = rate(x + 0.5 * dt * k2)
     k4 = rate(x + dt * k3)
-    return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return system.project(x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4))
 
 
 INTEGRATORS = {"euler": step_euler, "rk4": step_rk4}

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from cdfbench.controllers import make_controller
-from cdfbench.model.systems import DoubleIntegrator, DubinsCar
+from cdfbench.model.systems import DoubleIntegrator
 from cdfbench.report.stats import wilson_interval
 from cdfbench.studies.defaults import default_region, default_solver, runs_batched
 
@@ -49,13 +49,13 @@ def start_grid(scenario, resolution: int, region=None, headings: str = "goal", s
     X, Y = np.meshgrid(xs, ys)
     plane = np.column_stack([X.ravel(), Y.ravel()])
     system = scenario.system
-    if isinstance(system, DubinsCar):
+    if system.planar_model is not None:  # the car, the bicycle (its wheels straight)
         if headings == "goal":
             goal = scenario.target
             heading = np.arctan2(goal[1] - plane[:, 1], goal[0] - plane[:, 0])
         else:
             heading = np.random.default_rng(seed).uniform(-np.pi, np.pi, len(plane))
-        states = np.column_stack([plane, heading])
+        states = np.column_stack([plane, heading, np.zeros((len(plane), system.n_x - 3))])
     elif isinstance(system, DoubleIntegrator):  # at rest
         states = np.column_stack([plane, np.zeros((len(plane), system.n_x - 2))])
     else:
@@ -133,7 +133,7 @@ def basin_map(
         {
             "x1": plane[:, 0],
             "x2": plane[:, 1],
-            "theta0": states[:, 2] if states.shape[1] == 3 else np.nan,
+            "theta0": states[:, 2] if scenario.system.planar_model is not None else np.nan,
             "status": status,
             "time_s": time_s,
             "final_x1": final[:, 0],
@@ -308,7 +308,7 @@ def write_basins(
     (out / "basins").mkdir(parents=True, exist_ok=True)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     names = [c for c in (controllers or CONTROLLERS) if is_applicable(c, scenario)]
-    car = isinstance(scenario.system, DubinsCar)
+    car = scenario.system.planar_model is not None  # the car, the bicycle
     label = scenario.name + ("_random_heading" if car and headings == "random" else "")
     maps = {}
     for name in names:

@@ -56,5 +56,5 @@ def runs_batched(controller: str, solver: str | None, scenario) -> bool:
 
 
 # the controllers with a batched compiled law whatever their solver (the exact one serves)
-SMALL_QP = ("clf_cbf_qp", "clf_cbf_qp_rotated")  # batched through the 2-input exact solve
+SMALL_QP = ("clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf")  # batched through the 2-input exact solve
 BATCHED = ("clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf", "grad_rho", "apf", "nav_fn", "nominal")

@@ -20,7 +20,6 @@ import pandas as pd
 from cdfbench.controllers import make_controller
 from cdfbench.exceptions import CdfbenchError
 from cdfbench.model.obstacles import Ellipse, Sphere
-from cdfbench.model.systems import DubinsCar
 
 
 def rotation(degrees: float) -> np.ndarray:
@@ -63,7 +62,7 @@ def _map_obstacle(ob, M):
 
 def transform(scenario, M: np.ndarray, name: str):
     """``scenario`` in the frame M (orthogonal, 2 x 2): obstacles, target, starts; the car's
-    heading turns with the plane."""
+    and the bicycle's heading turn with the plane (a mirror also flips the steering)."""
     system = scenario.system
     if len(system.goal_dims) != 2:
         raise CdfbenchError(f"frame changes are defined for planar scenes, not {system.name}")
@@ -71,9 +70,11 @@ def transform(scenario, M: np.ndarray, name: str):
     for x0 in scenario.initial_states:
         x = x0.copy()
         x[:2] = M @ x0[:2]
-        if isinstance(system, DubinsCar):
+        if system.planar_model is not None:  # the car's, the bicycle's heading
             direction = M @ np.array([math.cos(x0[2]), math.sin(x0[2])])
             x[2] = math.atan2(direction[1], direction[0])
+            if system.n_x > 3 and np.linalg.det(M) < 0:  # a mirror turns the wheels the
+                x[3] = -x0[3]  # other way
         states.append(x)
     return dataclasses.replace(
         scenario,
@@ -85,7 +86,7 @@ def transform(scenario, M: np.ndarray, name: str):
 
 
 def _variants_for(scenario) -> dict:
-    car = isinstance(scenario.system, DubinsCar)
+    car = scenario.system.planar_model is not None  # a heading law: its variants too
     return {k: v for k, v in VARIANTS.items() if car or not v[2]}
 
 

@@ -212,30 +212,56 @@ def batched_throughput(sizes=(1, 100, 10_000)) -> dict:
     return out
 
 
-def qp_scaling(dims=(2, 3, 5, 10), count: int = 5, samples: int = 60, inner: int = 5) -> dict:
+def ring_states(scenario, count: int, rng) -> list[np.ndarray]:
+    """``count`` states in the sensing shells of ``scenario``'s spheres (a sphere chosen
+    uniformly, a radius uniform between its radius and its sensing radius, a uniform
+    direction), outside every obstacle: where the density's constraints are active."""
+    spheres, states = list(scenario.obstacles), []
+    while len(states) < count:
+        ob = spheres[rng.integers(len(spheres))]
+        direction = rng.standard_normal(ob.center.size)
+        x = ob.center + rng.uniform(ob.radius, ob.sensing_radius) * direction / np.linalg.norm(
+            direction
+        )
+        if all(other.c(x) > 0.01 for other in spheres):
+            states.append(x)
+    return states
+
+
+def qp_scaling(dims=(2, 3, 5, 10), count: int = 5, samples: int = 60, inner: int = 5,
+               scenes: dict | None = None, params: dict | None = None) -> dict:  # fmt: skip
     """Median seconds per ``control()`` of QP-CDF and CLF-CBF-QP on the n-D single
-    integrator with ``count`` spheres, both through qpsolvers' piqp (like for like: the
-    exact CLF-CBF solver takes at most 2 inputs), and QP-CDF's own cdf_exact; the three
-    take turns per state. QP-CDF's QP has (n + 1) n variables, CLF-CBF-QP's n + 1."""
+    integrator, both through qpsolvers' piqp (like for like: the exact CLF-CBF solver
+    takes at most 2 inputs), and QP-CDF's own cdf_exact; the three take turns per state.
+    QP-CDF's QP has (n + 1) n + 1 variables, CLF-CBF-QP's n + 1. Without ``scenes``
+    ({n: scenario}) on ``count`` random spheres at states uniform in their box; with
+    them, at states in the scenes' sensing shells (:func:`ring_states`), each controller
+    with its ``params`` ({name: parameters})."""
     from cdfbench.model.obstacles import Sphere
     from cdfbench.model.scenario import Scenario
     from cdfbench.model.systems import SingleIntegrator
 
+    params = params or {}
     out = {}
     for n in dims:
         rng = np.random.default_rng(n)
-        spheres = [Sphere(rng.uniform(1.0, 5.0, n), 0.3, 0.6) for _ in range(count)]
-        scenario = Scenario(name="s", system=SingleIntegrator(n), target=np.full(n, 6.0),
-                            initial_states=(np.zeros(n),), obstacles=spheres)  # fmt: skip
+        if scenes is None:
+            spheres = [Sphere(rng.uniform(1.0, 5.0, n), 0.3, 0.6) for _ in range(count)]
+            scenario = Scenario(name="s", system=SingleIntegrator(n), target=np.full(n, 6.0),
+                                initial_states=(np.zeros(n),), obstacles=spheres)  # fmt: skip
+            states = [x for x in rng.uniform(0, 6, size=(samples * 3, n))
+                      if all(ob.c(x) > 0.01 for ob in spheres)][:samples]  # fmt: skip
+        else:
+            scenario = scenes[n]
+            states = ring_states(scenario, samples, rng)
         ways = {
-            "qp_cdf, cdf_exact": make_controller("qp_cdf", scenario, solver="cdf_exact"),
-            "qp_cdf, piqp": make_controller("qp_cdf", scenario, solver="piqp"),
-            "clf_cbf_qp, piqp": make_controller("clf_cbf_qp", scenario, solver="piqp"),
-        }
+            f"{name}, {solver}": make_controller(name, scenario, solver=solver,
+                                                 **dict(params.get(name, {})))
+            for name, solver in (("qp_cdf", "cdf_exact"), ("qp_cdf", "piqp"),
+                                 ("clf_cbf_qp", "piqp"))
+        }  # fmt: skip
         for controller in ways.values():
             controller.reset(scenario)
-        states = [x for x in rng.uniform(0, 6, size=(samples * 3, n))
-                  if all(ob.c(x) > 0.01 for ob in spheres)][:samples]  # fmt: skip
         times = {way: [] for way in ways}
         for x in states:
             for way, controller in ways.items():
@@ -344,7 +370,7 @@ def perf_report() -> str:
     lines.append("")
     lines.append(
         "control() [us] on the n-D single integrator with 5 spheres (median over 60 states, "
-        "taking turns; QP-CDF's QP has (n + 1) n variables, CLF-CBF-QP's n + 1):"
+        "taking turns; QP-CDF's QP has (n + 1) n + 1 variables, CLF-CBF-QP's n + 1):"
     )
     qp = qp_scaling()
     ways = list(dict.fromkeys(way for _, way in qp))

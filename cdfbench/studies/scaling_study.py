@@ -1,11 +1,13 @@
 """The n-D scaling family in the study: success and per-step cost against the dimension n.
 
-QP-CDF's QP has (n + 1) n variables (the input and the trace coupling's), CLF-CBF-QP's
-n + 1. Each controller runs on the random sphere fields of
+QP-CDF's QP has (n + 1) n + 1 variables (the input at the n + 1 points of the trace's
+differences, and its margin), CLF-CBF-QP's n + 1 (the input and the CLF's relaxation).
+Each controller runs on the random sphere fields of
 :mod:`cdfbench.bench.suites.random_spheres` (the same (scene, start) pairs for every
 controller at each n) with the parameters it chose on the planar random training fields
 (``results/tuned.toml``, table ``single_integrator``): no tuning per n (decision N1). The
-per-step cost is measured in the same call, the ways taking turns per state
+per-step cost is measured in the same call, the ways taking turns per state in the
+sensing shells of each dimension's first field, with the same parameters
 (:func:`cdfbench.studies.perf.qp_scaling`).
 """
 
@@ -74,11 +76,12 @@ def run_scaling(
     log(f"n-D scaling: n = {', '.join(map(str, dims))}, {fields} x {starts} starts each (seed "
         f"{seed}); controllers with the parameters of {where}")  # fmt: skip
     clock = time.perf_counter()
-    frames = []
+    frames, first = [], {}
     bar = tqdm(total=len(dims), unit="dimension", disable=not progress, file=sys.stderr)
     for n in dims:
         bar.set_postfix_str(f"n = {n}", refresh=False)
         scenes = random_spheres(seed, n=n, n_fields=fields, n_starts=starts)
+        first[n] = scenes[0]
         names = [c for c in controllers if is_applicable(c, scenes[0])]
         if not names:
             raise CdfbenchError(f"none of {', '.join(controllers)} applies at n = {n}")
@@ -89,7 +92,7 @@ def run_scaling(
     bar.close()
     runs = write_runs(pd.concat(frames, ignore_index=True), "n-D single integrator", "scene",
                       directory / "runs.csv")  # fmt: skip
-    costs = qp_scaling(dims=tuple(dims))
+    costs = qp_scaling(dims=tuple(dims), scenes=first, params=chosen)
     table = pd.DataFrame([{"n": n, "way": way, "seconds": s} for (n, way), s in costs.items()])
     cost_path = directory / "step_cost.csv"
     table.to_csv(cost_path.with_suffix(".csv.tmp"), index=False)

@@ -44,7 +44,7 @@ SYSTEMS = (
 # a smaller sample per study size, as fractions of the fields, starts, training fields and
 # training starts: the double integrator's MPC-CBF runs one start at a time (decision Y9),
 # the bicycle fits the default run's budget at half the fields and starts (BI3)
-SMALL_SAMPLE = {"double_integrator": (0.2, 0.5, 0.3, 0.4), "bicycle": (0.4, 0.5, 0.3, 1.0)}
+SMALL_SAMPLE = {"double_integrator": (0.2, 0.5, 0.3, 0.4), "bicycle": (0.3, 0.5, 0.3, 0.5)}
 DEFAULT_CONTROLLERS = (
     "qp_cdf",
     "clf_cbf_qp",
@@ -163,6 +163,16 @@ RUN_METRICS = (
 )
 
 
+@functools.cache
+def worker_pool(jobs: int):
+    """One process pool per size for the whole study: its workers keep their imports and
+    compiled code from piece to piece (a pool per scene spent more time starting workers
+    than running MPC-CBF's starts); closed at exit."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=jobs)
+
+
 def run_scene(scene, name: str, params: dict, *, fast: bool = True, jobs: int = 1) -> pd.DataFrame:
     """Every start of ``scene`` under controller ``name`` with ``params``: one row per
     start (the metrics of :data:`RUN_METRICS`), and the scene's compute time per step."""
@@ -185,10 +195,13 @@ def run_scene(scene, name: str, params: dict, *, fast: bool = True, jobs: int = 
         todo = [i for i in todo if out["status"][i] == "infeasible"]  # the fallback's cases
     args = [(scene, name, solver, params, i) for i in todo]
     if jobs > 1 and len(args) > 1:
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures.process import BrokenProcessPool
 
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            results = list(pool.map(_one_at_a_time, args))
+        try:
+            results = list(worker_pool(jobs).map(_one_at_a_time, args))
+        except BrokenProcessPool:  # a worker died: the next piece gets a fresh pool
+            worker_pool.cache_clear()
+            raise
     else:
         results = [_one_at_a_time(a) for a in args]
     for i, row in zip(todo, results):

@@ -57,6 +57,14 @@ class ControlAffineSystem:
     def dynamics(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         return self.f(x) + self.g(x) @ u
 
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """The state after the plant's hard limits (a steering stop); x itself for most."""
+        return x
+
+    def state_problem(self, x: np.ndarray) -> str:
+        """Why ``x`` is not a state the system can be in ("" if it is)."""
+        return ""
+
     def div_f(self, x: np.ndarray) -> float:
         """Divergence of the drift at x (central differences)."""
         x = np.asarray(x, dtype=float)

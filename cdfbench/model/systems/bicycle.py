@@ -3,11 +3,12 @@
 x1' = v cos(theta), x2' = v sin(theta), theta' = v tan(delta) / L, delta' = sigma.
 
 Steering enters through the state delta, so the model stays control-affine (with delta
-as an input, theta' = v tan(delta) / L is not affine in the inputs); the steering limit
-|delta| <= max_steer is kept by the bicycle law
-(:class:`cdfbench.controllers.bicycle.BicycleLaw`), whose steering rate moves delta
-towards a reference inside the limit. Unlike the unicycle (``dubins``) it cannot turn
-in place: its tightest turn has radius L / tan(max_steer).
+as an input, theta' = v tan(delta) / L is not affine in the inputs). The steering limit
+|delta| <= max_steer is the plant's stop (:meth:`KinematicBicycle.project` clips delta
+after each step); the bicycle law (:class:`cdfbench.controllers.bicycle.BicycleLaw`) keeps
+away from it, its steering rate moving delta towards a reference inside the limit. Unlike
+the unicycle (``dubins``) it cannot turn in place: its tightest turn has radius
+L / tan(max_steer).
 """
 
 from __future__ import annotations
@@ -42,9 +43,12 @@ class KinematicBicycle(ControlAffineSystem):
     planar_model = SingleIntegrator(2)
 
     def __init__(self, wheelbase: float = 0.33, max_steer: float = 0.6):
-        if not (isinstance(wheelbase, int | float) and math.isfinite(wheelbase) and wheelbase > 0):
+        def number(v):
+            return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+        if not (number(wheelbase) and wheelbase > 0):
             raise ValueError(f"bicycle wheelbase must be a number > 0, got {wheelbase!r}")
-        if not (isinstance(max_steer, int | float) and 0 < max_steer < math.pi / 2):
+        if not (number(max_steer) and 0 < max_steer < math.pi / 2):
             raise ValueError(f"bicycle max_steer must be in (0, pi/2) rad, got {max_steer!r}")
         self.wheelbase, self.max_steer = float(wheelbase), float(max_steer)
 
@@ -66,6 +70,19 @@ class KinematicBicycle(ControlAffineSystem):
     def g(self, x):
         c, s = math.cos(x[2]), math.sin(x[2])
         return np.array([[c, 0.0], [s, 0.0], [math.tan(x[3]) / self.wheelbase, 0.0], [0.0, 1.0]])
+
+    def project(self, x):
+        """The steering stop: delta clipped to +-max_steer."""
+        if abs(x[3]) <= self.max_steer:
+            return x
+        x = np.array(x, dtype=float)
+        x[3] = min(max(x[3], -self.max_steer), self.max_steer)
+        return x
+
+    def state_problem(self, x):
+        if abs(x[3]) > self.max_steer:
+            return f"its steering angle {x[3]:g} is past the limit max_steer = {self.max_steer:g}"
+        return ""
 
     def div_f(self, x):
         return 0.0
