@@ -275,7 +275,7 @@ def qp_scaling(dims=(2, 3, 5, 10), count: int = 5, samples: int = 60, inner: int
     return out
 
 
-def step_scaling(dims=(2, 5, 10), counts=(1, 5, 20), samples: int = 300, repeat=50) -> dict:
+def step_scaling(dims=(2, 3, 5, 10), counts=(1, 5, 20), samples: int = 300, repeat=50) -> dict:
     """Median seconds per compiled QP-CDF step for the n-D single integrator with K spheres."""
     from cdfbench.model.obstacles import Sphere
     from cdfbench.model.scenario import Scenario
