@@ -60,7 +60,7 @@ def write_scaling_report(runs_csv, costs_csv, out: Path, *, formats=("png",), dp
         lambda s: ", ".join(sorted(set(s)))
     )
     switched = [
-        f"{name} through " + "; ".join(f"{v} at n = {n}" for n, v in g.droplevel(0).items())
+        f"{name} through " + ", ".join(f"{v} at n = {n}" for n, v in g.droplevel(0).items())
         for name, g in solvers.groupby(level=0)
         if g.nunique() > 1
     ]
