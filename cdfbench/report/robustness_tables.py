@@ -17,7 +17,7 @@ import pandas as pd
 from cdfbench.bench.difficulty import FEATURES
 from cdfbench.report.paired import cluster_mean_interval, cluster_signed_rank, holm, mcnemar_exact
 from cdfbench.report.plots import save_figure
-from cdfbench.report.study_tables import RESAMPLES, SEED, _pct, _pp, fmt_p
+from cdfbench.report.study_tables import EQUAL_RATES, RESAMPLES, SEED, _pct, _pp, fmt_p
 
 REFERENCE = "qp_cdf"
 THRESHOLD = 0.01
@@ -207,7 +207,8 @@ def sweep_markdown(runs: pd.DataFrame, figure: str | None, explained=None,
     scenes = groups["scene"].nunique().max()
     by_start = runs["scene"].nunique() == 1 and (runs["cluster"] == runs["start"]).all()
     unit = "starts" if by_start else "scenes"
-    resampling = (f"intervals are 95%, resampling {unit}" if runs["cluster"].nunique() > 1
+    rule = EQUAL_RATES.replace("cluster", unit[:-1])
+    resampling = (f"intervals are 95%, resampling {unit} ({rule})" if runs["cluster"].nunique() > 1
                   else "no intervals (one scene)")  # fmt: skip
     lines = [
         title or f"### {suite}: {' x '.join(levels)}",

@@ -25,9 +25,9 @@ def cost_markdown(costs: pd.DataFrame) -> list[str]:
     lines = [
         "Median microseconds per control call at states in the sensing shells of each "
         "dimension's first field (the ways take turns per state, so machine noise hits all "
-        "of them alike); QP variables: QP-CDF (n + 1) n + 1 (the input at the n + 1 points "
-        "of the trace's differences and the margin), CLF-CBF-QP n + 1 (the input and the "
-        "CLF's relaxation).",
+        "of them alike), through the solvers named, like for like, not the runs' own; QP "
+        "variables: QP-CDF (n + 1) n + 1 (the input at the n + 1 points of the trace's "
+        "differences and the margin), CLF-CBF-QP n + 1 (the input and the CLF's relaxation).",
         "",
         "| n | QP-CDF variables | CLF-CBF-QP variables | "
         + " | ".join(ways)

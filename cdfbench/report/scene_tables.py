@@ -37,7 +37,8 @@ def write_scene_report(paths, out: Path, *, formats=("png",), dpi=150) -> Path:
         "## Scene classes",
         "",
         "Scenes built to provoke the known failures (`docs/study.md`, scene classes; "
-        f"decisions SC1-SC6), every planar controller {which}.",
+        f"decisions SC1-SC7), every planar controller {which}. Each run carries its scene's "
+        "difficulty features in the CSVs (`results/scene_classes/`).",
         "",
     ]
     for path, runs in frames:

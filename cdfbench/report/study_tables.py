@@ -99,6 +99,18 @@ def _pairs(runs: pd.DataFrame, a: str, b: str, setting_a: str, setting_b: str) -
     return left[columns].merge(right[columns], on=PAIR_KEY + ["cluster"], suffixes=("_a", "_b"))
 
 
+# how a rate's interval is made where the bootstrap has no spread (paired.cluster_mean_interval)
+EQUAL_RATES = ("where a rate is 0% or 100% in every cluster, the exact (Clopper-Pearson) "
+               "interval with each cluster counted once; where every cluster has the same "
+               "other rate, none is printed")  # fmt: skip
+# the systems a heading law drives: its guard caps the speed at every obstacle (C6, BI4)
+GUARDED = {
+    name: " (the heading law's guard caps the speed at every obstacle: on this system safety "
+    "is the guard's, not the controller's; decisions C6, BI4)"
+    for name in ("dubins", "dubins_random_heading", "bicycle")
+}
+
+
 def compare(pairs: pd.DataFrame) -> dict:
     """The paired statistics of a against b (rows of :func:`_pairs`)."""
     a_success, b_success = pairs["success_a"].to_numpy(bool), pairs["success_b"].to_numpy(bool)
@@ -353,6 +365,7 @@ def system_findings(system: str, meta: dict, summary, paired, tuning, runs) -> l
                     f"the horizon, the mean times are {_interval(ref, 'time_charged', _num)} s "
                     f"and {_interval(other, 'time_charged', _num)} s."
                 )
+    guarded = GUARDED.get(system, "")
     collided = summary[summary["collided"] > 0]
     same = _tuned_is_default(runs)  # its tuned row repeats the defaults' runs: said once
     for r in collided.to_dict("records"):
@@ -361,14 +374,14 @@ def system_findings(system: str, meta: dict, summary, paired, tuning, runs) -> l
         setting = "defaults, also chosen by tuning" if r["controller"] in same else r["setting"]
         found.append(
             f"{r['controller']} ({setting}) collided on {system} in "
-            f"{_interval(r, 'collided', _pct)} of {r['n']:,} starts."
+            f"{_interval(r, 'collided', _pct)} of {r['n']:,} starts{guarded}."
         )
     if not len(collided):
         worst = summary["collided_hi"].max()
         bound = f" (each row's rate below {_pct(worst)}, 95%)" if math.isfinite(worst) else ""
         found.append(
             f"No controller collided on the {len(runs):,} {system} runs"
-            f"{bound}, {summary['n'].iloc[0]:,} starts per row."
+            f"{bound}, {summary['n'].iloc[0]:,} starts per row{guarded}."
         )
     if tuning is not None and len(tuning):
         for r in tuning.to_dict("records"):
@@ -443,7 +456,7 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
                 else f"{sized['fields']} fields x {sized['starts']} starts"
             )
             + f", seed {meta['eval_seed']}. Intervals: 95% percentile bootstrap over the "
-            f"{clusters} {unit} ({RESAMPLES} resamples).",
+            f"{clusters} {unit} ({RESAMPLES} resamples); {EQUAL_RATES}.",
             "",
             *summary_markdown(summary),
             "",
