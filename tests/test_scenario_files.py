@@ -152,6 +152,7 @@ def test_a_generator_table_draws_the_suites_scene(tmp_path):
         ('suite = "corridor"\ngap = true', "", "generator.gap must be a number"),
         ('suite = "random_obstacles"\noverlap = 1', "", "generator.overlap must be true or false"),
         ('suite = "random_spheres"', '[system]\nname = "dubins"\n', "must be 'single_integrator'"),
+        ('suite = "random_spheres"', 'system = "single_integrator"\n', "system must be a table"),
     ],
 )
 def test_bad_generator_tables_say_so(tmp_path, generator, extra, message):

@@ -218,7 +218,8 @@ def _generated(problems, data: dict) -> dict:
     if "starts" in spec:
         options["n_starts"] = _whole(problems, "generator.starts", spec["starts"], 1)
     system = data.get("system", {})
-    name = system.get("name") if isinstance(system, dict) else None
+    system = system if isinstance(system, dict) else {}  # not a table: reported below
+    name = system.get("name")
     if suite == "random_spheres":  # the n-D single integrator; its n from either table
         if name not in (None, "single_integrator"):
             problems.add(
@@ -251,7 +252,7 @@ def _generated(problems, data: dict) -> dict:
     made |= {k: getattr(scene, k) for k in ("dt", "horizon", "goal_tolerance", "handover_radius")}
     given = {k: v for k, v in data.items() if k != "generator"}
     own = {"name", "n"} if suite == "random_spheres" else {"name"}
-    if isinstance(system, dict) and set(system) <= own:
+    if isinstance(given.get("system"), dict) and set(system) <= own:
         given.pop("system", None)  # the suite's system of that name, with its parameters
     if isinstance(given.get("heading"), dict):  # the file's keys over the suite's
         given["heading"] = made["heading"] | given["heading"]
