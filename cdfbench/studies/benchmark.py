@@ -182,15 +182,13 @@ def run_benchmark(
     elif study and default_grid:
         from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, run_study
 
+        # what every study phase takes alike
+        shared = dict(jobs=jobs, rerun=rerun, progress=progress, formats=formats, dpi=dpi, log=log)
+
         run_study(
             out,
             size=QUICK_SIZE if quick else DEFAULT_SIZE,
-            jobs=jobs,
-            rerun=rerun,
-            progress=progress,
-            formats=formats,
-            dpi=dpi,
-            log=log,
+            **shared,
         )
         phase("comparison study")
         from cdfbench.studies.robustness import DEFAULT_SWEEPS, QUICK_SWEEPS, run_sweeps
@@ -201,12 +199,7 @@ def run_benchmark(
             reports_dir / "robustness.md",
             fields=4 if quick else None,
             starts=5 if quick else None,
-            jobs=jobs,
-            rerun=rerun,
-            progress=progress,
-            formats=formats,
-            dpi=dpi,
-            log=log,
+            **shared,
         )
         phase("robustness")
         from cdfbench.studies import scene_study
@@ -217,12 +210,7 @@ def run_benchmark(
             fields=scene_study.QUICK_FIELDS if quick else scene_study.RUN_FIELDS,
             starts=scene_study.QUICK_STARTS if quick else scene_study.RUN_STARTS,
             sweeps=not quick,
-            jobs=jobs,
-            rerun=rerun,
-            progress=progress,
-            formats=formats,
-            dpi=dpi,
-            log=log,
+            **shared,
         )
         phase("scene classes")
         from cdfbench.studies import scaling_study
@@ -232,12 +220,7 @@ def run_benchmark(
             reports_dir,
             fields=scaling_study.QUICK_FIELDS if quick else scaling_study.RUN_FIELDS,
             starts=scaling_study.QUICK_STARTS if quick else scaling_study.RUN_STARTS,
-            jobs=jobs,
-            rerun=rerun,
-            progress=progress,
-            formats=formats,
-            dpi=dpi,
-            log=log,
+            **shared,
         )
         phase("n-D scaling")
     if basins and default_grid and not quick:

@@ -19,6 +19,10 @@ GOAL = (10.0, 0.0)
 RINGS = ("any", "disjoint")
 START_BOX = ((-0.5, 0.5), (-3.0, 3.0))  # x1, x2 ranges of the starts
 OBSTACLE_BOX = ((2.5, 7.5), (-3.5, 3.5))  # x1, x2 ranges of the obstacle centres
+# the settings every generated field shares (these fields, the scene classes, the n-D family)
+FIELD_SETTINGS = {"dt": 0.01, "goal_tolerance": 0.025, "u_min": -2.0, "u_max": 2.0,
+                  "handover_radius": 0.05}  # fmt: skip
+HEADING = {"k": 10.0, "omega_max": 10.0, "v_max": 2 * math.sqrt(2)}  # the car's heading law
 
 
 def random_field(
@@ -119,7 +123,7 @@ def random_scenarios(
                 states = [np.array([p[0], p[1], h]) for p, h in zip(starts, headings)]
                 if system_name == "bicycle":  # the steering angle: straight
                     states = [np.append(x, 0.0) for x in states]
-                extra = {"heading": {"k": 10.0, "omega_max": 10.0, "v_max": 2 * math.sqrt(2)}}
+                extra = {"heading": dict(HEADING)}
             elif system_name == "double_integrator":  # at rest, circles on the position
                 system = DoubleIntegrator(2)
                 states = [np.array([p[0], p[1], 0.0, 0.0]) for p in starts]
@@ -138,12 +142,8 @@ def random_scenarios(
                     system=system,
                     initial_states=states,
                     obstacles=field,
-                    dt=0.01,
                     horizon=horizon,
-                    goal_tolerance=0.025,
-                    u_min=-2.0,
-                    u_max=2.0,
-                    handover_radius=0.05,
+                    **FIELD_SETTINGS,
                     **({"target": GOAL} | extra),
                 )
             )

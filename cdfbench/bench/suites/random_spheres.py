@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cdfbench.bench.suites.random_obstacles import OBSTACLE_BOX, START_BOX
+from cdfbench.bench.suites.random_obstacles import FIELD_SETTINGS, OBSTACLE_BOX, START_BOX
 from cdfbench.exceptions import ScenarioError
 from cdfbench.model.obstacles import Sphere
 from cdfbench.model.scenario import Scenario
@@ -82,12 +82,8 @@ def random_spheres(seed: int = 0, *, n: int = 3, n_fields: int = 4, n_starts: in
                 target=goal,
                 initial_states=starts,
                 obstacles=spheres,
-                dt=0.01,
                 horizon=horizon,
-                goal_tolerance=0.025,
-                u_min=-2.0,
-                u_max=2.0,
-                handover_radius=0.05,
+                **FIELD_SETTINGS,
             )
         )
     return scenes

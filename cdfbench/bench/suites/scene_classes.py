@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from cdfbench.bench.suites.random_obstacles import FIELD_SETTINGS, HEADING
 from cdfbench.exceptions import ScenarioError
 from cdfbench.model.obstacles import Sphere
 from cdfbench.model.scenario import Scenario
@@ -44,13 +45,12 @@ def _scenario(name, obstacles, starts, system_name, goal=GOAL, horizon=30.0):
         ]
         if system_name == "bicycle":
             states = [np.append(x, 0.0) for x in states]
-        extra = {"heading": {"k": 10.0, "omega_max": 10.0, "v_max": 2 * math.sqrt(2)}}
+        extra = {"heading": dict(HEADING)}
     else:
         raise ScenarioError(f"the scene classes have no system '{system_name}'")
     return Scenario(name=f"{name}_{system_name}", system=system, target=goal,
-                    initial_states=states, obstacles=obstacles, dt=0.01, horizon=horizon,
-                    goal_tolerance=0.025, u_min=-2.0, u_max=2.0, handover_radius=0.05,
-                    **extra)  # fmt: skip
+                    initial_states=states, obstacles=obstacles, horizon=horizon,
+                    **FIELD_SETTINGS, **extra)  # fmt: skip
 
 
 def head_on(seed: int = 0, *, n_fields: int = 4, n_starts: int = 6, max_offset: float = 0.5,
