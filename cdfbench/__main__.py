@@ -533,6 +533,10 @@ def cmd_compare(args) -> int:
             raise CdfbenchError(
                 f"{run}: no results/results.csv; give a directory `run --out` wrote"
             )
+    from cdfbench.bench import provenance
+
+    for run in (args.a, args.b):
+        provenance.warn_if_different(Path(run) / "results" / "results.csv")
     text, differences = compare_runs(args.a, args.b)
     print(text)
     return 1 if differences else 0  # like diff: 1 when the outcomes differ
@@ -556,6 +560,11 @@ def cmd_reproduce(args) -> int:
             raise CdfbenchError(f"{out}: not empty; a reproduction starts from nothing")
     else:
         out = Path(tempfile.mkdtemp(prefix="cdfbench-reproduce-"))
+    from cdfbench.bench import provenance
+
+    provenance.warn_if_different(reference / "results" / "results.csv")
+    for part in sorted((reference / "results").glob("*/runs.csv")):
+        provenance.warn_if_different(part)
     print(f"cdfbench: reproducing {reference} in {out}", file=sys.stderr)
     run_benchmark(out, jobs=args.jobs, progress=not args.no_progress, quick=args.quick)
     text, differences = compare_runs(reference, out)

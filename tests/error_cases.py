@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -552,9 +553,21 @@ CASES = SCENARIO_CASES + CLI_CASES
 
 def _cdfbench(args, cwd):
     prefix = [sys.executable] if args[:1] == ("-c",) else [sys.executable, "-m", "cdfbench"]
-    env = {**os.environ, "PYTHONPATH": str(cwd)}
+    # the same line widths on every terminal (argparse wraps its usage at COLUMNS)
+    env = {**os.environ, "PYTHONPATH": str(cwd), "COLUMNS": "100"}
     return subprocess.run([*prefix, *args], cwd=cwd, capture_output=True, text=True, env=env,
                           timeout=300)  # fmt: skip
+
+
+# a tqdm bar's line: "  0%|    | 0/40 [00:05<?, ?run/s]", whatever its width, rate or time
+PROGRESS_BAR = re.compile(r"^[^\S\n]*\d+%\|.*\| *\d+/\d+ \[[^\]\n]*\]$", flags=re.M)
+
+
+def without_progress(stderr: str) -> str:
+    """stderr with its progress bars left out: their elapsed times and rates depend on the
+    machine and its load, so a document that holds them changes from run to run."""
+    lines = stderr.replace("\r", "\n")
+    return re.sub(r"\n{2,}", "\n", PROGRESS_BAR.sub("", lines)).strip()
 
 
 def run_case(case: Case) -> tuple[int, str]:
@@ -568,7 +581,7 @@ def run_case(case: Case) -> tuple[int, str]:
             done = _cdfbench(command, tmp)
             assert done.returncode == 0, (case.description, command, done.stderr)
         done = _cdfbench(case.argv, tmp)
-        return done.returncode, done.stderr.strip().replace(tmp, "TMP")
+        return done.returncode, without_progress(done.stderr).replace(tmp, "TMP")
 
 
 @cache

@@ -3,10 +3,11 @@ docs/errors.md as generated from them."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
-from error_cases import CASES, document, outcomes
+from error_cases import CASES, document, outcomes, without_progress
 
 from cdfbench.__main__ import make_parser
 
@@ -32,6 +33,22 @@ def test_message(index):
         assert len(lines) == 1 or "several problems" in case.description, message
     else:  # one error line (argparse also prints its usage; run, what it was about to do)
         assert sum("error:" in line for line in lines) == 1, message
+
+
+def test_document_holds_nothing_of_the_machine():
+    """No elapsed time, rate, progress bar or absolute path: the document must be the same
+    on every machine and under any load, or the test above fails by chance."""
+    text = DOC.read_text()
+    assert not re.search(r"\[\d\d:\d\d|\d+:\d\d<|\?\w+/s|\d\w*/s\b", text)
+    assert "%|" not in text.replace("%/", "%|")
+    assert not re.search(r"(?<![\w.])/(tmp|work|root|home|usr)/", text)
+
+
+def test_progress_bars_are_left_out():
+    stderr = ("cdfbench: 40 runs\n  0%|          | 0/40 [00:00<?, ?run/s]\r"
+              " 45%|####5     | 18/40 [00:03<00:04,  5.01run/s, duffing: reached]\n"
+              "cdfbench: error: unreachable")  # fmt: skip
+    assert without_progress(stderr) == "cdfbench: 40 runs\ncdfbench: error: unreachable"
 
 
 def test_document_is_current():

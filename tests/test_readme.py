@@ -71,3 +71,23 @@ def test_readme_examples_run(tmp_path, monkeypatch):
     for name in ("fig1_density.png", "fig2_duffing.png", "fig3_dubins.png"):
         assert (tmp_path / "reports" / "figures" / name).stat().st_size > 10_000
     assert namespace["traj"].status == "reached"
+
+
+def test_duffing_example_is_a_knife_edge():
+    """What the README says of the example's time instead of printing it: thirteen starts
+    1e-12 apart all reach, in about 8 to 13 s (8.34 to 12.39 s when written), relaxing a
+    handful to a few dozen QPs (6 to 35). Were the time stable, the README would be wrong
+    to call it a knife-edge, and this fails too."""
+    import numpy as np
+
+    import cdfbench as cb
+
+    scenario = cb.duffing_scenario()
+    controller = cb.make_controller("qp_cdf", scenario, solver="cdf_exact")
+    start = np.asarray(scenario.initial_states[0], dtype=float)
+    runs = [cb.rollout(scenario, controller, start + [k * 1e-12, 0.0]) for k in range(-6, 7)]
+    assert {traj.status for traj in runs} == {"reached"}
+    times = [traj.t[-1] for traj in runs]
+    relaxed = [sum(info.fallback_used for info in traj.infos) for traj in runs]
+    assert 8.0 <= min(times) and max(times) <= 13.0 and max(times) - min(times) > 2.0
+    assert 1 <= min(relaxed) and max(relaxed) <= 60 and len(set(relaxed)) > 3

@@ -66,6 +66,16 @@ def test_reached_collision_timeout():
     assert rollout(sc, Constant([0.0, 1.0]), (0.0, 0.0)).status == "timeout"
 
 
+def test_a_run_reaches_at_the_first_sample_within_the_goal_tolerance():
+    """At speed 1 and dt = 0.01 towards (1, 0) from the origin, the first sample within
+    0.045 is x = 0.96 (0.04 from the goal): the run ends there, not nearer the goal."""
+    sc = scenario(target=(1.0, 0.0), goal_tolerance=0.045, horizon=5.0)
+    traj = rollout(sc, Constant([1.0, 0.0]), (0.0, 0.0))
+    assert traj.status == "reached"
+    assert traj.t[-1] == pytest.approx(0.96, abs=1e-9)
+    assert 1.0 - traj.x[-1, 0] == pytest.approx(0.04, abs=1e-9)
+
+
 def test_diverged_and_error():
     system = UserSystem(lambda x: x**3, lambda x: np.eye(1), n_x=1, n_u=1)
     sc = scenario(system, target=(-5.0,), initial_states=((3.0,),), horizon=10.0, dt=0.1)

@@ -78,6 +78,34 @@ def test_duffing_lqr_uses_the_true_jacobian():
     assert np.all(np.linalg.eigvals(A - B @ lqr.K).real < 0)
 
 
+@pytest.mark.parametrize("system", [Duffing(0.1), DoubleIntegrator(2)], ids=lambda s: s.name)
+def test_lqr_does_not_depend_on_the_last_bits_of_the_riccati_solution(monkeypatch, system):
+    """D14: LAPACK's P differs by a few ulps with the BLAS kernels a CPU selects, and the
+    Duffing runs move with them; P and K are rounded to 12 digits, so P's a few ulps apart
+    give the same controller, bit for bit, and the rounding keeps the CARE's residual tiny."""
+    import scipy.linalg
+
+    from cdfbench.model import lqr as lqr_module
+
+    target = np.zeros(system.n_x)
+    target[0] = 1.0
+    reference = compute_lqr(system, target)
+    assert np.array_equal(reference.P, lqr_module.canonical(reference.P))
+    solve = scipy.linalg.solve_continuous_are
+    for ulps in (-3, -1, 1, 3):
+        def off_by_ulps(*args, ulps=ulps):
+            P = solve(*args)
+            return P + ulps * np.spacing(P)
+
+        monkeypatch.setattr(scipy.linalg, "solve_continuous_are", off_by_ulps)
+        other = compute_lqr(system, target)
+        assert np.array_equal(other.P, reference.P) and np.array_equal(other.K, reference.K)
+    A, B = system.jacobians(target, np.zeros(system.n_u))
+    P = reference.P
+    residual = A.T @ P + P @ A - P @ B @ B.T @ P + np.eye(system.n_x)
+    assert np.abs(residual).max() < 1e-10
+
+
 def test_single_integrator_lqr_is_identity():
     lqr = compute_lqr(SingleIntegrator(2), (10.0, 0.0))
     assert np.allclose(lqr.P, np.eye(2)) and np.allclose(lqr.K, np.eye(2))

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import qpsolvers
 
+from cdfbench.bench import provenance
 from cdfbench.bench.executors import execute
 from cdfbench.bench.results import ResultsFile
 from cdfbench.bench.suites import SEEDED, suite_scenarios
@@ -407,6 +408,12 @@ def run_grid(
                 f"reused {reused} of {len(cells)} runs from {results.path} (same scenario "
                 "content, parameters and cdfbench version); --rerun runs them again"
             )
+            was = provenance.recorded(results.path)
+            changed = provenance.differences(was, provenance.running_versions())
+            if changed:
+                log(f"warning: the {reused} reused runs were written by other software "
+                    f"({'; '.join(changed) if was else 'its versions not recorded'}); "
+                    "--rerun runs them again with this one")  # fmt: skip
         if traces and reused:
             log(f"no traces for the {reused} reused runs: --rerun --traces writes them")
     bar = _Progress(len(todo), progress)
@@ -429,4 +436,5 @@ def run_grid(
     frame["_order"] = frame["run_id"].map(order)
     frame = frame.sort_values("_order", na_position="last", kind="stable").drop(columns="_order")
     results.rewrite(frame)
+    provenance.record(results.path)
     return results.path

@@ -9,6 +9,8 @@ import scipy.linalg
 
 from cdfbench.exceptions import ScenarioError
 
+CANONICAL_DIGITS = 12  # P and K's significant digits: the same on every machine (D14)
+
 
 @dataclass(frozen=True)
 class LQR:
@@ -46,6 +48,27 @@ def compute_lqr(system, target, Q=None, R=None) -> LQR:
             f"no LQR for {system.name} at {target.tolist()}: the linearisation is not "
             f"stabilisable ({exc})"
         ) from exc
-    P = 0.5 * (P + P.T)
-    K = np.linalg.solve(R, B.T @ P)
+    P = canonical(0.5 * (P + P.T))
+    K = canonical(np.linalg.solve(R, B.T @ P))
     return LQR(K=K, P=P, target=target, u_eq=u_eq)
+
+
+def canonical(a: np.ndarray, digits: int = CANONICAL_DIGITS) -> np.ndarray:
+    """``a`` rounded to ``digits`` significant decimal digits, and its entries below
+    10^-digits of the largest set to 0 (decision D14).
+
+    LAPACK's Riccati solution differs in its last bits with the BLAS kernels the CPU
+    selects (OpenBLAS's Sandybridge and Haswell kernels give P's 2-4 ulps apart; an entry
+    that is 0 may come out 1e-17), and the Duffing rollouts move with those bits. Rounding
+    far above the solver's error and far below anything physical gives the same P on every
+    machine; Python's formatting rounds correctly, so the rounding is the same everywhere.
+    """
+    a = np.asarray(a, dtype=float)
+    scale = float(np.abs(a).max(initial=0.0))
+    if not np.isfinite(scale):
+        return a
+    rounded = [
+        float(f"{v:.{digits - 1}e}") if abs(v) >= scale * 10.0**-digits else 0.0
+        for v in a.ravel()
+    ]
+    return np.array(rounded).reshape(a.shape)

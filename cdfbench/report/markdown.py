@@ -4,28 +4,21 @@ from __future__ import annotations
 
 import datetime as dt
 import os
-import platform
 import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from cdfbench.bench.provenance import cpu_name, running_versions
+from cdfbench.bench.provenance import differences as version_differences
+from cdfbench.bench.provenance import read as recorded_tables
+from cdfbench.bench.provenance import summary as summarise_versions
 from cdfbench.bench.results import read_results
 from cdfbench.exceptions import ResultsError
 from cdfbench.report.stats import shifted_geometric_mean, wilson_interval
 
 TIME_LIMIT_US = 1e6  # what a run that ended in error is charged in the shifted geometric mean
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 ALL_STARTS, SOLVER_STUDY = "all starts", "solver study"
@@ -292,17 +285,9 @@ def _bring_studies(source: Path, out: Path) -> None:
 
 
 def provenance() -> list[tuple[str, str]]:
-    """The command line, the git commit (when run in a repository) and the versions of
-    the numerical stack, for the report's header."""
+    """The command line and the git commit (when run in a repository), for the report's
+    header; the versions come from the results' record (``software_statement``)."""
     import subprocess
-    from importlib import metadata
-
-    def version(package):
-        try:
-            return metadata.version(package)
-        except metadata.PackageNotFoundError:
-            return "not installed"
-
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
@@ -319,8 +304,27 @@ def provenance() -> list[tuple[str, str]]:
         git = "git not available"
     from_cli = "cdfbench" in sys.argv[0] and Path(sys.argv[0]).name in ("__main__.py", "cdfbench")
     command = " ".join(["python -m cdfbench", *sys.argv[1:]]) if from_cli else "(Python API)"
-    stack = ", ".join(f"{p} {version(p)}" for p in ("numpy", "scipy", "numba", "pandas"))
-    return [("command", f"`{command}`"), ("git commit", git), ("numerical stack", stack)]
+    return [("command", f"`{command}`"), ("git commit", git)]
+
+
+def software_statement(results_csv: Path) -> str:
+    """The versions recorded beside the results files (their ``versions.toml``): one
+    statement when every file was written by the same software, else one per file."""
+    root = results_csv.parent
+    records = {
+        str((path.parent / name).relative_to(root.parent)): versions
+        for path in sorted(root.rglob("versions.toml"))
+        for name, versions in recorded_tables(path.parent).items()
+    }
+    if not records:
+        return f"not recorded (no `{root / 'versions.toml'}`)"
+    distinct = {summarise_versions(v): v for v in records.values()}
+    if len(distinct) == 1:
+        (text, was), = distinct.items()
+        changed = version_differences(was, running_versions())
+        now = f"; the report's own software differs: {'; '.join(changed)}" if changed else ""
+        return f"{text}, for every results file{now}"
+    return "<br>".join(f"`{name}`: {summarise_versions(v)}" for name, v in records.items())
 
 
 def _radii(runs: pd.DataFrame, column: str) -> dict[str, list[float]]:
@@ -401,7 +405,8 @@ def write_report(
         ("solvers", ", ".join(f"{k} {v}" for k, v in sorted(versions.items()))),
         ("python", first.get("python", "")),
         *provenance(),
-        ("CPU", f"{cpu_name()} ({os.cpu_count()} cores)"),
+        ("software of the results", software_statement(results_csv)),
+        ("CPU of the report", f"{cpu_name()} ({os.cpu_count()} cores)"),
         (
             "grid",
             f"suites {sorted(frame['suite'].unique())}; controllers "

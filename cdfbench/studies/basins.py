@@ -16,6 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pandas as pd
 
+from cdfbench.bench import provenance
 from cdfbench.controllers import make_controller
 from cdfbench.model.systems import DoubleIntegrator
 from cdfbench.report.stats import wilson_interval
@@ -325,6 +326,7 @@ def write_basins(
             seed=seed,
         )
         frame.to_csv(out / "basins" / f"{label}_{name}.csv", index=False)
+        provenance.record(out / "basins" / f"{label}_{name}.csv")
         maps[name] = (frame, res)
     fig = Figure(figsize=(4.6 * len(maps), 4.4), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(maps)))

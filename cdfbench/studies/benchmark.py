@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from cdfbench.bench import provenance
 from cdfbench.exceptions import CdfbenchError
 
 DEFAULT_SUITES = ("duffing", "dubins", "random_obstacles")
@@ -175,6 +176,7 @@ def run_benchmark(
 
         table = measure_accuracy(states_per_scenario=20 if quick else 100)
         table.to_csv(results_dir / "accuracy.csv", index=False)
+        provenance.record(results_dir / "accuracy.csv")
         phase("accuracy table")
     if study and default_grid and qpsolvers_only:
         log("no comparison study: it runs through the batched paths, which --qpsolvers-only "

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from cdfbench.bench import provenance
+
 KEY = ["suite", "scenario", "seed", "start_index", "controller"]
 
 
@@ -22,6 +24,18 @@ def _main_rows(frame: pd.DataFrame) -> pd.DataFrame:
     counts = frame.groupby(["suite", "controller", "solver"])["run_id"].transform("count")
     most = counts == counts.groupby([frame["suite"], frame["controller"]]).transform("max")
     return frame[most].drop_duplicates(KEY)
+
+
+def software_line(a: Path, b: Path) -> str:
+    """Whether the two grids' results were written by the same software, and how not."""
+    va, vb = (provenance.recorded(p / "results" / "results.csv") for p in (a, b))
+    if not va or not vb:
+        missing = " and ".join(n for n, v in (("a", va), ("b", vb)) if not v)
+        return f"Software: {missing} recorded no versions, so the two cannot be compared."
+    changed = provenance.differences(va, vb)
+    if not changed:
+        return f"Software: the same in both ({provenance.summary(va)})."
+    return f"Software: differs (a -> b): {'; '.join(changed)}."
 
 
 def compare_runs(a, b) -> tuple[str, int]:
@@ -34,8 +48,8 @@ def compare_runs(a, b) -> tuple[str, int]:
     same_solver["solver_a"] = same_solver["solver_b"] = same_solver["solver"]
     mains = _main_rows(ra).merge(_main_rows(rb), on=KEY, suffixes=("_a", "_b"))
     mains = mains[mains["solver_a"] != mains["solver_b"]]
-    lines = [f"Outcomes of {a} (a) and {b} (b).", "", "| cells | pairs | same status |",
-             "|---|---|---|"]  # fmt: skip
+    lines = [f"Outcomes of {a} (a) and {b} (b).", "", software_line(a, b), "",
+             "| cells | pairs | same status |", "|---|---|---|"]  # fmt: skip
     for name, pairs in (("same solver in both", same_solver),
                         ("main solvers (a's against b's)", mains)):  # fmt: skip
         same = int((pairs["status_a"] == pairs["status_b"]).sum())

@@ -17,6 +17,7 @@ import math
 import numpy as np
 import pandas as pd
 
+from cdfbench.bench import provenance
 from cdfbench.controllers import make_controller
 from cdfbench.exceptions import CdfbenchError
 from cdfbench.model.obstacles import Ellipse, Sphere
@@ -209,6 +210,7 @@ def write_frames(results_dir, reports_dir, scenarios=None) -> str:
     runs = frame_runs(scenarios if scenarios is not None else frame_scenarios())
     Path(results_dir).mkdir(parents=True, exist_ok=True)
     runs.to_csv(Path(results_dir) / "frames.csv", index=False)
+    provenance.record(Path(results_dir) / "frames.csv")
     spread = frame_spread(runs)
     text = frames_markdown(spread)
     Path(reports_dir).mkdir(parents=True, exist_ok=True)

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cdfbench.bench import provenance
 from cdfbench.exceptions import CdfbenchError, ScenarioError, did_you_mean
 
 PARAMETERS = {
@@ -174,6 +175,7 @@ def write_runs(frame: pd.DataFrame, suite: str, cluster, path: Path) -> Path:
     tmp = path.with_suffix(".csv.tmp")
     frame.to_csv(tmp, index=False)
     tmp.replace(path)
+    provenance.record(path)
     return path
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from cdfbench.bench import provenance
 from cdfbench.exceptions import CdfbenchError
 
 DIMS = (2, 3, 5, 10)
@@ -97,6 +98,7 @@ def run_scaling(
     cost_path = directory / "step_cost.csv"
     table.to_csv(cost_path.with_suffix(".csv.tmp"), index=False)
     cost_path.with_suffix(".csv.tmp").replace(cost_path)
+    provenance.record(cost_path)
     log(f"n-D scaling: {len(pd.read_csv(runs))} runs in {time.perf_counter() - clock:.1f} s")
     return runs, cost_path
 

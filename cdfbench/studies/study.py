@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from cdfbench._version import __version__
+from cdfbench.bench import provenance
 from cdfbench.exceptions import CdfbenchError
 
 SYSTEMS = (
@@ -484,6 +485,7 @@ def run_study(
     tmp = study_dir / "runs.csv.tmp"
     runs.to_csv(tmp, index=False)
     os.replace(tmp, study_dir / "runs.csv")
+    provenance.record(study_dir / "runs.csv")
     kappa_csv = study_dir / "nav_kappa.csv"
     kappa_csv.unlink(missing_ok=True)
     if "single_integrator" in systems and any(n == "nav_fn" for _, n, _, _ in plan):
@@ -499,6 +501,7 @@ def run_study(
     if tune:
         tuning.to_csv(study_dir / "tuning.csv", index=False)
         write_toml(results / "tuned.toml", tuned)
+        provenance.record(study_dir / "tuning.csv", results / "tuned.toml")
     else:  # a study without tuning leaves no earlier study's choices beside its runs
         for stale in (study_dir / "tuning.csv", results / "tuned.toml"):
             stale.unlink(missing_ok=True)
