@@ -174,21 +174,27 @@ def test_batched_grad_rho_equals_one_at_a_time(case):
     states, _, inside = start_grid(scenario, 8)
     x0s = states[~inside][::3]
     batch = rollout_batch(scenario, x0s, make_controller("grad_rho", scenario))
+    grazing = 0
     for i, x0 in enumerate(x0s):
         traj = rollout(scenario, make_controller("grad_rho", scenario), x0)
         # the car amplifies the last bit of grad rho (numpy's and the compiled one differ by
         # an ulp): to 1e-5 in the end state of a reached run, to 1e-5..1e-2 in one that
-        # circles until the timeout (its heading at ~200 rad). For the car the outcome and
-        # step counts are compared exactly, the clearance to 1e-6 (not after a timeout)
+        # circles until the timeout (its heading at ~200 rad). For the car the outcome is
+        # compared exactly, the clearance to 1e-6 (not after a timeout), and the step count
+        # exactly unless the arrival grazes the goal ball (enters it, or passes it before,
+        # within GRAZE of its edge): there 1e-5 decides the step, 0 and 1 do so here
         if case == "random_car":
             assert batch["status"][i] == traj.status
-            assert batch["n_steps"][i] == len(traj.infos)
+            if batch["n_steps"][i] != len(traj.infos):
+                assert traj.status == "reached" and grazes_the_goal(traj, scenario)
+                grazing += 1
             if traj.status != "timeout":
                 clearance = trajectory_metrics(traj, scenario)["min_clearance"]
                 assert batch["min_clearance"][i] == pytest.approx(clearance, abs=1e-6)
         else:
             assert_same_run(batch, i, scenario, traj, final_atol=1e-9)
     assert len(set(batch["status"])) > 1  # more than one outcome is exercised
+    assert grazing <= 2 < len(x0s) - 10  # a broken law would move far more step counts
     if case == "random_field":  # the compiled gradient against the density's, off the path
         ctrl = make_controller("grad_rho", scenario)
         ctrl.reset(scenario)
@@ -201,6 +207,19 @@ def test_batched_grad_rho_equals_one_at_a_time(case):
                             ctrl.alpha, out)  # fmt: skip
             expected = ctrl.density.grad_rho(x)
             assert np.allclose(out, expected, rtol=1e-12, atol=1e-300)
+
+
+GRAZE = 1e-3  # of a distance to the goal, against goal tolerances of 0.025
+
+
+def grazes_the_goal(traj, scenario):
+    """A run whose distance to the goal came within GRAZE of the tolerance from outside, or
+    entered the ball by less than GRAZE: a 1e-5 change of its path can move the arrival."""
+    distance = np.array([scenario.distance_to_goal(x) for x in traj.x])
+    tol = scenario.goal_tolerance
+    missed_by = distance[:-1].min() - tol
+    entered_by = tol - distance[-1]
+    return missed_by < GRAZE or entered_by < GRAZE
 
 
 def test_small_qp_solver_on_nearly_degenerate_qps():
