@@ -341,7 +341,8 @@ def cmd_paper(args) -> int:
 
     from cdfbench.studies.paper import reproduce_paper
 
-    print(json.dumps(reproduce_paper(args.out, args.solver, args.format, args.dpi), indent=1))
+    summary = reproduce_paper(args.out, args.solver, args.format, args.dpi, car_sample=True)
+    print(json.dumps(summary, indent=1))
     return 0
 
 

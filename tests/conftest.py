@@ -17,6 +17,19 @@ ACCURATE = {
 }
 
 
+def pytest_addoption(parser):
+    parser.addoption(
+        "--reverse-order", action="store_true",
+        help="run the collected tests last to first: a test that needs another to run "
+        "before it (a warm cache, a registered controller) fails (docs/testing.md)",
+    )  # fmt: skip
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--reverse-order"):
+        items.reverse()
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

@@ -1,7 +1,8 @@
 """Every bad input cdfbench has been tried on, driven through the command line.
 
-Each case runs ``python -m cdfbench ...`` as a subprocess in a fresh directory (scenario
-files are written there and checked with ``check-scenario``), and records the exit status
+Each case runs ``python -m cdfbench ...`` as a process of its own in a fresh directory
+(scenario files are written there and checked with ``check-scenario``), forked from a warm
+interpreter (``tests/cli_forker.py``) where the platform forks, and records the exit status
 and what it printed on stderr. ``python tests/error_cases.py > docs/errors.md`` writes the
 catalogue; ``tests/test_errors_doc.py`` checks every case (exit 2, one message, no
 traceback) and that the document is current.
@@ -10,11 +11,13 @@ traceback) and that the document is current.
 from __future__ import annotations
 
 import copy
+import json
 import os
 import re
 import subprocess
 import sys
 import tempfile
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cache
@@ -148,7 +151,9 @@ SCENARIO_CASES = [
 
 GOOD = {"good.toml": EXAMPLE}
 OLD_RESULTS = {"o/results/results.csv": "run_id,status\nabc,reached\n"}
-QUICK = ("run", "--quick", "--out", "o", "--no-progress", "--no-accuracy")
+# a quick grid, without the study: what these cases need is a results directory (the
+# study would add minutes on a slow machine)
+QUICK = ("run", "--quick", "--out", "o", "--no-progress", "--no-accuracy", "--no-study")
 
 CLI_CASES = [
     Case(
@@ -551,12 +556,49 @@ CLI_CASES = [
 CASES = SCENARIO_CASES + CLI_CASES
 
 
-def _cdfbench(args, cwd):
-    prefix = [sys.executable] if args[:1] == ("-c",) else [sys.executable, "-m", "cdfbench"]
+class Forker:
+    """One ``tests/cli_forker.py`` process: each command a child forked from it."""
+
+    def __init__(self):
+        self.process = subprocess.Popen(
+            [sys.executable, str(Path(__file__).parent / "cli_forker.py")],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=_env(ROOT),
+        )  # fmt: skip
+
+    def run(self, args, cwd) -> subprocess.CompletedProcess:
+        with tempfile.TemporaryDirectory() as scratch:
+            out, err = Path(scratch) / "stdout", Path(scratch) / "stderr"
+            request = {"argv": list(args), "cwd": str(cwd), "stdout": str(out), "stderr": str(err)}
+            self.process.stdin.write(json.dumps(request) + "\n")
+            self.process.stdin.flush()
+            answer = self.process.stdout.readline()
+            if not answer:
+                raise RuntimeError(f"tests/cli_forker.py died running {args}")
+            code = json.loads(answer)["code"]
+            return subprocess.CompletedProcess(args, code, out.read_text(), err.read_text())
+
+    def close(self):
+        self.process.stdin.close()
+        self.process.wait(timeout=60)
+
+
+_forkers = threading.local()
+
+
+def _env(cwd) -> dict:
     # the same line widths on every terminal (argparse wraps its usage at COLUMNS)
-    env = {**os.environ, "PYTHONPATH": str(cwd), "COLUMNS": "100"}
-    return subprocess.run([*prefix, *args], cwd=cwd, capture_output=True, text=True, env=env,
-                          timeout=300)  # fmt: skip
+    return {**os.environ, "PYTHONPATH": str(cwd), "COLUMNS": "100"}
+
+
+def _cdfbench(args, cwd):
+    """``python -m cdfbench *args`` in ``cwd`` (or ``python -c`` for a ("-c", code) step):
+    forked from a warm interpreter where the platform can fork, else a new interpreter."""
+    forker = getattr(_forkers, "forker", None)
+    if args[:1] != ("-c",) and forker is not None:
+        return forker.run(args, cwd)
+    prefix = [sys.executable] if args[:1] == ("-c",) else [sys.executable, "-m", "cdfbench"]
+    return subprocess.run([*prefix, *args], cwd=cwd, capture_output=True, text=True,
+                          env=_env(cwd), timeout=300)  # fmt: skip
 
 
 # a tqdm bar's line: "  0%|    | 0/40 [00:05<?, ?run/s]", whatever its width, rate or time
@@ -586,9 +628,20 @@ def run_case(case: Case) -> tuple[int, str]:
 
 @cache
 def outcomes() -> tuple[tuple[int, str], ...]:
-    """Every case's outcome, two subprocesses at a time (computed once per session)."""
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        return tuple(pool.map(run_case, CASES))
+    """Every case's outcome, two processes at a time (computed once per session)."""
+    forkers = []
+
+    def start():
+        if hasattr(os, "fork"):
+            _forkers.forker = Forker()
+            forkers.append(_forkers.forker)
+
+    try:
+        with ThreadPoolExecutor(max_workers=2, initializer=start) as pool:
+            return tuple(pool.map(run_case, CASES))
+    finally:
+        for forker in forkers:
+            forker.close()
 
 
 def document() -> str:
@@ -596,7 +649,7 @@ def document() -> str:
         "# Errors",
         "",
         "Every bad input tried, and the message it gets: each row is a `python -m cdfbench` "
-        "command run as a subprocess in a scratch directory (scenario files written there "
+        "command run as a process of its own (forked from a warm interpreter) in a scratch directory (scenario files written there "
         "and checked with `check-scenario`); exit status 2, one message per problem, no "
         "traceback. Generated by `python tests/error_cases.py > docs/errors.md`; "
         "`tests/test_errors_doc.py` checks each row.",

@@ -312,9 +312,19 @@ def test_an_installed_package_ships_controllers_by_entry_point(tmp_path):
     assert broken.returncode == 2 and "entry point 'hold = myctl:Nope'" in broken.stderr
 
 
-def test_reproduce_compares_a_fresh_run_with_the_reference(tmp_path):
+def test_reproduce_compares_a_fresh_run_with_the_reference(tmp_path, monkeypatch):
+    """reproduce on a quick grid without the study (what it compares is the grid and the
+    basin maps; the quick pipeline is run end to end by other tests, and three of them here
+    took 460 s on a slow 2-core machine)."""
+    from functools import partial
+
+    from cdfbench.studies import benchmark
+
+    grid_only = partial(benchmark.run_benchmark, study=False, accuracy=False)
+    monkeypatch.setattr(benchmark, "run_benchmark", grid_only)
     reference = tmp_path / "ref"
-    assert main(["run", "--quick", "--out", str(reference), "--no-progress"]) == 0
+    assert main(["run", "--quick", "--out", str(reference), "--no-progress", "--no-study",
+                 "--no-accuracy"]) == 0  # fmt: skip
     assert main(["reproduce", "--quick", "--against", str(reference),
                  "--out", str(tmp_path / "a"), "--no-progress"]) == 0  # fmt: skip
     csv = reference / "results" / "results.csv"

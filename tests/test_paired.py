@@ -38,6 +38,22 @@ def test_hodges_lehmann_is_the_median_of_the_walsh_averages():
     assert np.isnan(hodges_lehmann([]))
 
 
+@pytest.mark.parametrize("n", [2, 5, 9, 11, 14, 30])
+def test_signed_rank_p_is_scipys_wilcoxon_with_ties_and_zeros(n):
+    """The vectorised exact permutation test is scipy's own, to the last digits; beyond 13
+    pairs, or without ties, scipy is called directly."""
+    from cdfbench.report.paired import signed_rank_p
+
+    rng = np.random.default_rng(n)
+    for d in (np.round(rng.normal(size=n), 1), np.r_[0.0, np.round(rng.normal(size=n - 1), 1)],
+              rng.normal(size=n), np.r_[0.3, -0.3, 0.3, np.zeros(n - 3)] if n > 3 else [0.2, 0.0]):  # fmt: skip
+        expected = stats.wilcoxon(d, zero_method="pratt").pvalue
+        assert signed_rank_p(d) == pytest.approx(expected, rel=1e-12, abs=1e-15), d
+    if n == 14:  # and at the largest size scipy permutes exactly (seconds there, in scipy)
+        d = np.r_[0.0, 0.5, np.round(rng.normal(size=11), 1)]
+        assert signed_rank_p(d) == pytest.approx(stats.wilcoxon(d, zero_method="pratt").pvalue)
+
+
 def test_wilcoxon_uses_the_pairs_both_have_and_scipys_test():
     a = np.array([10.0, 12.0, np.nan, 9.0, 15.0, 11.0, 13.5])
     b = np.array([9.0, 12.5, 8.0, 7.0, 11.0, np.nan, 12.0])

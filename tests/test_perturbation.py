@@ -312,7 +312,7 @@ schema_version = 1
 name = "noisy_field"
 target = [0.0, 0.0]
 initial_states = [[-5.0, 0.4], [-5.0, -1.2], [-4.0, 2.5]]
-horizon = 15.0
+horizon = 4.0  # past the obstacle, not to the goal: the noise acts, the executors agree
 control_period = 0.02
 [system]
 name = "single_integrator"
@@ -338,8 +338,8 @@ def test_the_grid_gives_the_same_perturbed_runs_on_every_executor(tmp_path):
 
     path = tmp_path / "noisy.toml"
     path.write_text(NOISY_FILE)
-    cells = build_grid(scenario_files=[str(path)], controllers=["qp_cdf", "clf_cbf_qp"],
-                       solvers=["cdf_exact", "cbf_exact"])  # fmt: skip
+    cells = build_grid(suites=(), scenario_files=[str(path)],  # the file alone, not the suites
+                       controllers=["qp_cdf", "clf_cbf_qp"], solvers=["cdf_exact", "cbf_exact"])  # fmt: skip
     frames = {
         executor: pd.read_csv(
             run_grid(cells, tmp_path / executor, executor=executor, jobs=2, progress=False)
@@ -355,7 +355,8 @@ def test_the_grid_gives_the_same_perturbed_runs_on_every_executor(tmp_path):
         )
     nominal = tmp_path / "nominal.toml"
     nominal.write_text(NOISY_FILE.split("[measurement_noise]")[0])
-    plain = build_grid(scenario_files=[str(nominal)], controllers=["qp_cdf"], solvers=["cdf_exact"])
+    plain = build_grid(suites=(), scenario_files=[str(nominal)], controllers=["qp_cdf"],
+                       solvers=["cdf_exact"])  # fmt: skip
     rows = pd.read_csv(run_grid(plain, tmp_path / "plain", executor="serial", progress=False))
     noisy = frames["serial"][frames["serial"]["controller"] == "qp_cdf"]
     assert not np.allclose(rows["min_clearance"], noisy["min_clearance"])  # the noise acts

@@ -147,8 +147,34 @@ def wilcoxon_paired(a, b) -> dict:
     return {
         "pairs": int(d.size),
         "shift": hodges_lehmann(d),
-        "p": float(stats.wilcoxon(d, zero_method="pratt").pvalue),
+        "p": signed_rank_p(d),
     }
+
+
+EXACT_PERMUTATION_MAX = 13  # scipy's: up to 2**13 sign flips, fewer than its 9,999 resamples
+
+
+def signed_rank_p(d) -> float:
+    """``scipy.stats.wilcoxon(d, zero_method="pratt").pvalue``. With ties or zeros and at
+    most 13 pairs scipy takes the exact permutation distribution, but evaluates its 2**n
+    sign flips one at a time in Python (7 s for 13 pairs on a slow core, and the quick
+    study asks hundreds); here the same test is run with the statistic vectorised (0.1 s).
+    ``tests/test_paired.py`` checks the two agree."""
+    d = np.asarray(d, dtype=float)
+    ties = np.unique(np.abs(d)).size < d.size or bool(np.any(d == 0))
+    if not ties or d.size > EXACT_PERMUTATION_MAX:
+        return float(stats.wilcoxon(d, zero_method="pratt").pvalue)
+
+    def positive_rank_sum(x, axis=-1):
+        return stats.wilcoxon(x, zero_method="pratt", method="asymptotic",
+                              alternative="greater", axis=axis).statistic  # fmt: skip
+
+    return float(
+        stats.permutation_test(
+            (d,), positive_rank_sum, permutation_type="samples", vectorized=True,
+            n_resamples=9999, alternative="two-sided",
+        ).pvalue
+    )  # fmt: skip
 
 
 @njit(cache=True, parallel=True)

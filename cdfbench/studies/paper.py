@@ -112,14 +112,20 @@ def car_start_sample(n_starts: int = 200, seed: int = 0) -> list[dict]:
 
 
 def reproduce_paper(
-    out_dir="reports/figures", solver: str = "cdf_exact", formats=("png",), dpi: int = 150
+    out_dir="reports/figures",
+    solver: str = "cdf_exact",
+    formats=("png",),
+    dpi: int = 150,
+    car_sample: bool = False,
 ) -> dict:
     """Run the Duffing (7 starts) and Dubins examples with QP-CDF; save the three figures
-    in each of ``formats``.
+    in each of ``formats``. ``car_sample`` adds the car scene from 200 sampled starts
+    (:func:`car_start_sample`, every controller: minutes, not seconds, so only on request;
+    ``python -m cdfbench paper`` asks for it).
 
     Returns:
-        {"duffing": [summary per start], "dubins": [summary], "dubins_sample": the car
-        scene from 200 sampled starts (:func:`car_start_sample`), "figures": [paths]}.
+        {"duffing": [summary per start], "dubins": [summary], "figures": [paths]}, and
+        "dubins_sample" (one row per controller) with ``car_sample``.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -146,9 +152,11 @@ def reproduce_paper(
         stem = Path(name).stem
         save_figure(fig, out, stem, formats, dpi)
         paths += [str(out / f"{stem}.{fmt}") for fmt in formats]
-    return {
+    summary = {
         "duffing": [summarise(t, duffing) for t in duffing_runs],
         "dubins": [summarise(car_run, dubins)],
-        "dubins_sample": car_start_sample(),
         "figures": paths,
     }
+    if car_sample:
+        summary["dubins_sample"] = car_start_sample()
+    return summary
