@@ -1,8 +1,10 @@
-"""Every results file records the software that wrote it; compare and reproduce say when
-the software differs."""
+"""Every results file records the software that wrote it; constraints.txt pins the committed
+results' versions; compare and reproduce say when the software differs."""
 
 from __future__ import annotations
 
+import re
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -53,6 +55,31 @@ def test_warnings_say_what_differs(tmp_path, capsys):
     provenance.record(results, versions={**provenance.running_versions(), "numpy": "0.1"})
     assert provenance.warn_if_different(results)[0].startswith("numpy 0.1 ->")
     assert "other software" in capsys.readouterr().err
+
+
+def test_every_committed_results_file_has_its_versions():
+    """The committed results were written by recorded software, one version set for all."""
+    tables = [tomllib.loads(p.read_text()) for p in (ROOT / "results").rglob("versions.toml")]
+    assert tables, "results/ holds no versions.toml"
+    versions = {tuple(sorted(v.items())) for t in tables for v in t.values()}
+    assert len(versions) == 1, "the committed results mix software versions"
+    assert provenance.recorded(ROOT / "results" / "results.csv")
+
+
+def test_constraints_pin_the_versions_of_the_committed_results():
+    was = provenance.recorded(ROOT / "results" / "results.csv")
+    pins = dict(
+        re.fullmatch(r"([A-Za-z0-9_.\-]+)==(\S+)", line).groups()
+        for line in (ROOT / "constraints.txt").read_text().splitlines()
+        if line and not line.startswith("#")
+    )
+    pins = {name.lower().replace("_", "-"): version for name, version in pins.items()}
+    recorded = {n: v for n, v in was.items() if n not in ("cdfbench", "python", "machine")}
+    assert recorded, "the record names no packages"
+    for name, version in recorded.items():
+        assert pins.get(name) == version, f"constraints.txt pins {name} {pins.get(name)}"
+    header = (ROOT / "constraints.txt").read_text().splitlines()[:6]
+    assert any(f"Python {was['python']}" in line for line in header)
 
 
 @pytest.mark.parametrize("same", [True, False])
