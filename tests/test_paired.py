@@ -45,8 +45,10 @@ def test_signed_rank_p_is_scipys_wilcoxon_with_ties_and_zeros(n):
     from cdfbench.report.paired import signed_rank_p
 
     rng = np.random.default_rng(n)
-    for d in (np.round(rng.normal(size=n), 1), np.r_[0.0, np.round(rng.normal(size=n - 1), 1)],
-              rng.normal(size=n), np.r_[0.3, -0.3, 0.3, np.zeros(n - 3)] if n > 3 else [0.2, 0.0]):  # fmt: skip
+    rounded = np.round(rng.normal(size=n), 1)
+    with_zero = np.r_[0.0, np.round(rng.normal(size=n - 1), 1)]
+    mostly_zero = np.r_[0.3, -0.3, 0.3, np.zeros(n - 3)] if n > 3 else np.array([0.2, 0.0])
+    for d in (rounded, with_zero, rng.normal(size=n), mostly_zero):
         expected = stats.wilcoxon(d, zero_method="pratt").pvalue
         assert signed_rank_p(d) == pytest.approx(expected, rel=1e-12, abs=1e-15), d
     if n == 14:  # and at the largest size scipy permutes exactly (seconds there, in scipy)

@@ -338,8 +338,9 @@ def test_the_grid_gives_the_same_perturbed_runs_on_every_executor(tmp_path):
 
     path = tmp_path / "noisy.toml"
     path.write_text(NOISY_FILE)
-    cells = build_grid(suites=(), scenario_files=[str(path)],  # the file alone, not the suites
-                       controllers=["qp_cdf", "clf_cbf_qp"], solvers=["cdf_exact", "cbf_exact"])  # fmt: skip
+    cells = build_grid(suites=(), scenario_files=[str(path)],  # the file, not the suites
+                       controllers=["qp_cdf", "clf_cbf_qp"],
+                       solvers=["cdf_exact", "cbf_exact"])  # fmt: skip
     frames = {
         executor: pd.read_csv(
             run_grid(cells, tmp_path / executor, executor=executor, jobs=2, progress=False)

@@ -93,6 +93,7 @@ def test_lqr_does_not_depend_on_the_last_bits_of_the_riccati_solution(monkeypatc
     assert np.array_equal(reference.P, lqr_module.canonical(reference.P))
     solve = scipy.linalg.solve_continuous_are
     for ulps in (-3, -1, 1, 3):
+
         def off_by_ulps(*args, ulps=ulps):
             P = solve(*args)
             return P + ulps * np.spacing(P)

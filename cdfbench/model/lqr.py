@@ -68,7 +68,6 @@ def canonical(a: np.ndarray, digits: int = CANONICAL_DIGITS) -> np.ndarray:
     if not np.isfinite(scale):
         return a
     rounded = [
-        float(f"{v:.{digits - 1}e}") if abs(v) >= scale * 10.0**-digits else 0.0
-        for v in a.ravel()
+        float(f"{v:.{digits - 1}e}") if abs(v) >= scale * 10.0**-digits else 0.0 for v in a.ravel()
     ]
     return np.array(rounded).reshape(a.shape)

@@ -288,6 +288,7 @@ def provenance() -> list[tuple[str, str]]:
     """The command line and the git commit (when run in a repository), for the report's
     header; the versions come from the results' record (``software_statement``)."""
     import subprocess
+
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
@@ -320,7 +321,7 @@ def software_statement(results_csv: Path) -> str:
         return f"not recorded (no `{root / 'versions.toml'}`)"
     distinct = {summarise_versions(v): v for v in records.values()}
     if len(distinct) == 1:
-        (text, was), = distinct.items()
+        ((text, was),) = distinct.items()
         changed = version_differences(was, running_versions())
         now = f"; the report's own software differs: {'; '.join(changed)}" if changed else ""
         return f"{text}, for every results file{now}"
