@@ -39,8 +39,7 @@ def _warm_up() -> None:
 def _child(request: dict) -> int:
     os.chdir(request["cwd"])
     sys.path.insert(0, request["cwd"])  # as PYTHONPATH=cwd: plugins are found there
-    os.environ["PYTHONPATH"] = request["cwd"]
-    os.environ["COLUMNS"] = "100"
+    os.environ["PYTHONPATH"] = request["cwd"]  # COLUMNS comes from error_cases._env
     for fd, name in ((0, os.devnull), (1, request["stdout"]), (2, request["stderr"])):
         target = os.open(name, os.O_RDONLY if fd == 0 else os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
         os.dup2(target, fd)
