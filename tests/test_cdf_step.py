@@ -162,6 +162,29 @@ def test_fast_path_refuses_non_finite_states():
     assert np.all(np.isfinite(u)) and info.qp_status in (QPStatus.OPTIMAL, QPStatus.INFEASIBLE)
 
 
+def test_inactive_rows_do_not_read_what_the_work_arrays_held():
+    """Inside an obstacle every row is inactive (rho = 0), so the QP returns the nominal.
+    The solver multiplies each block's row by mu = 0 there: a row left as the memory held
+    it (NaN in an uninitialised array) once made that coordinate NaN, depending on which
+    tests ran before (the CI failure of issue 34)."""
+    from cdfbench import Circle, Scenario, SingleIntegrator
+
+    scene = Scenario(
+        name="inside",
+        system=SingleIntegrator(2),
+        target=[6.0, 0.0],
+        initial_states=[[-3.0, 0.0]],
+        obstacles=[Circle([0.0, 0.0], 1.0, 1.5)],
+    )
+    ctrl = QPCDF("cdf_exact")
+    ctrl.reset(scene)
+    work, vec, active = ctrl._kernel[9:12]
+    work[:], vec[:] = np.nan, np.nan
+    u, info = ctrl.control(0.0, np.array([-0.9, 0.1]))
+    assert info.qp_status == QPStatus.OPTIMAL and not active.any()
+    assert np.array_equal(u, np.clip(ctrl.lqr(np.array([-0.9, 0.1])), ctrl.u_min, ctrl.u_max))
+
+
 @pytest.mark.parametrize("case", CASES)
 def test_compiled_rows_equal_general_rows_at_the_boundaries(case, rng):
     """States within 1e-4 of an obstacle's surface or of its sensing ring's edge, inside

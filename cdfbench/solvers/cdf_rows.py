@@ -17,12 +17,22 @@ from numba import njit
 from cdfbench.solvers.packed_scene import DOUBLE_INTEGRATOR, SINGLE_INTEGRATOR
 
 
+@njit(cache=True, inline="always")
+def _inactive(j, A, b, active):
+    active[j] = False
+    b[j] = 0.0
+    for i in range(A.shape[1]):
+        A[j, i] = 0.0
+
+
 @njit(cache=True, error_model="numpy")
 def cdf_rows(
     x, eps, centres, r2, rs2, target, P, alpha, beta, code, damping, A, b, active, scratch
 ):
     """Fill A (n+1, m), b (n+1,), active (n+1,): rows a_j^T u^j >= b_j = beta - d(z_j).
 
+    An inactive row (rho(z_j) = 0, or V = 0) is written as 0 >= 0: the solver multiplies
+    a_j by mu = 0 there, and a stale or uninitialised a_j (NaN) would poison u^j.
     scratch: at least 2 n floats (no allocation here: the batched loops call this per step).
     """
     n = x.size
@@ -42,7 +52,7 @@ def cdf_rows(
             grad[i] = Pe
             V += (z[i] - target[i]) * Pe
         if V <= 0.0:
-            active[j] = False
+            _inactive(j, A, b, active)
             continue
         for i in range(n):
             grad[i] *= -2.0 * alpha / V
@@ -65,7 +75,7 @@ def cdf_rows(
                     for i in range(nd):  # grad m = (c grad b - b grad c) / width^2 = 2 dz / width
                         grad[i] += dlog_dm * 2.0 * (z[i] - centres[k, i]) / width
         if inside:
-            active[j] = False
+            _inactive(j, A, b, active)
             continue
         active[j] = True
         if code == SINGLE_INTEGRATOR:

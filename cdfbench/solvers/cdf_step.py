@@ -17,10 +17,11 @@ from cdfbench.solvers.cdf_rows import cdf_rows
 @njit(cache=True)
 def work_arrays(n, m):
     """(work, vec, active) for a system with n states and m inputs: work (3, n+1, m) holds
-    U, A, R; vec holds b (n+1), the solver's scratch (3 m) and the rows' (2 n)."""
-    work = np.empty((3, n + 1, m))
-    vec = np.empty(n + 1 + 3 * m + 2 * n)
-    active = np.empty(n + 1, dtype=np.bool_)
+    U, A, R; vec holds b (n+1), the solver's scratch (3 m) and the rows' (2 n). Zeroed, not
+    empty: nothing read before it is written may depend on what the memory held before."""
+    work = np.zeros((3, n + 1, m))
+    vec = np.zeros(n + 1 + 3 * m + 2 * n)
+    active = np.zeros(n + 1, dtype=np.bool_)
     return work, vec, active
 
 
