@@ -28,6 +28,7 @@ class ClosedFormController(Controller):
     """
 
     kind: ClassVar[int]
+    speed_regime = "saturated"  # the law's tuned gain, rescaled to the input bound
 
     @classmethod
     def applies_to(cls, system) -> bool:

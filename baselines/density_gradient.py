@@ -29,6 +29,7 @@ class DensityGradient(Controller):
     """
 
     name = "grad_rho"
+    speed_regime = "saturated"
 
     @classmethod
     def applies_to(cls, system) -> bool:

@@ -20,6 +20,7 @@ class Nominal(Controller):
     nominal of the comparison (a car gets it through the heading law)."""
 
     name = "nominal"
+    speed_regime = "nominal"
 
     def reset(self, scenario) -> None:
         self.system = scenario.system

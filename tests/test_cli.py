@@ -78,7 +78,7 @@ def test_run_a_scenario_file_end_to_end(tmp_path):
     ]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    report = (tmp_path / "o" / "reports" / "README.md").read_text()
+    report = (tmp_path / "o" / "reports" / "grid.md").read_text()
     assert "| grad_rho | none | 1 |" in report and "| clf_cbf_qp | piqp | 1 |" in report
     again = subprocess.run(
         [

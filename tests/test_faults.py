@@ -100,5 +100,6 @@ def test_a_raising_user_system_is_an_error_row_and_the_grid_goes_on(tmp_path):
     assert len(errors) >= 1 and (errors["error_type"] == "ValueError").all()
     assert errors["error_msg"].str.contains("model out of range").all()
     assert set(frame[frame["scenario"] == "good"]["status"]) <= {"reached", "stalled", "timeout"}
-    report = write_report(tmp_path / "r" / "results.csv", tmp_path / "rep").read_text()
+    write_report(tmp_path / "r" / "results.csv", tmp_path / "rep")
+    report = (tmp_path / "rep" / "grid.md").read_text()
     assert "Runs that ended in error" in report and "model out of range" in report

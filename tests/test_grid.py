@@ -98,7 +98,9 @@ def test_processes_give_the_serial_outcomes(tiny_run, tmp_path):
 
 def test_report_contains_its_table(tiny_run):
     _, csv, out = tiny_run
-    report = write_report(csv, out / "reports").read_text()
+    index = write_report(csv, out / "reports").read_text()
+    assert "[grid.md](grid.md)" in index and "## Setup" in index
+    report = (out / "reports" / "grid.md").read_text()
     assert "## random_obstacles" in report
     assert "| qp_cdf | piqp | 2 |" in report and "| grad_rho | none | 2 |" in report
     assert (out / "reports" / "summary.csv").exists()

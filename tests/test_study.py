@@ -5,6 +5,7 @@ are right on hand-built cases."""
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 
 import numpy as np
@@ -37,8 +38,12 @@ def test_a_rerun_with_the_same_seeds_gives_the_same_tables(tiny_study, tmp_path)
     again = pd.read_csv(tmp_path / "results" / "study" / "runs.csv")
     timing = ["step_time_us"]  # wall-clock: the one column a rerun may change
     pd.testing.assert_frame_equal(first.drop(columns=timing), again.drop(columns=timing))
-    findings = (tiny_study / "reports" / "findings.md").read_text()
-    assert findings == (tmp_path / "reports" / "findings.md").read_text()
+    def without_timing(path):  # the leaderboard's last column is compute per step
+        return re.sub(r"\| [^|\n]* \|\n", "|\n", path.read_text())
+
+    findings = without_timing(tiny_study / "reports" / "findings.md")
+    assert findings == without_timing(tmp_path / "reports" / "findings.md")
+    assert "| compute per step [us] |" in (tiny_study / "reports" / "findings.md").read_text()
     assert (tiny_study / "results" / "tuned.toml").read_text() == (
         tmp_path / "results" / "tuned.toml"
     ).read_text()
@@ -84,12 +89,22 @@ def test_pieces_resume_and_a_changed_scene_is_a_new_piece(tmp_path):
 
 
 def test_the_report_opens_with_findings_computed_from_the_runs(tiny_study):
+    """The leaderboard's rates, the findings' k of n fields, recomputed here from runs.csv;
+    no finding rests on a pair-level test."""
     findings = (tiny_study / "reports" / "findings.md").read_text()
     runs = pd.read_csv(tiny_study / "results" / "study" / "runs.csv")
     si = runs[(runs["system"] == "single_integrator") & (runs["setting"] == "tuned")]
     rate = si[si["controller"] == "clf_cbf_qp"]["success"].mean()
-    assert f"clf_cbf_qp reached {100 * rate:.1f}%" in findings
-    assert "McNemar p =" in findings and "Hodges-Lehmann" in findings
+    assert f"| clf_cbf_qp | {100 * rate:.1f}% [" in findings
+    per_field = si.pivot_table(index=["cluster", "start"], columns="controller",
+                               values="success").groupby("cluster").mean()  # fmt: skip
+    delta = per_field["qp_cdf"] - per_field["clf_cbf_qp"]
+    k, n = int((delta != 0).sum()), len(delta)
+    assert f"{k} of {n} fields differ ({int((delta > 0).sum())} favour qp_cdf" in findings
+    bullets = [line for line in findings.splitlines() if line.startswith("- ")]
+    assert 0 < len(bullets) <= 12
+    assert all("sign-flip p =" in b and "differ" in b for b in bullets)
+    assert "McNemar" not in findings and "Holm over the" in findings
     study = (tiny_study / "reports" / "study.md").read_text()
     for figure in ("study_pareto.png", "study_difficulty_single_integrator.png",
                    "study_profiles_duffing.png"):  # fmt: skip

@@ -93,6 +93,9 @@ class Controller:
     name: ClassVar[str] = "controller"
     uses_qp: ClassVar[bool] = False  # True: takes a required ``solver`` argument
     drives_car_directly: ClassVar[bool] = False  # False: a car gets it through the heading law
+    # how fast it moves, which says whose times to goal compare (the report's regimes):
+    # "nominal" tracks the LQR nominal, "saturated" a tuned gain at the input bound
+    speed_regime: ClassVar[str] = "unstated"
 
     @classmethod
     def applies_to(cls, system) -> bool:

@@ -36,6 +36,7 @@ class QPController(Controller):
     """
 
     uses_qp = True
+    speed_regime = "nominal"  # every QP filter here tracks the LQR (or its own) nominal
     extra_solvers: tuple[str, ...] = ()  # solvers of this controller's own, beside qpsolvers'
 
     def __init__(

@@ -167,13 +167,20 @@ def _main_solver(rows: pd.DataFrame) -> str:
     return str(sorted(counts.index[counts == counts.max()])[0])
 
 
-def _paths_figures(frame: pd.DataFrame, paths_dir: Path, fig_dir: Path) -> list[tuple[str, str]]:
+def paths_figures(frame: pd.DataFrame, paths_dir: Path) -> list[tuple[str, str, object]]:
     """Paths of every controller with its main solver: one figure per paper scenario, a
-    grid of random fields."""
+    grid of random fields; (name, file stem, figure) each."""
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
-    from cdfbench.report.plots import controller_colour, draw_obstacles
+    from cdfbench.report.plots import (
+        MAX_COLUMNS,
+        controller_colour,
+        controller_dash,
+        draw_obstacles,
+        panel_grid,
+    )
+    from cdfbench.report.study_figures import figure_legend
 
     out = []
     ran = frame[frame["status"] != "not_applicable"]
@@ -191,8 +198,10 @@ def _paths_figures(frame: pd.DataFrame, paths_dir: Path, fig_dir: Path) -> list[
         if scenario is None:
             continue
         controllers = list(dict.fromkeys(g["controller"]))
-        fig = Figure(figsize=(3.8 * len(controllers), 3.8), layout="constrained")
-        axes = np.atleast_1d(fig.subplots(1, len(controllers)))
+        cols = min(MAX_COLUMNS, len(controllers))
+        fig = Figure(figsize=(3.8 * cols, 3.6 * -(-len(controllers) // cols) + 0.6),
+                     layout="constrained")  # fmt: skip
+        axes = panel_grid(fig, len(controllers))
         for ax, controller in zip(axes, controllers):
             rows = g[g["controller"] == controller]
             solver = _main_solver(rows)
@@ -207,14 +216,15 @@ def _paths_figures(frame: pd.DataFrame, paths_dir: Path, fig_dir: Path) -> list[
             ax.set(title=f"{controller} ({solver})", aspect="equal", xlabel="$x_1$",
                    ylabel="$x_2$")  # fmt: skip
             ax.tick_params(labelsize=7)
-            ax.legend(handles=status_handles, fontsize=6, loc="best", framealpha=0.8)
+        fig.legend(handles=status_handles, loc="outside lower center", ncols=4, fontsize=7,
+                   frameon=False)  # fmt: skip
         fig.suptitle(f"{name}: every start's path, coloured by outcome", fontsize=9)
-        out.append((name, _save(fig, fig_dir / f"paths_{name}.png")))
+        out.append((name, f"paths_{name}", fig))
     if randoms:
         controllers = list(dict.fromkeys(pd.concat([g for _, g in randoms])["controller"]))
         cols = min(3, len(randoms))
         rows_n = int(np.ceil(len(randoms) / cols))
-        fig = Figure(figsize=(4.4 * cols, 3.5 * rows_n), layout="constrained")
+        fig = Figure(figsize=(4.4 * cols, 3.5 * rows_n + 0.6), layout="constrained")
         axes = np.atleast_1d(fig.subplots(rows_n, cols)).ravel()
         for ax, ((suite, seed, name), g) in zip(axes, randoms):
             scenario = scenario_of(suite, seed, name)
@@ -227,25 +237,22 @@ def _paths_figures(frame: pd.DataFrame, paths_dir: Path, fig_dir: Path) -> list[
                     path = paths_dir / f"{r['run_id']}.npy"
                     if path.exists():
                         p = np.load(path)
-                        ls = "-" if r["status"] == "reached" else ":"
-                        ax.plot(
-                            p[:, 0],
-                            p[:, 1],
-                            ls,
-                            lw=1.0,
-                            color=controller_colour(controller),
-                            label=f"{controller} ({solver})" if i == 0 else None,
-                        )
+                        colour = controller_colour(controller)
+                        ax.plot(p[:, 0], p[:, 1], ls=controller_dash(controller), lw=1.0,
+                                color=colour, label=controller if i == 0 else None)  # fmt: skip
+                        if r["status"] != "reached":  # where a failed run ended
+                            ax.plot(p[-1, 0], p[-1, 1], "x", ms=5, mew=1.4, color=colour)
             if scenario is not None:
                 draw_obstacles(ax, scenario.obstacles)
                 ax.plot(*scenario.target[:2], "*", color="limegreen", ms=11, mec="k", zorder=6)
             ax.set(title=name, aspect="equal", xlabel="$x_1$", ylabel="$x_2$")
             ax.tick_params(labelsize=7)
-            ax.legend(fontsize=6, loc="best", framealpha=0.8)
         for ax in axes[len(randoms) :]:
             ax.set_axis_off()
-        fig.suptitle("random fields (single integrator): solid reached, dotted not", fontsize=9)
-        out.append(("random_obstacles", _save(fig, fig_dir / "paths_random_fields.png")))
+        figure_legend(fig)
+        fig.suptitle("random fields (single integrator): x marks where a failed run ended",
+                     fontsize=9)  # fmt: skip
+        out.append(("random_obstacles", "paths_random_fields", fig))
     return out
 
 
@@ -265,6 +272,18 @@ STUDY_FILES = (
     "frames.md",
     "perf.txt",
 )  # sections the run wrote beside the report
+
+
+GRID_REPORT = "grid.md"
+SUB_REPORTS = (  # the report's parts, linked from README.md where they were written
+    ("study.md", "the comparison study: every controller per system, all paired tables, tuning"),
+    (GRID_REPORT, "the grid (suites x controllers x solvers), its failures, paths, basin maps, "
+                  "diagnosis, frame invariance, solver accuracy, performance, the paper's "
+                  "figures"),
+    ("scene_classes.md", "head-on, U-traps, corridors and forests"),
+    ("scaling.md", "the n-D single integrator"),
+    ("robustness.md", "measurement noise and time step"),
+)  # fmt: skip
 
 
 def _bring_studies(source: Path, out: Path) -> None:
@@ -366,9 +385,10 @@ def write_report(
     formats=("png",),
     dpi: int = 110,
 ) -> Path:
-    """Write ``out_dir/README.md``, ``summary.csv`` and ``figures/`` (each figure in every
-    one of ``formats``) from the results file; the study's findings open it and its
-    section follows the suites' tables when the run wrote them (``study.md``)."""
+    """Write ``out_dir/README.md`` (the study's leaderboard and findings when the run wrote
+    them, links to the parts, the setup), ``grid.md`` (the grid's tables and the sections
+    of the other studies' files), ``summary.csv`` and ``figures/`` (each figure in every
+    one of ``formats``) from the results file; return the path of README.md."""
     from cdfbench.report.plots import plot_solve_times, plot_success_rates
 
     FIGURES.update(formats=tuple(formats), dpi=dpi)
@@ -428,7 +448,7 @@ def write_report(
             + " (0: a point, the paper's model)",
         ),
     ]
-    lines = [
+    index = [
         "# cdfbench report",
         "",
         "Generated by `python -m cdfbench report` from the results file; do not edit.",
@@ -436,15 +456,18 @@ def write_report(
     ]
     findings_md = out / "findings.md"
     if findings_md.exists():
-        lines += [findings_md.read_text().rstrip(), ""]
-    lines += [
-        "## Setup",
+        index += [findings_md.read_text().rstrip(), ""]
+    index += ["## Contents", ""]
+    index += [f"- [{name}]({name}): {what}" for name, what in SUB_REPORTS if (out / name).exists()
+              or name == GRID_REPORT]  # fmt: skip
+    index += ["", "## Setup", "", "| | |", "|---|---|"]
+    index += [f"| {k} | {v} |" for k, v in header]
+    index.append("")
+    lines = [
+        "# The benchmark grid",
         "",
-        "| | |",
-        "|---|---|",
-    ]
-    lines += [f"| {k} | {v} |" for k, v in header]
-    lines += [
+        "Generated by `python -m cdfbench report` from the results file; do not edit. "
+        "The setup is in [README.md](README.md).",
         "",
         "Success = reached the goal tolerance within the horizon. Rates carry their "
         "n and a 95% Wilson interval. Medians of time to goal are over the runs that "
@@ -466,12 +489,6 @@ def write_report(
                 summary_table(summary, suite, SOLVER_STUDY),
                 "",
             ]
-    study_md = out / "study.md"
-    if study_md.exists():
-        lines += [study_md.read_text().rstrip(), ""]
-    for section in ("scene_classes.md", "scaling.md", "robustness.md"):
-        if (out / section).exists():
-            lines += [(out / section).read_text().rstrip(), ""]
     failed = frame[~frame["status"].isin(["reached", "not_applicable", "error"])]
     if len(failed) and "failure_cause" in failed:
         table = failed.groupby(["suite", "controller"])["failure_cause"].value_counts()
@@ -512,7 +529,8 @@ def write_report(
             f"![solve times](figures/{times})",
             "",
         ]
-    for name, file in _paths_figures(frame, results_csv.parent / "paths", fig_dir):
+    for name, stem, fig in paths_figures(frame, results_csv.parent / "paths"):
+        file = _save(fig, fig_dir / f"{stem}.png")
         lines += [f"### Paths: {name}", "", f"![{name}](figures/{file})", ""]
     basins_md = out / "basins.md"
     if basins_md.exists():
@@ -620,6 +638,7 @@ def write_report(
             "",
         ]
         lines += [f"![{f}](figures/{f})" for f in paper_figures] + [""]
+    _write_atomic(out / GRID_REPORT, "\n".join(lines))
     report = out / "README.md"
-    _write_atomic(report, "\n".join(lines))
+    _write_atomic(report, "\n".join(index))
     return report

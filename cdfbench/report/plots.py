@@ -10,31 +10,49 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle as CirclePatch
 from matplotlib.patches import Ellipse as EllipsePatch
-from matplotlib.patches import Patch
 
 from cdfbench.model.density import Density
 from cdfbench.model.obstacles import Ellipse, Sphere
 
-# one colour per controller in every figure (colour-blind safe: Okabe and Ito's palette)
-CONTROLLER_COLOURS = {
-    "qp_cdf": "#0072B2",
-    "clf_cbf_qp": "#D55E00",
-    "grad_rho": "#009E73",
-    "cbf_qp_native": "#CC79A7",
-    "clf_cbf_qp_rotated": "#E69F00",
-    "apf": "#56B4E9",
-    "nav_fn": "#F0E442",
-    "nominal": "#000000",
+# one colour and one dash per controller in every figure: the colours colour-blind safe
+# (Okabe and Ito's palette, then Tol's muted), the dashes telling apart the pairs that
+# share a hue (qp_cdf and apf are both blue, clf_cbf_qp and its rotated variant orange)
+CONTROLLER_STYLES = {
+    "qp_cdf": ("#0072B2", "-"),
+    "clf_cbf_qp": ("#D55E00", "--"),
+    "grad_rho": ("#009E73", "-."),
+    "cbf_qp_native": ("#CC79A7", ":"),
+    "clf_cbf_qp_rotated": ("#E69F00", (0, (1, 1))),
+    "apf": ("#56B4E9", (0, (5, 1, 1, 1, 1, 1))),
+    "nav_fn": ("#B8A000", (0, (3, 1, 1, 1))),  # Okabe-Ito yellow darkened: legible on white
+    "nominal": ("#000000", (0, (6, 2))),
+    "hocbf": ("#882255", (0, (2, 1))),
+    "mpc_cbf": ("#44AA99", (0, (4, 1, 1, 1))),
 }
-_SPARE_COLOURS = ("#999999", "#882255", "#44AA99", "#117733", "#332288")
+SPARE_COLOURS = ("#332288", "#117733", "#999933", "#AA4499", "#DDCC77", "#888888")
+SPARE_DASHES = ("-", "--", "-.", ":")
 FORMATS = ("png", "svg", "pdf")
 
 
+def controller_style(name: str) -> tuple[str, object]:
+    """(colour, dash) of a controller. One without a style of its own (a plugin) takes the
+    next spare pair in the order of the registered names, so no two registered
+    controllers share both."""
+    if name in CONTROLLER_STYLES:
+        return CONTROLLER_STYLES[name]
+    from cdfbench.controllers.registry import CONTROLLERS
+
+    others = sorted(n for n in set(CONTROLLERS) | {name} if n not in CONTROLLER_STYLES)
+    k = others.index(name)
+    return SPARE_COLOURS[k % len(SPARE_COLOURS)], SPARE_DASHES[k // len(SPARE_COLOURS) % 4]
+
+
 def controller_colour(name: str) -> str:
-    """The controller's colour; controllers without one (plugins) get a spare by name."""
-    if name in CONTROLLER_COLOURS:
-        return CONTROLLER_COLOURS[name]
-    return _SPARE_COLOURS[sum(map(ord, name)) % len(_SPARE_COLOURS)]
+    return controller_style(name)[0]
+
+
+def controller_dash(name: str):
+    return controller_style(name)[1]
 
 
 def save_figure(fig, directory, stem: str, formats: Sequence[str] = ("png",), dpi: int = 150):
@@ -224,29 +242,43 @@ def plot_dubins_figure(trajectory, scenario) -> Figure:
     return fig
 
 
+MAX_COLUMNS = 4  # panels a row, in every multi-panel figure
+
+
+def panel_grid(fig, count: int, **kwargs):
+    """``count`` axes in rows of at most ``MAX_COLUMNS``, the unused ones switched off."""
+    cols = min(MAX_COLUMNS, max(1, count))
+    rows = -(-max(1, count) // cols)
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False, **kwargs)).ravel()
+    for ax in axes[count:]:
+        ax.set_axis_off()
+    return axes[:count]
+
+
 def plot_success_rates(summary) -> Figure:
-    """Success rate with its 95% Wilson interval, one bar per controller x solver, per suite."""
+    """Success rate with its 95% Wilson interval, one horizontal bar per controller (its
+    main solver: the one that ran the most starts), a panel per suite. The controller
+    names are the bar labels, so no legend covers the bars; the solvers compare in
+    ``solve_times.png``."""
     suites = list(dict.fromkeys(summary["suite"]))
-    fig = Figure(figsize=(max(6.0, 3.2 * len(suites)), 3.8), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(1, len(suites), sharey=True))
-    for ax, suite in zip(axes, suites):
-        rows = summary[summary["suite"] == suite]
-        labels = [f"{c}\n{s}" for c, s in zip(rows["controller"], rows["solver"])]
+    main = (summary.sort_values("n", ascending=False, kind="stable")
+            .drop_duplicates(["suite", "controller"]))  # fmt: skip
+    longest = max((main.groupby("suite").size().max() if len(main) else 1), 1)
+    cols = min(MAX_COLUMNS, max(1, len(suites)))
+    rows_n = -(-max(1, len(suites)) // cols)
+    fig = Figure(figsize=(3.6 * cols + 1.2, (0.28 * longest + 1.1) * rows_n),
+                 layout="constrained")  # fmt: skip
+    for ax, suite in zip(panel_grid(fig, len(suites)), suites):
+        rows = main[main["suite"] == suite].iloc[::-1]  # the first controller on top
         rate = rows["success_rate"].to_numpy()
         # a Wilson bound can round past the rate by an ulp: matplotlib refuses negative bars
         err = np.clip(np.vstack([rate - rows["success_lo"], rows["success_hi"] - rate]), 0, None)
         colours = [controller_colour(c) for c in rows["controller"]]
-        ax.bar(range(len(rows)), rate, yerr=err, capsize=3, color=colours, alpha=0.85)
-        ax.set_xticks(range(len(rows)), labels, rotation=70, fontsize=7)
-        ax.set(title=suite, ylim=(0, 1.05), xlabel="controller, solver")
-        ax.grid(axis="y", alpha=0.3)
-        names = list(dict.fromkeys(rows["controller"]))
-        ax.legend(
-            handles=[Patch(color=controller_colour(c), label=c) for c in names],
-            fontsize=7,
-            loc="lower left",
-        )
-    axes[0].set_ylabel("success rate (95% CI)")
+        ax.barh(range(len(rows)), rate, xerr=err, capsize=2, color=colours, alpha=0.85)
+        ax.set_yticks(range(len(rows)), list(rows["controller"]), fontsize=7)
+        ax.set(title=suite, xlim=(0, 1.0), xlabel="success rate (95% CI)")
+        ax.tick_params(axis="x", labelsize=7)
+        ax.grid(axis="x", alpha=0.3)
     return fig
 
 
@@ -264,12 +296,7 @@ def plot_solve_times(frame) -> Figure:
         )
         for box, ((controller, _), _) in zip(boxes["boxes"], groups):
             box.set(facecolor=controller_colour(controller), alpha=0.6)
-        names = list(dict.fromkeys(c for (c, _), _ in groups))
-        ax.legend(
-            handles=[Patch(color=controller_colour(c), alpha=0.6, label=c) for c in names],
-            fontsize=7,
-        )
-        ax.set_xticks(
+        ax.set_xticks(  # the labels name each box: no legend over the data
             range(1, len(groups) + 1),
             [f"{c}\n{s}" for (c, s), _ in groups],
             rotation=70,

@@ -373,7 +373,7 @@ def run_study(
 
     from cdfbench.controllers import is_applicable
     from cdfbench.controllers.registry import controller_class
-    from cdfbench.report.study_tables import write_study_report
+    from cdfbench.report.study_report import write_study_report
     from cdfbench.studies.tuning import at_edge, choose, configurations
 
     restricted = DEFAULT_ONLY_ON if controllers is None else {}

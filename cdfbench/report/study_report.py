@@ -1,0 +1,210 @@
+"""``reports/study.md`` and ``reports/findings.md`` from the study's files: the tables of
+:mod:`cdfbench.report.study_tables`, the opening of :mod:`cdfbench.report.findings`, the
+figures of :mod:`cdfbench.report.study_figures`."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pandas as pd
+
+from cdfbench.report.findings import (
+    findings_markdown,
+    leaderboard_markdown,
+    leaderboard_rows,
+    primary_family,
+)
+from cdfbench.report.plots import save_figure
+from cdfbench.report.study_figures import plot_difficulty, plot_pareto, plot_profiles
+from cdfbench.report.study_tables import (
+    BARRIER_REFERENCE,
+    EQUAL_RATES,
+    HL_RESAMPLES,
+    NEW_BASELINES,
+    REFERENCE,
+    RESAMPLES,
+    SETTINGS,
+    _num,
+    _pct,
+    _profiles,
+    causes_markdown,
+    controller_summary,
+    navigation_kappa_markdown,
+    pair_level_markdown,
+    paired_markdown,
+    paired_table,
+    summary_markdown,
+    tuning_table,
+)
+
+
+def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> Path:
+    """Write ``reports/study.md`` (tables, figures) and ``reports/findings.md`` (the
+    leaderboard and the findings that open the report) from the study's files; return the
+    path of study.md."""
+    study_dir, reports = Path(study_dir), Path(reports_dir)
+    fig_dir = reports / "figures"
+    runs = pd.read_csv(study_dir / "runs.csv")
+    meta = json.loads((study_dir / "study.json").read_text())
+    tuning_csv = study_dir / "tuning.csv"
+    tuning = pd.read_csv(tuning_csv) if meta["tuned"] and tuning_csv.exists() else None
+    size = meta["size"]
+    for old in fig_dir.glob("study_*.*"):  # figures of an earlier study's systems
+        old.unlink()
+    sections, reported, boards, runs_by_system, setting_of = [], {}, {}, {}, {}
+    for system in dict.fromkeys(runs["system"]):
+        sys_runs = runs[runs["system"] == system]
+        summary = controller_summary(sys_runs)
+        settings = [s for s in SETTINGS if s in set(sys_runs["setting"])]
+        paired = {
+            s: paired_table(sys_runs, s)
+            for s in settings
+            if REFERENCE in set(sys_runs["controller"])
+        }
+        tuned = tuning_table(sys_runs) if "tuned" in settings else None
+        setting_of[system], runs_by_system[system] = settings[-1], sys_runs
+        reported[system] = paired.get(settings[-1])
+        boards[system] = leaderboard_rows(sys_runs, summary, settings[-1])
+        clusters = sys_runs["cluster"].nunique()
+        per = len(sys_runs) // max(1, len(summary))
+        unit = "starts of the one scene" if system == "duffing" else "fields"
+        sized = meta.get("sizes", {}).get(system, size)
+        lines = [
+            f"### {system}",
+            "",
+            f"{per:,} starts per row: "
+            + (
+                f"{sized['fields'] * sized['starts']:,} seeded starts of the paper's scene"
+                if system == "duffing"
+                else f"{sized['fields']} fields x {sized['starts']} starts"
+            )
+            + f", seed {meta['eval_seed']}. Intervals: 95% percentile bootstrap over the "
+            f"{clusters} {unit} ({RESAMPLES} resamples); {EQUAL_RATES}.",
+            "",
+            *summary_markdown(summary),
+            "",
+        ]
+        for setting, table in paired.items():
+            if not len(table):
+                continue
+            lines += [
+                f"Paired, {setting} parameters (differences are {REFERENCE} minus the other). "
+                f"Success by the primary analysis: the interval inverts the sign-flip test "
+                f"across the {unit}, which gives the p; fields differ: those whose mean "
+                f"paired difference is not 0, and which way. Metric columns: Hodges-Lehmann "
+                f"shift [bootstrap 95% CI over the {unit}, {HL_RESAMPLES} resamples] (pairs "
+                f"both reached), the signed-rank p across the {unit}. p-values Holm-adjusted "
+                "within the table:",
+                "",
+                *paired_markdown(table),
+                "",
+                f"Supplementary, pair-level ({setting}): these tests take the {per:,} starts "
+                f"as independent, which the starts of one field are not (they share its "
+                "obstacles), so their p-values overstate the evidence; Holm within the table:",
+                "",
+                *pair_level_markdown(table),
+                "",
+            ]
+        last = settings[-1]
+        versus = [c for c in NEW_BASELINES if c in set(sys_runs["controller"])]
+        if BARRIER_REFERENCE in set(sys_runs["controller"]) and versus:
+            against_clf = paired_table(sys_runs, last, BARRIER_REFERENCE, versus)
+            lines += [
+                f"Paired, {last} parameters, {BARRIER_REFERENCE} against the other baselines "
+                f"(differences are {BARRIER_REFERENCE} minus the other; columns as above):",
+                "",
+                *paired_markdown(against_clf, BARRIER_REFERENCE),
+                "",
+            ]
+        mdds = [m for t in paired.values() if len(t) for m in t["mdd"] if math.isfinite(m)]
+        if mdds:
+            mdd = max(mdds)
+            lines += [
+                f"MDD: the smallest difference in success rate these {per:,} pairs detect at "
+                "alpha 0.05 with power 0.8 by a Wald test with the field bootstrap's standard "
+                "error (2.80 SE; '-' where no pair is discordant); at most "
+                f"{100 * mdd:.1f} pp here: the {clusters} {unit}, not the {per:,} starts, set "
+                "it.",
+                "",
+            ]
+        if tuned is not None and len(tuned):
+            lines += [
+                "Tuned against defaults, each controller on the same starts:",
+                "",
+                *paired_markdown(tuned.rename(columns={"controller": "c"}), "tuned", "c"),
+                "",
+            ]
+        causes = causes_markdown(sys_runs)
+        if causes:
+            lines += [
+                "Failed runs by cause (a trap of rho, a boundary equilibrium, sliding along the "
+                "infeasible set, a periodic tail, creeping, moving, or stopped elsewhere; "
+                "thresholds in `docs/study.md`):",
+                "",
+                *causes,
+                "",
+            ]
+        shown = sys_runs[sys_runs["setting"] == settings[-1]]
+        if system != "duffing":
+            fig = plot_difficulty(shown, f"{system}: success by difficulty ({settings[-1]})")
+            name = save_figure(fig, fig_dir, f"study_difficulty_{system}", formats, dpi)
+            lines += [f"![difficulty {system}](figures/{name})", ""]
+        fig = plot_profiles(_profiles(shown), f"{system}: performance profiles ({settings[-1]})")
+        name = save_figure(fig, fig_dir, f"study_profiles_{system}", formats, dpi)
+        lines += [f"![profiles {system}](figures/{name})", ""]
+        sections += lines
+    head = [
+        *leaderboard_markdown(boards, setting_of),
+        *findings_markdown(primary_family(reported), runs_by_system, setting_of),
+    ]
+    tuning_lines = []
+    if tuning is not None:
+        chosen = tuning[tuning["chosen"]]
+        tuning_lines = [
+            "### Tuning",
+            "",
+            f"Every controller ran {size['budget']} configurations (its defaults and a seeded "
+            f"Latin hypercube over the ranges of `docs/study.md`) on "
+            f"{size['train_fields']} x {size['train_starts']} training starts (seed "
+            f"{meta['train_seed']}); chosen: fewest collisions, then the shortest mean time with "
+            "failures at the horizon. Written to `results/tuned.toml`.",
+            "",
+            "| system | controller | chosen parameters | at a range's edge | training "
+            "success | collisions | mean time, failures at the horizon [s] | the runner-up's "
+            "mean time is longer by [s] |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in chosen.to_dict("records"):
+            params = json.loads(r["params"]) or "defaults"
+            edge = r["at_edge"] if isinstance(r["at_edge"], str) and r["at_edge"] else "-"
+            tuning_lines.append(
+                f"| {r['system']} | {r['controller']} | {params} | {edge} | "
+                f"{_pct(r['success'])} | {r['collisions']} | {_num(r['time_charged'])} | "
+                f"{_num(r['runner_up_gap'])} |"
+            )
+        tuning_lines += [
+            "",
+            "A runner-up within a few hundredths of a second means the training set cannot "
+            "tell the two apart: the tuned row is one good configuration, not a unique optimum.",
+        ]
+        name = save_figure(plot_pareto(tuning), fig_dir, "study_pareto", formats, dpi)
+        tuning_lines += ["", f"![tuning Pareto fronts](figures/{name})", ""]
+    kappa_csv = study_dir / "nav_kappa.csv"
+    kappa_lines = navigation_kappa_markdown(pd.read_csv(kappa_csv)) if kappa_csv.exists() else []
+    body = [
+        "## Comparison study",
+        "",
+        "Every controller on the same (scene, start) pairs, per system; "
+        "columns are defined in `docs/results.md` (study section).",
+        "",
+        *sections,
+        *kappa_lines,
+        *tuning_lines,
+    ]
+    reports.mkdir(parents=True, exist_ok=True)
+    (reports / "findings.md").write_text("\n".join(head) + "\n")
+    path = reports / "study.md"
+    path.write_text("\n".join(body) + "\n")
+    return path
