@@ -276,6 +276,11 @@ def cmd_report(args) -> int:
         raise CdfbenchError(f"{results}: no such results file; run `python -m cdfbench run` first")
     out = args.out or results.parent.parent / "reports"
     print(write_report(results, out, formats=args.format, dpi=args.dpi))
+    if args.latex is not None:
+        from cdfbench.report.latex import write_latex
+
+        for path in write_latex(out, args.latex):
+            print(path)
     return 0
 
 
@@ -799,6 +804,13 @@ def make_parser() -> argparse.ArgumentParser:
         "--out",
         type=_out_dir,
         help="where the report goes (default: reports/ beside the results' directory)",
+    )
+    report.add_argument(
+        "--latex",
+        type=_out_dir,
+        metavar="DIR",
+        help="also write the leaderboard and the primary comparisons as booktabs tables "
+        "(one .tex per system) into DIR, from the study's tables beside the report",
     )
     _figure_options(report)
     report.set_defaults(func=cmd_report)

@@ -60,7 +60,8 @@ def problems(fig) -> list[str]:
     for ax in fig.axes:
         if ax.get_legend() is not None:
             found.append(f"a legend inside the panel {ax.get_title()!r}")
-    columns = {round(ax.get_position().x0, 3) for ax in fig.axes if ax.axison}
+    panels = [ax for ax in fig.axes if ax.axison and getattr(ax, "_colorbar", None) is None]
+    columns = {round(ax.get_position().x0, 3) for ax in panels}
     if len(columns) > MAX_COLUMNS:
         found.append(f"{len(columns)} panels in a row")
     return found
@@ -97,11 +98,45 @@ def test_study_figures(study_runs):
     from cdfbench.report.study_tables import _profiles
 
     assert problems(plot_pareto(pd.read_csv(RESULTS / "study" / "tuning.csv"))) == []
-    for system in ("single_integrator", "duffing"):
+    for system in dict.fromkeys(study_runs["system"]):
         shown = study_runs[(study_runs["system"] == system) & (study_runs["setting"] == "tuned")]
         assert problems(plot_profiles(_profiles(shown), f"{system}: profiles")) == [], system
         if system != "duffing":
             assert problems(plot_difficulty(shown, f"{system}: difficulty")) == [], system
+
+
+@pytest.fixture
+def captured(monkeypatch):
+    """The figures the report writers save, kept instead of written."""
+    import cdfbench.report.robustness_tables as robustness
+    import cdfbench.report.scaling_tables as scaling
+    import cdfbench.report.scene_tables as scenes
+
+    figures = []
+
+    def keep(fig, directory, stem, formats=("png",), dpi=150):
+        figures.append((stem, fig))
+        return f"{stem}.png"
+
+    for module in (robustness, scaling, scenes):
+        monkeypatch.setattr(module, "save_figure", keep)
+    return figures
+
+
+def test_sweep_figures(captured, tmp_path):
+    from cdfbench.report.robustness_tables import write_robustness_report
+    from cdfbench.report.scaling_tables import write_scaling_report
+    from cdfbench.report.scene_tables import write_scene_report
+
+    sweeps = sorted(p for p in (RESULTS / "robustness").glob("*.csv")
+                    if not p.name.endswith(".collisions.csv"))  # fmt: skip
+    write_robustness_report(sweeps, tmp_path / "robustness.md")
+    write_scene_report(sorted((RESULTS / "scene_classes").glob("*.csv")), tmp_path / "s.md")
+    scaling = RESULTS / "scaling"
+    write_scaling_report(scaling / "runs.csv", scaling / "step_cost.csv", tmp_path / "n.md")
+    assert len(captured) >= 5
+    for stem, fig in captured:
+        assert problems(fig) == [], stem
 
 
 def test_every_registered_controller_has_its_own_colour_and_dash():
@@ -111,3 +146,44 @@ def test_every_registered_controller_has_its_own_colour_and_dash():
     styles = {name: controller_style(name) for name in CONTROLLERS}
     assert len({(c, str(d)) for c, d in styles.values()}) == len(styles)
     assert controller_style("some_plugin") not in styles.values()
+
+
+def test_basin_maps(monkeypatch, tmp_path):
+    """The default run's five basin figures, drawn from the committed maps (not recomputed)."""
+    import cdfbench.report.plots as plots
+    import cdfbench.studies.basins as basins
+    from cdfbench.studies.benchmark import write_default_basins
+
+    maps = ROOT / "reports" / "basins"
+
+    def committed(scenario, name, headings="goal", **_):
+        label = scenario.name + ("_random_heading" if headings == "random" else "")
+        return pd.read_csv(maps / f"{label}_{name}.csv")
+
+    monkeypatch.setattr(basins, "basin_map", committed)
+    figures = []
+    monkeypatch.setattr(plots, "save_figure", lambda fig, *a, **k: figures.append(fig) or "f")
+    write_default_basins(tmp_path, jobs=1, log=lambda message: None)
+    assert len(figures) == 5
+    for fig in figures:
+        assert problems(fig) == [], fig.axes[0].get_title()
+
+
+def test_diagnosis_figure(rng):
+    """The diagnosis figure's layout on made-up maps (the maps cost minutes to compute)."""
+    import json
+
+    from cdfbench.bench.suites import suite_scenarios
+    from cdfbench.studies.diagnose import CERTIFIED, design_controller, grid, plot_diagnosis
+
+    scenario = next(s for s in suite_scenarios("random_obstacles", 0)
+                    if s.system.name == "single_integrator")  # fmt: skip
+    xy, shape, free = grid(scenario, 20)
+    maps = {name: rng.normal(size=len(xy)) for name in CERTIFIED}
+    maps["_grid"] = (xy, shape, free, rng.random(len(xy)) < 0.1)
+    points = [{"kind": "maximum", "x": json.dumps([2.0, 0.6])},
+              {"kind": "saddle", "x": json.dumps([3.0, 1.0])}]  # fmt: skip
+    result = {"maps": maps, "points": points, "density": design_controller(scenario,
+              "qp_cdf").density,  # fmt: skip
+              "summary": {f"certificate_fails_{n}": 0.1 for n in CERTIFIED}}
+    assert problems(plot_diagnosis(scenario, result)) == []

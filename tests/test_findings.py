@@ -109,3 +109,32 @@ def test_a_tie_at_the_top_has_no_leader():
 )  # fmt: skip
 def test_speed_regimes(name, regime):
     assert speed_regime(name) == regime
+
+
+def test_latex_tables_are_booktabs_and_escaped(tmp_path):
+    from cdfbench.exceptions import CdfbenchError
+    from cdfbench.report.latex import write_latex
+    from cdfbench.report.study_report import COMPARISON_COLUMNS, LEADERBOARD_COLUMNS
+
+    with pytest.raises(CdfbenchError, match="run `python -m cdfbench study`"):
+        write_latex(tmp_path, tmp_path / "tex")
+    board = pd.DataFrame(
+        [["single_integrator", "tuned", "qp_cdf", 0.953, 0.893, 0.998, 0.0, 0.071, 8.41,
+          "nominal", 0.082, 1.6, False],
+         ["single_integrator", "tuned", "apf", 1.0, 0.929, 1.0, 0.0, 0.071, 5.69,
+          "saturated", 0.057, 0.56, False]], columns=LEADERBOARD_COLUMNS)  # fmt: skip
+    board.to_csv(tmp_path / "leaderboard.csv", index=False)
+    comparisons = pd.DataFrame(
+        [["single_integrator", "clf_cbf_qp", 1000, 0.953, 1.0, -0.047, -0.102, 0.0, 50, 0, 4,
+          0.125, 1.0, 0, 47, 5.3e-13]], columns=COMPARISON_COLUMNS)  # fmt: skip
+    comparisons.to_csv(tmp_path / "comparisons.csv", index=False)
+    written = write_latex(tmp_path, tmp_path / "tex")
+    assert [p.name for p in written] == ["leaderboard_single_integrator.tex",
+                                         "comparisons_single_integrator.tex"]  # fmt: skip
+    for path in written:
+        tex = path.read_text()
+        assert all(rule in tex for rule in ("\\toprule", "\\midrule", "\\bottomrule"))
+        assert "single\\_integrator" in tex and "\\begin{table}" in tex
+    assert "qp\\_cdf" in written[0].read_text() and "8.41 (N)" in written[0].read_text()
+    assert "-4.7 [-10.2, +0.0]" in written[1].read_text()
+    assert "4 of 50 (0 / 4)" in written[1].read_text()

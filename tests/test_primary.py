@@ -9,7 +9,7 @@ from scipy import stats
 
 from cdfbench.report.primary import (
     RESAMPLES,
-    _Flips,
+    SignFlipNull,
     compare_fields,
     field_means,
     sign_flip_interval,
@@ -47,9 +47,10 @@ def test_monte_carlo_p_agrees_with_scipys_within_its_error(rng):
 
 def test_the_interval_evaluates_scipys_p_at_every_shift(rng):
     means = np.round(rng.normal(-0.1, 0.3, 11), 2)
-    flips = _Flips(means, seed=0)
+    means[:3] = 0.0  # zero fields enter through their binomial
+    null = SignFlipNull(means, seed=0)
     for mu in (-0.4, -0.1, -0.03, 0.0, 0.02, 0.3):
-        assert flips.p(mu) == pytest.approx(scipy_p(means - mu), rel=1e-12), mu
+        assert null.p(mu) == pytest.approx(scipy_p(means - mu), rel=1e-12), mu
 
 
 def test_four_fields_of_fifty_give_p_one_eighth_and_an_interval_reaching_zero():
@@ -90,3 +91,33 @@ def test_compare_fields_counts_the_fields_each_way():
     assert result.difference == pytest.approx(np.mean(field_means(clusters, a - b)))
     same = compare_fields(clusters, a, a)
     assert same.differing == 0 and same.p == 1.0 and np.isnan(same.low) and np.isnan(same.high)
+
+
+def test_the_interval_holds_zero_exactly_when_the_test_does_not_reject(rng):
+    """The interval inverts the test that is reported: two configurations of 50 fields
+    near p = 0.05 (a reviewer's counterexamples to an interval built on other draws), and
+    random ones."""
+    first = np.zeros(50)
+    first[:11] = np.array([15, -11, -11, -19, -1, -6, -13, 3, -11, -7, -19]) / 20
+    second = np.zeros(50)
+    second[:13] = np.array([-8, 12, -20, 16, -8, -8, -11, -8, -15, -14, 5, -20, -13]) / 20
+    cases = [first, second]
+    for _ in range(30):
+        means = np.zeros(50)
+        k = int(rng.integers(3, 25))
+        means[:k] = rng.integers(-20, 10, k) / 20
+        cases.append(means)
+    for means in cases:
+        p, _ = sign_flip_p(means)
+        low, high = sign_flip_interval(means)
+        holds_zero = low <= 1e-9 and high >= -1e-9  # bisection resolution
+        assert holds_zero == (p > 0.05), (p, low, high)
+
+
+def test_the_interval_does_not_depend_on_the_fields_order(rng):
+    means = np.zeros(50)
+    means[:20] = rng.integers(-20, 5, 20) / 20  # 20 differ: Monte Carlo
+    first = sign_flip_interval(means)
+    for _ in range(3):
+        assert sign_flip_interval(rng.permutation(means)) == pytest.approx(first, abs=1e-12)
+

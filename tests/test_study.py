@@ -100,11 +100,12 @@ def test_the_report_opens_with_findings_computed_from_the_runs(tiny_study):
                                values="success").groupby("cluster").mean()  # fmt: skip
     delta = per_field["qp_cdf"] - per_field["clf_cbf_qp"]
     k, n = int((delta != 0).sum()), len(delta)
-    assert f"{k} of {n} fields differ ({int((delta > 0).sum())} favour qp_cdf" in findings
-    bullets = [line for line in findings.splitlines() if line.startswith("- ")]
+    assert f"{k} of {n} fields differ" in findings or (k == 0 and "no field differs" in findings)
+    bullets = [line for line in findings.splitlines() if re.match(r"- \*\*[a-z_]+\*\*, ", line)]
     assert 0 < len(bullets) <= 12
-    assert all("sign-flip p =" in b and "differ" in b for b in bullets)
-    assert "McNemar" not in findings and "Holm over the" in findings
+    comparisons = [b for b in bullets if "safety" not in b]
+    assert all((re.search(r"p (=|<=) ", b) and "Holm" in b) or "differs" in b for b in comparisons)
+    assert "McNemar" not in findings and "one family" in findings
     study = (tiny_study / "reports" / "study.md").read_text()
     for figure in ("study_pareto.png", "study_difficulty_single_integrator.png",
                    "study_profiles_duffing.png"):  # fmt: skip

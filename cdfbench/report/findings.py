@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from cdfbench.report.paired import holm
-from cdfbench.report.primary import compare_fields
+from cdfbench.report.primary import RESAMPLES, compare_fields
 from cdfbench.report.study_tables import (
     GUARDED,
     REFERENCE,
@@ -63,49 +63,86 @@ def primary_family(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
 
 
 def _differing_fields(runs: pd.DataFrame, a: str, b: str, setting: str) -> str:
-    """'field 3: 0% / 100%, ...' for the few fields where a and b differ (at most 5)."""
+    """' (fields 3: 90% vs 100%, ...)' for the few fields where a and b differ (at most 5)."""
     pairs = _pairs(runs, a, b, setting, setting)
     rates = pairs.groupby("cluster")[["success_a", "success_b"]].mean()
     differ = rates[rates["success_a"] != rates["success_b"]]
     if not 0 < len(differ) <= 5:
         return ""
     cells = ", ".join(
-        f"{c}: {_pct(r.success_a)} / {_pct(r.success_b)}" for c, r in differ.iterrows()
+        f"{c}: {_pct(r.success_a)} vs {_pct(r.success_b)}" for c, r in differ.iterrows()
     )
-    return f" ({a} / {b} success in those {unit_label(runs)}: {cells})"
+    return f" ({unit_label(runs)} {cells})"
 
 
 def unit_label(runs: pd.DataFrame) -> str:
     return unit(str(runs["system"].iloc[0])) if "system" in runs and len(runs) else "fields"
 
 
-def finding(r: dict, runs: pd.DataFrame, setting: str, family_size: int) -> str:
+MONTE_CARLO_FLOOR = 2.0 / (RESAMPLES + 1)  # the smallest two-sided Monte Carlo p
+
+
+def p_text(p: float, exact: bool) -> str:
+    """'p = 0.125', or the Monte Carlo floor as the bound it is."""
+    if not exact and p <= MONTE_CARLO_FLOOR * (1 + 1e-9):
+        return f"p <= {fmt_p(MONTE_CARLO_FLOOR)} (the Monte Carlo floor)"
+    return f"p = {fmt_p(p)}"
+
+
+def finding(r: dict, runs: pd.DataFrame, setting: str) -> str:
     """One finding: the effect, its interval, k of n clusters, the cluster-level p."""
     system, b = r["system"], r["against"]
     u = unit(system)
     k = r["fields_a"] + r["fields_b"]
-    interval = (
-        f"[{_pp(r['difference_lo'])}, {_pp(r['difference_hi'])}]"
-        if math.isfinite(r["difference_lo"])
-        else "(no interval: no field differs)"
+    if not k:
+        return (
+            f"**{system}**, {REFERENCE} vs {b}: {_pct(r['success_a'])} vs "
+            f"{_pct(r['success_b'])} of {r['n']:,} starts ({setting}); no {u[:-1]} differs."
+        )
+    interval = f"[{_pp(r['difference_lo'])}, {_pp(r['difference_hi'])}]"
+    ways = (
+        f"all favouring {b if r['fields_b'] else REFERENCE}"
+        if not (r["fields_a"] and r["fields_b"])
+        else f"{r['fields_a']} favouring {REFERENCE}, {r['fields_b']} {b}"
     )
+    floor = 2.0 ** (1 - k)
+    limit = f"; {k} {u} cannot give p below {fmt_p(floor)}" if floor > ALPHA else ""
     verdict = "separated" if r["p_family"] < ALPHA else "not separated"
-    detail = _differing_fields(runs, REFERENCE, b, setting) if k else ""
+    exact = bool(r.get("p_success_exact", True))
     return (
-        f"**{system}**: {REFERENCE} reached {_pct(r['success_a'])} and {b} "
-        f"{_pct(r['success_b'])} of {r['n']:,} paired starts ({setting}): "
-        f"{_pp(r['difference'])} pp {interval}; {k} of {r['fields']} {u} differ "
-        f"({r['fields_a']} favour {REFERENCE}, {r['fields_b']} {b}){detail}; sign-flip "
-        f"p = {fmt_p(r['p_success_fields'])} across {u}, {fmt_p(r['p_family'])} after Holm "
-        f"over the {family_size} comparisons: **{verdict}**."
+        f"**{system}**, {REFERENCE} vs {b}: {_pct(r['success_a'])} vs {_pct(r['success_b'])} "
+        f"of {r['n']:,} starts ({setting}), {_pp(r['difference'])} pp {interval}; {k} of "
+        f"{r['fields']} {u} differ, {ways}{_differing_fields(runs, REFERENCE, b, setting)}; "
+        f"{p_text(r['p_success_fields'], exact)}{limit}, Holm "
+        f"{fmt_p(r['p_family'])}: **{verdict}**."
     )
 
 
-def select_findings(family: pd.DataFrame) -> pd.DataFrame:
-    """At most ``MAX_FINDINGS`` rows: each system's QP-CDF against its barrier filter, then
-    the others by evidence (separated first) and effect size, all in that order."""
-    if not len(family):
-        return family
+def collision_findings(boards: dict[str, list[dict]]) -> list[str]:
+    """Every controller but the obstacle-blind nominal that collided, where the controller
+    (not a heading law's guard) is responsible for safety."""
+    found = []
+    for system, rows in boards.items():
+        if system in GUARDED:
+            continue
+        blind = next((r for r in rows if r["controller"] == OBSTACLE_BLIND), None)
+        for r in rows:
+            if r["controller"] == OBSTACLE_BLIND or not r["collided"] > 0:
+                continue
+            than = f" (the obstacle-blind nominal: {_pct(blind['collided'])})" if blind else ""
+            found.append(
+                f"**{system}**, safety: {r['controller']} collided from {_pct(r['collided'])} "
+                f"[{_pct(r['collided_lo'])}, {_pct(r['collided_hi'])}] of {r['n']:,} "
+                f"starts{than}."
+            )
+    return found
+
+
+def select_findings(family: pd.DataFrame, budget: int = MAX_FINDINGS) -> pd.DataFrame:
+    """At most ``budget`` rows: each system's QP-CDF against its barrier filter, and the
+    other comparisons; all ranked by evidence (separated first), then effect size."""
+    if not len(family) or budget <= 0:
+        return family.iloc[:0]
     ranked = family.assign(
         separated=family["p_family"] < ALPHA, effect=family["difference"].abs()
     ).sort_values(["separated", "effect"], ascending=[False, False], kind="stable")
@@ -115,32 +152,42 @@ def select_findings(family: pd.DataFrame) -> pd.DataFrame:
         if barrier is not None:
             headline.append(group.index[group["against"] == barrier][0])
     rest = [i for i in ranked.index if i not in headline]
-    chosen = set(headline[:MAX_FINDINGS]) | set(rest[: max(0, MAX_FINDINGS - len(headline))])
+    chosen = set(headline[:budget]) | set(rest[: max(0, budget - len(headline))])
     return ranked.loc[[i for i in ranked.index if i in chosen]]
 
 
-def findings_markdown(family: pd.DataFrame, runs_by_system: dict, setting_of: dict) -> list[str]:
-    """The Findings section: the method once, then the bullets."""
+def findings_markdown(family: pd.DataFrame, runs_by_system: dict, setting_of: dict,
+                      boards: dict | None = None) -> list[str]:  # fmt: skip
+    """The Findings section: how to read them, once, then the bullets."""
     if not len(family):
         return ["## Findings", "", "No comparison of QP-CDF with a baseline was run.", ""]
-    chosen = select_findings(family)
+    safety = collision_findings(boards or {})[:MAX_FINDINGS]
+    chosen = select_findings(family, MAX_FINDINGS - len(safety))
+    separated = int((family["p_family"] < ALPHA).sum())
+    shown = int((chosen["p_family"] < ALPHA).sum())
     lines = [
         "## Findings",
         "",
-        "Generated from `results/study/runs.csv` (`python -m cdfbench study`). Each compares "
-        f"{REFERENCE}'s success with a baseline's on the same starts. The unit of evidence is "
-        "the field (for the Duffing's one scene, the start): the interval inverts the "
-        "sign-flip test across fields, and the p-value is that test (exact over the fields "
-        "that differ, up to 16; Monte Carlo beyond), Holm-adjusted over all "
-        f"{len(family)} comparisons of {REFERENCE} with a baseline in the study, one "
-        "family. `docs/study.md` declares the analysis; pair-level tests are in "
-        "`study.md`, supplementary.",
+        f"Generated from `results/study/runs.csv`; the analysis is declared in "
+        f"`docs/study.md`. Each finding compares {REFERENCE}'s success with a baseline's on "
+        "the same starts. How to read them:",
+        "",
+        "- **The unit of evidence is the field** (the Duffing's one scene: the start). "
+        '"k of n fields differ" counts the fields whose success differs at all.',
+        "- **p** is the sign-flip test across those fields (exact up to 16 of them, Monte "
+        "Carlo with 9,999 draws beyond, whose smallest p is 2.0e-04). With k fields the "
+        "smallest possible p is 2^(1-k): 3, 4 or 5 fields that all favour one side give "
+        "0.25, 0.125 or 0.0625, so they can never be separated, however large the effect.",
+        f"- **Holm** adjusts p over all {len(family)} comparisons of {REFERENCE} with a "
+        "baseline (one family); **separated** means Holm p < 0.05. The intervals (95%, the "
+        "test inverted) are per comparison, not adjusted.",
+        f"- {separated} of the {len(family)} comparisons are separated; {shown} of them "
+        "are shown below, with each system's comparison with its barrier filter.",
         "",
     ]
+    lines += [f"- {text}" for text in safety]
     for r in chosen.to_dict("records"):
-        lines.append(
-            "- " + finding(r, runs_by_system[r["system"]], setting_of[r["system"]], len(family))
-        )
+        lines.append("- " + finding(r, runs_by_system[r["system"]], setting_of[r["system"]]))
     left = len(family) - len(chosen)
     if left:
         lines += [
@@ -190,6 +237,27 @@ def mark_best(boards: dict[str, list[dict]]) -> int:
     return len(tests)
 
 
+def _leader_note(rows: list[dict]) -> str:
+    """Under a table: whom the leader was tested against, and whether it separated."""
+    leader = next((r for r in rows if r["leader"]), None)
+    if leader is None:
+        return "Tied at the top: no leader to test."
+    if leader["best"]:
+        return f"{leader['controller']} is separated from every other controller."
+    if len(rows) < 2:
+        return "One controller: nothing to compare."
+    weakest = max((r for r in rows if not r["leader"]),
+                  key=lambda r: r.get("p_best_holm", math.nan))  # fmt: skip
+    return (
+        f"{leader['controller']} leads but is not separated from "
+        f"{weakest['controller']} (Holm p {fmt_p(weakest.get('p_best_holm', math.nan))})."
+    )
+
+
+def _clearance(x: float) -> str:
+    return "0" if math.isfinite(x) and abs(x) < 1e-9 else _num(x)  # a guard's 1e-13: 0
+
+
 def leaderboard_markdown(boards: dict[str, list[dict]], settings: dict[str, str]) -> list[str]:
     family = mark_best(boards)
     lines = [
@@ -197,33 +265,35 @@ def leaderboard_markdown(boards: dict[str, list[dict]], settings: dict[str, str]
         "",
         "Per system, every controller with its tuned parameters (its defaults where the study "
         "did not tune), on the same starts. Success and collisions with 95% intervals over "
-        "the fields (for collisions, the upper bound). **Best** marks the highest success "
-        "rate only where the sign-flip test across fields separates it from every other "
-        f"controller (Holm over the {family} such tests, 0.05); ties and unseparated leaders "
-        "are not marked. Time to goal is the median over the runs that reached, and compares "
-        "only within one speed regime: N tracks the LQR nominal (its speed falls near the "
-        "goal; no filter tunes that gain), S moves at a tuned gain rescaled to the input "
-        "bound.",
+        "the fields (a percentile bootstrap; at 0% and 100%, the exact interval with each "
+        "field counted once, which is wider). **Best** marks the highest success rate only "
+        "where the sign-flip test across fields separates it from every other controller "
+        f"(Holm over the {family} such tests, 0.05). Time to goal: the median over the runs "
+        "that reached (their number in brackets); compare it only within one speed regime: "
+        "N runs at the LQR nominal's gain, which slows near the goal (no filter tunes it), "
+        "S at a tuned gain held at the input limit.",
         "",
     ]
     for system, rows in boards.items():
         lines += [
             f"### {system} ({settings[system]})",
             "",
-            "| controller | success | collisions (95% upper bound) | time to goal, median "
-            "of reached [s] (regime) | min clearance, median | compute per step [us] |",
+            "| controller | success | collisions [95% interval's upper end] | time to goal, "
+            "median [s] (runs; regime) | min clearance, median | compute per step [us] |",
             "|---|---|---|---|---|---|",
         ]
-        for r in sorted(rows, key=lambda r: -r["success"]):
+        for r in sorted(rows, key=lambda r: (-r["success"], r["controller"])):
             success = f"{_pct(r['success'])} [{_pct(r['success_lo'])}, {_pct(r['success_hi'])}]"
             if r["best"]:
                 success = f"**{success} best**"
             mark = REGIME_MARKS.get(r["regime"], "?")
             lines.append(
                 f"| {r['controller']} | {success} | {_pct(r['collided'])} "
-                f"(<= {_pct(r['collided_hi'])}) | {_num(r['time_success_median'])} ({mark}) | "
-                f"{_num(r['min_clearance_median'])} | {_num(r['step_time_us'])} |"
+                f"[{_pct(r['collided_hi'])}] | {_num(r['time_success_median'])} "
+                f"({r['n_success']:,}; {mark}) | {_clearance(r['min_clearance_median'])} | "
+                f"{_num(r['step_time_us'])} |"
             )
+        lines += ["", _leader_note(rows)]
         if system in GUARDED:
             lines += ["", f"Collisions{GUARDED[system]}."]
         lines.append("")

@@ -29,7 +29,7 @@ from scipy import stats
 EXACT_FIELDS = 16  # up to 2**16 sign patterns are enumerated; Monte Carlo beyond
 RESAMPLES = 9999  # Monte Carlo sign patterns (scipy's default)
 LEVEL = 0.95
-BISECTIONS = 60  # halvings of the bracket of each interval bound
+BISECTIONS = 40  # halvings of the bracket of each bound: 1e-12 of a rate difference
 
 
 @dataclass(frozen=True)
@@ -68,14 +68,14 @@ def _sum(x, axis=-1):
 def sign_flip_p(means, *, seed: int = 0) -> tuple[float, bool]:
     """Two-sided p of the sign-flip test of sum(means) = 0, and whether it was exact.
     Only the nonzero means take part (a zero is the same under either sign). Exact:
-    ``scipy.stats.permutation_test``; Monte Carlo: the same test on fixed seeded patterns
-    (:class:`_Flips`; scipy's takes 3 s for 600 fields, and the study asks hundreds)."""
+    ``scipy.stats.permutation_test``; Monte Carlo: :class:`SignFlipNull` at mu = 0, the
+    null the interval inverts (scipy's takes 3 s for 600 fields, the study asks hundreds)."""
     nonzero = np.asarray(means, dtype=float)
     nonzero = nonzero[nonzero != 0.0]
     if nonzero.size < 2:  # scipy needs two; one sign flip gives p = 2 * 1/2
         return 1.0, True
     if nonzero.size > EXACT_FIELDS:
-        return _Flips(nonzero, seed).p(0.0), False
+        return SignFlipNull(nonzero, seed).p(0.0), False
     result = stats.permutation_test(
         (nonzero,),
         _sum,
@@ -87,40 +87,51 @@ def sign_flip_p(means, *, seed: int = 0) -> tuple[float, bool]:
     return float(result.pvalue), True
 
 
-class _Flips:
-    """p(mu) of the sign-flip test of means - mu over a fixed set of sign patterns (every
-    pattern for at most ``EXACT_FIELDS`` means, else ``RESAMPLES`` seeded ones), so that the
-    interval's bisection evaluates each mu in O(patterns), not by a fresh
-    ``permutation_test``: ``tests/test_primary.py`` checks it equals scipy's p at every mu
-    it tries. The p-value is scipy's: twice the smaller one-sided p, the observed
-    statistic counted among the Monte Carlo ones, ties within a relative 100 eps."""
+class SignFlipNull:
+    """The null distribution of T(mu) = sum_f s_f (m_f - mu) over random signs s_f, and
+    the two-sided p(mu) of the observed sum_f (m_f - mu), scipy's definition (twice the
+    smaller one-sided p; ties within 100 eps of the observed; in Monte Carlo the observed
+    counted among the draws).
+
+    The k nonzero means take every sign pattern (k <= ``EXACT_FIELDS``) or ``RESAMPLES``
+    seeded ones, assigned to the means in sorted order (so the labels of the fields do not
+    matter); the z zero means enter exactly: they add -mu (2B - z) with B ~ Binomial(z, 1/2).
+    At mu = 0 this is the test :func:`sign_flip_p` reports, so the interval holds 0 exactly
+    when that test does not reject. p(mu) is unimodal in mu (each one-sided p is monotone),
+    so the accepted set is an interval and bisection finds its edges."""
 
     def __init__(self, means: np.ndarray, seed: int):
-        n = means.size
-        self.exact = n <= EXACT_FIELDS
+        means = np.asarray(means, dtype=float)
+        nonzero = np.sort(means[means != 0.0])
+        k, self.z, self.n = nonzero.size, int(np.sum(means == 0.0)), means.size
+        self.exact = k <= EXACT_FIELDS
         if self.exact:
-            patterns = (np.arange(2**n)[:, None] >> np.arange(n)) & 1
+            patterns = (np.arange(2**k)[:, None] >> np.arange(k)) & 1
         else:
-            patterns = np.random.default_rng(seed).integers(
-                0, 2, size=(RESAMPLES, n), dtype=np.int8
-            )
+            rng = np.random.default_rng(seed)
+            patterns = rng.integers(0, 2, size=(RESAMPLES, k), dtype=np.int8)
         signs = (1 - 2 * patterns).astype(np.int8)
-        self.null_at_0 = signs @ means  # sum_f s_f m_f
-        self.sign_sums = signs.sum(
-            axis=1, dtype=np.int64
-        )  # sum_f s_f: the null moves by -mu times this
-        self.total, self.n = float(means.sum()), n
+        b = np.arange(self.z + 1)
+        w = stats.binom.pmf(b, self.z, 0.5)
+        b, w = b[w > 1e-18], w[w > 1e-18]  # the tails past 1e-18 change no p printed
+        self.a = (signs @ nonzero)[:, None]  # sum of s_f m_f over the nonzero fields
+        # sum of every s_f: the nonzero fields' and 2B - z of the zero fields'
+        self.t = signs.sum(axis=1, dtype=np.int64)[:, None] + (2 * b - self.z)[None, :]
+        self.w = w  # P(B = b)
+        self.patterns = signs.shape[0]
+        self.total = float(nonzero.sum())
 
     def p(self, mu: float) -> float:
         observed = self.total - self.n * mu
-        null = self.null_at_0 - mu * self.sign_sums
-        tol = 100 * np.finfo(float).eps * max(abs(observed), 1.0)
-        less, greater = np.sum(null <= observed + tol), np.sum(null >= observed - tol)
+        null = self.a - mu * self.t
+        gamma = 100 * np.finfo(float).eps * abs(observed)
+        less = float(np.count_nonzero(null <= observed + gamma, axis=0) @ self.w)
+        greater = float(np.count_nonzero(null >= observed - gamma, axis=0) @ self.w)
         if self.exact:
-            one_sided = min(less, greater) / null.size
+            one_sided = min(less, greater) / self.patterns
         else:
-            one_sided = (min(less, greater) + 1) / (null.size + 1)
-        return float(min(1.0, 2.0 * one_sided))
+            one_sided = (min(less, greater) + 1.0) / (self.patterns + 1.0)
+        return min(1.0, 2.0 * one_sided)
 
 
 def sign_flip_interval(means, *, bounds=(-1.0, 1.0), level=LEVEL, seed=0):
@@ -131,17 +142,17 @@ def sign_flip_interval(means, *, bounds=(-1.0, 1.0), level=LEVEL, seed=0):
     means = np.asarray(means, dtype=float)
     if means.size < 2:
         return math.nan, math.nan
-    flips = _Flips(means, seed)
+    null = SignFlipNull(means, seed)
     alpha = 1.0 - level
     estimate = float(means.mean())
 
     def edge(outer: float) -> float:
-        if flips.p(outer) > alpha:
+        if null.p(outer) > alpha:
             return outer
         inside, outside = estimate, outer  # p(inside) > alpha >= p(outside)
         for _ in range(BISECTIONS):
             middle = 0.5 * (inside + outside)
-            if flips.p(middle) > alpha:
+            if null.p(middle) > alpha:
                 inside = middle
             else:
                 outside = middle

@@ -145,28 +145,33 @@ def plot_rates(summary: pd.DataFrame, title: str):
     controller (and per value of a second), with the scene-resampled 95% intervals."""
     from matplotlib.figure import Figure
 
+    from cdfbench.report.plots import controller_colour, controller_dash
+    from cdfbench.report.study_figures import figure_legend
+
     levels = level_columns_of_summary(summary)
     first, rest = levels[0], levels[1:]
-    fig = Figure(figsize=(9.0, 3.4), layout="constrained")
+    fig = Figure(figsize=(9.0, 3.9), layout="constrained")
     axes = fig.subplots(1, 2)
     values = sorted(summary[first].unique(), key=_order)
     position = {v: i for i, v in enumerate(values)}
     for key, g in summary.groupby([*rest, "controller"], sort=False):
-        label = " ".join(str(k) for k in (key if isinstance(key, tuple) else (key,)))
+        key = key if isinstance(key, tuple) else (key,)
+        label, controller = " ".join(str(k) for k in key), key[-1]
         g = g.sort_values(first, key=lambda s: s.map(position))
         x = g[first].map(position).to_numpy(float)
         for ax, column in zip(axes, ("collided", "success")):
             mean = g[column].to_numpy(float)
             low = np.nan_to_num(mean - g[f"{column}_lo"].to_numpy(float))
             high = np.nan_to_num(g[f"{column}_hi"].to_numpy(float) - mean)
-            ax.errorbar(x, mean, yerr=[low, high], marker="o", capsize=3, label=label)
+            ax.errorbar(x, mean, yerr=[low, high], marker="o", ms=3, capsize=3, label=label,
+                        color=controller_colour(controller), ls=controller_dash(controller))
     for ax, name in zip(axes, ("collision rate", "success rate")):
         ax.set_xticks(range(len(values)), [str(v) for v in values])
         ax.set(xlabel=first, ylabel=name, ylim=(-0.03, 1.03))
         ax.grid(alpha=0.3)
     axes[0].axhline(THRESHOLD, color="0.5", lw=0.8, ls=":")
-    axes[1].legend(fontsize=8)
     fig.suptitle(title, fontsize=9)
+    figure_legend(fig)
     return fig
 
 

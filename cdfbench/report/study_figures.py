@@ -62,10 +62,10 @@ def plot_pareto(tuning: pd.DataFrame) -> Figure:
     return fig
 
 
-def figure_legend(fig, columns: int = 6) -> None:
+def figure_legend(fig, columns: int = 6, extra=()) -> None:
     """One legend for the whole figure, below the panels (outside every data area), of
-    the labels the panels drew, each once."""
-    seen = {}
+    the labels the panels drew, each once, and of the ``extra`` handles."""
+    seen = {h.get_label(): h for h in extra}
     for ax in fig.axes:
         for handle, label in zip(*ax.get_legend_handles_labels()):
             seen.setdefault(label, handle)

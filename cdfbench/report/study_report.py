@@ -95,8 +95,8 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
                 f"across the {unit}, which gives the p; fields differ: those whose mean "
                 f"paired difference is not 0, and which way. Metric columns: Hodges-Lehmann "
                 f"shift [bootstrap 95% CI over the {unit}, {HL_RESAMPLES} resamples] (pairs "
-                f"both reached), the signed-rank p across the {unit}. p-values Holm-adjusted "
-                "within the table:",
+                f"both reached), the signed-rank p across the {unit}. Holm within the table, "
+                "per kind (the success tests; the metrics' tests; the pair-level tests):",
                 "",
                 *paired_markdown(table),
                 "",
@@ -155,9 +155,10 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
         name = save_figure(fig, fig_dir, f"study_profiles_{system}", formats, dpi)
         lines += [f"![profiles {system}](figures/{name})", ""]
         sections += lines
+    family = primary_family(reported)
     head = [
         *leaderboard_markdown(boards, setting_of),
-        *findings_markdown(primary_family(reported), runs_by_system, setting_of),
+        *findings_markdown(family, runs_by_system, setting_of, boards),
     ]
     tuning_lines = []
     if tuning is not None:
@@ -204,7 +205,25 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
         *tuning_lines,
     ]
     reports.mkdir(parents=True, exist_ok=True)
+    write_opening_tables(boards, setting_of, family, reports)
     (reports / "findings.md").write_text("\n".join(head) + "\n")
     path = reports / "study.md"
     path.write_text("\n".join(body) + "\n")
     return path
+
+
+LEADERBOARD_COLUMNS = ["system", "setting", "controller", "success", "success_lo", "success_hi",
+                       "collided", "collided_hi", "time_success_median", "regime",
+                       "min_clearance_median", "step_time_us", "best"]  # fmt: skip
+COMPARISON_COLUMNS = ["system", "against", "n", "success_a", "success_b", "difference",
+                      "difference_lo", "difference_hi", "fields", "fields_a", "fields_b",
+                      "p_success_fields", "p_family", "a_only", "b_only", "p_success"]  # fmt: skip
+
+
+def write_opening_tables(boards, settings, family, reports: Path) -> None:
+    """The leaderboard and the primary family as data (``leaderboard.csv``,
+    ``comparisons.csv``), for ``report --latex`` and anyone re-deriving the findings."""
+    rows = [{"system": s, "setting": settings[s], **r} for s, rs in boards.items() for r in rs]
+    board = pd.DataFrame(rows).reindex(columns=LEADERBOARD_COLUMNS)
+    board.to_csv(reports / "leaderboard.csv", index=False)
+    family.reindex(columns=COMPARISON_COLUMNS).to_csv(reports / "comparisons.csv", index=False)

@@ -57,7 +57,8 @@ def _pct(x: float) -> str:
 
 
 def _pp(x: float) -> str:
-    return f"{100 * x:+.1f}" if math.isfinite(x) else "-"
+    """Points with a sign; a value that rounds to 0 is +0.0 (never -0.0)."""
+    return f"{round(100 * x, 1) + 0.0:+.1f}" if math.isfinite(x) else "-"
 
 
 def _num(x: float, spec: str = ".3g") -> str:
@@ -169,16 +170,20 @@ def paired_table(runs: pd.DataFrame, setting: str, reference: str = REFERENCE,
     if not rows:
         return pd.DataFrame()
     table = pd.DataFrame(rows)
-    _holm_columns(table, P_COLUMNS)
+    _holm_families(table)
     return table
 
 
-P_COLUMNS = [
-    "p_success",
-    "p_success_fields",
-    *(f"p_{c}" for c in METRICS),
-    *(f"p_{c}_fields" for c in METRICS),
-]
+P_FAMILIES = (  # Holm within a table, per family: the tests of one kind of evidence
+    ["p_success_fields"],  # the primary test across fields
+    [f"p_{c}_fields" for c in METRICS],  # the metrics across fields
+    ["p_success", *(f"p_{c}" for c in METRICS)],  # the pair-level tests (supplementary)
+)
+
+
+def _holm_families(table: pd.DataFrame) -> None:
+    for columns in P_FAMILIES:
+        _holm_columns(table, columns)
 
 
 def tuning_table(runs: pd.DataFrame) -> pd.DataFrame:
@@ -190,7 +195,7 @@ def tuning_table(runs: pd.DataFrame) -> pd.DataFrame:
     if not rows:
         return pd.DataFrame()
     table = pd.DataFrame(rows)
-    _holm_columns(table, P_COLUMNS)
+    _holm_families(table)
     return table
 
 

@@ -184,9 +184,11 @@ def outcome_fractions(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 def plot_basin(frame: pd.DataFrame, scenario, title: str = "", ax=None, traps=None,
-               infeasible=None):  # fmt: skip
+               infeasible=None, legend: bool = True):  # fmt: skip
     """The map coloured by outcome, obstacles and target drawn, stall points marked; the
-    density's traps (red X) and QP-CDF's infeasible set (hatched) when given."""
+    density's traps (red X) and QP-CDF's infeasible set (hatched) when given. Its legend
+    inside the panel (``legend``), or its handles left on ``ax.basin_handles`` for one
+    figure legend outside the panels."""
     from matplotlib.colors import ListedColormap
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
@@ -238,8 +240,11 @@ def plot_basin(frame: pd.DataFrame, scenario, title: str = "", ax=None, traps=No
         ax.contourf(xs, ys, infeasible.reshape(len(ys), len(xs)).astype(float), levels=[0.5, 1.5],
                     colors="none", hatches=["////"], zorder=7)  # fmt: skip
         handles.append(Patch(facecolor="none", hatch="////", label="QP-CDF infeasible"))
-    ax.legend(handles=handles, fontsize=7, loc="upper left", framealpha=0.8)
-    ax.set(title=title, xlabel="$x_1$", ylabel="$x_2$")
+    if legend:
+        ax.legend(handles=handles, fontsize=7, loc="upper left", framealpha=0.8)
+    ax.basin_handles = handles
+    ax.set_title(title, fontsize=9)
+    ax.set(xlabel="$x_1$", ylabel="$x_2$")
     return fig if fig is not None else ax.figure
 
 
@@ -328,8 +333,11 @@ def write_basins(
         frame.to_csv(out / "basins" / f"{label}_{name}.csv", index=False)
         provenance.record(out / "basins" / f"{label}_{name}.csv")
         maps[name] = (frame, res)
-    fig = Figure(figsize=(4.6 * len(maps), 4.4), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(1, len(maps)))
+    from cdfbench.report.plots import MAX_COLUMNS, panel_grid
+
+    cols = min(MAX_COLUMNS, len(maps))
+    fig = Figure(figsize=(4.2 * cols, 3.9 * -(-len(maps) // cols) + 0.5), layout="constrained")
+    axes = panel_grid(fig, len(maps))
     start_note = {
         "goal": "the car starts facing the goal",
         "random": f"the car's initial headings uniform in [-pi, pi), seed {seed}",
@@ -346,7 +354,8 @@ def write_basins(
     for ax, (name, (frame, res)) in zip(axes, maps.items()):
         solver = solver_label(name, scenario, fast)
         plot_basin(frame, scenario, f"{name} ({solver})", ax=ax, traps=traps,
-                   infeasible=infeasible if name == "qp_cdf" else None)  # fmt: skip
+                   infeasible=infeasible if name == "qp_cdf" else None,
+                   legend=False)  # fmt: skip
         fr = outcome_fractions(frame).set_index("status")
         causes = frame.loc[frame["failure_cause"] != "", "failure_cause"].value_counts()
         by_cause = ", ".join(f"{c.replace('_', ' ')} {n}" for c, n in causes.items()) or "-"
@@ -362,6 +371,9 @@ def write_basins(
         )
     from cdfbench.report.plots import save_figure
 
+    handles = {h.get_label(): h for ax in axes for h in ax.basin_handles}
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center",
+               ncols=len(handles), fontsize=8, frameon=False)  # fmt: skip
     figure = save_figure(fig, out / "figures", f"basins_{label}", formats, dpi)
     lines += ["", f"![basins {label}](figures/{figure})", ""]
     return "\n".join(lines)

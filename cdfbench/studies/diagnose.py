@@ -153,12 +153,15 @@ def plot_diagnosis(scenario, result):
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
-    from cdfbench.report.plots import draw_obstacles
+    from cdfbench.report.plots import MAX_COLUMNS, draw_obstacles, panel_grid
+    from cdfbench.report.study_figures import figure_legend
 
     xy, shape, free, infeasible = result["maps"]["_grid"]
     names = [n for n in result["maps"] if n != "_grid"]
-    fig = Figure(figsize=(4.6 * (1 + len(names)), 4.3), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(1, 1 + len(names)))
+    cols = min(MAX_COLUMNS, 1 + len(names))
+    fig = Figure(figsize=(4.2 * cols, 3.9 * -(-(1 + len(names)) // cols) + 0.6),
+                 layout="constrained")  # fmt: skip
+    axes = panel_grid(fig, 1 + len(names))
     X, Y = xy[:, 0].reshape(shape), xy[:, 1].reshape(shape)
     with np.errstate(divide="ignore"):
         log10_rho = result["density"].log_rho(xy) / np.log(10)
@@ -183,7 +186,7 @@ def plot_diagnosis(scenario, result):
             ax.scatter(pts[:, 0], pts[:, 1], marker=marker, s=60, c=colour, edgecolor="k",
                        zorder=9, label=label)  # fmt: skip
     ax.scatter([], [], marker="s", c="#ff7f00", alpha=0.55, label="QP-CDF infeasible")
-    titles = [f"{scenario.name}: rho, critical points, infeasible set"]
+    titles = [f"{scenario.name}:\nrho, critical points, infeasible set"]
     for ax, name in zip(axes[1:], names):
         values = result["maps"][name]
         code = np.where(np.isnan(values), np.nan, (values < 0).astype(float))
@@ -192,15 +195,15 @@ def plot_diagnosis(scenario, result):
                   cmap=ListedColormap(["#a6dba0", "#d7191c"]))  # fmt: skip
         share = result["summary"][f"certificate_fails_{name}"]
         titles.append(f"{name}: div(rho F) < 0 on {share:.1%}")
-        ax.legend(handles=[Patch(color="#a6dba0", label="div(rho F) >= 0"),
-                           Patch(color="#d7191c", label="div(rho F) < 0")],
-                  fontsize=7, loc="upper left")  # fmt: skip
     for ax, title in zip(axes, titles):
         draw_obstacles(ax, scenario.design().obstacles)
         ax.plot(*scenario.target[:2], "*", color="yellow", ms=13, mec="k", zorder=10)
-        ax.set(title=title, xlabel="$x_1$", ylabel="$x_2$", aspect="equal",
+        ax.set_title(title, fontsize=9)
+        ax.set(xlabel="$x_1$", ylabel="$x_2$", aspect="equal",
                xlim=(X.min(), X.max()), ylim=(Y.min(), Y.max()))  # fmt: skip
-    axes[0].legend(fontsize=7, loc="upper left", framealpha=0.8)
+    extra = [Patch(color="#a6dba0", label="div(rho F) >= 0"),
+             Patch(color="#d7191c", label="div(rho F) < 0")] if names else []  # fmt: skip
+    figure_legend(fig, columns=4, extra=extra)
     return fig
 
 
