@@ -126,7 +126,9 @@ def test_latex_tables_are_booktabs_and_escaped(tmp_path):
     board.to_csv(tmp_path / "leaderboard.csv", index=False)
     comparisons = pd.DataFrame(
         [["single_integrator", "clf_cbf_qp", 1000, 0.953, 1.0, -0.047, -0.102, 0.0, 50, 0, 4,
-          0.125, 1.0, 0, 47, 5.3e-13]], columns=COMPARISON_COLUMNS)  # fmt: skip
+          0.125, 1.0, 0, 47, 5.3e-13],
+         ["single_integrator", "grad_rho", 1000, 0.953, 0.75, 0.203, 0.1, 0.304, 50, 29, 2,
+          2.0e-4, 0.006, 233, 30, 1e-38]], columns=COMPARISON_COLUMNS)  # fmt: skip
     comparisons.to_csv(tmp_path / "comparisons.csv", index=False)
     written = write_latex(tmp_path, tmp_path / "tex")
     assert [p.name for p in written] == ["leaderboard_single_integrator.tex",
@@ -138,3 +140,4 @@ def test_latex_tables_are_booktabs_and_escaped(tmp_path):
     assert "qp\\_cdf" in written[0].read_text() and "8.41 (N)" in written[0].read_text()
     assert "-4.7 [-10.2, +0.0]" in written[1].read_text()
     assert "4 of 50 (0 / 4)" in written[1].read_text()
+    assert "2.0e-04 (floor)" in written[1].read_text()  # 31 fields: Monte Carlo

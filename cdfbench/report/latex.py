@@ -11,6 +11,8 @@ from pathlib import Path
 import pandas as pd
 
 from cdfbench.exceptions import CdfbenchError
+from cdfbench.report.findings import MONTE_CARLO_FLOOR
+from cdfbench.report.primary import EXACT_FIELDS
 
 
 def _pct(x) -> str:
@@ -64,7 +66,11 @@ def comparisons_table(rows: pd.DataFrame) -> pd.DataFrame:
                             zip(rows["difference"], rows["difference_lo"], rows["difference_hi"])],
         "fields differ": [f"{a + b} of {n} ({a} / {b})" for a, b, n in
                           zip(rows["fields_a"], rows["fields_b"], rows["fields"])],
-        "sign-flip p": [_p(p) for p in rows["p_success_fields"]],
+        "sign-flip p": [  # beyond EXACT_FIELDS differing fields: Monte Carlo, with a floor
+            f"{_p(MONTE_CARLO_FLOOR)} (floor)" if a + b > EXACT_FIELDS and p <= MONTE_CARLO_FLOOR
+            * (1 + 1e-9) else _p(p)
+            for p, a, b in zip(rows["p_success_fields"], rows["fields_a"], rows["fields_b"])
+        ],
         "Holm p": [_p(p) for p in rows["p_family"]],
     })  # fmt: skip
 
@@ -96,7 +102,8 @@ def write_latex(reports_dir, out_dir) -> list[Path]:
         path = out / f"comparisons_{_slug(system)}.tex"
         path.write_text(_tex(comparisons_table(rows), f"{system}: QP-CDF's success minus each "
                              "baseline's on the same starts; the interval inverts the "
-                             "sign-flip test across fields; Holm over every comparison of "
-                             "the study.", f"tab:comparisons-{_slug(system)}"))  # fmt: skip
+                             "sign-flip test across fields (a p marked floor: at most the "
+                             "Monte Carlo floor); Holm over every comparison of the study.",
+                             f"tab:comparisons-{_slug(system)}"))  # fmt: skip
         written.append(path)
     return written

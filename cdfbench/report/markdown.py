@@ -264,6 +264,8 @@ def _status_colour(status: str) -> str:
 
 STUDY_FILES = (
     "findings.md",
+    "leaderboard.csv",
+    "comparisons.csv",
     "study.md",
     "robustness.md",
     "scene_classes.md",
