@@ -4,6 +4,7 @@ system's headline, the nominal left out, and "best" only where the test separate
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pandas as pd
@@ -137,6 +138,7 @@ def test_latex_tables_are_booktabs_and_escaped(tmp_path):
         tex = path.read_text()
         assert all(rule in tex for rule in ("\\toprule", "\\midrule", "\\bottomrule"))
         assert "single\\_integrator" in tex and "\\begin{table}" in tex
+        assert re.search(r"(?<!\\)%", tex) is None, tex  # a bare % comments out the row
     assert "qp\\_cdf" in written[0].read_text() and "8.41 (N)" in written[0].read_text()
     assert "-4.7 [-10.2, +0.0]" in written[1].read_text()
     assert "4 of 50 (0 / 4)" in written[1].read_text()

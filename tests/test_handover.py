@@ -74,3 +74,16 @@ def test_a_controller_parameter_overrides_the_scenarios_radius():
     ctrl.reset(scenario)
     _, info = ctrl.control(0.0, scenario.target + [0.01, 0.0])
     assert info.mode != "local" and ctrl.eta == 0.0
+
+
+def test_the_report_reads_no_hand_over_as_none_not_as_uneven():
+    import pandas as pd
+
+    from cdfbench.report.markdown import handover_statement
+
+    rows = pd.DataFrame({"suite": "s", "scenario": "a", "controller": ["qp_cdf", "apf", "nominal"],
+                         "handover_radius": [0.05, 0.05, float("nan")]})  # fmt: skip
+    text = handover_statement(rows)
+    assert "UNEVEN" not in text and "no hand-over: nominal" in text
+    rows.loc[1, "handover_radius"] = 0.01
+    assert handover_statement(rows).startswith("UNEVEN")

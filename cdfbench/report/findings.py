@@ -108,13 +108,18 @@ def finding(r: dict, runs: pd.DataFrame, setting: str) -> str:
     floor = 2.0 ** (1 - k)
     limit = f"; {k} {u} cannot give p below {fmt_p(floor)}" if floor > ALPHA else ""
     verdict = "separated" if r["p_family"] < ALPHA else "not separated"
+    mdd = r.get("mdd", math.nan)
+    if verdict == "not separated" and math.isfinite(mdd):  # absence of evidence, not of effect
+        verdict += f"** (this design detects about {100 * mdd:.1f} pp with power 0.8)"
+    else:
+        verdict += "**"
     exact = bool(r.get("p_success_exact", True))
     return (
         f"**{system}**, {REFERENCE} vs {b}: {_pct(r['success_a'])} vs {_pct(r['success_b'])} "
         f"of {r['n']:,} starts ({setting}), {_pp(r['difference'])} pp {interval}; {k} of "
         f"{r['fields']} {u} differ, {ways}{_differing_fields(runs, REFERENCE, b, setting)}; "
         f"{p_text(r['p_success_fields'], exact)}{limit}, Holm "
-        f"{fmt_p(r['p_family'])}: **{verdict}**."
+        f"{fmt_p(r['p_family'])}: **{verdict}."
     )
 
 
@@ -188,6 +193,11 @@ def findings_markdown(family: pd.DataFrame, runs_by_system: dict, setting_of: di
     lines += [f"- {text}" for text in safety]
     for r in chosen.to_dict("records"):
         lines.append("- " + finding(r, runs_by_system[r["system"]], setting_of[r["system"]]))
+    unshown = family[(family["p_family"] < ALPHA) & ~family.index.isin(chosen.index)]
+    if len(unshown):
+        lines += ["", "Also separated: " + "; ".join(
+            f"{r['system']}, {REFERENCE} vs {r['against']} {_pp(r['difference'])} pp, "
+            f"Holm {fmt_p(r['p_family'])}" for r in unshown.to_dict("records")) + "."]  # fmt: skip
     left = len(family) - len(chosen)
     if left:
         lines += [
@@ -268,8 +278,12 @@ def leaderboard_markdown(boards: dict[str, list[dict]], settings: dict[str, str]
         "the fields (a percentile bootstrap; at 0% and 100%, the exact interval with each "
         "field counted once, which is wider). **Best** marks the highest success rate only "
         "where the sign-flip test across fields separates it from every other controller "
-        f"(Holm over the {family} such tests, 0.05). Time to goal: the median over the runs "
-        "that reached (their number in brackets); compare it only within one speed regime: "
+        f"(Holm over the {family} tests of a lone leader against the others, 0.05; the note "
+        "under each table says who led). Compute per step: the study's compiled batched "
+        "loop's wall time per step, the whole step (`grid.md`'s solve times are single QP "
+        "solves called one at a time, a different quantity). Time to goal: the median over "
+        "the runs that reached (their number in brackets); compare it only within one speed "
+        "regime: "
         "N runs at the LQR nominal's gain, which slows near the goal (no filter tunes it), "
         "S at a tuned gain held at the input limit.",
         "",

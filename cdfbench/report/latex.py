@@ -11,7 +11,7 @@ from pathlib import Path
 import pandas as pd
 
 from cdfbench.exceptions import CdfbenchError
-from cdfbench.report.findings import MONTE_CARLO_FLOOR
+from cdfbench.report.findings import MONTE_CARLO_FLOOR, _clearance
 from cdfbench.report.primary import EXACT_FIELDS
 
 
@@ -39,6 +39,7 @@ def _tex(frame: pd.DataFrame, caption: str, label: str) -> str:
     """``caption`` is LaTeX already but for the names in it (their underscores)."""
     caption = caption.replace("_", "\\_")
     styler = frame.style.hide(axis="index").format(escape="latex")
+    styler = styler.format_index(escape="latex", axis=1)  # the headers' % and _
     return styler.to_latex(hrules=True, caption=caption, label=label, position="htbp",
                            column_format="l" + "r" * (frame.shape[1] - 1))  # fmt: skip
 
@@ -54,7 +55,7 @@ def leaderboard_table(rows: pd.DataFrame) -> pd.DataFrame:
         "time [s]": [f"{t:.3g} ({'N' if r == 'nominal' else 'S' if r == 'saturated' else '?'})"
                      if math.isfinite(t) else "--"
                      for t, r in zip(rows["time_success_median"], rows["regime"])],
-        "clearance": [f"{c:.3g}" for c in rows["min_clearance_median"]],
+        "clearance": [_clearance(c) for c in rows["min_clearance_median"]],
         "step [us]": [f"{t:.3g}" for t in rows["step_time_us"]],
     })  # fmt: skip
 
@@ -64,7 +65,7 @@ def comparisons_table(rows: pd.DataFrame) -> pd.DataFrame:
         "against": rows["against"],
         "difference [pp]": [f"{_pp(d)} [{_pp(lo)}, {_pp(hi)}]" for d, lo, hi in
                             zip(rows["difference"], rows["difference_lo"], rows["difference_hi"])],
-        "fields differ": [f"{a + b} of {n} ({a} / {b})" for a, b, n in
+        "fields differ (QP-CDF / other)": [f"{a + b} of {n} ({a} / {b})" for a, b, n in
                           zip(rows["fields_a"], rows["fields_b"], rows["fields"])],
         "sign-flip p": [  # beyond EXACT_FIELDS differing fields: Monte Carlo, with a floor
             f"{_p(MONTE_CARLO_FLOOR)} (floor)" if a + b > EXACT_FIELDS and p <= MONTE_CARLO_FLOOR
@@ -90,7 +91,7 @@ def write_latex(reports_dir, out_dir) -> list[Path]:
     written = []
     for system, rows in board.groupby("system", sort=False):
         setting = rows["setting"].iloc[0]
-        rows = rows.sort_values("success", ascending=False, kind="stable")
+        rows = rows.assign(_neg=-rows["success"]).sort_values(["_neg", "controller"])
         path = out / f"leaderboard_{_slug(system)}.tex"
         path.write_text(_tex(leaderboard_table(rows), f"{system} ({setting}): success and "
                              "collisions with 95\\% intervals over the fields; time to goal, "

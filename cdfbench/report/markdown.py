@@ -365,17 +365,20 @@ def handover_statement(runs: pd.DataFrame) -> str:
     radius = pd.to_numeric(runs["handover_radius"])
     uneven = []
     for scenario, group in runs.assign(radius=radius).groupby("scenario", sort=False):
-        if group["radius"].nunique(dropna=False) > 1:
+        if group["radius"].nunique(dropna=True) > 1:  # no hand-over (NaN: the nominal) is none
             per = {c: sorted(set(g.fillna(-1.0))) for c, g in group.groupby("controller")["radius"]}
             uneven.append(f"{scenario}: " + ", ".join(f"{c} {v}" for c, v in per.items()))
     if uneven:
         return "UNEVEN: controllers hand over at different radii in " + "; ".join(uneven[:5])
     by_suite = _radii(runs, "handover_radius")
     parts = ", ".join(f"{s} {'/'.join(f'{v:g}' for v in r) or 'none'}" for s, r in by_suite.items())
+    never = sorted(c for c, g in runs.assign(radius=radius).groupby("controller")["radius"]
+                   if g.isna().all())  # fmt: skip
     return (
         "every controller hands over to the LQR u = u_eq - K (x - x_T) (the native car "
         "CBF-QP: to its nominal, unfiltered) within the same radius of the target in each "
         f"scenario: {parts}"
+        + (f"; no hand-over: {', '.join(never)} (the LQR itself)" if never else "")
     )
 
 

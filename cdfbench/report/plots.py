@@ -27,9 +27,9 @@ CONTROLLER_STYLES = {
     "nav_fn": ("#B8A000", (0, (3, 1, 1, 1))),  # Okabe-Ito yellow darkened: legible on white
     "nominal": ("#000000", (0, (6, 2))),
     "hocbf": ("#882255", (0, (2, 1))),
-    "mpc_cbf": ("#44AA99", (0, (4, 1, 1, 1))),
+    "mpc_cbf": ("#332288", (0, (4, 1, 1, 1))),  # indigo: grad_rho's teal is too close
 }
-SPARE_COLOURS = ("#332288", "#117733", "#999933", "#AA4499", "#DDCC77", "#888888")
+SPARE_COLOURS = ("#44AA99", "#117733", "#999933", "#AA4499", "#DDCC77", "#888888")
 SPARE_DASHES = ("-", "--", "-.", ":")
 FORMATS = ("png", "svg", "pdf")
 

@@ -264,7 +264,7 @@ def paired_markdown(table: pd.DataFrame, a: str = REFERENCE, label: str = "again
     head = " | ".join(f"{lab} [{unit}]" for lab, unit in METRICS.values())
     lines = [
         f"| {a} against | starts | success {a} / other | difference [95% CI] (pp) | fields "
-        f"differ ({a} / other) | sign-flip p | MDD (pp) | {head} |",
+        f"differ ({a} / other) | sign-flip p, Holm over the rows | MDD (pp) | {head} |",
         "|---|---|---|---|---|---|---|" + "---|" * len(METRICS),
     ]
     for r in table.to_dict("records"):
