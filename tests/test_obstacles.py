@@ -84,8 +84,39 @@ def test_clearance_is_one_lipschitz(p, q):
         ({"center": (0, 0), "radius": -1.0, "sensing_radius": 1.0}, "radius must be > 0"),
         ({"center": (0, 0), "radius": 1.0, "sensing_radius": 1.0}, "sensing_radius must be >"),
         ({"center": (0, np.nan), "radius": 1.0, "sensing_radius": 2.0}, "finite"),
+        ({"center": (0, 0), "radius": np.inf, "sensing_radius": np.inf}, "finite"),
+        ({"center": (0, 0), "radius": 1.0, "sensing_radius": np.inf}, "sensing_radius must be"),
+        ({"center": (0, 0), "radius": np.nan, "sensing_radius": 2.0}, "radius must be > 0"),
     ],
 )
 def test_bad_spheres_are_rejected(kwargs, match):
     with pytest.raises(ScenarioError, match=match):
         Sphere(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"angle": np.nan}, "angle must be a finite number"),  # it made the ellipse invisible
+        ({"angle": np.inf}, "angle must be a finite number"),
+        ({"axes": (1.0, np.nan)}, "finite"),
+        ({"sensing_margin": np.inf}, "finite"),
+    ],
+)
+def test_bad_ellipses_are_rejected(kwargs, match):
+    from cdfbench.model.obstacles import Ellipse
+
+    spec = {"center": (0.0, 0.0), "axes": (1.0, 0.5), "sensing_margin": 0.5, **kwargs}
+    with pytest.raises(ScenarioError, match=match):
+        Ellipse(**spec)
+
+
+def test_a_scenario_refuses_a_target_or_a_bound_that_is_not_a_number():
+    from cdfbench.model.scenario import Scenario
+    from cdfbench.model.systems import SingleIntegrator
+
+    base = {"name": "s", "system": SingleIntegrator(2), "initial_states": [[0.0, 0.0]]}
+    with pytest.raises(ScenarioError, match="target must be finite"):
+        Scenario(target=[np.nan, 1.0], **base)
+    with pytest.raises(ScenarioError, match="u_min and u_max must be numbers"):
+        Scenario(target=[5.0, 0.0], u_max=np.nan, **base)

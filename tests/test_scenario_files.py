@@ -102,6 +102,14 @@ def test_bad_input_message(path, value, message):
     assert text.startswith("bad.toml: ")
 
 
+def test_a_nan_ellipse_angle_names_its_key():
+    data = good()
+    data["obstacles"][0] = {"shape": "ellipse", "center": [2.5, 0.3], "axes": [1.0, 0.5],
+                            "angle": float("nan"), "sensing_margin": 0.5}  # fmt: skip
+    with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.angle must be finite"):
+        parse_scenario(data, "bad.toml")
+
+
 def test_every_problem_is_reported():
     data = good()
     data["dt"] = -1

@@ -370,9 +370,17 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
                     obstacles.append(Sphere(centre, radius, sensing))
             else:
                 axes = _vector(problems, f"{where}.axes", ob.get("axes"), dims)
-                extra = {
-                    key: ob[key] for key in ("angle", "sensing_axes", "sensing_margin") if key in ob
-                }
+                extra = {}  # each checked here, so a NaN names its key (it hid the ellipse)
+                if "angle" in ob:
+                    extra["angle"] = _number(problems, f"{where}.angle", ob["angle"])
+                if "sensing_margin" in ob:
+                    extra["sensing_margin"] = _number(
+                        problems, f"{where}.sensing_margin", ob["sensing_margin"], positive=True
+                    )
+                if "sensing_axes" in ob:
+                    extra["sensing_axes"] = _vector(
+                        problems, f"{where}.sensing_axes", ob["sensing_axes"], dims
+                    )
                 if centre is not None and axes is not None and len(problems.messages) == before:
                     obstacles.append(Ellipse(centre, axes, **extra))
         except ScenarioError as exc:

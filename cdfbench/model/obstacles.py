@@ -113,9 +113,9 @@ class Sphere(Obstacle):
         self.center = _as_vector("center", center)
         self.radius = float(radius)
         self.sensing_radius = float(sensing_radius)
-        if not self.radius > 0:
-            raise ScenarioError(f"radius must be > 0, got {radius}")
-        if not self.sensing_radius > self.radius:
+        if not (math.isfinite(self.radius) and self.radius > 0):
+            raise ScenarioError(f"radius must be > 0 and finite, got {radius}")
+        if not (math.isfinite(self.sensing_radius) and self.sensing_radius > self.radius):
             raise ScenarioError(
                 f"sensing_radius must be > radius ({self.radius}), got {sensing_radius}"
             )
@@ -203,6 +203,8 @@ class Ellipse(Obstacle):
                 f"sensing_axes {self.sensing_axes.tolist()} must exceed axes {self.axes.tolist()}"
             )
         self.angle = float(angle)
+        if not math.isfinite(self.angle):  # a NaN angle made the ellipse invisible
+            raise ScenarioError(f"angle must be a finite number (radians), got {angle}")
         if self.angle != 0.0 and d != 2:
             raise ScenarioError("a rotation angle is supported for 2-D ellipses only")
         c, s = np.cos(self.angle), np.sin(self.angle)

@@ -172,6 +172,8 @@ class Scenario:
                 f"{where}: target has {self.target.size} entries, {sys_.name} goals have "
                 f"{len(sys_.goal_dims)}"
             )
+        if not np.all(np.isfinite(self.target)):
+            raise ScenarioError(f"{where}: target must be finite, got {self.target.tolist()}")
         if not self.initial_states:
             raise ScenarioError(f"{where}: initial_states is empty")
         for i, x0 in enumerate(self.initial_states):
@@ -202,6 +204,8 @@ class Scenario:
                 f"{where}: horizon / dt = {self.horizon / self.dt:.3g} steps is over the "
                 f"per-run limit of {MAX_STEPS:.0e} (a larger dt or a shorter horizon)"
             )
+        if np.any(np.isnan(self.u_min)) or np.any(np.isnan(self.u_max)):
+            raise ScenarioError(f"{where}: u_min and u_max must be numbers, got NaN")
         if np.any(self.u_min >= self.u_max):
             raise ScenarioError(f"{where}: u_min must be < u_max")
         if self.integrator not in ("euler", "rk4"):
