@@ -120,3 +120,22 @@ def test_a_scenario_refuses_a_target_or_a_bound_that_is_not_a_number():
         Scenario(target=[np.nan, 1.0], **base)
     with pytest.raises(ScenarioError, match="u_min and u_max must be numbers"):
         Scenario(target=[5.0, 0.0], u_max=np.nan, **base)
+
+
+def test_an_obstacle_function_that_returns_nan_is_an_error_not_a_safe_run():
+    from cdfbench import make_controller, rollout
+    from cdfbench.model.obstacles import FunctionObstacle
+    from cdfbench.model.scenario import Scenario
+    from cdfbench.model.systems import SingleIntegrator
+
+    def c(x):
+        return float("nan") if x[0] > 1.0 else float(np.sum((x - [3.0, 0.0]) ** 2) - 1.0)
+
+    def b(x):
+        return float(np.sum((x - [3.0, 0.0]) ** 2) - 2.25)
+
+    obstacle = FunctionObstacle(c, b, 2)
+    scene = Scenario(name="nan_function", system=SingleIntegrator(2), target=[6.0, 0.0],
+                     initial_states=[[0.0, 0.0]], obstacles=[obstacle])  # fmt: skip
+    traj = rollout(scene, make_controller("nominal", scene), scene.initial_states[0])
+    assert traj.status == "error" and "not a number" in traj.message

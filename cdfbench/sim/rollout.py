@@ -10,8 +10,8 @@ import numpy as np
 from numba import njit
 
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo
-from cdfbench.exceptions import CdfbenchError
-from cdfbench.model.obstacles import Sphere
+from cdfbench.exceptions import CdfbenchError, ScenarioError
+from cdfbench.model.obstacles import FunctionObstacle, Sphere
 
 OUTCOMES = ("reached", "collision", "stalled", "timeout", "diverged", "error")
 DIVERGED = 1e12  # a state coordinate beyond this counts as diverged (before it overflows)
@@ -126,6 +126,8 @@ def rollout(
     stopped = 0
     body = scenario.body_radius
     spheres, sphere_dims = _packed_spheres(scenario.obstacles)
+    # a user's obstacle function can return NaN; the built-in shapes are checked when made
+    user_functions = [ob for ob in scenario.obstacles if isinstance(ob, FunctionObstacle)]
     perturbation = scenario.perturbation
     noise, disturbance = perturbation.streams(
         scenario.name, start_index, scenario.n_steps, system.n_x
@@ -142,9 +144,13 @@ def rollout(
                 break
             previous = xs[-2] if k > 0 else x  # the segment since the last sample
             if spheres is not None:
-                hit = _segment_clearance(previous[sphere_dims], x[sphere_dims], *spheres) <= body
+                clear = _segment_clearance(previous[sphere_dims], x[sphere_dims], *spheres)
+                unknown, hit = clear != clear, clear <= body
             else:
+                unknown = not all(np.isfinite(ob.c(x)) for ob in user_functions)
                 hit = any(ob.segment_hits(previous, x, body) for ob in scenario.obstacles)
+            if unknown:  # NaN: no test of safety can pass on it, nor may it count as safe
+                raise ScenarioError(f"an obstacle's function is not a number at x = {x}")
             if hit:
                 status = "collision"
                 break
