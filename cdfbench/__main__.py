@@ -88,9 +88,16 @@ def _study_starts(text: str) -> int | None:
     return value
 
 
+QUICK_OUT = "quick"  # run --quick's default --out: never the committed results/, reports/
+
+
 def cmd_run(args) -> int:
     from cdfbench.studies.benchmark import run_benchmark
 
+    if args.quick and args.out is None:
+        args.out = QUICK_OUT
+        print(f"cdfbench: --quick writes to {QUICK_OUT}/ (results/ and reports/ stay as they are)",
+              file=sys.stderr)  # fmt: skip
     try:
         csv_path, report = run_benchmark(
             args.out,
@@ -684,7 +691,8 @@ def make_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--rerun", action="store_true", help="rerun cells already in the results")
     run.add_argument("--traces", action="store_true", help="also write per-step traces (NPZ)")
-    run.add_argument("--quick", action="store_true", help="a small grid, under a minute")
+    run.add_argument("--quick", action="store_true",
+                     help="a small grid and study, into quick/ unless --out")  # fmt: skip
     run.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
     run.add_argument("--no-progress", action="store_true")
     run.add_argument(

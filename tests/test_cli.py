@@ -335,3 +335,22 @@ def test_reproduce_compares_a_fresh_run_with_the_reference(tmp_path, monkeypatch
                  "--out", str(tmp_path / "b"), "--no-progress"]) == 1  # fmt: skip
     assert main(["reproduce", "--quick", "--against", str(reference),
                  "--out", str(tmp_path / "b")]) == 2  # not empty  # fmt: skip
+
+
+def test_quick_without_out_writes_beside_not_over_the_committed_results(monkeypatch, capsys):
+    import cdfbench.studies.benchmark as benchmark
+
+    class Ran(Exception):
+        pass
+
+    def fake(out, **options):
+        raise Ran(out, options["quick"])
+
+    monkeypatch.setattr(benchmark, "run_benchmark", fake)
+    with pytest.raises(Ran) as ran:
+        main(["run", "--quick", "--no-progress"])
+    assert ran.value.args == ("quick", True)
+    assert "--quick writes to quick/" in capsys.readouterr().err
+    with pytest.raises(Ran) as ran:
+        main(["run", "--quick", "--no-progress", "--out", "elsewhere"])
+    assert Path(ran.value.args[0]) == Path("elsewhere")
