@@ -550,8 +550,12 @@ def cmd_compare(args) -> int:
 
     for run in (args.a, args.b):
         provenance.warn_if_different(Path(run) / "results" / "results.csv")
-    text, differences = compare_runs(args.a, args.b)
+    text, differences, paired = compare_runs(args.a, args.b)
     print(text)
+    if not paired:
+        print("cdfbench: compare: nothing paired (different suites, scenarios, seeds or "
+              "controllers), so nothing agrees", file=sys.stderr)  # fmt: skip
+        return 1
     return 1 if differences else 0  # like diff: 1 when the outcomes differ
 
 
@@ -580,8 +584,12 @@ def cmd_reproduce(args) -> int:
         provenance.warn_if_different(part)
     print(f"cdfbench: reproducing {reference} in {out}", file=sys.stderr)
     run_benchmark(out, jobs=args.jobs, progress=not args.no_progress, quick=args.quick)
-    text, differences = compare_runs(reference, out)
+    text, differences, paired = compare_runs(reference, out)
     print(text)
+    if not paired:
+        print("cdfbench: reproduce: the fresh run paired with none of the reference's cells",
+              file=sys.stderr)  # fmt: skip
+        return 1
     return 1 if differences else 0
 
 

@@ -149,6 +149,17 @@ def test_compare_pairs_main_solvers_and_maps(tmp_path, capsys):
     assert main(["compare", str(tmp_path / "fast"), str(tmp_path / "fast")]) == 0
     assert "0 paired cells and map starts differ." in capsys.readouterr().out
     assert main(["compare", str(tmp_path / "fast"), str(tmp_path / "none")]) == 2
+    other = tmp_path / "other"
+    (other / "results").mkdir(parents=True)
+    frame = pd.read_csv(tmp_path / "fast" / "results" / "results.csv").assign(suite="t")
+    frame.to_csv(other / "results" / "results.csv", index=False)  # another suite: no pair
+    capsys.readouterr()
+    assert main(["compare", str(tmp_path / "fast"), str(other)]) == 1
+    captured = capsys.readouterr()
+    assert "Paired 0 cells" in captured.out and "nothing paired" in captured.err
+    assert "unpaired: 3 of a's (a start 0 qp_cdf, a start 1 qp_cdf, a start 2 qp_cdf)" in (
+        captured.out
+    )
 
 
 def test_one_parameter_sweep_accounts_for_every_run(tmp_path):

@@ -38,9 +38,26 @@ def software_line(a: Path, b: Path) -> str:
     return f"Software: differs (a -> b): {'; '.join(changed)}."
 
 
-def compare_runs(a, b) -> tuple[str, int]:
-    """Markdown: status agreement of the paired cells and of every basin map in both; and
-    how many paired cells and map starts differ (0: the runs agree)."""
+def pairing_line(ra: pd.DataFrame, rb: pd.DataFrame, paired: set) -> str:
+    """How many of each run's cells were paired, and which were not (a few named)."""
+    cells_a, cells_b = (set(map(tuple, r[KEY].astype(str).to_numpy())) for r in (ra, rb))
+    alone_a, alone_b = sorted(cells_a - paired), sorted(cells_b - paired)
+
+    def few(cells):
+        named = ", ".join(f"{c[1]} start {c[3]} {c[4]}" for c in cells[:3])
+        return f" ({named}{', ...' if len(cells) > 3 else ''})" if cells else ""
+
+    return (
+        f"Paired {len(paired)} cells: {len(paired)} of a's {len(cells_a)} and of b's "
+        f"{len(cells_b)}; unpaired: {len(alone_a)} of a's{few(alone_a)}, {len(alone_b)} of "
+        f"b's{few(alone_b)}."
+    )
+
+
+def compare_runs(a, b) -> tuple[str, int, int]:
+    """Markdown: what was paired, the status agreement of the paired cells and of every
+    basin map in both; how many paired cells and map starts differ (0: the runs agree);
+    and how many cells and map starts were paired at all (0: nothing to agree on)."""
     a, b = Path(a), Path(b)
     ra = pd.read_csv(a / "results" / "results.csv")
     rb = pd.read_csv(b / "results" / "results.csv")
@@ -48,7 +65,11 @@ def compare_runs(a, b) -> tuple[str, int]:
     same_solver["solver_a"] = same_solver["solver_b"] = same_solver["solver"]
     mains = _main_rows(ra).merge(_main_rows(rb), on=KEY, suffixes=("_a", "_b"))
     mains = mains[mains["solver_a"] != mains["solver_b"]]
+    paired = {tuple(map(str, k)) for k in same_solver[KEY].to_numpy()} | {
+        tuple(map(str, k)) for k in mains[KEY].to_numpy()
+    }
     lines = [f"Outcomes of {a} (a) and {b} (b).", "", software_line(a, b), "",
+             pairing_line(ra, rb, paired), "",
              "| cells | pairs | same status |", "|---|---|---|"]  # fmt: skip
     for name, pairs in (("same solver in both", same_solver),
                         ("main solvers (a's against b's)", mains)):  # fmt: skip
@@ -67,12 +88,14 @@ def compare_runs(a, b) -> tuple[str, int]:
     if maps:
         lines += ["", "| basin map | starts | same status | a: outcomes | b: outcomes |",
                   "|---|---|---|---|---|"]  # fmt: skip
+    map_starts = 0
     for name in maps:
         ma = pd.read_csv(a / "reports" / "basins" / name)
         mb = pd.read_csv(b / "reports" / "basins" / name)
         runs = ma["status"] != "inside"
         same = (ma["status"] == mb["status"])[runs]
         differences += int((~same).sum())
+        map_starts += int(runs.sum())
 
         def counts(m, runs=runs):
             return ", ".join(f"{k} {v}" for k, v in m["status"][runs].value_counts().items())
@@ -82,4 +105,4 @@ def compare_runs(a, b) -> tuple[str, int]:
             f"{counts(ma)} | {counts(mb)} |"
         )
     lines.append(f"\n{differences} paired cells and map starts differ.")
-    return "\n".join(lines), differences
+    return "\n".join(lines), differences, len(paired) + map_starts
