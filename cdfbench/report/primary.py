@@ -15,7 +15,7 @@ mean over the field's starts of a's outcome minus b's):
   come out in a's favour, so its upper bound sits below 0 however weak the evidence);
 - beside it, how many fields differ and which way.
 
-``docs/study.md`` (primary analysis) declares this design; decision R1 gives the reasons.
+``docs/study.md`` (primary analysis) declares this design; decisions E1-E2 give the reasons.
 """
 
 from __future__ import annotations
