@@ -15,6 +15,7 @@ import qpsolvers
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_base import QPController
+from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.model.lqr import compute_lqr
 from cdfbench.model.systems import DubinsCar, SingleIntegrator
 
@@ -45,6 +46,10 @@ class CBFQPNative(QPController):
     """
 
     name = "cbf_qp_native"
+    spec = ControllerSpec(
+        tuning={"gamma0": (0.1, 5.0), "gamma1": (0.1, 5.0), "k_v": (0.5, 20.0)},
+        colour="#CC79A7", dash=":", family="barrier", basin_points=10,
+    )  # fmt: skip
     drives_car_directly = True
 
     @classmethod

@@ -22,6 +22,7 @@ import qpsolvers
 
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import QPController
+from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError, InfeasibleQP
 from cdfbench.model.systems import DoubleIntegrator
 from cdfbench.solvers.cbf_exact import (
@@ -56,6 +57,11 @@ class CLFCBFQP(QPController):
     """
 
     name = "clf_cbf_qp"
+    spec = ControllerSpec(
+        tuning={"c": (0.01, 2.0), "gamma": (0.1, 10.0), "p": (1.0, 1000.0)},
+        colour="#D55E00", dash="--", family="barrier", in_study=True,
+        batched="any solver", batched_max_inputs=2,  # the compiled 2-input exact solve
+    )  # fmt: skip
     extra_solvers = (EXACT,)
 
     @classmethod

@@ -7,6 +7,7 @@ import time
 import numpy as np
 
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo, check_number, handover_radius
+from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError
 from cdfbench.model.density import Density
 from cdfbench.model.lqr import compute_lqr
@@ -29,6 +30,10 @@ class DensityGradient(Controller):
     """
 
     name = "grad_rho"
+    spec = ControllerSpec(
+        tuning={"k": (10.0, 20000.0), "alpha": (0.05, 20.0)},
+        colour="#009E73", dash="-.", family="density", in_study=True, batched="any solver",
+    )  # fmt: skip
     speed_regime = "saturated"
 
     @classmethod

@@ -33,6 +33,7 @@ import scipy.linalg
 
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import QPController
+from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError, ParameterError
 from cdfbench.model.obstacles import Ellipse, Sphere
 from cdfbench.model.systems import DoubleIntegrator, SingleIntegrator
@@ -86,6 +87,14 @@ class MPCCBF(QPController):
     """
 
     name = "mpc_cbf"
+    # one qpsolvers QP every period, ~0.1 s a run, 440 s per planar system at the default
+    # size: by default only on its authors' system (decision Y10); basins 12 x 12
+    spec = ControllerSpec(
+        tuning={"gamma": (0.05, 1.0), "q": (1.0, 100.0), "terminal": (10.0, 1000.0)},
+        colour="#332288", dash=(0, (4, 1, 1, 1)),  # indigo: grad_rho's teal is too close
+        family="barrier", in_study=True, study_systems=("double_integrator",),
+        basin_points=12,
+    )  # fmt: skip
     preferred_solver = "piqp"  # the studies' default backend (qpsolvers' piqp takes no warm start)
 
     @classmethod

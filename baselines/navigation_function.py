@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cdfbench.controllers.base import check_number
+from cdfbench.controllers.spec import ControllerSpec
 
 from .closed_form import ClosedFormController
 from .closed_form_laws import NAVIGATION
@@ -44,6 +45,11 @@ class NavigationFunction(ClosedFormController):
     """
 
     name = "nav_fn"
+    spec = ControllerSpec(
+        tuning={"kappa": (1.0, 30.0), "gain": (10.0, 1e9)},
+        colour="#B8A000",  # Okabe-Ito yellow darkened: legible on white
+        dash=(0, (3, 1, 1, 1)), family="potential", in_study=True, batched="any solver",
+    )  # fmt: skip
     kind = NAVIGATION
 
     def __init__(

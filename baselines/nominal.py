@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo
+from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError
 from cdfbench.model.lqr import compute_lqr
 
@@ -20,6 +21,11 @@ class Nominal(Controller):
     nominal of the comparison (a car gets it through the heading law)."""
 
     name = "nominal"
+    spec = ControllerSpec(
+        tuning={},  # nothing to tune: its one configuration is the LQR
+        colour="#000000", dash=(0, (6, 2)), family="reference", in_study=True,
+        batched="any solver",
+    )  # fmt: skip
     speed_regime = "nominal"
 
     def reset(self, scenario) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from cdfbench.controllers.base import check_number
+from cdfbench.controllers.spec import ControllerSpec
 
 from .closed_form import ClosedFormController
 from .closed_form_laws import APF
@@ -28,6 +29,11 @@ class PotentialField(ClosedFormController):
     """
 
     name = "apf"
+    spec = ControllerSpec(
+        tuning={"k_att": (0.1, 30.0), "k_rep": (1e-3, 10.0), "influence": (0.05, 0.5)},
+        colour="#56B4E9", dash=(0, (5, 1, 1, 1, 1, 1)), family="potential", in_study=True,
+        batched="any solver",
+    )  # fmt: skip
     kind = APF
 
     def __init__(

@@ -15,9 +15,11 @@ from .bench.suites.duffing import (
 from .controllers import CONTROLLERS as CONTROLLERS
 from .controllers import QPCDF as QPCDF
 from .controllers import Controller as Controller
+from .controllers import ControllerSpec as ControllerSpec
 from .controllers import HeadingLaw as HeadingLaw
 from .controllers import QPStatus as QPStatus
 from .controllers import StepInfo as StepInfo
+from .controllers import check_controller as check_controller
 from .controllers import make_controller as make_controller
 from .controllers import register_controller as register_controller
 from .exceptions import CdfbenchError as CdfbenchError

@@ -24,10 +24,9 @@ LAYERS = [
     ("cdfbench.studies",),
     ("cdfbench.__main__", "cdfbench"),
 ]
-# The registry names the baselines so that make_controller("clf_cbf_qp") works: it imports
-# them (in a function it calls when it loads) and they import controllers.base and
-# controllers.qp_base, never the registry; test_any_module_imports_first checks the orders.
-ALLOWED_UPWARD = {("cdfbench.controllers.registry", "baselines")}
+# None: the registry names the baselines as "module:Class" strings it imports on first use
+# (controllers.registry.BUILTINS); test_any_module_imports_first checks the orders.
+ALLOWED_UPWARD: set[tuple[str, str]] = set()
 
 
 def layer_of(module: str) -> int:

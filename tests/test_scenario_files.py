@@ -183,6 +183,25 @@ def test_the_bicycles_keys():
         parse_scenario(data)
 
 
+def test_a_system_added_to_the_model_is_read_from_files_with_no_schema_edit(monkeypatch):
+    """The [system] keys come from the class's constructor (a hand-kept copy raised a bare
+    KeyError for a system it did not list)."""
+    from cdfbench.model import systems
+
+    class Scaled(systems.SingleIntegrator):
+        def __init__(self, n: int = 2, gain: float = 1.0):
+            super().__init__(n)
+            self.gain = gain
+
+    monkeypatch.setitem(systems.SYSTEMS, "scaled", Scaled)
+    data = good()
+    data["system"] = {"name": "scaled", "gain": 3.0}
+    assert parse_scenario(data).system.gain == 3.0
+    data["system"] = {"name": "scaled", "gian": 3.0}
+    with pytest.raises(ScenarioError, match="did you mean 'gain'"):
+        parse_scenario(data)
+
+
 def test_a_generator_takes_the_field_it_names_on_one_system(tmp_path):
     """random_obstacles builds three systems per field; the file's field is that field, on
     the plane unless [system] says otherwise, and random_spheres takes n from [system]."""

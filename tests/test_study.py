@@ -19,7 +19,7 @@ from cdfbench.model.systems import SingleIntegrator
 from cdfbench.report.study_figures import pareto_mask, performance_profile
 from cdfbench.report.study_tables import paired_table
 from cdfbench.studies.study import StudySize, run_study
-from cdfbench.studies.tuning import SEARCH_SPACES, choose, configurations
+from cdfbench.studies.tuning import choose, configurations, search_spaces
 
 TINY = StudySize(fields=3, starts=4, train_fields=2, train_starts=3, budget=3)
 SYSTEMS = ("single_integrator", "duffing")
@@ -114,7 +114,7 @@ def test_the_report_opens_with_findings_computed_from_the_runs(tiny_study):
 
 
 def test_configurations_are_seeded_in_range_and_start_with_the_defaults():
-    for name, space in SEARCH_SPACES.items():
+    for name, space in search_spaces().items():
         configs = configurations(name, 24)
         assert len(configs) == (24 if space else 1) and configs[0] == {}  # nominal: no knobs
         assert configs == configurations(name, 24)
@@ -130,21 +130,29 @@ def test_configurations_are_seeded_in_range_and_start_with_the_defaults():
             assert len(set(strata)) >= 21  # rounding to 4 digits may move an edge draw
 
 
-def test_a_new_controller_leaves_the_others_configurations_unchanged(monkeypatch):
-    before = {name: configurations(name, 24) for name in SEARCH_SPACES}
-    monkeypatch.setitem(SEARCH_SPACES, "aaa_new", {"k": (1.0, 10.0)})
+def test_a_new_controller_leaves_the_others_configurations_unchanged():
+    from baselines.potential_field import PotentialField
+    from cdfbench.controllers import ControllerSpec, register_controller
+
+    before = {name: configurations(name, 24) for name in search_spaces()}
+
+    class New(PotentialField):
+        spec = ControllerSpec(tuning={"k_att": (1.0, 10.0)}, in_study=True)
+
+    register_controller("aaa_new", New)
+    assert "aaa_new" in search_spaces() and len(configurations("aaa_new", 24)) == 24
     for name, configs in before.items():
         assert configurations(name, 24) == configs
 
 
 def test_the_double_integrator_study_is_smaller_and_mpc_cbf_runs_there_by_default():
-    from cdfbench.studies.study import DEFAULT_ONLY_ON, DEFAULT_SIZE, system_size
+    from cdfbench.studies.study import DEFAULT_SIZE, default_only_on, system_size
 
     small = system_size("double_integrator", DEFAULT_SIZE)
     assert (small.fields, small.starts, small.train_fields, small.train_starts) == (10, 10, 3, 4)
     assert small.budget == DEFAULT_SIZE.budget  # the same tuning budget
     assert system_size("single_integrator", DEFAULT_SIZE) == DEFAULT_SIZE
-    assert DEFAULT_ONLY_ON["mpc_cbf"] == ("double_integrator",)
+    assert default_only_on() == {"mpc_cbf": ("double_integrator",)}
 
 
 def test_choose_takes_the_fewest_collisions_then_the_shortest_charged_time():

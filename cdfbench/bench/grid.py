@@ -25,6 +25,7 @@ from cdfbench.bench.suites import SEEDED, suite_scenarios
 from cdfbench.controllers import (
     CONTROLLERS,
     make_controller,
+    names_where,
     solver_applies,
     why_not_applicable,
 )
@@ -112,12 +113,6 @@ def installed_solvers(wanted: Sequence[str] | None = None) -> list[str]:
     return list(wanted)
 
 
-# registered controllers the default grid leaves out (``--controllers`` still runs them)
-NOT_IN_DEFAULT_GRID = {
-    "clf_cbf_qp_rotated": "its QP has CLF-CBF-QP's shape, whose solver study the grid has",
-}
-
-
 def build_grid(
     suites: Iterable[str] = ("duffing", "dubins", "random_obstacles"),
     controllers: Sequence[str] | None = None,
@@ -140,7 +135,7 @@ def build_grid(
     from cdfbench.bench.scenario_files import check_controllers, load_scenario
     from cdfbench.solvers.qp import SETTINGS_PRESETS
 
-    controllers = list(controllers or [c for c in CONTROLLERS if c not in NOT_IN_DEFAULT_GRID])
+    controllers = list(controllers or names_where(in_grid=True))  # --controllers: any
     for name in controllers:
         if name not in CONTROLLERS:
             raise UnknownName("controller", name, CONTROLLERS)

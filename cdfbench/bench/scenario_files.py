@@ -45,13 +45,18 @@ TOP_KEYS = {
     "generator": False,
 }
 GENERATED = ("target", "initial_states", "obstacles")  # what a [generator] table sets
-SYSTEM_KEYS = {
-    "duffing": {"name", "damping"},
-    "single_integrator": {"name", "n"},
-    "dubins": {"name"},
-    "double_integrator": {"name", "n"},
-    "bicycle": {"name", "wheelbase", "max_steer"},
-}
+
+
+def system_keys(name: str) -> set[str]:
+    """The keys of a ``[system]`` table: "name" and the system class's constructor
+    parameters, read from its signature (a system added to ``SYSTEMS`` needs no edit here)."""
+    import inspect
+
+    taken = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    signature = inspect.signature(SYSTEMS[name].__init__).parameters.values()
+    return {"name"} | {p.name for p in signature if p.kind in taken and p.name != "self"}
+
+
 OBSTACLE_KEYS = {
     "circle": {"shape", "center", "radius", "sensing_radius"},
     "ellipse": {"shape", "center", "axes", "angle", "sensing_axes", "sensing_margin"},
@@ -287,8 +292,9 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
                 "system.name", f"must be one of {sorted(SYSTEMS)}, got {spec['name']!r}{hint}"
             )
         else:
-            problems.unknown("system.", spec, SYSTEM_KEYS[spec["name"]])
-            params = {k: v for k, v in spec.items() if k in SYSTEM_KEYS[spec["name"]] - {"name"}}
+            keys = system_keys(spec["name"])
+            problems.unknown("system.", spec, keys)
+            params = {k: v for k, v in spec.items() if k in keys - {"name"}}
             if "n" in params and (not isinstance(params["n"], int) or params["n"] < 1):
                 problems.add("system.n", f"must be an integer >= 1, got {params['n']!r}")
             elif (

@@ -9,6 +9,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ParameterError
 
 
@@ -96,6 +97,9 @@ class Controller:
     # how fast it moves, which says whose times to goal compare (the report's regimes):
     # "nominal" tracks the LQR nominal, "saturated" a tuned gain at the input bound
     speed_regime: ClassVar[str] = "unstated"
+    # its place in the studies and figures; a subclass declares its own (one it inherits is
+    # not read: a variant is not its parent's line in a figure nor a study member)
+    spec: ClassVar[ControllerSpec] = ControllerSpec()
 
     @classmethod
     def applies_to(cls, system) -> bool:

@@ -26,6 +26,7 @@ import qpsolvers
 
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import QPController
+from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError, InfeasibleQP, ParameterError
 from cdfbench.model.density import Density, compute_cdf_row_terms
 from cdfbench.solvers import cdf_exact
@@ -62,6 +63,11 @@ class QPCDF(QPController):
     """
 
     name = "qp_cdf"
+    spec = ControllerSpec(
+        tuning={"alpha": (0.05, 20.0), "beta": (1e-4, 1e-1)},
+        colour="#0072B2", dash="-", family="density", in_study=True,
+        batched="own solver",
+    )  # fmt: skip
     extra_solvers = (cdf_exact.NAME,)
 
     def __init__(

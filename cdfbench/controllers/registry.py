@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Iterator, MutableMapping
+
 from cdfbench.controllers.base import Controller
 from cdfbench.controllers.heading import HeadingLaw
-from cdfbench.controllers.qp_cdf import QPCDF
+from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import (
     CdfbenchError,
     NotApplicable,
@@ -14,27 +17,58 @@ from cdfbench.exceptions import (
 )
 from cdfbench.model.systems import DubinsCar, KinematicBicycle
 
-CONTROLLERS: dict[str, type[Controller]] = {"qp_cdf": QPCDF}
+# the built-ins as "module:Class", imported on first use: the registry imports no baseline
+# (the one import that went up a layer), and this order is the grid's and the study's
+BUILTINS = {
+    "qp_cdf": "cdfbench.controllers.qp_cdf:QPCDF",
+    "clf_cbf_qp": "baselines.clf_cbf_qp:CLFCBFQP",
+    "clf_cbf_qp_rotated": "baselines.rotated_clf_cbf_qp:RotatedCLFCBFQP",
+    "hocbf": "baselines.hocbf:HOCBF",
+    "mpc_cbf": "baselines.mpc_cbf:MPCCBF",
+    "cbf_qp_native": "baselines.cbf_qp_native:CBFQPNative",
+    "grad_rho": "baselines.density_gradient:DensityGradient",
+    "apf": "baselines.potential_field:PotentialField",
+    "nav_fn": "baselines.navigation_function:NavigationFunction",
+    "nominal": "baselines.nominal:Nominal",
+}
 
 
-def _register_baselines() -> None:
-    from baselines.cbf_qp_native import CBFQPNative
-    from baselines.clf_cbf_qp import CLFCBFQP
-    from baselines.density_gradient import DensityGradient
-    from baselines.hocbf import HOCBF
-    from baselines.mpc_cbf import MPCCBF
-    from baselines.navigation_function import NavigationFunction
-    from baselines.nominal import Nominal
-    from baselines.potential_field import PotentialField
-    from baselines.rotated_clf_cbf_qp import RotatedCLFCBFQP
-
-    baselines = (CLFCBFQP, RotatedCLFCBFQP, HOCBF, MPCCBF, CBFQPNative, DensityGradient,
-                 PotentialField, NavigationFunction, Nominal)  # fmt: skip
-    for cls in baselines:
-        CONTROLLERS[cls.name] = cls
+def load_class(target: str) -> type:
+    """The class a ``"module:Class"`` string names."""
+    module, _, attribute = target.partition(":")
+    return getattr(importlib.import_module(module), attribute)
 
 
-_register_baselines()
+class ControllerRegistry(MutableMapping):
+    """name -> controller class; an entry given as ``"module:Class"`` is imported when it is
+    first read, so listing names imports nothing."""
+
+    def __init__(self, entries: dict[str, type | str]):
+        self._entries = dict(entries)
+
+    def __getitem__(self, name: str) -> type[Controller]:
+        entry = self._entries[name]
+        if isinstance(entry, str):
+            entry = self._entries[name] = load_class(entry)
+        return entry
+
+    def __setitem__(self, name: str, cls) -> None:
+        self._entries[name] = cls
+
+    def __delitem__(self, name: str) -> None:
+        del self._entries[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(list(self._entries))
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def __repr__(self) -> str:
+        return f"ControllerRegistry({sorted(self._entries)})"
+
+
+CONTROLLERS = ControllerRegistry(BUILTINS)
 
 ENTRY_POINT_GROUP = "cdfbench.controllers"  # a package ships controllers: name = "module:Class"
 
@@ -61,8 +95,6 @@ def load_entry_points() -> list[str]:
 
 def load_plugin(module: str) -> None:
     """Import ``module`` (its ``register_controller`` calls register its controllers)."""
-    import importlib
-
     try:
         importlib.import_module(module)
     except Exception as exc:
@@ -117,10 +149,123 @@ def controller_defaults(cls: type) -> dict[str, object]:
     return found
 
 
+def spec_of(name: str) -> ControllerSpec:
+    """The spec controller ``name`` declares; the default (no tuning, no style, in no
+    study) for one that declares none, or a name no longer registered (old results)."""
+    cls = CONTROLLERS.get(name)
+    return vars(cls).get("spec", ControllerSpec()) if cls is not None else ControllerSpec()
+
+
+def names_where(**wanted) -> list[str]:
+    """The registered names, in registry order, whose spec has every ``field=value``."""
+    return [n for n in CONTROLLERS if all(getattr(spec_of(n), k) == v for k, v in wanted.items())]
+
+
+def definition_problems(cls) -> list[str]:
+    """What keeps ``cls`` from being a controller the harness can run, found without running
+    it (see :func:`check_controller`)."""
+    if not (isinstance(cls, type) and issubclass(cls, Controller)):
+        return [f"{cls!r} is not a subclass of cdfbench.Controller"]
+    found = [
+        f"{cls.__name__} does not override {method}()"
+        for method in ("reset", "control")
+        if getattr(cls, method) is getattr(Controller, method)
+    ]
+    spec = vars(cls).get("spec", ControllerSpec())
+    if not isinstance(spec, ControllerSpec):
+        return [*found, f"{cls.__name__}.spec must be a ControllerSpec, got {type(spec).__name__}"]
+    if cls.speed_regime not in ("nominal", "saturated", "unstated"):
+        found.append(
+            f"{cls.__name__}.speed_regime must be 'nominal', 'saturated' or 'unstated', "
+            f"got {cls.speed_regime!r}"
+        )
+    if spec.batched is not None and not _has_a_batched_law(cls):
+        found.append(
+            f"{cls.__name__}.spec.batched is {spec.batched!r}, but the batched path has no law "
+            "for its control() (sim/batch.py runs the built-ins' laws): leave it None"
+        )
+    try:
+        parameters = controller_defaults(cls)
+    except (TypeError, ValueError) as exc:
+        return [*found, f"{cls.__name__}'s signature cannot be read: {exc}"]
+    return found + spec.problems(parameters)
+
+
+def _has_a_batched_law(cls) -> bool:
+    """Whether ``cls`` steers with a built-in's control() that the batched path runs (a
+    subclass that replaces control() would be batched as its parent, silently wrong)."""
+    for target in BUILTINS.values():
+        builtin = load_class(target)
+        if vars(builtin).get("spec", ControllerSpec()).batched and cls.control is builtin.control:
+            return True
+    return False
+
+
+def check_controller(cls, scenario=None) -> None:
+    """Tell a controller's author what is wrong with it, all at once (as Gymnasium's
+    ``check_env`` does): its definition (see :func:`definition_problems`), then one
+    ``reset`` and ``control`` on ``scenario`` (default: a single integrator beside one
+    circle), whose control must be finite, of the system's input size, with a StepInfo.
+
+    Raises:
+        CdfbenchError: listing every problem found.
+    """
+    import numpy as np
+
+    from cdfbench.controllers.base import StepInfo
+
+    problems = definition_problems(cls)
+    scenario = scenario or _check_scene()
+    if not problems and not cls.applies_to(scenario.system):
+        problems.append(f"it does not apply to {scenario.system.name}: give a scenario it does")
+    if not problems:
+        try:
+            controller = cls(solver="piqp") if cls.uses_qp else cls()
+            controller.reset(scenario)
+            u, info = controller.control(0.0, np.asarray(scenario.initial_states[0], float))
+        except Exception as exc:  # the author's own error, whatever it is
+            problems.append(f"building and running it failed: {type(exc).__name__}: {exc}")
+        else:
+            n_u = scenario.system.n_u
+            if np.shape(u) != (n_u,) or not np.all(np.isfinite(u)):
+                problems.append(f"control() must return {n_u} finite numbers, got {u!r}")
+            if not isinstance(info, StepInfo):
+                problems.append(f"control() must return (u, StepInfo), got {type(info).__name__}")
+    if problems:
+        name = getattr(cls, "__name__", repr(cls))
+        raise CdfbenchError(f"controller {name}: " + "; ".join(problems))
+
+
+def _check_scene():
+    from cdfbench.model.obstacles import Circle
+    from cdfbench.model.scenario import Scenario
+    from cdfbench.model.systems import SingleIntegrator
+
+    circle = Circle([0.0, 0.0], 1.0, 1.5)
+    return Scenario(name="check", system=SingleIntegrator(2), target=[4.0, 0.0],
+                    initial_states=[[-4.0, 0.5]], obstacles=[circle])  # fmt: skip
+
+
 def register_controller(name: str, cls: type[Controller]) -> type[Controller]:
-    """Make ``cls`` available by ``name`` to :func:`make_controller` and the harness."""
+    """Make ``cls`` available by ``name`` to :func:`make_controller` and the harness.
+
+    Raises:
+        TypeError: ``cls`` is not a Controller subclass.
+        CdfbenchError: ``name`` is taken by another class (results would carry a built-in's
+            name for another method), or ``cls`` is malformed (:func:`definition_problems`).
+    """
     if not (isinstance(cls, type) and issubclass(cls, Controller)):
         raise TypeError(f"{cls!r} is not a cdfbench Controller subclass")
+    if not (isinstance(name, str) and name.isidentifier()):
+        raise CdfbenchError(f"a controller's name must be an identifier, got {name!r}")
+    if name in CONTROLLERS and CONTROLLERS[name] is not cls:
+        raise CdfbenchError(
+            f"controller '{name}' is already registered ({CONTROLLERS[name].__module__}."
+            f"{CONTROLLERS[name].__name__}); register {cls.__name__} under another name"
+        )
+    problems = definition_problems(cls)
+    if problems:
+        raise CdfbenchError(f"controller '{name}' ({cls.__name__}): " + "; ".join(problems))
     CONTROLLERS[name] = cls
     return cls
 

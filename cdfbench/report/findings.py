@@ -31,9 +31,23 @@ from cdfbench.report.study_tables import (
 MAX_FINDINGS = 12
 ALPHA = 0.05
 # the established filter each system's headline compares QP-CDF with, first present wins
-BARRIERS = ("clf_cbf_qp", "hocbf", "cbf_qp_native", "mpc_cbf")
-OBSTACLE_BLIND = "nominal"  # ignores the obstacles: a reference row, not a finding
 REGIME_MARKS = {"nominal": "N", "saturated": "S", "unstated": "?"}
+
+
+def is_reference(controller: str) -> bool:
+    """Whether the controller ignores the obstacles (its spec's family "reference", the
+    nominal): a reference row, not a finding."""
+    from cdfbench.controllers.registry import spec_of
+
+    return spec_of(controller).family == "reference"
+
+
+def barriers() -> list[str]:
+    """The safety filters a system's headline compares QP-CDF with, the first present
+    (spec family "barrier", registry order: CLF-CBF-QP first)."""
+    from cdfbench.controllers.registry import names_where
+
+    return names_where(family="barrier")
 
 
 def speed_regime(controller: str) -> str:
@@ -57,7 +71,7 @@ def primary_family(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
     if not frames:
         return pd.DataFrame()
     family = pd.concat(frames, ignore_index=True)
-    family = family[family["against"] != OBSTACLE_BLIND].reset_index(drop=True)
+    family = family[~family["against"].map(is_reference)].reset_index(drop=True)
     family["p_family"] = holm(family["p_success_fields"].to_numpy(float))
     return family
 
@@ -130,11 +144,12 @@ def collision_findings(boards: dict[str, list[dict]]) -> list[str]:
     for system, rows in boards.items():
         if system in GUARDED:
             continue
-        blind = next((r for r in rows if r["controller"] == OBSTACLE_BLIND), None)
+        blind = next((r for r in rows if is_reference(r["controller"])), None)
         for r in rows:
-            if r["controller"] == OBSTACLE_BLIND or not r["collided"] > 0:
+            if is_reference(r["controller"]) or not r["collided"] > 0:
                 continue
-            than = f" (the obstacle-blind nominal: {_pct(blind['collided'])})" if blind else ""
+            than = (f" (the obstacle-blind {blind['controller']}: {_pct(blind['collided'])})"
+                    if blind else "")  # fmt: skip
             found.append(
                 f"**{system}**, safety: {r['controller']} collided from {_pct(r['collided'])} "
                 f"[{_pct(r['collided_lo'])}, {_pct(r['collided_hi'])}] of {r['n']:,} "
@@ -153,7 +168,7 @@ def select_findings(family: pd.DataFrame, budget: int = MAX_FINDINGS) -> pd.Data
     ).sort_values(["separated", "effect"], ascending=[False, False], kind="stable")
     headline = []
     for _, group in ranked.groupby("system", sort=False):
-        barrier = next((b for b in BARRIERS if b in set(group["against"])), None)
+        barrier = next((b for b in barriers() if b in set(group["against"])), None)
         if barrier is not None:
             headline.append(group.index[group["against"] == barrier][0])
     rest = [i for i in ranked.index if i not in headline]

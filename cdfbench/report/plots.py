@@ -14,35 +14,25 @@ from matplotlib.patches import Ellipse as EllipsePatch
 from cdfbench.model.density import Density
 from cdfbench.model.obstacles import Ellipse, Sphere
 
-# one colour and one dash per controller in every figure: the colours colour-blind safe
-# (Okabe and Ito's palette, then Tol's muted), the dashes telling apart the pairs that
-# share a hue (qp_cdf and apf are both blue, clf_cbf_qp and its rotated variant orange)
-CONTROLLER_STYLES = {
-    "qp_cdf": ("#0072B2", "-"),
-    "clf_cbf_qp": ("#D55E00", "--"),
-    "grad_rho": ("#009E73", "-."),
-    "cbf_qp_native": ("#CC79A7", ":"),
-    "clf_cbf_qp_rotated": ("#E69F00", (0, (1, 1))),
-    "apf": ("#56B4E9", (0, (5, 1, 1, 1, 1, 1))),
-    "nav_fn": ("#B8A000", (0, (3, 1, 1, 1))),  # Okabe-Ito yellow darkened: legible on white
-    "nominal": ("#000000", (0, (6, 2))),
-    "hocbf": ("#882255", (0, (2, 1))),
-    "mpc_cbf": ("#332288", (0, (4, 1, 1, 1))),  # indigo: grad_rho's teal is too close
-}
+# one colour and one dash per controller in every figure (each controller's spec.colour and
+# spec.dash): the colours colour-blind safe (Okabe and Ito's palette, then Tol's muted), the
+# dashes telling apart the pairs that share a hue (qp_cdf and apf blue, clf_cbf_qp and its
+# rotated variant orange); a controller without one takes the next spare pair
 SPARE_COLOURS = ("#44AA99", "#117733", "#999933", "#AA4499", "#DDCC77", "#888888")
 SPARE_DASHES = ("-", "--", "-.", ":")
 FORMATS = ("png", "svg", "pdf")
 
 
 def controller_style(name: str) -> tuple[str, object]:
-    """(colour, dash) of a controller. One without a style of its own (a plugin) takes the
-    next spare pair in the order of the registered names, so no two registered
-    controllers share both."""
-    if name in CONTROLLER_STYLES:
-        return CONTROLLER_STYLES[name]
-    from cdfbench.controllers.registry import CONTROLLERS
+    """(colour, dash) of a controller: its spec's, else (a plugin without one) the next
+    spare pair in the order of the registered names without a style, so no two
+    registered controllers share both."""
+    from cdfbench.controllers.registry import CONTROLLERS, spec_of
 
-    others = sorted(n for n in set(CONTROLLERS) | {name} if n not in CONTROLLER_STYLES)
+    spec = spec_of(name)
+    if spec.colour is not None:
+        return spec.colour, spec.dash
+    others = sorted(n for n in set(CONTROLLERS) | {name} if spec_of(n).colour is None)
     k = others.index(name)
     return SPARE_COLOURS[k % len(SPARE_COLOURS)], SPARE_DASHES[k // len(SPARE_COLOURS) % 4]
 

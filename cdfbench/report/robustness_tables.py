@@ -163,8 +163,17 @@ def plot_rates(summary: pd.DataFrame, title: str):
             mean = g[column].to_numpy(float)
             low = np.nan_to_num(mean - g[f"{column}_lo"].to_numpy(float))
             high = np.nan_to_num(g[f"{column}_hi"].to_numpy(float) - mean)
-            ax.errorbar(x, mean, yerr=[low, high], marker="o", ms=3, capsize=3, label=label,
-                        color=controller_colour(controller), ls=controller_dash(controller))
+            ax.errorbar(
+                x,
+                mean,
+                yerr=[low, high],
+                marker="o",
+                ms=3,
+                capsize=3,
+                label=label,
+                color=controller_colour(controller),
+                ls=controller_dash(controller),
+            )
     for ax, name in zip(axes, ("collision rate", "success rate")):
         ax.set_xticks(range(len(values)), [str(v) for v in values])
         ax.set(xlabel=first, ylabel=name, ylim=(-0.03, 1.03))

@@ -22,13 +22,13 @@ from cdfbench.report.study_tables import (
     BARRIER_REFERENCE,
     EQUAL_RATES,
     HL_RESAMPLES,
-    NEW_BASELINES,
     REFERENCE,
     RESAMPLES,
     SETTINGS,
     _num,
     _pct,
     _profiles,
+    barrier_rivals,
     causes_markdown,
     controller_summary,
     navigation_kappa_markdown,
@@ -108,7 +108,7 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
                 "",
             ]
         last = settings[-1]
-        versus = [c for c in NEW_BASELINES if c in set(sys_runs["controller"])]
+        versus = barrier_rivals(sys_runs["controller"])
         if BARRIER_REFERENCE in set(sys_runs["controller"]) and versus:
             against_clf = paired_table(sys_runs, last, BARRIER_REFERENCE, versus)
             lines += [

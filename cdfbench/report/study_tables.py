@@ -32,8 +32,21 @@ from cdfbench.report.primary import compare_fields
 
 REFERENCE = "qp_cdf"
 BARRIER_REFERENCE = "clf_cbf_qp"  # the established filter: the baselines' second table
-NEW_BASELINES = ("clf_cbf_qp_rotated", "apf", "nav_fn", "nominal", "grad_rho")
 SETTINGS = ("defaults", "tuned")
+
+
+def barrier_rivals(present) -> list[str]:
+    """The controllers of the second table, which compares the established filter with
+    the other methods: every registered one ``present`` but the two references and the
+    barrier family (registry order)."""
+    from cdfbench.controllers.registry import CONTROLLERS, spec_of
+
+    skip = (REFERENCE, BARRIER_REFERENCE)
+    present = set(present)
+    return [c for c in CONTROLLERS
+            if c in present and c not in skip and spec_of(c).family != "barrier"]  # fmt: skip
+
+
 METRICS = {  # paired continuous metrics: column -> (label, unit)
     "time_to_goal": ("time to goal", "s"),
     "min_clearance": ("min clearance", "state units"),

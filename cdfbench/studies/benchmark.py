@@ -15,17 +15,14 @@ DEFAULT_SUITES = ("duffing", "dubins", "random_obstacles")
 QUICK_SUITES = ("dubins", "random_obstacles")
 QUICK_OPTIONS = {"random_obstacles": {"n_fields": 1, "n_starts": 1}}
 QUICK_SOLVERS = ("piqp", "cdf_exact")
-DEFAULT_BASINS = {  # grid points per axis (MPC-CBF runs one start at a time: fewer)
-    "qp_cdf": 30,
-    "grad_rho": 30,
-    "clf_cbf_qp": 30,
-    "clf_cbf_qp_rotated": 30,
-    "apf": 30,
-    "nav_fn": 30,
-    "nominal": 30,
-    "hocbf": 30,
-    "mpc_cbf": 12,
-}
+
+
+def default_basin_points() -> dict[str, int]:
+    """Grid points per axis of each controller's default basin maps (its
+    ``spec.basin_points``: MPC-CBF, one start at a time, 12)."""
+    from cdfbench.controllers.registry import CONTROLLERS, spec_of
+
+    return {name: spec_of(name).basin_points for name in CONTROLLERS}
 
 
 def _stderr(message: str) -> None:
@@ -78,7 +75,7 @@ def write_default_basins(
                 reports_dir,
                 resolution=10,
                 jobs=jobs,
-                resolutions=DEFAULT_BASINS,
+                resolutions=default_basin_points(),
                 fast=fast,
                 headings=headings,
                 formats=formats,

@@ -46,15 +46,15 @@ def default_solver(controller: str, fast: bool = True, scenario=None) -> str | N
 
 
 def runs_batched(controller: str, solver: str | None, scenario) -> bool:
-    """Whether :func:`basin_map` runs this controller and solver in the batched path."""
+    """Whether :func:`basin_map` runs this controller and solver in the batched path (its
+    ``spec.batched``: with any solver, or only with its own exact one)."""
+    from cdfbench.controllers.registry import controller_class, spec_of
     from cdfbench.sim.batch import supports
 
-    batchable = (controller == "qp_cdf" and solver == "cdf_exact") or controller in BATCHED
-    if controller in SMALL_QP and scenario.design_system.n_u > 2:
-        return False  # the compiled small-QP solve takes at most 2 inputs
+    spec = spec_of(controller)
+    own = getattr(controller_class(controller), "extra_solvers", ())
+    batchable = spec.batched == "any solver" or (spec.batched == "own solver" and solver in own)
+    widest = spec.batched_max_inputs
+    if widest is not None and scenario.design_system.n_u > widest:
+        return False  # e.g. the compiled small-QP solve takes at most 2 inputs
     return batchable and supports(scenario)
-
-
-# the controllers with a batched compiled law whatever their solver (the exact one serves)
-SMALL_QP = ("clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf")  # batched through the 2-input exact solve
-BATCHED = ("clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf", "grad_rho", "apf", "nav_fn", "nominal")

@@ -31,6 +31,7 @@ import pandas as pd
 
 from cdfbench._version import __version__
 from cdfbench.bench import provenance
+from cdfbench.controllers.registry import names_where, spec_of
 from cdfbench.exceptions import CdfbenchError
 
 SYSTEMS = (
@@ -46,21 +47,21 @@ SYSTEMS = (
 # training starts: the double integrator's MPC-CBF runs one start at a time (decision Y9),
 # the bicycle fits the default run's budget at half the fields and starts (BI3)
 SMALL_SAMPLE = {"double_integrator": (0.2, 0.5, 0.3, 0.4), "bicycle": (0.3, 0.5, 0.3, 0.5)}
-DEFAULT_CONTROLLERS = (
-    "qp_cdf",
-    "clf_cbf_qp",
-    "grad_rho",
-    "clf_cbf_qp_rotated",
-    "apf",
-    "nav_fn",
-    "nominal",
-    "hocbf",
-    "mpc_cbf",
-)
-# where a default controller runs in the default study: MPC-CBF solves a qpsolvers QP every
-# period, ~0.1 s a run, 440 s per planar system at the default size, so by default only on
-# its authors' system; --controllers mpc_cbf runs it wherever it applies (decision Y10)
-DEFAULT_ONLY_ON = {"mpc_cbf": ("double_integrator",)}
+
+
+def default_controllers() -> list[str]:
+    """The study's controllers: every registered one whose spec says ``in_study``, in
+    registry order (a plugin's included)."""
+    return names_where(in_study=True)
+
+
+def default_only_on() -> dict[str, tuple[str, ...]]:
+    """Where a default controller runs in the default study, when not on every system it
+    applies to (its ``spec.study_systems``; MPC-CBF: its authors' system, decision Y10)."""
+    specs = {n: spec_of(n) for n in default_controllers()}
+    return {n: spec.study_systems for n, spec in specs.items() if spec.study_systems}
+
+
 KAPPA_FIELDS = 10  # evaluation fields of the navigation function's kappa check
 EVAL_SEED, TRAIN_SEED = 100, 1  # fields are default_rng([seed, index]): disjoint streams
 DUFFING_BOX = ((-2.0, 2.0), (-2.0, 2.0))  # where the Duffing study draws its starts
@@ -367,8 +368,8 @@ def run_study(
     log: Callable[[str], None] = _stderr,
 ) -> Path:
     """Run the study into ``out/results/study/`` and ``out/reports/study.md`` and return
-    the report section's path. ``controllers`` None: :data:`DEFAULT_CONTROLLERS`, each on
-    the systems it applies to (those of :data:`DEFAULT_ONLY_ON` only there)."""
+    the report section's path. ``controllers`` None: :func:`default_controllers`, each on
+    the systems it applies to (those of :func:`default_only_on` only there)."""
     from tqdm import tqdm
 
     from cdfbench.controllers import is_applicable
@@ -376,18 +377,16 @@ def run_study(
     from cdfbench.report.study_report import write_study_report
     from cdfbench.studies.tuning import at_edge, choose, configurations
 
-    restricted = DEFAULT_ONLY_ON if controllers is None else {}
-    controllers = DEFAULT_CONTROLLERS if controllers is None else controllers
+    restricted = default_only_on() if controllers is None else {}
+    controllers = default_controllers() if controllers is None else controllers
     systems, controllers = list(dict.fromkeys(systems)), list(dict.fromkeys(controllers))
     if train_seed == eval_seed:
         raise CdfbenchError("the training and evaluation seeds must differ")
-    from cdfbench.studies.tuning import SEARCH_SPACES
-
     for name in controllers:
         controller_class(name)  # an unknown name: UnknownName, with a did-you-mean
-        if tune and name not in SEARCH_SPACES:
+        if tune and spec_of(name).tuning is None:
             raise CdfbenchError(
-                f"no tuning ranges for controller '{name}' (studies/tuning.py SEARCH_SPACES); "
+                f"no tuning ranges for controller '{name}' (its spec.tuning); "
                 "--no-tune runs it with its defaults"
             )
     results = Path(out) / "results" if out else Path("results")

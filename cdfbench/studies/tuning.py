@@ -1,8 +1,8 @@
 """Equal tuning budgets: every controller gets the same number of configurations.
 
 Configuration 0 is the controller's defaults; the others are a seeded Latin hypercube
-(``scipy.stats.qmc.LatinHypercube``) over the log-scaled ranges of :data:`SEARCH_SPACES`,
-which bracket the values the controllers' authors and their published code use
+(``scipy.stats.qmc.LatinHypercube``) over the log-scaled ranges of each controller's
+``spec.tuning``, which bracket the values the controllers' authors and their published code use
 (``docs/study.md``). Every configuration runs on the training scenes; the one chosen has
 the fewest collisions, then the shortest mean time with failures charged at the horizon.
 """
@@ -15,39 +15,39 @@ import zlib
 import numpy as np
 from scipy.stats import qmc
 
+from cdfbench.controllers.registry import CONTROLLERS, spec_of
 from cdfbench.exceptions import CdfbenchError
 
-# controller -> parameter -> (low, high), sampled log-uniformly
-SEARCH_SPACES: dict[str, dict[str, tuple[float, float]]] = {
-    "qp_cdf": {"alpha": (0.05, 20.0), "beta": (1e-4, 1e-1)},
-    "clf_cbf_qp": {"c": (0.01, 2.0), "gamma": (0.1, 10.0), "p": (1.0, 1000.0)},
-    "grad_rho": {"k": (10.0, 20000.0), "alpha": (0.05, 20.0)},
-    "cbf_qp_native": {"gamma0": (0.1, 5.0), "gamma1": (0.1, 5.0), "k_v": (0.5, 20.0)},
-    "clf_cbf_qp_rotated": {
-        "c": (0.01, 2.0),
-        "gamma": (0.1, 10.0),
-        "p": (1.0, 1000.0),
-        "theta_max": (0.05, 1.57),
-    },
-    "apf": {"k_att": (0.1, 30.0), "k_rep": (1e-3, 10.0), "influence": (0.05, 0.5)},
-    "nav_fn": {"kappa": (1.0, 30.0), "gain": (10.0, 1e9)},
-    "hocbf": {"gamma1": (0.1, 10.0), "gamma2": (0.1, 10.0), "c": (0.01, 2.0), "p": (1.0, 1000.0)},
-    "mpc_cbf": {"gamma": (0.05, 1.0), "q": (1.0, 100.0), "terminal": (10.0, 1000.0)},
-    "nominal": {},  # nothing to tune: its one configuration is the LQR
-}
+
+def search_space(controller: str) -> dict[str, tuple[float, float]]:
+    """The controller's search ranges (its ``spec.tuning``): parameter -> (low, high),
+    sampled log-uniformly.
+
+    Raises:
+        CdfbenchError: the controller declares none.
+    """
+    tuning = spec_of(controller).tuning
+    if tuning is None:
+        known = [n for n in CONTROLLERS if spec_of(n).tuning is not None]
+        raise CdfbenchError(
+            f"no tuning ranges for controller '{controller}' (its spec.tuning; known: "
+            f"{sorted(known)})"
+        )
+    return dict(tuning)
+
+
+def search_spaces() -> dict[str, dict[str, tuple[float, float]]]:
+    """Every registered controller's search ranges, those that declare them."""
+    return {n: dict(spec_of(n).tuning) for n in CONTROLLERS if spec_of(n).tuning is not None}
 
 
 def configurations(controller: str, budget: int, seed: int = 0) -> list[dict]:
     """``budget`` parameter sets: ``{}`` (the defaults) first, then a Latin hypercube of
     ``budget - 1`` points of the controller's search space, 4 significant digits (a
     controller with no parameters, the nominal, has its one set)."""
-    if controller not in SEARCH_SPACES:
-        raise CdfbenchError(
-            f"no tuning ranges for controller '{controller}' (known: {sorted(SEARCH_SPACES)})"
-        )
+    space = search_space(controller)
     if budget < 1:
         raise CdfbenchError(f"the tuning budget must be at least 1, got {budget}")
-    space = SEARCH_SPACES[controller]
     names = list(space)
     configs: list[dict] = [{}]
     if budget > 1 and names:
@@ -77,7 +77,7 @@ def choose(summary) -> int:
 def at_edge(controller: str, params: dict, margin: float = 0.05) -> list[str]:
     """The parameters of ``params`` within ``margin`` of a bound of the search range (in
     log scale): a choice there says the range may cut off better values."""
-    space = SEARCH_SPACES.get(controller, {})
+    space = spec_of(controller).tuning or {}
     edges = []
     for name, value in params.items():
         lo, hi = space[name]
