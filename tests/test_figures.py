@@ -183,7 +183,10 @@ def test_diagnosis_figure(rng):
     maps["_grid"] = (xy, shape, free, rng.random(len(xy)) < 0.1)
     points = [{"kind": "maximum", "x": json.dumps([2.0, 0.6])},
               {"kind": "saddle", "x": json.dumps([3.0, 1.0])}]  # fmt: skip
-    result = {"maps": maps, "points": points, "density": design_controller(scenario,
-              "qp_cdf").density,  # fmt: skip
-              "summary": {f"certificate_fails_{n}": 0.1 for n in CERTIFIED}}
+    result = {
+        "maps": maps,
+        "points": points,
+        "density": design_controller(scenario, "qp_cdf").density,  # fmt: skip
+        "summary": {f"certificate_fails_{n}": 0.1 for n in CERTIFIED},
+    }
     assert problems(plot_diagnosis(scenario, result)) == []

@@ -120,4 +120,3 @@ def test_the_interval_does_not_depend_on_the_fields_order(rng):
     first = sign_flip_interval(means)
     for _ in range(3):
         assert sign_flip_interval(rng.permutation(means)) == pytest.approx(first, abs=1e-12)
-

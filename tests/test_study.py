@@ -38,6 +38,7 @@ def test_a_rerun_with_the_same_seeds_gives_the_same_tables(tiny_study, tmp_path)
     again = pd.read_csv(tmp_path / "results" / "study" / "runs.csv")
     timing = ["step_time_us"]  # wall-clock: the one column a rerun may change
     pd.testing.assert_frame_equal(first.drop(columns=timing), again.drop(columns=timing))
+
     def without_timing(path):  # the leaderboard's last column is compute per step
         return re.sub(r"\| [^|\n]* \|\n", "|\n", path.read_text())
 
