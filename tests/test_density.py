@@ -7,6 +7,7 @@ import pytest
 
 from cdfbench.model.density import Density, bump, compute_bump
 from cdfbench.model.obstacles import Ellipse, FunctionObstacle, Sphere
+from cdfbench.model.velocity_aware import VelocityAwareSphere
 
 H = 1e-6
 
@@ -19,6 +20,8 @@ OBSTACLES = {
         b=lambda x: x[0] ** 2 + 2 * x[1] ** 2 - 0.81,
         n_x=2,
     ),
+    # on a double integrator's state (p, v): c = h + h'/gamma_c (decision V1)
+    "velocity_aware": VelocityAwareSphere(Sphere((0.2, -0.1), 0.5, 0.9), (2, 3), gamma_c=1.3),
 }
 
 

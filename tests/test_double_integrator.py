@@ -53,9 +53,19 @@ def test_dynamics_and_the_suite():
     assert scene.target_position.tolist() == [10.0, 0.0]
 
 
-def test_qp_cdf_compiled_rows_match_the_general_rows():
+@pytest.mark.parametrize("name", ["qp_cdf", "qp_cdf_position"])
+def test_qp_cdf_compiled_rows_match_the_general_rows(name):
+    """The compiled rows of both obstacle functions against the general density code (whose
+    gradients tests/test_density.py checks against finite differences)."""
     scene = field()
-    qp = reset("qp_cdf", scene, solver="cdf_exact")
+    qp = (
+        reset(name, scene, solver="cdf_exact", gamma_c=1.7)
+        if name == "qp_cdf"
+        else reset(name, scene, solver="cdf_exact")
+    )
+    aware = name == "qp_cdf"
+    assert qp.obstacle_function == ("velocity_aware" if aware else "position")
+    assert bool(qp._kernel[0][-1] == 1.7) is aware  # GAMMA_C: the compiled rows' switch
     assert qp._kernel is not None  # the compiled path serves the double integrator
     for x in free_states(scene, 100):
         A, b, active = qp.compute_rows(x)
@@ -166,24 +176,40 @@ def test_where_they_apply():
     make_controller("mpc_cbf", planar, solver="piqp")  # both integrators
 
 
-def test_hocbf_reaches_where_qp_cdf_and_the_nominal_collide():
-    """The finding of the double-integrator study on one start: position-only obstacles
-    reach QP-CDF's constraint only through the drift, so it runs into the circle."""
+def test_position_only_obstacles_run_qp_cdf_into_the_circle_the_velocity_aware_ones_do_not():
+    """Decision V1 on one start: position-only obstacle functions reach QP-CDF's rows only
+    through the drift, so it runs into the circle, as the nominal does; the velocity-aware
+    ones (relative degree one) reach, as HOCBF and MPC-CBF do."""
     scene = one_circle()
     x0 = scene.initial_states[0]
     outcome = {}
     for name, solver in (("hocbf", "cbf_exact"), ("mpc_cbf", "piqp"), ("qp_cdf", "cdf_exact"),
-                         ("nominal", None)):  # fmt: skip
+                         ("qp_cdf_position", "cdf_exact"), ("nominal", None)):  # fmt: skip
         traj = rollout(scene, make_controller(name, scene, solver=solver), x0)
         outcome[name] = trajectory_metrics(traj, scene)["status"]
-    assert outcome == {"hocbf": "reached", "mpc_cbf": "reached", "qp_cdf": "collision",
-                       "nominal": "collision"}  # fmt: skip
+    assert outcome == {"hocbf": "reached", "mpc_cbf": "reached", "qp_cdf": "reached",
+                       "qp_cdf_position": "collision", "nominal": "collision"}  # fmt: skip
 
 
-@pytest.mark.parametrize("name", ["qp_cdf", "hocbf", "nominal"])
+def test_the_velocity_aware_obstacle_function_is_the_double_integrators_alone():
+    from cdfbench.exceptions import ControllerError, ParameterError
+
+    planar = random_scenarios(100, n_fields=1, n_starts=1, systems=("single_integrator",))[0]
+    assert reset("qp_cdf", planar, solver="cdf_exact").obstacle_function == "position"
+    with pytest.raises(ControllerError, match="defined on the double integrator"):
+        reset("qp_cdf", planar, solver="cdf_exact", obstacle_function="velocity_aware")
+    with pytest.raises(NotApplicable):
+        make_controller("qp_cdf_position", planar, solver="cdf_exact")
+    with pytest.raises(ParameterError, match="unknown parameter 'gamma_c'"):
+        make_controller("qp_cdf_position", one_circle(), solver="cdf_exact", gamma_c=2.0)
+    with pytest.raises(ParameterError, match="obstacle_function"):
+        make_controller("qp_cdf", one_circle(), solver="cdf_exact", obstacle_function="speed")
+
+
+@pytest.mark.parametrize("name", ["qp_cdf", "qp_cdf_position", "hocbf", "nominal"])
 def test_batched_equals_one_at_a_time(name):
     scene = field(starts=4)
-    solver = {"qp_cdf": "cdf_exact", "hocbf": "cbf_exact"}.get(name)
+    solver = {"qp_cdf": "cdf_exact", "qp_cdf_position": "cdf_exact", "hocbf": "cbf_exact"}.get(name)
     x0s = np.array(scene.initial_states)
     batch = rollout_batch(scene, x0s, make_controller(name, scene, solver=solver))
     for i, x0 in enumerate(x0s):

@@ -26,6 +26,7 @@ CASES = [  # controller, solver, scene
     ("mpc_cbf", "piqp", "planar"),
     ("hocbf", "cbf_exact", "double"),
     ("qp_cdf", "cdf_exact", "double"),
+    ("qp_cdf_position", "cdf_exact", "double"),
 ]
 HAS_NO_HANDOVER = {"nominal"}  # the LQR everywhere: there is nothing to hand over
 

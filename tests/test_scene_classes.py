@@ -26,12 +26,19 @@ def test_seeded_and_registered(name):
             assert all(ob.b(x0[:2]) > 0 for ob in scene.obstacles), scene.name
 
 
-def test_head_on_starts_are_offset_0_to_half_a_radius_and_all_blocked():
-    for scene in suite_scenarios("head_on", 0):
+def test_head_on_starts_are_off_the_axis_within_half_a_radius_and_all_blocked():
+    """Decision V2: no start on the symmetry set; the axis is head_on_axis's probe, on the
+    same circles."""
+    offsets = []
+    probes = suite_scenarios("head_on_axis", 0)
+    for scene, probe in zip(suite_scenarios("head_on", 0, n_fields=8), probes, strict=False):
         (ob,) = scene.obstacles
-        offsets = [x0[1] / ob.radius for x0 in scene.initial_states]
-        assert offsets[0] == 0.0 and offsets[-1] == pytest.approx(0.5)
+        offsets += [x0[1] / ob.radius for x0 in scene.initial_states]
         assert all(start_features(scene, x0)["line_blocked"] for x0 in scene.initial_states)
+        assert probe.obstacles[0].radius == ob.radius  # the same circle
+        assert [x0.tolist() for x0 in probe.initial_states] == [[0.0, 0.0]]
+    assert 0.0 not in offsets and max(np.abs(offsets)) <= 0.5
+    assert min(offsets) < -0.2 and max(offsets) > 0.2  # both sides of the axis
 
 
 @pytest.mark.parametrize("opening,facing", [("away", -1.0), ("towards", 1.0)])

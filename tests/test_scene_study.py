@@ -32,6 +32,20 @@ def test_every_class_has_every_applicable_controller_on_the_same_starts(study):
     assert runs["status"].isin(["reached", "collision", "stalled", "timeout"]).all()
 
 
+def test_the_symmetry_probe_runs_apart_and_is_never_pooled(study):
+    out, report = study
+    classes = pd.read_csv(out / "results" / "scene_classes" / "classes.csv")
+    probes = pd.read_csv(out / "results" / "scene_classes" / "probes.csv")
+    assert "head_on_axis" not in set(classes["scene_class"])
+    assert set(probes["scene_class"]) == {"head_on_axis"} and (probes["start"] == 0).all()
+    assert probes.groupby("controller").size().eq(2).all()  # 2 fields, one start each
+    assert set(probes["controller"]) == set(CONTROLLERS)
+    text = report.read_text()
+    section = text[text.index("### Measure-zero starts") :]
+    assert "| controller | reached | stalled | collision | timeout | other |" in section
+    assert "success" not in section.split("\n\n### ")[0].split("Outcome counts")[1]
+
+
 def test_the_sweeps_run_every_level_on_their_own_scenes(study):
     out, report = study
     for suite, (option, values) in SWEEPS.items():

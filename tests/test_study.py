@@ -156,11 +156,23 @@ def test_the_double_integrator_study_is_smaller_and_mpc_cbf_runs_there_by_defaul
     assert default_only_on() == {"mpc_cbf": ("double_integrator",)}
 
 
-def test_choose_takes_the_fewest_collisions_then_the_shortest_charged_time():
-    summary = pd.DataFrame(
-        {"config": [0, 1, 2, 3], "collisions": [0, 2, 0, 0], "time_charged": [9.0, 5.0, 7.0, 7.0]}
-    )
-    assert choose(summary) == 2  # 1 is faster but collides; 2 and 3 tie: the lower index
+def test_choose_takes_the_fewest_collisions_then_the_plateau_then_the_margin():
+    """Decision V3: fewest collisions, highest success, then of the times within 1% of the
+    best the largest median clearance (the lower index on a full tie)."""
+    from cdfbench.studies.tuning import plateau
+
+    summary = pd.DataFrame({
+        "config": [0, 1, 2, 3, 4, 5],
+        "collisions": [0, 2, 0, 0, 0, 0],
+        "success": [1.0, 1.0, 1.0, 1.0, 1.0, 0.9],
+        "time_charged": [9.0, 5.0, 7.0, 7.05, 7.0, 6.0],
+        "median_clearance": [0.3, 0.5, 0.1, 0.2, 0.1, 0.9],
+    })  # fmt: skip
+    # 1 is faster but collides; 5 is faster but fails more; 2, 3 (within 1%) and 4 tie
+    assert plateau(summary).tolist() == [False, False, True, True, True, False]
+    assert choose(summary) == 3  # the widest margin of the plateau
+    summary.loc[3, "time_charged"] = 7.1  # 1.4% slower: off the plateau
+    assert choose(summary) == 2  # 2 and 4 tie on everything: the lower index
 
 
 def test_pareto_front_of_a_hand_made_set():

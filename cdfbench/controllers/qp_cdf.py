@@ -29,13 +29,28 @@ from cdfbench.controllers.qp_base import QPController
 from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError, InfeasibleQP, ParameterError
 from cdfbench.model.density import Density, compute_cdf_row_terms
+from cdfbench.model.obstacles import Sphere
+from cdfbench.model.systems import DoubleIntegrator
+from cdfbench.model.velocity_aware import VelocityAwareSphere
 from cdfbench.solvers import cdf_exact
 from cdfbench.solvers.cdf_exact import max_slack, solve_cdf_exact, violation
 from cdfbench.solvers.cdf_rows import cdf_rows
 from cdfbench.solvers.cdf_step import LOCAL, NONFINITE, qp_cdf_control, work_arrays
 from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays, system_code
 
+OBSTACLE_FUNCTIONS = ("position", "velocity_aware")  # decision V1
 NOMINAL_BLOCKS = ("all", "first")  # "all" is the default (docs/decisions.md D8)
+
+
+def velocity_aware(obstacle, system, gamma_c: float):
+    """The velocity-aware form of a sphere on a double integrator's position."""
+    if not isinstance(obstacle, Sphere):
+        raise ControllerError(
+            f"qp_cdf: the velocity-aware obstacle function is defined for circles/spheres, "
+            f"not {type(obstacle).__name__}"
+        )
+    velocity = [d + system.n for d in obstacle.dims]
+    return VelocityAwareSphere(obstacle, velocity, gamma_c)
 
 
 class QPCDF(QPController):
@@ -54,6 +69,11 @@ class QPCDF(QPController):
             that where u_nom satisfies the rows the control is u_nom exactly) or "first"
             (u^0 only, the other blocks towards 0: the earlier form, which bends u_nom
             even in free space; docs/decisions.md D8).
+        obstacle_function: "position" (c = ||p - o||^2 - r^2, the paper's) or
+            "velocity_aware" (c = h + h'/gamma_c, relative degree one on the double
+            integrator: :mod:`cdfbench.model.velocity_aware`); None: velocity-aware on the
+            double integrator, position elsewhere (decision V1).
+        gamma_c: the velocity-aware obstacle functions' gain [1/s] (HOCBF's gamma1 default).
         s_min: lower bound of the margin s.
         u_min, u_max: box bounds on every block (default: the scenario's).
         P: V's matrix; default the CARE solution of the linearisation at x_T.
@@ -65,6 +85,7 @@ class QPCDF(QPController):
     name = "qp_cdf"
     spec = ControllerSpec(
         tuning={"alpha": (0.05, 20.0), "beta": (1e-4, 1e-1)},
+        system_tuning={"double_integrator": {"gamma_c": (0.1, 10.0)}},  # HOCBF's gamma1's
         colour="#0072B2", dash="-", family="density", in_study=True,
         batched="own solver",
     )  # fmt: skip
@@ -80,6 +101,8 @@ class QPCDF(QPController):
         eta: float | None = None,
         nominal: str | Callable | None = "lqr",
         nominal_blocks: str = NOMINAL_BLOCKS[0],
+        obstacle_function: str | None = None,
+        gamma_c: float = 1.0,
         s_min: float = 1e-10,
         u_min=None,
         u_max=None,
@@ -109,6 +132,14 @@ class QPCDF(QPController):
                 f"got {nominal_blocks!r}"
             )
         self.nominal, self.nominal_blocks = nominal, nominal_blocks
+        if obstacle_function not in (None, *OBSTACLE_FUNCTIONS):
+            raise ParameterError(
+                f"{self.name}: obstacle_function must be one of {OBSTACLE_FUNCTIONS}, "
+                f"got {obstacle_function!r}"
+            )
+        self._obstacle_function = obstacle_function
+        self.obstacle_function = obstacle_function  # resolved for the system once reset
+        self.gamma_c = check_number(self.name, "gamma_c", gamma_c)
         self.set_design(u_min, u_max, P, Q, R)
 
     def params(self) -> dict:
@@ -120,6 +151,11 @@ class QPCDF(QPController):
             "eta": self.eta,
             "nominal": nominal,
             "nominal_blocks": self.nominal_blocks,
+            **(
+                {"obstacle_function": self.obstacle_function, "gamma_c": self.gamma_c}
+                if self.obstacle_function == "velocity_aware"
+                else {}
+            ),  # fmt: skip
             "fallback": self.fallback,
             "relax_weight": self.relax_weight,
         }
@@ -131,16 +167,31 @@ class QPCDF(QPController):
         self.reset_design(scenario)
         system = self.system
         obstacles = scenario.grown_obstacles
-        self.density = Density(obstacles, self.target, self.P_V, self.alpha)
+        self.obstacle_function = self._obstacle_function or (
+            "velocity_aware" if isinstance(system, DoubleIntegrator) else "position"
+        )
+        aware = self.obstacle_function == "velocity_aware"
+        if aware and not isinstance(system, DoubleIntegrator):
+            raise ControllerError(
+                f"{self.name}: obstacle_function 'velocity_aware' is defined on the double "
+                f"integrator, not {system.name}"
+            )
+        gamma_c = self.gamma_c if aware else 0.0  # the compiled rows' switch
+        self.density = Density(
+            [velocity_aware(ob, system, self.gamma_c) for ob in obstacles] if aware else obstacles,
+            self.target,
+            self.P_V,
+            self.alpha,
+        )
         code, spheres = system_code(system), sphere_arrays(obstacles, obstacle_width(system))
         self._fast = None
         if code is not None and spheres is not None:
-            self._fast = (*spheres, code, getattr(system, "damping", 0.0))
+            self._fast = (*spheres, code, getattr(system, "damping", 0.0), gamma_c)
         self._C = self.coupling(self.target) if code is not None else None  # g is constant
         self._kernel = None
         if self._fast is not None and (self.nominal is None or self.nominal == "lqr"):
             n, m = system.n_x, system.n_u
-            centres, r2, rs2, code, damping = self._fast
+            centres, r2, rs2, code, damping, gamma_c = self._fast
             self._kernel = (
                 np.array(
                     [
@@ -153,6 +204,7 @@ class QPCDF(QPController):
                         self.eta,
                         self._nominal_code(),
                         code,
+                        gamma_c,
                     ]
                 ),
                 np.hstack([centres, r2[:, None], rs2[:, None]]),
@@ -201,7 +253,7 @@ class QPCDF(QPController):
         n, m = self.system.n_x, self.system.n_u
         A, b, active = np.zeros((n + 1, m)), np.zeros(n + 1), np.zeros(n + 1, dtype=bool)
         if self._fast is not None:
-            centres, r2, rs2, code, damping = self._fast
+            centres, r2, rs2, code, damping, gamma_c = self._fast
             cdf_rows(
                 x,
                 self.eps,
@@ -214,6 +266,7 @@ class QPCDF(QPController):
                 self.beta,
                 code,
                 damping,
+                gamma_c,
                 A,
                 b,
                 active,
@@ -331,3 +384,28 @@ class QPCDF(QPController):
         if self.solver == cdf_exact.NAME:
             return self._exact_step_general(t, x)
         return self.solve_step(t, x)
+
+
+class QPCDFPosition(QPCDF):
+    """QP-CDF on the double integrator with the position-only obstacle functions (the
+    paper's c = ||p - o||^2 - r^2, relative degree two there): the construction the study
+    ran before decision V1, kept as a named variant with its own row. Elsewhere it would be
+    QP-CDF itself, so it applies to the double integrator only."""
+
+    name = "qp_cdf_position"
+    spec = ControllerSpec(
+        tuning={"alpha": (0.05, 20.0), "beta": (1e-4, 1e-1)},
+        colour="#0072B2", dash=(0, (1, 2)),  # QP-CDF's blue, dotted: another construction
+        family="density", in_study=True, batched="own solver",
+    )  # fmt: skip
+    dropped_parameters = ("obstacle_function", "gamma_c")
+
+    @classmethod
+    def applies_to(cls, system) -> bool:
+        return isinstance(system, DoubleIntegrator)
+
+    def __init__(self, solver: str, **options):
+        for name in self.dropped_parameters:
+            if name in options:
+                raise ParameterError(f"{self.name} has the position-only obstacle function")
+        super().__init__(solver, obstacle_function="position", **options)

@@ -21,6 +21,7 @@ from cdfbench.model.systems import DubinsCar, KinematicBicycle
 # (the one import that went up a layer), and this order is the grid's and the study's
 BUILTINS = {
     "qp_cdf": "cdfbench.controllers.qp_cdf:QPCDF",
+    "qp_cdf_position": "cdfbench.controllers.qp_cdf:QPCDFPosition",
     "clf_cbf_qp": "baselines.clf_cbf_qp:CLFCBFQP",
     "clf_cbf_qp_rotated": "baselines.rotated_clf_cbf_qp:RotatedCLFCBFQP",
     "hocbf": "baselines.hocbf:HOCBF",
@@ -125,6 +126,7 @@ DERIVED_DEFAULTS = {
     "v_max": "the scenario's heading v_max",
     "influence": "each obstacle's sensing-ring width",
     "conic_radius": "none (quadratic everywhere)",
+    "obstacle_function": "velocity_aware on the double integrator, position elsewhere",
 }
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 
 FAMILIES = ("density", "barrier", "barrier variant", "potential", "reference", "other")
@@ -25,6 +25,9 @@ class ControllerSpec:
         tuning: parameter -> (low, high), the study's log-uniform search ranges, which
             bracket the values the method's authors use (``docs/study.md``); ``{}``: nothing
             to tune; None: the study cannot tune it (``--no-tune`` still runs it).
+        system_tuning: system name -> more ranges on that system (QP-CDF's gamma_c on the
+            double integrator: a parameter the others do not read); the other systems'
+            configurations stay as they are.
         colour, dash: its line in every figure (matplotlib colour and dash); None: the
             next spare pair (``report.plots.controller_style``).
         family: "density", "barrier" (the safety filters a system's headline compares
@@ -43,6 +46,7 @@ class ControllerSpec:
     """
 
     tuning: Mapping[str, tuple[float, float]] | None = None
+    system_tuning: Mapping[str, Mapping[str, tuple[float, float]]] = field(default_factory=dict)
     colour: str | None = None
     dash: object = "-"
     family: str = "other"
@@ -56,6 +60,8 @@ class ControllerSpec:
     def __post_init__(self):
         if self.tuning is not None:  # read-only: one spec is shared by every run
             object.__setattr__(self, "tuning", MappingProxyType(dict(self.tuning)))
+        frozen = {k: MappingProxyType(dict(v)) for k, v in dict(self.system_tuning).items()}
+        object.__setattr__(self, "system_tuning", MappingProxyType(frozen))
 
     def problems(self, parameters) -> list[str]:
         """What is wrong with this spec for a controller with keyword ``parameters``."""
@@ -66,7 +72,10 @@ class ControllerSpec:
             found.append(f"spec.batched must be one of {BATCHED}, got {self.batched!r}")
         if not (isinstance(self.basin_points, int) and self.basin_points >= 2):
             found.append(f"spec.basin_points must be an integer >= 2, got {self.basin_points!r}")
-        for name, bounds in (self.tuning or {}).items():
+        extra = [r for ranges in self.system_tuning.values() for r in ranges.items()]
+        if extra and self.tuning is None:
+            found.append("spec.system_tuning needs spec.tuning (the ranges on every system)")
+        for name, bounds in [*(self.tuning or {}).items(), *extra]:
             if name not in parameters:
                 found.append(f"spec.tuning names '{name}', which is not a keyword parameter")
                 continue

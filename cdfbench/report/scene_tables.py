@@ -13,7 +13,8 @@ from cdfbench.report.plots import save_figure
 from cdfbench.report.robustness_tables import plot_rates, summarise, sweep_markdown
 
 TITLES = {
-    "head_on": "Head-on: one circle on the line to the goal, starts offset 0 .. 0.5 radii",
+    "head_on": "Head-on: one circle on the line to the goal, starts offset -0.5 .. 0.5 radii "
+    "(never 0: the axis is the probe below)",
     "u_trap": "U-trap open away from the goal (its mouth faces the starts, the goal is behind "
     "its closed back)",
     "u_trap_towards": "U-trap open towards the goal (the starts face its closed back)",
@@ -41,7 +42,10 @@ def write_scene_report(paths, out: Path, *, formats=("png",), dpi=150) -> Path:
         "difficulty features in the CSVs (`results/scene_classes/`).",
         "",
     ]
+    probes = [runs for path, runs in frames if path.stem == "probes"]
     for path, runs in frames:
+        if path.stem == "probes":
+            continue
         if "scene_class" in runs.columns:
             for name, group in runs.groupby("scene_class", sort=False):
                 title = f"### {TITLES.get(name, name)}"
@@ -53,8 +57,33 @@ def write_scene_report(paths, out: Path, *, formats=("png",), dpi=150) -> Path:
             name = save_figure(fig, fig_dir, stem, formats, dpi)
             title = f"### {TITLES[suite].split(' (')[0].split(':')[0]}: against {OPTIONS[option]}"
             lines += sweep_markdown(runs, name, title=title)
+    for runs in probes:
+        lines += probe_markdown(runs)
     out.write_text("\n".join(lines))
     return out
+
+
+def probe_markdown(runs: pd.DataFrame) -> list[str]:
+    """The measure-zero starts: outcome counts per controller, no rate (decision V2)."""
+    outcomes = ["reached", "stalled", "collision", "timeout"]
+    counts = pd.crosstab(runs["controller"], runs["status"])
+    lines = [
+        "### Measure-zero starts (probes, never pooled)",
+        "",
+        "One start per head-on field exactly on the line through the circle's centre to the "
+        "goal: a symmetry set, which a start drawn from any continuous distribution misses, "
+        "where a controller that keeps the symmetry meets the circle's boundary equilibrium "
+        "(decision V2). Outcome counts, not rates:",
+        "",
+        "| controller | " + " | ".join(outcomes) + " | other |",
+        "|---|" + "---|" * (len(outcomes) + 1),
+    ]
+    for name in dict.fromkeys(runs["controller"]):
+        row = counts.loc[name]
+        known = [int(row.get(o, 0)) for o in outcomes]
+        other = int(row.sum()) - sum(known)
+        lines.append(f"| {name} | " + " | ".join(map(str, known)) + f" | {other} |")
+    return [*lines, ""]
 
 
 __all__ = ["write_scene_report"]

@@ -168,14 +168,18 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
             "",
             f"Every controller ran {size['budget']} configurations (its defaults and a seeded "
             f"Latin hypercube over the ranges of `docs/study.md`) on "
-            f"{size['train_fields']} x {size['train_starts']} training starts (seed "
-            f"{meta['train_seed']}); chosen: fewest collisions, then the shortest mean time with "
-            "failures at the horizon. Written to `results/tuned.toml`.",
+            f"{size['train_fields']} x {size['train_starts']} training starts (seeds "
+            f"{', '.join(map(str, meta.get('train_seeds', [meta['train_seed']])))}). The "
+            "plateau: the configurations with the fewest collisions, then the highest success, "
+            "whose mean time (failures charged at the horizon) is within "
+            f"{meta.get('time_tolerance', 0.01):.0%} of the best of them, which the training "
+            "set cannot tell apart; of those, the largest median clearance is chosen "
+            "(decision V3). Written to `results/tuned.toml`.",
             "",
             "| system | controller | chosen parameters | at a range's edge | training "
-            "success | collisions | mean time, failures at the horizon [s] | the runner-up's "
-            "mean time is longer by [s] |",
-            "|---|---|---|---|---|---|---|---|",
+            "success | collisions | mean time, failures at the horizon [s] | plateau (configs; "
+            "each parameter's range over it) | time paid for the margin [s] |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for r in chosen.to_dict("records"):
             params = json.loads(r["params"]) or "defaults"
@@ -183,12 +187,12 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
             tuning_lines.append(
                 f"| {r['system']} | {r['controller']} | {params} | {edge} | "
                 f"{_pct(r['success'])} | {r['collisions']} | {_num(r['time_charged'])} | "
-                f"{_num(r['runner_up_gap'])} |"
+                f"{r.get('plateau_ranges', '-')} | {_num(r.get('time_for_margin', math.nan))} |"
             )
         tuning_lines += [
             "",
-            "A runner-up within a few hundredths of a second means the training set cannot "
-            "tell the two apart: the tuned row is one good configuration, not a unique optimum.",
+            "A wide plateau means the training set cannot single out one configuration: the "
+            "tuned row is one of many equally good ones, chosen for its margin.",
         ]
         name = save_figure(plot_pareto(tuning), fig_dir, "study_pareto", formats, dpi)
         tuning_lines += ["", f"![tuning Pareto fronts](figures/{name})", ""]

@@ -33,7 +33,14 @@ from cdfbench.sim.rollout import DIVERGED
 from cdfbench.solvers.cbf_exact import clf_cbf_rows, cold_start, solve_relaxed_qp, solve_small_qp
 from cdfbench.solvers.cdf_exact import INFEASIBLE
 from cdfbench.solvers.cdf_rows import grad_rho_sphere
-from cdfbench.solvers.cdf_step import CODE, DAMPING, lqr_control, qp_cdf_control, work_arrays
+from cdfbench.solvers.cdf_step import (
+    CODE,
+    DAMPING,
+    GAMMA_C,
+    lqr_control,
+    qp_cdf_control,
+    work_arrays,
+)
 from cdfbench.solvers.packed_scene import (
     DOUBLE_INTEGRATOR,
     DUFFING,
@@ -363,7 +370,7 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
         design = qp.system
         centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
-        prm = np.zeros(9)
+        prm = np.zeros(GAMMA_C + 1)
         prm[CODE] = DOUBLE_INTEGRATOR
         if qp.fallback != "relaxed":
             raise CdfbenchError("the batched path runs the HOCBF with the 'relaxed' fallback only")
@@ -376,7 +383,7 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
         design = qp.system
         centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, design.n_x)
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
-        prm = np.zeros(9)
+        prm = np.zeros(GAMMA_C + 1)
         prm[CODE], prm[DAMPING] = system_code(design), getattr(design, "damping", 0.0)
         if qp.fallback != "relaxed":
             raise CdfbenchError("the batched path runs CLF-CBF-QP with the 'relaxed' fallback only")
@@ -387,7 +394,7 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     elif isinstance(qp, DensityGradient):
         centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, qp.system.n_x)
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
-        prm = np.zeros(9)
+        prm = np.zeros(GAMMA_C + 1)
         prm[CODE] = SINGLE_INTEGRATOR
         law = np.array([GRAD_RHO, qp.k, qp.alpha, qp.goal_radius, qp.u_bound, 0.0])
         target, P, K, u_eq = qp.target, qp.density.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
@@ -400,7 +407,7 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
         design = qp.system
         centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
-        prm = np.zeros(9)
+        prm = np.zeros(GAMMA_C + 1)
         prm[CODE], prm[DAMPING] = system_code(design), getattr(design, "damping", 0.0)
         law, target, K, u_eq, P = qp.law, qp.target, qp.K, qp.lqr.u_eq, qp.lqr.P
         C, lo, hi = np.zeros((1, 1)), qp.lo, qp.hi

@@ -27,9 +27,14 @@ def _inactive(j, A, b, active):
 
 @njit(cache=True, error_model="numpy")
 def cdf_rows(
-    x, eps, centres, r2, rs2, target, P, alpha, beta, code, damping, A, b, active, scratch
-):
+    x, eps, centres, r2, rs2, target, P, alpha, beta, code, damping, gamma_c, A, b, active,
+    scratch,
+):  # fmt: skip
     """Fill A (n+1, m), b (n+1,), active (n+1,): rows a_j^T u^j >= b_j = beta - d(z_j).
+
+    gamma_c > 0 (the double integrator only): the velocity-aware obstacle functions
+    c = h + h'/gamma_c of :class:`cdfbench.model.velocity_aware.VelocityAwareSphere`;
+    0: the position-only c = h.
 
     An inactive row (rho(z_j) = 0, or V = 0) is written as 0 >= 0: the solver multiplies
     a_j by mu = 0 there, and a stale or uninitialised a_j (NaN) would poison u^j.
@@ -57,12 +62,19 @@ def cdf_rows(
         for i in range(n):
             grad[i] *= -2.0 * alpha / V
         inside = False
+        aware = gamma_c > 0.0  # the velocities z[nd:] enter c (the double integrator's)
         for k in range(centres.shape[0]):
             s = 0.0
+            approach = 0.0
             for i in range(nd):
                 s += (z[i] - centres[k, i]) ** 2
+                if aware:
+                    approach += (z[i] - centres[k, i]) * z[nd + i]
             c = s - r2[k]
             bb = s - rs2[k]
+            if aware:
+                c += 2.0 * approach / gamma_c
+                bb = c - (rs2[k] - r2[k])
             if c <= 0.0:
                 inside = True
                 break
@@ -73,7 +85,12 @@ def cdf_rows(
                 if one_minus_psi > 0.0:
                     dlog_dm = one_minus_psi * width * width * (1.0 / (c * c) + 1.0 / (bb * bb))
                     for i in range(nd):  # grad m = (c grad b - b grad c) / width^2 = 2 dz / width
-                        grad[i] += dlog_dm * 2.0 * (z[i] - centres[k, i]) / width
+                        dz = z[i] - centres[k, i]
+                        if aware:  # grad c = (2 dz + 2 v / gamma_c, 2 dz / gamma_c)
+                            grad[i] += dlog_dm * (2.0 * dz + 2.0 * z[nd + i] / gamma_c) / width
+                            grad[nd + i] += dlog_dm * 2.0 * dz / gamma_c / width
+                        else:
+                            grad[i] += dlog_dm * 2.0 * dz / width
         if inside:
             _inactive(j, A, b, active)
             continue

@@ -36,8 +36,9 @@ def lqr_control(x, target, K, u_eq, lo, hi, out):
 
 
 # indices into the packed parameter vector of qp_cdf_control
-EPS, ALPHA, BETA, S_MIN, DAMPING, INV_W, ETA, HAS_NOMINAL, CODE = range(9)  # HAS_NOMINAL:
-# 0 no nominal, 1 the LQR pulls u^0, 2 it pulls every block (QPCDF._nominal_code)
+EPS, ALPHA, BETA, S_MIN, DAMPING, INV_W, ETA, HAS_NOMINAL, CODE, GAMMA_C = range(10)
+# HAS_NOMINAL: 0 no nominal, 1 the LQR pulls u^0, 2 it pulls every block
+# (QPCDF._nominal_code); GAMMA_C: the velocity-aware obstacle functions' gain, 0 for none
 LOCAL, NONFINITE = 2, 3  # status codes: the local LQR, no QP; x not finite, nothing done
 
 
@@ -46,7 +47,7 @@ def qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active
     """The whole control step: LQR inside the eta-ball, else the QP (relaxed if infeasible).
 
     Args:
-        prm: packed scalars (indices EPS ... CODE above); obs: (K, n + 2) rows
+        prm: packed scalars (indices EPS ... GAMMA_C above); obs: (K, n + 2) rows
             [centre, r^2, r_s^2]; work, vec, active: from :func:`work_arrays`, overwritten
             (work[0] = U, the blocks' solution; work[1] = A and vec[:n+1] = b, the rows).
 
@@ -80,7 +81,7 @@ def qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active
     beta = prm[BETA]
     nd = obs.shape[1] - 2  # the obstacles' coordinates (the position block, or all n)
     cdf_rows(x, prm[EPS], obs[:, :nd], obs[:, nd], obs[:, nd + 1], target, P, prm[ALPHA], beta,
-             int(prm[CODE]), prm[DAMPING], A, b, active, rows_scratch)  # fmt: skip
+             int(prm[CODE]), prm[DAMPING], prm[GAMMA_C], A, b, active, rows_scratch)  # fmt: skip
     beta_p = beta - prm[S_MIN]
     status, _, _ = solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, solver_scratch)
     if status == OPTIMAL:

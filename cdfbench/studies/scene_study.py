@@ -22,6 +22,9 @@ import pandas as pd
 from cdfbench.exceptions import CdfbenchError
 
 CLASSES = ("head_on", "u_trap", "u_trap_towards", "corridor", "poisson_forest")
+# a class's measure-zero starts (on a symmetry set), run beside it into probes.csv and
+# reported apart, never pooled into a success rate (decision V2)
+PROBES = {"head_on": "head_on_axis"}
 # the swept class options: success against them is a figure of the report
 SWEEPS = {
     "poisson_forest": ("intensity", (0.05, 0.1, 0.2, 0.3, 0.4)),
@@ -102,7 +105,7 @@ def run_scene_study(
     directory = results / "scene_classes"
     directory.mkdir(parents=True, exist_ok=True)
     store = PartStore(directory / "parts")
-    plan = [(c, {}) for c in classes]
+    plan = [(c, {}) for c in classes] + [(PROBES[c], {}) for c in classes if c in PROBES]
     if sweeps:
         plan += [(c, {SWEEPS[c][0]: v}) for c in classes if c in SWEEPS for v in SWEEPS[c][1]]
     log(
@@ -117,13 +120,15 @@ def run_scene_study(
         scenes = suite_scenarios(name, seed, n_fields=fields, n_starts=starts, **option)
         level = option if option else {"scene_class": name}
         key = f"{name}__{next(iter(option))}" if option else "classes"
+        if name in PROBES.values():
+            key = "probes"
         runs = _runs(scenes, controllers, chosen, store, level, rerun=rerun, jobs=jobs)
         frames.setdefault(key, []).append(with_features(runs, scenes))
         bar.update()
     bar.close()
     paths = []
     for key, parts in frames.items():
-        suite = key.split("__")[0] if key != "classes" else "scene classes"
+        suite = key.split("__")[0] if key not in ("classes", "probes") else f"scene {key}"
         frame = pd.concat(parts, ignore_index=True)
         # each scene is one field of one class: the intervals resample them
         paths.append(write_runs(frame, suite, "scene", directory / f"{key}.csv"))

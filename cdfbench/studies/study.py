@@ -64,6 +64,23 @@ def default_only_on() -> dict[str, tuple[str, ...]]:
 
 KAPPA_FIELDS = 10  # evaluation fields of the navigation function's kappa check
 EVAL_SEED, TRAIN_SEED = 100, 1  # fields are default_rng([seed, index]): disjoint streams
+TRAIN_SEEDS = 3  # the training fields come from seeds train_seed .. train_seed + 2 (V3)
+
+
+def training_seeds(train_seed: int, fields: int) -> list[tuple[int, int]]:
+    """(seed, fields) of each training seed: ``fields`` split over :data:`TRAIN_SEEDS`
+    consecutive seeds (fewer when there are fewer fields), the first ones taking the
+    remainder."""
+    count = max(1, min(TRAIN_SEEDS, fields))
+    return [(train_seed + k, fields // count + (k < fields % count)) for k in range(count)]
+
+
+def training_scenes(system: str, train_seed: int, fields: int, starts: int) -> list:
+    """The training scenes of one system, from the seeds of :func:`training_seeds`."""
+    return [scene for seed, n in training_seeds(train_seed, fields)
+            for scene in study_scenes(system, seed, n, starts)]  # fmt: skip
+
+
 DUFFING_BOX = ((-2.0, 2.0), (-2.0, 2.0))  # where the Duffing study draws its starts
 
 
@@ -375,13 +392,24 @@ def run_study(
     from cdfbench.controllers import is_applicable
     from cdfbench.controllers.registry import controller_class
     from cdfbench.report.study_report import write_study_report
-    from cdfbench.studies.tuning import at_edge, choose, configurations
+    from cdfbench.studies.tuning import (
+        TIME_TOLERANCE,
+        at_edge,
+        choose,
+        configurations,
+        plateau,
+        plateau_ranges,
+    )
 
     restricted = default_only_on() if controllers is None else {}
     controllers = default_controllers() if controllers is None else controllers
     systems, controllers = list(dict.fromkeys(systems)), list(dict.fromkeys(controllers))
-    if train_seed == eval_seed:
-        raise CdfbenchError("the training and evaluation seeds must differ")
+    train_seeds = [seed for seed, _ in training_seeds(train_seed, size.train_fields)]
+    if eval_seed in train_seeds:
+        raise CdfbenchError(
+            f"the evaluation seed ({eval_seed}) must differ from the training seeds "
+            f"({', '.join(map(str, train_seeds))})"
+        )
     for name in controllers:
         controller_class(name)  # an unknown name: UnknownName, with a did-you-mean
         if tune and spec_of(name).tuning is None:
@@ -399,7 +427,7 @@ def run_study(
     plan = []  # (system, controller, train scenes, eval scenes)
     for system in systems:
         sized = system_size(system, size)
-        train = study_scenes(system, train_seed, sized.train_fields, sized.train_starts)
+        train = training_scenes(system, train_seed, sized.train_fields, sized.train_starts)
         evaluate = study_scenes(system, eval_seed, sized.fields, sized.starts)
         for name in controllers:
             if name in restricted and system not in restricted[name]:
@@ -411,11 +439,13 @@ def run_study(
             f"the controllers {', '.join(controllers)} apply to none of the systems "
             f"{', '.join(systems)}"
         )
-    pieces = sum((len(configurations(n, size.budget)) + 2 if tune else 1) for _, n, _, _ in plan)
+    pieces = sum((len(configurations(n, size.budget, system=s)) + 2 if tune else 1)
+                 for s, n, _, _ in plan)  # fmt: skip
     log(
         f"study: {len(plan)} (system, controller) pairs, {pieces} pieces; "
         f"{size.fields} x {size.starts} evaluation starts (seed {eval_seed}), "
-        f"{size.train_fields} x {size.train_starts} training starts (seed {train_seed}), "
+        f"{size.train_fields} x {size.train_starts} training starts (seeds "
+        f"{', '.join(map(str, train_seeds))}), "
         f"budget {size.budget if tune else 0} configurations each"
     )
     bar = tqdm(total=pieces, unit="piece", disable=not progress, file=sys.stderr)
@@ -427,7 +457,7 @@ def run_study(
             scenes_by_name.update({s.name: s for s in train + evaluate})
             chosen: dict = {}
             if tune:
-                configs = configurations(name, size.budget)
+                configs = configurations(name, size.budget, system=system)
                 summary = []
                 for index, params in enumerate(configs):
                     bar.set_postfix_str(f"{system} {name} config {index}", refresh=False)
@@ -450,13 +480,13 @@ def run_study(
                 table = pd.DataFrame(summary)
                 best = choose(table)
                 table["chosen"] = table["config"] == best
-                table["at_edge"] = ",".join(at_edge(name, configs[best]))
-                rivals = table[(table["collisions"] == table.loc[best, "collisions"])
-                               & ~table["chosen"]]  # fmt: skip
-                table["runner_up_gap"] = (
-                    float(rivals["time_charged"].min() - table.loc[best, "time_charged"])
-                    if len(rivals)
-                    else math.nan
+                table["at_edge"] = ",".join(at_edge(name, configs[best], system=system))
+                tied = plateau(table)
+                table["plateau"] = tied
+                table["plateau_ranges"] = plateau_ranges(table, name, system)
+                # what the margin cost: the chosen time over the plateau's fastest
+                table["time_for_margin"] = float(
+                    table.loc[best, "time_charged"] - table.loc[tied, "time_charged"].min()
                 )
                 tuning_rows.append(table)
                 chosen = configs[best]
@@ -511,6 +541,8 @@ def run_study(
                 "sizes": {system: asdict(system_size(system, size)) for system in systems},
                 "eval_seed": eval_seed,
                 "train_seed": train_seed,
+                "train_seeds": train_seeds,
+                "time_tolerance": TIME_TOLERANCE,
                 "systems": list(systems),
                 "controllers": list(controllers),
                 "tuned": tune,

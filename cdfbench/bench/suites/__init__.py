@@ -9,6 +9,7 @@ SUITES = {
     "random_obstacles": random_obstacles.random_scenarios,
     "random_spheres": random_spheres.random_spheres,
     "head_on": scene_classes.head_on,
+    "head_on_axis": scene_classes.head_on_axis,  # the symmetry-set probe (decision V2)
     "u_trap": scene_classes.u_trap,
     "u_trap_towards": scene_classes.u_trap_towards,
     "corridor": scene_classes.corridor,
@@ -19,6 +20,7 @@ SEEDED = {
     "random_obstacles",
     "random_spheres",
     "head_on",
+    "head_on_axis",
     "u_trap",
     "u_trap_towards",
     "corridor",

@@ -3,7 +3,10 @@ integrator (and the car or the bicycle through their heading laws, ``systems=("d
 or ``("bicycle",)``, facing the goal).
 
 - **head_on**: one circle on the line from start to goal; the starts sit at lateral offsets
-  0 .. 0.5 of the radius (offset 0 is the collinear boundary-equilibrium probe).
+  drawn uniformly from -0.5 .. 0.5 radii, never exactly 0.
+- **head_on_axis**: the same circles, one start exactly on the axis: the collinear
+  boundary-equilibrium probe, a measure-zero set of starts that a controller's symmetry
+  decides, reported apart and never pooled into a success rate (decision V2).
 - **u_trap**: a U of overlapping circles on an arc, open away from the goal (towards the
   starts: the cup catches a descent) or towards it.
 - **corridor**: a wall of overlapping circles across the way with one passage of width
@@ -56,15 +59,37 @@ def _scenario(name, obstacles, starts, system_name, goal=GOAL, horizon=30.0):
 def head_on(seed: int = 0, *, n_fields: int = 4, n_starts: int = 6, max_offset: float = 0.5,
             systems=("single_integrator",)) -> list[Scenario]:  # fmt: skip
     """One circle (radius uniform in [0.8, 1.2], centre (5, 0)) between the starts at
-    x = 0 and the goal (10, 0); the starts' lateral offsets are 0 .. ``max_offset`` radii."""
+    x = 0 and the goal (10, 0); the starts' lateral offsets are uniform in
+    [-``max_offset``, ``max_offset``] radii and never 0 (that start is
+    :func:`head_on_axis`'s)."""
+    if not 0 < max_offset:
+        raise ScenarioError(f"max_offset must be > 0, got {max_offset}")
     scenes = []
     for index in range(n_fields):
         rng = np.random.default_rng([seed, index])
         r = float(rng.uniform(0.8, 1.2))
         obstacle = Sphere((5.0, 0.0), r, r + SENSING_MARGIN)
-        starts = [(0.0, f * r) for f in np.linspace(0.0, max_offset, n_starts)]
+        offsets = rng.uniform(-max_offset, max_offset, n_starts)
+        offsets[offsets == 0.0] = max_offset / 2  # probability 0: off the axis all the same
+        starts = [(0.0, float(f * r)) for f in offsets]
         for system in systems:
             scenes.append(_scenario(f"head_on_s{seed}_f{index}", [obstacle], starts, system))
+    return scenes
+
+
+def head_on_axis(seed: int = 0, *, n_fields: int = 4, n_starts: int = 1,
+                 systems=("single_integrator",)) -> list[Scenario]:  # fmt: skip
+    """:func:`head_on`'s circles (the same seeds draw the same radii) with one start exactly
+    on the line through the centre to the goal: the symmetry-set probe. ``n_starts`` is
+    accepted for the suites' common signature; the probe has the one start."""
+    scenes = []
+    for index in range(n_fields):
+        rng = np.random.default_rng([seed, index])
+        r = float(rng.uniform(0.8, 1.2))
+        obstacle = Sphere((5.0, 0.0), r, r + SENSING_MARGIN)
+        for system in systems:
+            name = f"head_on_axis_s{seed}_f{index}"
+            scenes.append(_scenario(name, [obstacle], [(0.0, 0.0)], system))
     return scenes
 
 
@@ -174,4 +199,4 @@ def u_trap_towards(seed: int = 0, **options) -> list[Scenario]:
     return u_trap(seed, opening="towards", **options)
 
 
-__all__ = ["corridor", "head_on", "poisson_forest", "u_trap", "u_trap_towards"]
+__all__ = ["corridor", "head_on", "head_on_axis", "poisson_forest", "u_trap", "u_trap_towards"]
