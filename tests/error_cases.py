@@ -521,9 +521,9 @@ CLI_CASES = [
         "Did you mean 'qp_cdf'",
     ),  # fmt: skip
     Case(
-        "`study` with equal training and evaluation seeds",
+        "`study` with the evaluation seed among the training seeds",
         ("study", "--train-seed", "7", "--eval-seed", "7", "--out", "o"),
-        "the training and evaluation seeds must differ",
+        "the evaluation seed (7) must differ from the training seeds (7, 8, 9)",
     ),  # fmt: skip
     Case(
         "`study --controllers cbf_qp_native --systems single_integrator` (not applicable)",
