@@ -191,6 +191,18 @@ def test_position_only_obstacles_run_qp_cdf_into_the_circle_the_velocity_aware_o
                        "qp_cdf_position": "collision", "nominal": "collision"}  # fmt: skip
 
 
+def test_the_failure_causes_read_the_velocity_aware_density():
+    """The study's failure causes look for the density's traps, keyed by its obstacles'
+    specs (the default run stopped here once: the velocity-aware sphere had none)."""
+    from cdfbench.model.critical_points import cached_traps
+
+    qp = reset("qp_cdf", field(), solver="cdf_exact")
+    specs = [ob.spec() for ob in qp.density.obstacles]
+    assert {s["shape"] for s in specs} == {"velocity_aware_circle"}
+    assert {s["gamma_c"] for s in specs} == {1.0}
+    assert cached_traps(qp.density).shape[1] == 4
+
+
 def test_the_velocity_aware_obstacle_function_is_the_double_integrators_alone():
     from cdfbench.exceptions import ControllerError, ParameterError
 

@@ -38,6 +38,11 @@ class VelocityAwareSphere(Obstacle):
         self.dims = tuple(sphere.dims) + self.velocity_dims
         self.width = sphere.sensing_radius**2 - sphere.radius**2
 
+    def spec(self) -> dict:
+        """What defines it (the sphere's form, the velocity coordinates, the gain)."""
+        return {**self.sphere.spec(), "shape": "velocity_aware_circle",
+                "velocity_dims": list(self.velocity_dims), "gamma_c": self.gamma_c}  # fmt: skip
+
     def _split(self, q):
         k = len(self.sphere.dims)
         return q[..., :k] - self.sphere.center, q[..., k:]
