@@ -121,6 +121,29 @@ def test_inside_an_obstacle_qp_cdf_applies_its_nominal_and_the_barriers_push_out
     assert np.allclose(qp.control(0.0, reading)[0], nominal.control(0.0, reading)[0])
 
 
+def test_with_tuned_parameters_every_controller_runs_tuned_and_with_its_defaults(tmp_path):
+    """Decision V3: the robustness of a tuning shows against the defaults' on the same
+    starts (a tuning that bought speed with margin collided more under noise)."""
+    from cdfbench.studies.robustness import run_robustness
+    from cdfbench.studies.study import write_toml
+
+    (tmp_path / "results").mkdir()
+    chosen = {"qp_cdf": {"alpha": 5.0}, "apf": {"k_att": 3.0}}
+    write_toml(tmp_path / "results" / "tuned.toml", {"single_integrator": chosen})
+    runs, _ = run_robustness(tmp_path, params={"measurement_noise.sigma": [0.0, 0.05]},
+                             controllers=("qp_cdf", "apf"), fields=2, starts=2,
+                             progress=False, log=lambda m: None)  # fmt: skip
+    assert runs.groupby(["setting", "controller"]).size().to_dict() == {
+        (s, c): 8 for s in ("defaults", "tuned") for c in ("apf", "qp_cdf")
+    }  # 2 levels x 2 fields x 2 starts each
+    params = runs.groupby(["setting", "controller"])["params"].first().to_dict()
+    assert params[("tuned", "qp_cdf")] == '{"alpha": 5.0}' and params[("defaults", "apf")] == "{}"
+    alone, _ = run_robustness(tmp_path / "none", params={"measurement_noise.sigma": [0.0]},
+                              controllers=("qp_cdf",), fields=1, starts=2, tuned=False,
+                              progress=False, log=lambda m: None)  # fmt: skip
+    assert set(alone["setting"]) == {"defaults"}
+
+
 def test_a_small_sweep_writes_runs_tables_and_the_collision_replays(tmp_path):
     stem = "single_integrator__measurement_noise.sigma"
     report = run_sweeps(

@@ -243,17 +243,22 @@ def run_robustness(
     store = PartStore(results / "robustness" / "parts")
     study_store = PartStore(results / "study" / "parts")  # the nominal level's pieces
     frames = []
-    bar = tqdm(total=len(combos) * len(applicable), unit="piece", disable=not progress,
-               file=sys.stderr)  # fmt: skip
+    # the tuned and the default setting of every controller (decision V3: a tuning that
+    # buys speed with margin shows here); without tuned parameters, the defaults alone
+    settings = ("tuned", "defaults") if chosen else ("defaults",)
+    bar = tqdm(total=len(combos) * len(applicable) * len(settings), unit="piece",
+               disable=not progress, file=sys.stderr)  # fmt: skip
     clock = time.perf_counter()
     for combo in combos:
         level = [perturbed(s, combo, noise_seed) for s in scenes]
         for name in applicable:
-            bar.set_postfix_str(f"{name} {_label(combo)}", refresh=False)
-            values = dict(chosen.get(name, {}))
-            frames.append(piece_rows(level, name, values, store, combo, jobs=jobs,
-                                     refresh=rerun, also=(study_store,)))  # fmt: skip
-            bar.update()
+            for setting in settings:
+                bar.set_postfix_str(f"{name} {setting} {_label(combo)}", refresh=False)
+                values = dict(chosen.get(name, {})) if setting == "tuned" else {}
+                where_ = {**combo, "setting": setting}
+                frames.append(piece_rows(level, name, values, store, where_, jobs=jobs,
+                                         refresh=rerun, also=(study_store,)))  # fmt: skip
+                bar.update()
     bar.close()
     frame = pd.concat(frames, ignore_index=True)
     directory = results / "robustness"
@@ -263,9 +268,10 @@ def run_robustness(
     explained = collisions_path(path)
     if len(names) == 1 and names[0].startswith("measurement_noise"):  # why they collided
         top = {names[0]: max(params[names[0]])}
-        seen_inside(frame, {s.name: s for s in scenes}, top, noise_seed).to_csv(
-            explained, index=False
-        )
+        first = frame[frame["setting"] == settings[0]]  # the tuned runs' collisions
+        seen = seen_inside(first, {s.name: s for s in scenes}, top, noise_seed)
+        seen["setting"] = settings[0]
+        seen.to_csv(explained, index=False)
     elif explained.exists():
         explained.unlink()  # a stale one from an earlier sweep of the same name
     log(f"robustness: {len(frame)} runs in {time.perf_counter() - clock:.1f} s -> {path}")
