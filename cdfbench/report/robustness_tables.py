@@ -157,6 +157,9 @@ def plot_rates(summary: pd.DataFrame, title: str):
     for key, g in summary.groupby([*rest, "controller"], sort=False):
         key = key if isinstance(key, tuple) else (key,)
         label, controller = " ".join(str(k) for k in key), key[-1]
+        # the defaults beside the tuned: the same colour and dash, hollow and lighter
+        default = dict(zip(rest, key)).get("setting") == "defaults"
+        look = {"mfc": "white", "alpha": 0.55, "marker": "s"} if default else {"marker": "o"}
         g = g.sort_values(first, key=lambda s: s.map(position))
         x = g[first].map(position).to_numpy(float)
         for ax, column in zip(axes, ("collided", "success")):
@@ -167,8 +170,8 @@ def plot_rates(summary: pd.DataFrame, title: str):
                 x,
                 mean,
                 yerr=[low, high],
-                marker="o",
                 ms=3,
+                **look,
                 capsize=3,
                 label=label,
                 color=controller_colour(controller),
@@ -323,7 +326,10 @@ def write_robustness_report(paths, out: Path, *, formats=("png",), dpi=150) -> P
         "Each sweep's scenes run again with the state the controller sees perturbed, the "
         "plant pushed, the model wrong, the control held or late, or the integration "
         "changed (`python -m cdfbench robustness`, `docs/robustness.md`). Every controller "
-        "meets the same draws on the same start, so each level is paired.",
+        "meets the same draws on the same start, so each level is paired. With the study's "
+        "tuned parameters each controller runs twice, tuned and with its defaults (the "
+        "`setting` column; hollow markers in the figures), so a tuning that bought speed with "
+        "margin shows (decision V3).",
         "",
     ]
     for path in paths:
