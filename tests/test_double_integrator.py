@@ -216,6 +216,15 @@ def test_the_velocity_aware_obstacle_function_is_the_double_integrators_alone():
         make_controller("qp_cdf_position", one_circle(), solver="cdf_exact", gamma_c=2.0)
     with pytest.raises(ParameterError, match="obstacle_function"):
         make_controller("qp_cdf", one_circle(), solver="cdf_exact", obstacle_function="speed")
+    from dataclasses import replace
+
+    from cdfbench import Ellipse
+
+    oval = Ellipse((0.0, 0.0), (1.0, 0.6), 0.3, sensing_axes=(1.5, 1.1), dims=(0, 1))
+    among_ellipses = replace(one_circle(), obstacles=(oval,))  # the form is the spheres'
+    assert reset("qp_cdf", among_ellipses, solver="piqp").obstacle_function == "position"
+    with pytest.raises(ControllerError, match="circles/spheres"):
+        reset("qp_cdf", among_ellipses, solver="piqp", obstacle_function="velocity_aware")
 
 
 @pytest.mark.parametrize("name", ["qp_cdf", "qp_cdf_position", "hocbf", "nominal"])

@@ -72,7 +72,8 @@ class QPCDF(QPController):
         obstacle_function: "position" (c = ||p - o||^2 - r^2, the paper's) or
             "velocity_aware" (c = h + h'/gamma_c, relative degree one on the double
             integrator: :mod:`cdfbench.model.velocity_aware`); None: velocity-aware on the
-            double integrator, position elsewhere (decision V1).
+            double integrator among circles/spheres (the form is defined for them), position
+            elsewhere (decision V1).
         gamma_c: the velocity-aware obstacle functions' gain [1/s] (HOCBF's gamma1 default).
         s_min: lower bound of the margin s.
         u_min, u_max: box bounds on every block (default: the scenario's).
@@ -167,9 +168,11 @@ class QPCDF(QPController):
         self.reset_design(scenario)
         system = self.system
         obstacles = scenario.grown_obstacles
+        spheres_only = all(isinstance(ob, Sphere) for ob in obstacles)
         self.obstacle_function = self._obstacle_function or (
-            "velocity_aware" if isinstance(system, DoubleIntegrator) else "position"
-        )
+            "velocity_aware" if isinstance(system, DoubleIntegrator) and spheres_only
+            else "position"
+        )  # fmt: skip
         aware = self.obstacle_function == "velocity_aware"
         if aware and not isinstance(system, DoubleIntegrator):
             raise ControllerError(

@@ -126,7 +126,7 @@ DERIVED_DEFAULTS = {
     "v_max": "the scenario's heading v_max",
     "influence": "each obstacle's sensing-ring width",
     "conic_radius": "none (quadratic everywhere)",
-    "obstacle_function": "velocity_aware on the double integrator, position elsewhere",
+    "obstacle_function": "velocity_aware on the double integrator among circles, else position",
 }
 
 
