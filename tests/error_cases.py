@@ -243,6 +243,7 @@ CLI_CASES = [
         "is not a results file of this cdfbench version",
         {"r.csv": "a,b\n1,2\n"},
     ),  # fmt: skip
+    Case("`report` of an empty file", ("report", "r.csv"), "holds no runs", {"r.csv": ""}),
     Case(
         "`report` of a non-UTF-8 file",
         ("report", "r.csv"),

@@ -400,6 +400,11 @@ def write_report(
 
     results_csv = Path(results_csv)
     frame = read_results(results_csv)
+    if frame.empty:  # a 0-byte file or a header alone: nothing to tabulate
+        raise ResultsError(
+            f"{results_csv}: holds no runs; run `python -m cdfbench run` first (or give the "
+            "results of a run that finished some)"
+        )
     hashes = frame.groupby(["suite", "scenario"])["scenario_hash"].nunique()
     if (hashes > 1).any():
         names = ", ".join(f"{s}/{n}" for s, n in hashes[hashes > 1].index[:5])
