@@ -70,8 +70,7 @@ class RotatedCLFCBFQP(CLFCBFQP):
     name = "clf_cbf_qp_rotated"
     # not in the default grid: its QP has CLF-CBF-QP's shape, whose solver study the grid has
     spec = ControllerSpec(
-        tuning={"c": (0.01, 2.0), "gamma": (0.1, 10.0), "p": (1.0, 1000.0),
-                "theta_max": (0.05, 1.57)},
+        tuning={**CLFCBFQP.spec.tuning, "theta_max": (0.05, 1.57)},  # CLF-CBF-QP's, and its angle
         colour="#E69F00", dash=(0, (1, 1)), family="barrier variant", in_study=True,
         in_grid=False, batched="any solver", batched_max_inputs=2,
     )  # fmt: skip

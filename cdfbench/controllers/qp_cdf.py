@@ -397,7 +397,7 @@ class QPCDFPosition(QPCDF):
 
     name = "qp_cdf_position"
     spec = ControllerSpec(
-        tuning={"alpha": (0.05, 20.0), "beta": (1e-4, 1e-1)},
+        tuning=QPCDF.spec.tuning,  # QP-CDF's ranges: the same method, another construction
         colour="#0072B2", dash=(0, (1, 2)),  # QP-CDF's blue, dotted: another construction
         family="density", in_study=True, batched="own solver",
         in_grid=False,  # its QP has QP-CDF's shape, whose solver study the grid has
