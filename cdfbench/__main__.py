@@ -8,7 +8,11 @@ import os
 import sys
 from pathlib import Path
 
-from cdfbench.exceptions import CdfbenchError
+from cdfbench.threads import one_blas_thread
+
+one_blas_thread()  # before anything loads numpy (decision F11)
+
+from cdfbench.exceptions import CdfbenchError  # noqa: E402
 
 
 def _csv(text: str) -> list[str]:
@@ -179,6 +183,7 @@ def cmd_study(args) -> int:
             tune=not args.no_tune,
             jobs=args.jobs,
             rerun=args.rerun,
+            replace_existing=args.replace,
             progress=not args.no_progress,
             formats=args.format,
             dpi=args.dpi,
@@ -395,7 +400,7 @@ def cmd_diagnose(args) -> int:
 
 
 def cmd_basins(args) -> int:
-    from cdfbench.studies.basins import basin_scenarios, write_basins
+    from cdfbench.studies.basins import basin_scenarios, merge_sections, write_basins
 
     sections = []
     for scenario in basin_scenarios(args.suite, args.scenario or (), args.seed):
@@ -425,9 +430,8 @@ def cmd_basins(args) -> int:
         raise CdfbenchError(
             "--headings random maps the car only; none of the scenarios asked for is a car"
         )
-    text = "\n".join(sections)
-    (Path(args.out) / "basins.md").write_text(text + "\n")
-    print(text)
+    merge_sections(Path(args.out) / "basins.md", sections)  # the other maps stay
+    print("\n".join(sections))
     return 0
 
 
@@ -523,7 +527,7 @@ def cmd_sweep(args) -> int:
                 "systems": ("single_integrator",),
             }
         }
-    summary, _ = run_sweep(
+    summary, runs = run_sweep(
         args.suite,
         args.controller,
         params,
@@ -535,6 +539,16 @@ def cmd_sweep(args) -> int:
         rerun=args.rerun,
     )
     print(write_sweep(summary, list(params), args.out, args.controller, args.suite))
+    errored = int(round((summary["error_rate"].fillna(0) * summary["n"]).sum()))
+    if errored and not args.allow_errors:
+        first = runs.loc[runs["status"] == "error", ["error_type", "error_msg"]].iloc[0]
+        print(
+            f"cdfbench: {errored} of {int(summary['n'].sum())} sweep runs ended in error "
+            f"(the first: {first['error_type']}: {first['error_msg']}); --allow-errors "
+            "accepts them with exit status 0",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -751,6 +765,12 @@ def make_parser() -> argparse.ArgumentParser:
         help="processes for the runs that cannot be batched",
     )
     study.add_argument("--rerun", action="store_true", help="run every piece again")
+    study.add_argument(
+        "--replace",
+        action="store_true",
+        help="replace a study of another scope (systems, controllers, sizes, seeds) in the "
+        "output directory; without it such a study is refused before any run",
+    )
     study.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
     study.add_argument("--no-progress", action="store_true")
     _figure_options(study)
@@ -903,6 +923,11 @@ def make_parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--rerun", action="store_true", help="run every cell again (stale rows set aside)"
     )
+    sweep.add_argument(
+        "--allow-errors",
+        action="store_true",
+        help="exit 0 even if runs ended in error (default: exit 1 and say how many)",
+    )
     sweep.set_defaults(func=cmd_sweep)
     compare = sub.add_parser("compare", help="do two runs' outcomes agree, cell by cell?")
     compare.add_argument("a", help="a run directory (with results/ and reports/)")
@@ -936,15 +961,31 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# the commands that write into their --out (or the working directory): one at a time there
+WRITERS = ("run", "study", "robustness", "scene-classes", "scaling", "report", "paper",
+           "basins", "diagnose", "frames", "sweep")  # fmt: skip
+
+
+def _output_directory(args) -> str:
+    if args.command == "run" and args.quick and args.out is None:
+        return QUICK_OUT
+    return args.out or "."
+
+
 def main(argv=None) -> int:
+    from contextlib import nullcontext
+
     args = make_parser().parse_args(argv)
     try:
+        from cdfbench.bench.lock import output_lock
         from cdfbench.controllers.registry import load_entry_points, load_plugin
 
         load_entry_points()
         for module in (args.plugin or []) + (getattr(args, "sub_plugin", None) or []):
             load_plugin(module)
-        return args.func(args)
+        writes = args.command in WRITERS
+        with output_lock(_output_directory(args)) if writes else nullcontext():
+            return args.func(args)
     except CdfbenchError as exc:
         print(f"cdfbench: error: {exc}", file=sys.stderr)
         return 2

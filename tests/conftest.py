@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-import qpsolvers
+from cdfbench.threads import one_blas_thread
+
+one_blas_thread()  # before numpy loads, as the command line does (decision F11)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import qpsolvers  # noqa: E402
 
 SOLVERS = list(qpsolvers.available_solvers)
 

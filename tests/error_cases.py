@@ -509,6 +509,18 @@ CLI_CASES = [
         "cannot import plugin 'broken': ZeroDivisionError",
         {"broken.py": "1 / 0\n"},
     ),  # fmt: skip
+    Case(
+        "`--plugin` that calls `sys.exit(0)`",
+        ("--plugin", "quitter", "list"),
+        "cannot import plugin 'quitter': SystemExit: 0",
+        {"quitter.py": "import sys\nsys.exit(0)\n"},
+    ),  # fmt: skip
+    Case(
+        "`study` of another scope over a study in `--out` (issue 30)",
+        ("study", "--quick", "--systems", "single_integrator", "--out", "o"),
+        "Give --out DIR to write it elsewhere, or --replace to replace it",
+        {"o/results/study/study.json": json.dumps({"systems": ["duffing"], "tuned": True})},
+    ),  # fmt: skip
     Case("`run --format gif`", ("run", "--format", "gif"), "figure formats are a comma-separated"),
     Case("`run --dpi 5`", ("run", "--dpi", "5"), "--dpi: expected a whole number from 30 to 1200"),
     Case(

@@ -183,6 +183,45 @@ def test_basins_command_writes_maps(tmp_path):
     assert "duffing" in (tmp_path / "basins.md").read_text()
 
 
+def test_a_sweep_whose_runs_fail_exits_1_and_says_why(tmp_path, capsys):
+    """Issue 30: ``sweep --param alpha=-1`` wrote a 100% error table and exited 0."""
+    argv = ["sweep", "--suite", "duffing", "--param", "alpha=-1", "--out", str(tmp_path),
+            "--jobs", "1", "--no-progress"]  # fmt: skip
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "7 of 7 sweep runs ended in error" in err and "alpha must be a number > 0" in err
+    assert main([*argv, "--allow-errors"]) == 0
+
+
+def test_basins_of_one_suite_keep_the_other_maps(tmp_path):
+    """Issue 30: ``basins --suite duffing`` replaced basins.md with Duffing's section alone;
+    a map redone with fewer controllers left the dropped controllers' CSVs behind."""
+    (tmp_path / "basins").mkdir()
+    (tmp_path / "basins.md").write_text("### other_scene\n\n| a table |\n\n### duffing\n\nold\n")
+    (tmp_path / "basins" / "duffing_apf.csv").write_text("stale\n")
+    (tmp_path / "basins" / "other_scene_apf.csv").write_text("kept\n")
+    args = ["basins", "--suite", "duffing", "--resolution", "3", "--controllers", "qp_cdf",
+            "--out", str(tmp_path), "--jobs", "1"]  # fmt: skip
+    assert main(args) == 0
+    text = (tmp_path / "basins.md").read_text()
+    assert text.startswith("### other_scene\n\n| a table |\n")  # kept, in its place
+    assert text.count("### duffing") == 1 and "old" not in text and "| qp_cdf |" in text
+    assert not (tmp_path / "basins" / "duffing_apf.csv").exists()
+    assert (tmp_path / "basins" / "other_scene_apf.csv").read_text() == "kept\n"
+
+
+def test_default_basin_maps_show_the_studys_controllers():
+    """Decision M6: MPC-CBF only where the study runs it, the native car CBF-QP (not in the
+    study) only on request."""
+    from cdfbench.studies.benchmark import default_basin_controllers
+    from cdfbench.studies.study import default_controllers
+
+    single = default_basin_controllers("single_integrator")
+    assert "mpc_cbf" not in single and "cbf_qp_native" not in default_basin_controllers("dubins")
+    assert "mpc_cbf" in default_basin_controllers("double_integrator")
+    assert set(default_controllers()) - set(single) == {"mpc_cbf"}
+
+
 def test_version(capsys):
     from cdfbench import __version__
 

@@ -103,3 +103,41 @@ def test_a_raising_user_system_is_an_error_row_and_the_grid_goes_on(tmp_path):
     write_report(tmp_path / "r" / "results.csv", tmp_path / "rep")
     report = (tmp_path / "rep" / "grid.md").read_text()
     assert "Runs that ended in error" in report and "model out of range" in report
+
+
+def test_a_second_writer_into_one_out_is_refused_and_a_dead_holder_frees_it(tmp_path, capsys):
+    """Issue 30: two commands writing one --out interleaved their rows. The second is now
+    refused with one message and changes nothing; a holder killed by SIGKILL leaves no lock."""
+    import signal
+    import subprocess
+    import sys
+
+    from cdfbench.__main__ import main
+    from cdfbench.bench.lock import output_lock
+
+    argv = ["basins", "--suite", "duffing", "--resolution", "2", "--controllers", "nominal",
+            "--out", str(tmp_path), "--jobs", "1"]  # fmt: skip
+    with output_lock(tmp_path):
+        assert main(argv) == 2
+        assert "is writing into" in capsys.readouterr().err
+        assert [p.name for p in tmp_path.iterdir()] == [".cdfbench.lock"]
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time\nfrom cdfbench.bench.lock import output_lock\n"
+         f"with output_lock({str(tmp_path)!r}):\n    print('held', flush=True)\n"
+         "    time.sleep(60)"],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert holder.stdout.readline().strip() == "held"
+    assert main(argv) == 2
+    holder.send_signal(signal.SIGKILL)
+    holder.wait()
+    assert main(argv) == 0  # the kernel dropped the dead holder's lock
+    assert (tmp_path / "basins" / "duffing_nominal.csv").exists()
+
+
+def test_a_command_that_fails_leaves_no_output_directory(tmp_path):
+    from cdfbench.__main__ import main
+
+    out = tmp_path / "new"
+    assert main(["study", "--systems", "bogus", "--out", str(out)]) == 2
+    assert not out.exists()

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Lowest first: a module may import its own room and the rooms before it, never one after.
 LAYERS = [
-    ("cdfbench.exceptions", "cdfbench._version"),
+    ("cdfbench.exceptions", "cdfbench._version", "cdfbench.threads"),
     ("cdfbench.model",),
     ("cdfbench.solvers",),
     ("cdfbench.controllers",),
@@ -89,6 +89,32 @@ def test_import_cdfbench_loads_nothing_heavy():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "", f"import cdfbench loaded {out.stdout.strip()}"
+
+
+def _blas_threads_after_cli_import(env_extra: dict) -> str:
+    import os
+
+    code = (
+        "import os, sys\n"
+        "import cdfbench.__main__\n"
+        "assert 'numpy' not in sys.modules, 'the command line loaded numpy on import'\n"
+        "print(os.environ['OPENBLAS_NUM_THREADS'], os.environ['MKL_NUM_THREADS'])"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    env.update(env_extra)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, check=True)  # fmt: skip
+    return out.stdout.strip()
+
+
+def test_command_line_sets_one_blas_thread_before_numpy_loads():
+    """Decision F11: BLAS threads beside the pool's workers and numba's threads slowed the
+    default run's small solves many times over; the command line sets one."""
+    assert _blas_threads_after_cli_import({}) == "1 1"
+
+
+def test_command_line_keeps_a_blas_thread_count_the_user_set():
+    assert _blas_threads_after_cli_import({"OPENBLAS_NUM_THREADS": "4"}) == "4 1"
 
 
 def test_public_api_resolves():

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -82,7 +83,7 @@ def test_pieces_resume_and_a_changed_scene_is_a_new_piece(tmp_path):
     after = {p.name: p.stat().st_mtime_ns for p in parts.glob("*.csv")}
     assert after == before  # nothing ran again, nothing rewritten
     bigger = StudySize(fields=2, starts=4, train_fields=1, train_starts=3, budget=2)
-    run_study(tmp_path, size=bigger, **quiet)
+    run_study(tmp_path, size=bigger, replace_existing=True, **quiet)
     new = set(p.name for p in parts.glob("*.csv")) - set(before)
     assert len(new) == 2 * 2  # the evaluation scenes changed: two settings of two controllers
     runs = pd.read_csv(tmp_path / "results" / "study" / "runs.csv")
@@ -265,11 +266,30 @@ def test_a_study_without_tuning_leaves_no_earlier_tuning_beside_it(tiny_study, t
     shutil.copytree(tiny_study, tmp_path, dirs_exist_ok=True)
     assert (tmp_path / "results" / "tuned.toml").exists()
     run_study(tmp_path, systems=("duffing",), size=TINY, tune=False, progress=False,
-              log=lambda m: None)  # fmt: skip
+              replace_existing=True, log=lambda m: None)  # fmt: skip
     assert not (tmp_path / "results" / "tuned.toml").exists()
     assert not (tmp_path / "results" / "study" / "tuning.csv").exists()
     figures = {p.name for p in (tmp_path / "reports" / "figures").glob("study_*")}
     assert figures == {"study_profiles_duffing.png"}  # the other systems' are gone
+
+
+def test_a_study_of_another_scope_is_refused_and_nothing_changes(tiny_study, tmp_path):
+    """Issue 30: the README's ``study --systems single_integrator`` replaced the committed
+    study of every system. Now it is refused before any run, every file as it was."""
+    import shutil
+
+    from cdfbench.exceptions import CdfbenchError
+
+    shutil.copytree(tiny_study, tmp_path, dirs_exist_ok=True)
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    for change in ({"systems": ("single_integrator",)}, {"size": replace(TINY, budget=4)},
+                   {"controllers": ("qp_cdf", "clf_cbf_qp")}, {"eval_seed": 7}):  # fmt: skip
+        kwargs = {"systems": SYSTEMS, "size": TINY, **change}
+        with pytest.raises(CdfbenchError, match="--replace to replace it") as caught:
+            run_study(tmp_path, progress=False, log=lambda m: None, **kwargs)
+        assert "differs in" in str(caught.value)
+    after = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    assert after == before
 
 
 def test_every_failed_run_has_a_cause(tiny_study):

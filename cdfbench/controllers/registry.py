@@ -85,7 +85,7 @@ def load_entry_points() -> list[str]:
         try:
             cls = point.load()
             register_controller(point.name, cls)
-        except Exception as exc:  # the plugin's own error, whatever it is
+        except (Exception, SystemExit) as exc:  # the plugin's own error, even sys.exit
             raise CdfbenchError(
                 f"entry point '{point.name} = {point.value}' ({ENTRY_POINT_GROUP}) cannot be "
                 f"loaded: {type(exc).__name__}: {exc}"
@@ -95,10 +95,11 @@ def load_entry_points() -> list[str]:
 
 
 def load_plugin(module: str) -> None:
-    """Import ``module`` (its ``register_controller`` calls register its controllers)."""
+    """Import ``module`` (its ``register_controller`` calls register its controllers). A
+    plugin that calls ``sys.exit`` is an error: exit 0 would claim a run that never ran."""
     try:
         importlib.import_module(module)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:
         raise CdfbenchError(
             f"cannot import plugin '{module}': {type(exc).__name__}: {exc}"
         ) from None

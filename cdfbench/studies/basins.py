@@ -316,6 +316,8 @@ def write_basins(
     names = [c for c in (controllers or CONTROLLERS) if is_applicable(c, scenario)]
     car = scenario.system.planar_model is not None  # the car, the bicycle
     label = scenario.name + ("_random_heading" if car and headings == "random" else "")
+    for other in set(CONTROLLERS) - set(names):  # a map redone without it: no stale CSV
+        (out / "basins" / f"{label}_{other}.csv").unlink(missing_ok=True)
     maps = {}
     for name in names:
         res = (resolutions or {}).get(name, resolution)
@@ -377,3 +379,24 @@ def write_basins(
     figure = save_figure(fig, out / "figures", f"basins_{label}", formats, dpi)
     lines += ["", f"![basins {label}](figures/{figure})", ""]
     return "\n".join(lines)
+
+
+def merge_sections(path, sections) -> str:
+    """Write ``sections`` (each opening with ``### label``) into the markdown file ``path``:
+    a section whose label the file holds replaces it in place, a new one is appended, and
+    the file's other maps stay (``basins --suite duffing`` must not drop the others)."""
+    from pathlib import Path
+
+    def label(section: str) -> str:
+        return section.split("\n", 1)[0].strip()
+
+    path = Path(path)
+    kept = {}
+    if path.exists():
+        for part in ("\n" + path.read_text()).split("\n### ")[1:]:
+            kept[label("### " + part)] = "### " + part.strip("\n") + "\n"
+    for section in sections:
+        kept[label(section)] = section.strip("\n") + "\n"
+    text = "\n".join(kept.values())
+    path.write_text(text)
+    return text

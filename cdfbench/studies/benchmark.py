@@ -25,6 +25,16 @@ def default_basin_points() -> dict[str, int]:
     return {name: spec_of(name).basin_points for name in CONTROLLERS}
 
 
+def default_basin_controllers(study_system: str) -> list[str]:
+    """The controllers of a default basin map: the study's default controllers where the
+    default study runs them (MPC-CBF on the double integrator only; the native car CBF-QP,
+    not in the study, only on request: decision M6)."""
+    from cdfbench.studies.study import default_controllers, default_only_on
+
+    only_on = default_only_on()
+    return [c for c in default_controllers() if study_system in only_on.get(c, (study_system,))]
+
+
 def _stderr(message: str) -> None:
     print(f"cdfbench: {message}", file=sys.stderr)
 
@@ -50,12 +60,13 @@ def grid_solvers(solvers, *, quick: bool = False, qpsolvers_only: bool = False):
 def write_default_basins(
     reports_dir, jobs: int, fast: bool = True, log=_stderr, formats=("png",), dpi: int = 150
 ) -> Path:
-    """The default report's basin maps, 30 x 30 (MPC-CBF 12 x 12): the Duffing scene, random
-    field 0, field 0 for the car facing the goal and at random headings, and field 0 for the
-    double integrator (starts at rest)."""
+    """The default report's basin maps, 30 x 30 (MPC-CBF 12 x 12), of the study's
+    controllers where the study runs them (M6): the Duffing scene, random field 0, field 0
+    for the car facing the goal and at random headings, and field 0 for the double
+    integrator (starts at rest)."""
     from cdfbench.bench.suites import suite_scenarios
     from cdfbench.bench.suites.random_obstacles import random_scenarios
-    from cdfbench.studies.basins import write_basins
+    from cdfbench.studies.basins import merge_sections, write_basins
 
     duffing = suite_scenarios("duffing")[0]
     fields = suite_scenarios("random_obstacles", 0)
@@ -63,8 +74,14 @@ def write_default_basins(
     car = next(s for s in fields if s.system.name == "dubins")
     double = random_scenarios(0, n_fields=1, systems=("double_integrator",))[0]
     sections = []
-    scenes = ((duffing, "goal"), (field, "goal"), (car, "goal"), (car, "random"), (double, "goal"))
-    for scenario, headings in scenes:
+    scenes = (
+        (duffing, "goal", "duffing"),
+        (field, "goal", "single_integrator"),
+        (car, "goal", "dubins"),
+        (car, "random", "dubins_random_heading"),
+        (double, "goal", "double_integrator"),
+    )
+    for scenario, headings, study_system in scenes:
         log(
             f"basin maps of {scenario.name}"
             + (" at random headings" if headings == "random" else "")
@@ -74,6 +91,7 @@ def write_default_basins(
                 scenario,
                 reports_dir,
                 resolution=10,
+                controllers=default_basin_controllers(study_system),
                 jobs=jobs,
                 resolutions=default_basin_points(),
                 fast=fast,
@@ -83,7 +101,7 @@ def write_default_basins(
             )
         )
     path = Path(reports_dir) / "basins.md"
-    path.write_text("\n".join(sections) + "\n")
+    merge_sections(path, sections)
     return path
 
 
@@ -187,6 +205,7 @@ def run_benchmark(
         run_study(
             out,
             size=QUICK_SIZE if quick else DEFAULT_SIZE,
+            replace_existing=True,  # the default run is the study that results/ holds
             **shared,
         )
         phase("comparison study")

@@ -367,6 +367,43 @@ def write_toml(path: Path, tuned: dict) -> None:
     os.replace(tmp, path)
 
 
+def refuse_to_replace(study_json: Path, scope: dict) -> None:
+    """Raise if ``study_json`` records a study of another scope than ``scope``: its runs,
+    tuning and figures would be replaced by a smaller or different study (the README's own
+    ``study --systems single_integrator`` example cut the committed runs from 64,900 rows
+    to 56 and deleted the other systems' tuning and figures; issue 30)."""
+    if not study_json.exists():
+        return
+    try:
+        held = json.loads(study_json.read_text())
+    except (OSError, ValueError) as exc:
+        raise CdfbenchError(
+            f"{study_json} cannot be read ({exc}); --replace replaces the study there"
+        ) from None
+    differ = [key for key in scope if held.get(key) != scope[key]]
+    if not differ:
+        return
+
+    def described(record: dict) -> str:
+        systems = record.get("systems") or []
+        sizes = record.get("sizes") or {}
+        starts = sum(v.get("fields", 0) * v.get("starts", 0) for v in sizes.values())
+
+        def count(n: int, what: str) -> str:
+            return f"{n} {what}" + ("" if n == 1 else "s")
+
+        return (f"{count(len(systems), 'system')} ({', '.join(systems)}), "
+                f"{count(len(record.get('controllers') or []), 'controller')}, "
+                f"{count(starts, 'start')} per controller and setting, "
+                f"{'tuned' if record.get('tuned') else 'untuned'}")  # fmt: skip
+
+    raise CdfbenchError(
+        f"{study_json.parent} holds a study of {described(held)}; this one "
+        f"({described(scope)}; differs in {', '.join(differ)}) would replace its runs, tuning "
+        "and figures. Give --out DIR to write it elsewhere, or --replace to replace it"
+    )
+
+
 def run_study(
     out: str | Path | None = None,
     *,
@@ -379,6 +416,7 @@ def run_study(
     fast: bool = True,
     jobs: int = 1,
     rerun: bool = False,
+    replace_existing: bool = False,
     progress: bool = True,
     formats: Sequence[str] = ("png",),
     dpi: int = 150,
@@ -386,7 +424,9 @@ def run_study(
 ) -> Path:
     """Run the study into ``out/results/study/`` and ``out/reports/study.md`` and return
     the report section's path. ``controllers`` None: :func:`default_controllers`, each on
-    the systems it applies to (those of :func:`default_only_on` only there)."""
+    the systems it applies to (those of :func:`default_only_on` only there). A study of
+    another scope (systems, controllers, sizes, seeds, tuning) already in ``out`` is
+    refused before any run unless ``replace_existing`` (decision H13)."""
     from tqdm import tqdm
 
     from cdfbench.controllers import is_applicable
@@ -420,6 +460,16 @@ def run_study(
     results = Path(out) / "results" if out else Path("results")
     reports = Path(out) / "reports" if out else Path("reports")
     study_dir = results / "study"
+    scope = {
+        "sizes": {system: asdict(system_size(system, size)) for system in systems},
+        "eval_seed": eval_seed,
+        "train_seed": train_seed,
+        "systems": list(systems),
+        "controllers": list(controllers),
+        "tuned": tune,
+    }
+    if not replace_existing:
+        refuse_to_replace(study_dir / "study.json", scope)
     store = PartStore(study_dir / "parts")
     if rerun and store.directory.exists():
         for path in store.directory.glob("*.csv"):
@@ -538,14 +588,9 @@ def run_study(
         json.dumps(
             {
                 "size": asdict(size),
-                "sizes": {system: asdict(system_size(system, size)) for system in systems},
-                "eval_seed": eval_seed,
-                "train_seed": train_seed,
+                **scope,
                 "train_seeds": train_seeds,
                 "time_tolerance": TIME_TOLERANCE,
-                "systems": list(systems),
-                "controllers": list(controllers),
-                "tuned": tune,
                 "cdfbench": __version__,
             },
             indent=2,

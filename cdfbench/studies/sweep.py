@@ -45,7 +45,8 @@ def run_sweep(
     """Run the grid for every combination of ``params`` ({name: [values]}) and summarise.
 
     Returns:
-        (summary DataFrame with one row per combination, path of the results CSV).
+        (summary DataFrame with one row per combination, the sweep's rows of the results
+        CSV).
     """
     from cdfbench.bench.grid import build_grid, run_grid
     from cdfbench.controllers.registry import controller_class, controller_defaults
@@ -98,7 +99,7 @@ def run_sweep(
         )
     summary = pd.DataFrame(rows)
     summary.to_csv(out / f"sweep_{controller}.csv", index=False)
-    return summary, csv
+    return summary, frame
 
 
 def plot_sweep(summary: pd.DataFrame, names: list[str], title: str = ""):
