@@ -28,3 +28,6 @@ from .potential_field import (
 from .rotated_clf_cbf_qp import (
     RotatedCLFCBFQP as RotatedCLFCBFQP,
 )
+from .visibility_planner import (
+    VisibilityPlanner as VisibilityPlanner,
+)

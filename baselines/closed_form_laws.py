@@ -1,5 +1,5 @@
-"""The compiled closed-form laws: the nominal LQR, the artificial potential field and the
-navigation function, one kernel each and one dispatcher.
+"""The compiled closed-form laws: the nominal LQR, the artificial potential field, the
+navigation function and the visibility planner, one kernel each and one dispatcher.
 
 The controllers' ``control`` and the batched loop (:mod:`cdfbench.sim.batch`) call the same
 kernels, so the two paths cannot drift apart. Obstacles come packed as rows
@@ -14,14 +14,54 @@ import math
 import numpy as np
 from numba import njit
 
-NOMINAL, APF, NAVIGATION = 3, 4, 5  # law kinds (0-2 are QP-CDF, CLF-CBF-QP, grad rho)
+# law kinds (0-2 are QP-CDF, CLF-CBF-QP, grad rho; 6 is the HOCBF's in cdfbench.sim.batch)
+NOMINAL, APF, NAVIGATION, PLANNER = 3, 4, 5, 7
 KIND, RADIUS, BOUND = range(3)  # every closed-form law vector starts so
 # then the potential field's: attractive gain, conic radius (<= 0: quadratic), repulsive
 # gain, influence distance (<= 0: each obstacle's sensing-ring width)
 K_ATT, CONIC, K_REP, INFLUENCE = range(3, 7)
 # the navigation function's: kappa, gain, workspace radius, then the workspace centre (n)
 KAPPA, GAIN, R0, Q0 = range(3, 7)
+# the planner's: the margin, the node count, the nodes (x, y each), each node's distance to go
+MARGIN, N_NODES, NODES = range(3, 6)
 CLOSEST = 1e-9  # the repulsion's distance floor (the collision check stops a run sooner)
+TOUCH = 1e-9  # as cdfbench.model.shortest_paths.TOUCH: a polygon's edge touches its circle
+
+
+@njit(cache=True, error_model="numpy")
+def sees(x, px, py, obs, margin):
+    """Whether the segment from x to (px, py) keeps outside every circle grown by
+    ``margin``, or, for a circle x is already closer to, no closer than x is (as the
+    visibility graph's edges of :mod:`cdfbench.model.shortest_paths`)."""
+    dx, dy = px - x[0], py - x[1]
+    length2 = dx * dx + dy * dy
+    for o in range(obs.shape[0]):
+        rx, ry = obs[o, 0] - x[0], obs[o, 1] - x[1]
+        t = (rx * dx + ry * dy) / length2 if length2 > 0.0 else 0.0
+        t = min(max(t, 0.0), 1.0)
+        gap = math.hypot(x[0] + t * dx - obs[o, 0], x[1] + t * dy - obs[o, 1])
+        limit = min(math.sqrt(obs[o, 2]) + margin, math.hypot(rx, ry))
+        if gap < limit * (1.0 - TOUCH):
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def planner_direction(x, law, obs, out):
+    """out = the unit vector towards the visible node (a corner of the polygons around the
+    grown circles, or the target) with the least segment-plus-distance-to-go: the shortest
+    path as feedback. 0 where no node is visible (the run then stalls)."""
+    count = int(law[N_NODES])
+    best, bx, by = math.inf, 0.0, 0.0
+    for j in range(count):
+        to_go = law[NODES + 2 * count + j]
+        px, py = law[NODES + 2 * j], law[NODES + 2 * j + 1]
+        dist = math.hypot(px - x[0], py - x[1])
+        if not math.isfinite(to_go) or dist < CLOSEST or dist + to_go >= best:
+            continue
+        if sees(x, px, py, obs, law[MARGIN]):
+            best, bx, by = dist + to_go, (px - x[0]) / dist, (py - x[1]) / dist
+    out[0], out[1] = bx, by
 
 
 @njit(cache=True, error_model="numpy")
@@ -140,6 +180,11 @@ def closed_form_control(x, law, obs, target, K, u_eq, lo, hi, out):
             out[i] = v
     elif kind == APF:
         apf_field(x, law, obs, target, out)
+    elif kind == PLANNER:  # at the bound along the shortest path
+        planner_direction(x, law, obs, out)
+        largest = max(abs(out[0]), abs(out[1]))
+        if largest > 0.0:
+            out[0], out[1] = out[0] * law[BOUND] / largest, out[1] * law[BOUND] / largest
     else:
         navigation_gradient(x, law, obs, target, out)
         for i in range(n):

@@ -192,7 +192,7 @@ def test_rotated_rows_hold_and_solvers_agree():
     assert checked >= 20
 
 
-@pytest.mark.parametrize("name", ["apf", "nav_fn", "nominal", "clf_cbf_qp_rotated"])
+@pytest.mark.parametrize("name", ["apf", "nav_fn", "nominal", "clf_cbf_qp_rotated", "planner"])
 @pytest.mark.parametrize("system", ["single_integrator", "dubins"])
 def test_batched_equals_one_at_a_time(name, system):
     scenario = random_scenarios(0, n_fields=1, systems=(system,))[0]
@@ -236,3 +236,44 @@ def test_where_they_apply_and_bad_parameters():
     apf = make_controller("apf", collinear_scenario())
     with pytest.raises(ControllerError, match="circle"):  # reset on a scene it was not built for
         apf.reset(ellipses.design())
+
+
+def test_the_planner_follows_the_shortest_path_and_keeps_its_margin():
+    """Decision V6: on the random fields the planner reaches from every start, its path
+    that of the shortest path around the circles grown by its margin (less the goal ball),
+    never closer to a circle than the margin (less a step's travel)."""
+    from cdfbench.model.shortest_paths import shortest_path_lengths
+
+    checked = 0
+    for scenario in random_scenarios(0, n_fields=3, systems=("single_integrator",)):
+        x0s = np.asarray(scenario.initial_states)
+        planner = make_controller("planner", scenario)
+        batch = rollout_batch(scenario, x0s, planner)
+        obstacles = scenario.grown_obstacles
+        shortest = shortest_path_lengths(x0s, [ob.center for ob in obstacles],
+                                         [ob.radius for ob in obstacles], scenario.target,
+                                         margin=planner.margin)  # fmt: skip
+        assert list(batch["status"]) == ["reached"] * len(x0s)
+        step = scenario.dt * planner.u_bound * np.sqrt(2)  # the last step may enter the ball
+        short = batch["path_length"] - shortest
+        assert np.all(short >= -(scenario.goal_tolerance + step)), short
+        assert np.all(short <= 2e-3 * shortest), short  # the feedback's corners cost < 0.2%
+        assert np.all(batch["min_clearance"] >= planner.margin - scenario.dt * 1.5)
+        checked += len(x0s)
+    assert checked >= 6
+
+
+def test_the_planner_stalls_where_no_path_is_wide_enough():
+    """A gap narrower than twice the margin: no node is visible past it, the planner stops
+    (stalled), it never pushes through."""
+    from cdfbench import Scenario, SingleIntegrator, Sphere
+
+    ring = 0.52 / np.sin(np.pi / 12)  # 12 circles of radius 0.5 around the start, gaps 0.04
+    wall = tuple(Sphere((ring * np.cos(a), ring * np.sin(a)), 0.5, 0.9)
+                 for a in 2 * np.pi * (np.arange(12) + 0.5) / 12)  # fmt: skip
+    scenario = Scenario(name="wall", system=SingleIntegrator(2), target=(10.0, 0.0),
+                        initial_states=((0.0, 0.0),), obstacles=wall, horizon=20.0)  # fmt: skip
+    traj = rollout(scenario, make_controller("planner", scenario), scenario.initial_states[0])
+    assert traj.status in ("stalled", "timeout")
+    with pytest.raises(ParameterError, match="margin"):
+        make_controller("planner", scenario, margin=-0.1)

@@ -18,6 +18,7 @@ ZERO_ALLOWED = {
     "guard_gain",
     "theta_max",  # no rotation: the plain CLF-CBF-QP
     "k_rep",  # no repulsion
+    "margin",  # the planner's polygons on the grown circles themselves
 }  # a radius or threshold may be 0: off
 LOWER = {"kappa": 1}  # a navigation function's exponent is at least 1
 

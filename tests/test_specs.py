@@ -64,7 +64,7 @@ def test_the_tables_read_from_the_specs_hold_the_values_the_studies_ran_with():
     field = _scene(SingleIntegrator(2))
     batched = {n for n in BUILTINS if runs_batched(n, "piqp", field)}
     assert batched == {"clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf", "grad_rho", "apf", "nav_fn",
-                       "nominal"}  # fmt: skip
+                       "nominal", "planner"}  # fmt: skip
     assert runs_batched("qp_cdf", "cdf_exact", field) and not runs_batched("qp_cdf", "piqp", field)
 
 

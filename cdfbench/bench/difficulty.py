@@ -4,8 +4,10 @@ Scene features: the obstacle count, the fraction of the scene's box the obstacle
 how many pairs of sensing regions overlap (where two rings overlap, rho can have a local
 maximum; see the diagnosis issue). Start features: whether the straight segment from the
 start to the target is blocked, whether it crosses a place where two sensing regions
-overlap, and the narrowest gap between two obstacles it passes between. Circles and spheres
-are exact; other shapes give NaN where a feature needs a radius. Definitions in
+overlap, the narrowest gap between two obstacles it passes between, and the shortest
+collision-free path of a point to the target with whether there is one
+(:mod:`cdfbench.model.shortest_paths`; planar scenes among circles, NaN elsewhere). Circles
+and spheres are exact; other shapes give NaN where a feature needs a radius. Definitions in
 ``docs/results.md``.
 """
 
@@ -16,9 +18,11 @@ import math
 import numpy as np
 
 from cdfbench.model.obstacles import Sphere
+from cdfbench.model.shortest_paths import VisibilityGraph
+from cdfbench.model.systems import Duffing
 
 FEATURES = ("n_obstacles", "area_covered", "ring_overlaps", "line_blocked", "line_ring_overlap",
-            "narrowest_gap")  # fmt: skip
+            "narrowest_gap", "shortest_path", "solvable")  # fmt: skip
 AREA_GRID = 200  # points per axis of the grid that measures the covered area
 LINE_SAMPLES = 400  # points along the start-goal segment
 
@@ -102,3 +106,22 @@ def start_features(scenario, x0) -> dict:
         "line_ring_overlap": bool(np.any(rings >= 2)),
         "narrowest_gap": gap,
     }
+
+
+def path_features(scenario) -> list[dict]:
+    """shortest_path (the length of the shortest collision-free path of a point from each
+    start to the target among the grown circles) and solvable (whether one exists), per
+    start; NaN for both where the geometry does not decide the path: a system with drift
+    (the Duffing oscillator: its circles lie in the state space), more than two position
+    coordinates, or an obstacle that is not a circle (decision V5)."""
+    obstacles = scenario.grown_obstacles
+    starts = _plane(np.asarray(scenario.initial_states, dtype=float), scenario)
+    planar = starts.shape[-1] == 2 and not isinstance(scenario.system, Duffing)
+    if not planar or not all(isinstance(ob, Sphere) for ob in obstacles):
+        return [{"shortest_path": math.nan, "solvable": math.nan} for _ in starts]
+    centres = [ob.center for ob in obstacles]
+    graph = VisibilityGraph(centres, [ob.radius for ob in obstacles], scenario.target_position)
+    return [
+        {"shortest_path": float(length), "solvable": bool(np.isfinite(length))}
+        for length in graph.lengths(starts)
+    ]

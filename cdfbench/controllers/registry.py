@@ -31,6 +31,7 @@ BUILTINS = {
     "apf": "baselines.potential_field:PotentialField",
     "nav_fn": "baselines.navigation_function:NavigationFunction",
     "nominal": "baselines.nominal:Nominal",
+    "planner": "baselines.visibility_planner:VisibilityPlanner",
 }
 
 

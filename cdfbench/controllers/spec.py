@@ -13,7 +13,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
-FAMILIES = ("density", "barrier", "barrier variant", "potential", "reference", "other")
+FAMILIES = ("density", "barrier", "barrier variant", "potential", "reference", "planner",
+            "other")  # fmt: skip
 BATCHED = (None, "any solver", "own solver")
 
 
@@ -33,7 +34,8 @@ class ControllerSpec:
         family: "density", "barrier" (the safety filters a system's headline compares
             QP-CDF with, the first present in registry order), "barrier variant",
             "potential", "reference" (ignores the obstacles: a reference row, never a
-            finding) or "other".
+            finding), "planner" (knows the whole scene: a reference row, never a finding,
+            never a leader) or "other".
         in_study: among the study's default controllers.
         study_systems: the systems it runs on in the default study (None: every one it
             applies to; ``--controllers`` runs it wherever it applies).

@@ -35,8 +35,16 @@ REGIME_MARKS = {"nominal": "N", "saturated": "S", "unstated": "?"}
 
 
 def is_reference(controller: str) -> bool:
-    """Whether the controller ignores the obstacles (its spec's family "reference", the
-    nominal): a reference row, not a finding."""
+    """Whether the controller is a reference row, not a method: it ignores the obstacles
+    (spec family "reference", the nominal) or knows the whole scene ("planner"). Never a
+    finding, never a leader."""
+    from cdfbench.controllers.registry import spec_of
+
+    return spec_of(controller).family in ("reference", "planner")
+
+
+def is_obstacle_blind(controller: str) -> bool:
+    """Whether the controller ignores the obstacles (spec family "reference")."""
     from cdfbench.controllers.registry import spec_of
 
     return spec_of(controller).family == "reference"
@@ -144,7 +152,7 @@ def collision_findings(boards: dict[str, list[dict]]) -> list[str]:
     for system, rows in boards.items():
         if system in GUARDED:
             continue
-        blind = next((r for r in rows if is_reference(r["controller"])), None)
+        blind = next((r for r in rows if is_obstacle_blind(r["controller"])), None)
         for r in rows:
             if is_reference(r["controller"]) or not r["collided"] > 0:
                 continue
@@ -229,15 +237,16 @@ def leaderboard_rows(runs: pd.DataFrame, summary: pd.DataFrame, setting: str) ->
     rows = summary[summary["setting"] == setting].to_dict("records")
     if not rows:
         return []
-    top = max(r["success"] for r in rows)
-    leaders = [r for r in rows if r["success"] == top]
+    methods = [r for r in rows if not is_reference(r["controller"])]  # no reference leads
+    top = max((r["success"] for r in methods), default=math.nan)
+    leaders = [r for r in methods if r["success"] == top]
     for r in rows:
         r["regime"] = speed_regime(r["controller"])
         r["leader"] = len(leaders) == 1 and r is leaders[0]
         r["p_best"] = math.nan
     if len(leaders) == 1:
         leader = leaders[0]["controller"]
-        for r in rows:
+        for r in methods:
             if r["leader"]:
                 continue
             pairs = _pairs(runs, leader, r["controller"], setting, setting)
@@ -256,7 +265,8 @@ def mark_best(boards: dict[str, list[dict]]) -> int:
     for (s, i), p in zip(tests, adjusted):
         boards[s][i]["p_best_holm"] = float(p)
     for rows in boards.values():
-        others = [r.get("p_best_holm", math.nan) for r in rows if not r["leader"]]
+        others = [r.get("p_best_holm", math.nan) for r in rows
+                  if not r["leader"] and not is_reference(r["controller"])]  # fmt: skip
         for r in rows:
             r["best"] = r["leader"] and bool(others) and all(p < ALPHA for p in others)
     return len(tests)
@@ -268,11 +278,12 @@ def _leader_note(rows: list[dict]) -> str:
     if leader is None:
         return "Tied at the top: no leader to test."
     if leader["best"]:
-        return f"{leader['controller']} is separated from every other controller."
-    if len(rows) < 2:
-        return "One controller: nothing to compare."
-    weakest = max((r for r in rows if not r["leader"]),
-                  key=lambda r: r.get("p_best_holm", math.nan))  # fmt: skip
+        return (f"{leader['controller']} is separated from every other method (reference rows "
+                "are shown, never tested).")  # fmt: skip
+    others = [r for r in rows if not r["leader"] and not is_reference(r["controller"])]
+    if not others:
+        return "One method: nothing to compare."
+    weakest = max(others, key=lambda r: r.get("p_best_holm", math.nan))
     return (
         f"{leader['controller']} leads but is not separated from "
         f"{weakest['controller']} (Holm p {fmt_p(weakest.get('p_best_holm', math.nan))})."

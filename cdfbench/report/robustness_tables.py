@@ -17,7 +17,15 @@ import pandas as pd
 from cdfbench.bench.difficulty import FEATURES
 from cdfbench.report.paired import cluster_mean_interval, cluster_signed_rank, holm, mcnemar_exact
 from cdfbench.report.plots import save_figure
-from cdfbench.report.study_tables import EQUAL_RATES, RESAMPLES, SEED, _pct, _pp, fmt_p
+from cdfbench.report.study_tables import (
+    EQUAL_RATES,
+    RESAMPLES,
+    SEED,
+    _pct,
+    _pp,
+    fmt_p,
+    is_planner,
+)
 
 REFERENCE = "qp_cdf"
 THRESHOLD = 0.01
@@ -117,7 +125,8 @@ def paired_against(runs: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFra
         mine = g[g["controller"] == reference]
         if mine.empty:
             continue
-        for other in [c for c in dict.fromkeys(g["controller"]) if c != reference]:
+        for other in [c for c in dict.fromkeys(g["controller"])
+                      if c != reference and not is_planner(c)]:  # fmt: skip
             theirs = g[g["controller"] == other]
             pairs = mine.merge(theirs, on=[*key, "cluster"], suffixes=("_a", "_b"),
                                validate="one_to_one")  # fmt: skip

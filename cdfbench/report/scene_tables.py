@@ -10,6 +10,7 @@ from pathlib import Path
 import pandas as pd
 
 from cdfbench.report.plots import save_figure
+from cdfbench.report.solvability import solvable_lines
 from cdfbench.report.robustness_tables import plot_rates, summarise, sweep_markdown
 
 TITLES = {
@@ -50,6 +51,7 @@ def write_scene_report(paths, out: Path, *, formats=("png",), dpi=150) -> Path:
             for name, group in runs.groupby("scene_class", sort=False):
                 title = f"### {TITLES.get(name, name)}"
                 lines += sweep_markdown(group.reset_index(drop=True), None, title=title)
+                lines += solvable_lines(group)
         else:
             suite, option = path.stem.split("__")
             stem = f"scene_{path.stem}"
@@ -57,6 +59,7 @@ def write_scene_report(paths, out: Path, *, formats=("png",), dpi=150) -> Path:
             name = save_figure(fig, fig_dir, stem, formats, dpi)
             title = f"### {TITLES[suite].split(' (')[0].split(':')[0]}: against {OPTIONS[option]}"
             lines += sweep_markdown(runs, name, title=title)
+            lines += solvable_lines(runs, [option])
     for runs in probes:
         lines += probe_markdown(runs)
     out.write_text("\n".join(lines))

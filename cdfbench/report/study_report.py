@@ -17,6 +17,7 @@ from cdfbench.report.findings import (
     primary_family,
 )
 from cdfbench.report.plots import save_figure
+from cdfbench.report.solvability import solvable_lines
 from cdfbench.report.study_figures import plot_difficulty, plot_pareto, plot_profiles
 from cdfbench.report.study_tables import (
     BARRIER_REFERENCE,
@@ -83,6 +84,7 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
             + f", seed {meta['eval_seed']}. Intervals: 95% percentile bootstrap over the "
             f"{clusters} {unit} ({RESAMPLES} resamples); {EQUAL_RATES}.",
             "",
+            *solvable_lines(sys_runs[sys_runs["setting"] == settings[-1]]),
             *summary_markdown(summary),
             "",
         ]

@@ -43,8 +43,16 @@ def barrier_rivals(present) -> list[str]:
 
     skip = (REFERENCE, BARRIER_REFERENCE)
     present = set(present)
-    return [c for c in CONTROLLERS
-            if c in present and c not in skip and spec_of(c).family != "barrier"]  # fmt: skip
+    return [c for c in CONTROLLERS if c in present and c not in skip
+            and spec_of(c).family not in ("barrier", "planner")]  # fmt: skip
+
+
+def is_planner(controller: str) -> bool:
+    """A planner row (spec family "planner"): it knows the whole scene, so it is shown as a
+    reference and never tested against a method."""
+    from cdfbench.controllers.registry import CONTROLLERS, spec_of
+
+    return controller in CONTROLLERS and spec_of(controller).family == "planner"
 
 
 METRICS = {  # paired continuous metrics: column -> (label, unit)
@@ -176,7 +184,7 @@ def paired_table(runs: pd.DataFrame, setting: str, reference: str = REFERENCE,
                  against=None) -> pd.DataFrame:  # fmt: skip
     """``reference`` (QP-CDF) against every other controller of one system (or those of
     ``against``) at ``setting``, Holm-adjusted over every p-value of the table."""
-    others = [c for c in dict.fromkeys(runs["controller"]) if c != reference]
+    others = [c for c in dict.fromkeys(runs["controller"]) if c != reference and not is_planner(c)]
     if against is not None:
         others = [c for c in others if c in against]
     rows = [{"against": b, **compare(_pairs(runs, reference, b, setting, setting))} for b in others]

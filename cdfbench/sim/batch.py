@@ -1,4 +1,5 @@
-"""Batched rollouts of QP-CDF, CLF-CBF-QP and grad rho: B trajectories at once, each a
+"""Batched rollouts of QP-CDF, CLF-CBF-QP, grad rho and the closed-form laws (the nominal,
+APF, the navigation function, the visibility planner): B trajectories at once, each a
 compiled loop, run in parallel.
 
 Each trajectory is an independent compiled loop over its steps (the controller's law: density

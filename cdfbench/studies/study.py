@@ -235,8 +235,10 @@ def run_scene(scene, name: str, params: dict, *, fast: bool = True, jobs: int = 
 
 
 def derived_metrics(frame: pd.DataFrame, scenes: dict) -> pd.DataFrame:
-    """success, collided, time_charged (time to goal, the horizon for a failure) and spl
-    (success weighted by straight-line over actual path length, Anderson et al. 2018)."""
+    """success, collided, time_charged (time to goal, the horizon for a failure),
+    straight_line (the start's distance to the goal) and spl (success weighted by
+    straight-line over actual path length, Anderson et al. 2018; the study's evaluation runs
+    replace it by :func:`shortest_path_spl` once their path features are known)."""
     frame = frame.copy()
     frame["success"] = frame["status"] == "reached"
     frame["collided"] = frame["status"] == "collision"
@@ -249,8 +251,20 @@ def derived_metrics(frame: pd.DataFrame, scenes: dict) -> pd.DataFrame:
         ]
     )
     path = frame["path_length"].to_numpy(float)
+    frame["straight_line"] = straight
     frame["spl"] = np.where(frame["success"], straight / np.maximum(path, straight), 0.0)
     return frame
+
+
+def shortest_path_spl(runs: pd.DataFrame) -> np.ndarray:
+    """SPL against the shortest collision-free path (``shortest_path``, decision V5) where
+    the geometry gives one; the straight line where it does not (the Duffing oscillator,
+    whose drift decides the paths): success x l / max(p, l)."""
+    straight = runs["straight_line"].to_numpy(float)
+    shortest = pd.to_numeric(runs["shortest_path"], errors="coerce").to_numpy(float)
+    length = np.where(np.isfinite(shortest), shortest, straight)
+    path = runs["path_length"].to_numpy(float)
+    return np.where(runs["success"], length / np.maximum(path, length), 0.0)
 
 
 @functools.cache
@@ -340,13 +354,15 @@ def add_causes(runs: pd.DataFrame, scenes: dict, name: str, params: dict) -> pd.
 
 def features(scenes) -> pd.DataFrame:
     """The difficulty features of every (scene, start) (:mod:`cdfbench.bench.difficulty`)."""
-    from cdfbench.bench.difficulty import scene_features, start_features
+    from cdfbench.bench.difficulty import path_features, scene_features, start_features
 
     rows = []
     for scene in scenes:
         common = scene_features(scene)
+        paths = path_features(scene)
         for i, x0 in enumerate(scene.initial_states):
-            rows.append({"scene": scene.name, "start": i, **common, **start_features(scene, x0)})
+            rows.append({"scene": scene.name, "start": i, **common, **start_features(scene, x0),
+                         **paths[i]})  # fmt: skip
     return pd.DataFrame(rows)
 
 
@@ -561,6 +577,7 @@ def run_study(
     runs["cluster"] = np.where(runs["system"] == "duffing", runs["start"], runs["field"])
     eval_scenes = list({s.name: s for _, _, _, ev in plan for s in ev}.values())
     runs = runs.merge(features(eval_scenes), on=["scene", "start"], how="left")
+    runs["spl"] = shortest_path_spl(runs)
     tmp = study_dir / "runs.csv.tmp"
     runs.to_csv(tmp, index=False)
     os.replace(tmp, study_dir / "runs.csv")

@@ -1,0 +1,89 @@
+"""Shortest collision-free paths for a point among circles: a visibility graph and Dijkstra.
+
+A success rate says nothing of a scene nobody could solve, and SPL (Anderson et al. 2018)
+needs the shortest path, not the straight line. Each circle, grown by ``margin``, is
+replaced by the regular polygon of :data:`SIDES` sides drawn around it; the polygons'
+corners and the target are the graph's nodes, two nodes are joined where the segment
+between them keeps outside every grown circle, and ``scipy.sparse.csgraph.dijkstra`` gives
+each corner's distance to the target. A start's shortest path is then the least
+``|start - node| + distance(node)`` over the nodes it sees.
+
+The length is never below the true shortest path around the grown circles and at most
+``1 / cos(pi / SIDES) - 1`` (0.48%) of the arcs above it. A corner that falls inside a
+neighbouring circle is dropped, so a gap narrower than about 0.5% of a radius can be missed
+(``inf`` where a point could still squeeze through); the study's circles keep 0.2 apart
+(decision V5).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+SIDES = 32  # corners per circle
+TOUCH = 1e-9  # relative slack: a polygon's edge touches its circle at the edge's middle
+
+
+def segment_distances(p: np.ndarray, q: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """(P, C) distances from each centre to each segment p_i q_i (p, q: (P, 2))."""
+    d = q - p  # (P, 2)
+    length2 = np.einsum("pi,pi->p", d, d)
+    rel = centres[None, :, :] - p[:, None, :]  # (P, C, 2)
+    t = np.einsum("pci,pi->pc", rel, d) / np.where(length2 > 0.0, length2, 1.0)[:, None]
+    t = np.clip(t, 0.0, 1.0)
+    closest = p[:, None, :] + t[..., None] * d[:, None, :]
+    return np.linalg.norm(closest - centres[None, :, :], axis=-1)
+
+
+def _clear(p, q, centres, radii) -> np.ndarray:
+    """Whether each segment p_i q_i keeps outside every circle (touching allowed)."""
+    if not len(centres):
+        return np.ones(len(p), dtype=bool)
+    return np.all(segment_distances(p, q, centres) >= radii * (1.0 - TOUCH), axis=1)
+
+
+class VisibilityGraph:
+    """The corners of the polygons around the grown circles, the target, and each node's
+    shortest distance to the target (``inf``: walled off)."""
+
+    def __init__(self, centres, radii, target, margin: float = 0.0):
+        from scipy.sparse import csr_array
+        from scipy.sparse.csgraph import dijkstra
+
+        self.centres = np.asarray(centres, dtype=float).reshape(-1, 2)
+        self.radii = np.asarray(radii, dtype=float).reshape(-1) + margin
+        self.target = np.asarray(target, dtype=float).reshape(2)
+        angles = 2.0 * math.pi * np.arange(SIDES) / SIDES
+        ring = np.stack([np.cos(angles), np.sin(angles)], axis=1) / math.cos(math.pi / SIDES)
+        corners = (self.centres[:, None, :] + self.radii[:, None, None] * ring).reshape(-1, 2)
+        if len(corners):  # a corner inside another grown circle is no waypoint
+            gaps = np.linalg.norm(corners[:, None, :] - self.centres[None, :, :], axis=-1)
+            corners = corners[np.all(gaps >= self.radii * (1.0 - TOUCH), axis=1)]
+        self.nodes = np.vstack([corners, self.target])
+        count = len(self.nodes)
+        i, j = np.triu_indices(count, k=1)
+        seen = _clear(self.nodes[i], self.nodes[j], self.centres, self.radii)
+        i, j = i[seen], j[seen]
+        weights = np.linalg.norm(self.nodes[i] - self.nodes[j], axis=1)
+        graph = csr_array((weights, (i, j)), shape=(count, count))
+        self.to_go = dijkstra(graph, directed=False, indices=count - 1)
+
+    def lengths(self, starts) -> np.ndarray:
+        """The shortest path length from each start (S, 2) to the target; ``inf`` where
+        none is found."""
+        starts = np.asarray(starts, dtype=float).reshape(-1, 2)
+        out = np.full(len(starts), np.inf)
+        for s, start in enumerate(starts):
+            ends = np.repeat(start[None, :], len(self.nodes), axis=0)
+            seen = _clear(ends, self.nodes, self.centres, self.radii)
+            if seen.any():
+                reach = np.linalg.norm(self.nodes[seen] - start, axis=1) + self.to_go[seen]
+                out[s] = float(reach.min())
+        return out
+
+
+def shortest_path_lengths(starts, centres, radii, target, margin: float = 0.0) -> np.ndarray:
+    """The shortest path length from each start to ``target`` among the circles
+    (``centres``, ``radii``) grown by ``margin``: see the module docstring."""
+    return VisibilityGraph(centres, radii, target, margin).lengths(starts)
