@@ -21,7 +21,7 @@ import numpy as np
 import qpsolvers
 
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
-from cdfbench.controllers.qp_base import QPController
+from cdfbench.controllers.qp_base import NOMINAL_GAIN_RANGE, QPController
 from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError, InfeasibleQP
 from cdfbench.model.systems import DoubleIntegrator
@@ -51,14 +51,16 @@ class CLFCBFQP(QPController):
         eta: radius around the target where the LQR is applied directly (default: the
             scenario's ``handover_radius``, as for QP-CDF; 0 turns it off).
         u_min, u_max: input bounds (default: the scenario's).
-        P, Q, R: as for QP-CDF (P defaults to the CARE solution).
+        P, Q, R, nominal_gain: as for QP-CDF (P defaults to the CARE solution; the
+            nominal tracked is u_eq - g K (x - x_T), decision V4).
         fallback, relax_weight, strict, solver_settings: see ``QPController``; the CBF rows
             are the relaxable ones (the CLF row already has its delta).
     """
 
     name = "clf_cbf_qp"
     spec = ControllerSpec(
-        tuning={"c": (0.01, 2.0), "gamma": (0.1, 10.0), "p": (1.0, 1000.0)},
+        tuning={"c": (0.01, 2.0), "gamma": (0.1, 10.0), "p": (1.0, 1000.0),
+                "nominal_gain": NOMINAL_GAIN_RANGE},
         colour="#D55E00", dash="--", family="barrier", in_study=True,
         batched="any solver", batched_max_inputs=2,  # the compiled 2-input exact solve
     )  # fmt: skip
@@ -87,6 +89,7 @@ class CLFCBFQP(QPController):
         P=None,
         Q=None,
         R=None,
+        nominal_gain: float = 1.0,
         **qp_options,
     ):
         super().__init__(solver, **qp_options)
@@ -95,7 +98,7 @@ class CLFCBFQP(QPController):
         self.gamma = check_number(self.name, "gamma", gamma)
         self._eta = None if eta is None else check_number(self.name, "eta", eta, strict=False)
         self.eta = self._eta  # the scenario's hand-over radius once reset, if None
-        self.set_design(u_min, u_max, P, Q, R)
+        self.set_design(u_min, u_max, P, Q, R, nominal_gain)
 
     def params(self) -> dict:
         return {
@@ -103,6 +106,7 @@ class CLFCBFQP(QPController):
             "p": self.p,
             "gamma": self.gamma,
             "eta": self.eta,
+            **({"nominal_gain": self.nominal_gain} if self.nominal_gain != 1.0 else {}),
             "fallback": self.fallback,
             "relax_weight": self.relax_weight,
         }

@@ -24,6 +24,7 @@ import qpsolvers
 from numba import njit
 
 from cdfbench.controllers.base import check_number
+from cdfbench.controllers.qp_base import NOMINAL_GAIN_RANGE
 from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError, ParameterError
 from cdfbench.model.obstacles import Sphere
@@ -95,7 +96,7 @@ class HOCBF(CLFCBFQP):
     name = "hocbf"
     spec = ControllerSpec(
         tuning={"gamma1": (0.1, 10.0), "gamma2": (0.1, 10.0), "c": (0.01, 2.0),
-                "p": (1.0, 1000.0)},
+                "p": (1.0, 1000.0), "nominal_gain": NOMINAL_GAIN_RANGE},
         colour="#882255", dash=(0, (2, 1)), family="barrier", in_study=True,
         batched="any solver", batched_max_inputs=2,
     )  # fmt: skip

@@ -53,7 +53,10 @@ def test_the_tables_read_from_the_specs_hold_the_values_the_studies_ran_with():
     from cdfbench.studies.tuning import search_spaces
 
     spaces = search_spaces()
-    assert spaces["qp_cdf"] == {"alpha": (0.05, 20.0), "beta": (1e-4, 1e-1)}
+    assert spaces["qp_cdf"] == {"alpha": (0.05, 20.0), "beta": (1e-4, 1e-1),
+                                "nominal_gain": (0.5, 20.0)}  # fmt: skip
+    filters = ("qp_cdf", "qp_cdf_position", "clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf")
+    assert {spaces[n]["nominal_gain"] for n in filters} == {(0.5, 20.0)}  # the same for all (V4)
     assert spaces["nominal"] == {} and spaces["nav_fn"] == {"kappa": (1.0, 30.0),
                                                             "gain": (10.0, 1e9)}  # fmt: skip
     assert set(spaces) == set(BUILTINS)

@@ -12,6 +12,10 @@ from cdfbench.exceptions import ControllerError, InfeasibleQP, ParameterError
 from cdfbench.solvers.qp import check_solver, constraint_violation, relax_rows, solve
 
 FALLBACKS = ("relaxed", "zero", "nominal", "hold")
+# the nominal's gain g in every LQR-tracking filter's search space, the same for all: from
+# half the LQR's (its guaranteed gain margin) to where the LQR meets the box bound from
+# 0.05 away, as fast as the saturating laws run (decision V4)
+NOMINAL_GAIN_RANGE = (0.5, 20.0)
 
 
 class QPController(Controller):
@@ -71,15 +75,20 @@ class QPController(Controller):
         raise NotImplementedError
 
     # shared ------------------------------------------------------------------------------
-    def set_design(self, u_min=None, u_max=None, P=None, Q=None, R=None) -> None:
-        """Keep the bounds (default: the scenario's), V's matrix P (default: the CARE's) and
-        the LQR weights Q, R (default: identity) until :meth:`reset_design`."""
+    def set_design(self, u_min=None, u_max=None, P=None, Q=None, R=None,
+                   nominal_gain: float = 1.0) -> None:  # fmt: skip
+        """Keep the bounds (default: the scenario's), V's matrix P (default: the CARE's),
+        the LQR weights Q, R (default: identity) and the nominal's gain g (the LQR tracked
+        is u_eq - g K (x - x_T); decision V4) until :meth:`reset_design`."""
         self._u_min, self._u_max, self._P, self.Q, self.R = u_min, u_max, P, Q, R
+        self.nominal_gain = check_number(self.name, "nominal_gain", nominal_gain)
 
     def reset_design(self, scenario) -> None:
         """What every state-feedback QP controller derives from a scenario: the target, the
         LQR at it, V's matrix ``self.P_V``, contiguous bounds, a fresh fallback state."""
-        from cdfbench.model.lqr import compute_lqr
+        from dataclasses import replace
+
+        from cdfbench.model.lqr import canonical, compute_lqr
 
         system = scenario.system
         if len(system.goal_dims) != system.n_x:
@@ -87,6 +96,8 @@ class QPController(Controller):
         self.scenario, self.system, self.n_u = scenario, system, system.n_u
         self.target = np.asarray(scenario.target, dtype=float)
         self.lqr = compute_lqr(system, self.target, self.Q, self.R)
+        if self.nominal_gain != 1.0:  # a faster or slower nominal; V's P stays the CARE's
+            self.lqr = replace(self.lqr, K=canonical(self.nominal_gain * self.lqr.K))
         self.P_V = self.lqr.P if self._P is None else np.asarray(self._P, dtype=float)
         shape = (system.n_u,)
         bounds = []

@@ -25,7 +25,7 @@ import numpy as np
 import qpsolvers
 
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
-from cdfbench.controllers.qp_base import QPController
+from cdfbench.controllers.qp_base import NOMINAL_GAIN_RANGE, QPController
 from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError, InfeasibleQP, ParameterError
 from cdfbench.model.density import Density, compute_cdf_row_terms
@@ -79,13 +79,15 @@ class QPCDF(QPController):
         u_min, u_max: box bounds on every block (default: the scenario's).
         P: V's matrix; default the CARE solution of the linearisation at x_T.
         Q, R: LQR weights (identity by default).
+        nominal_gain: g, the nominal tracked is u_eq - g K (x - x_T) (V keeps the CARE's
+            P); tuned over the same range for every LQR-tracking filter (decision V4).
         fallback, relax_weight, strict, solver_settings: see :class:`QPController`;
             the density rows are the relaxable ones.
     """
 
     name = "qp_cdf"
     spec = ControllerSpec(
-        tuning={"alpha": (0.05, 20.0), "beta": (1e-4, 1e-1)},
+        tuning={"alpha": (0.05, 20.0), "beta": (1e-4, 1e-1), "nominal_gain": NOMINAL_GAIN_RANGE},
         system_tuning={"double_integrator": {"gamma_c": (0.1, 10.0)}},  # HOCBF's gamma1's
         colour="#0072B2", dash="-", family="density", in_study=True,
         batched="own solver",
@@ -110,6 +112,7 @@ class QPCDF(QPController):
         P=None,
         Q=None,
         R=None,
+        nominal_gain: float = 1.0,
         **qp_options,
     ):
         super().__init__(solver, **qp_options)
@@ -141,7 +144,7 @@ class QPCDF(QPController):
         self._obstacle_function = obstacle_function
         self.obstacle_function = obstacle_function  # resolved for the system once reset
         self.gamma_c = check_number(self.name, "gamma_c", gamma_c)
-        self.set_design(u_min, u_max, P, Q, R)
+        self.set_design(u_min, u_max, P, Q, R, nominal_gain)
 
     def params(self) -> dict:
         nominal = {None: "none", "lqr": "lqr"}.get(self.nominal, "callable")
@@ -152,6 +155,7 @@ class QPCDF(QPController):
             "eta": self.eta,
             "nominal": nominal,
             "nominal_blocks": self.nominal_blocks,
+            **({"nominal_gain": self.nominal_gain} if self.nominal_gain != 1.0 else {}),
             **(
                 {"obstacle_function": self.obstacle_function, "gamma_c": self.gamma_c}
                 if self.obstacle_function == "velocity_aware"

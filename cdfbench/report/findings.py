@@ -310,8 +310,8 @@ def leaderboard_markdown(boards: dict[str, list[dict]], settings: dict[str, str]
         "solves called one at a time, a different quantity). Time to goal: the median over "
         "the runs that reached (their number in brackets); compare it only within one speed "
         "regime: "
-        "N runs at the LQR nominal's gain, which slows near the goal (no filter tunes it), "
-        "S at a tuned gain held at the input limit.",
+        "N tracks the LQR nominal at a gain each filter tunes over the same range (it slows "
+        "near the goal; decision V4), S moves at a tuned gain held at the input limit.",
         "",
     ]
     for system, rows in boards.items():

@@ -10,8 +10,8 @@ from pathlib import Path
 import pandas as pd
 
 from cdfbench.report.plots import save_figure
-from cdfbench.report.solvability import solvable_lines
 from cdfbench.report.robustness_tables import plot_rates, summarise, sweep_markdown
+from cdfbench.report.solvability import solvable_lines
 
 TITLES = {
     "head_on": "Head-on: one circle on the line to the goal, starts offset -0.5 .. 0.5 radii "

@@ -45,7 +45,9 @@ def solvable_lines(runs: pd.DataFrame, levels=()) -> list[str]:
         flag = runs["solvable"].map({True: True, False: False, "True": True, "False": False})
         solvable = runs[flag.fillna(False).astype(bool)]
         rates = solvable.groupby(["controller"], sort=False)["success"].mean()
-        lines[0] += " Success among the solvable starts: " + ", ".join(
-            f"{c} {100 * r:.1f}%" for c, r in rates.items()
-        ) + "."
+        lines[0] += (
+            " Success among the solvable starts: "
+            + ", ".join(f"{c} {100 * r:.1f}%" for c, r in rates.items())
+            + "."
+        )
     return [*lines, ""]
