@@ -27,6 +27,7 @@ CASES = [  # controller, solver, scene
     ("hocbf", "cbf_exact", "double"),
     ("qp_cdf", "cdf_exact", "double"),
     ("qp_cdf_position", "cdf_exact", "double"),
+    ("planner", None, "planar"),
 ]
 HAS_NO_HANDOVER = {"nominal"}  # the LQR everywhere: there is nothing to hand over
 

@@ -64,8 +64,9 @@ def test_every_controller_runs_the_same_starts_and_the_same_budget(tiny_study):
         assert len(g) == expected[system]
     tuning = pd.read_csv(tiny_study / "results" / "study" / "tuning.csv")
     sizes = tuning.groupby(["system", "controller"]).size()
-    assert set(sizes.drop(index="nominal", level="controller")) == {TINY.budget}
-    assert set(sizes.xs("nominal", level="controller")) == {1}  # nothing to tune
+    untuned = ["nominal", "planner"]  # nothing to tune: their defaults, one configuration
+    assert set(sizes.drop(index=untuned, level="controller")) == {TINY.budget}
+    assert set(sizes[sizes.index.get_level_values("controller").isin(untuned)]) == {1}
     tuned = tomllib.loads((tiny_study / "results" / "tuned.toml").read_text())
     chosen = tuning[tuning["chosen"]]
     for r in chosen.itertuples():
@@ -85,8 +86,10 @@ def test_pieces_resume_and_a_changed_scene_is_a_new_piece(tmp_path):
     bigger = StudySize(fields=2, starts=4, train_fields=1, train_starts=3, budget=2)
     run_study(tmp_path, size=bigger, replace_existing=True, **quiet)
     new = set(p.name for p in parts.glob("*.csv")) - set(before)
-    assert len(new) == 2 * 2  # the evaluation scenes changed: two settings of two controllers
     runs = pd.read_csv(tmp_path / "results" / "study" / "runs.csv")
+    # the evaluation scenes changed: one new piece per controller and distinct setting (a
+    # tuning that chose the defaults runs the defaults' piece for both)
+    assert len(new) == len(runs.drop_duplicates(["controller", "params"])) >= 3
     assert set(runs.groupby(["controller", "setting"]).size()) == {2 * 4}  # no old rows
 
 

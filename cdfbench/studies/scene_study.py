@@ -31,9 +31,9 @@ SWEEPS = {
     "corridor": ("gap", (0.8, 1.0, 1.5, 2.0, 3.0)),
 }
 # the study's default controllers that have a batched path on the plane (MPC-CBF runs one
-# start at a time: --controllers adds it)
+# start at a time: --controllers adds it), and the planner's reference row (decision V6)
 CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "clf_cbf_qp_rotated", "apf", "nav_fn", "grad_rho",
-               "nominal")  # fmt: skip
+               "nominal", "planner")  # fmt: skip
 FIELDS, STARTS = 10, 10  # per class, the command's default
 RUN_FIELDS, RUN_STARTS = 6, 5  # the default run's: 19 s of its budget (decision SC6)
 QUICK_FIELDS, QUICK_STARTS = 2, 3
