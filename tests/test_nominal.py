@@ -72,8 +72,15 @@ def test_the_nominal_gain_scales_the_nominal_every_path_tracks(path):
     assert ctrl.params()["nominal_gain"] == 0.5 and "nominal_gain" not in plain.params()
 
 
-@pytest.mark.parametrize("name, solver", [("qp_cdf", "cdf_exact"), ("clf_cbf_qp", "cbf_exact"),
-                                          ("clf_cbf_qp", "piqp"), ("hocbf", "cbf_exact")])
+@pytest.mark.parametrize(
+    "name, solver",
+    [
+        ("qp_cdf", "cdf_exact"),
+        ("clf_cbf_qp", "cbf_exact"),
+        ("clf_cbf_qp", "piqp"),
+        ("hocbf", "cbf_exact"),
+    ],
+)
 def test_a_faster_nominal_is_batched_as_one_at_a_time(name, solver):
     """The gain reaches the compiled batched loop as it reaches ``control``."""
     from cdfbench import make_controller, rollout
