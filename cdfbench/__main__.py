@@ -587,7 +587,9 @@ def cmd_reproduce(args) -> int:
         )
     if args.out:
         out = Path(args.out)
-        if out.exists() and any(out.iterdir()):
+        from cdfbench.bench.lock import LOCK_NAME
+
+        if out.exists() and any(p.name != LOCK_NAME for p in out.iterdir()):
             raise CdfbenchError(f"{out}: not empty; a reproduction starts from nothing")
     else:
         out = Path(tempfile.mkdtemp(prefix="cdfbench-reproduce-"))
@@ -963,13 +965,18 @@ def make_parser() -> argparse.ArgumentParser:
 
 # the commands that write into their --out (or the working directory): one at a time there
 WRITERS = ("run", "study", "robustness", "scene-classes", "scaling", "report", "paper",
-           "basins", "diagnose", "frames", "sweep")  # fmt: skip
+           "basins", "diagnose", "frames", "sweep", "perf", "reproduce")  # fmt: skip
 
 
-def _output_directory(args) -> str:
+def _output_directory(args) -> str | None:
+    """The directory a writing command writes into (None: a fresh one of its own)."""
     if args.command == "run" and args.quick and args.out is None:
         return QUICK_OUT
-    return args.out or "."
+    if args.command == "perf":  # --out is a file
+        return str(Path(args.out).parent) if args.out else None
+    if args.command == "reproduce":  # a new temporary directory unless --out
+        return args.out
+    return args.out or "."  # report without --out: beside its results, under "."
 
 
 def main(argv=None) -> int:
@@ -983,8 +990,8 @@ def main(argv=None) -> int:
         load_entry_points()
         for module in (args.plugin or []) + (getattr(args, "sub_plugin", None) or []):
             load_plugin(module)
-        writes = args.command in WRITERS
-        with output_lock(_output_directory(args)) if writes else nullcontext():
+        directory = _output_directory(args) if args.command in WRITERS else None
+        with output_lock(directory) if directory is not None else nullcontext():
             return args.func(args)
     except CdfbenchError as exc:
         print(f"cdfbench: error: {exc}", file=sys.stderr)

@@ -135,6 +135,25 @@ def test_a_second_writer_into_one_out_is_refused_and_a_dead_holder_frees_it(tmp_
     assert (tmp_path / "basins" / "duffing_nominal.csv").exists()
 
 
+def test_nested_writers_exclude_each_other_and_siblings_do_not(tmp_path, monkeypatch):
+    """``run`` writes ``.``, ``basins`` ``reports/``: one holds the other off; two
+    commands writing ``o1/`` and ``o2/`` run side by side."""
+    from cdfbench.bench.lock import output_lock
+    from cdfbench.exceptions import CdfbenchError
+
+    monkeypatch.chdir(tmp_path)
+    with output_lock("reports"):
+        with pytest.raises(CdfbenchError, match="is writing into"):
+            with output_lock("."):
+                pass
+    with output_lock("."):
+        with pytest.raises(CdfbenchError, match="is writing into"):
+            with output_lock("reports/sweep"):
+                pass
+    with output_lock("o1"), output_lock("o2"), output_lock("o3/deeper"):
+        pass  # siblings: no conflict
+
+
 def test_a_command_that_fails_leaves_no_output_directory(tmp_path):
     from cdfbench.__main__ import main
 

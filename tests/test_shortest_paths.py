@@ -21,7 +21,33 @@ def test_around_one_circle_between_the_exact_lengths_of_the_circle_and_its_polyg
     length = shortest_path_lengths([(-d, 0.0)], [(0.0, 0.0)], [r], (d, 0.0))[0]
     outer = r / math.cos(math.pi / SIDES)  # the polygon lies inside this circle
     assert around_one_circle(d, r) <= length <= around_one_circle(d, outer) + 1e-12
-    assert length - around_one_circle(d, r) <= (1 / math.cos(math.pi / SIDES) - 1) * 2 * d
+    assert length > around_one_circle(d, r) + 1e-6  # the polygon is not the circle
+
+
+def test_a_grazing_path_stays_within_the_larger_circles_bound():
+    """A reviewer's case: start and target far off on a line that grazes the circle, where
+    the excess over the arc is largest (the wrapped angle grows with the radius)."""
+    rng = np.random.default_rng(7)
+    outer = 1.0 / math.cos(math.pi / SIDES)
+    for _ in range(20):
+        d, tilt = rng.uniform(1.05, 20.0), rng.uniform(0.0, math.pi)
+        start, goal = np.array([-d, 0.0]), np.array([d * math.cos(tilt), d * math.sin(tilt)])
+        length = shortest_path_lengths([start], [(0.0, 0.0)], [1.0], goal)[0]
+        exact = {radius: _around(start, goal, radius) for radius in (1.0, outer)}
+        assert exact[1.0] - 1e-12 <= length <= exact[outer] + 1e-12
+
+
+def _around(start, goal, radius: float) -> float:
+    """The exact shortest path between two points outside a circle at the origin: straight
+    if the segment misses it, else the two tangents and the shorter arc between them."""
+    from cdfbench.model.shortest_paths import segment_distances
+
+    if segment_distances(start[None], goal[None], np.zeros((1, 2)))[0, 0] >= radius:
+        return float(np.linalg.norm(goal - start))
+    a, b = np.linalg.norm(start), np.linalg.norm(goal)
+    between = math.acos(np.clip(start @ goal / (a * b), -1.0, 1.0))
+    arc = between - math.acos(radius / a) - math.acos(radius / b)
+    return math.sqrt(a * a - radius**2) + math.sqrt(b * b - radius**2) + radius * arc
 
 
 def test_a_free_segment_is_the_straight_line_and_a_margin_grows_the_circles():
@@ -73,7 +99,7 @@ def test_the_study_scenes_carry_the_path_features():
                  if s.system.name == "single_integrator")  # fmt: skip
     rows = path_features(field)
     straight = [float(np.linalg.norm(np.asarray(x0) - field.target)) for x0 in field.initial_states]
-    assert all(r["solvable"] for r in rows)
+    assert all(r["solvable"] == 1.0 for r in rows)
     assert all(r["shortest_path"] >= s - 1e-12 for r, s in zip(rows, straight))
     duffing = suite_scenarios("duffing")[0]
     assert all(math.isnan(r["shortest_path"]) for r in path_features(duffing))
@@ -86,12 +112,14 @@ def test_the_solvable_sentence_counts_starts_and_gives_success_among_the_solvabl
 
     runs = pd.DataFrame({
         "scene": ["a", "a", "b", "a", "a", "b"], "start": [0, 1, 0, 0, 1, 0],
-        "controller": ["x"] * 3 + ["y"] * 3, "solvable": [True, True, False] * 2,
+        "controller": ["x"] * 3 + ["y"] * 3, "solvable": [1.0, 1.0, 0.0] * 2,
         "success": [True, False, False, True, True, False],
     })  # fmt: skip
     line = solvable_lines(runs)[0]
     assert "2 of 3 starts" in line and "x 50.0%, y 100.0%" in line
     assert "Success among" not in solvable_lines(runs[runs["scene"] == "a"])[0]
     assert solvable_lines(runs.assign(solvable=float("nan"))) == []  # not computed: silent
+    as_read = runs.assign(solvable=runs["solvable"].map({1.0: "True", 0.0: "False"}))
+    assert solvable_lines(as_read) == solvable_lines(runs)  # True/False text reads the same
     assert "gap 1: 2 of 2; gap 2: 0 of 1" in solvable_lines(
         runs.assign(gap=[1, 1, 2, 1, 1, 2]), ["gap"])[0]  # fmt: skip

@@ -110,10 +110,11 @@ def start_features(scenario, x0) -> dict:
 
 def path_features(scenario) -> list[dict]:
     """shortest_path (the length of the shortest collision-free path of a point from each
-    start to the target among the grown circles) and solvable (whether one exists), per
-    start; NaN for both where the geometry does not decide the path: a system with drift
-    (the Duffing oscillator: its circles lie in the state space), more than two position
-    coordinates, or an obstacle that is not a circle (decision V5)."""
+    start to the target among the grown circles) and solvable (1.0 where one exists, 0.0
+    where none: a float, so a column with NaN reads back as one type), per start; NaN for
+    both where the geometry does not decide the path: a system with drift (the Duffing
+    oscillator: its circles lie in the state space), more than two position coordinates,
+    or an obstacle that is not a circle (decision V5)."""
     obstacles = scenario.grown_obstacles
     starts = _plane(np.asarray(scenario.initial_states, dtype=float), scenario)
     planar = starts.shape[-1] == 2 and not isinstance(scenario.system, Duffing)
@@ -122,6 +123,6 @@ def path_features(scenario) -> list[dict]:
     centres = [ob.center for ob in obstacles]
     graph = VisibilityGraph(centres, [ob.radius for ob in obstacles], scenario.target_position)
     return [
-        {"shortest_path": float(length), "solvable": bool(np.isfinite(length))}
+        {"shortest_path": float(length), "solvable": float(np.isfinite(length))}
         for length in graph.lengths(starts)
     ]

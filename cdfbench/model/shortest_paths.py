@@ -8,11 +8,13 @@ between them keeps outside every grown circle, and ``scipy.sparse.csgraph.dijkst
 each corner's distance to the target. A start's shortest path is then the least
 ``|start - node| + distance(node)`` over the nodes it sees.
 
-The length is never below the true shortest path around the grown circles and at most
-``1 / cos(pi / SIDES) - 1`` (0.48%) of the arcs above it. A corner that falls inside a
-neighbouring circle is dropped, so a gap narrower than about 0.5% of a radius can be missed
-(``inf`` where a point could still squeeze through); the study's circles keep 0.2 apart
-(decision V5).
+Every polygon lies outside its circle and inside the circle 1/cos(pi / SIDES) (0.48%)
+larger, so the length is never below the exact shortest path around the grown circles and
+never above the exact one around those larger circles. A corner that falls inside a
+neighbouring circle is dropped, so a gap narrower than about 0.5% of a radius can be
+missed: the length then goes around it (longer than the exact one), or is ``inf`` if no
+other way exists, where a point could still squeeze through. The study's circles keep 0.2
+apart; the scene classes' Poisson forests may leave such a gap (decision V5).
 """
 
 from __future__ import annotations

@@ -26,6 +26,7 @@ from cdfbench.report.study_tables import (
     _pct,
     _pp,
     fmt_p,
+    is_reference_row,
 )
 
 MAX_FINDINGS = 12
@@ -38,9 +39,7 @@ def is_reference(controller: str) -> bool:
     """Whether the controller is a reference row, not a method: it ignores the obstacles
     (spec family "reference", the nominal) or knows the whole scene ("planner"). Never a
     finding, never a leader."""
-    from cdfbench.controllers.registry import spec_of
-
-    return spec_of(controller).family in ("reference", "planner")
+    return is_reference_row(controller)
 
 
 def is_obstacle_blind(controller: str) -> bool:
@@ -226,7 +225,8 @@ def findings_markdown(family: pd.DataFrame, runs_by_system: dict, setting_of: di
         lines += [
             "",
             f"The other {left} comparisons, and every metric beside success, are in "
-            "[study.md](study.md); the obstacle-blind `nominal` is in the leaderboard only.",
+            "[study.md](study.md); the reference rows (the obstacle-blind `nominal`, the `planner`) "
+            "are in the leaderboard only.",
         ]
     return lines + [""]
 
@@ -278,8 +278,8 @@ def _leader_note(rows: list[dict]) -> str:
     if leader is None:
         return "Tied at the top: no leader to test."
     if leader["best"]:
-        return (f"{leader['controller']} is separated from every other method (reference rows "
-                "are shown, never tested).")  # fmt: skip
+        return (f"{leader['controller']} is separated from every other method (the reference "
+                "rows are not among the leader's tests).")  # fmt: skip
     others = [r for r in rows if not r["leader"] and not is_reference(r["controller"])]
     if not others:
         return "One method: nothing to compare."
@@ -311,7 +311,9 @@ def leaderboard_markdown(boards: dict[str, list[dict]], settings: dict[str, str]
         "the runs that reached (their number in brackets); compare it only within one speed "
         "regime: "
         "N tracks the LQR nominal at a gain each filter tunes over the same range (it slows "
-        "near the goal; decision V4), S moves at a tuned gain held at the input limit.",
+        "near the goal; decision V4), S moves at a tuned gain held at the input limit. Rows marked (reference) are not "
+        "methods: the obstacle-blind nominal and the planner, which knows the whole scene "
+        "(decision V6); they are shown for scale and never tested.",
         "",
     ]
     for system, rows in boards.items():
@@ -327,8 +329,9 @@ def leaderboard_markdown(boards: dict[str, list[dict]], settings: dict[str, str]
             if r["best"]:
                 success = f"**{success} best**"
             mark = REGIME_MARKS.get(r["regime"], "?")
+            name = r["controller"] + (" (reference)" if is_reference(r["controller"]) else "")
             lines.append(
-                f"| {r['controller']} | {success} | {_pct(r['collided'])} "
+                f"| {name} | {success} | {_pct(r['collided'])} "
                 f"[{_pct(r['collided_hi'])}] | {_num(r['time_success_median'])} "
                 f"({r['n_success']:,}; {mark}) | {_clearance(r['min_clearance_median'])} | "
                 f"{_num(r['step_time_us'])} |"

@@ -13,11 +13,17 @@ import pandas as pd
 PHRASE = "for a point; a car's turning limits aside"
 
 
+def _solvable(runs: pd.DataFrame) -> pd.Series:
+    """The ``solvable`` column as floats (1, 0; NaN: not computed), whether it was read
+    as numbers or as True/False."""
+    column = runs["solvable"].map({True: 1.0, False: 0.0, "True": 1.0, "False": 0.0})
+    return column.where(column.notna(), pd.to_numeric(runs["solvable"], errors="coerce"))
+
+
 def _flags(runs: pd.DataFrame) -> pd.Series:
-    """One solvable flag per (scene, start), True/False; NaN rows (not computed) dropped."""
+    """One solvable flag per (scene, start); NaN rows (not computed) dropped."""
     starts = runs.drop_duplicates(["scene", "start"])
-    flags = starts["solvable"].map({True: True, False: False, "True": True, "False": False})
-    return flags.dropna().astype(bool)
+    return _solvable(starts).dropna().astype(bool)
 
 
 def solvable_lines(runs: pd.DataFrame, levels=()) -> list[str]:
@@ -42,8 +48,7 @@ def solvable_lines(runs: pd.DataFrame, levels=()) -> list[str]:
     lines = [f"Solvable ({PHRASE}; shortest collision-free paths, decision V5): "
              + "; ".join(parts) + " starts."]  # fmt: skip
     if unsolvable:
-        flag = runs["solvable"].map({True: True, False: False, "True": True, "False": False})
-        solvable = runs[flag.fillna(False).astype(bool)]
+        solvable = runs[_solvable(runs) == 1.0]
         rates = solvable.groupby(["controller"], sort=False)["success"].mean()
         lines[0] += (
             " Success among the solvable starts: "

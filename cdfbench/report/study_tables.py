@@ -47,6 +47,22 @@ def barrier_rivals(present) -> list[str]:
             and spec_of(c).family not in ("barrier", "planner")]  # fmt: skip
 
 
+def is_reference_row(controller: str) -> bool:
+    """A reference row, not a method: spec family "reference" (the obstacle-blind nominal)
+    or "planner"."""
+    from cdfbench.controllers.registry import CONTROLLERS, spec_of
+
+    return controller in CONTROLLERS and spec_of(controller).family in ("reference", "planner")
+
+
+def has_tuning(controller: str) -> bool:
+    """Whether the study tunes the controller (a spec with ranges); a name no longer
+    registered counts as tuned (its rows are compared as they are)."""
+    from cdfbench.controllers.registry import CONTROLLERS, spec_of
+
+    return controller not in CONTROLLERS or bool(spec_of(controller).tuning)
+
+
 def is_planner(controller: str) -> bool:
     """A planner row (spec family "planner"): it knows the whole scene, so it is shown as a
     reference and never tested against a method."""
@@ -212,6 +228,7 @@ def tuning_table(runs: pd.DataFrame) -> pd.DataFrame:
     rows = [
         {"controller": c, **compare(_pairs(runs, c, c, "tuned", "defaults"))}
         for c in dict.fromkeys(runs["controller"])
+        if has_tuning(c)  # nothing to tune: tuned and defaults are the same runs
     ]
     if not rows:
         return pd.DataFrame()
@@ -366,7 +383,9 @@ def navigation_kappa_markdown(check: pd.DataFrame) -> list[str]:
 
 def _profiles(runs: pd.DataFrame) -> dict[str, pd.DataFrame]:
     """Cost tables of the performance profiles: time to goal per (scene, start), NaN when
-    not reached; compute time per step per scene."""
+    not reached; compute time per step per scene. Reference rows (the nominal, the planner)
+    are left out: a profile's ratios are to the best method of each problem."""
+    runs = runs[~runs["controller"].map(is_reference_row)]
     time = runs.pivot_table(index=PAIR_KEY, columns="controller", values="time_to_goal",
                             aggfunc="first", dropna=False)  # fmt: skip
     per_step = runs.groupby(["scene", "controller"])["step_time_us"].first().unstack()

@@ -22,7 +22,7 @@ from numba import njit, prange
 
 from baselines.clf_cbf_qp import CLFCBFQP
 from baselines.closed_form import ClosedFormController
-from baselines.closed_form_laws import APF, NAVIGATION, NOMINAL, closed_form_control
+from baselines.closed_form_laws import APF, NAVIGATION, NOMINAL, PLANNER, closed_form_control
 from baselines.density_gradient import DensityGradient
 from baselines.hocbf import HOCBF, hocbf_rows
 from baselines.nominal import Nominal
@@ -53,7 +53,7 @@ from cdfbench.solvers.packed_scene import (
 
 STATUS = ("reached", "collision", "stalled", "timeout", "diverged", "infeasible")
 QP_CDF, CLF_CBF_QP, GRAD_RHO = 0, 1, 2  # the controllers the batched path runs, and
-CLOSED_FORM = (NOMINAL, APF, NAVIGATION)  # the laws of baselines.closed_form_laws
+CLOSED_FORM = (NOMINAL, APF, NAVIGATION, PLANNER)  # the laws of baselines.closed_form_laws
 # the baselines' parameters in the packed vector law: its kind, then
 KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA, CBF_W, CLF_THETA = range(7)  # CLF-CBF-QP's (theta:
 # the rotated variant's theta_max, 0 for the plain one); the HOCBF's: the same, gamma1 in

@@ -205,7 +205,7 @@ def run_benchmark(
         run_study(
             out,
             size=QUICK_SIZE if quick else DEFAULT_SIZE,
-            replace_existing=True,  # the default run is the study that results/ holds
+            replace_existing=not quick,  # the default run is the study results/ holds
             **shared,
         )
         phase("comparison study")

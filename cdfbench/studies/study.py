@@ -258,8 +258,9 @@ def derived_metrics(frame: pd.DataFrame, scenes: dict) -> pd.DataFrame:
 
 def shortest_path_spl(runs: pd.DataFrame) -> np.ndarray:
     """SPL against the shortest collision-free path (``shortest_path``, decision V5) where
-    the geometry gives one; the straight line where it does not (the Duffing oscillator,
-    whose drift decides the paths): success x l / max(p, l)."""
+    the geometry gives one; the straight line where it does not: NaN (the Duffing
+    oscillator, whose drift decides the paths) or inf (no path found, yet a run reached:
+    a gap narrower than the polygons resolve). success x l / max(p, l)."""
     straight = runs["straight_line"].to_numpy(float)
     shortest = pd.to_numeric(runs["shortest_path"], errors="coerce").to_numpy(float)
     length = np.where(np.isfinite(shortest), shortest, straight)
@@ -396,7 +397,12 @@ def refuse_to_replace(study_json: Path, scope: dict) -> None:
         raise CdfbenchError(
             f"{study_json} cannot be read ({exc}); --replace replaces the study there"
         ) from None
-    differ = [key for key in scope if held.get(key) != scope[key]]
+    def same(key) -> bool:  # the order of the names is the report's, not the scope's
+        if key in ("systems", "controllers"):
+            return sorted(held.get(key) or []) == sorted(scope[key])
+        return held.get(key) == scope[key]
+
+    differ = [key for key in scope if not same(key)]
     if not differ:
         return
 
@@ -482,7 +488,9 @@ def run_study(
         "train_seed": train_seed,
         "systems": list(systems),
         "controllers": list(controllers),
+        "only_on": {name: list(on) for name, on in sorted(restricted.items())},
         "tuned": tune,
+        "batched": fast,
     }
     if not replace_existing:
         refuse_to_replace(study_dir / "study.json", scope)
