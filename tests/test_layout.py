@@ -22,7 +22,7 @@ LAYERS = [
     ("cdfbench.bench",),
     ("cdfbench.report",),
     ("cdfbench.studies",),
-    ("cdfbench.__main__", "cdfbench"),
+    ("cdfbench.cli", "cdfbench.__main__", "cdfbench"),
 ]
 # None: the registry names the baselines as "module:Class" strings it imports on first use
 # (controllers.registry.BUILTINS); test_any_module_imports_first checks the orders.

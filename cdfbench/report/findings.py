@@ -225,8 +225,8 @@ def findings_markdown(family: pd.DataFrame, runs_by_system: dict, setting_of: di
         lines += [
             "",
             f"The other {left} comparisons, and every metric beside success, are in "
-            "[study.md](study.md); the reference rows (the obstacle-blind `nominal`, the `planner`) "
-            "are in the leaderboard only.",
+            "[study.md](study.md); the reference rows (the obstacle-blind `nominal`, the "
+            "`planner`) are in the leaderboard only.",
         ]
     return lines + [""]
 
@@ -311,9 +311,9 @@ def leaderboard_markdown(boards: dict[str, list[dict]], settings: dict[str, str]
         "the runs that reached (their number in brackets); compare it only within one speed "
         "regime: "
         "N tracks the LQR nominal at a gain each filter tunes over the same range (it slows "
-        "near the goal; decision V4), S moves at a tuned gain held at the input limit. Rows marked (reference) are not "
-        "methods: the obstacle-blind nominal and the planner, which knows the whole scene "
-        "(decision V6); they are shown for scale and never tested.",
+        "near the goal; decision V4), S moves at a tuned gain held at the input limit. Rows "
+        "marked (reference) are not methods: the obstacle-blind nominal and the planner, "
+        "which knows the whole scene (decision V6); they are shown for scale, never tested.",
         "",
     ]
     for system, rows in boards.items():

@@ -397,6 +397,7 @@ def refuse_to_replace(study_json: Path, scope: dict) -> None:
         raise CdfbenchError(
             f"{study_json} cannot be read ({exc}); --replace replaces the study there"
         ) from None
+
     def same(key) -> bool:  # the order of the names is the report's, not the scope's
         if key in ("systems", "controllers"):
             return sorted(held.get(key) or []) == sorted(scope[key])

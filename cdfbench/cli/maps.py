@@ -1,0 +1,172 @@
+"""The scene analyses: ``paper``, ``basins``, ``diagnose``, ``frames``."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from cdfbench.cli.types import (
+    _csv,
+    _figure_options,
+    _names,
+    _out_dir,
+    _positive_int,
+    _seed,
+    _whole_number,
+)
+from cdfbench.exceptions import CdfbenchError
+
+
+def cmd_paper(args) -> int:
+    import json
+
+    from cdfbench.studies.paper import reproduce_paper
+
+    summary = reproduce_paper(args.out, args.solver, args.format, args.dpi, car_sample=True)
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+def add_paper(sub, *, suite_names, plugin_help) -> None:
+    """The ``paper`` command's options."""
+    paper = sub.add_parser("paper", help="reproduce the paper's Figs. 1-3")
+    paper.add_argument("--out", type=_out_dir, default="reports/figures")
+    paper.add_argument("--solver", default="cdf_exact")
+    _figure_options(paper)
+    paper.set_defaults(func=cmd_paper)
+
+
+def cmd_basins(args) -> int:
+    from cdfbench.studies.basins import basin_scenarios, merge_sections, write_basins
+
+    sections = []
+    for scenario in basin_scenarios(args.suite, args.scenario or (), args.seed):
+        car = scenario.system.planar_model is not None  # the car, the bicycle: headings
+        for headings in ("goal", "random") if args.headings == "both" else (args.headings,):
+            if headings == "random" and not car:
+                continue
+            print(
+                f"cdfbench: basin maps of {scenario.name} at {args.resolution} x "
+                f"{args.resolution}" + (f" ({headings} headings)" if car else ""),
+                file=sys.stderr,
+            )
+            sections.append(
+                write_basins(
+                    scenario,
+                    args.out,
+                    resolution=args.resolution,
+                    jobs=args.jobs,
+                    controllers=_csv(args.controllers) if args.controllers else None,
+                    headings=headings,
+                    seed=args.seed,
+                    formats=args.format,
+                    dpi=args.dpi,
+                )
+            )
+    if not sections:
+        raise CdfbenchError(
+            "--headings random maps the car only; none of the scenarios asked for is a car"
+        )
+    merge_sections(Path(args.out) / "basins.md", sections)  # the other maps stay
+    print("\n".join(sections))
+    return 0
+
+
+def add_basins(sub, *, suite_names, plugin_help) -> None:
+    """The ``basins`` command's options."""
+    basins = sub.add_parser("basins", help="outcome maps over a grid of initial states")
+    basins.add_argument("--suite", action="append", help=", ".join(suite_names))
+    basins.add_argument("--scenario", action="append", metavar="FILE")
+    basins.add_argument("--resolution", type=_positive_int, default=40, help="grid points per axis")
+    basins.add_argument(
+        "--controllers", type=_names, help="comma-separated (default: all applicable)"
+    )
+    basins.add_argument(
+        "--seed", type=_seed, default=0, help="random_obstacles seed, and the random headings'"
+    )
+    basins.add_argument(
+        "--headings",
+        choices=("goal", "random", "both"),
+        default="both",
+        help="the car's initial headings: facing the goal, seeded random, or both maps",
+    )
+    basins.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
+    basins.add_argument("--out", type=_out_dir, default="reports")
+    _figure_options(basins)
+    basins.set_defaults(func=cmd_basins)
+
+
+def cmd_diagnose(args) -> int:
+    from cdfbench.bench.scenario_files import load_scenario
+    from cdfbench.bench.suites import suite_scenarios
+    from cdfbench.studies.diagnose import write_diagnosis
+
+    scenarios = [load_scenario(p) for p in args.scenario or ()]
+    for suite in args.suite or ([] if scenarios else ["random_obstacles"]):
+        scenarios += suite_scenarios(suite, args.seed)
+    from cdfbench.studies.diagnose import CERTIFIED
+
+    asked = _csv(args.controllers) if args.controllers else None
+    for name in asked or ():
+        if name not in CERTIFIED:
+            from cdfbench.exceptions import did_you_mean
+
+            raise CdfbenchError(
+                f"no certificate for controller '{name}'{did_you_mean(name, CERTIFIED)}; "
+                f"diagnose certifies {', '.join(CERTIFIED)}"
+            )
+    out = write_diagnosis(
+        scenarios,
+        args.out,
+        resolution=args.resolution,
+        controllers=asked,
+        formats=args.format,
+        dpi=args.dpi,
+        log=lambda line: print(f"cdfbench: {line}", file=sys.stderr),
+    )
+    import pandas as pd
+
+    points = pd.read_csv(out / "critical_points.csv")
+    print(points.to_string(index=False) if len(points) else "no critical points")
+    print(f"cdfbench: wrote {out}", file=sys.stderr)
+    return 0
+
+
+def add_diagnose(sub, *, suite_names, plugin_help) -> None:
+    """The ``diagnose`` command's options."""
+    diagnose = sub.add_parser(
+        "diagnose", help="critical points of rho, QP-CDF's infeasible set, the certificate"
+    )
+    diagnose.add_argument("--suite", action="append", help=", ".join(suite_names))
+    diagnose.add_argument("--scenario", action="append", metavar="FILE")
+    diagnose.add_argument("--seed", type=_seed, default=0, help="random_obstacles seed")
+    diagnose.add_argument(
+        "--resolution", type=_whole_number(2), default=100, help="grid points per axis of the maps"
+    )
+    diagnose.add_argument(
+        "--controllers", type=_names, help="certificates of (default: qp_cdf,clf_cbf_qp,grad_rho)"
+    )
+    diagnose.add_argument("--out", type=_out_dir, default="reports", help="writes OUT/diagnosis/")
+    _figure_options(diagnose)
+    diagnose.set_defaults(func=cmd_diagnose)
+
+
+def cmd_frames(args) -> int:
+    from cdfbench.studies.frames import frame_scenarios, write_frames
+
+    scenes = frame_scenarios(args.seed, n_fields=args.fields, n_starts=args.starts)
+    print(f"cdfbench: frame study of {len(scenes)} scenes", file=sys.stderr)
+    print(write_frames(args.results, args.out, scenes))
+    return 0
+
+
+def add_frames(sub, *, suite_names, plugin_help) -> None:
+    """The ``frames`` command's options."""
+    frames = sub.add_parser("frames", help="outcome spread of rotated and reflected scenes")
+    frames.add_argument("--seed", type=_seed, default=0, help="random_obstacles seed")
+    frames.add_argument("--fields", type=_positive_int, default=4)
+    frames.add_argument("--starts", type=_positive_int, default=6, help="starts per field")
+    frames.add_argument("--results", type=_out_dir, default="results", help="where frames.csv goes")
+    frames.add_argument("--out", type=_out_dir, default="reports", help="where frames.md goes")
+    frames.set_defaults(func=cmd_frames)

@@ -1,0 +1,321 @@
+"""The studies: ``study``, ``robustness``, ``scene-classes``, ``scaling``, ``sweep``."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from cdfbench.cli.types import (
+    _csv,
+    _dims,
+    _figure_options,
+    _names,
+    _out_dir,
+    _positive_int,
+    _seed,
+    _tuned_run_options,
+)
+from cdfbench.exceptions import CdfbenchError
+
+
+def _resumable(write, args, **options) -> int:
+    """Run a study section writer with the shared options of :func:`_tuned_run_options`;
+    an interrupt keeps the finished pieces (exit 130)."""
+    try:
+        path = write(
+            args.out,
+            Path(args.out or ".") / "reports",
+            tuned=False if args.defaults else (args.tuned or True),
+            jobs=args.jobs,
+            rerun=args.rerun,
+            progress=not args.no_progress,
+            formats=args.format,
+            dpi=args.dpi,
+            **options,
+        )
+    except KeyboardInterrupt:
+        print("\ncdfbench: interrupted; finished pieces are kept and the same command "
+              "resumes", file=sys.stderr)  # fmt: skip
+        return 130
+    print(f"cdfbench: wrote {path}", file=sys.stderr)
+    return 0
+
+
+def cmd_study(args) -> int:
+    from dataclasses import replace
+
+    from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, SYSTEMS, run_study
+
+    size = QUICK_SIZE if args.quick else DEFAULT_SIZE
+    changes = {
+        k: getattr(args, k)
+        for k in ("fields", "starts", "train_fields", "train_starts", "budget")
+        if getattr(args, k) is not None
+    }
+    systems = _csv(args.systems) if args.systems else list(SYSTEMS)
+    unknown = [s for s in systems if s not in SYSTEMS]
+    if unknown:
+        from cdfbench.exceptions import did_you_mean
+
+        raise CdfbenchError(
+            f"the study has no system '{unknown[0]}'{did_you_mean(unknown[0], SYSTEMS)}; "
+            f"its systems: {', '.join(SYSTEMS)}"
+        )
+    kwargs = {}
+    if args.controllers:
+        kwargs["controllers"] = _csv(args.controllers)
+    try:
+        path = run_study(
+            args.out,
+            systems=systems,
+            size=replace(size, **changes),
+            eval_seed=args.eval_seed,
+            train_seed=args.train_seed,
+            tune=not args.no_tune,
+            jobs=args.jobs,
+            rerun=args.rerun,
+            replace_existing=args.replace,
+            progress=not args.no_progress,
+            formats=args.format,
+            dpi=args.dpi,
+            **kwargs,
+        )
+    except KeyboardInterrupt:
+        print("\ncdfbench: interrupted; finished pieces are kept and the same command "
+              "resumes", file=sys.stderr)  # fmt: skip
+        return 130
+    print(f"cdfbench: wrote {path}", file=sys.stderr)
+    return 0
+
+
+def add_study(sub, *, suite_names, plugin_help) -> None:
+    """The ``study`` command's options."""
+    study = sub.add_parser(
+        "study", help="the paired comparison study: tuned and default controllers, per system"
+    )
+    study.add_argument("--systems", type=_names, help="comma-separated; None: all of them")
+    study.add_argument(
+        "--controllers",
+        type=_names,
+        help="comma-separated; None: every default controller where it applies (docs/study.md)",
+    )
+    for name, default, what in (
+        ("fields", 50, "evaluation fields per system"),
+        ("starts", 20, "starts per evaluation field"),
+        ("train-fields", 10, "training fields"),
+        ("train-starts", 10, "starts per training field"),
+        ("budget", 24, "configurations each controller runs in tuning"),
+    ):
+        study.add_argument(
+            f"--{name}", type=_positive_int, help=f"{what}; None: {default} (--quick: fewer)"
+        )
+    study.add_argument("--eval-seed", type=_seed, default=100, help="evaluation seed")
+    study.add_argument("--train-seed", type=_seed, default=1, help="training seed")
+    study.add_argument("--no-tune", action="store_true", help="defaults only, no tuning")
+    study.add_argument("--quick", action="store_true", help="a small study, seconds")
+    study.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=os.cpu_count() or 1,
+        help="processes for the runs that cannot be batched",
+    )
+    study.add_argument("--rerun", action="store_true", help="run every piece again")
+    study.add_argument(
+        "--replace",
+        action="store_true",
+        help="replace a study of another scope (systems, controllers, sizes, seeds) in the "
+        "output directory; without it such a study is refused before any run",
+    )
+    study.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
+    study.add_argument("--no-progress", action="store_true")
+    _figure_options(study)
+    study.set_defaults(func=cmd_study)
+
+
+def cmd_robustness(args) -> int:
+    from cdfbench.studies.robustness import DEFAULT_SWEEPS, run_sweeps
+    from cdfbench.studies.sweep import parse_param
+
+    params = dict(parse_param(p) for p in args.param) if args.param else DEFAULT_SWEEPS[0]
+    if args.param and len(params) != len(args.param):
+        raise CdfbenchError("--param names a parameter twice")
+    stem = f"{args.suite}__{'__'.join(params)}"
+    report = Path(args.out or ".") / "reports" / "robustness" / f"{stem}.md"
+    try:
+        path = run_sweeps(
+            args.out,
+            [params],
+            report,
+            suite=args.suite,
+            controllers=_csv(args.controllers),
+            seed=args.seed,
+            fields=args.fields,
+            starts=args.starts,
+            noise_seed=args.noise_seed,
+            tuned=False if args.defaults else (args.tuned or True),
+            jobs=args.jobs,
+            rerun=args.rerun,
+            progress=not args.no_progress,
+            formats=args.format,
+            dpi=args.dpi,
+        )
+    except KeyboardInterrupt:
+        print("\ncdfbench: interrupted; finished pieces are kept and the same command "
+              "resumes", file=sys.stderr)  # fmt: skip
+        return 130
+    print(path.read_text())
+    print(f"cdfbench: wrote {path}", file=sys.stderr)
+    return 0
+
+
+def add_robustness(sub, *, suite_names, plugin_help) -> None:
+    """The ``robustness`` command's options."""
+    from cdfbench.studies.robustness import DEFAULT_CONTROLLERS, PARAMETERS
+
+    robust = sub.add_parser(
+        "robustness",
+        help="rates under noise, disturbance, model error, hold, delay, dt and integrator",
+        epilog="parameters: " + "; ".join(f"{k}: {v}" for k, v in PARAMETERS.items()),
+    )
+    robust.add_argument(
+        "--suite",
+        default="single_integrator",
+        help="a study system (its evaluation scenes) or a suite: " + ", ".join(suite_names),
+    )
+    robust.add_argument(
+        "--param",
+        action="append",
+        help="name=v1,v2,... (once or twice); None: measurement_noise.sigma=0,0.005,0.01,0.02,"
+        "0.03,0.05,0.1",
+    )
+    robust.add_argument(
+        "--controllers", type=_names, default=",".join(DEFAULT_CONTROLLERS), help="comma-separated"
+    )
+    robust.add_argument("--seed", type=_seed, help="the scenes' seed; None: the study's 100")
+    robust.add_argument("--fields", type=_positive_int, help="None: the study's size")
+    robust.add_argument("--starts", type=_positive_int, help="None: the study's size")
+    robust.add_argument("--noise-seed", type=_seed, default=0, help="the perturbations' seed")
+    _tuned_run_options(robust)
+    robust.set_defaults(func=cmd_robustness)
+
+
+def cmd_scene_classes(args) -> int:
+    from cdfbench.studies.scene_study import write_scene_study
+
+    return _resumable(write_scene_study, args, classes=_csv(args.classes),
+                      controllers=_csv(args.controllers), fields=args.fields,
+                      starts=args.starts, seed=args.seed, sweeps=not args.no_sweeps)  # fmt: skip
+
+
+def add_scene_classes(sub, *, suite_names, plugin_help) -> None:
+    """The ``scene-classes`` command's options."""
+    from cdfbench.studies import scene_study
+
+    scenes = sub.add_parser(
+        "scene-classes",
+        help="every planar controller on the head-on, U-trap, corridor and forest scenes",
+    )
+    scenes.add_argument("--classes", type=_names, default=",".join(scene_study.CLASSES))
+    scenes.add_argument(
+        "--controllers", type=_names, default=",".join(scene_study.CONTROLLERS),
+        help="comma-separated (mpc_cbf runs one start at a time: slow)",
+    )  # fmt: skip
+    scenes.add_argument("--fields", type=_positive_int, default=scene_study.FIELDS)
+    scenes.add_argument("--starts", type=_positive_int, default=scene_study.STARTS)
+    scenes.add_argument("--seed", type=_seed, help="the scenes' seed; None: the study's 100")
+    scenes.add_argument(
+        "--no-sweeps", action="store_true", help="no intensity and gap sweeps, the classes only"
+    )
+    _tuned_run_options(scenes)
+    scenes.set_defaults(func=cmd_scene_classes)
+
+
+def cmd_scaling(args) -> int:
+    from cdfbench.studies.scaling_study import write_scaling_study
+
+    dims = [int(n) for n in _csv(args.dims)]
+    return _resumable(write_scaling_study, args, dims=dims, controllers=_csv(args.controllers),
+                      fields=args.fields, starts=args.starts, seed=args.seed)  # fmt: skip
+
+
+def add_scaling(sub, *, suite_names, plugin_help) -> None:
+    """The ``scaling`` command's options."""
+    from cdfbench.studies import scaling_study
+
+    scaling = sub.add_parser(
+        "scaling", help="success and per-step cost against n, the n-D single integrator"
+    )
+    scaling.add_argument("--dims", type=_dims, default=",".join(map(str, scaling_study.DIMS)),
+                         help="comma-separated dimensions in 2..10")  # fmt: skip
+    scaling.add_argument("--controllers", type=_names, default=",".join(scaling_study.CONTROLLERS))
+    scaling.add_argument("--fields", type=_positive_int, default=scaling_study.FIELDS)
+    scaling.add_argument("--starts", type=_positive_int, default=scaling_study.STARTS)
+    scaling.add_argument("--seed", type=_seed, help="the fields' seed; None: the study's 100")
+    _tuned_run_options(scaling)
+    scaling.set_defaults(func=cmd_scaling)
+
+
+def cmd_sweep(args) -> int:
+    from cdfbench.studies.sweep import parse_param, run_sweep, write_sweep
+
+    params = dict(parse_param(p) for p in args.param)
+    options = {}
+    if args.suite == "random_obstacles":
+        options = {
+            "random_obstacles": {
+                "n_fields": args.fields,
+                "n_starts": args.starts,
+                "systems": ("single_integrator",),
+            }
+        }
+    summary, runs = run_sweep(
+        args.suite,
+        args.controller,
+        params,
+        solver=args.solver,
+        out_dir=args.out,
+        suite_options=options,
+        jobs=args.jobs,
+        progress=not args.no_progress,
+        rerun=args.rerun,
+    )
+    print(write_sweep(summary, list(params), args.out, args.controller, args.suite))
+    errored = int(round((summary["error_rate"].fillna(0) * summary["n"]).sum()))
+    if errored and not args.allow_errors:
+        first = runs.loc[runs["status"] == "error", ["error_type", "error_msg"]].iloc[0]
+        print(
+            f"cdfbench: {errored} of {int(summary['n'].sum())} sweep runs ended in error "
+            f"(the first: {first['error_type']}: {first['error_msg']}); --allow-errors "
+            "accepts them with exit status 0",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+def add_sweep(sub, *, suite_names, plugin_help) -> None:
+    """The ``sweep`` command's options."""
+    sweep = sub.add_parser("sweep", help="rates against one or two controller parameters")
+    sweep.add_argument("--suite", default="random_obstacles")
+    sweep.add_argument("--controller", default="qp_cdf")
+    sweep.add_argument(
+        "--param", action="append", required=True, help="name=v1,v2,... (once or twice)"
+    )
+    sweep.add_argument(
+        "--solver", help="default: the controller's own exact solver (cdf_exact, cbf_exact)"
+    )
+    sweep.add_argument("--fields", type=_positive_int, default=4)
+    sweep.add_argument("--starts", type=_positive_int, default=4)
+    sweep.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
+    sweep.add_argument("--out", type=_out_dir, default="reports/sweep")
+    sweep.add_argument("--no-progress", action="store_true")
+    sweep.add_argument(
+        "--rerun", action="store_true", help="run every cell again (stale rows set aside)"
+    )
+    sweep.add_argument(
+        "--allow-errors",
+        action="store_true",
+        help="exit 0 even if runs ended in error (default: exit 1 and say how many)",
+    )
+    sweep.set_defaults(func=cmd_sweep)
