@@ -19,6 +19,13 @@ from cdfbench.cli.types import (
 from cdfbench.exceptions import CdfbenchError
 
 
+def _interrupted() -> int:
+    """Ctrl-C in a study: what is kept, and exit 130."""
+    print("\ncdfbench: interrupted; finished pieces are kept and the same command resumes",
+          file=sys.stderr)  # fmt: skip
+    return 130
+
+
 def _resumable(write, args, **options) -> int:
     """Run a study section writer with the shared options of :func:`_tuned_run_options`;
     an interrupt keeps the finished pieces (exit 130)."""
@@ -35,9 +42,7 @@ def _resumable(write, args, **options) -> int:
             **options,
         )
     except KeyboardInterrupt:
-        print("\ncdfbench: interrupted; finished pieces are kept and the same command "
-              "resumes", file=sys.stderr)  # fmt: skip
-        return 130
+        return _interrupted()
     print(f"cdfbench: wrote {path}", file=sys.stderr)
     return 0
 
@@ -82,9 +87,7 @@ def cmd_study(args) -> int:
             **kwargs,
         )
     except KeyboardInterrupt:
-        print("\ncdfbench: interrupted; finished pieces are kept and the same command "
-              "resumes", file=sys.stderr)  # fmt: skip
-        return 130
+        return _interrupted()
     print(f"cdfbench: wrote {path}", file=sys.stderr)
     return 0
 
@@ -161,9 +164,7 @@ def cmd_robustness(args) -> int:
             dpi=args.dpi,
         )
     except KeyboardInterrupt:
-        print("\ncdfbench: interrupted; finished pieces are kept and the same command "
-              "resumes", file=sys.stderr)  # fmt: skip
-        return 130
+        return _interrupted()
     print(path.read_text())
     print(f"cdfbench: wrote {path}", file=sys.stderr)
     return 0
