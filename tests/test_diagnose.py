@@ -137,3 +137,38 @@ def test_critical_points_in_three_dimensions():
     between = [p for p in points if abs(p["x"][1]) < 1e-8 and p["x"][0] < 4.0]
     assert len(between) == 1 and between[0]["x"][0] == pytest.approx(3.508, abs=1e-3)
     assert between[0]["kind"] == "saddle" and between[0]["hessian_eigenvalues"][-1] > 0
+
+
+def test_the_compiled_ascent_equals_numpys_to_the_bit():
+    """The failure causes climb log rho from every stopped run (decision X4): among circles
+    with a diagonal P the compiled gradient and ascent give numpy's numbers exactly, so the
+    committed causes do not move; any other density keeps the numpy path."""
+    import cdfbench.model.critical_points as cp
+    from cdfbench.bench.suites import suite_scenarios
+    from cdfbench.bench.suites.duffing import duffing_scenario
+    from cdfbench.model.density import Density
+    from cdfbench.model.lqr import compute_lqr
+
+    fields = [s for s in suite_scenarios("random_obstacles", 0) if s.system.name == "dubins"]
+    for scene in [fields[0].design(), *suite_scenarios("random_obstacles", 1)[:1]]:
+        P = compute_lqr(scene.system, scene.target).P
+        for alpha in (0.2, 14.1):
+            density = Density(scene.grown_obstacles, scene.target, P, alpha)
+            X = np.vstack(
+                [cp.seeds(density, 16, 1), np.random.default_rng(0).uniform(-3, 12, (50, 2))]
+            )
+            assert cp._packed_spheres(density) is not None
+            ends = {}
+            for compiled in (False, True):
+                cp.COMPILED_CLIMB = compiled
+                try:
+                    grad = cp._gradient(density)(X)
+                    climbed = cp._climb(density, X, 60, False)
+                    ends[compiled] = (grad, cp.ascent_ends(density, X), climbed, cp.traps(density))
+                finally:
+                    cp.COMPILED_CLIMB = True
+            for numpy_, compiled_ in zip(ends[False], ends[True]):
+                np.testing.assert_array_equal(numpy_, compiled_)
+    duffing = duffing_scenario()
+    P = compute_lqr(duffing.system, duffing.target).P
+    assert cp._packed_spheres(Density(duffing.grown_obstacles, duffing.target, P, 0.2)) is None

@@ -12,6 +12,7 @@ signs of rho's own Hessian, since grad rho = rho grad log rho).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy import optimize
 
 HESSIAN_STEP = 1e-6  # relative step of the Hessian's central differences
@@ -79,13 +80,124 @@ def seeds(density, per_obstacle: int, seed: int, labelled: bool = False):
 
 
 ASCENT_STEPS, ASCENT_STEP = 400, 0.05  # the vectorised ascent that finds the maxima' basins
+COMPILED_CLIMB = True  # the compiled ascent among circles (False: numpy, the reference)
 SETTLED = 50  # an ascent that moved less than 4 steps in its last SETTLED steps has settled
+
+
+def _packed_spheres(density):
+    """(dims, centres, r2, rs2) of a density among Spheres on the same coordinates with a
+    diagonal P, for the compiled ascent; None otherwise. A diagonal P keeps the compiled
+    gradient equal to numpy's to the bit (with off-diagonal terms the order of V's sums,
+    and BLAS's fused multiply-adds in grad V, move the last bits: the Duffing's P)."""
+    from cdfbench.model.obstacles import Sphere
+
+    obstacles = density.obstacles
+    if not obstacles or not all(type(ob) is Sphere for ob in obstacles):
+        return None
+    if np.any(density.P != np.diag(np.diagonal(density.P))):
+        return None
+    dims = {ob.dims for ob in obstacles}
+    if len(dims) != 1:
+        return None
+    return (
+        np.array(next(iter(dims)), dtype=np.int64),
+        np.array([ob.center for ob in obstacles], dtype=float),
+        np.array([ob.radius**2 for ob in obstacles]),
+        np.array([ob.sensing_radius**2 for ob in obstacles]),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _grad_sphere_row(y, dims, centres, r2, rs2, target, P, alpha, e, g):
+    """g = grad log rho at y among circles, as :meth:`Density.evaluate` computes it
+    (the same operations in the same order: equal to it on every test point)."""
+    n, d = y.size, dims.size
+    for i in range(n):
+        e[i] = y[i] - target[i]
+    V = 0.0
+    for i in range(n):
+        for j in range(n):
+            V += e[i] * P[i, j] * e[j]
+    for j in range(n):
+        grad_v = 0.0
+        for i in range(n):
+            grad_v += e[i] * P[i, j]
+        g[j] = -alpha * (2.0 * grad_v) / V
+    for k in range(centres.shape[0]):
+        s = 0.0
+        for i in range(d):
+            s += (y[dims[i]] - centres[k, i]) ** 2
+        c, b = s - r2[k], s - rs2[k]
+        if not (c > 0.0 and b < 0.0):
+            continue
+        width = c - b
+        phi = width / c + width / b
+        one_minus_psi = 1.0 / (1.0 + np.exp(-phi))
+        dlog_dm = one_minus_psi * width**2 * (1.0 / c**2 + 1.0 / b**2)
+        if one_minus_psi == 0.0:
+            dlog_dm = 0.0
+        for i in range(d):
+            grad_c = 2.0 * (y[dims[i]] - centres[k, i])
+            g[dims[i]] += dlog_dm * ((c * grad_c - b * grad_c) / width**2)
+
+
+@njit(cache=True, error_model="numpy")
+def _grad_spheres(X, dims, centres, r2, rs2, target, P, alpha):
+    """grad log rho at every row of X among circles (compiled)."""
+    out = np.empty_like(X)
+    e = np.empty(X.shape[1])
+    for row in range(X.shape[0]):
+        _grad_sphere_row(X[row], dims, centres, r2, rs2, target, P, alpha, e, out[row])
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _climb_spheres(Y, steps, drop_nonfinite, dims, centres, r2, rs2, target, P, alpha):
+    """:func:`_climb` among circles, compiled: the same normalised steps on the same
+    gradient (the same end points on every test: ``tests/test_diagnose.py``)."""
+    n = Y.shape[1]
+    e, g = np.empty(n), np.empty(n)
+    for row in range(Y.shape[0]):
+        y = Y[row]
+        for _ in range(steps):
+            if not np.isfinite(y[0]):  # a row that became NaN stays NaN
+                break
+            _grad_sphere_row(y, dims, centres, r2, rs2, target, P, alpha, e, g)
+            norm = 0.0
+            for i in range(n):
+                if not np.isfinite(g[i]):
+                    g[i] = np.nan if drop_nonfinite else 0.0
+                norm += g[i] * g[i]
+            scale = max(1.0, np.sqrt(norm))
+            for i in range(n):
+                y[i] += ASCENT_STEP * g[i] / scale
+    return Y
+
+
+def _gradient(density):
+    """grad log rho of ``density`` for many rows at once: compiled among circles."""
+    packed = _packed_spheres(density) if COMPILED_CLIMB else None
+    if packed is None:
+        return density.grad_log_rho
+    P = np.ascontiguousarray(density.P, dtype=float)
+
+    def grad(X):
+        X = np.ascontiguousarray(np.atleast_2d(np.asarray(X, dtype=float)))
+        return _grad_spheres(X, *packed, density.target, P, density.alpha)
+
+    return grad
 
 
 def _climb(density, X: np.ndarray, steps: int, drop_nonfinite: bool) -> np.ndarray:
     """``steps`` normalised gradient-ascent steps of log rho from every row of X at once.
-    Where the gradient is not finite a row stops (``drop_nonfinite``: becomes NaN)."""
+    Where the gradient is not finite a row stops (``drop_nonfinite``: becomes NaN). Among
+    circles the compiled :func:`_climb_spheres` runs it."""
     Y = np.atleast_2d(np.asarray(X, dtype=float)).copy()
+    packed = _packed_spheres(density) if COMPILED_CLIMB else None
+    if packed is not None:
+        P = np.ascontiguousarray(density.P, dtype=float)
+        return _climb_spheres(Y, steps, drop_nonfinite, *packed, density.target, P,
+                              density.alpha)  # fmt: skip
     for _ in range(steps):
         with np.errstate(invalid="ignore", divide="ignore"):
             _, g = density.evaluate(Y)
@@ -132,15 +244,16 @@ def _candidates(density, per_obstacle: int, seed: int) -> np.ndarray:
 NEWTON_STEPS, NEWTON_MAX_STEP = 60, 0.1  # the vectorised, damped Newton of every seed
 
 
-def _hessians(density, X: np.ndarray) -> np.ndarray:
+def _hessians(density, X: np.ndarray, grad=None) -> np.ndarray:
     """Hessians of log rho at every row of X (central differences, vectorised)."""
+    grad = grad or density.grad_log_rho
     n = X.shape[1]
     H = np.empty((len(X), n, n))
     for i in range(n):
         h = HESSIAN_STEP * np.maximum(1.0, np.abs(X[:, i]))
         E = np.zeros_like(X)
         E[:, i] = h
-        H[:, :, i] = (density.grad_log_rho(X + E) - density.grad_log_rho(X - E)) / (2 * h[:, None])
+        H[:, :, i] = (grad(X + E) - grad(X - E)) / (2 * h[:, None])
     return 0.5 * (H + np.swapaxes(H, 1, 2))
 
 
@@ -148,11 +261,12 @@ def _newton(density, X: np.ndarray) -> np.ndarray:
     """Damped Newton steps on grad log rho = 0 from every row of X at once (steps capped
     at NEWTON_MAX_STEP); returns the rows where the gradient nearly vanished."""
     X = X.copy()
+    grad = _gradient(density)
     for _ in range(NEWTON_STEPS):
         if not len(X):
             break
-        g = density.grad_log_rho(X)
-        H = _hessians(density, X)
+        g = grad(X)
+        H = _hessians(density, X, grad)
         ok = np.all(np.isfinite(g), axis=1) & np.all(np.isfinite(H), axis=(1, 2))
         X, g, H = X[ok], g[ok], H[ok]
         ok = np.abs(np.linalg.det(H)) > 1e-300
@@ -162,7 +276,7 @@ def _newton(density, X: np.ndarray) -> np.ndarray:
         X = X - step * np.minimum(1.0, NEWTON_MAX_STEP / np.maximum(norm, 1e-300))[:, None]
     if not len(X):
         return X
-    g = density.grad_log_rho(X)
+    g = grad(X)
     return X[np.all(np.isfinite(g), axis=1) & (np.linalg.norm(g, axis=1) < 1e-6)]
 
 
