@@ -19,15 +19,24 @@ WRITERS = ("run", "study", "robustness", "scene-classes", "scaling", "report", "
            "basins", "diagnose", "frames", "sweep", "perf", "reproduce")  # fmt: skip
 
 
-def _output_directory(args) -> str | None:
-    """The directory a writing command writes into (None: a fresh one of its own)."""
+def _output_directories(args) -> list[str]:
+    """The directories a writing command writes into (none: a fresh one of its own)."""
     if args.command == "run" and args.quick and args.out is None:
-        return QUICK_OUT
+        return [QUICK_OUT]
     if args.command == "perf":  # --out is a file
-        return str(Path(args.out).parent) if args.out else None
+        return [str(Path(args.out).parent)] if args.out else []
     if args.command == "reproduce":  # a new temporary directory unless --out
-        return args.out
-    return args.out or "."  # report without --out: beside its results, under "."
+        return [args.out] if args.out else []
+    if args.command == "frames":  # frames.csv into --results, frames.md into --out
+        return [args.out, args.results]
+    if args.command == "report":  # beside its results unless --out; --latex too
+        csv = Path(args.results)
+        if csv.is_dir():  # as cmd_report reads it: DIR/results.csv or DIR/results/results.csv
+            direct = (csv / "results.csv").is_file()
+            csv = csv / "results.csv" if direct else csv / "results" / "results.csv"
+        home = csv.parent.parent
+        return [args.out or str(home / "reports"), *([args.latex] if args.latex else [])]
+    return [args.out or "."]
 
 
 def main(argv=None) -> int:
@@ -43,8 +52,8 @@ def main(argv=None) -> int:
         load_entry_points()
         for module in (args.plugin or []) + (getattr(args, "sub_plugin", None) or []):
             load_plugin(module)
-        directory = _output_directory(args) if args.command in WRITERS else None
-        with output_lock(directory) if directory is not None else nullcontext():
+        directories = _output_directories(args) if args.command in WRITERS else []
+        with output_lock(directories) if directories else nullcontext():
             return args.func(args)
     except CdfbenchError as exc:
         print(f"cdfbench: error: {exc}", file=sys.stderr)

@@ -154,9 +154,9 @@ def test_the_compiled_ascent_equals_numpys_to_the_bit():
         P = compute_lqr(scene.system, scene.target).P
         for alpha in (0.2, 14.1):
             density = Density(scene.grown_obstacles, scene.target, P, alpha)
-            X = np.vstack(
-                [cp.seeds(density, 16, 1), np.random.default_rng(0).uniform(-3, 12, (50, 2))]
-            )
+            odd = [[np.nan, 0.0], [np.inf, 0.0], [0.0, np.nan], [*scene.target]]  # as numpy
+            rows = np.random.default_rng(0).uniform(-3, 12, (50, 2))
+            X = np.vstack([cp.seeds(density, 16, 1), rows, odd])
             assert cp._packed_spheres(density) is not None
             ends = {}
             for compiled in (False, True):
@@ -169,6 +169,7 @@ def test_the_compiled_ascent_equals_numpys_to_the_bit():
                     cp.COMPILED_CLIMB = True
             for numpy_, compiled_ in zip(ends[False], ends[True]):
                 np.testing.assert_array_equal(numpy_, compiled_)
+                assert np.array_equal(np.signbit(numpy_), np.signbit(compiled_))  # to the bit
     duffing = duffing_scenario()
     P = compute_lqr(duffing.system, duffing.target).P
     assert cp._packed_spheres(Density(duffing.grown_obstacles, duffing.target, P, 0.2)) is None

@@ -160,3 +160,22 @@ def test_a_command_that_fails_leaves_no_output_directory(tmp_path):
     out = tmp_path / "new"
     assert main(["study", "--systems", "bogus", "--out", str(out)]) == 2
     assert not out.exists()
+
+
+def test_a_refused_command_leaves_no_directory_and_frames_locks_its_results(tmp_path, monkeypatch):
+    from cdfbench.__main__ import _output_directories, make_parser
+    from cdfbench.bench.lock import output_lock
+    from cdfbench.exceptions import CdfbenchError
+
+    monkeypatch.chdir(tmp_path)
+    with output_lock("."):
+        with pytest.raises(CdfbenchError, match="is writing into"):
+            with output_lock("new/deeper"):
+                pass
+    assert not (tmp_path / "new").exists()  # created for the attempt, removed with it
+    args = make_parser().parse_args(["frames", "--results", "o1/results", "--out", "o1/rep"])
+    assert _output_directories(args) == ["o1/rep", "o1/results"]
+    (tmp_path / "o2" / "results").mkdir(parents=True)
+    (tmp_path / "o2" / "results" / "results.csv").write_text("x\n")
+    args = make_parser().parse_args(["report", "o2/results"])
+    assert _output_directories(args) == ["o2/reports"]  # where cmd_report writes

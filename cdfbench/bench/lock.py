@@ -3,9 +3,10 @@
 Two commands writing the same ``--out`` interleave their rows and replace each other's
 files (measured: a run appending while another rewrote ``results.csv`` exited 0 with 25 of
 its 33 rows; issue 30). A command writing into ``DIR`` holds an exclusive ``flock`` on
-``DIR/.cdfbench.lock`` and a shared one on the lock of every directory between the working
-directory and ``DIR``, so ``run`` (which writes ``.``) and ``basins`` (which writes
-``reports/``) exclude each other, while two commands writing ``o1/`` and ``o2/`` do not.
+``DIR/.cdfbench.lock`` and a shared one on the lock of the working directory and of every
+directory between it and ``DIR``, so ``run`` (which writes ``.``) and ``basins`` (which
+writes ``reports/``) exclude each other, while two commands writing ``o1/`` and ``o2/`` do
+not. Nesting is seen from the working directory only: a ``DIR`` outside it locks itself.
 The kernel drops a lock when its holder dies, so a killed run leaves no stale lock behind
 (its forked workers hold it until they end). Where ``fcntl`` does not exist (Windows) no
 lock is taken.
@@ -14,7 +15,7 @@ lock is taken.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
@@ -29,8 +30,8 @@ except ImportError:  # pragma: no cover - not POSIX
 
 
 def _ancestors(directory: Path) -> list[Path]:
-    """The directories between the working directory and ``directory`` (both excluded),
-    nearest the working directory first; none for a directory outside it."""
+    """The working directory and the directories between it and ``directory`` (not
+    itself), outermost first; none for a directory outside the working directory."""
     here = Path.cwd().resolve()
     target = directory.resolve()
     if target == here or here not in target.parents:
@@ -42,18 +43,24 @@ def _ancestors(directory: Path) -> list[Path]:
 @contextmanager
 def _flock(directory: Path, exclusive: bool) -> Iterator[None]:
     """Hold ``directory``'s lock file (exclusive or shared); refuse at once if another
-    command holds it the other way, or exclusively."""
+    command holds it exclusively, or (for an exclusive request) at all."""
     path = directory / LOCK_NAME
-    handle = open(path, "a+")  # noqa: SIM115 (held open for the lock's life)
+    try:
+        handle = open(path, "a+")  # noqa: SIM115 (held open for the lock's life)
+    except OSError:
+        if exclusive:
+            raise CdfbenchError(
+                f"cannot create the lock file {path}: is {directory} writable?"
+            ) from None
+        yield  # an outer directory we may not write in: no writer of ours is there either
+        return
     try:
         try:
             fcntl.flock(handle, (fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH) | fcntl.LOCK_NB)
         except BlockingIOError:
-            handle.seek(0)
-            holder = handle.read().strip() or "unknown"
             raise CdfbenchError(
-                f"another cdfbench command (pid {holder}) is writing into {directory}; wait "
-                "for it to end, or give another --out"
+                f"another cdfbench command is writing into {directory} or a directory inside "
+                "it; wait for it to end, or give another --out"
             ) from None
         try:
             same = os.fstat(handle.fileno()).st_ino == os.stat(path).st_ino
@@ -61,35 +68,63 @@ def _flock(directory: Path, exclusive: bool) -> Iterator[None]:
             same = False
         if not same:  # removed or replaced by a holder that ended meanwhile
             raise CdfbenchError(f"the lock of {directory} changed while taken; run it again")
-        if exclusive:
-            handle.truncate(0)
-            handle.write(f"{os.getpid()}\n")
-            handle.flush()
         yield
     finally:
         handle.close()  # closing drops the lock
 
 
-@contextmanager
-def output_lock(directory: str | Path) -> Iterator[Path]:
-    """Hold ``directory``'s lock (the directory is created if need be) and the shared locks
-    of the directories between it and the working directory; a conflicting holder is
-    refused at once with one message naming the directory and the holder's pid."""
-    directory = Path(directory)
-    created = not directory.exists()
-    directory.mkdir(parents=True, exist_ok=True)
-    path = directory / LOCK_NAME
-    if fcntl is None:  # pragma: no cover
-        yield path
-        return
-    with ExitStack() as held:
-        for outer in _ancestors(directory):
-            held.enter_context(_flock(outer, exclusive=False))
-        held.enter_context(_flock(directory, exclusive=True))
+def _created(directory: Path) -> list[Path]:
+    """The directories ``mkdir(parents=True)`` of ``directory`` would create, innermost
+    first."""
+    missing = []
+    for path in (directory, *directory.parents):
+        if path.exists():
+            break
+        missing.append(path)
+    return missing
+
+
+def _remove_empty(created: list[Path], held: set[Path]) -> None:
+    """Remove the directories a command created and left empty, innermost first; a
+    directory in ``held`` (its exclusive lock is still held) may keep its lock file, which
+    goes with it. A lock file elsewhere may be another command's: such a directory stays."""
+    for path in sorted(created, key=lambda p: len(p.parts), reverse=True):
         try:
-            yield path
-        finally:  # a command that wrote nothing leaves no directory behind; a command
-            # that opened this lock meanwhile sees it gone and is refused (_flock)
-            if created and [p.name for p in directory.iterdir()] == [LOCK_NAME]:
-                path.unlink()
-                directory.rmdir()
+            left = [p.name for p in path.iterdir()]
+            if left == [LOCK_NAME] and path in held:
+                (path / LOCK_NAME).unlink()
+            elif left:
+                continue
+            path.rmdir()
+        except OSError:  # another command wrote there meanwhile
+            continue
+
+
+@contextmanager
+def output_lock(directories: str | Path | Iterable[str | Path]) -> Iterator[None]:
+    """Hold the lock of each directory (created if need be) and the shared locks around
+    them; a conflicting holder is refused at once with one message naming the directory.
+    Directories the command created and left empty are removed, also when it is refused."""
+    if isinstance(directories, str | Path):
+        directories = [directories]
+    targets = sorted({Path(d).resolve() for d in directories})
+    created = [p for d in targets for p in _created(d)]
+    for d in targets:
+        d.mkdir(parents=True, exist_ok=True)
+    if fcntl is None:  # pragma: no cover
+        yield
+        return
+    try:
+        with ExitStack() as held:
+            for d in targets:
+                for outer in _ancestors(d):
+                    if outer not in targets:
+                        held.enter_context(_flock(outer, exclusive=False))
+                held.enter_context(_flock(d, exclusive=True))
+            try:
+                yield
+            finally:  # still holding: a command that opened a removed lock is refused
+                _remove_empty(created, set(targets))
+    except CdfbenchError:
+        _remove_empty(created, set())
+        raise

@@ -97,8 +97,8 @@ def _packed_spheres(density):
     if np.any(density.P != np.diag(np.diagonal(density.P))):
         return None
     dims = {ob.dims for ob in obstacles}
-    if len(dims) != 1:
-        return None
+    if len(dims) != 1 or max(next(iter(dims))) >= density.target.size:
+        return None  # numpy's path says what is wrong with coordinates the state lacks
     return (
         np.array(next(iter(dims)), dtype=np.int64),
         np.array([ob.center for ob in obstacles], dtype=float),
@@ -109,8 +109,9 @@ def _packed_spheres(density):
 
 @njit(cache=True, error_model="numpy")
 def _grad_sphere_row(y, dims, centres, r2, rs2, target, P, alpha, e, g):
-    """g = grad log rho at y among circles, as :meth:`Density.evaluate` computes it
-    (the same operations in the same order: equal to it on every test point)."""
+    """g = grad log rho at y among circles, as :meth:`Density.evaluate` computes it:
+    the same operations in the same order, so the same values (zeros may differ in sign,
+    which no later step reads)."""
     n, d = y.size, dims.size
     for i in range(n):
         e[i] = y[i] - target[i]
@@ -128,17 +129,24 @@ def _grad_sphere_row(y, dims, centres, r2, rs2, target, P, alpha, e, g):
         for i in range(d):
             s += (y[dims[i]] - centres[k, i]) ** 2
         c, b = s - r2[k], s - rs2[k]
-        if not (c > 0.0 and b < 0.0):
-            continue
-        width = c - b
-        phi = width / c + width / b
-        one_minus_psi = 1.0 / (1.0 + np.exp(-phi))
-        dlog_dm = one_minus_psi * width**2 * (1.0 / c**2 + 1.0 / b**2)
-        if one_minus_psi == 0.0:
-            dlog_dm = 0.0
-        for i in range(d):
-            grad_c = 2.0 * (y[dims[i]] - centres[k, i])
-            g[dims[i]] += dlog_dm * ((c * grad_c - b * grad_c) / width**2)
+        ring = c > 0.0 and b < 0.0
+        dlog_dm = width = 0.0
+        if ring:
+            width = c - b
+            phi = width / c + width / b
+            one_minus_psi = 1.0 / (1.0 + np.exp(-phi))
+            dlog_dm = one_minus_psi * width**2 * (1.0 / c**2 + 1.0 / b**2)
+            if one_minus_psi == 0.0:
+                dlog_dm = 0.0
+        for j in range(n):  # numpy adds every bump's gradient, 0 off its ring and dims
+            if not ring:
+                g[j] += 0.0
+                continue
+            grad_c = 0.0
+            for i in range(d):
+                if dims[i] == j:
+                    grad_c = 2.0 * (y[j] - centres[k, i])
+            g[j] += dlog_dm * ((c * grad_c - b * grad_c) / width**2)
 
 
 @njit(cache=True, error_model="numpy")
@@ -154,21 +162,24 @@ def _grad_spheres(X, dims, centres, r2, rs2, target, P, alpha):
 @njit(cache=True, error_model="numpy")
 def _climb_spheres(Y, steps, drop_nonfinite, dims, centres, r2, rs2, target, P, alpha):
     """:func:`_climb` among circles, compiled: the same normalised steps on the same
-    gradient (the same end points on every test: ``tests/test_diagnose.py``)."""
+    gradient, non-finite rows as numpy treats them (``tests/test_diagnose.py``)."""
     n = Y.shape[1]
     e, g = np.empty(n), np.empty(n)
     for row in range(Y.shape[0]):
         y = Y[row]
         for _ in range(steps):
-            if not np.isfinite(y[0]):  # a row that became NaN stays NaN
-                break
+            if not np.all(np.isfinite(y)):  # numpy: every gradient entry NaN from here on
+                if drop_nonfinite:
+                    y[:] = np.nan
+                break  # without the drop numpy's steps are 0: the row stays as it is
             _grad_sphere_row(y, dims, centres, r2, rs2, target, P, alpha, e, g)
             norm = 0.0
             for i in range(n):
                 if not np.isfinite(g[i]):
                     g[i] = np.nan if drop_nonfinite else 0.0
                 norm += g[i] * g[i]
-            scale = max(1.0, np.sqrt(norm))
+            root = np.sqrt(norm)
+            scale = root if (root > 1.0 or root != root) else 1.0  # np.maximum keeps a NaN
             for i in range(n):
                 y[i] += ASCENT_STEP * g[i] / scale
     return Y
