@@ -272,7 +272,22 @@ CLI_CASES = [
         "`paper --solver piqq`", ("paper", "--solver", "piqq", "--out", "f"), "solver 'piqq' not in"
     ),
     Case("`paper --out FILE`", ("paper", "--out", "good.toml"), "is a file", GOOD),
-    Case("`basins --resolution 0`", ("basins", "--resolution", "0"), "must be a whole number >= 1"),
+    Case("`basins --resolution 0`", ("basins", "--resolution", "0"), "must be a whole number >= 2"),
+    Case(
+        "`basins --resolution 100000` (issue 30: a traceback out of memory)",
+        ("basins", "--resolution", "100000"),
+        "must be at most 1,000",
+    ),  # fmt: skip
+    Case(
+        "`run --seeds 0:1000000000` (issue 30: killed for memory)",
+        ("run", "--seeds", "0:1000000000"),
+        "at most 10,000 seeds",
+    ),  # fmt: skip
+    Case(
+        "`run --fields 99999999` (issue 30: minutes of silence)",
+        ("run", "--fields", "99999999"),
+        "must be at most 10,000",
+    ),  # fmt: skip
     Case(
         "`basins --suite bogus`",
         ("basins", "--suite", "bogus", "--out", "o"),

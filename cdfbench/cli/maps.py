@@ -12,8 +12,8 @@ from cdfbench.cli.types import (
     _names,
     _out_dir,
     _positive_int,
+    _resolution,
     _seed,
-    _whole_number,
 )
 from cdfbench.exceptions import CdfbenchError
 
@@ -78,7 +78,7 @@ def add_basins(sub, *, suite_names, plugin_help) -> None:
     basins = sub.add_parser("basins", help="outcome maps over a grid of initial states")
     basins.add_argument("--suite", action="append", help=", ".join(suite_names))
     basins.add_argument("--scenario", action="append", metavar="FILE")
-    basins.add_argument("--resolution", type=_positive_int, default=40, help="grid points per axis")
+    basins.add_argument("--resolution", type=_resolution, default=40, help="grid points per axis")
     basins.add_argument(
         "--controllers", type=_names, help="comma-separated (default: all applicable)"
     )
@@ -142,7 +142,7 @@ def add_diagnose(sub, *, suite_names, plugin_help) -> None:
     diagnose.add_argument("--scenario", action="append", metavar="FILE")
     diagnose.add_argument("--seed", type=_seed, default=0, help="random_obstacles seed")
     diagnose.add_argument(
-        "--resolution", type=_whole_number(2), default=100, help="grid points per axis of the maps"
+        "--resolution", type=_resolution, default=100, help="grid points per axis of the maps"
     )
     diagnose.add_argument(
         "--controllers", type=_names, help="certificates of (default: qp_cdf,clf_cbf_qp,grad_rho)"

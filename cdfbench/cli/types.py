@@ -39,6 +39,10 @@ def _seeds(text: str) -> list[int]:
     try:
         if ":" in text:
             lo, hi = text.split(":")
+            if int(hi) - int(lo) > MAX_COUNT:  # before the list is built
+                raise argparse.ArgumentTypeError(
+                    f"at most {MAX_COUNT:,} seeds (decision H15), got {text!r}"
+                )
             seeds = list(range(int(lo), int(hi)))
         else:
             seeds = [int(v) for v in _csv(text)]
@@ -135,9 +139,15 @@ def _out_file(text: str) -> str:
     return _writable_from(text, path.absolute().parent)
 
 
-def _whole_number(minimum: int):
-    """An argparse type: a whole number >= ``minimum`` (argparse turns the error into
-    exit 2)."""
+# the stated limits of the counts a user types (decision H15): checked before anything is
+# built, so a typo is a message, not minutes of silence or an out-of-memory kill
+MAX_COUNT = 10_000  # fields, starts, seeds, jobs, a tuning budget
+MAX_RESOLUTION = 1_000  # grid points per axis of a map: a million starts
+
+
+def _whole_number(minimum: int, maximum: int | None = None):
+    """An argparse type: a whole number >= ``minimum`` (and <= ``maximum``); argparse
+    turns the error into exit 2."""
 
     def parse(text: str) -> int:
         try:
@@ -146,13 +156,18 @@ def _whole_number(minimum: int):
             value = minimum - 1
         if value < minimum:
             raise argparse.ArgumentTypeError(f"must be a whole number >= {minimum}, got {text!r}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(
+                f"must be at most {maximum:,} (decision H15), got {text!r}"
+            )
         return value
 
     return parse
 
 
 _seed = _whole_number(0)  # numpy's generators take no other seeds
-_positive_int = _whole_number(1)
+_positive_int = _whole_number(1, MAX_COUNT)
+_resolution = _whole_number(2, MAX_RESOLUTION)
 
 
 def _figure_options(parser) -> None:
