@@ -49,6 +49,12 @@ def _toml(data) -> str:
     return tomli_w.dumps(data)
 
 
+def _committed_rows(count: int) -> str:
+    """The header and the first ``count`` rows of the committed results file."""
+    lines = (ROOT / "results" / "results.csv").read_text().splitlines(keepends=True)
+    return "".join(lines[: count + 1])
+
+
 def _example(old: str, new: str) -> str:
     assert old in EXAMPLE, old
     return EXAMPLE.replace(old, new)
@@ -244,6 +250,12 @@ CLI_CASES = [
         {"r.csv": "a,b\n1,2\n"},
     ),  # fmt: skip
     Case("`report` of an empty file", ("report", "r.csv"), "holds no runs", {"r.csv": ""}),
+    Case(
+        "`report` of a row with an unknown status (issue 30: counted as a failure, silently)",
+        ("report", "r.csv"),
+        "is damaged: its row 1 has status 'banana'",
+        {"r.csv": _committed_rows(1).replace(",reached,", ",banana,", 1)},
+    ),  # fmt: skip
     Case(
         "`report` of a non-UTF-8 file",
         ("report", "r.csv"),

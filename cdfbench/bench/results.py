@@ -11,6 +11,7 @@ from pathlib import Path
 import pandas as pd
 
 from cdfbench.exceptions import ResultsError
+from cdfbench.sim.rollout import OUTCOMES
 
 # (name, dtype, unit, meaning); docs/results.md lists them (tests/test_grid.py checks it).
 COLUMNS: list[tuple[str, str, str, str]] = [
@@ -194,12 +195,16 @@ class ResultsFile:
                 "differ): move it away, or run with --rerun, which sets it aside as "
                 f"{self.path.name}.stale and starts a new one"
             )
-        frame = pd.read_csv(
-            io.StringIO("".join(lines)),
-            dtype={"run_id": str},
-            keep_default_na=False,
-            na_values=["nan", ""],
-        )
+        try:
+            frame = pd.read_csv(
+                io.StringIO("".join(lines)),
+                dtype={"run_id": str},
+                keep_default_na=False,
+                na_values=["nan", ""],
+            )
+        except pd.errors.ParserError as exc:  # a row with more fields than the header
+            raise ResultsError(f"{self.path} is damaged: {exc}") from None
+        damaged(self.path, frame)
         return frame.drop_duplicates("run_id", keep="last")
 
     def done_ids(self) -> set[str]:
@@ -243,6 +248,24 @@ class ResultsFile:
         lines = [",".join(COLUMN_NAMES) + "\n"]
         lines += [format_row(r) for r in frame.to_dict("records")]
         self.rewrite_text("".join(lines))
+
+
+KNOWN_STATUSES = (*OUTCOMES, "not_applicable")  # every status a results row can hold
+
+
+def damaged(path, frame: pd.DataFrame) -> None:
+    """Refuse rows no run of cdfbench writes: a status it does not know (an edit, another
+    tool's row) or no run id or status at all (a row cut short), naming the first."""
+    status = frame["status"].astype(str)
+    bad = ~status.isin(KNOWN_STATUSES) | frame["run_id"].isna() | frame["status"].isna()
+    if bad.any():
+        row = int(bad.to_numpy().argmax())
+        raise ResultsError(
+            f"{path} is damaged: its row {row + 1} has status {frame['status'].iloc[row]!r} and "
+            f"run id {frame['run_id'].iloc[row]!r} ({int(bad.sum())} such rows; a status is "
+            f"one of {', '.join(KNOWN_STATUSES)}): restore the file, or move it away and run "
+            "again"
+        )
 
 
 def read_results(path) -> pd.DataFrame:
