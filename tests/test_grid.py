@@ -10,6 +10,7 @@ from cdfbench.bench.grid import build_grid, run_grid
 from cdfbench.bench.results import COLUMN_NAMES, REPRODUCIBLE_COLUMNS, ResultsFile
 from cdfbench.controllers import register_controller
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo
+from cdfbench.exceptions import ResultsError
 from cdfbench.report.markdown import write_report
 
 TINY = {
@@ -161,7 +162,11 @@ def test_torn_line_is_dropped(tmp_path):
     results.append({"run_id": "a", "status": "reached"})
     with open(path, "a") as fh:
         fh.write("b,partial")
-    assert results.read()["run_id"].tolist() == ["a"]
+    try:  # a torn row kept would be read as a damaged one: the check must fail, not crash
+        kept = results.read()["run_id"].tolist()
+    except ResultsError as exc:
+        pytest.fail(f"the torn last row was kept: {exc}")
+    assert kept == ["a"]
     results.start()
     assert path.read_text().endswith("\n") and "partial" not in path.read_text()
 
