@@ -14,6 +14,8 @@ import math
 import numpy as np
 from numba import njit
 
+from cdfbench.model.shortest_paths import TOUCH  # the visibility graph's slack, shared
+
 # law kinds (0-2 are QP-CDF, CLF-CBF-QP, grad rho; 6 is the HOCBF's in cdfbench.sim.batch)
 NOMINAL, APF, NAVIGATION, PLANNER = 3, 4, 5, 7
 KIND, RADIUS, BOUND = range(3)  # every closed-form law vector starts so
@@ -25,7 +27,6 @@ KAPPA, GAIN, R0, Q0 = range(3, 7)
 # the planner's: the margin, the node count, the nodes (x, y each), each node's distance to go
 MARGIN, N_NODES, NODES = range(3, 6)
 CLOSEST = 1e-9  # the repulsion's distance floor (the collision check stops a run sooner)
-TOUCH = 1e-9  # as cdfbench.model.shortest_paths.TOUCH: a polygon's edge touches its circle
 
 
 @njit(cache=True, error_model="numpy")

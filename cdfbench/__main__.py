@@ -10,7 +10,7 @@ from cdfbench.threads import one_blas_thread
 
 one_blas_thread()  # before anything loads numpy (decision F11)
 
-from cdfbench.cli.grid import QUICK_OUT  # noqa: E402
+from cdfbench.cli.grid import QUICK_OUT, report_paths  # noqa: E402
 from cdfbench.cli.parser import make_parser  # noqa: E402
 from cdfbench.exceptions import CdfbenchError  # noqa: E402
 
@@ -29,13 +29,8 @@ def _output_directories(args) -> list[str]:
         return [args.out] if args.out else []
     if args.command == "frames":  # frames.csv into --results, frames.md into --out
         return [args.out, args.results]
-    if args.command == "report":  # beside its results unless --out; --latex too
-        csv = Path(args.results)
-        if csv.is_dir():  # as cmd_report reads it: DIR/results.csv or DIR/results/results.csv
-            direct = (csv / "results.csv").is_file()
-            csv = csv / "results.csv" if direct else csv / "results" / "results.csv"
-        home = csv.parent.parent
-        return [args.out or str(home / "reports"), *([args.latex] if args.latex else [])]
+    if args.command == "report":  # where cmd_report writes, and --latex
+        return [str(report_paths(args)[1]), *([args.latex] if args.latex else [])]
     return [args.out or "."]
 
 

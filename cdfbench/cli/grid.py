@@ -14,6 +14,7 @@ from cdfbench.cli.types import (
     _positive_int,
     _seeds,
     _study_starts,
+    exit_for_errors,
 )
 from cdfbench.exceptions import CdfbenchError
 
@@ -64,15 +65,7 @@ def cmd_run(args) -> int:
     print(f"cdfbench: wrote {csv_path} and {report}", file=sys.stderr)
     from cdfbench.bench.results import read_results
 
-    errored = int((read_results(csv_path)["status"] == "error").sum())
-    if errored and not args.allow_errors:
-        print(
-            f"cdfbench: {errored} runs ended in error (the report lists them; "
-            "--allow-errors accepts them with exit status 0)",
-            file=sys.stderr,
-        )
-        return 1
-    return 0
+    return exit_for_errors(read_results(csv_path), "runs", args.allow_errors, "the report")
 
 
 def add_run(sub, *, suite_names, plugin_help) -> None:
@@ -159,21 +152,29 @@ def add_run(sub, *, suite_names, plugin_help) -> None:
     run.set_defaults(func=cmd_run)
 
 
+def report_paths(args) -> tuple[Path | None, Path]:
+    """(the results file ``report`` reads, the directory it writes): for a directory (a
+    run's --out or its results/) its results.csv or results/results.csv, None if neither
+    exists; the reports/ beside the results' directory unless --out."""
+    results = Path(args.results)
+    found = results
+    if results.is_dir():
+        candidates = (results / "results.csv", results / "results" / "results.csv")
+        found = next((p for p in candidates if p.is_file()), None)
+        results = found or candidates[1]
+    return found, Path(args.out) if args.out else results.parent.parent / "reports"
+
+
 def cmd_report(args) -> int:
     from cdfbench.report.markdown import write_report
 
-    results = Path(args.results)
-    if results.is_dir():  # a run's --out or its results/ directory
-        found = [p for p in (results / "results.csv", results / "results" / "results.csv")]
-        found = [p for p in found if p.is_file()]
-        if not found:
-            raise CdfbenchError(
-                f"{results}: a directory without results.csv or results/results.csv"
-            )
-        results = found[0]
+    results, out = report_paths(args)
+    if results is None:
+        raise CdfbenchError(
+            f"{Path(args.results)}: a directory without results.csv or results/results.csv"
+        )
     if not results.exists():
         raise CdfbenchError(f"{results}: no such results file; run `python -m cdfbench run` first")
-    out = args.out or results.parent.parent / "reports"
     print(write_report(results, out, formats=args.format, dpi=args.dpi))
     if args.latex is not None:
         from cdfbench.report.latex import write_latex

@@ -15,8 +15,22 @@ from cdfbench.cli.types import (
     _positive_int,
     _seed,
     _tuned_run_options,
+    exit_for_errors,
 )
 from cdfbench.exceptions import CdfbenchError
+
+
+def _run_options(args) -> dict:
+    """What every study command passes on from its options: jobs, rerun, progress and the
+    figures' format and resolution."""
+    return {"jobs": args.jobs, "rerun": args.rerun, "progress": not args.no_progress,
+            "formats": args.format, "dpi": args.dpi}  # fmt: skip
+
+
+def _tuned(args):
+    """Where the parameters come from (:func:`_tuned_run_options`): False for the
+    defaults, a tuned.toml's path, or True for results/tuned.toml."""
+    return False if args.defaults else (args.tuned or True)
 
 
 def _interrupted() -> int:
@@ -33,12 +47,8 @@ def _resumable(write, args, **options) -> int:
         path = write(
             args.out,
             Path(args.out or ".") / "reports",
-            tuned=False if args.defaults else (args.tuned or True),
-            jobs=args.jobs,
-            rerun=args.rerun,
-            progress=not args.no_progress,
-            formats=args.format,
-            dpi=args.dpi,
+            tuned=_tuned(args),
+            **_run_options(args),
             **options,
         )
     except KeyboardInterrupt:
@@ -78,12 +88,8 @@ def cmd_study(args) -> int:
             eval_seed=args.eval_seed,
             train_seed=args.train_seed,
             tune=not args.no_tune,
-            jobs=args.jobs,
-            rerun=args.rerun,
             replace_existing=args.replace,
-            progress=not args.no_progress,
-            formats=args.format,
-            dpi=args.dpi,
+            **_run_options(args),
             **kwargs,
         )
     except KeyboardInterrupt:
@@ -156,12 +162,8 @@ def cmd_robustness(args) -> int:
             fields=args.fields,
             starts=args.starts,
             noise_seed=args.noise_seed,
-            tuned=False if args.defaults else (args.tuned or True),
-            jobs=args.jobs,
-            rerun=args.rerun,
-            progress=not args.no_progress,
-            formats=args.format,
-            dpi=args.dpi,
+            tuned=_tuned(args),
+            **_run_options(args),
         )
     except KeyboardInterrupt:
         return _interrupted()
@@ -282,17 +284,7 @@ def cmd_sweep(args) -> int:
         rerun=args.rerun,
     )
     print(write_sweep(summary, list(params), args.out, args.controller, args.suite))
-    errored = int(round((summary["error_rate"].fillna(0) * summary["n"]).sum()))
-    if errored and not args.allow_errors:
-        first = runs.loc[runs["status"] == "error", ["error_type", "error_msg"]].iloc[0]
-        print(
-            f"cdfbench: {errored} of {int(summary['n'].sum())} sweep runs ended in error "
-            f"(the first: {first['error_type']}: {first['error_msg']}); --allow-errors "
-            "accepts them with exit status 0",
-            file=sys.stderr,
-        )
-        return 1
-    return 0
+    return exit_for_errors(runs, "sweep runs", args.allow_errors)
 
 
 def add_sweep(sub, *, suite_names, plugin_help) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 
@@ -168,6 +169,24 @@ def _whole_number(minimum: int, maximum: int | None = None):
 _seed = _whole_number(0)  # numpy's generators take no other seeds
 _positive_int = _whole_number(1, MAX_COUNT)
 _resolution = _whole_number(2, MAX_RESOLUTION)
+
+
+def exit_for_errors(runs, what: str, allow_errors: bool, listed_in: str = "") -> int:
+    """1, with one line saying how many of ``runs`` (rows of a results file) ended in error
+    and the first one's error, unless none did or ``--allow-errors``; else 0."""
+    errors = runs[runs["status"] == "error"]
+    if errors.empty or allow_errors:
+        return 0
+    ran = int((runs["status"] != "not_applicable").sum())
+    first = errors.iloc[0]
+    where = f"; {listed_in} lists them" if listed_in else ""
+    print(
+        f"cdfbench: {len(errors)} of {ran} {what} ended in error (the first: "
+        f"{first['error_type']}: {first['error_msg']}{where}); --allow-errors accepts them "
+        "with exit status 0",
+        file=sys.stderr,
+    )
+    return 1
 
 
 def _figure_options(parser) -> None:

@@ -27,6 +27,7 @@ from cdfbench.report.study_tables import (
     _pp,
     fmt_p,
     is_reference_row,
+    spec_family,
 )
 
 MAX_FINDINGS = 12
@@ -35,18 +36,12 @@ ALPHA = 0.05
 REGIME_MARKS = {"nominal": "N", "saturated": "S", "unstated": "?"}
 
 
-def is_reference(controller: str) -> bool:
-    """Whether the controller is a reference row, not a method: it ignores the obstacles
-    (spec family "reference", the nominal) or knows the whole scene ("planner"). Never a
-    finding, never a leader."""
-    return is_reference_row(controller)
+is_reference = is_reference_row  # a reference row: never a finding, never a leader
 
 
 def is_obstacle_blind(controller: str) -> bool:
     """Whether the controller ignores the obstacles (spec family "reference")."""
-    from cdfbench.controllers.registry import spec_of
-
-    return spec_of(controller).family == "reference"
+    return spec_family(controller) == "reference"
 
 
 def barriers() -> list[str]:

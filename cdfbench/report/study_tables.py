@@ -39,20 +39,25 @@ def barrier_rivals(present) -> list[str]:
     """The controllers of the second table, which compares the established filter with
     the other methods: every registered one ``present`` but the two references and the
     barrier family (registry order)."""
-    from cdfbench.controllers.registry import CONTROLLERS, spec_of
+    from cdfbench.controllers.registry import CONTROLLERS
 
     skip = (REFERENCE, BARRIER_REFERENCE)
     present = set(present)
     return [c for c in CONTROLLERS if c in present and c not in skip
-            and spec_of(c).family not in ("barrier", "planner")]  # fmt: skip
+            and spec_family(c) not in ("barrier", "planner")]  # fmt: skip
+
+
+def spec_family(controller: str) -> str | None:
+    """The controller's spec family; None for a name no longer registered."""
+    from cdfbench.controllers.registry import CONTROLLERS, spec_of
+
+    return spec_of(controller).family if controller in CONTROLLERS else None
 
 
 def is_reference_row(controller: str) -> bool:
     """A reference row, not a method: spec family "reference" (the obstacle-blind nominal)
     or "planner"."""
-    from cdfbench.controllers.registry import CONTROLLERS, spec_of
-
-    return controller in CONTROLLERS and spec_of(controller).family in ("reference", "planner")
+    return spec_family(controller) in ("reference", "planner")
 
 
 def has_tuning(controller: str) -> bool:
@@ -66,9 +71,7 @@ def has_tuning(controller: str) -> bool:
 def is_planner(controller: str) -> bool:
     """A planner row (spec family "planner"): it knows the whole scene, so it is shown as a
     reference and never tested against a method."""
-    from cdfbench.controllers.registry import CONTROLLERS, spec_of
-
-    return controller in CONTROLLERS and spec_of(controller).family == "planner"
+    return spec_family(controller) == "planner"
 
 
 METRICS = {  # paired continuous metrics: column -> (label, unit)
