@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from cdfbench.cli.types import (
+    _allow_errors_option,
     _csv,
     _figure_options,
     _names,
@@ -140,11 +141,7 @@ def add_run(sub, *, suite_names, plugin_help) -> None:
         action="store_true",
         help="skip measuring each solver's deviation from a reference",
     )
-    run.add_argument(
-        "--allow-errors",
-        action="store_true",
-        help="exit 0 even if runs ended in error (default: exit 1 and say how many)",
-    )
+    _allow_errors_option(run)
     run.add_argument(
         "--no-study", action="store_true", help="skip the comparison study of the default run"
     )

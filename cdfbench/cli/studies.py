@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from cdfbench.cli.types import (
+    _allow_errors_option,
     _csv,
     _dims,
     _figure_options,
@@ -306,9 +307,5 @@ def add_sweep(sub, *, suite_names, plugin_help) -> None:
     sweep.add_argument(
         "--rerun", action="store_true", help="run every cell again (stale rows set aside)"
     )
-    sweep.add_argument(
-        "--allow-errors",
-        action="store_true",
-        help="exit 0 even if runs ended in error (default: exit 1 and say how many)",
-    )
+    _allow_errors_option(sweep)
     sweep.set_defaults(func=cmd_sweep)

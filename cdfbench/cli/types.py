@@ -189,6 +189,15 @@ def exit_for_errors(runs, what: str, allow_errors: bool, listed_in: str = "") ->
     return 1
 
 
+def _allow_errors_option(parser) -> None:
+    """``--allow-errors``, which :func:`exit_for_errors` reads."""
+    parser.add_argument(
+        "--allow-errors",
+        action="store_true",
+        help="exit 0 even if runs ended in error (default: exit 1 and say how many)",
+    )
+
+
 def _figure_options(parser) -> None:
     parser.add_argument(
         "--format", type=_formats, default=["png"], help="figure formats, e.g. png,svg"
