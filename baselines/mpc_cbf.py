@@ -31,10 +31,20 @@ import numpy as np
 import qpsolvers
 import scipy.linalg
 
+from baselines.mpc_cbf_law import (
+    FAILED,
+    INFEASIBLE,
+    SOLVED,
+    handle_solve_rows,
+    handle_step,
+    make_model,
+    make_work,
+    new_handle,
+)
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.controllers.spec import ControllerSpec
-from cdfbench.exceptions import ControllerError, ParameterError
+from cdfbench.exceptions import ControllerError, InfeasibleQP, ParameterError
 from cdfbench.model.obstacles import Ellipse, Sphere
 from cdfbench.model.systems import DoubleIntegrator, SingleIntegrator
 
@@ -70,6 +80,7 @@ def _outside(ob, points: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 MAX_HORIZON = 200  # steps: the condensed QP's matrices grow as N^2
+EXACT = "mpc_exact"  # the compiled build and dual active-set solve of baselines.mpc_cbf_law
 
 
 class MPCCBF(QPController):
@@ -95,7 +106,8 @@ class MPCCBF(QPController):
         family="barrier", in_study=True, study_systems=("double_integrator",),
         basin_points=12,
     )  # fmt: skip
-    preferred_solver = "piqp"  # the studies' default backend (qpsolvers' piqp takes no warm start)
+    extra_solvers = (EXACT,)  # the studies' default (decision Y11)
+    preferred_solver = "piqp"  # the qpsolvers backend when mpc_exact is not asked for
 
     @classmethod
     def applies_to(cls, system) -> bool:
@@ -177,6 +189,26 @@ class MPCCBF(QPController):
         self.lb, self.ub = np.tile(self.u_min, N), np.tile(self.u_max, N)
         self._plan = None  # the last solution's inputs (N, m)
         self._next_solve, self._held = -math.inf, None
+        if self.solver == EXACT:
+            self._reset_exact(scenario)
+
+    def _reset_exact(self, scenario) -> None:
+        """The compiled law's model and work records; spheres on the position get the
+        compiled rows, other shapes have theirs built by :meth:`build_qp`."""
+        from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays
+
+        width = obstacle_width(self.system)
+        obstacles = self.scenario.grown_obstacles
+        spheres = sphere_arrays(obstacles, width)
+        self._compiled_rows = spheres is not None
+        centres, r2 = spheres[:2] if spheres else (np.zeros((len(obstacles), width)),
+                                                   np.zeros(len(obstacles)))  # fmt: skip
+        self._model = make_model(self.A, self.B, self.Phi, self.Gamma, self.Qbar, self.H,
+                                 self.X_T, self.lb, self.ub, self.target, self.lqr.K,
+                                 self.lqr.u_eq, centres, r2, self.gamma,
+                                 self.relax_weight)  # fmt: skip
+        self._work = make_work(self._model)
+        self._handle = new_handle(self._model, self._work)
 
     def reference(self, x):
         return self.lqr(x)
@@ -234,6 +266,11 @@ class MPCCBF(QPController):
                 mode="hold",
             )
             return u, info
+        if self.solver == EXACT:
+            u, info = self._exact_step(t, x)
+            self._held = u
+            self._next_solve = t + self.period
+            return u, info
         barrier_min = min(
             (float(ob.c(x)) for ob in self.scenario.grown_obstacles), default=math.nan
         )
@@ -246,3 +283,49 @@ class MPCCBF(QPController):
         self._held = u
         self._next_solve = t + self.period
         return u, info
+
+    def _exact_step(self, t, x):
+        """One solve of the compiled law (module docstring of baselines.mpc_cbf_law)."""
+        work = self._work
+        u = np.empty(self.n_u)
+        start = time.perf_counter_ns()
+        if self._compiled_rows:
+            outcome, slack, barrier_min, violation = handle_step(x, self._handle, u)
+            build = 0.0  # one compiled call: its time is the solve's
+        else:
+            problem, _ = self.build_qp(t, x)
+            barrier_min = self._barrier_min
+            _dense_rows(problem, work)
+            mid = time.perf_counter_ns()
+            build, start = (mid - start) * 1e-9, mid
+            outcome, slack, violation = handle_solve_rows(self._handle, u)
+        solve = (time.perf_counter_ns() - start) * 1e-9
+        has_plan = work.state[0] > 0
+        self._plan = work.plan.copy() if has_plan else None
+        self.last_solution = None if outcome == FAILED else self._plan.reshape(-1)
+        record = {"barrier_min": barrier_min if self.scenario.grown_obstacles else math.nan}
+        if outcome == SOLVED:
+            info = StepInfo(QPStatus.OPTIMAL, EXACT, build, solve, violation=violation, **record)
+            return self._finish(u), info
+        infeasible = outcome == INFEASIBLE
+        if self.strict and infeasible:
+            problem, _ = self.build_qp(t, x)
+            raise InfeasibleQP(problem, t, x, f"{self.name} QP infeasible (least slack {slack:.3g})")
+        if outcome == FAILED:
+            message, relaxed_u = f"{EXACT}: neither the QP nor the relaxed QP solved, u = 0", None
+        elif infeasible:
+            message, relaxed_u = f"infeasible, least slack {slack:.3g}", u
+        else:
+            message, relaxed_u = f"{EXACT}: iteration limit; the relaxed QP's solution", u
+        u = self.fallback_control(x, relaxed_u)
+        status = QPStatus.INFEASIBLE if infeasible else QPStatus.SOLVER_ERROR
+        return self._finish(u), StepInfo(status, EXACT, build, solve, relaxation=slack,
+                                         fallback_used=True, violation=violation, message=message,
+                                         **record)  # fmt: skip
+
+
+def _dense_rows(problem, work) -> None:
+    """work's QP (q, C, d) from a qpsolvers problem of :meth:`MPCCBF.build_qp` (its box is
+    the model's bounds already)."""
+    work.qp.q[:] = problem.q
+    work.qp.C[:], work.qp.d[:] = problem.G, problem.h
