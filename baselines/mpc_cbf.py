@@ -98,15 +98,13 @@ class MPCCBF(QPController):
     """
 
     name = "mpc_cbf"
-    # one qpsolvers QP every period, ~0.1 s a run, 440 s per planar system at the default
-    # size: by default only on its authors' system (decision Y10); basins 12 x 12
+    # compiled and batched with mpc_exact (issue 31): on every system it applies to (P2)
     spec = ControllerSpec(
         tuning={"gamma": (0.05, 1.0), "q": (1.0, 100.0), "terminal": (10.0, 1000.0)},
         colour="#332288", dash=(0, (4, 1, 1, 1)),  # indigo: grad_rho's teal is too close
-        family="barrier", in_study=True, study_systems=("double_integrator",),
-        basin_points=12,
+        family="barrier", in_study=True, batched="own solver",
     )  # fmt: skip
-    extra_solvers = (EXACT,)  # the studies' default (decision Y11)
+    extra_solvers = (EXACT,)  # the studies' default (decision P1)
     preferred_solver = "piqp"  # the qpsolvers backend when mpc_exact is not asked for
 
     @classmethod

@@ -211,15 +211,15 @@ def test_basins_of_one_suite_keep_the_other_maps(tmp_path):
 
 
 def test_default_basin_maps_show_the_studys_controllers():
-    """Decision M6: MPC-CBF only where the study runs it, the native car CBF-QP (not in the
-    study) only on request."""
+    """Decision M6: the study's controllers where it runs them (MPC-CBF everywhere it
+    applies, P2), the native car CBF-QP (not in the study) only on request."""
     from cdfbench.studies.benchmark import default_basin_controllers
     from cdfbench.studies.study import default_controllers
 
     single = default_basin_controllers("single_integrator")
-    assert "mpc_cbf" not in single and "cbf_qp_native" not in default_basin_controllers("dubins")
+    assert "mpc_cbf" in single and "cbf_qp_native" not in default_basin_controllers("dubins")
     assert "mpc_cbf" in default_basin_controllers("double_integrator")
-    assert set(default_controllers()) - set(single) == {"mpc_cbf"}
+    assert set(default_controllers()) == set(single)
 
 
 def test_version(capsys):

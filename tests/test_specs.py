@@ -61,14 +61,15 @@ def test_the_tables_read_from_the_specs_hold_the_values_the_studies_ran_with():
                                                             "gain": (10.0, 1e9)}  # fmt: skip
     assert set(spaces) == set(BUILTINS)
     assert set(default_controllers()) == set(BUILTINS) - {"cbf_qp_native"}
-    assert default_only_on() == {"mpc_cbf": ("double_integrator",)}
+    assert default_only_on() == {}
     points = default_basin_points()
-    assert points["mpc_cbf"] == 12 and points["cbf_qp_native"] == 10 and points["qp_cdf"] == 30
+    assert points["mpc_cbf"] == 30 and points["cbf_qp_native"] == 10 and points["qp_cdf"] == 30
     field = _scene(SingleIntegrator(2))
     batched = {n for n in BUILTINS if runs_batched(n, "piqp", field)}
     assert batched == {"clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf", "grad_rho", "apf", "nav_fn",
                        "nominal", "planner"}  # fmt: skip
     assert runs_batched("qp_cdf", "cdf_exact", field) and not runs_batched("qp_cdf", "piqp", field)
+    assert runs_batched("mpc_cbf", "mpc_exact", field) and not runs_batched("mpc_cbf", "piqp", field)
 
 
 def test_the_registry_imports_no_baseline_until_one_is_read():

@@ -150,14 +150,17 @@ def test_a_new_controller_leaves_the_others_configurations_unchanged():
         assert configurations(name, 24) == configs
 
 
-def test_the_double_integrator_study_is_smaller_and_mpc_cbf_runs_there_by_default():
+def test_only_the_bicycle_study_is_smaller_and_mpc_cbf_runs_everywhere_by_default():
+    """Decisions BI3 and P2: with MPC-CBF compiled and batched the double integrator gets
+    the full sample, and MPC-CBF runs on every system it applies to."""
     from cdfbench.studies.study import DEFAULT_SIZE, default_only_on, system_size
 
-    small = system_size("double_integrator", DEFAULT_SIZE)
-    assert (small.fields, small.starts, small.train_fields, small.train_starts) == (10, 10, 3, 4)
+    small = system_size("bicycle", DEFAULT_SIZE)
+    assert (small.fields, small.starts, small.train_fields, small.train_starts) == (15, 10, 3, 5)
     assert small.budget == DEFAULT_SIZE.budget  # the same tuning budget
+    assert system_size("double_integrator", DEFAULT_SIZE) == DEFAULT_SIZE
     assert system_size("single_integrator", DEFAULT_SIZE) == DEFAULT_SIZE
-    assert default_only_on() == {"mpc_cbf": ("double_integrator",)}
+    assert default_only_on() == {}
 
 
 def test_choose_takes_the_fewest_collisions_then_the_plateau_then_the_margin():

@@ -25,6 +25,11 @@ from baselines.closed_form import ClosedFormController
 from baselines.closed_form_laws import APF, NAVIGATION, NOMINAL, PLANNER, closed_form_control
 from baselines.density_gradient import DensityGradient
 from baselines.hocbf import HOCBF, hocbf_rows
+from baselines.mpc_cbf import EXACT as MPC_EXACT
+from baselines.mpc_cbf import MPCCBF
+from baselines.mpc_cbf_law import INFEASIBLE as MPC_INFEASIBLE
+from baselines.mpc_cbf_law import SOLVED as MPC_SOLVED
+from baselines.mpc_cbf_law import make_model, make_work, mpc_cbf_solve
 from baselines.nominal import Nominal
 from baselines.rotated_clf_cbf_qp import RotatedCLFCBFQP, rotate_clf_row
 from cdfbench.controllers.qp_cdf import QPCDF
@@ -61,6 +66,8 @@ KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA, CBF_W, CLF_THETA = range(7)  # CLF-CBF-Q
 HOCBF_GAMMA2 = CLF_THETA
 HOCBF_KIND = 6
 GR_K, GR_ALPHA, GR_RADIUS, GR_BOUND = range(1, 5)  # grad rho's
+MPC_KIND = 8  # MPC-CBF (mpc_exact): its law vector holds the hand-over radius and period
+MPC_ETA, MPC_PERIOD = 1, 2
 
 # indices into the packed simulation settings of _one (from CAR on: the car's heading law)
 N_STEPS, DT, GOAL_TOL, STALL_SPEED, STALL_STEPS = range(5)
@@ -93,12 +100,13 @@ def _guard(seen, v, obs, nd, gain):
 
 
 @njit(cache=True, error_model="numpy")
-def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturbance, out_x,
+def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, disturbance, out_x,
          out_tail):  # fmt: skip
     """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s, or the
     CLF-CBF-QP's when law[KIND] is CLF_CBF_QP, its infeasible QPs relaxed exactly (status 5:
     a relaxed QP over MAX_SOFT obstacles, which the one-at-a-time path must handle), or
-    grad rho's when it is GRAD_RHO. The perturbations as in :func:`cdfbench.sim.rollout.
+    grad rho's when it is GRAD_RHO, or MPC-CBF's (the model record ``mpc``; status 5 when
+    a solve stops short) when it is MPC_KIND. The perturbations as in :func:`cdfbench.sim.rollout.
     rollout`: ``noise`` and ``disturbance`` have a row per step, or none (off)."""
     car = sim[CAR] > 0.0  # a heading law drives the plant: the car's, or the bicycle's
     bike = sim[BIKE] > 0.0
@@ -114,6 +122,8 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturban
     u = np.empty(m)
     plane = np.empty(n)
     seen, rates = np.empty(x0.size), np.empty(x0.size)
+    mpc_work = make_work(mpc)  # MPC-CBF's plan and scratch (tiny for the other laws)
+    next_solve, held, has_held = -np.inf, np.zeros(m), False  # its input, held a period
     period, delay, gain = int(sim[PERIOD]), int(sim[DELAY]), sim[GAIN]
     n_applied = 2 if car else m  # the plant's inputs: (v, omega) for the car
     history = np.zeros((delay + 1, n_applied))  # the last controls, for the delay
@@ -219,6 +229,25 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturban
                         flags[k % tail] = 1.0
                     for i in range(m):
                         u[i] = min(max(cbf_w[i], lo[i]), hi[i])
+            elif kind == MPC_KIND:  # as baselines.mpc_cbf.MPCCBF.control with mpc_exact
+                now = k * dt
+                if law[MPC_ETA] > 0.0 and math.sqrt(dist) <= law[MPC_ETA]:
+                    lqr_control(plane, target, K, u_eq, lo, hi, u)
+                elif has_held and now < next_solve - 1e-9:
+                    for i in range(m):
+                        u[i] = held[i]
+                else:
+                    outcome, _, _ = mpc_cbf_solve(plane, mpc, mpc_work, u)
+                    if outcome != MPC_SOLVED and outcome != MPC_INFEASIBLE:
+                        status = 5  # the solver stopped short: the one-at-a-time path
+                        break
+                    if outcome == MPC_INFEASIBLE:
+                        infeasible += 1
+                        flags[k % tail] = 1.0
+                    for i in range(m):
+                        u[i] = min(max(u[i], lo[i]), hi[i])
+                        held[i] = u[i]
+                    has_held, next_solve = True, now + law[MPC_PERIOD]
             elif kind >= NOMINAL:  # as baselines.closed_form.ClosedFormController.control
                 closed_form_control(plane, law, obs, target, K, u_eq, lo, hi, u)
             elif kind == GRAD_RHO:  # as baselines.density_gradient.DensityGradient.control
@@ -308,13 +337,26 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturban
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturbance, status,
-           steps, infeasible, min_clear, length, effort, final, tails):  # fmt: skip
+def _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, disturbance,
+           status, steps, infeasible, min_clear, length, effort, final, tails):  # fmt: skip
     for j in prange(X0.shape[0]):
         st, k, inf, mc, pl, ef = _one(X0[j], sim, prm, law, obs, target, P, K, u_eq, C, lo, hi,
-                                      noise[j], disturbance[j], final[j], tails[j])  # fmt: skip
+                                      mpc, noise[j], disturbance[j], final[j],
+                                      tails[j])  # fmt: skip
         status[j], steps[j], infeasible[j], min_clear[j] = st, k, inf, mc
         length[j], effort[j] = pl, ef
+
+
+_NO_MPC = []
+
+
+def _no_mpc():
+    """A one-step, no-obstacle MPC model: the record the other laws pass (numba types it)."""
+    if not _NO_MPC:
+        one, none = np.ones((1, 1)), np.zeros(1)
+        _NO_MPC.append(make_model(one, one, one, one, one, one, none, none, none, none, one,
+                                  none, np.zeros((0, 1)), np.zeros(0), 0.5, 1.0))  # fmt: skip
+    return _NO_MPC[0]
 
 
 def _streams(scenario, B: int, start_indices) -> tuple[np.ndarray, np.ndarray]:
@@ -367,7 +409,22 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     X0 = np.ascontiguousarray(np.asarray(x0s, dtype=float).reshape(-1, scenario.system.n_x))
     B = X0.shape[0]
     controller.reset(scenario.as_modelled())
-    if isinstance(qp, HOCBF):
+    mpc = _no_mpc()
+    if isinstance(qp, MPCCBF):
+        if qp.solver != MPC_EXACT or qp.fallback != "relaxed" or not qp._compiled_rows:
+            raise CdfbenchError(
+                f"the batched path runs MPC-CBF with {MPC_EXACT}, the 'relaxed' fallback and "
+                "circle obstacles only"
+            )
+        design = qp.system
+        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))
+        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
+        prm = np.zeros(GAMMA_C + 1)
+        prm[CODE] = system_code(design)
+        law = np.array([MPC_KIND, qp.eta, qp.period])
+        target, P, K, u_eq = qp.target, np.zeros((1, 1)), np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
+        C, lo, hi, mpc = np.zeros((1, 1)), qp.u_min, qp.u_max, qp._model
+    elif isinstance(qp, HOCBF):
         design = qp.system
         centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
@@ -445,8 +502,8 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     final = np.empty_like(X0)
     tails = np.empty((B, 3))
     start = time.perf_counter()
-    _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, noise, disturbance, status,
-           steps, infeasible, min_clear, length, effort, final, tails)  # fmt: skip
+    _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, disturbance,
+           status, steps, infeasible, min_clear, length, effort, final, tails)  # fmt: skip
     wall = time.perf_counter() - start
     names = np.array(STATUS)[status]
     return {

@@ -131,8 +131,8 @@ def _holds(qp, w):
     """Whether every row and bound holds at w (within FEASIBILITY_TOL)."""
     n_rows, n = qp.C.shape[0], w.size
     for index in range(n_rows + 2 * n):
-        if _excess(qp, index, w) > FEASIBILITY_TOL * (1.0 + abs(_rhs(qp, index))):
-            return False
+        if not _excess(qp, index, w) <= FEASIBILITY_TOL * (1.0 + abs(_rhs(qp, index))):
+            return False  # violated, or NaN
     return True
 
 
@@ -146,8 +146,8 @@ def _on_warm_rows(qp, work, k):
     M, S, lam, w, row = work.J, work.R, work.lam, work.w, work.row
     for a in range(k):
         index = work.warm[a]
-        if not 0 <= index < n_index:
-            return False
+        if not (0 <= index < n_index and math.isfinite(_rhs(qp, index))):
+            return False  # no such row, or an absent (infinite) bound
         _row(qp, index, row)
         for j in range(n):
             v = 0.0
@@ -178,8 +178,8 @@ def _on_warm_rows(qp, work, k):
         for c in range(a + 1, k):
             v -= S[c, a] * lam[c]
         lam[a] = v / S[a, a]
-        if lam[a] < -FEASIBILITY_TOL:
-            return False
+        if not lam[a] >= -FEASIBILITY_TOL:
+            return False  # a multiplier of the wrong sign, or NaN
     for j in range(n):  # w -= J0 (M^T lam)
         v = 0.0
         for a in range(k):

@@ -60,7 +60,7 @@ def grid_solvers(solvers, *, quick: bool = False, qpsolvers_only: bool = False):
 def write_default_basins(
     reports_dir, jobs: int, fast: bool = True, log=_stderr, formats=("png",), dpi: int = 150
 ) -> Path:
-    """The default report's basin maps, 30 x 30 (MPC-CBF 12 x 12), of the study's
+    """The default report's basin maps, 30 x 30, of the study's
     controllers where the study runs them (M6): the Duffing scene, random field 0, field 0
     for the car facing the goal and at random headings, and field 0 for the double
     integrator (starts at rest)."""

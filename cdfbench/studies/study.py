@@ -44,9 +44,9 @@ SYSTEMS = (
     "double_integrator",  # the same kind of fields, circles on the position, starts at rest
 )
 # a smaller sample per study size, as fractions of the fields, starts, training fields and
-# training starts: the double integrator's MPC-CBF runs one start at a time (decision Y9),
-# the bicycle fits the default run's budget at half the fields and starts (BI3)
-SMALL_SAMPLE = {"double_integrator": (0.2, 0.5, 0.3, 0.4), "bicycle": (0.3, 0.5, 0.3, 0.5)}
+# training starts: the bicycle fits the default run's budget at part of the fields and
+# starts (BI3)
+SMALL_SAMPLE = {"bicycle": (0.3, 0.5, 0.3, 0.5)}
 
 
 def default_controllers() -> list[str]:
