@@ -13,6 +13,7 @@ import numpy as np
 import qpsolvers
 from numba import njit
 
+from baselines.mpc_cbf_law import mpc_cbf_solve
 from cdfbench.controllers import QPCDF, make_controller
 from cdfbench.sim.rollout import rollout
 from cdfbench.solvers.cdf_exact import solve_cdf_exact
@@ -119,6 +120,92 @@ def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200
             start = time.perf_counter_ns()
             for _ in range(inner):
                 way(x)
+            samples[name].append((time.perf_counter_ns() - start) * 1e-9 / inner)
+    return {name: float(np.median(v)) for name, v in samples.items()}
+
+
+@njit(cache=True)
+def _mpc_solves(x, model, work, plan, warm, n_warm, u, repeat):
+    """``repeat`` compiled MPC-CBF solves at x, each from the same plan and warm rows."""
+    for _ in range(repeat):
+        work.plan[:, :] = plan
+        work.state[0] = 1.0
+        work.solver.warm[: warm.size] = warm
+        work.solver.warm_count[0] = n_warm
+        mpc_cbf_solve(x, model, work, u)
+
+
+def mpc_solve_states(system: str = "single_integrator", count: int = 200) -> tuple:
+    """The scenario (random field 0) and ``count`` MPC-CBF solves of its mpc_exact rollouts
+    from every start: (state, plan, warm rows) as each solve found them."""
+    scenario = _random_field(system)
+    records = []
+    for x0 in scenario.initial_states:
+        ctrl = make_controller("mpc_cbf", scenario, solver="mpc_exact")
+        solve = ctrl._exact_step
+
+        def spy(t, x, c=ctrl, solve=solve):
+            w = c._work
+            if w.state[0] > 0:  # a solve with a plan: a rollout's usual one
+                count = int(w.solver.warm_count[0])
+                records.append((x.copy(), w.plan.copy(), w.solver.warm[:count].copy()))
+            return solve(t, x)
+
+        ctrl._exact_step = spy
+        rollout(scenario, ctrl, x0)
+    idx = np.linspace(0, len(records) - 1, min(count, len(records))).astype(int)
+    return scenario, [records[i] for i in idx]
+
+
+def time_mpc_solve(system: str = "single_integrator", count: int = 200, inner: int = 5,
+                   compiled_inner: int = 50) -> dict:  # fmt: skip
+    """Median seconds per MPC-CBF solve (N = 8) at the solves of its own rollouts on random
+    field 0, each way from the same plan (and, for mpc_exact, the same warm rows): the
+    compiled solve (rows and QP) in a compiled loop, warm and cold, ``control()`` from
+    Python with mpc_exact and through qpsolvers' backends; the ways take turns per state."""
+    scenario, records = mpc_solve_states(system, count)
+    exact = make_controller("mpc_cbf", scenario, solver="mpc_exact")
+    exact.reset(scenario)
+    model, work, u = exact._model, exact._work, np.empty(exact.n_u)
+    none = np.zeros(0, dtype=np.int64)
+
+    def from_python(c, x, plan, warm):
+        c._held = None
+        if c.solver == "mpc_exact":
+            c._work.plan[:] = plan
+            c._work.state[0] = 1.0
+            c._work.solver.warm[: warm.size] = warm
+            c._work.solver.warm_count[0] = warm.size
+        c._plan = plan
+        c.control(0.0, x)
+
+    ways = {
+        "compiled solve, warm": lambda x, plan, warm, r: _mpc_solves(x, model, work, plan, warm,
+                                                                    warm.size, u, r),
+        "compiled solve, cold": lambda x, plan, warm, r: _mpc_solves(x, model, work, plan, none,
+                                                                    0, u, r),
+    }  # fmt: skip
+    python = {}
+    for solver in ("mpc_exact", "daqp", "piqp", "clarabel", "osqp"):
+        if solver == "mpc_exact" or solver in qpsolvers.available_solvers:
+            c = make_controller("mpc_cbf", scenario, solver=solver)
+            c.reset(scenario)
+            python[f"control(), {solver}"] = lambda x, plan, warm, c=c: from_python(c, x, plan,
+                                                                                   warm)
+    for way in ways.values():
+        way(*records[0], 2)
+    for way in python.values():
+        way(*records[0])
+    samples = {name: [] for name in [*ways, *python]}
+    for x, plan, warm in records:
+        for name, way in ways.items():
+            start = time.perf_counter_ns()
+            way(x, plan, warm, compiled_inner)
+            samples[name].append((time.perf_counter_ns() - start) * 1e-9 / compiled_inner)
+        for name, way in python.items():
+            start = time.perf_counter_ns()
+            for _ in range(inner):
+                way(x, plan, warm)
             samples[name].append((time.perf_counter_ns() - start) * 1e-9 / inner)
     return {name: float(np.median(v)) for name, v in samples.items()}
 
@@ -335,6 +422,23 @@ def perf_report() -> str:
     bare = steps[BARE]
     lines.append(f"  ratio whole compiled step / bare solve: {steps[COMPILED] / bare:.1f}")
     lines.append(f"  ratio control() from Python / bare solve: {fast / bare:.1f}")
+    lines.append("")
+    mpc = time_mpc_solve()
+    lines.append(
+        "MPC-CBF solve (N = 8, T = 0.2 s) at the solves of its rollouts on random field 0, "
+        "single_integrator"
+    )
+    lines.append(
+        "(median over 200 solves, each way from the same plan; compiled: 50 in a loop, from "
+        "Python: 5; the ways taking turns):"
+    )
+    warm = mpc["compiled solve, warm"]
+    for name, seconds in sorted(mpc.items(), key=lambda kv: kv[1]):
+        lines.append(f"  {name:<42} {seconds * 1e6:9.2f} us   {seconds / warm:7.2f} x compiled")
+    for other in ("piqp", "daqp"):
+        if f"control(), {other}" in mpc:
+            ratio = mpc[f"control(), {other}"] / mpc["control(), mpc_exact"]
+            lines.append(f"  ratio control() {other} via qpsolvers / mpc_exact: {ratio:.1f}")
     lines.append("")
     lines.append(
         f"Batched QP-CDF rollouts, 2-D single integrator, random field ({os.cpu_count()} cores):"

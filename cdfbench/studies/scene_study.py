@@ -30,10 +30,10 @@ SWEEPS = {
     "poisson_forest": ("intensity", (0.05, 0.1, 0.2, 0.3, 0.4)),
     "corridor": ("gap", (0.8, 1.0, 1.5, 2.0, 3.0)),
 }
-# the study's default controllers that have a batched path on the plane (MPC-CBF runs one
-# start at a time: --controllers adds it), and the planner's reference row (decision V6)
-CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "clf_cbf_qp_rotated", "apf", "nav_fn", "grad_rho",
-               "nominal", "planner")  # fmt: skip
+# the study's default controllers that have a batched path on the plane (MPC-CBF since it is
+# compiled, P2), and the planner's reference row (decision V6)
+CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "clf_cbf_qp_rotated", "mpc_cbf", "apf", "nav_fn",
+               "grad_rho", "nominal", "planner")  # fmt: skip
 FIELDS, STARTS = 10, 10  # per class, the command's default
 RUN_FIELDS, RUN_STARTS = 6, 5  # the default run's: 19 s of its budget (decision SC6)
 QUICK_FIELDS, QUICK_STARTS = 2, 3

@@ -57,7 +57,7 @@ def default_controllers() -> list[str]:
 
 def default_only_on() -> dict[str, tuple[str, ...]]:
     """Where a default controller runs in the default study, when not on every system it
-    applies to (its ``spec.study_systems``; MPC-CBF: its authors' system, decision Y10)."""
+    applies to (its ``spec.study_systems``)."""
     specs = {n: spec_of(n) for n in default_controllers()}
     return {n: spec.study_systems for n, spec in specs.items() if spec.study_systems}
 

@@ -40,6 +40,7 @@ SYSTEMS.update(
 CELLS = (
     [("qp_cdf", s) for s in ["cdf_exact", *SOLVERS]]
     + [("clf_cbf_qp", s) for s in ["cbf_exact", *SOLVERS]]
+    + [("mpc_cbf", s) for s in ["mpc_exact", *SOLVERS]]
     + [("grad_rho", None)]
 )
 
@@ -75,5 +76,10 @@ def test_step(benchmark, system, controller, solver):
     xs = states(scenario)
     ctrl.control(0.0, xs[0])
     benchmark.group = f"step-{system}"
-    counter = iter(range(10**9))
-    benchmark(lambda: ctrl.control(0.0, xs[next(counter) % len(xs)]))
+    counter = iter(range(1, 10**9))
+
+    def step():  # 10 s apart: a sampled controller (MPC-CBF) solves at every call
+        i = next(counter)
+        ctrl.control(10.0 * i, xs[i % len(xs)])
+
+    benchmark(step)
