@@ -252,7 +252,8 @@ class MPCCBF(QPController):
 
     def control(self, t, x):
         x = self.check_state(x, self.system.n_x)
-        if self.eta > 0 and np.linalg.norm(x - self.target) <= self.eta:
+        e = x - self.target
+        if self.eta > 0 and math.sqrt(e @ e) <= self.eta:  # np.linalg.norm's arithmetic
             return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver, mode="local")
         if self._held is not None and t < self._next_solve - 1e-9:
             start = time.perf_counter_ns()
@@ -308,7 +309,9 @@ class MPCCBF(QPController):
         infeasible = outcome == INFEASIBLE
         if self.strict and infeasible:
             problem, _ = self.build_qp(t, x)
-            raise InfeasibleQP(problem, t, x, f"{self.name} QP infeasible (least slack {slack:.3g})")
+            raise InfeasibleQP(
+                problem, t, x, f"{self.name} QP infeasible (least slack {slack:.3g})"
+            )
         if outcome == FAILED:
             message, relaxed_u = f"{EXACT}: neither the QP nor the relaxed QP solved, u = 0", None
         elif infeasible:

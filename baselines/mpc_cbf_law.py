@@ -92,8 +92,16 @@ def make_work(model):
     lb[:nv], ub[:nv] = model.lb, model.ub
     relaxed = DenseQP(model.J0_relaxed, np.zeros(nv + n_cbf), np.zeros((n_cbf, nv + n_cbf)),
                       qp.d, lb, ub)  # fmt: skip
-    return MPCWork(np.zeros((N, m)), np.zeros(1), np.zeros((N + 1, n)), np.zeros((N + 1, n)),
-                   qp, relaxed, _solver_arrays(nv, 2 * nv), _solver_arrays(nv + n_cbf, 0))
+    return MPCWork(
+        np.zeros((N, m)),
+        np.zeros(1),
+        np.zeros((N + 1, n)),
+        np.zeros((N + 1, n)),
+        qp,
+        relaxed,
+        _solver_arrays(nv, 2 * nv),
+        _solver_arrays(nv + n_cbf, 0),
+    )
 
 
 @njit(cache=True, error_model="numpy")
@@ -340,5 +348,5 @@ def handle_solve_rows(handle, u):
 
 
 __all__ = ["FAILED", "INFEASIBLE", "MPCHandle", "MPCModel", "MPCWork", "SOLVED",
-           "SOLVER_ERROR", "handle_solve_rows", "handle_step", "make_model", "make_work", "new_handle",
-           "mpc_cbf_rows", "mpc_cbf_solve", "solve_rows", "violation"]  # fmt: skip
+           "SOLVER_ERROR", "handle_solve_rows", "handle_step", "make_model", "make_work",
+           "mpc_cbf_rows", "mpc_cbf_solve", "new_handle", "solve_rows", "violation"]  # fmt: skip

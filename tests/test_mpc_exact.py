@@ -104,9 +104,10 @@ def test_mpc_exact_solves_the_qpsolvers_problem(x, expected):
 
 
 def test_mpc_exact_equals_the_libraries_along_rollouts():
-    """On random fields of both integrators, at every 10th state of a rollout: the same
-    status as piqp and the solution (or the relaxed one) of quadprog and daqp to 1e-8."""
-    statuses = set()
+    """On random fields of both integrators, at every 10th state of a rollout, linearised
+    along the LQR's rollout or along a given plan: the solution (or the relaxed one) of
+    quadprog and daqp to 1e-8."""
+    statuses, rng = set(), np.random.default_rng(3)
     for system in ("single_integrator", "double_integrator"):
         scene = random_scenarios(100, n_fields=1, n_starts=2, systems=(system,))[0]
         exact = make_controller("mpc_cbf", scene, solver="mpc_exact")
@@ -116,9 +117,13 @@ def test_mpc_exact_equals_the_libraries_along_rollouts():
         reference.reset(scene)
         for x0 in scene.initial_states:
             traj = rollout(scene, make_controller("mpc_cbf", scene, solver="mpc_exact"), x0)
-            for x in traj.x[:-1:10]:
+            for j, x in enumerate(traj.x[:-1:10]):
                 fresh(exact)
                 fresh(reference)
+                if j % 2:  # linearised along a given plan (shifted by a period), not the LQR's
+                    plan = rng.uniform(-2.0, 2.0, size=(exact.horizon, exact.n_u))
+                    exact._work.plan[:], exact._work.state[0] = plan, 1.0
+                    reference._plan = plan
                 _, info = exact.control(0.0, x)
                 statuses.add(info.qp_status.value)
                 problem, rows = reference.build_qp(0.0, x)

@@ -69,7 +69,9 @@ def test_the_tables_read_from_the_specs_hold_the_values_the_studies_ran_with():
     assert batched == {"clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf", "grad_rho", "apf", "nav_fn",
                        "nominal", "planner"}  # fmt: skip
     assert runs_batched("qp_cdf", "cdf_exact", field) and not runs_batched("qp_cdf", "piqp", field)
-    assert runs_batched("mpc_cbf", "mpc_exact", field) and not runs_batched("mpc_cbf", "piqp", field)
+    assert runs_batched("mpc_cbf", "mpc_exact", field) and not runs_batched(
+        "mpc_cbf", "piqp", field
+    )
 
 
 def test_the_registry_imports_no_baseline_until_one_is_read():

@@ -38,6 +38,7 @@ PATH_POINTS = 400  # points kept of each run's path for the report's figures
 SOLVER_PACKAGES = {
     "cdf_exact": "numba",  # QP-CDF's own solver, compiled by numba
     "cbf_exact": "numba",  # CLF-CBF-QP's own solver, compiled by numba
+    "mpc_exact": "numba",  # MPC-CBF's own solver, compiled by numba
     "piqp": "piqp",
     "osqp": "osqp",
     "clarabel": "clarabel",
@@ -85,7 +86,8 @@ class Cell:
 
 
 def own_solvers() -> list[str]:
-    """Solvers that controllers bring themselves (QP-CDF's exact solver)."""
+    """Solvers that controllers bring themselves (QP-CDF's, CLF-CBF-QP's and MPC-CBF's
+    exact solvers)."""
     return sorted({s for cls in CONTROLLERS.values() for s in getattr(cls, "extra_solvers", ())})
 
 

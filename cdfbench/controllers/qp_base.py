@@ -194,6 +194,7 @@ class QPController(Controller):
         return np.zeros(self.n_u)
 
     def _finish(self, u) -> np.ndarray:
-        u = np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)
+        # np.clip's values, at a third of its cost on a 2-vector
+        u = np.minimum(np.maximum(np.asarray(u, dtype=float), self.u_min), self.u_max)
         self._previous_u = u
         return u

@@ -422,7 +422,12 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
         prm = np.zeros(GAMMA_C + 1)
         prm[CODE] = system_code(design)
         law = np.array([MPC_KIND, qp.eta, qp.period])
-        target, P, K, u_eq = qp.target, np.zeros((1, 1)), np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
+        target, P, K, u_eq = (
+            qp.target,
+            np.zeros((1, 1)),
+            np.ascontiguousarray(qp.lqr.K),
+            qp.lqr.u_eq,
+        )
         C, lo, hi, mpc = np.zeros((1, 1)), qp.u_min, qp.u_max, qp._model
     elif isinstance(qp, HOCBF):
         design = qp.system

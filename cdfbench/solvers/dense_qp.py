@@ -228,7 +228,7 @@ def solve_dense_qp(qp, work):
             J[i, j] = J0[i, j]
             R[i, j] = 0.0
     na = 0
-    for iteration in range(10 * (n + n_index) + 10):
+    for _ in range(10 * (n + n_index) + 10):  # an iteration limit, never met in the tests
         p, worst = -1, 0.0  # the row to add: a violated warm row first, else the worst
         for pass_ in range(2):
             for idx in range(n_warm if pass_ == 0 else n_index):

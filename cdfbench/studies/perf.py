@@ -190,8 +190,9 @@ def time_mpc_solve(system: str = "single_integrator", count: int = 200, inner: i
         if solver == "mpc_exact" or solver in qpsolvers.available_solvers:
             c = make_controller("mpc_cbf", scenario, solver=solver)
             c.reset(scenario)
-            python[f"control(), {solver}"] = lambda x, plan, warm, c=c: from_python(c, x, plan,
-                                                                                   warm)
+            python[f"control(), {solver}"] = lambda x, plan, warm, c=c: from_python(
+                c, x, plan, warm
+            )
     for way in ways.values():
         way(*records[0], 2)
     for way in python.values():
