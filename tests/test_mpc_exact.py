@@ -39,6 +39,7 @@ def test_dense_qp_matches_quadprog_and_daqp(feasible):
     for _ in range(300):
         H, q, C, d, lb, ub = random_qp(rng, feasible)
         status, w, active, lam = solve_dense(H, q, C, d, lb, ub)
+        assert status in outcomes  # never the iteration limit on these
         outcomes[status] += 1
         for solver in ("quadprog", "daqp"):
             ref = qpsolvers.solve_qp(H, q, C if d.size else None, d if d.size else None, lb=lb,

@@ -276,6 +276,8 @@ def solve_dense_qp(qp, work):
             if t1 == np.inf and t2 == np.inf:
                 return INFEASIBLE, na
             if t2 == np.inf:  # a step in the dual only, then drop row l
+                if l < 0:
+                    return ITERATION_LIMIT, na  # no row to drop: an invariant broken
                 for j in range(na):
                     lam[j] -= t1 * r[j]
                 lam[na] += t1
@@ -297,6 +299,8 @@ def solve_dense_qp(qp, work):
                 active[na] = p
                 na += 1
                 break
+            if l < 0:
+                return ITERATION_LIMIT, na  # no row to drop: an invariant broken
             na = _drop(work, na, l)  # a partial step: drop l, try p again
             slack = -_excess(qp, p, w)
             if slack >= 0.0:  # p became satisfied along the way

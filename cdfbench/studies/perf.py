@@ -18,6 +18,7 @@ from cdfbench.controllers import QPCDF, make_controller
 from cdfbench.sim.rollout import rollout
 from cdfbench.solvers.cdf_exact import solve_cdf_exact
 from cdfbench.solvers.cdf_step import qp_cdf_control
+from cdfbench.studies.perf_casadi import casadi_lines
 
 BARE, COMPILED, PYTHON = (
     "exact solve alone, compiled loop",
@@ -136,8 +137,9 @@ def _mpc_solves(x, model, work, plan, warm, n_warm, u, repeat):
 
 
 def mpc_solve_states(system: str = "single_integrator", count: int = 200) -> tuple:
-    """The scenario (random field 0) and ``count`` MPC-CBF solves of its mpc_exact rollouts
-    from every start: (state, plan, warm rows) as each solve found them."""
+    """The scenario (random field 0) and at most ``count`` MPC-CBF solves of its mpc_exact
+    rollouts from every start (evenly spaced; all of them when fewer): (state, plan, warm
+    rows) as each solve found them."""
     scenario = _random_field(system)
     records = []
     for x0 in scenario.initial_states:
@@ -158,12 +160,13 @@ def mpc_solve_states(system: str = "single_integrator", count: int = 200) -> tup
 
 
 def time_mpc_solve(system: str = "single_integrator", count: int = 200, inner: int = 5,
-                   compiled_inner: int = 50) -> dict:  # fmt: skip
+                   compiled_inner: int = 50, solves=None) -> dict:  # fmt: skip
     """Median seconds per MPC-CBF solve (N = 8) at the solves of its own rollouts on random
     field 0, each way from the same plan (and, for mpc_exact, the same warm rows): the
     compiled solve (rows and QP) in a compiled loop, warm and cold, ``control()`` from
-    Python with mpc_exact and through qpsolvers' backends; the ways take turns per state."""
-    scenario, records = mpc_solve_states(system, count)
+    Python with mpc_exact and through qpsolvers' backends; the ways take turns per state.
+    ``solves``: :func:`mpc_solve_states`' answer, if already drawn."""
+    scenario, records = solves or mpc_solve_states(system, count)
     exact = make_controller("mpc_cbf", scenario, solver="mpc_exact")
     exact.reset(scenario)
     model, work, u = exact._model, exact._work, np.empty(exact.n_u)
@@ -424,14 +427,15 @@ def perf_report() -> str:
     lines.append(f"  ratio whole compiled step / bare solve: {steps[COMPILED] / bare:.1f}")
     lines.append(f"  ratio control() from Python / bare solve: {fast / bare:.1f}")
     lines.append("")
-    mpc = time_mpc_solve()
+    solves = mpc_solve_states()
+    mpc = time_mpc_solve(solves=solves)
     lines.append(
         "MPC-CBF solve (N = 8, T = 0.2 s) at the solves of its rollouts on random field 0, "
         "single_integrator"
     )
     lines.append(
-        "(median over 200 solves, each way from the same plan; compiled: 50 in a loop, from "
-        "Python: 5; the ways taking turns):"
+        f"(median over {len(solves[1])} solves, each way from the same plan; compiled: 50 in a "
+        "loop, from Python: 5; the ways taking turns):"
     )
     warm = mpc["compiled solve, warm"]
     for name, seconds in sorted(mpc.items(), key=lambda kv: kv[1]):
@@ -440,6 +444,8 @@ def perf_report() -> str:
         if f"control(), {other}" in mpc:
             ratio = mpc[f"control(), {other}"] / mpc["control(), mpc_exact"]
             lines.append(f"  ratio control() {other} via qpsolvers / mpc_exact: {ratio:.1f}")
+    lines.append("")
+    lines += casadi_lines(*solves)
     lines.append("")
     lines.append(
         f"Batched QP-CDF rollouts, 2-D single integrator, random field ({os.cpu_count()} cores):"
