@@ -299,7 +299,7 @@ class MPCCBF(QPController):
             build, start = (mid - start) * 1e-9, mid
             outcome, slack, violation = handle_solve_rows(self._handle, u)
         solve = (time.perf_counter_ns() - start) * 1e-9
-        has_plan = work.state[0] > 0
+        plan_before, has_plan = self._plan, work.state[0] > 0
         self._plan = work.plan.copy() if has_plan else None
         self.last_solution = None if outcome == FAILED else self._plan.reshape(-1)
         record = {"barrier_min": barrier_min if self.scenario.grown_obstacles else math.nan}
@@ -307,17 +307,21 @@ class MPCCBF(QPController):
             info = StepInfo(QPStatus.OPTIMAL, EXACT, build, solve, violation=violation, **record)
             return self._finish(u), info
         infeasible = outcome == INFEASIBLE
-        if self.strict and infeasible:
+        if self.strict and infeasible:  # the QP that was solved: linearised along the old plan
+            self._plan = plan_before
             problem, _ = self.build_qp(t, x)
-            raise InfeasibleQP(
-                problem, t, x, f"{self.name} QP infeasible (least slack {slack:.3g})"
-            )
+            message = f"{self.name} QP infeasible (least slack {slack:.3g})"
+            raise InfeasibleQP(problem, t, x, message)
         if outcome == FAILED:
             message, relaxed_u = f"{EXACT}: neither the QP nor the relaxed QP solved, u = 0", None
         elif infeasible:
             message, relaxed_u = f"infeasible, least slack {slack:.3g}", u
         else:
-            message, relaxed_u = f"{EXACT}: iteration limit; the relaxed QP's solution", u
+            message = (
+                f"{EXACT}: no solution (the iteration limit, or infeasible with a least "
+                f"slack of {slack:.3g}: a failure on a feasible QP); the relaxed QP's"
+            )
+            relaxed_u = u
         u = self.fallback_control(x, relaxed_u)
         status = QPStatus.INFEASIBLE if infeasible else QPStatus.SOLVER_ERROR
         return self._finish(u), StepInfo(status, EXACT, build, solve, relaxation=slack,

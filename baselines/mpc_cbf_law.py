@@ -3,8 +3,8 @@ circle and sphere obstacles, built and solved in numba, for ``control()`` and th
 rollouts alike.
 
 The QP is the one :meth:`baselines.mpc_cbf.MPCCBF.build_qp` poses (the same linearisation
-points, rows and cost), with the input box as rows, solved by the dual active-set method of
-:mod:`cdfbench.solvers.dense_qp` warm started from the last solve's active rows; when it
+points, rows and cost; the input box as the solver's bounds), solved by the dual active-set
+method of :mod:`cdfbench.solvers.dense_qp` warm started from the last solve's active rows; when it
 has no solution, the relaxed QP of :func:`cdfbench.solvers.qp.relax_rows` (a slack on every
 CBF row, cost W sigma^2) is solved the same way. Two records carry everything: the model
 (fixed per scenario) and the work arrays (scratch and the plan, per trajectory).
@@ -28,6 +28,7 @@ from cdfbench.solvers.dense_qp import (
 )
 
 SOLVED, INFEASIBLE, SOLVER_ERROR, FAILED = 0, 1, 2, 3  # what mpc_cbf_solve returns
+INFEASIBLE_SLACK = 1e-7  # relative: a least slack above it is an infeasible QP (qp_base's)
 
 MPCModel = namedtuple(
     "MPCModel",
@@ -225,8 +226,9 @@ def mpc_cbf_solve(x, model, work, u):
 
     Returns:
         (outcome, largest slack, smallest barrier at x): the outcome SOLVED, INFEASIBLE
-        (u from the relaxed QP), SOLVER_ERROR (the QP's solver stopped; u from the relaxed
-        QP) or FAILED (neither solved; u = 0, the plan kept); the slack 0 if solved, NaN
+        (u from the relaxed QP, whose least slack exceeds INFEASIBLE_SLACK), SOLVER_ERROR
+        (the solver stopped, or proved infeasible a QP whose least slack is ~0; u from the
+        relaxed QP) or FAILED (neither solved; u = 0, the plan kept); the slack 0 if solved, NaN
         if failed.
     """
     barrier_min = mpc_cbf_rows(x, model, work)
@@ -280,10 +282,14 @@ def solve_rows(work, u):
                 u[j] = 0.0
             return FAILED, np.nan
         solution = work.solver_relaxed.w
-        slack = 0.0
+        slack, scale = 0.0, 0.0
         for s in range(nv, solution.size):
             slack = max(slack, solution[s])
-        outcome = INFEASIBLE if status == 1 else SOLVER_ERROR
+        for row in range(work.qp.d.size):
+            scale = max(scale, abs(work.qp.d[row]))
+        # as QPController.solve_step tells them: infeasible when the least slack is not ~0
+        infeasible = status == 1 and slack > INFEASIBLE_SLACK * (1.0 + scale)
+        outcome = INFEASIBLE if infeasible else SOLVER_ERROR
     for k in range(N):
         for j in range(m):
             work.plan[k, j] = solution[k * m + j]

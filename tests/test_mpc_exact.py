@@ -106,8 +106,8 @@ def test_mpc_exact_solves_the_qpsolvers_problem(x, expected):
 
 def test_mpc_exact_equals_the_libraries_along_rollouts():
     """On random fields of both integrators, at every 10th state of a rollout, linearised
-    along the LQR's rollout or along a given plan: the solution (or the relaxed one) of
-    quadprog and daqp to 1e-8."""
+    along the LQR's rollout or along a given plan: the status of qpsolvers' path (piqp) and
+    the solution (or the relaxed one) of quadprog and daqp to 1e-8."""
     statuses, rng = set(), np.random.default_rng(3)
     for system in ("single_integrator", "double_integrator"):
         scene = random_scenarios(100, n_fields=1, n_starts=2, systems=(system,))[0]
@@ -116,6 +116,7 @@ def test_mpc_exact_equals_the_libraries_along_rollouts():
         exact.eta = 0.0  # a QP at every state
         reference = make_controller("mpc_cbf", scene, solver="piqp")
         reference.reset(scene)
+        reference.eta = 0.0
         for x0 in scene.initial_states:
             traj = rollout(scene, make_controller("mpc_cbf", scene, solver="mpc_exact"), x0)
             for j, x in enumerate(traj.x[:-1:10]):
@@ -127,7 +128,9 @@ def test_mpc_exact_equals_the_libraries_along_rollouts():
                     reference._plan = plan
                 _, info = exact.control(0.0, x)
                 statuses.add(info.qp_status.value)
-                problem, rows = reference.build_qp(0.0, x)
+                problem, rows = reference.build_qp(0.0, x)  # before control() moves its plan
+                _, theirs = reference.control(0.0, x)  # qpsolvers' path tells the status too
+                assert theirs.qp_status == info.qp_status
                 relaxed = info.qp_status.value != "optimal"
                 if relaxed:
                     problem = relax_rows(problem, rows, reference.relax_weight)
@@ -136,6 +139,49 @@ def test_mpc_exact_equals_the_libraries_along_rollouts():
                     theirs = solve(problem, solver)
                     assert np.max(np.abs(mine - theirs.x)) <= 1e-8 * (1 + np.abs(theirs.x).max())
     assert statuses == {"optimal", "infeasible"}  # both paths exercised
+
+
+def test_warm_started_solves_equal_quadprog():
+    """The solves of a rollout as they happen (the plan shifted, the last active rows moved
+    one period on, tried as the active set): each equals quadprog's solution of the same QP,
+    and the warm start is exercised (its KKT shortcut taken at most solves)."""
+    from cdfbench.studies.perf import mpc_solve_states
+
+    scene, records = mpc_solve_states("single_integrator", 60)
+    exact = make_controller("mpc_cbf", scene, solver="mpc_exact")
+    exact.reset(scene)
+    reference = make_controller("mpc_cbf", scene, solver="piqp")
+    reference.reset(scene)
+    work, warm_hits = exact._work, 0
+    for x, plan, warm in records:
+        work.plan[:], work.state[0] = plan, 1.0
+        work.solver.warm[: warm.size], work.solver.warm_count[0] = warm, warm.size
+        exact._held = None
+        _, info = exact.control(0.0, x)
+        assert info.qp_status.value == "optimal"
+        reference._plan = plan
+        problem, _ = reference.build_qp(0.0, x)
+        theirs = solve(problem, "quadprog")
+        assert np.max(np.abs(work.solver.w - theirs.x)) <= 1e-8 * (1 + np.abs(theirs.x).max())
+        moved = set(work.solver.active[: int(work.solver.warm_count[0])].tolist())
+        warm_hits += moved == set(warm_rows_after_shift(warm, exact))
+    assert len(records) > 30 and warm_hits > len(records) / 2
+
+
+def warm_rows_after_shift(warm, controller):
+    """The rows the law's warm start tries: ``warm`` moved one period on."""
+    N, m = controller.horizon, controller.n_u
+    n_cbf = controller._work.qp.C.shape[0]
+    rows = []
+    for row in warm:
+        block, k, width = (
+            (row - row % N, row % N, 1)
+            if row < n_cbf
+            else (n_cbf + (row - n_cbf) % (2 * m), (row - n_cbf) // (2 * m), 2 * m)
+        )
+        rows += [block + (k - 1) * width] if k > 0 else []
+        rows += [block + k * width] if k == N - 1 else []
+    return rows
 
 
 @pytest.mark.parametrize("system", ["single_integrator", "double_integrator", "dubins"])
@@ -150,8 +196,10 @@ def test_batched_mpc_cbf_equals_one_at_a_time(system):
     for i, x0 in enumerate(x0s):
         traj = rollout(scene, make_controller("mpc_cbf", scene, solver="mpc_exact"), x0)
         assert_same_run(batch, i, scene, traj, final_atol=1e-9)
-        held = [info.mode for info in traj.infos if info.mode == "hold"]
-        assert held  # the input is held between solves
+        modes = {info.mode for info in traj.infos}
+        assert "hold" in modes  # the input is held between solves
+        if traj.status == "reached":
+            assert "local" in modes  # and handed over to the LQR near the target
     if system == "double_integrator":
         assert batch["qp_infeasible_steps"].sum() > 0
 

@@ -411,10 +411,11 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     controller.reset(scenario.as_modelled())
     mpc = _no_mpc()
     if isinstance(qp, MPCCBF):
-        if qp.solver != MPC_EXACT or qp.fallback != "relaxed" or not qp._compiled_rows:
+        runs = qp.solver == MPC_EXACT and qp.fallback == "relaxed" and not qp.strict
+        if not (runs and qp._compiled_rows):
             raise CdfbenchError(
-                f"the batched path runs MPC-CBF with {MPC_EXACT}, the 'relaxed' fallback and "
-                "circle obstacles only"
+                f"the batched path runs MPC-CBF with {MPC_EXACT}, the 'relaxed' fallback (not "
+                "strict) and circle obstacles only"
             )
         design = qp.system
         centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))

@@ -14,9 +14,9 @@ cost one comparison to check, not a dot product.
 The warm rows (the previous solve's active set) are tried first as the active set itself:
 one KKT solve and a check of every row and multiplier. If they are not the optimum's, they
 are the first rows added while they are violated. Any order of adding violated rows reaches
-the same unique optimum, so a warm start changes only how soon. ``tests/test_dense_qp.py``
-checks the optimum against quadprog, piqp, clarabel and daqp on random, active and
-infeasible QPs.
+the same unique optimum, so a warm start changes only how soon. ``tests/test_mpc_exact.py``
+checks the optimum against quadprog and daqp on random feasible and infeasible QPs, and the
+MPC's QPs against quadprog, daqp, piqp and clarabel.
 """
 
 from __future__ import annotations
@@ -272,7 +272,7 @@ def solve_dense_qp(qp, work):
             for j in range(na):
                 if r[j] > 0.0 and lam[j] / r[j] < t1:
                     t1, l = lam[j] / r[j], j
-            t2 = -slack / norm2 if norm2 > ZERO_STEP else np.inf
+            t2 = max(-slack, 0.0) / norm2 if norm2 > ZERO_STEP else np.inf
             if t1 == np.inf and t2 == np.inf:
                 return INFEASIBLE, na
             if t2 == np.inf:  # a step in the dual only, then drop row l
@@ -302,9 +302,7 @@ def solve_dense_qp(qp, work):
             if l < 0:
                 return ITERATION_LIMIT, na  # no row to drop: an invariant broken
             na = _drop(work, na, l)  # a partial step: drop l, try p again
-            slack = -_excess(qp, p, w)
-            if slack >= 0.0:  # p became satisfied along the way
-                break
+            slack = -_excess(qp, p, w)  # < 0 but for roundoff: then t2 = 0 adds p at once
     return ITERATION_LIMIT, na
 
 

@@ -445,7 +445,7 @@ def perf_report() -> str:
             ratio = mpc[f"control(), {other}"] / mpc["control(), mpc_exact"]
             lines.append(f"  ratio control() {other} via qpsolvers / mpc_exact: {ratio:.1f}")
     lines.append("")
-    lines += casadi_lines(*solves)
+    lines += casadi_lines(*solves, _mpc_solves)
     lines.append("")
     lines.append(
         f"Batched QP-CDF rollouts, 2-D single integrator, random field ({os.cpu_count()} cores):"

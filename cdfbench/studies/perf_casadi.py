@@ -29,13 +29,13 @@ def _qp(reference, x, plan):
     return problem
 
 
-def casadi_comparison(scenario, records) -> dict:
+def casadi_comparison(scenario, records, repeat_solves) -> dict:
     """Per-solve seconds (medians) and distances to mpc_exact's solution at ``records``
-    ((state, plan, warm rows) as :func:`cdfbench.studies.perf.mpc_solve_states` gives)."""
+    ((state, plan, warm rows) as :func:`cdfbench.studies.perf.mpc_solve_states` gives);
+    ours timed by ``repeat_solves`` (perf's compiled loop of solves from one plan)."""
     import casadi as ca
 
     from baselines.mpc_cbf_law import SOLVED, mpc_cbf_solve
-    from cdfbench.studies.perf import _mpc_solves
 
     exact = make_controller("mpc_cbf", scenario, solver="mpc_exact")
     exact.reset(scenario)
@@ -52,7 +52,7 @@ def casadi_comparison(scenario, records) -> dict:
         outcome, _, _ = mpc_cbf_solve(x, model, work, u)
         solution = work.plan.reshape(-1).copy()
         start = time.perf_counter_ns()
-        _mpc_solves(x, model, work, plan, warm, warm.size, u, repeat)
+        repeat_solves(x, model, work, plan, warm, warm.size, u, repeat)
         return outcome, solution, (time.perf_counter_ns() - start) * 1e-9 / repeat
 
     first = _qp(reference, *records[0][:2])
@@ -97,8 +97,10 @@ def casadi_comparison(scenario, records) -> dict:
         samples["qpoases_internal"].append(conic.stats()["t_wall_solver"])
         qp_gap.append(float(np.max(np.abs(np.asarray(out["x"]).ravel() - mine))))
         opti.set_value(x0, x)
-        shifted = np.vstack([plan[1:], plan[-1:]])
+        shifted = np.vstack([plan[1:], plan[-1:]])  # and the states it predicts from x
+        predicted = (exact.Phi @ x + exact.Gamma @ shifted.reshape(-1)).reshape(N, n)
         opti.set_initial(U, shifted.T)
+        opti.set_initial(X, np.vstack([x, predicted]).T)
         start = time.perf_counter_ns()
         try:
             solution = opti.solve()
@@ -119,14 +121,14 @@ def casadi_comparison(scenario, records) -> dict:
     }
 
 
-def casadi_lines(scenario, records) -> list[str]:
+def casadi_lines(scenario, records, repeat_solves) -> list[str]:
     """The section of ``reports/perf.txt``; one line if CasADi is not installed."""
     import importlib.util
 
     if importlib.util.find_spec("casadi") is None:
         return ["MPC-CBF against CasADi: not measured (CasADi is not installed; "
                 "pip install -e \".[casadi]\")"]  # fmt: skip
-    got = casadi_comparison(scenario, records)
+    got = casadi_comparison(scenario, records, repeat_solves)
     med = got["median"]
     ours = med["mpc_exact"]
     return [
