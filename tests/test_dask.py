@@ -38,13 +38,14 @@ def test_dask_with_a_killed_worker_equals_serial(tmp_path):
 
     cells = grid()
     serial = pd.read_csv(run_grid(cells, tmp_path / "serial", executor="serial", progress=False))
-    with (
-        LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        pids = list(client.run(os.getpid).values())
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        # the workers' pids, from a client closed before run_grid opens its own: with two
+        # live clients in one process, run_grid's future.result() once raised "bound to a
+        # different event loop" (once in a full suite run; not reproduced in 3 runs alone)
+        with Client(cluster) as client:
+            pids = list(client.run(os.getpid).values())
         assert len(pids) == 2
 
         def kill_one_worker():  # once runs are in flight, kill a worker process outright

@@ -27,8 +27,8 @@ def default_basin_points() -> dict[str, int]:
 
 def default_basin_controllers(study_system: str) -> list[str]:
     """The controllers of a default basin map: the study's default controllers where the
-    default study runs them (MPC-CBF on the double integrator only; the native car CBF-QP,
-    not in the study, only on request: decision M6)."""
+    default study runs them (the native car CBF-QP, not in the study, only on request:
+    decision M6)."""
     from cdfbench.studies.study import default_controllers, default_only_on
 
     only_on = default_only_on()
@@ -166,6 +166,10 @@ def run_benchmark(
         study_starts=study_starts,
     )
     log(f"{len(cells)} runs in the grid; results in {results_dir}/results.csv")
+    if study and default_grid and not quick:  # compile the other kernels beside the loop's
+        from cdfbench.studies.warm_cache import start_warming
+
+        start_warming()
     clock = time.perf_counter()
 
     def phase(name: str) -> None:

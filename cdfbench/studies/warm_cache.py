@@ -1,0 +1,53 @@
+"""Compile, in a second process, the kernels the default run needs besides the batched loop,
+while the first process compiles that loop: on a fresh clone numba compiles everything once
+(about 100 s for the batched loop alone on the 2-core machine, during which one core is
+idle), and the compiled code is cached on disk for every later process.
+
+The warmer only fills numba's cache: it writes nothing else, and whatever it does not get to
+is compiled where it is first needed, as without it (decision P6).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+
+
+def _warm() -> None:
+    """One short run of each compiled one-at-a-time law and the failure-cause search."""
+    try:
+        import numpy as np
+
+        from cdfbench.bench.suites.random_obstacles import random_scenarios
+        from cdfbench.controllers import is_applicable, make_controller
+        from cdfbench.model.critical_points import ascent_ends, traps
+        from cdfbench.sim.rollout import rollout
+        from cdfbench.studies.defaults import default_solver
+        from cdfbench.studies.study import default_controllers
+
+        for system in ("single_integrator", "double_integrator"):
+            scene = random_scenarios(0, n_fields=1, n_starts=1, systems=(system,))[0]
+            for name in default_controllers():
+                if is_applicable(name, scene):
+                    solver = default_solver(name, True, scene)
+                    controller = make_controller(name, scene, solver=solver)
+                    rollout(scene, controller, scene.initial_states[0], max_wall_time=5.0)
+            if system == "single_integrator":
+                qp = make_controller("qp_cdf", scene, solver="cdf_exact")
+                qp.reset(scene)
+                ascent_ends(qp.density, np.array([[0.0, 0.0], [10.0, 0.0]]))
+                traps(qp.density)
+    except Exception:  # a warmer that fails costs only the time it saves
+        return
+
+
+def start_warming():
+    """Start the warmer (a spawned daemon process) and return it; None if it cannot start."""
+    try:
+        process = multiprocessing.get_context("spawn").Process(target=_warm, daemon=True)
+        process.start()
+    except OSError:
+        return None
+    return process
+
+
+__all__ = ["start_warming"]
