@@ -22,8 +22,8 @@ from numba.experimental import structref
 from cdfbench.solvers.dense_qp import (
     OPTIMAL,
     DenseQP,
-    QPWork,
     inverse_cholesky_transpose,
+    qp_work,
     solve_dense_qp,
 )
 
@@ -61,23 +61,15 @@ def make_model(A, B, Phi, Gamma, Qbar, H, X_T, lb, ub, target, K, u_eq, centres,
                weight) -> MPCModel:  # fmt: skip
     """The model record of one MPC-CBF design on one scene (arrays contiguous, for numba)."""
     n_rows = centres.shape[0] * (Phi.shape[0] // A.shape[0])  # a CBF row per obstacle, step
+    J0 = inverse_cholesky_transpose(H)
     relaxed = np.zeros((H.shape[0] + n_rows,) * 2)
-    relaxed[: H.shape[0], : H.shape[0]] = inverse_cholesky_transpose(H)
+    relaxed[: H.shape[0], : H.shape[0]] = J0
     relaxed[H.shape[0] :, H.shape[0] :] = np.eye(n_rows) / math.sqrt(2.0 * weight)
     c = np.ascontiguousarray
     return MPCModel(c(A), c(B), c(Phi), c(Gamma), c(2.0 * Gamma.T @ Qbar), c(X_T), c(lb), c(ub),
-                    inverse_cholesky_transpose(H), relaxed, c(target, dtype=float), c(K),
+                    J0, relaxed, c(target, dtype=float), c(K),
                     c(u_eq, dtype=float), c(centres, dtype=float), c(r2, dtype=float),
                     1.0 - gamma)  # fmt: skip
-
-
-@njit(cache=True)
-def _solver_arrays(n, n_warm):
-    """A QPWork for n variables (cdfbench.solvers.dense_qp.qp_work, in compiled code)."""
-    return QPWork(np.zeros(n), np.zeros(n + 1), np.zeros(n, dtype=np.int64),
-                  np.zeros(n_warm, dtype=np.int64), np.zeros(1, dtype=np.int64),
-                  np.zeros((n, n)), np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(n),
-                  np.zeros(n))  # fmt: skip
 
 
 @njit(cache=True)
@@ -91,8 +83,10 @@ def make_work(model):
                  model.ub)  # fmt: skip
     lb, ub = np.zeros(nv + n_cbf), np.full(nv + n_cbf, np.inf)
     lb[:nv], ub[:nv] = model.lb, model.ub
-    relaxed = DenseQP(model.J0_relaxed, np.zeros(nv + n_cbf), np.zeros((n_cbf, nv + n_cbf)),
-                      qp.d, lb, ub)  # fmt: skip
+    C_relaxed = np.zeros((n_cbf, nv + n_cbf))
+    for row in range(n_cbf):  # the slacks' block, -I, fixed; the rest is the QP's rows
+        C_relaxed[row, nv + row] = -1.0
+    relaxed = DenseQP(model.J0_relaxed, np.zeros(nv + n_cbf), C_relaxed, qp.d, lb, ub)
     return MPCWork(
         np.zeros((N, m)),
         np.zeros(1),
@@ -100,8 +94,8 @@ def make_work(model):
         np.zeros((N + 1, n)),
         qp,
         relaxed,
-        _solver_arrays(nv, 2 * nv),
-        _solver_arrays(nv + n_cbf, 0),
+        qp_work(nv, 2 * nv),
+        qp_work(nv + n_cbf, 0),
     )
 
 
@@ -207,17 +201,15 @@ def mpc_cbf_rows(x, model, work):
 @njit(cache=True, error_model="numpy")
 def _relaxed_rows(work):
     """The relaxed QP over (U, sigma): C U - sigma <= d, sigma >= 0 and the box as bounds
-    (its d is the QP's own array)."""
+    (its d is the QP's own array, its slack block and zero slack costs set by make_work):
+    the QP's cost and rows copied in."""
     qp, relaxed = work.qp, work.relaxed
     nv, n_cbf = qp.q.size, qp.C.shape[0]
     for s in range(nv):
         relaxed.q[s] = qp.q[s]
     for row in range(n_cbf):
-        relaxed.q[nv + row] = 0.0
         for s in range(nv):
             relaxed.C[row, s] = qp.C[row, s]
-        for s in range(n_cbf):
-            relaxed.C[row, nv + s] = -1.0 if s == row else 0.0
 
 
 @njit(cache=True, error_model="numpy")

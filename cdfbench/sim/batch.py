@@ -14,6 +14,7 @@ controllers with the relaxed fallback. The outcomes equal the one-at-a-time path
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -347,16 +348,12 @@ def _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, di
         length[j], effort[j] = pl, ef
 
 
-_NO_MPC = []
-
-
+@functools.cache
 def _no_mpc():
     """A one-step, no-obstacle MPC model: the record the other laws pass (numba types it)."""
-    if not _NO_MPC:
-        one, none = np.ones((1, 1)), np.zeros(1)
-        _NO_MPC.append(make_model(one, one, one, one, one, one, none, none, none, none, one,
-                                  none, np.zeros((0, 1)), np.zeros(0), 0.5, 1.0))  # fmt: skip
-    return _NO_MPC[0]
+    one, none = np.ones((1, 1)), np.zeros(1)
+    return make_model(one, one, one, one, one, one, none, none, none, none, one, none,
+                      np.zeros((0, 1)), np.zeros(0), 0.5, 1.0)  # fmt: skip
 
 
 def _streams(scenario, B: int, start_indices) -> tuple[np.ndarray, np.ndarray]:

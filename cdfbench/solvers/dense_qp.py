@@ -39,9 +39,10 @@ QPWork = namedtuple("QPWork", ["w", "lam", "active", "warm", "warm_count", "J", 
                                "r", "row"])  # fmt: skip
 
 
-def qp_work(n: int, n_warm: int = 0) -> QPWork:
-    """Fresh solver arrays for n variables and up to n_warm warm rows (as
-    baselines.mpc_cbf_law makes them in compiled code)."""
+@njit(cache=True)
+def qp_work(n, n_warm):
+    """Fresh solver arrays for n variables and up to n_warm warm rows (compiled, so that a
+    batched trajectory can make its own)."""
     return QPWork(np.zeros(n), np.zeros(n + 1), np.zeros(n, dtype=np.int64),
                   np.zeros(n_warm, dtype=np.int64), np.zeros(1, dtype=np.int64),
                   np.zeros((n, n)), np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(n),
