@@ -28,12 +28,13 @@ from cdfbench.model.systems import DoubleIntegrator
 from cdfbench.solvers.cbf_exact import (
     MAX_SOFT,
     UNCONTROLLED,
-    clf_cbf_rows,
     cold_start,
     row_violation,
     solve_relaxed_qp,
     solve_small_qp,
 )
+
+from . import cbf_qp_law as law
 
 EXACT = "cbf_exact"  # the exact active-set solver of cdfbench.solvers.cbf_exact (at most 2 inputs)
 MAX_INPUTS = 2  # cbf_exact enumerates active sets of at most MAX_INPUTS + 1 variables
@@ -118,9 +119,15 @@ class CLFCBFQP(QPController):
         if self.solver == EXACT:
             self._reset_exact(scenario)
 
+    def law(self) -> np.ndarray:
+        """The packed law of :func:`baselines.cbf_qp_law.cbf_qp_step` (a variant changes its
+        kind, or theta)."""
+        return law.law_vector(law.CLF_CBF, self.c, self.p, self.gamma, self.eta,
+                              self.relax_weight, 0.0)  # fmt: skip
+
     def _reset_exact(self, scenario) -> None:
-        """Work arrays for cbf_exact, and the compiled rows if the system and shapes allow."""
-        from cdfbench.solvers.packed_scene import sphere_arrays, system_code
+        """Work arrays for cbf_exact, and the compiled step if the system and shapes allow."""
+        from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays, system_code
 
         m, n_obs = self.n_u, len(scenario.grown_obstacles)
         if not self.solver_applies(EXACT, self.system):
@@ -138,24 +145,18 @@ class CLFCBFQP(QPController):
         )
         self._warm = cold_start()  # the last optimum's active set, tried first
         code = system_code(self.system)
-        spheres = sphere_arrays(scenario.grown_obstacles, self.system.n_x)
-        self._compiled = None
+        spheres = sphere_arrays(scenario.grown_obstacles, obstacle_width(self.system))
+        self._compiled = None  # the arguments of cbf_qp_step after x
         if code is not None and spheres is not None:
-            centres, r2, _ = spheres
-            obs = np.hstack([centres, r2[:, None], np.zeros((n_obs, 1))])
-            self._compiled = (obs, code, getattr(self.system, "damping", 0.0))
+            centres, r2, rs2 = spheres
+            obs = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
+            damping = float(getattr(self.system, "damping", 0.0))
+            K = np.ascontiguousarray(self.lqr.K)
+            scene = (obs, self.target, self.P, K, self.lqr.u_eq, self.u_min, self.u_max)
+            self._compiled = (self.law(), *scene, code, damping, *self._small, self._warm)
 
     def reference(self, x):
         return self.lqr(x)
-
-    def compiled_rows(self, x, H, q, G, h) -> tuple[float, int]:
-        """Fill the dense QP (H, q, G, h) at x in compiled code, as :meth:`build_qp` poses it
-        (a variant overrides both); returns (smallest barrier value, uncontrolled rows)."""
-        obs, code, damping = self._compiled
-        lqr = self.lqr
-        c, p, gamma = self.c, self.p, self.gamma
-        return clf_cbf_rows(x, self.target, self.P, lqr.K, lqr.u_eq, obs, c, p, gamma, code,
-                            damping, self.u_min, self.u_max, H, q, G, h)  # fmt: skip
 
     def build_qp(self, t, x):
         """Variables [u, delta]; rows: the CLF, then one CBF row per obstacle."""
@@ -184,6 +185,8 @@ class CLFCBFQP(QPController):
         return problem, np.arange(1, len(rows))
 
     def control(self, t, x):
+        if self.solver == EXACT and self._compiled is not None:
+            return self._compiled_step(t, x)
         x = self.check_state(x, self.system.n_x)
         if self.eta > 0 and np.linalg.norm(x - self.target) <= self.eta:
             return self._finish(self.lqr(x)), StepInfo(QPStatus.NO_QP, self.solver, mode="local")
@@ -192,18 +195,63 @@ class CLFCBFQP(QPController):
         u, info = self.solve_step(t, x)
         return u, replace(info, uncontrolled_rows=self._uncontrolled, barrier_min=self._barrier_min)
 
-    def _exact_step(self, t, x):
-        """The QP as dense (diag H, q, G, h) with the box as rows, solved exactly, and the
-        relaxed QP exactly too when it has no solution (with more than MAX_SOFT obstacles,
-        through qpsolvers with EXACT_FALLBACK)."""
-        H, q, G, h, w = self._small
-        m, n_obs = self.n_u, len(self.scenario.grown_obstacles)
+    def _compiled_step(self, t, x):
+        """The fast path: hand-over, rows, exact solve (and the relaxed QP) in one compiled
+        call, the batched loop's (:func:`baselines.cbf_qp_law.cbf_qp_step`)."""
+        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (self.system.n_x,):
+            x = self.check_state(x, self.system.n_x)
+        u = np.empty(self.n_u)
         start = time.perf_counter_ns()
-        if self._compiled is not None:
-            self._barrier_min, self._uncontrolled = self.compiled_rows(x, H, q, G, h)
-        else:
+        status, relaxation, violation, barrier_min, uncontrolled = law.cbf_qp_step(
+            x, *self._compiled, u
+        )
+        elapsed = (time.perf_counter_ns() - start) * 1e-9  # rows and solve: one call
+        record = {"uncontrolled_rows": uncontrolled, "barrier_min": barrier_min}
+        self.last_solution = self._small[4].copy()
+        if status == law.OPTIMAL:
+            self._previous_u = u
+            info = StepInfo(QPStatus.OPTIMAL, EXACT, 0.0, elapsed, violation=violation, **record)
+            return u, info
+        if status == law.LOCAL:
+            self._previous_u = u
+            return u, StepInfo(QPStatus.NO_QP, EXACT, mode="local")
+        if status == law.NONFINITE:  # the general path's message
+            raise ControllerError(f"{self.name} got a state it cannot use: {x}")
+        if status == law.UNSOLVED:  # over MAX_SOFT obstacles: qpsolvers does the relaxed QP
+            u, info = self.solve_step(t, x, solver=EXACT_FALLBACK)
+            message = f"{EXACT}: no solution, over {MAX_SOFT} CBF rows; {EXACT_FALLBACK}: "
+            return u, replace(info, solver=EXACT, message=message + info.message, **record)
+        return self._infeasible(t, x, u, relaxation, violation, 0.0, elapsed, record)
+
+    def _infeasible(self, t, x, relaxed_u, relaxation, violation, build, solve, record):
+        """The QP had no solution: strict raises, else the fallback policy acts."""
+        if self.strict:
             problem, _ = self.build_qp(t, x)
-            dense_rows(problem, H, q, G, h)
+            message = f"{self.name} QP infeasible (least slack {relaxation:.3g})"
+            raise InfeasibleQP(problem, t, x, message)
+        u = self.fallback_control(x, relaxed_u)
+        return self._finish(u), StepInfo(
+            QPStatus.INFEASIBLE,
+            EXACT,
+            build,
+            solve,
+            relaxation=relaxation,
+            fallback_used=True,
+            violation=violation,
+            message=f"infeasible, least slack {relaxation:.3g}",
+            **record,
+        )
+
+    def _exact_step(self, t, x):
+        """The QP from :meth:`build_qp` (shapes the compiled rows do not cover) as dense
+        (diag H, q, G, h) with the box as rows, solved exactly, and the relaxed QP exactly
+        too when it has no solution (with more than MAX_SOFT obstacles, through qpsolvers
+        with EXACT_FALLBACK)."""
+        H, q, G, h, w = self._small
+        n_obs = len(self.scenario.grown_obstacles)
+        start = time.perf_counter_ns()
+        problem, _ = self.build_qp(t, x)
+        dense_rows(problem, H, q, G, h)
         mid = time.perf_counter_ns()
         found = solve_small_qp(H, q, G, h, w, self._warm)
         relaxation = 0.0 if found else solve_relaxed_qp(H, q, G, h, 1, n_obs, self.relax_weight, w)
@@ -219,23 +267,9 @@ class CLFCBFQP(QPController):
         violation = row_violation(G, h, w, 1, 0 if found else n_obs)
         if found:
             info = StepInfo(QPStatus.OPTIMAL, EXACT, build, solve, violation=violation, **record)
-            return self._finish(w[:m]), info
-        if self.strict:
-            problem, _ = self.build_qp(t, x)
-            message = f"{self.name} QP infeasible (least slack {relaxation:.3g})"
-            raise InfeasibleQP(problem, t, x, message)
-        u = self.fallback_control(x, w[:m].copy())
-        return self._finish(u), StepInfo(
-            QPStatus.INFEASIBLE,
-            EXACT,
-            build,
-            solve,
-            relaxation=relaxation,
-            fallback_used=True,
-            violation=violation,
-            message=f"infeasible, least slack {relaxation:.3g}",
-            **record,
-        )
+            return self._finish(w[: self.n_u]), info
+        return self._infeasible(t, x, w[:self.n_u].copy(), relaxation, violation, build, solve,
+                                record)  # fmt: skip
 
 
 def dense_rows(problem, H, q, G, h) -> None:

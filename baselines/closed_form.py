@@ -14,7 +14,7 @@ from cdfbench.model.lqr import compute_lqr
 from cdfbench.model.systems import SingleIntegrator
 from cdfbench.solvers.packed_scene import sphere_arrays
 
-from .closed_form_laws import closed_form_control
+from .closed_form_laws import MODES, NONFINITE, closed_form_control
 
 
 class ClosedFormController(Controller):
@@ -69,17 +69,19 @@ class ClosedFormController(Controller):
         self.law = np.array(head + list(self.law_parameters(scenario)), dtype=float)
 
     def control(self, t, x):
-        x = np.asarray(x, dtype=float)
-        if x.shape != (self.system.n_x,) or not np.all(np.isfinite(x)):
-            raise ControllerError(f"{self.name} got a state it cannot use: {x}")
-        start = time.perf_counter_ns()
+        n = self.system.n_x
+        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (n,):
+            x = np.asarray(x, dtype=float)
+            if x.shape != (n,):
+                raise ControllerError(f"{self.name} got a state it cannot use: {x}")
         u = np.empty(self.system.n_u)
-        closed_form_control(x, self.law, self.obs, self.target, self.K, self.lqr.u_eq, self.lo,
-                            self.hi, u)  # fmt: skip
+        start = time.perf_counter_ns()
+        mode = closed_form_control(x, self.law, self.obs, self.target, self.K, self.lqr.u_eq,
+                                   self.lo, self.hi, u)  # fmt: skip
         elapsed = (time.perf_counter_ns() - start) * 1e-9
-        local = np.linalg.norm(x - self.target) <= self.goal_radius
-        mode = "local" if local else "closed_form"
-        return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode=mode)
+        if mode == NONFINITE:
+            raise ControllerError(f"{self.name} got a state it cannot use: {x}")
+        return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode=MODES[mode])
 
     def control_many(self, X) -> np.ndarray:
         """:meth:`control` at every row of X (the diagnosis maps the law over a grid)."""

@@ -26,6 +26,8 @@ K_ATT, CONIC, K_REP, INFLUENCE = range(3, 7)
 KAPPA, GAIN, R0, Q0 = range(3, 7)
 # the planner's: the margin, the node count, the nodes (x, y each), each node's distance to go
 MARGIN, N_NODES, NODES = range(3, 6)
+CLOSED_FORM, LOCAL, NONFINITE = range(3)  # what closed_form_control did
+MODES = ("closed_form", "local")  # the StepInfo mode of each
 CLOSEST = 1e-9  # the repulsion's distance floor (the collision check stops a run sooner)
 
 
@@ -51,18 +53,31 @@ def sees(x, px, py, obs, margin):
 def planner_direction(x, law, obs, out):
     """out = the unit vector towards the visible node (a corner of the polygons around the
     grown circles, or the target) with the least segment-plus-distance-to-go: the shortest
-    path as feedback. 0 where no node is visible (the run then stalls)."""
+    path as feedback. 0 where no node is visible (the run then stalls).
+
+    The nodes are tried in order of that sum (the lower index first among equals), so the
+    first visible one is the answer and few visibility checks run: half the time of trying
+    them in index order and keeping the best (the same choice: tests/test_new_baselines.py)."""
     count = int(law[N_NODES])
-    best, bx, by = math.inf, 0.0, 0.0
+    totals = np.empty(count)
     for j in range(count):
         to_go = law[NODES + 2 * count + j]
-        px, py = law[NODES + 2 * j], law[NODES + 2 * j + 1]
-        dist = math.hypot(px - x[0], py - x[1])
-        if not math.isfinite(to_go) or dist < CLOSEST or dist + to_go >= best:
-            continue
+        dist = math.hypot(law[NODES + 2 * j] - x[0], law[NODES + 2 * j + 1] - x[1])
+        totals[j] = dist + to_go if math.isfinite(to_go) and dist >= CLOSEST else math.inf
+    while True:
+        best, chosen = math.inf, -1
+        for j in range(count):
+            if totals[j] < best:
+                best, chosen = totals[j], j
+        if chosen < 0:
+            out[0], out[1] = 0.0, 0.0
+            return
+        px, py = law[NODES + 2 * chosen], law[NODES + 2 * chosen + 1]
         if sees(x, px, py, obs, law[MARGIN]):
-            best, bx, by = dist + to_go, (px - x[0]) / dist, (py - x[1]) / dist
-    out[0], out[1] = bx, by
+            dist = math.hypot(px - x[0], py - x[1])
+            out[0], out[1] = (px - x[0]) / dist, (py - x[1]) / dist
+            return
+        totals[chosen] = math.inf
 
 
 @njit(cache=True, error_model="numpy")
@@ -160,9 +175,15 @@ def navigation_value(x, law, obs, target):
 def closed_form_control(x, law, obs, target, K, u_eq, lo, hi, out):
     """The control of a closed-form law at x: the LQR within the hand-over radius, the
     law elsewhere; then rescaled so that max_i |u_i| <= the bound, direction kept (as
-    grad rho), except the nominal, which is the LQR clipped to the box [lo, hi]."""
+    grad rho), except the nominal, which is the LQR clipped to the box [lo, hi].
+
+    Returns CLOSED_FORM, LOCAL (the LQR within the radius; never for the nominal), or
+    NONFINITE (x not finite: nothing done)."""
     kind = int(law[KIND])
     n = x.size
+    for i in range(n):
+        if not math.isfinite(x[i]):
+            return NONFINITE
     d = 0.0
     for i in range(n):
         d += (x[i] - target[i]) ** 2
@@ -172,8 +193,10 @@ def closed_form_control(x, law, obs, target, K, u_eq, lo, hi, out):
             for k in range(n):
                 v -= K[i, k] * (x[k] - target[k])
             out[i] = min(max(v, lo[i]), hi[i])
-        return
+        return CLOSED_FORM
+    mode = CLOSED_FORM
     if math.sqrt(d) <= law[RADIUS]:
+        mode = LOCAL
         for i in range(out.size):
             v = u_eq[i]
             for k in range(n):
@@ -195,8 +218,9 @@ def closed_form_control(x, law, obs, target, K, u_eq, lo, hi, out):
         if not math.isfinite(out[i]):  # outside the navigation function's workspace
             for j in range(out.size):
                 out[j] = 0.0
-            return
+            return mode
         largest = max(largest, abs(out[i]))
     if largest > law[BOUND]:
         for i in range(out.size):
             out[i] *= law[BOUND] / largest
+    return mode

@@ -12,6 +12,9 @@ from cdfbench.exceptions import ControllerError
 from cdfbench.model.density import Density
 from cdfbench.model.lqr import compute_lqr
 from cdfbench.model.systems import SingleIntegrator
+from cdfbench.solvers.packed_scene import sphere_arrays
+
+from . import density_gradient_law as law
 
 
 class DensityGradient(Controller):
@@ -68,8 +71,33 @@ class DensityGradient(Controller):
         self.lqr = compute_lqr(self.system, self.target)
         self.density = Density(scenario.grown_obstacles, self.target, self.lqr.P, self.alpha)
         self.u_bound = float(np.min(scenario.u_max) if self._u_bound is None else self._u_bound)
+        spheres = sphere_arrays(scenario.grown_obstacles, self.system.n_x)
+        self._compiled = None  # the arguments of the compiled step after x (circles only)
+        if spheres is not None:
+            centres, r2, rs2 = spheres
+            obs = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
+            vector = law.law_vector(self.k, self.alpha, self.goal_radius, self.u_bound)
+            K = np.ascontiguousarray(self.lqr.K)
+            self._compiled = (vector, obs, self.target, self.density.P, K, self.lqr.u_eq)
 
     def control(self, t, x):
+        n = self.system.n_x
+        if self._compiled is None:
+            return self._general_step(x)
+        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (n,):
+            x = np.asarray(x, dtype=float)
+            if x.shape != (n,):
+                raise ControllerError(f"grad_rho got a state it cannot use: {x}")
+        u = np.empty(n)
+        start = time.perf_counter_ns()
+        mode = law.grad_rho_step(x, *self._compiled, u)  # also checks that x is finite
+        elapsed = (time.perf_counter_ns() - start) * 1e-9
+        if mode == law.NONFINITE:
+            raise ControllerError(f"grad_rho got a state it cannot use: {x}")
+        return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode=law.MODES[mode])
+
+    def _general_step(self, x):
+        """Obstacles other than circles: the density's own gradient, in numpy."""
         x = np.asarray(x, dtype=float)
         if x.shape != (self.system.n_x,) or not np.all(np.isfinite(x)):
             raise ControllerError(f"grad_rho got a state it cannot use: {x}")
@@ -88,6 +116,11 @@ class DensityGradient(Controller):
         """The controls of :meth:`control` at every row of X at once (the diagnosis maps
         the law over a grid; ``tests/test_diagnose.py`` checks it row by row)."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
+        if self._compiled is not None:
+            U = np.empty_like(X)
+            for i, x in enumerate(X):
+                law.grad_rho_step(x, *self._compiled, U[i])
+            return U
         U = self.k * self.density.grad_rho(X)
         local = np.linalg.norm(X - self.target, axis=1) <= self.goal_radius
         for i in np.flatnonzero(local):

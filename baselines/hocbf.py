@@ -12,7 +12,7 @@ psi_1' + gamma_2 psi_1 >= 0, i.e.
 the exponential CBF with K_alpha = [gamma_1 gamma_2, gamma_1 + gamma_2]. The CLF row, cost,
 box, hand-over and fallback are CLF-CBF-QP's (:class:`baselines.clf_cbf_qp.CLFCBFQP`):
 V = e^T P e with P the 4-D LQR's, min ||u - u_ref||^2 + p delta^2. The rows are built in
-numpy and solved by ``cbf_exact`` (two inputs and delta) or any qpsolvers backend.
+numpy for qpsolvers, or compiled (:mod:`baselines.cbf_qp_law`) for ``cbf_exact``.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ import math
 
 import numpy as np
 import qpsolvers
-from numba import njit
 
 from cdfbench.controllers.base import check_number
 from cdfbench.controllers.qp_base import NOMINAL_GAIN_RANGE
@@ -31,57 +30,8 @@ from cdfbench.model.obstacles import Sphere
 from cdfbench.model.systems import DoubleIntegrator
 from cdfbench.solvers.cbf_exact import UNCONTROLLED
 
+from . import cbf_qp_law
 from .clf_cbf_qp import CLFCBFQP
-
-
-@njit(cache=True, error_model="numpy")
-def hocbf_rows(x, target, P, K, u_eq, obs, c_rate, p_weight, g1, g2, lo, hi, H, q, G, h):
-    """Fill the HOCBF QP (H diagonal, q, G, h) at x for the double integrator, as
-    :meth:`HOCBF.build_qp` poses it, with the box and delta >= 0 as rows (cbf_exact's
-    layout); obs rows [centre (m), r^2]. Returns (smallest h_k, uncontrolled rows)."""
-    n, m = x.size, lo.size
-    e = x - target
-    grad_V = 2.0 * (P @ e)
-    V = e @ (P @ e)
-    for i in range(m):
-        H[i] = 1.0
-        v = u_eq[i]
-        for k in range(n):
-            v -= K[i, k] * e[k]
-        q[i] = -v
-    H[m] = p_weight
-    q[m] = 0.0
-    G[:, :] = 0.0
-    lf_V = 0.0  # grad V . f, f = (v, 0)
-    for i in range(m):
-        lf_V += grad_V[i] * x[m + i]
-        G[0, i] = grad_V[m + i]  # grad V . g, g = (0; I)
-    G[0, m] = -1.0
-    h[0] = -lf_V - c_rate * V
-    barrier_min, uncontrolled = np.inf, 0
-    speed2 = 0.0
-    for i in range(m):
-        speed2 += x[m + i] ** 2
-    for o in range(obs.shape[0]):
-        hk, h_dot, norm2 = -obs[o, m], 0.0, 0.0
-        for i in range(m):
-            d = x[i] - obs[o, i]
-            hk += d * d
-            h_dot += 2.0 * d * x[m + i]
-            G[1 + o, i] = -2.0 * d
-            norm2 += 4.0 * d * d
-        uncontrolled += np.sqrt(norm2) < UNCONTROLLED
-        barrier_min = min(barrier_min, hk)
-        h[1 + o] = 2.0 * speed2 + (g1 + g2) * h_dot + g1 * g2 * hk
-    base = 1 + obs.shape[0]
-    for i in range(m):
-        G[base + 2 * i, i] = 1.0
-        h[base + 2 * i] = hi[i]
-        G[base + 2 * i + 1, i] = -1.0
-        h[base + 2 * i + 1] = -lo[i]
-    G[base + 2 * m, m] = -1.0
-    h[base + 2 * m] = 0.0
-    return barrier_min, uncontrolled
 
 
 class HOCBF(CLFCBFQP):
@@ -130,15 +80,10 @@ class HOCBF(CLFCBFQP):
             if not (type(ob) is Sphere and ob.dims == positions):
                 raise ControllerError(f"{self.name} takes circles on the position only, got {ob!r}")
         super().reset(scenario)
-        if self.solver == "cbf_exact":
-            obs = [[*ob.center, ob.radius**2] for ob in scenario.grown_obstacles]
-            self._compiled = (np.array(obs, dtype=float).reshape(-1, self.n_u + 1), None, 0.0)
 
-    def compiled_rows(self, x, H, q, G, h):
-        obs = self._compiled[0]
-        lqr = self.lqr
-        return hocbf_rows(x, self.target, self.P, lqr.K, lqr.u_eq, obs, self.c, self.p,
-                          self.gamma1, self.gamma2, self.u_min, self.u_max, H, q, G, h)  # fmt: skip
+    def law(self) -> np.ndarray:
+        return cbf_qp_law.law_vector(cbf_qp_law.HOCBF, self.c, self.p, self.gamma1, self.eta,
+                                     self.relax_weight, self.gamma2)  # fmt: skip
 
     def build_qp(self, t, x):
         """Variables [u, delta]; rows: the CLF, then one HOCBF row per obstacle."""

@@ -12,7 +12,7 @@ from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError
 from cdfbench.model.lqr import compute_lqr
 
-from .closed_form_laws import NOMINAL, closed_form_control
+from .closed_form_laws import NOMINAL, NONFINITE, closed_form_control
 
 
 class Nominal(Controller):
@@ -38,14 +38,18 @@ class Nominal(Controller):
         self.obs = np.zeros((0, self.system.n_x + 2))
 
     def control(self, t, x):
-        x = np.asarray(x, dtype=float)
-        if x.shape != (self.system.n_x,) or not np.all(np.isfinite(x)):
-            raise ControllerError(f"nominal got a state it cannot use: {x}")
-        start = time.perf_counter_ns()
+        n = self.system.n_x
+        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (n,):
+            x = np.asarray(x, dtype=float)
+            if x.shape != (n,):
+                raise ControllerError(f"nominal got a state it cannot use: {x}")
         u = np.empty(self.system.n_u)
-        closed_form_control(x, self.law, self.obs, self.target, self.K, self.lqr.u_eq, self.lo,
-                            self.hi, u)  # fmt: skip
+        start = time.perf_counter_ns()
+        mode = closed_form_control(x, self.law, self.obs, self.target, self.K, self.lqr.u_eq,
+                                   self.lo, self.hi, u)  # fmt: skip
         elapsed = (time.perf_counter_ns() - start) * 1e-9
+        if mode == NONFINITE:
+            raise ControllerError(f"nominal got a state it cannot use: {x}")
         return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode="closed_form")
 
     def control_many(self, X) -> np.ndarray:

@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from cdfbench.controllers.base import check_number
 from cdfbench.controllers.spec import ControllerSpec
@@ -33,29 +32,9 @@ from cdfbench.exceptions import ControllerError, ParameterError
 from cdfbench.model.systems import SingleIntegrator
 from cdfbench.solvers.packed_scene import sphere_arrays
 
+from . import cbf_qp_law
+from .cbf_qp_law import rotate_clf_row
 from .clf_cbf_qp import CLFCBFQP
-
-
-@njit(cache=True, error_model="numpy")
-def rotation_angle(x, obs, theta_max):
-    """theta(x) for sphere rows [centre (2), r^2, r_s^2]."""
-    share = 0.0
-    for o in range(obs.shape[0]):
-        h = (x[0] - obs[o, 0]) ** 2 + (x[1] - obs[o, 1]) ** 2 - obs[o, 2]
-        ring = obs[o, 3] - obs[o, 2]
-        share = max(share, min(max(1.0 - h / ring, 0.0), 1.0))
-    return theta_max * share
-
-
-@njit(cache=True, error_model="numpy")
-def rotate_clf_row(x, obs, theta_max, G):
-    """G[0, :2] (the CLF row's grad V^T g, for g = I) rotated by theta(x)."""
-    theta = rotation_angle(x, obs, theta_max)
-    if theta == 0.0:
-        return
-    c, s = math.cos(theta), math.sin(theta)
-    a, b = G[0, 0], G[0, 1]
-    G[0, 0], G[0, 1] = c * a - s * b, s * a + c * b
 
 
 class RotatedCLFCBFQP(CLFCBFQP):
@@ -102,9 +81,9 @@ class RotatedCLFCBFQP(CLFCBFQP):
         self.rings = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
         super().reset(scenario)
 
-    def compiled_rows(self, x, H, q, G, h):
-        found = super().compiled_rows(x, H, q, G, h)
-        rotate_clf_row(x, self.rings, self.theta_max, G)
+    def law(self) -> np.ndarray:
+        found = super().law()
+        found[cbf_qp_law.THETA] = self.theta_max
         return found
 
     def build_qp(self, t, x):

@@ -164,9 +164,9 @@ def test_relaxed_small_qp_matches_quadprog():
 
 @pytest.mark.parametrize("case", ["random_field", "random_car"])
 def test_batched_grad_rho_equals_one_at_a_time(case):
-    """grad rho's compiled law (rho and grad log rho for circles, the LQR near the goal, the
-    rescaling) gives the one-at-a-time outcomes step for step, timeouts included."""
-    from cdfbench.solvers.cdf_rows import grad_rho_sphere
+    """grad rho's compiled step (the batched loop's and control()'s) gives the one-at-a-time
+    outcomes step for step, timeouts included; off the paths it equals the density's numpy
+    gradient, the LQR near the goal and the rescaling (the independent check of the step)."""
     from cdfbench.studies.basins import start_grid
 
     system = "single_integrator" if case == "random_field" else "dubins"
@@ -177,12 +177,12 @@ def test_batched_grad_rho_equals_one_at_a_time(case):
     grazing = 0
     for i, x0 in enumerate(x0s):
         traj = rollout(scenario, make_controller("grad_rho", scenario), x0)
-        # the car amplifies the last bit of grad rho (numpy's and the compiled one differ by
-        # an ulp): to 1e-5 in the end state of a reached run, to 1e-5..1e-2 in one that
-        # circles until the timeout (its heading at ~200 rad). For the car the outcome is
-        # compared exactly, the clearance to 1e-6 (not after a timeout), and the step count
-        # exactly unless the arrival grazes the goal ball (enters it, or passes it before,
-        # within GRAZE of its edge): there 1e-5 decides the step, 0 and 1 do so here
+        # the car amplifies the last bit of its heading law (numpy's and the compiled one
+        # differ by an ulp): to 1e-5 in the end state of a reached run, to 1e-5..1e-2 in one
+        # that circles until the timeout (its heading at ~200 rad). For the car the outcome
+        # is compared exactly, the clearance to 1e-6 (not after a timeout), and the step
+        # count exactly unless the arrival grazes the goal ball (enters it, or passes it
+        # before, within GRAZE of its edge): there 1e-5 decides the step
         if case == "random_car":
             assert batch["status"][i] == traj.status
             if batch["n_steps"][i] != len(traj.infos):
@@ -191,22 +191,24 @@ def test_batched_grad_rho_equals_one_at_a_time(case):
             if traj.status != "timeout":
                 clearance = trajectory_metrics(traj, scenario)["min_clearance"]
                 assert batch["min_clearance"][i] == pytest.approx(clearance, abs=1e-6)
-        else:
-            assert_same_run(batch, i, scenario, traj, final_atol=1e-9)
+        else:  # the same compiled step on both paths: the same floats
+            assert_same_run(batch, i, scenario, traj, final_atol=0.0, final_rtol=0.0)
     assert len(set(batch["status"])) > 1  # more than one outcome is exercised
     assert grazing <= 2 < len(x0s) - 10  # a broken law would move far more step counts
-    if case == "random_field":  # the compiled gradient against the density's, off the path
+    if case == "random_field":
         ctrl = make_controller("grad_rho", scenario)
         ctrl.reset(scenario)
-        obs = np.array(
-            [[*ob.center, ob.radius**2, ob.sensing_radius**2] for ob in scenario.obstacles]
-        )
-        out = np.empty(2)
-        for x in np.random.default_rng(0).uniform([0, -4], [10, 4], size=(300, 2)):
-            grad_rho_sphere(x, obs[:, :2], obs[:, 2], obs[:, 3], ctrl.target, ctrl.density.P,
-                            ctrl.alpha, out)  # fmt: skip
-            expected = ctrl.density.grad_rho(x)
-            assert np.allclose(out, expected, rtol=1e-12, atol=1e-300)
+        assert ctrl._compiled is not None
+        rng = np.random.default_rng(0)
+        near = ctrl.target + rng.uniform(-1, 1, size=(30, 2)) * ctrl.goal_radius
+        modes = set()
+        for x in np.vstack([rng.uniform([0, -4], [10, 4], size=(300, 2)), near]):
+            u, info = ctrl.control(0.0, x)
+            expected, reference = ctrl._general_step(x)
+            assert info.mode == reference.mode
+            modes.add(info.mode)
+            assert np.allclose(u, expected, rtol=1e-12, atol=1e-300)
+        assert modes == {"local", "closed_form"}
 
 
 GRAZE = 1e-3  # of a distance to the goal, against goal tolerances of 0.025

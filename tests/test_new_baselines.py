@@ -161,7 +161,7 @@ def test_rotated_clf_leaves_the_collinear_boundary_equilibrium():
 def test_rotated_rows_hold_and_solvers_agree():
     """At states in the rings, the returned control satisfies the rotated CLF row (with its
     delta), the CBF rows and the box, and cbf_exact agrees with piqp."""
-    from baselines.rotated_clf_cbf_qp import rotation_angle
+    from baselines.cbf_qp_law import rotation_angle
 
     scenario = random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
     exact = reset("clf_cbf_qp_rotated", scenario, solver="cbf_exact", theta_max=1.0)
@@ -261,6 +261,38 @@ def test_the_planner_follows_the_shortest_path_and_keeps_its_margin():
         assert np.all(batch["min_clearance"] >= planner.margin - scenario.dt * 1.5)
         checked += len(x0s)
     assert checked >= 6
+
+
+def test_the_planner_heads_for_the_best_visible_node():
+    """The compiled law tries the nodes in order of segment plus distance to go; at random
+    states its direction is the one a plain search over every visible node picks (the least
+    sum, the lower index among equals)."""
+    from baselines.closed_form_laws import MARGIN, N_NODES, NODES, planner_direction, sees
+
+    checked = 0
+    for field in range(3):
+        scenario = random_scenarios(field, n_fields=1, systems=("single_integrator",))[0]
+        planner = make_controller("planner", scenario)
+        planner.reset(scenario)
+        law, count = planner.law, int(planner.law[N_NODES])
+        nodes = law[NODES : NODES + 2 * count].reshape(count, 2)
+        to_go = law[NODES + 2 * count : NODES + 3 * count]
+        rng = np.random.default_rng(field)
+        for x in rng.uniform([-1.0, -5.0], [11.0, 5.0], size=(200, 2)):
+            if any(ob.c(x) <= 0 for ob in scenario.grown_obstacles):
+                continue
+            best, expected = math.inf, np.zeros(2)
+            for j in range(count):
+                dist = math.hypot(*(nodes[j] - x))
+                if not math.isfinite(to_go[j]) or dist < 1e-9 or dist + to_go[j] >= best:
+                    continue
+                if sees(x, nodes[j, 0], nodes[j, 1], planner.obs, law[MARGIN]):
+                    best, expected = dist + to_go[j], (nodes[j] - x) / dist
+            out = np.empty(2)
+            planner_direction(x, law, planner.obs, out)
+            assert np.allclose(out, expected, rtol=0.0, atol=1e-12)  # numba's hypot: an ulp
+            checked += 1
+    assert checked > 400
 
 
 def test_the_planner_stalls_where_no_path_is_wide_enough():

@@ -21,25 +21,25 @@ import time
 import numpy as np
 from numba import njit, prange
 
+from baselines import cbf_qp_law, density_gradient_law
+from baselines.cbf_qp_law import cbf_qp_step
 from baselines.clf_cbf_qp import CLFCBFQP
 from baselines.closed_form import ClosedFormController
 from baselines.closed_form_laws import APF, NAVIGATION, NOMINAL, PLANNER, closed_form_control
 from baselines.density_gradient import DensityGradient
-from baselines.hocbf import HOCBF, hocbf_rows
+from baselines.density_gradient_law import GRAD_RHO, grad_rho_step
 from baselines.mpc_cbf import EXACT as MPC_EXACT
 from baselines.mpc_cbf import MPCCBF
 from baselines.mpc_cbf_law import INFEASIBLE as MPC_INFEASIBLE
 from baselines.mpc_cbf_law import SOLVED as MPC_SOLVED
 from baselines.mpc_cbf_law import make_model, make_work, mpc_cbf_solve
 from baselines.nominal import Nominal
-from baselines.rotated_clf_cbf_qp import RotatedCLFCBFQP, rotate_clf_row
 from cdfbench.controllers.qp_cdf import QPCDF
 from cdfbench.exceptions import CdfbenchError
 from cdfbench.model.systems import KinematicBicycle
 from cdfbench.sim.rollout import DIVERGED
-from cdfbench.solvers.cbf_exact import clf_cbf_rows, cold_start, solve_relaxed_qp, solve_small_qp
+from cdfbench.solvers.cbf_exact import cold_start
 from cdfbench.solvers.cdf_exact import INFEASIBLE
-from cdfbench.solvers.cdf_rows import grad_rho_sphere
 from cdfbench.solvers.cdf_step import (
     CODE,
     DAMPING,
@@ -58,15 +58,13 @@ from cdfbench.solvers.packed_scene import (
 )
 
 STATUS = ("reached", "collision", "stalled", "timeout", "diverged", "infeasible")
-QP_CDF, CLF_CBF_QP, GRAD_RHO = 0, 1, 2  # the controllers the batched path runs, and
-CLOSED_FORM = (NOMINAL, APF, NAVIGATION, PLANNER)  # the laws of baselines.closed_form_laws
-# the baselines' parameters in the packed vector law: its kind, then
-KIND, CLF_C, CLF_P, CBF_GAMMA, CLF_ETA, CBF_W, CLF_THETA = range(7)  # CLF-CBF-QP's (theta:
-# the rotated variant's theta_max, 0 for the plain one); the HOCBF's: the same, gamma1 in
-# CBF_GAMMA and gamma2 in
-HOCBF_GAMMA2 = CLF_THETA
-HOCBF_KIND = 6
-GR_K, GR_ALPHA, GR_RADIUS, GR_BOUND = range(1, 5)  # grad rho's
+# the laws the batched path runs, by the kind their packed vector ``law`` starts with (KIND):
+# QP-CDF (its vector a placeholder: its parameters are in prm), the CBF-QPs of
+# baselines.cbf_qp_law, grad rho (baselines.density_gradient_law), the closed-form laws of
+# baselines.closed_form_laws and MPC-CBF
+KIND = 0
+QP_CDF, CLF_CBF_QP, HOCBF_KIND = 0, cbf_qp_law.CLF_CBF, cbf_qp_law.HOCBF
+CLOSED_FORM = (NOMINAL, APF, NAVIGATION, PLANNER)
 MPC_KIND = 8  # MPC-CBF (mpc_exact): its law vector holds the hand-over radius and period
 MPC_ETA, MPC_PERIOD = 1, 2
 
@@ -205,31 +203,16 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, dist
                 if step[0] == INFEASIBLE:
                     infeasible += 1
                     flags[k % tail] = 1.0
-            elif kind == CLF_CBF_QP or kind == HOCBF_KIND:  # the CBF-QPs cbf_exact solves
-                if math.sqrt(dist) <= law[CLF_ETA]:
-                    lqr_control(plane, target, K, u_eq, lo, hi, u)
-                else:
-                    if kind == HOCBF_KIND:  # as baselines.hocbf.HOCBF
-                        hocbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P],
-                                   law[CBF_GAMMA], law[HOCBF_GAMMA2], lo, hi, cbf_H, cbf_q, cbf_G,
-                                   cbf_h)  # fmt: skip
-                    else:  # as baselines.clf_cbf_qp.CLFCBFQP (and its rotated variant)
-                        clf_cbf_rows(plane, target, P, K, u_eq, obs, law[CLF_C], law[CLF_P],
-                                     law[CBF_GAMMA], code, damping, lo, hi, cbf_H, cbf_q, cbf_G,
-                                     cbf_h)  # fmt: skip
-                        if law[CLF_THETA] > 0.0:
-                            rotate_clf_row(plane, obs, law[CLF_THETA], cbf_G)
-                    if not solve_small_qp(cbf_H, cbf_q, cbf_G, cbf_h, cbf_w, warm):
-                        n_obs = obs.shape[0]
-                        relaxed = solve_relaxed_qp(cbf_H, cbf_q, cbf_G, cbf_h, 1, n_obs, law[CBF_W],
-                                                   cbf_w)  # fmt: skip
-                        if relaxed < 0:
-                            status = 5
-                            break
-                        infeasible += 1
-                        flags[k % tail] = 1.0
-                    for i in range(m):
-                        u[i] = min(max(cbf_w[i], lo[i]), hi[i])
+            elif kind == CLF_CBF_QP or kind == HOCBF_KIND:  # as CLFCBFQP.control, cbf_exact
+                outcome, _, _, _, _ = cbf_qp_step(plane, law, obs, target, P, K, u_eq, lo, hi,
+                                                  code, damping, cbf_H, cbf_q, cbf_G, cbf_h,
+                                                  cbf_w, warm, u)  # fmt: skip
+                if outcome == cbf_qp_law.UNSOLVED:  # over MAX_SOFT obstacles
+                    status = 5
+                    break
+                if outcome == cbf_qp_law.RELAXED:
+                    infeasible += 1
+                    flags[k % tail] = 1.0
             elif kind == MPC_KIND:  # as baselines.mpc_cbf.MPCCBF.control with mpc_exact
                 now = k * dt
                 if law[MPC_ETA] > 0.0 and math.sqrt(dist) <= law[MPC_ETA]:
@@ -252,19 +235,7 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, dist
             elif kind >= NOMINAL:  # as baselines.closed_form.ClosedFormController.control
                 closed_form_control(plane, law, obs, target, K, u_eq, lo, hi, u)
             elif kind == GRAD_RHO:  # as baselines.density_gradient.DensityGradient.control
-                if math.sqrt(dist) <= law[GR_RADIUS]:
-                    lqr_control(plane, target, K, u_eq, lo, hi, u)  # lo, hi: -inf, inf
-                else:
-                    grad_rho_sphere(plane, obs[:, :nd], obs[:, nd], obs[:, nd + 1], target, P,
-                                    law[GR_ALPHA], u)  # fmt: skip
-                    for i in range(m):
-                        u[i] *= law[GR_K]
-                largest = 0.0
-                for i in range(m):
-                    largest = max(largest, abs(u[i]))
-                if largest > law[GR_BOUND]:
-                    for i in range(m):
-                        u[i] *= law[GR_BOUND] / largest
+                grad_rho_step(plane, law, obs, target, P, K, u_eq, u)
             if car:  # the heading law (on the seen state) gives the car's (v, omega)
                 speed = math.hypot(u[0], u[1])
                 if speed > sim[MIN_SPEED]:
@@ -427,29 +398,17 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
             qp.lqr.u_eq,
         )
         C, lo, hi, mpc = np.zeros((1, 1)), qp.u_min, qp.u_max, qp._model
-    elif isinstance(qp, HOCBF):
+    elif isinstance(qp, CLFCBFQP):  # the rotated variant and the HOCBF too
+        if qp.system.n_u > 2:
+            raise CdfbenchError(f"the batched {qp.name} handles at most 2 inputs")
+        if qp.fallback != "relaxed":
+            raise CdfbenchError(f"the batched path runs {qp.name} with the 'relaxed' fallback only")
         design = qp.system
         centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
         prm = np.zeros(GAMMA_C + 1)
-        prm[CODE] = DOUBLE_INTEGRATOR
-        if qp.fallback != "relaxed":
-            raise CdfbenchError("the batched path runs the HOCBF with the 'relaxed' fallback only")
-        law = np.array([HOCBF_KIND, qp.c, qp.p, qp.gamma1, qp.eta, qp.relax_weight, qp.gamma2])
-        target, P, K, u_eq = qp.target, qp.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
-        C, lo, hi = np.zeros((1, 1)), qp.u_min, qp.u_max
-    elif isinstance(qp, CLFCBFQP):
-        if qp.system.n_u > 2:
-            raise CdfbenchError("the batched CLF-CBF-QP handles at most 2 inputs")
-        design = qp.system
-        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, design.n_x)
-        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
-        prm = np.zeros(GAMMA_C + 1)
         prm[CODE], prm[DAMPING] = system_code(design), getattr(design, "damping", 0.0)
-        if qp.fallback != "relaxed":
-            raise CdfbenchError("the batched path runs CLF-CBF-QP with the 'relaxed' fallback only")
-        theta = qp.theta_max if isinstance(qp, RotatedCLFCBFQP) else 0.0
-        law = np.array([CLF_CBF_QP, qp.c, qp.p, qp.gamma, qp.eta, qp.relax_weight, theta])
+        law = qp.law()
         target, P, K, u_eq = qp.target, qp.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
         C, lo, hi = np.zeros((1, 1)), qp.u_min, qp.u_max
     elif isinstance(qp, DensityGradient):
@@ -457,7 +416,7 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
         prm = np.zeros(GAMMA_C + 1)
         prm[CODE] = SINGLE_INTEGRATOR
-        law = np.array([GRAD_RHO, qp.k, qp.alpha, qp.goal_radius, qp.u_bound, 0.0])
+        law = density_gradient_law.law_vector(qp.k, qp.alpha, qp.goal_radius, qp.u_bound)
         target, P, K, u_eq = qp.target, qp.density.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
         C, lo, hi = (
             np.zeros((1, 1)),

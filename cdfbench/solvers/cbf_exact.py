@@ -1,6 +1,6 @@
 """CLF-CBF-QP's exact solver (``cbf_exact``, its main solver in the grid and in batched
-rollouts): a dense QP solver for its few variables by enumerating active sets, and the CLF
-and CBF rows for spheres in compiled code.
+rollouts): a dense QP solver for its few variables by enumerating active sets (the CLF and
+CBF rows it solves are built in :mod:`baselines.cbf_qp_law`).
 
 The QP has n_v = m + 1 variables (u, delta) and 1 + K + 2 m + 1 rows (CLF, CBFs, the box,
 delta >= 0). A strictly convex QP's optimum is the unique point that satisfies the KKT
@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-
-from cdfbench.solvers.packed_scene import SINGLE_INTEGRATOR
 
 TOL = 1e-10
 UNCONTROLLED = 1e-9  # ||L_g h|| below this: the CBF row cannot act
@@ -222,61 +220,6 @@ def solve_relaxed_qp(H, q, G, h, first_soft, n_soft, weight, w):
 
 
 @njit(cache=True, error_model="numpy")
-def clf_cbf_rows(x, target, P, K, u_eq, obs, c_rate, p_weight, gamma, code, damping, lo, hi,
-                 H, q, G, h):  # fmt: skip
-    """Fill the CLF-CBF-QP (H diagonal, q, G, h) at x, as baselines.clf_cbf_qp builds it.
-
-    Returns:
-        (smallest barrier value h_k(x), number of CBF rows with ||L_g h_k|| < UNCONTROLLED).
-    """
-    n, m = x.size, lo.size
-    if code == SINGLE_INTEGRATOR:
-        f = np.zeros(n)
-    else:  # Duffing, x1^3 as in Duffing.f
-        f = np.array([x[1], x[0] - x[0] * x[0] * x[0] - damping * x[1]])
-    e = x - target
-    grad_V = 2.0 * (P @ e)
-    V = e @ (P @ e)
-    for i in range(m):
-        H[i] = 1.0
-        v = u_eq[i]
-        for k in range(n):
-            v -= K[i, k] * e[k]
-        q[i] = -v
-    H[m] = p_weight
-    q[m] = 0.0
-    G[:, :] = 0.0
-    # CLF: LgV u - delta <= -LfV - c V   (g = I, or e2 for Duffing)
-    for i in range(m):
-        G[0, i] = grad_V[i] if code == SINGLE_INTEGRATOR else grad_V[1]
-    G[0, m] = -1.0
-    h[0] = -(grad_V @ f) - c_rate * V
-    barrier_min, uncontrolled = np.inf, 0
-    for o in range(obs.shape[0]):
-        grad_h = 2.0 * (x - obs[o, :n])
-        hk = 0.0
-        for i in range(n):
-            hk += (x[i] - obs[o, i]) ** 2
-        hk -= obs[o, n]
-        barrier_min = min(barrier_min, hk)
-        lg_h2 = 0.0
-        for i in range(m):
-            G[1 + o, i] = -(grad_h[i] if code == SINGLE_INTEGRATOR else grad_h[1])
-            lg_h2 += G[1 + o, i] ** 2
-        uncontrolled += np.sqrt(lg_h2) < UNCONTROLLED
-        h[1 + o] = grad_h @ f + gamma * hk
-    base = 1 + obs.shape[0]
-    for i in range(m):  # box rows, then delta >= 0
-        G[base + 2 * i, i] = 1.0
-        h[base + 2 * i] = hi[i]
-        G[base + 2 * i + 1, i] = -1.0
-        h[base + 2 * i + 1] = -lo[i]
-    G[base + 2 * m, m] = -1.0
-    h[base + 2 * m] = 0.0
-    return barrier_min, uncontrolled
-
-
-@njit(cache=True, error_model="numpy")
 def row_violation(G, h, w, skip_from, skip_count):
     """max(0, max_r (G_r w - h_r)) over the rows outside skip_from .. + skip_count."""
     worst = 0.0
@@ -290,4 +233,4 @@ def row_violation(G, h, w, skip_from, skip_count):
     return worst
 
 
-__all__ = ["clf_cbf_rows", "cold_start", "row_violation", "solve_relaxed_qp", "solve_small_qp"]
+__all__ = ["cold_start", "row_violation", "solve_relaxed_qp", "solve_small_qp"]

@@ -4,8 +4,7 @@ Covers the built-in single integrator (and so the Dubins plane) and the Duffing
 oscillator with sphere obstacles acting on the whole state, and the double integrator with
 spheres on its position block (the centres' width says which); other systems and shapes use
 the general rows of :mod:`cdfbench.model.density`. ``tests/test_cdf_step.py`` checks the two
-agree. Also the gradient of rho for circles (``grad_rho_sphere``), the compiled law of the
-grad rho baseline.
+agree. (The grad rho baseline's gradient of rho is in :mod:`baselines.density_gradient_law`.)
 """
 
 from __future__ import annotations
@@ -111,46 +110,3 @@ def cdf_rows(
             f1 = z[0] - z[0] * z[0] * z[0] - damping * z[1]
             A[j, 0] = grad[1]
             b[j] = beta - (-damping + f0 * grad[0] + f1 * grad[1])
-
-
-@njit(cache=True, error_model="numpy")
-def grad_rho_sphere(x, centres, r2, rs2, target, P, alpha, out):
-    """out = grad rho at x (as :meth:`cdfbench.model.density.Density.grad_rho`) for spheres on the
-    whole state: rho grad log rho, 0 inside an obstacle.
-
-    The loop repeats cdf_rows's on purpose: a shared helper taking arrays, called per point,
-    is the pattern that made the solver 5x slower (docs/decisions.md F9), and cdf_rows's
-    arithmetic stays as the committed results were computed with."""
-    n = x.size
-    V = 0.0
-    for i in range(n):
-        Pe = 0.0
-        for k in range(n):
-            Pe += P[i, k] * (x[k] - target[k])
-        out[i] = Pe
-        V += (x[i] - target[i]) * Pe
-    log_rho = -alpha * math.log(V)
-    for i in range(n):
-        out[i] = -alpha * (2.0 * out[i]) / V
-    for k in range(centres.shape[0]):
-        s = 0.0
-        for i in range(n):
-            s += (x[i] - centres[k, i]) ** 2
-        c = s - r2[k]
-        bb = s - rs2[k]
-        if c <= 0.0:
-            for i in range(n):
-                out[i] = 0.0
-            return
-        if bb < 0.0:
-            width = c - bb
-            phi = width / c + width / bb
-            log_rho -= max(phi, 0.0) + math.log1p(math.exp(-abs(phi)))  # log(1 + e^phi)
-            one_minus_psi = 1.0 / (1.0 + math.exp(-phi)) if phi > -700.0 else 0.0
-            if one_minus_psi > 0.0:
-                dlog_dm = one_minus_psi * width * width * (1.0 / (c * c) + 1.0 / (bb * bb))
-                for i in range(n):
-                    out[i] += dlog_dm * 2.0 * (x[i] - centres[k, i]) / width
-    rho = math.exp(log_rho)
-    for i in range(n):
-        out[i] = rho * out[i] if rho > 0.0 else 0.0

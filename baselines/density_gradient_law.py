@@ -1,0 +1,103 @@
+"""The grad rho baseline's compiled law: the gradient of QP-CDF's density among circles and
+the whole step on top of it (the LQR within the hand-over radius, u = k grad rho elsewhere,
+rescaled to the bound with its direction kept).
+
+``control()`` of :class:`baselines.density_gradient.DensityGradient` and the batched loop
+(:mod:`cdfbench.sim.batch`) call the same :func:`grad_rho_step`, so the two paths cannot
+drift apart. Obstacles come packed as rows ``[centre (n), r^2, r_s^2]``; the law as the
+float vector of :func:`law_vector`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+GRAD_RHO = 2  # the law's kind (the batched loop's numbering of every law)
+KIND, K_GAIN, ALPHA, RADIUS, BOUND = range(5)  # the law vector's entries
+CLOSED_FORM, LOCAL, NONFINITE = range(3)  # what grad_rho_step did
+MODES = ("closed_form", "local")  # the StepInfo mode of each
+
+
+def law_vector(k, alpha, radius, bound) -> np.ndarray:
+    """The packed law :func:`grad_rho_step` reads (kind first, as every batched law)."""
+    return np.array([GRAD_RHO, k, alpha, radius, bound], dtype=float)
+
+
+@njit(cache=True, error_model="numpy")
+def grad_rho_sphere(x, centres, r2, rs2, target, P, alpha, out):
+    """out = grad rho at x (as :meth:`cdfbench.model.density.Density.grad_rho`) for spheres on the
+    whole state: rho grad log rho, 0 inside an obstacle.
+
+    The loop repeats :func:`cdfbench.solvers.cdf_rows.cdf_rows`'s on purpose: a shared helper
+    taking arrays, called per point, is the pattern that made the solver 5x slower
+    (docs/decisions.md F9), and cdf_rows's arithmetic stays as the committed results were
+    computed with."""
+    n = x.size
+    V = 0.0
+    for i in range(n):
+        Pe = 0.0
+        for k in range(n):
+            Pe += P[i, k] * (x[k] - target[k])
+        out[i] = Pe
+        V += (x[i] - target[i]) * Pe
+    log_rho = -alpha * math.log(V)
+    for i in range(n):
+        out[i] = -alpha * (2.0 * out[i]) / V
+    for k in range(centres.shape[0]):
+        s = 0.0
+        for i in range(n):
+            s += (x[i] - centres[k, i]) ** 2
+        c = s - r2[k]
+        bb = s - rs2[k]
+        if c <= 0.0:
+            for i in range(n):
+                out[i] = 0.0
+            return
+        if bb < 0.0:
+            width = c - bb
+            phi = width / c + width / bb
+            log_rho -= max(phi, 0.0) + math.log1p(math.exp(-abs(phi)))  # log(1 + e^phi)
+            one_minus_psi = 1.0 / (1.0 + math.exp(-phi)) if phi > -700.0 else 0.0
+            if one_minus_psi > 0.0:
+                dlog_dm = one_minus_psi * width * width * (1.0 / (c * c) + 1.0 / (bb * bb))
+                for i in range(n):
+                    out[i] += dlog_dm * 2.0 * (x[i] - centres[k, i]) / width
+    rho = math.exp(log_rho)
+    for i in range(n):
+        out[i] = rho * out[i] if rho > 0.0 else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def grad_rho_step(x, law, obs, target, P, K, u_eq, out):
+    """out = grad rho's control at x: u_eq - K (x - x_T) within the hand-over radius, else
+    k grad rho(x); then rescaled so that max_i |u_i| <= the bound, its direction kept.
+    Returns CLOSED_FORM, LOCAL, or NONFINITE (x not finite: nothing done)."""
+    n = x.size
+    for i in range(n):
+        if not math.isfinite(x[i]):
+            return NONFINITE
+    dist = 0.0
+    for i in range(n):
+        dist += (x[i] - target[i]) ** 2
+    mode = CLOSED_FORM
+    if math.sqrt(dist) <= law[RADIUS]:
+        mode = LOCAL
+        for i in range(out.size):
+            v = u_eq[i]
+            for k in range(n):
+                v -= K[i, k] * (x[k] - target[k])
+            out[i] = v
+    else:
+        grad_rho_sphere(x, obs[:, :n], obs[:, n], obs[:, n + 1], target, P, law[ALPHA], out)
+        for i in range(out.size):
+            out[i] *= law[K_GAIN]
+    largest = 0.0
+    for i in range(out.size):
+        largest = max(largest, abs(out[i]))
+    if largest > law[BOUND]:
+        for i in range(out.size):
+            out[i] *= law[BOUND] / largest
+    return mode
