@@ -158,6 +158,11 @@ class CLFCBFQP(QPController):
     def reference(self, x):
         return self.lqr(x)
 
+    def compiled_law(self):
+        if self.solver != EXACT or self._compiled is None:
+            return None
+        return law.cbf_qp_step, self._compiled
+
     def build_qp(self, t, x):
         """Variables [u, delta]; rows: the CLF, then one CBF row per obstacle."""
         m = self.n_u

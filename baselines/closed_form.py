@@ -68,6 +68,10 @@ class ClosedFormController(Controller):
         head = [float(self.kind), self.goal_radius, self.u_bound]
         self.law = np.array(head + list(self.law_parameters(scenario)), dtype=float)
 
+    def compiled_law(self):
+        args = (self.law, self.obs, self.target, self.K, self.lqr.u_eq, self.lo, self.hi)
+        return closed_form_control, args
+
     def control(self, t, x):
         n = self.system.n_x
         if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (n,):

@@ -62,7 +62,8 @@ def planner_direction(x, law, obs, out):
     totals = np.empty(count)
     for j in range(count):
         to_go = law[NODES + 2 * count + j]
-        dist = math.hypot(law[NODES + 2 * j] - x[0], law[NODES + 2 * j + 1] - x[1])
+        dx, dy = law[NODES + 2 * j] - x[0], law[NODES + 2 * j + 1] - x[1]
+        dist = math.sqrt(dx * dx + dy * dy)  # within an ulp of hypot, at a quarter of its cost
         totals[j] = dist + to_go if math.isfinite(to_go) and dist >= CLOSEST else math.inf
     while True:
         best, chosen = math.inf, -1

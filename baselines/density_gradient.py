@@ -80,6 +80,9 @@ class DensityGradient(Controller):
             K = np.ascontiguousarray(self.lqr.K)
             self._compiled = (vector, obs, self.target, self.density.P, K, self.lqr.u_eq)
 
+    def compiled_law(self):
+        return None if self._compiled is None else (law.grad_rho_step, self._compiled)
+
     def control(self, t, x):
         n = self.system.n_x
         if self._compiled is None:

@@ -37,6 +37,10 @@ class Nominal(Controller):
         self.law = np.array([float(NOMINAL), 0.0, 0.0])
         self.obs = np.zeros((0, self.system.n_x + 2))
 
+    def compiled_law(self):
+        args = (self.law, self.obs, self.target, self.K, self.lqr.u_eq, self.lo, self.hi)
+        return closed_form_control, args
+
     def control(self, t, x):
         n = self.system.n_x
         if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (n,):

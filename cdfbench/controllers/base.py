@@ -126,3 +126,9 @@ class Controller:
     def params(self) -> dict:
         """The parameters that define this controller (recorded in every result row)."""
         return {}
+
+    def compiled_law(self):
+        """``(step, args)`` once reset, if ``step(x, *args, u)`` computes in compiled code the
+        control that :meth:`control` returns (the law the batched loop runs; ``perf`` times
+        it in a compiled loop), else None."""
+        return None

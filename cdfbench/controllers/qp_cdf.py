@@ -382,6 +382,11 @@ class QPCDF(QPController):
             message=f"infeasible, least slack {relaxation:.3g}",
         )
 
+    def compiled_law(self):
+        if self._kernel is None or self.solver != cdf_exact.NAME:
+            return None
+        return qp_cdf_control, self._kernel
+
     def control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, StepInfo]:
         if self._kernel is not None and self.solver == cdf_exact.NAME:
             return self._exact_step(t, x)

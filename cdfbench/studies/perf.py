@@ -220,44 +220,6 @@ def _random_field(system: str = "single_integrator"):
     return random_scenarios(0, n_fields=1, systems=(system,))[0]
 
 
-def controller_steps(system: str = "single_integrator", count: int = 200, inner: int = 20) -> dict:
-    """Median seconds per ``control()`` call of every registered controller that applies to
-    random field 0 of ``system``, with its main solver: per state, the controllers take
-    turns (warm, then ``inner`` timed calls), so machine noise hits all of them alike. The
-    calls are 10 s apart, so a sampled controller (MPC-CBF) solves at each: its number is a
-    solve, not a held step."""
-    from cdfbench.controllers import CONTROLLERS, is_applicable
-    from cdfbench.studies.defaults import default_solver
-
-    scenario = _random_field(system)
-    controllers = {}
-    for name in CONTROLLERS:
-        if is_applicable(name, scenario):
-            solver = default_solver(name, True, scenario)
-            controller = make_controller(name, scenario, solver=solver)
-            controller.reset(scenario)
-            controllers[f"{name} ({solver or 'closed form'})"] = controller
-    rng = np.random.default_rng(1)
-    n_x = scenario.system.n_x
-    planes = rng.uniform(-1.0, 11.0, size=(count * 4, 2))
-    speeds = rng.uniform(-1.0, 1.0, size=(count * 4, n_x - 2))  # the double integrator's v
-    states = [
-        x for x in np.hstack([planes, speeds]) if all(ob.c(x) > 0.01 for ob in scenario.obstacles)
-    ][:count]
-    samples = {name: [] for name in controllers}
-    clock = 0.0
-    for x in states:
-        for name, controller in controllers.items():
-            clock += 10.0
-            controller.control(clock, x)
-            start = time.perf_counter_ns()
-            for _ in range(inner):
-                clock += 10.0
-                controller.control(clock, x)
-            samples[name].append((time.perf_counter_ns() - start) * 1e-9 / inner)
-    return {name: float(np.median(v)) for name, v in samples.items()}
-
-
 def batched_rates(size: int = 1000, system: str = "single_integrator") -> dict:
     """Controller steps per second of batched rollouts of every controller with a batched
     path, the same ``size`` starts (at rest) on random field 0 of ``system`` (all cores)."""
@@ -366,42 +328,6 @@ def qp_scaling(dims=(2, 3, 5, 10), count: int = 5, samples: int = 60, inner: int
     return out
 
 
-def step_scaling(dims=(2, 3, 5, 10), counts=(1, 5, 20), samples: int = 300, repeat=50) -> dict:
-    """Median seconds per compiled QP-CDF step for the n-D single integrator with K spheres."""
-    from cdfbench.model.obstacles import Sphere
-    from cdfbench.model.scenario import Scenario
-    from cdfbench.model.systems import SingleIntegrator
-
-    out = {}
-    for n in dims:  # nested obstacle sets and the same states for every K: only K changes
-        rng = np.random.default_rng(n)
-        spheres = [Sphere(rng.uniform(1.0, 5.0, n), 0.3, 0.6) for _ in range(max(counts))]
-        states = [
-            x
-            for x in rng.uniform(0, 6, size=(samples * 3, n))
-            if all(ob.c(x) > 0.01 for ob in spheres)
-        ][:samples]
-        u = np.empty(n)
-        for k in counts:
-            scenario = Scenario(
-                name="s",
-                system=SingleIntegrator(n),
-                target=np.full(n, 6.0),
-                initial_states=(np.zeros(n),),
-                obstacles=spheres[:k],
-            )
-            ctrl = QPCDF("cdf_exact", nominal="lqr", eta=0.05)
-            ctrl.reset(scenario)
-            _compiled_steps(states[0], *ctrl._kernel, u, 2)
-            times = []
-            for x in states:
-                start = time.perf_counter_ns()
-                _compiled_steps(x, *ctrl._kernel, u, repeat)
-                times.append((time.perf_counter_ns() - start) * 1e-9 / repeat)
-            out[(n, k)] = float(np.median(times))
-    return out
-
-
 def perf_report() -> str:
     """Measure everything and return the text ``python -m cdfbench perf`` prints."""
     import os
@@ -453,31 +379,14 @@ def perf_report() -> str:
     for size, rate in batched_throughput().items():
         lines.append(f"  B = {size:>6}: {rate:12,.0f} controller steps / s")
     lines.append("")
+    from cdfbench.studies.perf_controllers import batched_lines, like_with_like_lines, size_lines
+
     for system in ("single_integrator", "double_integrator"):
-        lines.append(
-            f"control() of every controller on random field 0, {system} (median over 200 "
-            "states; the controllers take turns per state, 20 calls each, MPC-CBF solving at "
-            "each):"
-        )
-        per_step = controller_steps(system)
-        reference = next(v for k, v in per_step.items() if k.startswith("qp_cdf"))
-        for name, seconds in sorted(per_step.items(), key=lambda kv: kv[1]):
-            ratio = seconds / reference
-            lines.append(f"  {name:<42} {seconds * 1e6:9.2f} us   {ratio:7.2f} x QP-CDF")
+        lines += like_with_like_lines(system)
         lines.append("")
-        lines.append(
-            f"Batched rollouts, {system}, the same 1,000 starts for every controller "
-            f"({os.cpu_count()} cores):"
-        )
-        for name, rate in sorted(batched_rates(system=system).items(), key=lambda kv: -kv[1]):
-            lines.append(f"  {name:<24} {rate:12,.0f} controller steps / s")
-        lines.append("")
-    lines.append("Compiled QP-CDF step [us] by state dimension n (rows) and obstacles K (columns):")
-    scaling = step_scaling()
-    counts = sorted({k for _, k in scaling})
-    lines.append("  n \\ K " + "".join(f"{k:>9}" for k in counts))
-    for n in sorted({n for n, _ in scaling}):
-        lines.append(f"  {n:>5} " + "".join(f"{scaling[(n, k)] * 1e6:9.2f}" for k in counts))
+    lines += size_lines()
+    lines.append("")
+    lines += batched_lines()
     lines.append("")
     lines.append(
         "control() [us] on the n-D single integrator with 5 spheres (median over 60 states, "
