@@ -63,10 +63,14 @@ def test_every_controller_runs_the_same_starts_and_the_same_budget(tiny_study):
     for (system, _, _), g in runs.groupby(["system", "controller", "setting"]):
         assert len(g) == expected[system]
     tuning = pd.read_csv(tiny_study / "results" / "study" / "tuning.csv")
-    sizes = tuning.groupby(["system", "controller"]).size()
+    budgeted = tuning[~tuning["probe"]]  # the budget; the edge probes come on top (V7)
+    sizes = budgeted.groupby(["system", "controller"]).size()
     untuned = ["nominal", "planner"]  # nothing to tune: their defaults, one configuration
     assert set(sizes.drop(index=untuned, level="controller")) == {TINY.budget}
     assert set(sizes[sizes.index.get_level_values("controller").isin(untuned)]) == {1}
+    probes = tuning[tuning["probe"]].groupby(["system", "controller"]).size()
+    for (system, controller), count in probes.items():  # at most one per parameter
+        assert count <= len(search_spaces()[controller]), (system, controller)
     tuned = tomllib.loads((tiny_study / "results" / "tuned.toml").read_text())
     chosen = tuning[tuning["chosen"]]
     for r in chosen.itertuples():
@@ -161,6 +165,54 @@ def test_only_the_bicycle_study_is_smaller_and_mpc_cbf_runs_everywhere_by_defaul
     assert system_size("double_integrator", DEFAULT_SIZE) == DEFAULT_SIZE
     assert system_size("single_integrator", DEFAULT_SIZE) == DEFAULT_SIZE
     assert default_only_on() == {}
+
+
+def test_an_edge_choice_is_probed_inward_and_kept_only_when_the_probe_loses(tiny_study):
+    """Decision V7: every chosen configuration left at a range's edge says how its inward
+    probe lost; each probe is an earlier configuration with one parameter moved inward."""
+    import json
+
+    from cdfbench.studies.tuning import PROBE_AT, at_edge, search_space
+
+    tuning = pd.read_csv(tiny_study / "results" / "study" / "tuning.csv", keep_default_na=False)
+    assert tuning["probe"].any()  # the tiny study's choices sit at edges: probes ran
+    for (system, controller), g in tuning.groupby(["system", "controller"]):
+        chosen = g[g["chosen"]].iloc[0]
+        edges = at_edge(controller, json.loads(chosen["params"]), system=system)
+        assert chosen["at_edge"] == ",".join(edges)
+        for name in edges:
+            assert (
+                f"{name}: probe " in chosen["edge_evidence"]
+                and " lost: " in chosen["edge_evidence"]
+                or "moved to config" in chosen["edge_evidence"]
+            )
+        earlier = [json.loads(p) for p in g.loc[~g["probe"], "params"]]
+        for probe in g.loc[g["probe"], "params"]:
+            probe = json.loads(probe)
+            parents = [c for c in earlier if len(c) == len(probe)
+                       and sum(c[k] != probe[k] for k in probe) == 1]  # fmt: skip
+            assert parents, probe
+            moved = next(k for k in probe if parents[0][k] != probe[k])
+            lo, hi = search_space(controller, system)[moved]
+            u = (math.log(probe[moved]) - math.log(lo)) / (math.log(hi) - math.log(lo))
+            assert min(u, 1 - u) == pytest.approx(PROBE_AT, abs=1e-3)
+            earlier.append(probe)
+
+
+def test_why_kept_names_the_first_criterion_that_decided():
+    from cdfbench.studies.tuning import why_kept
+
+    summary = pd.DataFrame({
+        "config": [0, 1, 2, 3, 4],
+        "collisions": [0, 1, 0, 0, 0],
+        "success": [1.0, 1.0, 0.9, 1.0, 1.0],
+        "time_charged": [7.0, 7.0, 7.0, 7.5, 7.02],
+        "median_clearance": [0.3, 0.5, 0.5, 0.5, 0.2],
+    })  # fmt: skip
+    assert why_kept(summary, 0, 1) == "1 more collisions inward"
+    assert why_kept(summary, 0, 2) == "success -10.0% inward"
+    assert why_kept(summary, 0, 3).startswith("time +7.1% over the plateau's best")
+    assert why_kept(summary, 0, 4) == "median clearance -0.1 inward"
 
 
 def test_choose_takes_the_fewest_collisions_then_the_plateau_then_the_margin():

@@ -176,9 +176,12 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
             "whose mean time (failures charged at the horizon) is within "
             f"{meta.get('time_tolerance', 0.01):.0%} of the best of them, which the training "
             "set cannot tell apart; of those, the largest median clearance is chosen "
-            "(decision V3). Written to `results/tuned.toml`.",
+            "(decision V3). A choice with a parameter at its range's edge (the outer 5% of the "
+            "log range) is probed: that parameter moved 15% in, on the same training starts, "
+            "and the choice made again; an edge stays only when its probe loses (decision V7). "
+            "Written to `results/tuned.toml`.",
             "",
-            "| system | controller | chosen parameters | at a range's edge | training "
+            "| system | controller | chosen parameters | at a range's edge, and why | training "
             "success | collisions | mean time, failures at the horizon [s] | plateau (configs; "
             "each parameter's range over it) | time paid for the margin [s] |",
             "|---|---|---|---|---|---|---|---|---|",
@@ -186,6 +189,9 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
         for r in chosen.to_dict("records"):
             params = json.loads(r["params"]) or "defaults"
             edge = r["at_edge"] if isinstance(r["at_edge"], str) and r["at_edge"] else "-"
+            why = r.get("edge_evidence")
+            if edge != "-" and isinstance(why, str) and why:
+                edge = why  # each edge parameter with how its inward probe lost (V7)
             tuning_lines.append(
                 f"| {r['system']} | {r['controller']} | {params} | {edge} | "
                 f"{_pct(r['success'])} | {r['collisions']} | {_num(r['time_charged'])} | "

@@ -427,6 +427,19 @@ def refuse_to_replace(study_json: Path, scope: dict) -> None:
     )
 
 
+def training_row(runs, index: int, params: dict) -> dict:
+    """One configuration's line of the tuning table, from its training runs."""
+    return {
+        "config": index,
+        "params": json.dumps(params, sort_keys=True),
+        "runs": len(runs),
+        "success": float(runs["success"].mean()),
+        "collisions": int(runs["collided"].sum()),
+        "time_charged": float(runs["time_charged"].mean()),
+        "median_clearance": float(runs["min_clearance"].median()),
+    }
+
+
 def run_study(
     out: str | Path | None = None,
     *,
@@ -460,8 +473,10 @@ def run_study(
         at_edge,
         choose,
         configurations,
+        inward,
         plateau,
         plateau_ranges,
+        why_kept,
     )
 
     restricted = default_only_on() if controllers is None else {}
@@ -534,28 +549,41 @@ def run_study(
             if tune:
                 configs = configurations(name, size.budget, system=system)
                 summary = []
-                for index, params in enumerate(configs):
+
+                def train_on(index, params, system=system, name=name, train=train):
                     bar.set_postfix_str(f"{system} {name} config {index}", refresh=False)
                     runs = run_piece(train, name, params, store, fast=fast, jobs=jobs)
-                    runs = derived_metrics(runs, scenes_by_name)
-                    summary.append(
-                        {
-                            "system": system,
-                            "controller": name,
-                            "config": index,
-                            "params": json.dumps(params, sort_keys=True),
-                            "runs": len(runs),
-                            "success": float(runs["success"].mean()),
-                            "collisions": int(runs["collided"].sum()),
-                            "time_charged": float(runs["time_charged"].mean()),
-                            "median_clearance": float(runs["min_clearance"].median()),
-                        }
-                    )
+                    row = training_row(derived_metrics(runs, scenes_by_name), index, params)
                     bar.update(1)
+                    return {"system": system, "controller": name, **row,
+                            "probe": index >= size.budget}  # fmt: skip
+
+                for index, params in enumerate(configs):
+                    summary.append(train_on(index, params))
+                # a choice at a range's edge: probe it inward, choose again (decision V7)
+                evidence: dict[str, str] = {}
+                while True:
+                    best = choose(pd.DataFrame(summary))
+                    edges = [p for p in at_edge(name, configs[best], system=system)
+                             if p not in evidence]  # fmt: skip
+                    if not edges:
+                        break
+                    probe = len(configs)
+                    configs.append(inward(name, configs[best], edges[0], system))
+                    bar.total += 1
+                    summary.append(train_on(probe, configs[probe]))
+                    now = choose(pd.DataFrame(summary))
+                    evidence[edges[0]] = (  # at most one probe per parameter
+                        f"probe {probe} chosen" if now == probe
+                        else f"the choice moved to config {now}" if now != best
+                        else f"probe {probe} lost: {why_kept(pd.DataFrame(summary), best, probe)}"
+                    )  # fmt: skip
                 table = pd.DataFrame(summary)
                 best = choose(table)
                 table["chosen"] = table["config"] == best
-                table["at_edge"] = ",".join(at_edge(name, configs[best], system=system))
+                edges = at_edge(name, configs[best], system=system)
+                table["at_edge"] = ",".join(edges)
+                table["edge_evidence"] = "; ".join(f"{p}: {evidence[p]}" for p in edges)
                 tied = plateau(table)
                 table["plateau"] = tied
                 table["plateau_ranges"] = plateau_ranges(table, name, system)

@@ -6,6 +6,11 @@ Configuration 0 is the controller's defaults; the others are a seeded Latin hype
 (``docs/study.md``). Every configuration runs on the training scenes; the one chosen is, of
 those tied at the top (the fewest collisions, the highest success, a mean time with failures
 charged at the horizon within 1% of the best), the one with the largest median clearance.
+
+A choice with a parameter at the edge of its range is then probed (decision V7): the same
+configuration with that parameter moved inward (:func:`inward`) runs on the training scenes
+too, and the choice is made again over all. The edge stays only when the probe loses by the
+same rule, which is the training data asking for it; :func:`why_kept` says how it lost.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ from cdfbench.controllers.registry import CONTROLLERS, spec_of
 from cdfbench.exceptions import CdfbenchError
 
 TIME_TOLERANCE = 0.01  # mean charged times within 1% of the best are tied (decision V3)
+EDGE_MARGIN = 0.05  # a value within 5% of a bound of its log range is at the edge
+PROBE_AT = 0.15  # the inward probe: 15% of the log range in from the near bound (V7)
 
 
 def search_space(controller: str, system: str | None = None) -> dict[str, tuple[float, float]]:
@@ -112,7 +119,7 @@ def plateau_ranges(summary, controller: str, system=None) -> str:
     return "; ".join(parts)
 
 
-def at_edge(controller: str, params: dict, margin: float = 0.05, system=None) -> list[str]:
+def at_edge(controller: str, params: dict, margin: float = EDGE_MARGIN, system=None) -> list[str]:
     """The parameters of ``params`` within ``margin`` of a bound of the search range (in
     log scale): a choice there says the range may cut off better values."""
     space = search_space(controller, system) if spec_of(controller).tuning is not None else {}
@@ -123,3 +130,30 @@ def at_edge(controller: str, params: dict, margin: float = 0.05, system=None) ->
         if u < margin or u > 1 - margin:
             edges.append(name)
     return edges
+
+
+def inward(controller: str, params: dict, name: str, system=None) -> dict:
+    """``params`` with ``name`` moved from the edge of its log range to :data:`PROBE_AT`
+    of it from the near bound (4 significant digits, as the configurations)."""
+    lo, hi = search_space(controller, system)[name]
+    u = (math.log(params[name]) - math.log(lo)) / (math.log(hi) - math.log(lo))
+    place = PROBE_AT if u < 0.5 else 1.0 - PROBE_AT
+    value = math.exp(math.log(lo) + place * (math.log(hi) - math.log(lo)))
+    return {**params, name: float(f"{value:.4g}")}
+
+
+def why_kept(summary, kept: int, probe: int) -> str:
+    """How the inward ``probe`` lost to the ``kept`` configuration by :func:`choose`'s rule:
+    the first of collisions, success, time (outside the plateau's tolerance) and median
+    clearance that decided."""
+    rows = summary.set_index("config")
+    a, b = rows.loc[kept], rows.loc[probe]
+    if b["collisions"] > a["collisions"]:
+        return f"{int(b['collisions'] - a['collisions'])} more collisions inward"
+    if b["success"] < a["success"]:
+        return f"success {b['success'] - a['success']:+.1%} inward"
+    on = plateau(summary)
+    if not on[summary["config"] == probe].any():
+        fastest = summary.loc[on, "time_charged"].min()
+        return f"time {b['time_charged'] / fastest - 1:+.1%} over the plateau's best inward"
+    return f"median clearance {b['median_clearance'] - a['median_clearance']:+.3g} inward"
