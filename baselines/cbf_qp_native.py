@@ -7,6 +7,7 @@ the car through the heading law.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -16,8 +17,23 @@ from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.controllers.spec import ControllerSpec
+from cdfbench.exceptions import InfeasibleQP
 from cdfbench.model.lqr import compute_lqr
 from cdfbench.model.systems import DubinsCar, SingleIntegrator
+from cdfbench.solvers.cbf_exact import (
+    MAX_SOFT,
+    cold_start,
+    row_violation,
+    solve_relaxed_qp,
+    solve_small_qp,
+)
+
+from . import cbf_qp_native_law as law
+
+EXACT = (
+    "cbf_exact"  # the compiled rows and cbf_exact's small-QP solve (baselines.cbf_qp_native_law)
+)
+EXACT_FALLBACK = "piqp"  # the relaxed QP when cbf_exact cannot (over MAX_SOFT obstacles)
 
 
 class CBFQPNative(QPController):
@@ -48,9 +64,10 @@ class CBFQPNative(QPController):
     name = "cbf_qp_native"
     spec = ControllerSpec(
         tuning={"gamma0": (0.1, 5.0), "gamma1": (0.1, 5.0), "k_v": (0.5, 20.0)},
-        colour="#CC79A7", dash=":", family="barrier", basin_points=10,
+        colour="#CC79A7", dash=":", family="barrier", in_study=True, batched="own solver",
     )  # fmt: skip
     drives_car_directly = True
+    extra_solvers = (EXACT,)
 
     @classmethod
     def applies_to(cls, system) -> bool:
@@ -125,6 +142,28 @@ class CBFQPNative(QPController):
         self.u_min = np.array([-self.a_max, -self.omega_max])
         self.u_max = np.array([self.a_max, self.omega_max])
         self.reset_fallback_state()
+        self._compiled = None
+        if self.solver == EXACT:
+            self._reset_exact(scenario)
+
+    def law(self) -> np.ndarray:
+        """The packed law of :func:`baselines.cbf_qp_native_law.native_step`."""
+        return law.law_vector(self.gamma0, self.gamma1, self.weight_a, self.weight_omega,
+                              self.a_max, self.omega_max, self.v_max, self.dt, self.eta,
+                              self.relax_weight, self.k_v)  # fmt: skip
+
+    def _reset_exact(self, scenario) -> None:
+        from cdfbench.solvers.packed_scene import sphere_arrays
+
+        rows = len(scenario.grown_obstacles) + 6  # the obstacles, the two speed limits, the box
+        self._small = (np.empty(2), np.empty(2), np.empty((rows, 2)), np.empty(rows),
+                       np.empty(2))  # fmt: skip
+        self._warm = cold_start()
+        spheres = sphere_arrays(scenario.grown_obstacles, 2)
+        if spheres is not None:  # else build_qp's rows, solved by cbf_exact (_dense_step)
+            centres, r2, rs2 = spheres
+            obs = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
+            self._compiled = (self.law(), obs, self.target[:2].copy(), *self._small, self._warm)
 
     def reference(self, x):
         return self._reference
@@ -162,19 +201,86 @@ class CBFQPNative(QPController):
         x = self.check_state(x, 3)
         (v_ref, omega_ref), _ = self.heading.control(t, x)
         self._reference = np.array([self.k_v * (v_ref - self.v), omega_ref])
-        if np.linalg.norm(x[:2] - self.target) <= self.eta:  # the hand-over: the nominal itself
+        if self._compiled is not None:
+            (a, omega), info = self._exact_step(t, x)
+        elif self.solver == EXACT and np.linalg.norm(x[:2] - self.target) > self.eta:
+            (a, omega), info = self._dense_step(t, x)
+        elif np.linalg.norm(x[:2] - self.target) <= self.eta:  # the hand-over: the nominal
             a, omega = self._finish(self._reference)
             info = StepInfo(QPStatus.NO_QP, self.solver, mode="local")
             self._uncontrolled, self._barrier_min = 0, math.inf
         else:
             (a, omega), info = self.solve_step(t, x)
-        self.v = float(np.clip(self.v + a * self.dt, 0.0, self.v_max))
+        self.v = float(min(max(self.v + a * self.dt, 0.0), self.v_max))  # as the batched loop
         return np.array([self.v, omega]), replace(
             info,
             uncontrolled_rows=self._uncontrolled,
             barrier_min=self._barrier_min,
             design_u=(float(a), float(omega)),
         )
+
+    def _exact_step(self, t, x):
+        """The compiled rows and exact solve (:func:`~baselines.cbf_qp_native_law.native_step`);
+        over MAX_SOFT obstacles an infeasible QP's relaxed form goes to EXACT_FALLBACK."""
+        u = np.empty(2)
+        start = time.perf_counter_ns()
+        status, relaxation, violation, barrier_min, uncontrolled = law.native_step(
+            x, self.v, self._reference, *self._compiled, u
+        )
+        elapsed = (time.perf_counter_ns() - start) * 1e-9
+        self._uncontrolled, self._barrier_min = uncontrolled, barrier_min
+        self.last_solution = self._small[4].copy()
+        if status == law.LOCAL:
+            self._uncontrolled, self._barrier_min = 0, math.inf
+            self._previous_u = u
+            return u, StepInfo(QPStatus.NO_QP, EXACT, mode="local")
+        if status == law.OPTIMAL:
+            self._previous_u = u
+            return u, StepInfo(QPStatus.OPTIMAL, EXACT, 0.0, elapsed, violation=violation)
+        if status == law.UNSOLVED:
+            u, info = self.solve_step(t, x, solver=EXACT_FALLBACK)
+            message = f"{EXACT}: no solution, over {MAX_SOFT} CBF rows; {EXACT_FALLBACK}: "
+            return u, replace(info, solver=EXACT, message=message + info.message)
+        if self.strict:
+            problem, _ = self.build_qp(t, x)
+            message = f"{self.name} QP infeasible (least slack {relaxation:.3g})"
+            raise InfeasibleQP(problem, t, x, message)
+        u = self._finish(self.fallback_control(x, u))
+        message = f"infeasible, least slack {relaxation:.3g}"
+        info = StepInfo(QPStatus.INFEASIBLE, EXACT, 0.0, elapsed, relaxation=relaxation,
+                        fallback_used=True, violation=violation, message=message)  # fmt: skip
+        return u, info
+
+    def _dense_step(self, t, x):
+        """Shapes the compiled rows do not cover: :meth:`build_qp`'s QP, solved by cbf_exact
+        (the relaxed QP on the obstacle rows when it has no solution)."""
+        from .clf_cbf_qp import dense_rows
+
+        H, q, G, h, w = self._small
+        start = time.perf_counter_ns()
+        problem, relaxable = self.build_qp(t, x)
+        dense_rows(problem, H, q, G, h)
+        found = solve_small_qp(H, q, G, h, w, self._warm)
+        n_soft = len(relaxable)
+        relaxation = 0.0 if found else solve_relaxed_qp(H, q, G, h, 0, n_soft, self.relax_weight, w)
+        elapsed = (time.perf_counter_ns() - start) * 1e-9
+        if relaxation < 0:  # over MAX_SOFT rows: qpsolvers does the relaxed QP
+            u, info = self.solve_step(t, x, solver=EXACT_FALLBACK)
+            message = f"{EXACT}: no solution, over {MAX_SOFT} CBF rows; {EXACT_FALLBACK}: "
+            return u, replace(info, solver=EXACT, message=message + info.message)
+        self.last_solution = w.copy()
+        violation = row_violation(G, h, w, 0, 0 if found else n_soft)
+        if found:
+            info = StepInfo(QPStatus.OPTIMAL, EXACT, 0.0, elapsed, violation=violation)
+            return self._finish(w.copy()), info
+        if self.strict:
+            message = f"{self.name} QP infeasible (least slack {relaxation:.3g})"
+            raise InfeasibleQP(problem, t, x, message)
+        u = self._finish(self.fallback_control(x, w.copy()))
+        message = f"infeasible, least slack {relaxation:.3g}"
+        info = StepInfo(QPStatus.INFEASIBLE, EXACT, 0.0, elapsed, relaxation=relaxation,
+                        fallback_used=True, violation=violation, message=message)  # fmt: skip
+        return u, info
 
     def _finish(self, u):
         u = np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)

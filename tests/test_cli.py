@@ -212,12 +212,12 @@ def test_basins_of_one_suite_keep_the_other_maps(tmp_path):
 
 def test_default_basin_maps_show_the_studys_controllers():
     """Decision M6: the study's controllers where it runs them (MPC-CBF everywhere it
-    applies, P2), the native car CBF-QP (not in the study) only on request."""
+    applies, P2), the native car CBF-QP on the car (compiled and batched, in the study)."""
     from cdfbench.studies.benchmark import default_basin_controllers
     from cdfbench.studies.study import default_controllers
 
     single = default_basin_controllers("single_integrator")
-    assert "mpc_cbf" in single and "cbf_qp_native" not in default_basin_controllers("dubins")
+    assert "mpc_cbf" in single and "cbf_qp_native" in default_basin_controllers("dubins")
     assert "mpc_cbf" in default_basin_controllers("double_integrator")
     assert set(default_controllers()) == set(single)
 

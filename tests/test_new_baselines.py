@@ -309,3 +309,66 @@ def test_the_planner_stalls_where_no_path_is_wide_enough():
     assert traj.status in ("stalled", "timeout")
     with pytest.raises(ParameterError, match="margin"):
         make_controller("planner", scenario, margin=-0.1)
+
+
+def test_native_car_cbf_qp_exact_equals_quadprog_at_random_states_and_speeds():
+    """The compiled rows and exact solve (cbf_exact) of the car-native CBF-QP give quadprog's
+    control on the QP of build_qp, feasible and relaxed, at random poses and speeds (quadprog:
+    an active-set solver, exact at the box's corners where piqp stops 1e-3 short)."""
+    scenario = random_scenarios(0, n_fields=1, systems=("dubins",))[0]
+    gains = {"gamma0": 5.0, "gamma1": 5.0}  # the range's top: fast at a circle, no solution
+    exact = make_controller("cbf_qp_native", scenario, solver="cbf_exact", **gains)
+    piqp = make_controller("cbf_qp_native", scenario, solver="quadprog", **gains)
+    dense = make_controller("cbf_qp_native", scenario, solver="cbf_exact", **gains)
+    for controller in (exact, piqp, dense):
+        controller.reset(scenario)
+    dense._compiled = None  # build_qp's rows into cbf_exact: the path for other shapes
+    rng = np.random.default_rng(3)
+    statuses = []
+    obstacles = scenario.grown_obstacles
+    for i in range(600):
+        x = np.array([*rng.uniform([0.0, -4.0], [10.0, 4.0]), rng.uniform(-np.pi, np.pi)])
+        v = rng.uniform(0.0, exact.v_max)
+        if i % 2:  # just outside a circle, heading at it fast: the rows go infeasible
+            ob = obstacles[rng.integers(len(obstacles))]
+            out = rng.normal(size=2)
+            out /= np.linalg.norm(out)
+            p = ob.center[:2] + (ob.radius + rng.uniform(0.01, 0.1)) * out
+            x = np.array([*p, math.atan2(-out[1], -out[0]) + rng.normal(0, 0.3)])
+            v = exact.v_max * rng.uniform(0.8, 1.0)
+        if i % 10 == 0:  # within the hand-over radius of the target
+            x[:2] = exact.target[:2] + rng.uniform(-0.5, 0.5, 2) * exact.eta
+        if any(ob.c(x) <= 0.001 for ob in obstacles):
+            continue
+        for controller in (exact, piqp, dense):
+            controller.v = v
+            controller.heading._previous_reference = None
+        u, info = exact.control(0.0, x)
+        expected, reference = piqp.control(0.0, x)
+        assert np.allclose(dense.control(0.0, x)[0], u, rtol=0.0, atol=1e-9)
+        assert info.qp_status == reference.qp_status
+        assert np.allclose(u, expected, atol=1e-5), (x, v)
+        assert info.design_u == pytest.approx(reference.design_u, abs=1e-5)
+        if info.qp_status.value == "optimal":
+            assert info.violation < 1e-9
+        statuses.append(info.qp_status.value)
+    assert statuses.count("optimal") > 100 and statuses.count("infeasible") > 5
+    assert "no_qp" in statuses  # the hand-over near the target
+
+
+def test_native_car_cbf_qp_batched_equals_one_at_a_time():
+    for system in ("dubins", "dubins_random_heading"):
+        scenario = random_scenarios(1, n_fields=1, systems=(system,))[0]
+        x0s = np.array(scenario.initial_states)[:6]
+        batch = rollout_batch(scenario, x0s, native(scenario))
+        for i, x0 in enumerate(x0s):  # the car: outcomes exactly (ulps, as test_batch)
+            traj = rollout(scenario, native(scenario), x0)
+            assert batch["status"][i] == traj.status
+            assert batch["n_steps"][i] == len(traj.infos)
+            row = trajectory_metrics(traj, scenario)
+            assert batch["qp_infeasible_steps"][i] == row["qp_infeasible_steps"]
+            assert batch["min_clearance"][i] == pytest.approx(row["min_clearance"], abs=1e-6)
+
+
+def native(scenario):
+    return make_controller("cbf_qp_native", scenario, solver="cbf_exact")

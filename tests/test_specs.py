@@ -60,10 +60,10 @@ def test_the_tables_read_from_the_specs_hold_the_values_the_studies_ran_with():
     assert spaces["nominal"] == {} and spaces["nav_fn"] == {"kappa": (1.0, 30.0),
                                                             "gain": (10.0, 1e9)}  # fmt: skip
     assert set(spaces) == set(BUILTINS)
-    assert set(default_controllers()) == set(BUILTINS) - {"cbf_qp_native"}
+    assert set(default_controllers()) == set(BUILTINS)
     assert default_only_on() == {}
     points = default_basin_points()
-    assert points["mpc_cbf"] == 30 and points["cbf_qp_native"] == 10 and points["qp_cdf"] == 30
+    assert points["mpc_cbf"] == 30 and points["cbf_qp_native"] == 30 and points["qp_cdf"] == 30
     field = _scene(SingleIntegrator(2))
     batched = {n for n in BUILTINS if runs_batched(n, "piqp", field)}
     assert batched == {"clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf", "grad_rho", "apf", "nav_fn",

@@ -22,7 +22,11 @@ import numpy as np
 from numba import njit, prange
 
 from baselines import cbf_qp_law, density_gradient_law
+from baselines import cbf_qp_native_law as native_law
 from baselines.cbf_qp_law import cbf_qp_step
+from baselines.cbf_qp_native import EXACT as NATIVE_EXACT
+from baselines.cbf_qp_native import CBFQPNative
+from baselines.cbf_qp_native_law import NATIVE, native_step
 from baselines.clf_cbf_qp import CLFCBFQP
 from baselines.closed_form import ClosedFormController
 from baselines.closed_form_laws import APF, NAVIGATION, NOMINAL, PLANNER, closed_form_control
@@ -121,6 +125,11 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, dist
     u = np.empty(m)
     plane = np.empty(n)
     seen, rates = np.empty(x0.size), np.empty(x0.size)
+    native_v = 0.0  # the car-native CBF-QP's speed state, and its QP's arrays
+    native_ref, native_u = np.empty(2), np.empty(2)
+    n_native = obs.shape[0] + 6  # H, q, G, h, w of its 2-variable QP
+    native_qp = (np.empty(2), np.empty(2), np.empty((n_native, 2)), np.empty(n_native),
+                 np.empty(2))  # fmt: skip
     mpc_work = make_work(mpc)  # MPC-CBF's plan and scratch (tiny for the other laws)
     next_solve, held, has_held = -np.inf, np.zeros(m), False  # its input, held a period
     period, delay, gain = int(sim[PERIOD]), int(sim[DELAY]), sim[GAIN]
@@ -232,6 +241,8 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, dist
                         u[i] = min(max(u[i], lo[i]), hi[i])
                         held[i] = u[i]
                     has_held, next_solve = True, now + law[MPC_PERIOD]
+            elif kind == NATIVE:  # its nominal: the planar LQR through its own heading law
+                lqr_control(plane, target, K, u_eq, lo, hi, u)
             elif kind >= NOMINAL:  # as baselines.closed_form.ClosedFormController.control
                 closed_form_control(plane, law, obs, target, K, u_eq, lo, hi, u)
             elif kind == GRAD_RHO:  # as baselines.density_gradient.DensityGradient.control
@@ -265,6 +276,21 @@ def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, dist
                     sigma = sim[STEER_GAIN] * (steer - seen[3])
                     command[0] = v
                     command[1] = min(max(sigma, -sim[MAX_STEER_RATE]), sim[MAX_STEER_RATE])
+                if kind == NATIVE:  # as CBFQPNative.control: (a, omega) filtered, v integrated
+                    native_ref[0] = law[native_law.K_V] * (command[0] - native_v)
+                    native_ref[1] = command[1]
+                    found = native_step(seen, native_v, native_ref, law, obs, target,
+                                        *native_qp, warm, native_u)  # fmt: skip
+                    outcome = found[0]
+                    if outcome == native_law.UNSOLVED:  # over MAX_SOFT obstacles
+                        status = 5
+                        break
+                    if outcome == native_law.RELAXED:
+                        infeasible += 1
+                        flags[k % tail] = 1.0
+                    native_v = min(max(native_v + native_u[0] * law[native_law.DT], 0.0),
+                                   law[native_law.V_MAX])  # fmt: skip
+                    command[0], command[1] = native_v, native_u[1]
             else:
                 for i in range(m):
                     command[i] = u[i]
@@ -373,7 +399,8 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
         )
     car = scenario.system.planar_model is not None  # the car, the bicycle: a heading law
     bike = isinstance(scenario.system, KinematicBicycle)
-    qp = controller.inner if car else controller
+    native = isinstance(controller, CBFQPNative)  # drives the car itself, its own heading law
+    qp = controller.inner if car and not native else controller
     X0 = np.ascontiguousarray(np.asarray(x0s, dtype=float).reshape(-1, scenario.system.n_x))
     B = X0.shape[0]
     controller.reset(scenario.as_modelled())
@@ -411,6 +438,21 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
         law = qp.law()
         target, P, K, u_eq = qp.target, qp.P, np.ascontiguousarray(qp.lqr.K), qp.lqr.u_eq
         C, lo, hi = np.zeros((1, 1)), qp.u_min, qp.u_max
+    elif native:
+        runs = qp.solver == NATIVE_EXACT and qp.fallback == "relaxed" and not qp.strict
+        if not runs:
+            raise CdfbenchError(
+                f"the batched path runs {qp.name} with {NATIVE_EXACT} and the 'relaxed' "
+                "fallback (not strict) only"
+            )
+        obs = np.ascontiguousarray(qp._compiled[1])
+        prm = np.zeros(GAMMA_C + 1)
+        prm[CODE] = SINGLE_INTEGRATOR
+        law, target = qp.law(), qp._compiled[2]
+        P, K, u_eq = np.zeros((1, 1)), np.ascontiguousarray(qp.planar_lqr.K), qp.planar_lqr.u_eq
+        C = np.zeros((1, 1))
+        lo, hi = (np.asarray(b, dtype=float).copy() for b in (scenario.u_min, scenario.u_max))
+        controller = qp.heading  # the heading law's settings below are its own
     elif isinstance(qp, DensityGradient):
         centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, qp.system.n_x)
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])

@@ -24,7 +24,7 @@ def _warm() -> None:
         from cdfbench.studies.defaults import default_solver
         from cdfbench.studies.study import default_controllers
 
-        for system in ("single_integrator", "double_integrator"):
+        for system in ("single_integrator", "double_integrator", "dubins"):
             scene = random_scenarios(0, n_fields=1, n_starts=1, systems=(system,))[0]
             for name in default_controllers():
                 if is_applicable(name, scene):

@@ -1,0 +1,98 @@
+"""The car-native CBF-QP's compiled law: its rows (the second-order barrier on the car's own
+inputs a and omega, the speed limits, the box) solved by ``cbf_exact``'s small-QP solver,
+and the relaxed QP when they have no solution.
+
+``control()`` of :class:`baselines.cbf_qp_native.CBFQPNative` with ``solver="cbf_exact"``
+and the batched loop (:mod:`cdfbench.sim.batch`) call the same :func:`native_step`.
+Obstacles come packed as rows ``[centre (2), r^2, r_s^2]``; the law as the float vector of
+:func:`law_vector`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from cdfbench.solvers.cbf_exact import row_violation, solve_relaxed_qp, solve_small_qp
+
+NATIVE = 9  # the law's kind (the batched loop's numbering of every law)
+# the law vector: kind, gamma0, gamma1, the cost weights of a and omega, the bounds a_max
+# and omega_max, the speed limit v_max, the speed's integration step, the hand-over radius,
+# the relaxed QP's slack weight, the speed gain k_v of the nominal a_ref = k_v (v_ref - v)
+(KIND, GAMMA0, GAMMA1, WEIGHT_A, WEIGHT_OMEGA, A_MAX, OMEGA_MAX, V_MAX, DT, ETA, RELAX_WEIGHT,
+ K_V) = range(12)  # fmt: skip
+OPTIMAL, RELAXED, LOCAL, UNSOLVED = range(4)  # what native_step did (cbf_qp_law's codes)
+UNCONTROLLED = 1e-9  # as CBFQPNative.build_qp: ||coefficient|| below this, the row cannot act
+
+
+def law_vector(gamma0, gamma1, weight_a, weight_omega, a_max, omega_max, v_max, dt, eta,
+               relax_weight, k_v) -> np.ndarray:  # fmt: skip
+    """The packed law :func:`native_step` reads."""
+    return np.array([NATIVE, gamma0, gamma1, weight_a, weight_omega, a_max, omega_max, v_max,
+                     dt, eta, relax_weight, k_v], dtype=float)  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def native_rows(x, v, reference, law, obs, H, q, G, h):
+    """Fill the QP of :meth:`CBFQPNative.build_qp` at the car state x and speed v (cost
+    1/2 w^T diag(H) w + q^T w, rows G w <= h: one per obstacle, the two speed limits, the
+    box). Returns (smallest barrier value, uncontrolled rows)."""
+    wa, wo = law[WEIGHT_A], law[WEIGHT_OMEGA]
+    H[0], H[1] = wa, wo
+    q[0], q[1] = -wa * reference[0], -wo * reference[1]
+    cos_t, sin_t = math.cos(x[2]), math.sin(x[2])
+    g0, g1 = law[GAMMA0], law[GAMMA1]
+    barrier_min, uncontrolled = np.inf, 0
+    n_obs = obs.shape[0]
+    for o in range(n_obs):
+        rx, ry = x[0] - obs[o, 0], x[1] - obs[o, 1]
+        d = rx * rx + ry * ry - obs[o, 2]
+        along = rx * cos_t + ry * sin_t
+        across = -rx * sin_t + ry * cos_t
+        d_dot = 2.0 * v * along
+        c0, c1 = 2.0 * along, 2.0 * v * across
+        uncontrolled += math.sqrt(c0 * c0 + c1 * c1) < UNCONTROLLED
+        G[o, 0], G[o, 1] = -c0, -c1
+        h[o] = 2.0 * v * v + (g0 + g1) * d_dot + g0 * g1 * d
+        barrier_min = min(barrier_min, d)
+    base = n_obs  # 0 <= v + a dt <= v_max, then the box on (a, omega)
+    G[base, 0], G[base, 1], h[base] = -1.0, 0.0, v / law[DT]
+    G[base + 1, 0], G[base + 1, 1], h[base + 1] = 1.0, 0.0, (law[V_MAX] - v) / law[DT]
+    for i, bound in ((0, law[A_MAX]), (1, law[OMEGA_MAX])):
+        row = base + 2 + 2 * i
+        G[row, 0], G[row, 1], h[row] = 0.0, 0.0, bound
+        G[row + 1, 0], G[row + 1, 1], h[row + 1] = 0.0, 0.0, bound
+        G[row, i], G[row + 1, i] = 1.0, -1.0
+    return barrier_min, uncontrolled
+
+
+@njit(cache=True, error_model="numpy")
+def native_step(x, v, reference, law, obs, target, H, q, G, h, w, warm, u):
+    """u = (a, omega): the nominal ``reference`` clipped to the box within eta of the target,
+    else the exact optimum of the QP, or of the relaxed QP on the obstacle rows when it has
+    none, clipped to the box.
+
+    Returns (what happened: OPTIMAL, RELAXED, LOCAL or UNSOLVED (over MAX_SOFT obstacles,
+    not solved here), the largest slack, the largest violation of the rows solved under,
+    the smallest barrier value, the uncontrolled rows).
+    """
+    bounds = (law[A_MAX], law[OMEGA_MAX])
+    dx, dy = x[0] - target[0], x[1] - target[1]
+    if math.sqrt(dx * dx + dy * dy) <= law[ETA]:  # the hand-over: the nominal itself
+        for i in range(2):
+            u[i] = min(max(reference[i], -bounds[i]), bounds[i])
+        return LOCAL, 0.0, np.nan, np.inf, 0
+    barrier_min, uncontrolled = native_rows(x, v, reference, law, obs, H, q, G, h)
+    n_obs = obs.shape[0]
+    outcome, relaxation = OPTIMAL, 0.0
+    if not solve_small_qp(H, q, G, h, w, warm):
+        relaxation = solve_relaxed_qp(H, q, G, h, 0, n_obs, law[RELAX_WEIGHT], w)
+        if relaxation < 0.0:
+            return UNSOLVED, 0.0, np.nan, barrier_min, uncontrolled
+        outcome = RELAXED
+    for i in range(2):
+        u[i] = min(max(w[i], -bounds[i]), bounds[i])
+    violation = row_violation(G, h, w, 0, 0 if outcome == OPTIMAL else n_obs)
+    return outcome, relaxation, violation, barrier_min, uncontrolled
