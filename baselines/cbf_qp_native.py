@@ -229,7 +229,8 @@ class CBFQPNative(QPController):
         )
         elapsed = (time.perf_counter_ns() - start) * 1e-9
         self._uncontrolled, self._barrier_min = uncontrolled, barrier_min
-        self.last_solution = self._small[4].copy()
+        if status in (law.OPTIMAL, law.RELAXED):
+            self.last_solution = self._small[4].copy()
         if status == law.LOCAL:
             self._uncontrolled, self._barrier_min = 0, math.inf
             self._previous_u = u

@@ -212,7 +212,8 @@ class CLFCBFQP(QPController):
         )
         elapsed = (time.perf_counter_ns() - start) * 1e-9  # rows and solve: one call
         record = {"uncontrolled_rows": uncontrolled, "barrier_min": barrier_min}
-        self.last_solution = self._small[4].copy()
+        if status in (law.OPTIMAL, law.RELAXED):
+            self.last_solution = self._small[4].copy()
         if status == law.OPTIMAL:
             self._previous_u = u
             info = StepInfo(QPStatus.OPTIMAL, EXACT, 0.0, elapsed, violation=violation, **record)

@@ -92,6 +92,8 @@ class ClosedFormController(Controller):
         X = np.atleast_2d(np.asarray(X, dtype=float))
         U = np.empty((X.shape[0], self.system.n_u))
         for i, x in enumerate(X):
-            closed_form_control(x, self.law, self.obs, self.target, self.K, self.lqr.u_eq,
-                                self.lo, self.hi, U[i])  # fmt: skip
+            mode = closed_form_control(x, self.law, self.obs, self.target, self.K,
+                                       self.lqr.u_eq, self.lo, self.hi, U[i])  # fmt: skip
+            if mode == NONFINITE:
+                U[i] = np.nan
         return U

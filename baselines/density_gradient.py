@@ -122,7 +122,8 @@ class DensityGradient(Controller):
         if self._compiled is not None:
             U = np.empty_like(X)
             for i, x in enumerate(X):
-                law.grad_rho_step(x, *self._compiled, U[i])
+                if law.grad_rho_step(x, *self._compiled, U[i]) == law.NONFINITE:
+                    U[i] = np.nan
             return U
         U = self.k * self.density.grad_rho(X)
         local = np.linalg.norm(X - self.target, axis=1) <= self.goal_radius

@@ -357,6 +357,10 @@ def test_native_car_cbf_qp_exact_equals_quadprog_at_random_states_and_speeds():
 
 
 def test_native_car_cbf_qp_batched_equals_one_at_a_time():
+    """From rest the car's QPs keep a solution (132 grid starts, the range's top gains too:
+    no relaxed step), so the relaxed QP is checked at the compiled step against quadprog
+    (above); here the runs, their hand-over included."""
+    local = 0
     for system in ("dubins", "dubins_random_heading"):
         scenario = random_scenarios(1, n_fields=1, systems=(system,))[0]
         x0s = np.array(scenario.initial_states)[:6]
@@ -368,7 +372,9 @@ def test_native_car_cbf_qp_batched_equals_one_at_a_time():
             row = trajectory_metrics(traj, scenario)
             assert batch["qp_infeasible_steps"][i] == row["qp_infeasible_steps"]
             assert batch["min_clearance"][i] == pytest.approx(row["min_clearance"], abs=1e-6)
+            local += sum(info.mode == "local" for info in traj.infos)
+    assert local > 0  # the hand-over ran
 
 
-def native(scenario):
-    return make_controller("cbf_qp_native", scenario, solver="cbf_exact")
+def native(scenario, gains=None):
+    return make_controller("cbf_qp_native", scenario, solver="cbf_exact", **(gains or {}))

@@ -180,12 +180,16 @@ def test_an_edge_choice_is_probed_inward_and_kept_only_when_the_probe_loses(tiny
         chosen = g[g["chosen"]].iloc[0]
         edges = at_edge(controller, json.loads(chosen["params"]), system=system)
         assert chosen["at_edge"] == ",".join(edges)
-        for name in edges:
-            assert (
-                f"{name}: probe " in chosen["edge_evidence"]
-                and " lost: " in chosen["edge_evidence"]
-                or "moved to config" in chosen["edge_evidence"]
-            )
+        said = dict(part.split(": ", 1) for part in chosen["edge_evidence"].split("; ") if part)
+        assert set(said) == set(edges)
+        params = {int(r.config): json.loads(r.params) for r in g.itertuples()}
+        for name in edges:  # the probe of this very choice, or the allowance was spent
+            if said[name].startswith("not probed"):
+                assert g["probe"].sum() == 4
+                continue
+            probe = int(re.match(r"probe (\d+) lost: ", said[name]).group(1))
+            moved = {k for k in params[probe] if params[probe][k] != params[chosen["config"]][k]}
+            assert moved == {name}
         earlier = [json.loads(p) for p in g.loc[~g["probe"], "params"]]
         for probe in g.loc[g["probe"], "params"]:
             probe = json.loads(probe)
@@ -232,6 +236,8 @@ def test_choose_takes_the_fewest_collisions_then_the_plateau_then_the_margin():
     assert choose(summary) == 3  # the widest margin of the plateau
     summary.loc[3, "time_charged"] = 7.1  # 1.4% slower: off the plateau
     assert choose(summary) == 2  # 2 and 4 tie on everything: the lower index
+    summary["edges"] = [0, 0, 1, 0, 0, 0]  # 2 has a parameter at a range's edge (V7)
+    assert choose(summary) == 4  # the full tie goes to the one at no edge
 
 
 def test_pareto_front_of_a_hand_made_set():

@@ -177,8 +177,11 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
             f"{meta.get('time_tolerance', 0.01):.0%} of the best of them, which the training "
             "set cannot tell apart; of those, the largest median clearance is chosen "
             "(decision V3). A choice with a parameter at its range's edge (the outer 5% of the "
-            "log range) is probed: that parameter moved 15% in, on the same training starts, "
-            "and the choice made again; an edge stays only when its probe loses (decision V7). "
+            "log range) is probed: that parameter moved to 15% of the range from its near bound, "
+            "on the same training starts, and the choice made again, a full tie going to the "
+            "configuration with fewer parameters at an edge (at most 4 probes per "
+            "controller, on top of the budget); an edge stays only when its probe loses, or "
+            "when the probes ran out (decision V7). "
             "Written to `results/tuned.toml`.",
             "",
             "| system | controller | chosen parameters | at a range's edge, and why | training "

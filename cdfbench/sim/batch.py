@@ -428,8 +428,10 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     elif isinstance(qp, CLFCBFQP):  # the rotated variant and the HOCBF too
         if qp.system.n_u > 2:
             raise CdfbenchError(f"the batched {qp.name} handles at most 2 inputs")
-        if qp.fallback != "relaxed":
-            raise CdfbenchError(f"the batched path runs {qp.name} with the 'relaxed' fallback only")
+        if qp.fallback != "relaxed" or qp.strict:
+            raise CdfbenchError(
+                f"the batched path runs {qp.name} with the 'relaxed' fallback (not strict) only"
+            )
         design = qp.system
         centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])

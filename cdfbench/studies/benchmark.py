@@ -19,7 +19,7 @@ QUICK_SOLVERS = ("piqp", "cdf_exact")
 
 def default_basin_points() -> dict[str, int]:
     """Grid points per axis of each controller's default basin maps (its
-    ``spec.basin_points``: MPC-CBF, one start at a time, 12)."""
+    ``spec.basin_points``; 30 for every built-in, all of them batched)."""
     from cdfbench.controllers.registry import CONTROLLERS, spec_of
 
     return {name: spec_of(name).basin_points for name in CONTROLLERS}
@@ -27,8 +27,7 @@ def default_basin_points() -> dict[str, int]:
 
 def default_basin_controllers(study_system: str) -> list[str]:
     """The controllers of a default basin map: the study's default controllers where the
-    default study runs them (the native car CBF-QP, not in the study, only on request:
-    decision M6)."""
+    default study runs them (decision M6: since P2 and P7 every one where it applies)."""
     from cdfbench.studies.study import default_controllers, default_only_on
 
     only_on = default_only_on()

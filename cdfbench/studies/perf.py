@@ -381,7 +381,7 @@ def perf_report() -> str:
     lines.append("")
     from cdfbench.studies.perf_controllers import batched_lines, like_with_like_lines, size_lines
 
-    for system in ("single_integrator", "double_integrator"):
+    for system in ("single_integrator", "double_integrator", "dubins"):
         lines += like_with_like_lines(system)
         lines.append("")
     lines += size_lines()

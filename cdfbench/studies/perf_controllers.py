@@ -149,8 +149,9 @@ def sphere_scene(n: int, k: int, spheres=None):
 
 def step_by_size(dims=DIMS, counts=COUNTS, samples: int = 100, repeat: int = 50) -> dict:
     """{(controller, n, K): median seconds} of the compiled step on the n-D single
-    integrator among K spheres, for every controller with a compiled law there; the same
-    states for every K (nested obstacle sets), the controllers taking turns per state."""
+    integrator among K spheres, for every controller that applies there (one without a
+    compiled law, MPC-CBF: its ``control()``, 10 s apart so that it solves at each call);
+    the same states for every K (nested obstacle sets), the controllers taking turns."""
     out = {}
     for n in dims:
         rng = np.random.default_rng(n)
@@ -160,18 +161,29 @@ def step_by_size(dims=DIMS, counts=COUNTS, samples: int = 100, repeat: int = 50)
                   if all(ob.c(x) > 0.01 for ob in spheres)][:samples]  # fmt: skip
         for k in counts:
             scenario = sphere_scene(n, k, spheres)
-            laws = {}
+            laws, calls = {}, {}
             for name, controller in _study_controllers(scenario).items():
                 found = controller.compiled_law()
                 if found is not None:
                     laws[name] = (*found, np.empty(n))
-            times = {name: [] for name in laws}
+                else:
+                    calls[name] = controller
+            times = {name: [] for name in [*laws, *calls]}
+            clock = 0.0
             for x in states:
                 for name, (step, args, u) in laws.items():
                     _steps(step, x, args, u, 2)
                     start = time.perf_counter_ns()
                     _steps(step, x, args, u, repeat)
                     times[name].append((time.perf_counter_ns() - start) * 1e-9 / repeat)
+                for name, controller in calls.items():
+                    clock += 10.0
+                    controller.control(clock, x)
+                    start = time.perf_counter_ns()
+                    for _ in range(5):
+                        clock += 10.0
+                        controller.control(clock, x)
+                    times[name].append((time.perf_counter_ns() - start) * 1e-9 / 5)
             for name, values in times.items():
                 out[(name, n, k)] = float(np.median(values))
     return out
@@ -205,7 +217,9 @@ def like_with_like_lines(system: str = "single_integrator") -> list[str]:
         lines.append(f"  {name:<22}{cells}   {ratio:8.1f}")
     lines.append(
         "  (-: none. MPC-CBF's compiled solve and its QP alone are timed at its rollouts' "
-        "solves in its own section above; a closed form solves no QP.)"
+        "solves in its own section above; a closed form solves no QP; on the car the planar "
+        "laws' compiled steps are the batched loop's, inside its heading law, and the native "
+        "CBF-QP's step carries its speed: both are timed from Python only.)"
     )
     return lines
 
@@ -214,8 +228,9 @@ def size_lines() -> list[str]:
     table = step_by_size()
     names = list(dict.fromkeys(name for name, _, _ in table))
     lines = [
-        "Compiled step [us] of every controller with one, n-D single integrator among K "
-        "spheres (median over 100 states, the controllers taking turns):",
+        "Compiled step [us] of every controller, n-D single integrator among K spheres "
+        "(median over 100 states, the controllers taking turns; MPC-CBF, whose step carries "
+        "its plan: control() from Python, solving at each call):",
         "  controller              n" + "".join(f"{f'K = {k}':>10}" for k in COUNTS),
     ]
     for name in names:

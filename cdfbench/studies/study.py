@@ -469,6 +469,7 @@ def run_study(
     from cdfbench.controllers.registry import controller_class
     from cdfbench.report.study_report import write_study_report
     from cdfbench.studies.tuning import (
+        PROBES,
         TIME_TOLERANCE,
         at_edge,
         choose,
@@ -537,6 +538,7 @@ def run_study(
         f"{size.train_fields} x {size.train_starts} training starts (seeds "
         f"{', '.join(map(str, train_seeds))}), "
         f"budget {size.budget if tune else 0} configurations each"
+        + (f" and up to {PROBES} edge probes" if tune else "")
     )
     bar = tqdm(total=pieces, unit="piece", disable=not progress, file=sys.stderr)
     tuning_rows, eval_frames, tuned = [], [], {}
@@ -550,40 +552,46 @@ def run_study(
                 configs = configurations(name, size.budget, system=system)
                 summary = []
 
-                def train_on(index, params, system=system, name=name, train=train):
+                n_budget = len(configs)  # the configurations after it are edge probes
+
+                def train_on(index, params, system=system, name=name, train=train,
+                             n_budget=n_budget):  # fmt: skip
                     bar.set_postfix_str(f"{system} {name} config {index}", refresh=False)
                     runs = run_piece(train, name, params, store, fast=fast, jobs=jobs)
                     row = training_row(derived_metrics(runs, scenes_by_name), index, params)
                     bar.update(1)
-                    return {"system": system, "controller": name, **row,
-                            "probe": index >= size.budget}  # fmt: skip
+                    edges = len(at_edge(name, params, system=system))
+                    return {"system": system, "controller": name, **row, "edges": edges,
+                            "probe": index >= n_budget}  # fmt: skip
 
                 for index, params in enumerate(configs):
                     summary.append(train_on(index, params))
-                # a choice at a range's edge: probe it inward, choose again (decision V7)
-                evidence: dict[str, str] = {}
-                while True:
+                # a choice at a range's edge: probe it inward, choose again (decision V7);
+                # each (parameter, choice) once, within the same allowance for everyone
+                lost: dict[tuple[str, int], str] = {}  # how each probe of the choice lost
+                probes = 0
+                while probes < PROBES:
                     best = choose(pd.DataFrame(summary))
                     edges = [p for p in at_edge(name, configs[best], system=system)
-                             if p not in evidence]  # fmt: skip
+                             if (p, best) not in lost]  # fmt: skip
                     if not edges:
                         break
-                    probe = len(configs)
+                    probe, probes = len(configs), probes + 1
                     configs.append(inward(name, configs[best], edges[0], system))
                     bar.total += 1
                     summary.append(train_on(probe, configs[probe]))
-                    now = choose(pd.DataFrame(summary))
-                    evidence[edges[0]] = (  # at most one probe per parameter
-                        f"probe {probe} chosen" if now == probe
-                        else f"the choice moved to config {now}" if now != best
-                        else f"probe {probe} lost: {why_kept(pd.DataFrame(summary), best, probe)}"
-                    )  # fmt: skip
+                    if choose(pd.DataFrame(summary)) == best:
+                        why = why_kept(pd.DataFrame(summary), best, probe)
+                        lost[(edges[0], best)] = f"probe {probe} lost: {why}"
                 table = pd.DataFrame(summary)
                 best = choose(table)
                 table["chosen"] = table["config"] == best
                 edges = at_edge(name, configs[best], system=system)
                 table["at_edge"] = ",".join(edges)
-                table["edge_evidence"] = "; ".join(f"{p}: {evidence[p]}" for p in edges)
+                table["edge_evidence"] = "; ".join(
+                    f"{p}: {lost.get((p, best), f'not probed (the {PROBES} probes were spent)')}"
+                    for p in edges
+                )
                 tied = plateau(table)
                 table["plateau"] = tied
                 table["plateau_ranges"] = plateau_ranges(table, name, system)

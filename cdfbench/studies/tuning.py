@@ -1,4 +1,5 @@
-"""Equal tuning budgets: every controller gets the same number of configurations.
+"""Equal tuning budgets: every controller gets the same number of configurations, and the
+same allowance of edge probes.
 
 Configuration 0 is the controller's defaults; the others are a seeded Latin hypercube
 (``scipy.stats.qmc.LatinHypercube``) over the log-scaled ranges of each controller's
@@ -9,8 +10,9 @@ charged at the horizon within 1% of the best), the one with the largest median c
 
 A choice with a parameter at the edge of its range is then probed (decision V7): the same
 configuration with that parameter moved inward (:func:`inward`) runs on the training scenes
-too, and the choice is made again over all. The edge stays only when the probe loses by the
-same rule, which is the training data asking for it; :func:`why_kept` says how it lost.
+too, and the choice is made again over all, at most :data:`PROBES` times per controller.
+An edge stays when its probe loses by the same rule, which is the training data asking for
+it (:func:`why_kept` says how), or when the allowance ran out (the table says so).
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from cdfbench.exceptions import CdfbenchError
 
 TIME_TOLERANCE = 0.01  # mean charged times within 1% of the best are tied (decision V3)
 EDGE_MARGIN = 0.05  # a value within 5% of a bound of its log range is at the edge
-PROBE_AT = 0.15  # the inward probe: 15% of the log range in from the near bound (V7)
+PROBE_AT = 0.15  # the inward probe: at 15% of the log range from the near bound (V7)
+PROBES = 4  # edge probes each controller may run on top of the budget, the same for all
 
 
 def search_space(controller: str, system: str | None = None) -> dict[str, tuple[float, float]]:
@@ -92,11 +95,13 @@ def plateau(summary) -> pd.Series:
 
 def choose(summary) -> int:
     """The chosen configuration: of the :func:`plateau`, the one with the largest median
-    clearance (a tie keeps the margin, not the last hundredth of a second), then the lowest
-    index (the defaults win ties)."""
+    clearance (a tie keeps the margin, not the last hundredth of a second), then the fewest
+    parameters at a range's edge (an ``edges`` column, where there is one: a full tie does
+    not ask for an edge, V7), then the lowest index (the defaults win ties)."""
     tied = summary[plateau(summary)]
-    ranked = tied.sort_values(["median_clearance", "config"], ascending=[False, True],
-                              kind="stable")  # fmt: skip
+    keys = ["median_clearance", *(["edges"] if "edges" in tied else []), "config"]
+    ascending = [False] + [True] * (len(keys) - 1)
+    ranked = tied.sort_values(keys, ascending=ascending, kind="stable")
     return int(ranked.iloc[0]["config"])
 
 
@@ -156,4 +161,6 @@ def why_kept(summary, kept: int, probe: int) -> str:
     if not on[summary["config"] == probe].any():
         fastest = summary.loc[on, "time_charged"].min()
         return f"time {b['time_charged'] / fastest - 1:+.1%} over the plateau's best inward"
+    if b["median_clearance"] == a["median_clearance"]:
+        return "a full tie inward: the earlier configuration kept"
     return f"median clearance {b['median_clearance'] - a['median_clearance']:+.3g} inward"
