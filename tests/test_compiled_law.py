@@ -65,4 +65,4 @@ def test_the_like_with_like_table_has_every_controller_and_its_ways():
     sizes = step_by_size(dims=(2, 3), counts=(1, 2), samples=2, repeat=1)
     assert ("planner", 2, 2) in sizes and ("planner", 3, 1) not in sizes  # planar only
     assert {("grad_rho", n, k) for n in (2, 3) for k in (1, 2)} <= set(sizes)
-    assert ("mpc_cbf", 3, 2) in sizes  # through control(): every controller that applies
+    assert sizes[("mpc_cbf", 3, 2)][1] and not sizes[("qp_cdf", 3, 2)][1]  # control(), compiled

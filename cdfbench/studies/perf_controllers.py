@@ -148,10 +148,12 @@ def sphere_scene(n: int, k: int, spheres=None):
 
 
 def step_by_size(dims=DIMS, counts=COUNTS, samples: int = 100, repeat: int = 50) -> dict:
-    """{(controller, n, K): median seconds} of the compiled step on the n-D single
-    integrator among K spheres, for every controller that applies there (one without a
-    compiled law, MPC-CBF: its ``control()``, 10 s apart so that it solves at each call);
-    the same states for every K (nested obstacle sets), the controllers taking turns."""
+    """{(controller, n, K): (median seconds, whether through ``control()``)} of the compiled
+    step on the n-D single integrator among K spheres, for every controller that applies
+    there; one without a compiled law there (MPC-CBF; CLF-CBF-QP beyond 2 inputs, through a
+    qpsolvers backend) is timed through ``control()``, 10 s apart so that MPC-CBF solves at
+    each call. The same states for every K (nested obstacle sets), the controllers taking
+    turns."""
     out = {}
     for n in dims:
         rng = np.random.default_rng(n)
@@ -185,7 +187,7 @@ def step_by_size(dims=DIMS, counts=COUNTS, samples: int = 100, repeat: int = 50)
                         controller.control(clock, x)
                     times[name].append((time.perf_counter_ns() - start) * 1e-9 / 5)
             for name, values in times.items():
-                out[(name, n, k)] = float(np.median(values))
+                out[(name, n, k)] = (float(np.median(values)), name in calls)
     return out
 
 
@@ -228,16 +230,19 @@ def size_lines() -> list[str]:
     table = step_by_size()
     names = list(dict.fromkeys(name for name, _, _ in table))
     lines = [
-        "Compiled step [us] of every controller, n-D single integrator among K spheres "
-        "(median over 100 states, the controllers taking turns; MPC-CBF, whose step carries "
-        "its plan: control() from Python, solving at each call):",
+        "Per-step cost [us] of every controller, n-D single integrator among K spheres "
+        "(median over 100 states, the controllers taking turns): the compiled step, or, "
+        "marked *, control() from Python where there is none (MPC-CBF, whose step carries "
+        "its plan, solving at each call; CLF-CBF-QP beyond 2 inputs, through its qpsolvers "
+        "backend):",
         "  controller              n" + "".join(f"{f'K = {k}':>10}" for k in COUNTS),
     ]
     for name in names:
         for n in DIMS:
             if (name, n, COUNTS[0]) in table:
-                cells = "".join(f"{table[(name, n, k)] * 1e6:10.2f}" for k in COUNTS)
-                lines.append(f"  {name:<22}{n:>3}{cells}")
+                cells = "".join(f"{table[(name, n, k)][0] * 1e6:10.2f}" for k in COUNTS)
+                mark = " *" if table[(name, n, COUNTS[0])][1] else ""
+                lines.append(f"  {name:<22}{n:>3}{cells}{mark}")
     return lines
 
 
