@@ -19,7 +19,6 @@ from numba import njit
 from baselines.cbf_qp_law import OPTIMAL
 from cdfbench.controllers import CONTROLLERS, QPCDF, is_applicable, make_controller
 from cdfbench.solvers.cbf_exact import solve_small_qp
-from cdfbench.solvers.cdf_exact import solve_cdf_exact
 from cdfbench.studies.defaults import default_solver
 
 WAYS = ("compiled step", "bare solve", "control()")
@@ -35,13 +34,6 @@ def _steps(step, x, args, u, repeat):
 
 
 @njit(cache=True)
-def _cdf_solves(A, b, active, C, R, lo, hi, beta_p, U, repeat):
-    scratch = np.empty(3 * A.shape[1])
-    for _ in range(repeat):
-        solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, scratch)
-
-
-@njit(cache=True)
 def _small_solves(H, q, G, h, w, warm, repeat):
     for _ in range(repeat):
         solve_small_qp(H, q, G, h, w, warm)
@@ -51,6 +43,8 @@ def _bare_solve(controller, x):
     """A function of ``repeat`` running the controller's QP solver alone on its rows at x
     (None for a law without a QP, or a state where the step solves none)."""
     if isinstance(controller, QPCDF):
+        from cdfbench.studies.perf import _bare_solves  # the Dubins section's bare solve
+
         if np.linalg.norm(x - controller.target) <= controller.eta:
             return None
         A, b, active = controller.compute_rows(x)
@@ -58,7 +52,7 @@ def _bare_solve(controller, x):
         U = np.empty_like(A)
         beta_p = controller.beta - controller.s_min
         lo, hi, C = controller.u_min, controller.u_max, controller._C
-        return lambda repeat: _cdf_solves(A, b, active, C, R, lo, hi, beta_p, U, repeat)
+        return lambda repeat: _bare_solves(A, b, active, C, R, lo, hi, beta_p, U, repeat)
     found = controller.compiled_law()
     if found is None or not hasattr(controller, "_small"):  # no small QP: a closed form
         return None
