@@ -58,9 +58,12 @@ def imports_of(path: Path, name: str):
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
-                targets = [f"{base}.{node.module}" if node.module else base]
+                module = f"{base}.{node.module}" if node.module else base
             else:
-                targets = [node.module]
+                module = node.module
+            # `from pkg import sub` imports the module pkg.sub where there is one (the
+            # callers strip a name that is not a module back to pkg)
+            targets = [f"{module}.{alias.name}" for alias in node.names]
         else:
             continue
         for target in targets:

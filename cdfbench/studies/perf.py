@@ -16,22 +16,21 @@ from numba import njit
 from baselines.mpc_cbf_law import mpc_cbf_solve
 from cdfbench.controllers import QPCDF, make_controller
 from cdfbench.sim.rollout import rollout
-from cdfbench.solvers.cdf_exact import solve_cdf_exact
 from cdfbench.solvers.cdf_step import qp_cdf_control
 from cdfbench.studies.perf_casadi import casadi_lines
+from cdfbench.studies.perf_controllers import (
+    _bare_solves,
+    _random_field,
+    batched_lines,
+    like_with_like_lines,
+    size_lines,
+)
 
 BARE, COMPILED, PYTHON = (
     "exact solve alone, compiled loop",
     "whole step (rows, build, solve), compiled",
     "control() from Python, cdf_exact",
 )
-
-
-@njit(cache=True)
-def _bare_solves(A, b, active, C, R, lo, hi, beta_p, U, repeat):
-    scratch = np.empty(3 * A.shape[1])
-    for _ in range(repeat):
-        solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, scratch)
 
 
 @njit(cache=True)
@@ -214,38 +213,6 @@ def time_mpc_solve(system: str = "single_integrator", count: int = 200, inner: i
     return {name: float(np.median(v)) for name, v in samples.items()}
 
 
-def _random_field(system: str = "single_integrator"):
-    from cdfbench.bench.suites.random_obstacles import random_scenarios
-
-    return random_scenarios(0, n_fields=1, systems=(system,))[0]
-
-
-def batched_rates(size: int = 1000, system: str = "single_integrator") -> dict:
-    """Controller steps per second of batched rollouts of every controller with a batched
-    path, the same ``size`` starts (at rest) on random field 0 of ``system`` (all cores)."""
-    from cdfbench.bench.suites.random_obstacles import START_BOX
-    from cdfbench.controllers import CONTROLLERS, is_applicable
-    from cdfbench.sim.batch import rollout_batch
-    from cdfbench.studies.defaults import default_solver, runs_batched
-
-    scenario = _random_field(system)
-    rng = np.random.default_rng(2)
-    x0s = rng.uniform(
-        [START_BOX[0][0], START_BOX[1][0]], [START_BOX[0][1], START_BOX[1][1]], size=(size, 2)
-    )
-    x0s = np.hstack([x0s, np.zeros((size, scenario.system.n_x - 2))])
-    out = {}
-    for name in CONTROLLERS:
-        solver = default_solver(name, True, scenario) if is_applicable(name, scenario) else None
-        if not (is_applicable(name, scenario) and runs_batched(name, solver, scenario)):
-            continue
-        ctrl = make_controller(name, scenario, solver=solver)
-        rollout_batch(scenario, x0s[:2], ctrl)  # compile
-        result = rollout_batch(scenario, x0s, ctrl)
-        out[name] = float(result["n_steps"].sum() / result["wall_time_s"])
-    return out
-
-
 def batched_throughput(sizes=(1, 100, 10_000)) -> dict:
     """Controller steps per second of batched QP-CDF rollouts on a 2-D random field."""
     from cdfbench.bench.suites.random_obstacles import START_BOX
@@ -379,8 +346,6 @@ def perf_report() -> str:
     for size, rate in batched_throughput().items():
         lines.append(f"  B = {size:>6}: {rate:12,.0f} controller steps / s")
     lines.append("")
-    from cdfbench.studies.perf_controllers import batched_lines, like_with_like_lines, size_lines
-
     for system in ("single_integrator", "double_integrator", "dubins"):
         lines += like_with_like_lines(system)
         lines.append("")

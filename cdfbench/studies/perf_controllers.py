@@ -19,6 +19,7 @@ from numba import njit
 from baselines.cbf_qp_law import OPTIMAL
 from cdfbench.controllers import CONTROLLERS, QPCDF, is_applicable, make_controller
 from cdfbench.solvers.cbf_exact import solve_small_qp
+from cdfbench.solvers.cdf_exact import solve_cdf_exact
 from cdfbench.studies.defaults import default_solver
 
 WAYS = ("compiled step", "bare solve", "control()")
@@ -34,6 +35,13 @@ def _steps(step, x, args, u, repeat):
 
 
 @njit(cache=True)
+def _bare_solves(A, b, active, C, R, lo, hi, beta_p, U, repeat):
+    scratch = np.empty(3 * A.shape[1])
+    for _ in range(repeat):
+        solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, scratch)
+
+
+@njit(cache=True)
 def _small_solves(H, q, G, h, w, warm, repeat):
     for _ in range(repeat):
         solve_small_qp(H, q, G, h, w, warm)
@@ -43,8 +51,6 @@ def _bare_solve(controller, x):
     """A function of ``repeat`` running the controller's QP solver alone on its rows at x
     (None for a law without a QP, or a state where the step solves none)."""
     if isinstance(controller, QPCDF):
-        from cdfbench.studies.perf import _bare_solves  # the Dubins section's bare solve
-
         if np.linalg.norm(x - controller.target) <= controller.eta:
             return None
         A, b, active = controller.compute_rows(x)
@@ -64,6 +70,38 @@ def _bare_solve(controller, x):
     H, q, G, h, w = (a.copy() for a in controller._small)
     warm = controller._warm.copy()
     return lambda repeat: _small_solves(H, q, G, h, w, warm, repeat)
+
+
+def _random_field(system: str = "single_integrator"):
+    from cdfbench.bench.suites.random_obstacles import random_scenarios
+
+    return random_scenarios(0, n_fields=1, systems=(system,))[0]
+
+
+def batched_rates(size: int = 1000, system: str = "single_integrator") -> dict:
+    """Controller steps per second of batched rollouts of every controller with a batched
+    path, the same ``size`` starts (at rest) on random field 0 of ``system`` (all cores)."""
+    from cdfbench.bench.suites.random_obstacles import START_BOX
+    from cdfbench.controllers import CONTROLLERS, is_applicable
+    from cdfbench.sim.batch import rollout_batch
+    from cdfbench.studies.defaults import default_solver, runs_batched
+
+    scenario = _random_field(system)
+    rng = np.random.default_rng(2)
+    x0s = rng.uniform(
+        [START_BOX[0][0], START_BOX[1][0]], [START_BOX[0][1], START_BOX[1][1]], size=(size, 2)
+    )
+    x0s = np.hstack([x0s, np.zeros((size, scenario.system.n_x - 2))])
+    out = {}
+    for name in CONTROLLERS:
+        solver = default_solver(name, True, scenario) if is_applicable(name, scenario) else None
+        if not (is_applicable(name, scenario) and runs_batched(name, solver, scenario)):
+            continue
+        ctrl = make_controller(name, scenario, solver=solver)
+        rollout_batch(scenario, x0s[:2], ctrl)  # compile
+        result = rollout_batch(scenario, x0s, ctrl)
+        out[name] = float(result["n_steps"].sum() / result["wall_time_s"])
+    return out
 
 
 def free_states(scenario, count: int, seed: int = 1) -> list[np.ndarray]:
@@ -187,15 +225,11 @@ def step_by_size(dims=DIMS, counts=COUNTS, samples: int = 100, repeat: int = 50)
 
 def batched_by_system(systems=BATCHED_SYSTEMS, size: int = 1000) -> dict:
     """{(controller, system): batched controller steps per second} on random field 0."""
-    from cdfbench.studies.perf import batched_rates
-
     return {(name, system): rate for system in systems
             for name, rate in batched_rates(size, system).items()}  # fmt: skip
 
 
 def like_with_like_lines(system: str = "single_integrator") -> list[str]:
-    from cdfbench.studies.perf import _random_field
-
     scenario = _random_field(system)
     table = like_with_like(scenario)
     lines = [
