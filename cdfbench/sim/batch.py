@@ -1,9 +1,9 @@
-"""Batched rollouts of QP-CDF, CLF-CBF-QP, grad rho and the closed-form laws (the nominal,
-APF, the navigation function, the visibility planner): B trajectories at once, each a
-compiled loop, run in parallel.
+"""Batched rollouts of every study controller (QP-CDF, the CBF-QPs, MPC-CBF, grad rho, the
+closed-form laws and the car-native CBF-QP): B trajectories at once, each a compiled loop,
+run in parallel.
 
-Each trajectory is an independent compiled loop over its steps (the controller's law: density
-rows and the exact QP-CDF solve, the CLF-CBF rows and the exact small QP, or grad rho; the
+Each trajectory is an independent compiled loop over its steps (the controller's compiled
+law, the one its ``compiled_law()`` names where it has one, as its ``control()`` runs it; the
 Euler step; the outcome checks of :func:`cdfbench.sim.rollout.rollout`); numba's ``prange``
 spreads the B loops over the cores. Covers the single integrator (any n), the Duffing
 oscillator, the double integrator (spheres on its position), the Dubins car and the kinematic
@@ -105,11 +105,12 @@ def _guard(seen, v, obs, nd, gain):
 @njit(cache=True, error_model="numpy")
 def _one(x0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, disturbance, out_x,
          out_tail):  # fmt: skip
-    """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s, or the
-    CLF-CBF-QP's when law[KIND] is CLF_CBF_QP, its infeasible QPs relaxed exactly (status 5:
-    a relaxed QP over MAX_SOFT obstacles, which the one-at-a-time path must handle), or
-    grad rho's when it is GRAD_RHO, or MPC-CBF's (the model record ``mpc``; status 5 when
-    a solve stops short) when it is MPC_KIND. The perturbations as in :func:`cdfbench.sim.rollout.
+    """One trajectory to its outcome; the control is :func:`qp_cdf_control`'s, or by
+    law[KIND] the CBF-QPs' (:func:`baselines.cbf_qp_law.cbf_qp_step`, its infeasible QPs
+    relaxed exactly; status 5: a relaxed QP over MAX_SOFT obstacles, which the one-at-a-time
+    path must handle), grad rho's, a closed form's, MPC-CBF's (the model record ``mpc``;
+    status 5 when a solve stops short) or the car-native CBF-QP's (its speed a state of the
+    loop; status 5 as the CBF-QPs'). The perturbations as in :func:`cdfbench.sim.rollout.
     rollout`: ``noise`` and ``disturbance`` have a row per step, or none (off)."""
     car = sim[CAR] > 0.0  # a heading law drives the plant: the car's, or the bicycle's
     bike = sim[BIKE] > 0.0
@@ -377,9 +378,8 @@ def supports(scenario) -> bool:
 
 
 def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
-    """Roll out every state of ``x0s`` (B, n_x) with ``controller`` (QP-CDF, CLF-CBF-QP or
-    grad rho, as
-    :func:`cdfbench.make_controller` builds it for the scenario; reset here). The
+    """Roll out every state of ``x0s`` (B, n_x) with ``controller`` (any study controller,
+    as :func:`cdfbench.make_controller` builds it for the scenario; reset here). The
     scenario's perturbation draws the streams of ``start_indices`` (default 0 .. B-1).
 
     Returns:
