@@ -364,3 +364,27 @@ def test_every_failed_run_has_a_cause(tiny_study):
     assert len(failed)  # the tiny study has failures (QP-CDF's traps)
     assert failed["failure_cause"].isin(CAUSES).all()
     assert (runs.loc[runs["status"] == "reached", "failure_cause"] == "").all()
+
+
+def test_a_probe_the_training_fields_cannot_separate_joins_the_plateau():
+    """V7: a probe slower than the tolerance but not by a paired test across the training
+    fields (Wilcoxon, p >= 0.05) joins the plateau; consistently slower on every field, not."""
+    from cdfbench.studies.tuning import SEPARABLE_P, plateau, time_p
+
+    rng = np.random.default_rng(0)
+    fields = np.repeat([f"f{i}" for i in range(10)], 10)
+    kept = pd.DataFrame({"scene": fields, "start": np.tile(range(10), 10),
+                         "time_charged": rng.uniform(4.0, 6.0, 100)})  # fmt: skip
+    noisy = kept.assign(time_charged=kept["time_charged"] + rng.normal(0.05, 0.5, 100))
+    slower = kept.assign(time_charged=kept["time_charged"] * 1.02)
+    assert time_p(kept, noisy) >= SEPARABLE_P  # 1% slower on average, noise across fields
+    assert time_p(kept, slower) < SEPARABLE_P  # 2% slower on every field
+    assert time_p(kept, kept) == 1.0
+    one_scene = kept.assign(scene="duffing")  # the unit is then the start
+    assert time_p(one_scene, one_scene.assign(time_charged=one_scene["time_charged"] + 1)) < 0.05
+    summary = pd.DataFrame({"config": [0, 1], "collisions": [0, 0], "success": [1.0, 1.0],
+                            "time_charged": [5.0, 5.2], "median_clearance": [0.1, 0.2],
+                            "joined": [False, False]})  # fmt: skip
+    assert plateau(summary).tolist() == [True, False] and choose(summary) == 0
+    summary.loc[1, "joined"] = True
+    assert plateau(summary).tolist() == [True, True] and choose(summary) == 1  # its margin

@@ -179,7 +179,9 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
             "(decision V3). A choice with a parameter at its range's edge (the outer 5% of the "
             "log range) is probed: that parameter moved to 15% of the range from its near bound, "
             "on the same training starts, and the choice made again, a full tie going to the "
-            "configuration with fewer parameters at an edge (at most 4 probes per "
+            "configuration with fewer parameters at an edge and a probe whose time the training "
+            "fields cannot separate from the choice's (Wilcoxon signed-rank across fields, "
+            "p >= 0.05) joining the plateau (at most 4 probes per "
             "controller, on top of the budget); an edge stays only when its probe loses, or "
             "when the probes ran out (decision V7). "
             "Written to `results/tuned.toml`.",

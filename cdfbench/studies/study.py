@@ -470,6 +470,7 @@ def run_study(
     from cdfbench.report.study_report import write_study_report
     from cdfbench.studies.tuning import (
         PROBES,
+        SEPARABLE_P,
         TIME_TOLERANCE,
         at_edge,
         choose,
@@ -477,6 +478,7 @@ def run_study(
         inward,
         plateau,
         plateau_ranges,
+        time_p,
         why_kept,
     )
 
@@ -553,16 +555,20 @@ def run_study(
                 summary = []
 
                 n_budget = len(configs)  # the configurations after it are edge probes
+                runs_of: dict[int, pd.DataFrame] = {}  # each configuration's training runs
 
                 def train_on(index, params, system=system, name=name, train=train,
-                             n_budget=n_budget):  # fmt: skip
+                             n_budget=n_budget, runs_of=runs_of):  # fmt: skip
                     bar.set_postfix_str(f"{system} {name} config {index}", refresh=False)
                     runs = run_piece(train, name, params, store, fast=fast, jobs=jobs)
-                    row = training_row(derived_metrics(runs, scenes_by_name), index, params)
+                    runs = derived_metrics(runs, scenes_by_name)
+                    row = training_row(runs, index, params)
                     bar.update(1)
                     edges = len(at_edge(name, params, system=system))
+                    runs_of[index] = runs
                     return {"system": system, "controller": name, **row, "edges": edges,
-                            "probe": index >= n_budget}  # fmt: skip
+                            "probe": index >= n_budget, "joined": False,
+                            "time_p": math.nan}  # fmt: skip
 
                 for index, params in enumerate(configs):
                     summary.append(train_on(index, params))
@@ -580,6 +586,12 @@ def run_study(
                     configs.append(inward(name, configs[best], edges[0], system))
                     bar.total += 1
                     summary.append(train_on(probe, configs[probe]))
+                    kept, mine = summary[best], summary[probe]
+                    same = (mine["collisions"], mine["success"]) == (kept["collisions"],
+                                                                     kept["success"])  # fmt: skip
+                    if same and not plateau(pd.DataFrame(summary))[probe]:  # slower: separable?
+                        mine["time_p"] = time_p(runs_of[best], runs_of[probe])
+                        mine["joined"] = bool(mine["time_p"] >= SEPARABLE_P)
                     if choose(pd.DataFrame(summary)) == best:
                         why = why_kept(pd.DataFrame(summary), best, probe)
                         lost[(edges[0], best)] = f"probe {probe} lost: {why}"

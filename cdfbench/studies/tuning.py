@@ -31,6 +31,7 @@ TIME_TOLERANCE = 0.01  # mean charged times within 1% of the best are tied (deci
 EDGE_MARGIN = 0.05  # a value within 5% of a bound of its log range is at the edge
 PROBE_AT = 0.15  # the inward probe: at 15% of the log range from the near bound (V7)
 PROBES = 4  # edge probes each controller may run on top of the budget, the same for all
+SEPARABLE_P = 0.05  # a probe's time differs from the choice's below this paired p (V7)
 
 
 def search_space(controller: str, system: str | None = None) -> dict[str, tuple[float, float]]:
@@ -90,7 +91,10 @@ def plateau(summary) -> pd.Series:
     safest = summary["collisions"] == summary["collisions"].min()
     best = safest & (summary["success"] == summary.loc[safest, "success"].max())
     fastest = summary.loc[best, "time_charged"].min()
-    return best & (summary["time_charged"] <= fastest * (1.0 + TIME_TOLERANCE))
+    tied = summary["time_charged"] <= fastest * (1.0 + TIME_TOLERANCE)
+    if "joined" in summary:  # edge probes the training fields cannot tell apart (V7)
+        tied = tied | summary["joined"].astype(bool)
+    return best & tied
 
 
 def choose(summary) -> int:
@@ -147,6 +151,22 @@ def inward(controller: str, params: dict, name: str, system=None) -> dict:
     return {**params, name: float(f"{value:.4g}")}
 
 
+def time_p(kept_runs, probe_runs) -> float:
+    """p of the Wilcoxon signed-rank test (``scipy.stats.wilcoxon``) on the difference of
+    mean charged time per training field, kept minus probe: the same starts, the field the
+    unit (the start on a one-scene system, the Duffing); 1 when no field differs."""
+    from scipy import stats
+
+    unit = "scene" if kept_runs["scene"].nunique() > 1 else "start"
+    a = kept_runs.groupby(unit)["time_charged"].mean()
+    b = probe_runs.groupby(unit)["time_charged"].mean().reindex(a.index)
+    differences = (a - b).to_numpy()
+    differences = differences[differences != 0.0]
+    if differences.size == 0:
+        return 1.0
+    return float(stats.wilcoxon(differences).pvalue)
+
+
 def why_kept(summary, kept: int, probe: int) -> str:
     """How the inward ``probe`` lost to the ``kept`` configuration by :func:`choose`'s rule:
     the first of collisions, success, time (outside the plateau's tolerance) and median
@@ -160,7 +180,9 @@ def why_kept(summary, kept: int, probe: int) -> str:
     on = plateau(summary)
     if not on[summary["config"] == probe].any():
         fastest = summary.loc[on, "time_charged"].min()
-        return f"time {b['time_charged'] / fastest - 1:+.1%} over the plateau's best inward"
+        p = b.get("time_p", math.nan)
+        paired = f", paired across fields p = {p:.2g}" if p == p else ""
+        return f"time {b['time_charged'] / fastest - 1:+.1%} over the plateau's best inward{paired}"
     if b["median_clearance"] == a["median_clearance"]:
         return "a full tie inward: the earlier configuration kept"
     return f"median clearance {b['median_clearance'] - a['median_clearance']:+.3g} inward"
