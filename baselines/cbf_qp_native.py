@@ -17,11 +17,9 @@ from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.controllers.spec import ControllerSpec
-from cdfbench.exceptions import InfeasibleQP
 from cdfbench.model.lqr import compute_lqr
 from cdfbench.model.systems import DubinsCar, SingleIntegrator
 from cdfbench.solvers.cbf_exact import (
-    MAX_SOFT,
     cold_start,
     row_violation,
     solve_relaxed_qp,
@@ -29,11 +27,7 @@ from cdfbench.solvers.cbf_exact import (
 )
 
 from . import cbf_qp_native_law as law
-
-EXACT = (
-    "cbf_exact"  # the compiled rows and cbf_exact's small-QP solve (baselines.cbf_qp_native_law)
-)
-EXACT_FALLBACK = "piqp"  # the relaxed QP when cbf_exact cannot (over MAX_SOFT obstacles)
+from .clf_cbf_qp import EXACT, dense_rows, infeasible_step, over_max_soft
 
 
 class CBFQPNative(QPController):
@@ -221,7 +215,8 @@ class CBFQPNative(QPController):
 
     def _exact_step(self, t, x):
         """The compiled rows and exact solve (:func:`~baselines.cbf_qp_native_law.native_step`);
-        over MAX_SOFT obstacles an infeasible QP's relaxed form goes to EXACT_FALLBACK."""
+        over MAX_SOFT obstacles an infeasible QP's relaxed form goes to qpsolvers
+        (:func:`~baselines.clf_cbf_qp.over_max_soft`)."""
         u = np.empty(2)
         start = time.perf_counter_ns()
         status, relaxation, violation, barrier_min, uncontrolled = law.native_step(
@@ -239,24 +234,12 @@ class CBFQPNative(QPController):
             self._previous_u = u
             return u, StepInfo(QPStatus.OPTIMAL, EXACT, 0.0, elapsed, violation=violation)
         if status == law.UNSOLVED:
-            u, info = self.solve_step(t, x, solver=EXACT_FALLBACK)
-            message = f"{EXACT}: no solution, over {MAX_SOFT} CBF rows; {EXACT_FALLBACK}: "
-            return u, replace(info, solver=EXACT, message=message + info.message)
-        if self.strict:
-            problem, _ = self.build_qp(t, x)
-            message = f"{self.name} QP infeasible (least slack {relaxation:.3g})"
-            raise InfeasibleQP(problem, t, x, message)
-        u = self._finish(self.fallback_control(x, u))
-        message = f"infeasible, least slack {relaxation:.3g}"
-        info = StepInfo(QPStatus.INFEASIBLE, EXACT, 0.0, elapsed, relaxation=relaxation,
-                        fallback_used=True, violation=violation, message=message)  # fmt: skip
-        return u, info
+            return over_max_soft(self, t, x, {})
+        return infeasible_step(self, t, x, u, relaxation, violation, 0.0, elapsed, {})
 
     def _dense_step(self, t, x):
         """Shapes the compiled rows do not cover: :meth:`build_qp`'s QP, solved by cbf_exact
         (the relaxed QP on the obstacle rows when it has no solution)."""
-        from .clf_cbf_qp import dense_rows
-
         H, q, G, h, w = self._small
         start = time.perf_counter_ns()
         problem, relaxable = self.build_qp(t, x)
@@ -265,23 +248,14 @@ class CBFQPNative(QPController):
         n_soft = len(relaxable)
         relaxation = 0.0 if found else solve_relaxed_qp(H, q, G, h, 0, n_soft, self.relax_weight, w)
         elapsed = (time.perf_counter_ns() - start) * 1e-9
-        if relaxation < 0:  # over MAX_SOFT rows: qpsolvers does the relaxed QP
-            u, info = self.solve_step(t, x, solver=EXACT_FALLBACK)
-            message = f"{EXACT}: no solution, over {MAX_SOFT} CBF rows; {EXACT_FALLBACK}: "
-            return u, replace(info, solver=EXACT, message=message + info.message)
+        if relaxation < 0:
+            return over_max_soft(self, t, x, {})
         self.last_solution = w.copy()
         violation = row_violation(G, h, w, 0, 0 if found else n_soft)
         if found:
             info = StepInfo(QPStatus.OPTIMAL, EXACT, 0.0, elapsed, violation=violation)
             return self._finish(w.copy()), info
-        if self.strict:
-            message = f"{self.name} QP infeasible (least slack {relaxation:.3g})"
-            raise InfeasibleQP(problem, t, x, message)
-        u = self._finish(self.fallback_control(x, w.copy()))
-        message = f"infeasible, least slack {relaxation:.3g}"
-        info = StepInfo(QPStatus.INFEASIBLE, EXACT, 0.0, elapsed, relaxation=relaxation,
-                        fallback_used=True, violation=violation, message=message)  # fmt: skip
-        return u, info
+        return infeasible_step(self, t, x, w.copy(), relaxation, violation, 0.0, elapsed, {})
 
     def _finish(self, u):
         u = np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)

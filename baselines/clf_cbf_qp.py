@@ -223,30 +223,9 @@ class CLFCBFQP(QPController):
             return u, StepInfo(QPStatus.NO_QP, EXACT, mode="local")
         if status == law.NONFINITE:  # the general path's message
             raise ControllerError(f"{self.name} got a state it cannot use: {x}")
-        if status == law.UNSOLVED:  # over MAX_SOFT obstacles: qpsolvers does the relaxed QP
-            u, info = self.solve_step(t, x, solver=EXACT_FALLBACK)
-            message = f"{EXACT}: no solution, over {MAX_SOFT} CBF rows; {EXACT_FALLBACK}: "
-            return u, replace(info, solver=EXACT, message=message + info.message, **record)
-        return self._infeasible(t, x, u, relaxation, violation, 0.0, elapsed, record)
-
-    def _infeasible(self, t, x, relaxed_u, relaxation, violation, build, solve, record):
-        """The QP had no solution: strict raises, else the fallback policy acts."""
-        if self.strict:
-            problem, _ = self.build_qp(t, x)
-            message = f"{self.name} QP infeasible (least slack {relaxation:.3g})"
-            raise InfeasibleQP(problem, t, x, message)
-        u = self.fallback_control(x, relaxed_u)
-        return self._finish(u), StepInfo(
-            QPStatus.INFEASIBLE,
-            EXACT,
-            build,
-            solve,
-            relaxation=relaxation,
-            fallback_used=True,
-            violation=violation,
-            message=f"infeasible, least slack {relaxation:.3g}",
-            **record,
-        )
+        if status == law.UNSOLVED:
+            return over_max_soft(self, t, x, record)
+        return infeasible_step(self, t, x, u, relaxation, violation, 0.0, elapsed, record)
 
     def _exact_step(self, t, x):
         """The QP from :meth:`build_qp` (shapes the compiled rows do not cover) as dense
@@ -264,18 +243,46 @@ class CLFCBFQP(QPController):
         end = time.perf_counter_ns()
         build, solve = (mid - start) * 1e-9, (end - mid) * 1e-9
         record = {"uncontrolled_rows": self._uncontrolled, "barrier_min": self._barrier_min}
-        if relaxation < 0:  # n_obs > MAX_SOFT: qpsolvers does the relaxed QP
-            u, info = self.solve_step(t, x, solver=EXACT_FALLBACK)
-            message = f"{EXACT}: no solution, over {MAX_SOFT} CBF rows; {EXACT_FALLBACK}: "
-            return u, replace(info, solver=EXACT, message=message + info.message, **record)
+        if relaxation < 0:
+            return over_max_soft(self, t, x, record)
         self.last_solution = w.copy()
         # the relaxed rows hold by their slacks
         violation = row_violation(G, h, w, 1, 0 if found else n_obs)
         if found:
             info = StepInfo(QPStatus.OPTIMAL, EXACT, build, solve, violation=violation, **record)
             return self._finish(w[: self.n_u]), info
-        return self._infeasible(t, x, w[:self.n_u].copy(), relaxation, violation, build, solve,
-                                record)  # fmt: skip
+        return infeasible_step(self, t, x, w[:self.n_u].copy(), relaxation, violation, build,
+                               solve, record)  # fmt: skip
+
+
+def over_max_soft(controller, t, x, record):
+    """An infeasible QP with more than MAX_SOFT CBF rows, whose relaxed QP cbf_exact does
+    not solve: qpsolvers' EXACT_FALLBACK solves it (the step still recorded as cbf_exact's).
+    ``controller``: CLF-CBF-QP (and its variants) or the car-native CBF-QP."""
+    u, info = controller.solve_step(t, x, solver=EXACT_FALLBACK)
+    message = f"{EXACT}: no solution, over {MAX_SOFT} CBF rows; {EXACT_FALLBACK}: "
+    return u, replace(info, solver=EXACT, message=message + info.message, **record)
+
+
+def infeasible_step(controller, t, x, relaxed_u, relaxation, violation, build, solve, record):
+    """cbf_exact found no solution and solved the relaxed QP: strict raises (with the QP of
+    ``build_qp``), else the controller's fallback policy acts."""
+    if controller.strict:
+        problem, _ = controller.build_qp(t, x)
+        message = f"{controller.name} QP infeasible (least slack {relaxation:.3g})"
+        raise InfeasibleQP(problem, t, x, message)
+    u = controller.fallback_control(x, relaxed_u)
+    return controller._finish(u), StepInfo(
+        QPStatus.INFEASIBLE,
+        EXACT,
+        build,
+        solve,
+        relaxation=relaxation,
+        fallback_used=True,
+        violation=violation,
+        message=f"infeasible, least slack {relaxation:.3g}",
+        **record,
+    )
 
 
 def dense_rows(problem, H, q, G, h) -> None:

@@ -17,7 +17,32 @@ from cdfbench.solvers.packed_scene import sphere_arrays
 from .closed_form_laws import MODES, NONFINITE, closed_form_control
 
 
-class ClosedFormController(Controller):
+class ClosedFormStep:
+    """``control()`` and ``compiled_law()`` of a controller whose law is a
+    :func:`~baselines.closed_form_laws.closed_form_control` kind, once its ``reset`` has set
+    ``law``, ``obs``, ``target``, ``K``, ``lqr``, ``lo``, ``hi`` and ``system``."""
+
+    def compiled_law(self):
+        args = (self.law, self.obs, self.target, self.K, self.lqr.u_eq, self.lo, self.hi)
+        return closed_form_control, args
+
+    def control(self, t, x):
+        n = self.system.n_x
+        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (n,):
+            x = np.asarray(x, dtype=float)
+            if x.shape != (n,):
+                raise ControllerError(f"{self.name} got a state it cannot use: {x}")
+        u = np.empty(self.system.n_u)
+        start = time.perf_counter_ns()
+        mode = closed_form_control(x, self.law, self.obs, self.target, self.K, self.lqr.u_eq,
+                                   self.lo, self.hi, u)  # fmt: skip
+        elapsed = (time.perf_counter_ns() - start) * 1e-9
+        if mode == NONFINITE:
+            raise ControllerError(f"{self.name} got a state it cannot use: {x}")
+        return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode=MODES[mode])
+
+
+class ClosedFormController(ClosedFormStep, Controller):
     """Base of the closed-form laws on a single integrator among sphere obstacles.
 
     Within ``goal_radius`` of the target the LQR takes over (the scenario's
@@ -67,25 +92,6 @@ class ClosedFormController(Controller):
         self.lo, self.hi = np.asarray(scenario.u_min, float), np.asarray(scenario.u_max, float)
         head = [float(self.kind), self.goal_radius, self.u_bound]
         self.law = np.array(head + list(self.law_parameters(scenario)), dtype=float)
-
-    def compiled_law(self):
-        args = (self.law, self.obs, self.target, self.K, self.lqr.u_eq, self.lo, self.hi)
-        return closed_form_control, args
-
-    def control(self, t, x):
-        n = self.system.n_x
-        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (n,):
-            x = np.asarray(x, dtype=float)
-            if x.shape != (n,):
-                raise ControllerError(f"{self.name} got a state it cannot use: {x}")
-        u = np.empty(self.system.n_u)
-        start = time.perf_counter_ns()
-        mode = closed_form_control(x, self.law, self.obs, self.target, self.K, self.lqr.u_eq,
-                                   self.lo, self.hi, u)  # fmt: skip
-        elapsed = (time.perf_counter_ns() - start) * 1e-9
-        if mode == NONFINITE:
-            raise ControllerError(f"{self.name} got a state it cannot use: {x}")
-        return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode=MODES[mode])
 
     def control_many(self, X) -> np.ndarray:
         """:meth:`control` at every row of X (the diagnosis maps the law over a grid)."""

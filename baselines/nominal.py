@@ -3,19 +3,17 @@ reference row)."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
-from cdfbench.controllers.base import Controller, QPStatus, StepInfo
+from cdfbench.controllers.base import Controller
 from cdfbench.controllers.spec import ControllerSpec
-from cdfbench.exceptions import ControllerError
 from cdfbench.model.lqr import compute_lqr
 
-from .closed_form_laws import NOMINAL, NONFINITE, closed_form_control
+from .closed_form import ClosedFormStep
+from .closed_form_laws import NOMINAL
 
 
-class Nominal(Controller):
+class Nominal(ClosedFormStep, Controller):
     """u = clip(u_eq - K (x - x_T), u_min, u_max), the LQR every other controller tracks
     or hands over to; it ignores the obstacles. No parameters: its Q = R = I LQR is the
     nominal of the comparison (a car gets it through the heading law)."""
@@ -36,25 +34,6 @@ class Nominal(Controller):
         self.lo, self.hi = np.asarray(scenario.u_min, float), np.asarray(scenario.u_max, float)
         self.law = np.array([float(NOMINAL), 0.0, 0.0])
         self.obs = np.zeros((0, self.system.n_x + 2))
-
-    def compiled_law(self):
-        args = (self.law, self.obs, self.target, self.K, self.lqr.u_eq, self.lo, self.hi)
-        return closed_form_control, args
-
-    def control(self, t, x):
-        n = self.system.n_x
-        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (n,):
-            x = np.asarray(x, dtype=float)
-            if x.shape != (n,):
-                raise ControllerError(f"nominal got a state it cannot use: {x}")
-        u = np.empty(self.system.n_u)
-        start = time.perf_counter_ns()
-        mode = closed_form_control(x, self.law, self.obs, self.target, self.K, self.lqr.u_eq,
-                                   self.lo, self.hi, u)  # fmt: skip
-        elapsed = (time.perf_counter_ns() - start) * 1e-9
-        if mode == NONFINITE:
-            raise ControllerError(f"nominal got a state it cannot use: {x}")
-        return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode="closed_form")
 
     def control_many(self, X) -> np.ndarray:
         X = np.atleast_2d(np.asarray(X, dtype=float))

@@ -10,19 +10,9 @@ from cdfbench import make_controller
 from cdfbench.bench.suites.random_obstacles import random_scenarios
 from cdfbench.controllers import CONTROLLERS, is_applicable
 from cdfbench.studies.defaults import default_solver
+from cdfbench.studies.perf_controllers import free_states
 
 SYSTEMS = ("single_integrator", "double_integrator")
-
-
-def _states(scenario, count, seed):
-    rng = np.random.default_rng(seed)
-    n_x = scenario.system.n_x
-    planes = rng.uniform(-1.0, 11.0, size=(count * 4, 2))
-    speeds = rng.uniform(-1.0, 1.0, size=(count * 4, n_x - 2))
-    free = [
-        x for x in np.hstack([planes, speeds]) if all(ob.c(x) > 0.01 for ob in scenario.obstacles)
-    ]
-    return free[:count]
 
 
 @pytest.mark.parametrize("system", SYSTEMS)
@@ -39,7 +29,7 @@ def test_the_compiled_law_is_the_control(system):
             continue
         compiled.append(name)
         step, args = found
-        for x in _states(scenario, 40, seed=len(compiled)):
+        for x in free_states(scenario, 40, seed=len(compiled)):
             u = np.full(scenario.system.n_u, np.nan)
             step(x, *args, u)
             expected, _ = controller.control(0.0, x)

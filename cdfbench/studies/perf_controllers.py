@@ -139,7 +139,7 @@ def like_with_like(scenario, count: int = 200, inner: int = 20, compiled_inner: 
         for name, controller in controllers.items():
             if laws[name] is not None:
                 step, args = laws[name]
-                u = np.empty(controller.n_u if hasattr(controller, "n_u") else x.size)
+                u = np.empty(scenario.system.n_u)
                 _steps(step, x, args, u, 2)
                 start = time.perf_counter_ns()
                 _steps(step, x, args, u, compiled_inner)
