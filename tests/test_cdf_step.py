@@ -236,3 +236,19 @@ def test_compiled_rows_equal_general_rows_near_the_rings_outer_edge(case, rng):
                 direction
             )
             assert_rows_agree(ctrl, fast, x)
+
+
+def test_the_compiled_lqr_clips_to_the_bounds_as_numpy_does(rng):
+    """The local LQR every compiled law hands over to: u_eq - K (x - x_T) clipped into
+    [lo, hi], with some states far enough out that each bound is active."""
+    from cdfbench.solvers.cdf_step import lqr_control
+
+    K, target, u_eq = rng.normal(size=(2, 3)), rng.normal(size=3), rng.normal(size=2)
+    lo, hi = np.array([-1.0, -0.5]), np.array([0.5, 1.0])
+    u, clipped = np.empty(2), set()
+    for x in rng.normal(scale=2.0, size=(200, 3)):
+        raw = u_eq - K @ (x - target)
+        lqr_control(x, target, K, u_eq, lo, hi, u)
+        assert np.allclose(u, np.clip(raw, lo, hi), rtol=0.0, atol=1e-12)  # the sum's order
+        clipped |= {(i, raw[i] > hi[i]) for i in range(2) if not lo[i] <= raw[i] <= hi[i]}
+    assert len(clipped) == 4  # each input clipped at each bound
