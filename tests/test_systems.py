@@ -99,8 +99,10 @@ def test_lqr_does_not_depend_on_the_last_bits_of_the_riccati_solution(monkeypatc
             return P + ulps * np.spacing(P)
 
         monkeypatch.setattr(scipy.linalg, "solve_continuous_are", off_by_ulps)
+        lqr_module._solve.cache_clear()  # solved again, not the cached answer
         other = compute_lqr(system, target)
         assert np.array_equal(other.P, reference.P) and np.array_equal(other.K, reference.K)
+    lqr_module._solve.cache_clear()
     A, B = system.jacobians(target, np.zeros(system.n_u))
     P = reference.P
     residual = A.T @ P + P @ A - P @ B @ B.T @ P + np.eye(system.n_x)
@@ -125,3 +127,20 @@ def test_lqr_of_a_scalar_integrator_with_weights():
     lqr = compute_lqr(SingleIntegrator(1), [0.0], Q=[[q]], R=[[r]])
     assert lqr.P[0, 0] == pytest.approx(np.sqrt(q * r))
     assert lqr.K[0, 0] == pytest.approx(np.sqrt(q / r))
+
+
+def test_the_lqr_cache_gives_each_caller_its_own_arrays_and_the_fresh_answer():
+    """The CARE is solved once per (A, B, Q, R): a second call equals a fresh solve, and
+    writing into one controller's gain does not reach the next one's."""
+    from cdfbench.model import lqr as lqr_module
+
+    system = Duffing()
+    first = compute_lqr(system, (1.0, 0.0))
+    first.K[0, 0] += 1.0
+    again = compute_lqr(system, (1.0, 0.0))
+    lqr_module._solve.cache_clear()
+    fresh = compute_lqr(system, (1.0, 0.0))
+    assert np.array_equal(again.K, fresh.K) and np.array_equal(again.P, fresh.P)
+    assert not np.array_equal(first.K, again.K)
+    other = compute_lqr(system, (1.0, 0.0), Q=2 * np.eye(2))
+    assert not np.allclose(other.P, fresh.P)

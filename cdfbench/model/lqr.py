@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,16 +42,27 @@ def compute_lqr(system, target, Q=None, R=None) -> LQR:
     A, B = system.jacobians(target, u_eq)
     Q = np.eye(system.n_x) if Q is None else np.asarray(Q, dtype=float)
     R = np.eye(system.n_u) if R is None else np.asarray(R, dtype=float)
+    A, B, Q, R = (np.ascontiguousarray(a, dtype=float) for a in (A, B, Q, R))
     try:
-        P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+        P, K = _solve(*((a.tobytes(), a.shape) for a in (A, B, Q, R)))
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise ScenarioError(
             f"no LQR for {system.name} at {target.tolist()}: the linearisation is not "
             f"stabilisable ({exc})"
         ) from exc
+    return LQR(K=K.copy(), P=P.copy(), target=target, u_eq=u_eq)
+
+
+@functools.lru_cache(maxsize=512)
+def _solve(*matrices) -> tuple[np.ndarray, np.ndarray]:
+    """(P, K) of the CARE of (A, B, Q, R), each given as (bytes, shape): a study builds one
+    controller per scene and configuration, thousands of the same few problems, and the
+    answer is a function of the matrices' bits alone."""
+    A, B, Q, R = (np.frombuffer(data).reshape(shape) for data, shape in matrices)
+    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
     P = canonical(0.5 * (P + P.T))
     K = canonical(np.linalg.solve(R, B.T @ P))
-    return LQR(K=K, P=P, target=target, u_eq=u_eq)
+    return P, K
 
 
 def canonical(a: np.ndarray, digits: int = CANONICAL_DIGITS) -> np.ndarray:
