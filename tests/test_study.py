@@ -33,12 +33,15 @@ def tiny_study(tmp_path_factory):
     return out
 
 
-def test_a_rerun_with_the_same_seeds_gives_the_same_tables(tiny_study, tmp_path):
-    run_study(tmp_path, systems=SYSTEMS, size=TINY, progress=False, log=lambda m: None)
+def test_a_rerun_on_worker_processes_gives_the_same_tables(tiny_study, tmp_path):
+    """The fixture ran serially; the rerun spreads its pairs over two worker processes."""
+    run_study(tmp_path, systems=SYSTEMS, size=TINY, progress=False, log=lambda m: None, jobs=2)
     first = pd.read_csv(tiny_study / "results" / "study" / "runs.csv")
     again = pd.read_csv(tmp_path / "results" / "study" / "runs.csv")
     timing = ["step_time_us"]  # wall-clock: the one column a rerun may change
     pd.testing.assert_frame_equal(first.drop(columns=timing), again.drop(columns=timing))
+    tuning = [pd.read_csv(d / "results" / "study" / "tuning.csv") for d in (tiny_study, tmp_path)]
+    pd.testing.assert_frame_equal(*tuning)
 
     def without_timing(path):  # the leaderboard's last column is compute per step
         return re.sub(r"\| [^|\n]* \|\n", "|\n", path.read_text())

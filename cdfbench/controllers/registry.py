@@ -274,6 +274,12 @@ def register_controller(name: str, cls: type[Controller]) -> type[Controller]:
     return cls
 
 
+def registered_plugins() -> dict[str, type[Controller]]:
+    """The controllers registered beyond the built-ins (plugins, entry points, the API), to
+    register again in a worker process."""
+    return {name: CONTROLLERS[name] for name in CONTROLLERS if name not in BUILTINS}
+
+
 def qp_controller_names() -> list[str]:
     """Names of the registered controllers that solve a QP (and so take a solver)."""
     return sorted(name for name, cls in CONTROLLERS.items() if cls.uses_qp)

@@ -335,6 +335,13 @@ def run_piece(scenes, name, params, store: PartStore, *, fast=True, jobs=1, refr
     return frame
 
 
+def stored_piece(directory: Path, fast: bool, piece) -> pd.DataFrame:
+    """:func:`run_piece` of a :class:`~cdfbench.studies.piece_runner.Piece` in the store at
+    ``directory``, its one-at-a-time runs in this process (a study's worker)."""
+    return run_piece(piece.scenes, piece.controller, piece.params, PartStore(directory),
+                     fast=fast, jobs=1)  # fmt: skip
+
+
 def add_causes(runs: pd.DataFrame, scenes: dict, name: str, params: dict) -> pd.DataFrame:
     """The failure_cause column (:mod:`cdfbench.sim.causes`) of one controller's runs."""
     from cdfbench.sim.batch import TAIL_TIME
@@ -468,6 +475,7 @@ def run_study(
     from cdfbench.controllers import is_applicable
     from cdfbench.controllers.registry import controller_class
     from cdfbench.report.study_report import write_study_report
+    from cdfbench.studies.piece_runner import Piece, drive
     from cdfbench.studies.tuning import (
         PROBES,
         SEPARABLE_P,
@@ -543,90 +551,99 @@ def run_study(
         + (f" and up to {PROBES} edge probes" if tune else "")
     )
     bar = tqdm(total=pieces, unit="piece", disable=not progress, file=sys.stderr)
-    tuning_rows, eval_frames, tuned = [], [], {}
+    scenes_by_name = {s.name: s for _, _, train, evaluate in plan for s in train + evaluate}
+
+    def pair_study(system, name, train, evaluate):
+        """One pair's pieces, asked of :func:`piece_runner.drive`: its budget with its
+        defaults' evaluation, then one edge probe at a time (decision V7), then its tuned
+        evaluation. Returns (its tuning table or None, its choice, its evaluation runs)."""
+        defaults = Piece(evaluate, name, {})
+        if not tune:
+            (defaults_runs,) = yield [defaults]
+            return None, {}, [evaluated(defaults_runs, name, "defaults", {}, system)]
+        configs = configurations(name, size.budget, system=system)
+        n_budget = len(configs)  # the configurations after it are edge probes
+        runs_of: dict[int, pd.DataFrame] = {}  # each configuration's training runs
+
+        def summarize(index, runs):
+            runs = runs_of[index] = derived_metrics(runs, scenes_by_name)
+            row = training_row(runs, index, configs[index])
+            edges = len(at_edge(name, configs[index], system=system))
+            return {"system": system, "controller": name, **row, "edges": edges,
+                    "probe": index >= n_budget, "joined": False, "time_p": math.nan}  # fmt: skip
+
+        *trained, defaults_runs = yield [Piece(train, name, p) for p in configs] + [defaults]
+        summary = [summarize(index, runs) for index, runs in enumerate(trained)]
+        # a choice at a range's edge: probe it inward, choose again (decision V7);
+        # each (parameter, choice) once, within the same allowance for everyone
+        lost: dict[tuple[str, int], str] = {}  # how each probe of the choice lost
+        probes = 0
+        while probes < PROBES:
+            best = choose(pd.DataFrame(summary))
+            edges = [p for p in at_edge(name, configs[best], system=system)
+                     if (p, best) not in lost]  # fmt: skip
+            if not edges:
+                break
+            probe, probes = len(configs), probes + 1
+            configs.append(inward(name, configs[best], edges[0], system))
+            bar.total += 1
+            (probe_runs,) = yield [Piece(train, name, configs[probe])]
+            summary.append(summarize(probe, probe_runs))
+            kept, mine = summary[best], summary[probe]
+            same = (mine["collisions"], mine["success"]) == (kept["collisions"],
+                                                             kept["success"])  # fmt: skip
+            if same and not plateau(pd.DataFrame(summary))[probe]:  # slower: separable?
+                mine["time_p"] = time_p(runs_of[best], runs_of[probe])
+                mine["joined"] = bool(mine["time_p"] >= SEPARABLE_P)
+            if choose(pd.DataFrame(summary)) == best:
+                why = why_kept(pd.DataFrame(summary), best, probe)
+                lost[(edges[0], best)] = f"probe {probe} lost: {why}"
+        table = pd.DataFrame(summary)
+        best = choose(table)
+        table["chosen"] = table["config"] == best
+        edges = at_edge(name, configs[best], system=system)
+        table["at_edge"] = ",".join(edges)
+        table["edge_evidence"] = "; ".join(
+            f"{p}: {lost.get((p, best), f'not probed (the {PROBES} probes were spent)')}"
+            for p in edges
+        )
+        tied = plateau(table)
+        table["plateau"] = tied
+        table["plateau_ranges"] = plateau_ranges(table, name, system)
+        # what the margin cost: the chosen time over the plateau's fastest
+        table["time_for_margin"] = float(
+            table.loc[best, "time_charged"] - table.loc[tied, "time_charged"].min()
+        )
+        chosen = configs[best]
+        (tuned_runs,) = yield [Piece(evaluate, name, chosen)]
+        return table, chosen, [evaluated(defaults_runs, name, "defaults", {}, system),
+                               evaluated(tuned_runs, name, "tuned", chosen, system)]  # fmt: skip
+
+    def evaluated(runs, name, setting, params, system):
+        runs.insert(0, "system", system)
+        runs.insert(1, "controller", name)
+        runs.insert(2, "setting", setting)
+        runs["params"] = json.dumps(params, sort_keys=True)
+        runs = add_causes(runs, scenes_by_name, name, params)
+        return derived_metrics(runs, scenes_by_name)
+
+    def finished(index):
+        system, name = plan[index][:2]
+        bar.set_postfix_str(f"{system} {name}", refresh=False)
+        bar.update(1)
+
     clock = time.perf_counter()
-    scenes_by_name = {}
     try:
-        for system, name, train, evaluate in plan:
-            scenes_by_name.update({s.name: s for s in train + evaluate})
-            chosen: dict = {}
-            if tune:
-                configs = configurations(name, size.budget, system=system)
-                summary = []
-
-                n_budget = len(configs)  # the configurations after it are edge probes
-                runs_of: dict[int, pd.DataFrame] = {}  # each configuration's training runs
-
-                def train_on(index, params, system=system, name=name, train=train,
-                             n_budget=n_budget, runs_of=runs_of):  # fmt: skip
-                    bar.set_postfix_str(f"{system} {name} config {index}", refresh=False)
-                    runs = run_piece(train, name, params, store, fast=fast, jobs=jobs)
-                    runs = derived_metrics(runs, scenes_by_name)
-                    row = training_row(runs, index, params)
-                    bar.update(1)
-                    edges = len(at_edge(name, params, system=system))
-                    runs_of[index] = runs
-                    return {"system": system, "controller": name, **row, "edges": edges,
-                            "probe": index >= n_budget, "joined": False,
-                            "time_p": math.nan}  # fmt: skip
-
-                for index, params in enumerate(configs):
-                    summary.append(train_on(index, params))
-                # a choice at a range's edge: probe it inward, choose again (decision V7);
-                # each (parameter, choice) once, within the same allowance for everyone
-                lost: dict[tuple[str, int], str] = {}  # how each probe of the choice lost
-                probes = 0
-                while probes < PROBES:
-                    best = choose(pd.DataFrame(summary))
-                    edges = [p for p in at_edge(name, configs[best], system=system)
-                             if (p, best) not in lost]  # fmt: skip
-                    if not edges:
-                        break
-                    probe, probes = len(configs), probes + 1
-                    configs.append(inward(name, configs[best], edges[0], system))
-                    bar.total += 1
-                    summary.append(train_on(probe, configs[probe]))
-                    kept, mine = summary[best], summary[probe]
-                    same = (mine["collisions"], mine["success"]) == (kept["collisions"],
-                                                                     kept["success"])  # fmt: skip
-                    if same and not plateau(pd.DataFrame(summary))[probe]:  # slower: separable?
-                        mine["time_p"] = time_p(runs_of[best], runs_of[probe])
-                        mine["joined"] = bool(mine["time_p"] >= SEPARABLE_P)
-                    if choose(pd.DataFrame(summary)) == best:
-                        why = why_kept(pd.DataFrame(summary), best, probe)
-                        lost[(edges[0], best)] = f"probe {probe} lost: {why}"
-                table = pd.DataFrame(summary)
-                best = choose(table)
-                table["chosen"] = table["config"] == best
-                edges = at_edge(name, configs[best], system=system)
-                table["at_edge"] = ",".join(edges)
-                table["edge_evidence"] = "; ".join(
-                    f"{p}: {lost.get((p, best), f'not probed (the {PROBES} probes were spent)')}"
-                    for p in edges
-                )
-                tied = plateau(table)
-                table["plateau"] = tied
-                table["plateau_ranges"] = plateau_ranges(table, name, system)
-                # what the margin cost: the chosen time over the plateau's fastest
-                table["time_for_margin"] = float(
-                    table.loc[best, "time_charged"] - table.loc[tied, "time_charged"].min()
-                )
-                tuning_rows.append(table)
-                chosen = configs[best]
-                tuned.setdefault(system, {})[name] = chosen
-            settings = [("defaults", {})] + ([("tuned", chosen)] if tune else [])
-            for setting, params in settings:
-                bar.set_postfix_str(f"{system} {name} {setting}", refresh=False)
-                runs = run_piece(evaluate, name, params, store, fast=fast, jobs=jobs)
-                runs.insert(0, "system", system)
-                runs.insert(1, "controller", name)
-                runs.insert(2, "setting", setting)
-                runs["params"] = json.dumps(params, sort_keys=True)
-                runs = add_causes(runs, scenes_by_name, name, params)
-                eval_frames.append(derived_metrics(runs, scenes_by_name))
-                bar.update(1)
+        run = functools.partial(stored_piece, store.directory, fast)
+        done = drive([pair_study(*pair) for pair in plan], run, jobs=jobs, on_piece=finished)
     finally:
         bar.close()
+    tuning_rows = [table for table, _, _ in done if table is not None]
+    eval_frames = [frame for _, _, frames in done for frame in frames]
+    tuned: dict = {}
+    for (system, name, _, _), (_, chosen, _) in zip(plan, done):
+        if tune:
+            tuned.setdefault(system, {})[name] = chosen
     log(f"study runs done in {time.perf_counter() - clock:.1f} s")
     study_dir.mkdir(parents=True, exist_ok=True)
     runs = pd.concat(eval_frames, ignore_index=True)

@@ -1,0 +1,120 @@
+"""Run a study's pieces on local worker processes while each tuning decides what to run next.
+
+A study's unit of work is a piece: one controller with one parameter set on a list of
+scenes (:func:`cdfbench.studies.study.run_piece`). Each (system, controller) pair is a
+generator that yields the pieces it needs next (its budget's configurations, then one edge
+probe at a time, then its tuned evaluation) and is sent their frames, in the order asked; it
+returns what the study keeps of the pair. :func:`drive` runs the generators serially, or
+several pairs at a time over a pool of ``jobs`` processes, so both cores work through every
+pair's Python as well as its compiled loops. Every piece is a pure function of its content
+(its store key), so where and in which order pieces run changes nothing but the timings.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Generator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+from typing import NamedTuple
+
+PAIRS_PER_WORKER = 3  # open pairs per worker: enough queued pieces to keep each one busy
+
+
+class Piece(NamedTuple):
+    """What a pair asks for: ``controller`` with ``params`` on ``scenes``."""
+
+    scenes: list
+    controller: str
+    params: dict
+
+
+def _init_worker(plugins: dict) -> None:
+    """One numba thread per worker (the workers are the parallelism, decision P9), and the
+    controllers the parent registered beyond the built-ins (a spawned worker starts with
+    none of the parent's state)."""
+    import numba
+
+    from cdfbench.controllers.registry import CONTROLLERS
+
+    numba.set_num_threads(1)
+    for name, cls in plugins.items():
+        CONTROLLERS[name] = cls
+
+
+def drive(pairs: Sequence[Generator], run: Callable[[Piece], object], *, jobs: int = 1,
+          on_piece: Callable[[int], None] = lambda pair: None) -> list:  # fmt: skip
+    """Run every pair generator to its end; returns their return values in order. ``run``
+    computes one piece (a module-level function or a partial of one: it is pickled to the
+    workers); ``on_piece(pair)`` is called as each piece finishes (a progress bar)."""
+    if jobs <= 1:
+        return [_drive_serial(i, pair, run, on_piece) for i, pair in enumerate(pairs)]
+    return _drive_pool(pairs, run, jobs, on_piece)
+
+
+def _drive_serial(index, pair, run, on_piece):
+    asked = next(pair)
+    while True:
+        frames = []
+        for piece in asked:
+            frames.append(run(piece))
+            on_piece(index)
+        try:
+            asked = pair.send(frames)
+        except StopIteration as done:
+            return done.value
+
+
+def _drive_pool(pairs, run, jobs, on_piece):
+    results: list = [None] * len(pairs)
+    waiting: dict[int, list] = {}  # pair -> the futures of its current request, in order
+    owner: dict = {}  # future -> pair
+    from cdfbench.controllers.registry import registered_plugins
+
+    # spawned, not forked: a fork of a process whose numba threads have run (OpenMP) is unsafe
+    pool = ProcessPoolExecutor(
+        max_workers=jobs,
+        mp_context=get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(registered_plugins(),),
+    )
+
+    def submit(index, asked):
+        futures = [pool.submit(run, piece) for piece in asked]
+        waiting[index] = futures
+        owner.update((f, index) for f in futures)
+
+    upcoming = iter(range(len(pairs)))
+
+    def open_next():
+        for index in upcoming:
+            submit(index, next(pairs[index]))
+            return
+
+    try:
+        for _ in range(PAIRS_PER_WORKER * jobs):
+            open_next()
+        while owner:
+            finished, _ = wait(list(owner), return_when=FIRST_COMPLETED)
+            for future in finished:
+                index = owner.pop(future)
+                future.result()  # a piece that raised stops the study here
+                on_piece(index)
+            for index, futures in list(waiting.items()):
+                if any(f in owner for f in futures):
+                    continue
+                del waiting[index]
+                try:
+                    submit(index, pairs[index].send([f.result() for f in futures]))
+                except StopIteration as done:
+                    results[index] = done.value
+                    open_next()
+    finally:
+        workers = list(getattr(pool, "_processes", {}).values())  # before shutdown forgets
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in workers:
+            if process.is_alive():
+                process.terminate()
+    return results
+
+
+__all__ = ["Piece", "drive"]
