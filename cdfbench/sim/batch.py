@@ -14,12 +14,21 @@ controllers with the relaxed fallback. The outcomes equal the one-at-a-time path
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import hashlib
 import math
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no lock, each process compiles
+    fcntl = None
 
 from baselines import cbf_qp_law, density_gradient_law
 from baselines import cbf_qp_native_law as native_law
@@ -354,6 +363,24 @@ def _no_mpc():
                       np.zeros((0, 1)), np.zeros(0), 0.5, 1.0)  # fmt: skip
 
 
+@contextlib.contextmanager
+def _first_compile():
+    """Until this process has the batched loop, hold a machine-wide lock while it gets it:
+    on a fresh clone the first process compiles it (about 100 s) and writes numba's cache,
+    and the others, waiting, load it (seconds), instead of each compiling it at once on
+    cores they share (decision P9)."""
+    if _batch.overloads or fcntl is None:
+        yield
+        return
+    path = Path(tempfile.gettempdir()) / f"cdfbench-compile-{_SOURCE_KEY}.lock"
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)  # released when the file closes
+        yield
+
+
+_SOURCE_KEY = hashlib.sha256(__file__.encode()).hexdigest()[:12]  # one lock per checkout
+
+
 def _streams(scenario, B: int, start_indices) -> tuple[np.ndarray, np.ndarray]:
     """(B, L, n_x) noise and disturbance rows of each start, L = 0 where one is off."""
     n_x, n_steps = scenario.system.n_x, scenario.n_steps
@@ -507,10 +534,11 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     length, effort = np.empty(B), np.empty(B)
     final = np.empty_like(X0)
     tails = np.empty((B, 3))
-    start = time.perf_counter()
-    _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, disturbance,
-           status, steps, infeasible, min_clear, length, effort, final, tails)  # fmt: skip
-    wall = time.perf_counter() - start
+    with _first_compile():
+        start = time.perf_counter()
+        _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, disturbance,
+               status, steps, infeasible, min_clear, length, effort, final, tails)  # fmt: skip
+        wall = time.perf_counter() - start
     names = np.array(STATUS)[status]
     return {
         "status": names,
