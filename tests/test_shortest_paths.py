@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+import cdfbench.model.shortest_paths as sp
 from cdfbench.model.shortest_paths import SIDES, VisibilityGraph, shortest_path_lengths
 
 
@@ -70,8 +71,6 @@ def test_a_start_walled_in_has_no_path():
 def test_never_shorter_than_a_finer_polygon_and_within_the_bound(rng):
     """On random fields the 32-gons' length stays above that of 256-gons (which are
     closer to the circles) by at most the polygon's bound."""
-    import cdfbench.model.shortest_paths as sp
-
     for _ in range(5):
         centres = rng.uniform([2.5, -3.5], [7.5, 3.5], size=(5, 2))
         radii = rng.uniform(0.5, 1.0, size=5)
@@ -123,3 +122,31 @@ def test_the_solvable_sentence_counts_starts_and_gives_success_among_the_solvabl
     assert solvable_lines(as_read) == solvable_lines(runs)  # True/False text reads the same
     assert "gap 1: 2 of 2; gap 2: 0 of 1" in solvable_lines(
         runs.assign(gap=[1, 1, 2, 1, 1, 2]), ["gap"])[0]  # fmt: skip
+
+
+def test_the_compiled_visibility_test_equals_numpys_bit_for_bit(rng):
+    """Random segments among random circles, zero-length ones, and tangents within a few
+    1e-9 of the circle: the compiled test (box pruning included) gives numpy's answers, and
+    the graph's visible pairs are numpy's, in np.triu_indices' order."""
+    mismatches = total = 0
+    for _ in range(120):
+        count = int(rng.integers(0, 30))
+        centres, radii = rng.uniform(-5, 5, (count, 2)), rng.uniform(0.1, 1.5, count)
+        p, q = rng.uniform(-6, 6, (300, 2)), rng.uniform(-6, 6, (300, 2))
+        q[:30] = p[:30]
+        if count:
+            k, angle = rng.integers(0, count, 100), rng.uniform(0, 2 * np.pi, 100)
+            normal = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+            tangent = normal[:, ::-1] * [-1.0, 1.0]
+            scale = 1.0 - 1e-9 * rng.uniform(-2, 2, 100)
+            touch = centres[k] + (radii[k] * scale)[:, None] * normal
+            p[100:200], q[100:200] = touch - 3 * tangent, touch + 2 * tangent
+        fast = sp._clear(p, q, centres, radii)
+        mismatches += int(np.sum(fast != sp.clear_numpy(p, q, centres, radii)))
+        total += len(p)
+    assert mismatches == 0 and total == 36_000
+    graph = VisibilityGraph(rng.uniform(-8, 8, (12, 2)), np.full(12, 0.7), (10.0, 0.0))
+    i, j = np.triu_indices(len(graph.nodes), k=1)
+    seen = sp.clear_numpy(graph.nodes[i], graph.nodes[j], graph.centres, graph.radii)
+    fast_i, fast_j = sp._visible_pairs(graph.nodes, graph.centres, graph.radii * (1 - sp.TOUCH))
+    assert np.array_equal(fast_i, i[seen]) and np.array_equal(fast_j, j[seen])

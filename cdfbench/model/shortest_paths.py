@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 SIDES = 32  # corners per circle
 TOUCH = 1e-9  # relative slack: a polygon's edge touches its circle at the edge's middle
@@ -38,11 +39,67 @@ def segment_distances(p: np.ndarray, q: np.ndarray, centres: np.ndarray) -> np.n
     return np.linalg.norm(closest - centres[None, :, :], axis=-1)
 
 
-def _clear(p, q, centres, radii) -> np.ndarray:
-    """Whether each segment p_i q_i keeps outside every circle (touching allowed)."""
+def clear_numpy(p, q, centres, radii) -> np.ndarray:
+    """Whether each segment p_i q_i keeps outside every circle (touching allowed): the
+    reference :func:`_clear` is tested against, bit for bit."""
     if not len(centres):
         return np.ones(len(p), dtype=bool)
     return np.all(segment_distances(p, q, centres) >= radii * (1.0 - TOUCH), axis=1)
+
+
+def _clear(p, q, centres, radii) -> np.ndarray:
+    """As :func:`clear_numpy`, compiled (:func:`_segment_clear`): the graph of a 30-circle
+    forest tests 10^7 segment-circle pairs, which numpy's (P, C, 2) temporaries took 0.17 s
+    for, in every planner's reset and every scene's features."""
+    limits = np.asarray(radii, dtype=float).reshape(-1) * (1.0 - TOUCH)
+    p, q = (np.ascontiguousarray(a, dtype=float).reshape(-1, 2) for a in (p, q))
+    return _clear_all(p, q, np.ascontiguousarray(centres, dtype=float).reshape(-1, 2), limits)
+
+
+@njit(cache=True)
+def _segment_clear(px, py, qx, qy, centres, limits) -> bool:
+    """segment_distances' arithmetic in its order, circle by circle, stopping at the first
+    that blocks; a circle whose box misses the segment's box by more than its limit (and a
+    relative 1e-9: far beyond the rounding of the distance) cannot block and is skipped."""
+    dx, dy = qx - px, qy - py
+    length2 = dx * dx + dy * dy
+    scale = length2 if length2 > 0.0 else 1.0
+    low_x, high_x, low_y, high_y = min(px, qx), max(px, qx), min(py, qy), max(py, qy)
+    for c in range(centres.shape[0]):
+        cx, cy = centres[c, 0], centres[c, 1]
+        reach = limits[c] * (1.0 + 1e-9) + 1e-12
+        if cx + reach < low_x or cx - reach > high_x or cy + reach < low_y or cy - reach > high_y:
+            continue
+        t = ((cx - px) * dx + (cy - py) * dy) / scale
+        t = min(max(t, 0.0), 1.0)
+        ex, ey = px + t * dx - cx, py + t * dy - cy
+        if not math.sqrt(ex * ex + ey * ey) >= limits[c]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _clear_all(p, q, centres, limits):
+    out = np.empty(p.shape[0], dtype=np.bool_)
+    for s in range(p.shape[0]):
+        out[s] = _segment_clear(p[s, 0], p[s, 1], q[s, 0], q[s, 1], centres, limits)
+    return out
+
+
+@njit(cache=True)
+def _visible_pairs(nodes, centres, limits):
+    """(i, j), i < j, of the node pairs whose segment is clear, in np.triu_indices' order."""
+    count = nodes.shape[0]
+    i_out = np.empty(count * (count - 1) // 2, dtype=np.int64)
+    j_out = np.empty_like(i_out)
+    found = 0
+    for i in range(count):
+        for j in range(i + 1, count):
+            if _segment_clear(nodes[i, 0], nodes[i, 1], nodes[j, 0], nodes[j, 1], centres,
+                              limits):  # fmt: skip
+                i_out[found], j_out[found] = i, j
+                found += 1
+    return i_out[:found], j_out[:found]
 
 
 class VisibilityGraph:
@@ -64,9 +121,7 @@ class VisibilityGraph:
             corners = corners[np.all(gaps >= self.radii * (1.0 - TOUCH), axis=1)]
         self.nodes = np.vstack([corners, self.target])
         count = len(self.nodes)
-        i, j = np.triu_indices(count, k=1)
-        seen = _clear(self.nodes[i], self.nodes[j], self.centres, self.radii)
-        i, j = i[seen], j[seen]
+        i, j = _visible_pairs(self.nodes, self.centres.copy(), self.radii * (1.0 - TOUCH))
         weights = np.linalg.norm(self.nodes[i] - self.nodes[j], axis=1)
         graph = csr_array((weights, (i, j)), shape=(count, count))
         self.to_go = dijkstra(graph, directed=False, indices=count - 1)
