@@ -138,6 +138,12 @@ def test_with_tuned_parameters_every_controller_runs_tuned_and_with_its_defaults
     }  # 2 levels x 2 fields x 2 starts each
     params = runs.groupby(["setting", "controller"])["params"].first().to_dict()
     assert params[("tuned", "qp_cdf")] == '{"alpha": 5.0}' and params[("defaults", "apf")] == "{}"
+    spread, _ = run_robustness(tmp_path / "w", params={"measurement_noise.sigma": [0.0, 0.05]},
+                               controllers=("qp_cdf", "apf"), fields=2, starts=2, jobs=2,
+                               tuned=tmp_path / "results" / "tuned.toml", progress=False,
+                               log=lambda m: None)  # fmt: skip
+    timing = ["step_time_us"]  # two worker processes: the same rows, in the same order
+    pd.testing.assert_frame_equal(runs.drop(columns=timing), spread.drop(columns=timing))
     alone, _ = run_robustness(tmp_path / "none", params={"measurement_noise.sigma": [0.0]},
                               controllers=("qp_cdf",), fields=1, starts=2, tuned=False,
                               progress=False, log=lambda m: None)  # fmt: skip

@@ -12,6 +12,8 @@ pair's Python as well as its compiled loops. Every piece is a pure function of i
 
 from __future__ import annotations
 
+import atexit
+import functools
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
@@ -64,19 +66,48 @@ def _drive_serial(index, pair, run, on_piece):
             return done.value
 
 
-def _drive_pool(pairs, run, jobs, on_piece):
-    results: list = [None] * len(pairs)
-    waiting: dict[int, list] = {}  # pair -> the futures of its current request, in order
-    owner: dict = {}  # future -> pair
+@functools.cache
+def _pool(jobs: int, plugins: tuple) -> ProcessPoolExecutor:
+    """One pool of ``jobs`` workers per command, kept from phase to phase (each spawned
+    worker imports the package and loads its compiled code once); ``plugins``: the names
+    it was built with, so a controller registered later gets a new pool."""
     from cdfbench.controllers.registry import registered_plugins
 
     # spawned, not forked: a fork of a process whose numba threads have run (OpenMP) is unsafe
-    pool = ProcessPoolExecutor(
+    return ProcessPoolExecutor(
         max_workers=jobs,
         mp_context=get_context("spawn"),
         initializer=_init_worker,
         initargs=(registered_plugins(),),
     )
+
+
+def close_pools() -> None:
+    """Stop every pool's workers at once (queued pieces are dropped: the finished ones are
+    stored, and the same command resumes)."""
+    for pool in [_pool(*key) for key in list(_POOLS)]:
+        workers = list(getattr(pool, "_processes", {}).values())  # before shutdown forgets
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in workers:
+            if process.is_alive():
+                process.terminate()
+    _POOLS.clear()
+    _pool.cache_clear()
+
+
+_POOLS: set[tuple] = set()  # the keys _pool was called with
+atexit.register(close_pools)
+
+
+def _drive_pool(pairs, run, jobs, on_piece):
+    from cdfbench.controllers.registry import registered_plugins
+
+    key = (jobs, tuple(sorted(registered_plugins())))
+    _POOLS.add(key)
+    pool = _pool(*key)
+    results: list = [None] * len(pairs)
+    waiting: dict[int, list] = {}  # pair -> the futures of its current request, in order
+    owner: dict = {}  # future -> pair
 
     def submit(index, asked):
         futures = [pool.submit(run, piece) for piece in asked]
@@ -93,12 +124,13 @@ def _drive_pool(pairs, run, jobs, on_piece):
     try:
         for _ in range(PAIRS_PER_WORKER * jobs):
             open_next()
-        while owner:
-            finished, _ = wait(list(owner), return_when=FIRST_COMPLETED)
-            for future in finished:
-                index = owner.pop(future)
-                future.result()  # a piece that raised stops the study here
-                on_piece(index)
+        while waiting:
+            if owner:
+                finished, _ = wait(list(owner), return_when=FIRST_COMPLETED)
+                for future in finished:
+                    index = owner.pop(future)
+                    future.result()  # a piece that raised stops the study here
+                    on_piece(index)
             for index, futures in list(waiting.items()):
                 if any(f in owner for f in futures):
                     continue
@@ -108,13 +140,21 @@ def _drive_pool(pairs, run, jobs, on_piece):
                 except StopIteration as done:
                     results[index] = done.value
                     open_next()
-    finally:
-        workers = list(getattr(pool, "_processes", {}).values())  # before shutdown forgets
-        pool.shutdown(wait=False, cancel_futures=True)
-        for process in workers:
-            if process.is_alive():
-                process.terminate()
+    except BaseException:  # a piece raised, Ctrl-C: no worker goes on computing
+        close_pools()
+        raise
     return results
 
 
-__all__ = ["Piece", "drive"]
+def run_pieces(pieces: Sequence[Piece], run: Callable[[Piece], object], *, jobs: int = 1,
+               on_piece: Callable[[], None] = lambda: None) -> list:  # fmt: skip
+    """``run`` of every piece, in order: :func:`drive` with one generator that asks for
+    them all at once; ``on_piece()`` as each finishes."""
+
+    def everything():
+        return (yield list(pieces))
+
+    return drive([everything()], run, jobs=jobs, on_piece=lambda _: on_piece())[0]
+
+
+__all__ = ["Piece", "close_pools", "drive", "run_pieces"]

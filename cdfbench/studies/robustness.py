@@ -12,6 +12,7 @@ interrupted sweep resumes, and a changed one never mixes with old pieces.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import math
@@ -148,13 +149,9 @@ def tuned_parameters(results: Path, tuned, system: str) -> tuple[dict, str]:
     return chosen, (f"{path} [{system}]" if chosen else "their defaults")
 
 
-def piece_rows(scenes, name: str, values: dict, store, level: dict, **options) -> pd.DataFrame:
-    """One controller's runs on ``scenes`` (:func:`cdfbench.studies.study.run_piece` with
-    ``options``), one row per start: the controller, the ``level`` columns, the run
-    columns and its parameters."""
-    from cdfbench.studies.study import run_piece
-
-    runs = run_piece(scenes, name, values, store, **options)
+def piece_rows(runs: pd.DataFrame, name: str, values: dict, level: dict) -> pd.DataFrame:
+    """One controller's ``runs`` (a stored piece), one row per start: the controller, the
+    ``level`` columns, the run columns and its parameters."""
     runs = runs[["scene", "field", "start", *RUN_COLUMNS]].copy()
     runs.insert(0, "controller", name)
     for index, (key, value) in enumerate(level.items()):
@@ -206,7 +203,8 @@ def run_robustness(
     from cdfbench.controllers import is_applicable, make_controller
     from cdfbench.controllers.registry import controller_class
     from cdfbench.studies.basins import default_solver
-    from cdfbench.studies.study import EVAL_SEED, PartStore
+    from cdfbench.studies.piece_runner import Piece, run_pieces
+    from cdfbench.studies.study import EVAL_SEED, PartStore, stored_piece
 
     check_sweep(params)
     for name in controllers:
@@ -242,24 +240,27 @@ def run_robustness(
     )
     store = PartStore(results / "robustness" / "parts")
     study_store = PartStore(results / "study" / "parts")  # the nominal level's pieces
-    frames = []
     # the tuned and the default setting of every controller (decision V3: a tuning that
     # buys speed with margin shows here); without tuned parameters, the defaults alone
     settings = ("tuned", "defaults") if chosen else ("defaults",)
     bar = tqdm(total=len(combos) * len(applicable) * len(settings), unit="piece",
                disable=not progress, file=sys.stderr)  # fmt: skip
     clock = time.perf_counter()
+    pieces, labels = [], []  # what each piece runs, and its rows' columns
     for combo in combos:
         level = [perturbed(s, combo, noise_seed) for s in scenes]
         for name in applicable:
             for setting in settings:
-                bar.set_postfix_str(f"{name} {setting} {_label(combo)}", refresh=False)
                 values = dict(chosen.get(name, {})) if setting == "tuned" else {}
-                where_ = {**combo, "setting": setting}
-                frames.append(piece_rows(level, name, values, store, where_, jobs=jobs,
-                                         refresh=rerun, also=(study_store,)))  # fmt: skip
-                bar.update()
-    bar.close()
+                pieces.append(Piece(level, name, values))
+                labels.append((name, values, {**combo, "setting": setting}))
+    run = functools.partial(stored_piece, store.directory, True, refresh=rerun,
+                            also=(study_store.directory,))  # fmt: skip
+    try:
+        done = run_pieces(pieces, run, jobs=jobs, on_piece=bar.update)
+    finally:
+        bar.close()
+    frames = [piece_rows(runs, *label) for runs, label in zip(done, labels)]
     frame = pd.concat(frames, ignore_index=True)
     directory = results / "robustness"
     directory.mkdir(parents=True, exist_ok=True)

@@ -13,6 +13,7 @@ sensing shells of each dimension's first field, with the same parameters
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -60,8 +61,9 @@ def run_scaling(
     from cdfbench.controllers import is_applicable
     from cdfbench.controllers.registry import controller_class
     from cdfbench.studies.perf import qp_scaling
+    from cdfbench.studies.piece_runner import Piece, run_pieces
     from cdfbench.studies.robustness import piece_rows, tuned_parameters, write_runs
-    from cdfbench.studies.study import EVAL_SEED, PartStore, with_features
+    from cdfbench.studies.study import EVAL_SEED, PartStore, stored_piece, with_features
 
     bad = [n for n in dims if n not in FAMILY]
     if bad or not dims:
@@ -77,20 +79,26 @@ def run_scaling(
     log(f"n-D scaling: n = {', '.join(map(str, dims))}, {fields} x {starts} starts each (seed "
         f"{seed}); controllers with the parameters of {where}")  # fmt: skip
     clock = time.perf_counter()
-    frames, first = [], {}
-    bar = tqdm(total=len(dims), unit="dimension", disable=not progress, file=sys.stderr)
+    scene_sets, names_at = {}, {}
     for n in dims:
-        bar.set_postfix_str(f"n = {n}", refresh=False)
-        scenes = random_spheres(seed, n=n, n_fields=fields, n_starts=starts)
-        first[n] = scenes[0]
-        names = [c for c in controllers if is_applicable(c, scenes[0])]
-        if not names:
+        scene_sets[n] = random_spheres(seed, n=n, n_fields=fields, n_starts=starts)
+        names_at[n] = [c for c in controllers if is_applicable(c, scene_sets[n][0])]
+        if not names_at[n]:
             raise CdfbenchError(f"none of {', '.join(controllers)} applies at n = {n}")
-        parts = [piece_rows(scenes, name, dict(chosen.get(name, {})), store, {LEVEL: n},
-                            jobs=jobs, refresh=rerun) for name in names]  # fmt: skip
-        frames.append(with_features(pd.concat(parts, ignore_index=True), scenes))
-        bar.update()
-    bar.close()
+    first = {n: scenes[0] for n, scenes in scene_sets.items()}
+    pieces = [Piece(scene_sets[n], c, dict(chosen.get(c, {}))) for n in dims
+              for c in names_at[n]]  # fmt: skip
+    bar = tqdm(total=len(pieces), unit="piece", disable=not progress, file=sys.stderr)
+    try:
+        run = functools.partial(stored_piece, store.directory, True, refresh=rerun)
+        done = iter(run_pieces(pieces, run, jobs=jobs, on_piece=bar.update))
+    finally:
+        bar.close()
+    frames = []
+    for n in dims:
+        parts = [piece_rows(next(done), c, dict(chosen.get(c, {})), {LEVEL: n})
+                 for c in names_at[n]]  # fmt: skip
+        frames.append(with_features(pd.concat(parts, ignore_index=True), scene_sets[n]))
     runs = write_runs(pd.concat(frames, ignore_index=True), "n-D single integrator", "scene",
                       directory / "runs.csv")  # fmt: skip
     costs = qp_scaling(dims=tuple(dims), scenes=first, params=chosen)

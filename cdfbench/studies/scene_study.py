@@ -12,6 +12,7 @@ pieces are stored by content key under ``results/scene_classes/parts/``.
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -43,15 +44,6 @@ def _stderr(message: str) -> None:
     print(f"cdfbench: {message}", file=sys.stderr)
 
 
-def _runs(scenes, controllers, chosen, store, level: dict, *, rerun, jobs) -> pd.DataFrame:
-    """Every controller on ``scenes``, one row per start, with the ``level`` columns."""
-    from cdfbench.studies.robustness import piece_rows
-
-    frames = [piece_rows(scenes, name, dict(chosen.get(name, {})), store, level, jobs=jobs,
-                         refresh=rerun) for name in controllers]  # fmt: skip
-    return pd.concat(frames, ignore_index=True)
-
-
 def run_scene_study(
     out: str | Path | None = None,
     *,
@@ -76,8 +68,9 @@ def run_scene_study(
 
     from cdfbench.bench.suites import suite_scenarios
     from cdfbench.controllers.registry import controller_class
-    from cdfbench.studies.robustness import tuned_parameters, write_runs
-    from cdfbench.studies.study import EVAL_SEED, PartStore, with_features
+    from cdfbench.studies.piece_runner import Piece, run_pieces
+    from cdfbench.studies.robustness import piece_rows, tuned_parameters, write_runs
+    from cdfbench.studies.study import EVAL_SEED, PartStore, stored_piece, with_features
 
     for name in classes:
         if name not in CLASSES:
@@ -113,19 +106,25 @@ def run_scene_study(
         f"{len(plan) - len(classes)} swept levels; controllers with the parameters of {where}"
     )
     clock = time.perf_counter()
-    bar = tqdm(total=len(plan), unit="scene set", disable=not progress, file=sys.stderr)
+    scene_sets = [suite_scenarios(name, seed, n_fields=fields, n_starts=starts, **option)
+                  for name, option in plan]  # fmt: skip
+    pieces = [Piece(scenes, c, dict(chosen.get(c, {}))) for scenes in scene_sets
+              for c in controllers]  # fmt: skip
+    bar = tqdm(total=len(pieces), unit="piece", disable=not progress, file=sys.stderr)
+    try:
+        run = functools.partial(stored_piece, store.directory, True, refresh=rerun)
+        done = iter(run_pieces(pieces, run, jobs=jobs, on_piece=bar.update))
+    finally:
+        bar.close()
     frames: dict[str, list[pd.DataFrame]] = {}
-    for name, option in plan:
-        bar.set_postfix_str(f"{name} {option}", refresh=False)
-        scenes = suite_scenarios(name, seed, n_fields=fields, n_starts=starts, **option)
+    for (name, option), scenes in zip(plan, scene_sets):
         level = option if option else {"scene_class": name}
         key = f"{name}__{next(iter(option))}" if option else "classes"
         if name in PROBES.values():
             key = "probes"
-        runs = _runs(scenes, controllers, chosen, store, level, rerun=rerun, jobs=jobs)
+        runs = pd.concat([piece_rows(next(done), c, dict(chosen.get(c, {})), level)
+                          for c in controllers], ignore_index=True)  # fmt: skip
         frames.setdefault(key, []).append(with_features(runs, scenes))
-        bar.update()
-    bar.close()
     paths = []
     for key, parts in frames.items():
         suite = key.split("__")[0] if key not in ("classes", "probes") else f"scene {key}"

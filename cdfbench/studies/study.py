@@ -335,11 +335,14 @@ def run_piece(scenes, name, params, store: PartStore, *, fast=True, jobs=1, refr
     return frame
 
 
-def stored_piece(directory: Path, fast: bool, piece) -> pd.DataFrame:
+def stored_piece(directory: Path, fast: bool, piece, *, refresh: bool = False,
+                 also: Sequence[Path] = ()) -> pd.DataFrame:  # fmt: skip
     """:func:`run_piece` of a :class:`~cdfbench.studies.piece_runner.Piece` in the store at
-    ``directory``, its one-at-a-time runs in this process (a study's worker)."""
+    ``directory`` (``also``: the directories of stores it may be read from), its
+    one-at-a-time runs in this process (a worker's)."""
     return run_piece(piece.scenes, piece.controller, piece.params, PartStore(directory),
-                     fast=fast, jobs=1)  # fmt: skip
+                     fast=fast, jobs=1, refresh=refresh,
+                     also=tuple(PartStore(d) for d in also))  # fmt: skip
 
 
 def add_causes(runs: pd.DataFrame, scenes: dict, name: str, params: dict) -> pd.DataFrame:
