@@ -145,6 +145,20 @@ def test_the_compiled_visibility_test_equals_numpys_bit_for_bit(rng):
         mismatches += int(np.sum(fast != sp.clear_numpy(p, q, centres, radii)))
         total += len(p)
     assert mismatches == 0 and total == 36_000
+    # far from the origin with tiny circles (the box skip's slack scales with the size),
+    # and segments that are not finite (nothing is skipped: numpy's False)
+    for scale in (1e3, 1e5):
+        centres = rng.uniform(-scale, scale, (6, 2))
+        radii = scale * 10 ** rng.uniform(-9, -1, 6)
+        p, q = rng.uniform(-scale, scale, (500, 2)), rng.uniform(-scale, scale, (500, 2))
+        assert np.array_equal(sp._clear(p, q, centres, radii),
+                              sp.clear_numpy(p, q, centres, radii))  # fmt: skip
+    p = np.array([[1.0, 0.0], [0.0, 0.0], [np.inf, 0.0], [0.0, np.nan]])
+    q = np.array([[np.nan, 0.0], [np.inf, 0.0], [np.inf, 0.0], [0.0, 1.0]])
+    with np.errstate(invalid="ignore"):
+        expected = sp.clear_numpy(p, q, np.array([[0.5, 5.0]]), np.array([0.1]))
+    assert not expected.any()
+    assert np.array_equal(sp._clear(p, q, np.array([[0.5, 5.0]]), np.array([0.1])), expected)
     graph = VisibilityGraph(rng.uniform(-8, 8, (12, 2)), np.full(12, 0.7), (10.0, 0.0))
     i, j = np.triu_indices(len(graph.nodes), k=1)
     seen = sp.clear_numpy(graph.nodes[i], graph.nodes[j], graph.centres, graph.radii)

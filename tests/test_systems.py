@@ -92,17 +92,19 @@ def test_lqr_does_not_depend_on_the_last_bits_of_the_riccati_solution(monkeypatc
     reference = compute_lqr(system, target)
     assert np.array_equal(reference.P, lqr_module.canonical(reference.P))
     solve = scipy.linalg.solve_continuous_are
-    for ulps in (-3, -1, 1, 3):
+    try:
+        for ulps in (-3, -1, 1, 3):
 
-        def off_by_ulps(*args, ulps=ulps):
-            P = solve(*args)
-            return P + ulps * np.spacing(P)
+            def off_by_ulps(*args, ulps=ulps):
+                P = solve(*args)
+                return P + ulps * np.spacing(P)
 
-        monkeypatch.setattr(scipy.linalg, "solve_continuous_are", off_by_ulps)
-        lqr_module._solve.cache_clear()  # solved again, not the cached answer
-        other = compute_lqr(system, target)
-        assert np.array_equal(other.P, reference.P) and np.array_equal(other.K, reference.K)
-    lqr_module._solve.cache_clear()
+            monkeypatch.setattr(scipy.linalg, "solve_continuous_are", off_by_ulps)
+            lqr_module._solve.cache_clear()  # solved again, not the cached answer
+            other = compute_lqr(system, target)
+            assert np.array_equal(other.P, reference.P) and np.array_equal(other.K, reference.K)
+    finally:  # no perturbed solution stays cached for the tests after this one
+        lqr_module._solve.cache_clear()
     A, B = system.jacobians(target, np.zeros(system.n_u))
     P = reference.P
     residual = A.T @ P + P @ A - P @ B @ B.T @ P + np.eye(system.n_x)

@@ -128,7 +128,7 @@ def add_study(sub, *, suite_names, plugin_help) -> None:
         "--jobs",
         type=_positive_int,
         default=os.cpu_count() or 1,
-        help="processes for the runs that cannot be batched",
+        help="worker processes for the pieces (1: all in this process, decision P9)",
     )
     study.add_argument("--rerun", action="store_true", help="run every piece again")
     study.add_argument(

@@ -59,16 +59,20 @@ def _clear(p, q, centres, radii) -> np.ndarray:
 @njit(cache=True)
 def _segment_clear(px, py, qx, qy, centres, limits) -> bool:
     """segment_distances' arithmetic in its order, circle by circle, stopping at the first
-    that blocks; a circle whose box misses the segment's box by more than its limit (and a
-    relative 1e-9: far beyond the rounding of the distance) cannot block and is skipped."""
+    that blocks. A circle whose box misses the segment's box by more than its limit cannot
+    block and is skipped, with a slack of 1e-9 of the coordinates' size, far beyond the
+    rounding of the distance; nothing is skipped for a segment that is not finite."""
     dx, dy = qx - px, qy - py
     length2 = dx * dx + dy * dy
     scale = length2 if length2 > 0.0 else 1.0
     low_x, high_x, low_y, high_y = min(px, qx), max(px, qx), min(py, qy), max(py, qy)
+    size = abs(px) + abs(py) + abs(qx) + abs(qy)
+    prune = math.isfinite(size)
     for c in range(centres.shape[0]):
         cx, cy = centres[c, 0], centres[c, 1]
-        reach = limits[c] * (1.0 + 1e-9) + 1e-12
-        if cx + reach < low_x or cx - reach > high_x or cy + reach < low_y or cy - reach > high_y:
+        reach = limits[c] + 1e-9 * (limits[c] + size + abs(cx) + abs(cy)) + 1e-12
+        if prune and (cx + reach < low_x or cx - reach > high_x or cy + reach < low_y
+                      or cy - reach > high_y):  # fmt: skip
             continue
         t = ((cx - px) * dx + (cy - py) * dy) / scale
         t = min(max(t, 0.0), 1.0)

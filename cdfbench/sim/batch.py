@@ -373,8 +373,13 @@ def _first_compile():
         yield
         return
     path = Path(tempfile.gettempdir()) / f"cdfbench-compile-{_SOURCE_KEY}.lock"
-    with open(path, "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)  # released when the file closes
+    try:
+        handle = open(path, "a")  # noqa: SIM115 (closed below; closing releases the lock)
+    except OSError:  # another user's lock file: compile without waiting, as without a lock
+        yield
+        return
+    with handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
         yield
 
 

@@ -14,10 +14,13 @@ from __future__ import annotations
 
 import atexit
 import functools
+import pickle
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from typing import NamedTuple
+
+from cdfbench.exceptions import CdfbenchError
 
 PAIRS_PER_WORKER = 3  # open pairs per worker: enough queued pieces to keep each one busy
 
@@ -54,7 +57,23 @@ def drive(pairs: Sequence[Generator], run: Callable[[Piece], object], *, jobs: i
 
 
 def _drive_serial(index, pair, run, on_piece):
-    asked = next(pair)
+    """In this process, numba on one thread as in a worker: a piece's step time is the same
+    quantity whatever ``--jobs`` is (decision P9)."""
+    import numba
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        return _drive_one(index, pair, run, on_piece)
+    finally:
+        numba.set_num_threads(threads)
+
+
+def _drive_one(index, pair, run, on_piece):
+    try:
+        asked = next(pair)
+    except StopIteration as done:  # a pair with nothing to run
+        return done.value
     while True:
         frames = []
         for piece in asked:
@@ -102,7 +121,15 @@ atexit.register(close_pools)
 def _drive_pool(pairs, run, jobs, on_piece):
     from cdfbench.controllers.registry import registered_plugins
 
-    key = (jobs, tuple(sorted(registered_plugins())))
+    plugins = registered_plugins()
+    key = (jobs, tuple(sorted((n, c.__module__, c.__qualname__) for n, c in plugins.items())))
+    try:
+        pickle.dumps(plugins)
+    except Exception as exc:
+        raise CdfbenchError(
+            f"a registered controller cannot be sent to the worker processes ({exc}); define "
+            "it at a module's top level, or run with --jobs 1"
+        ) from None
     _POOLS.add(key)
     pool = _pool(*key)
     results: list = [None] * len(pairs)
@@ -118,8 +145,11 @@ def _drive_pool(pairs, run, jobs, on_piece):
 
     def open_next():
         for index in upcoming:
-            submit(index, next(pairs[index]))
-            return
+            try:
+                submit(index, next(pairs[index]))
+                return
+            except StopIteration as done:  # a pair with nothing to run
+                results[index] = done.value
 
     try:
         for _ in range(PAIRS_PER_WORKER * jobs):

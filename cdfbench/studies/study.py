@@ -21,6 +21,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
@@ -184,9 +185,9 @@ RUN_METRICS = (
 
 @functools.cache
 def worker_pool(jobs: int):
-    """One process pool per size for the whole study: its workers keep their imports and
-    compiled code from piece to piece (a pool per scene spent more time starting workers
-    than running MPC-CBF's starts); closed at exit."""
+    """The pool of :func:`run_scene`'s one-at-a-time runs when it is asked for ``jobs`` > 1
+    (the studies themselves spread whole pieces over :mod:`piece_runner`'s workers): its
+    workers keep their imports and compiled code from scene to scene; closed at exit."""
     from concurrent.futures import ProcessPoolExecutor
 
     return ProcessPoolExecutor(max_workers=jobs)
@@ -307,8 +308,11 @@ class PartStore:
         return pd.read_csv(path) if path.exists() else None
 
     def put(self, key: str, frame: pd.DataFrame) -> None:
+        """Write atomically under a temporary name of its own: two workers computing the
+        same piece (a tuned choice that is the defaults) each replace it whole."""
         self.directory.mkdir(parents=True, exist_ok=True)
-        tmp = self.directory / f"{key}.csv.tmp"
+        handle, tmp = tempfile.mkstemp(suffix=".csv.tmp", prefix=f"{key}.", dir=self.directory)
+        os.close(handle)
         frame.to_csv(tmp, index=False)
         os.replace(tmp, self.directory / f"{key}.csv")
 
