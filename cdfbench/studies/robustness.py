@@ -12,7 +12,6 @@ interrupted sweep resumes, and a changed one never mixes with old pieces.
 
 from __future__ import annotations
 
-import functools
 import itertools
 import json
 import math
@@ -198,13 +197,12 @@ def run_robustness(
     its training seed), a path reads that file, False or None runs the defaults. Returns
     the runs (one row per controller, level and start) and the CSV they are written to,
     ``out/results/robustness/<suite>__<names>.csv``."""
-    from tqdm import tqdm
 
     from cdfbench.controllers import is_applicable, make_controller
     from cdfbench.controllers.registry import controller_class
     from cdfbench.studies.basins import default_solver
-    from cdfbench.studies.piece_runner import Piece, run_pieces
-    from cdfbench.studies.study import EVAL_SEED, PartStore, stored_piece
+    from cdfbench.studies.piece_runner import Piece
+    from cdfbench.studies.study import EVAL_SEED, PartStore, run_stored
 
     check_sweep(params)
     for name in controllers:
@@ -243,8 +241,6 @@ def run_robustness(
     # the tuned and the default setting of every controller (decision V3: a tuning that
     # buys speed with margin shows here); without tuned parameters, the defaults alone
     settings = ("tuned", "defaults") if chosen else ("defaults",)
-    bar = tqdm(total=len(combos) * len(applicable) * len(settings), unit="piece",
-               disable=not progress, file=sys.stderr)  # fmt: skip
     clock = time.perf_counter()
     pieces, labels = [], []  # what each piece runs, and its rows' columns
     for combo in combos:
@@ -254,12 +250,8 @@ def run_robustness(
                 values = dict(chosen.get(name, {})) if setting == "tuned" else {}
                 pieces.append(Piece(level, name, values))
                 labels.append((name, values, {**combo, "setting": setting}))
-    run = functools.partial(stored_piece, store.directory, True, refresh=rerun,
-                            also=(study_store.directory,))  # fmt: skip
-    try:
-        done = run_pieces(pieces, run, jobs=jobs, on_piece=bar.update)
-    finally:
-        bar.close()
+    done = run_stored(pieces, store, jobs=jobs, refresh=rerun, also=(study_store,),
+                      progress=progress)  # fmt: skip
     frames = [piece_rows(runs, *label) for runs, label in zip(done, labels)]
     frame = pd.concat(frames, ignore_index=True)
     directory = results / "robustness"

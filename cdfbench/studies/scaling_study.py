@@ -13,7 +13,6 @@ sensing shells of each dimension's first field, with the same parameters
 
 from __future__ import annotations
 
-import functools
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -54,16 +53,15 @@ def run_scaling(
 ) -> tuple[Path, Path]:
     """The runs (``results/scaling/runs.csv``, a ``dimension`` column) and the per-step
     costs (``results/scaling/step_cost.csv``: n, way, median seconds per control call)."""
-    from tqdm import tqdm
 
     from cdfbench.bench.suites.random_spheres import DIMS as FAMILY
     from cdfbench.bench.suites.random_spheres import random_spheres
     from cdfbench.controllers import is_applicable
     from cdfbench.controllers.registry import controller_class
     from cdfbench.studies.perf import qp_scaling
-    from cdfbench.studies.piece_runner import Piece, run_pieces
+    from cdfbench.studies.piece_runner import Piece
     from cdfbench.studies.robustness import piece_rows, tuned_parameters, write_runs
-    from cdfbench.studies.study import EVAL_SEED, PartStore, stored_piece, with_features
+    from cdfbench.studies.study import EVAL_SEED, PartStore, run_stored, with_features
 
     bad = [n for n in dims if n not in FAMILY]
     if bad or not dims:
@@ -88,12 +86,7 @@ def run_scaling(
     first = {n: scenes[0] for n, scenes in scene_sets.items()}
     pieces = [Piece(scene_sets[n], c, dict(chosen.get(c, {}))) for n in dims
               for c in names_at[n]]  # fmt: skip
-    bar = tqdm(total=len(pieces), unit="piece", disable=not progress, file=sys.stderr)
-    try:
-        run = functools.partial(stored_piece, store.directory, True, refresh=rerun)
-        done = iter(run_pieces(pieces, run, jobs=jobs, on_piece=bar.update))
-    finally:
-        bar.close()
+    done = iter(run_stored(pieces, store, jobs=jobs, refresh=rerun, progress=progress))
     frames = []
     for n in dims:
         parts = [piece_rows(next(done), c, dict(chosen.get(c, {})), {LEVEL: n})

@@ -12,7 +12,6 @@ pieces are stored by content key under ``results/scene_classes/parts/``.
 
 from __future__ import annotations
 
-import functools
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -64,13 +63,12 @@ def run_scene_study(
 
     ``tuned`` as in :func:`cdfbench.studies.robustness.run_robustness`; the evaluation seed
     is the study's unless ``seed`` is given."""
-    from tqdm import tqdm
 
     from cdfbench.bench.suites import suite_scenarios
     from cdfbench.controllers.registry import controller_class
-    from cdfbench.studies.piece_runner import Piece, run_pieces
+    from cdfbench.studies.piece_runner import Piece
     from cdfbench.studies.robustness import piece_rows, tuned_parameters, write_runs
-    from cdfbench.studies.study import EVAL_SEED, PartStore, stored_piece, with_features
+    from cdfbench.studies.study import EVAL_SEED, PartStore, run_stored, with_features
 
     for name in classes:
         if name not in CLASSES:
@@ -110,12 +108,7 @@ def run_scene_study(
                   for name, option in plan]  # fmt: skip
     pieces = [Piece(scenes, c, dict(chosen.get(c, {}))) for scenes in scene_sets
               for c in controllers]  # fmt: skip
-    bar = tqdm(total=len(pieces), unit="piece", disable=not progress, file=sys.stderr)
-    try:
-        run = functools.partial(stored_piece, store.directory, True, refresh=rerun)
-        done = iter(run_pieces(pieces, run, jobs=jobs, on_piece=bar.update))
-    finally:
-        bar.close()
+    done = iter(run_stored(pieces, store, jobs=jobs, refresh=rerun, progress=progress))
     frames: dict[str, list[pd.DataFrame]] = {}
     for (name, option), scenes in zip(plan, scene_sets):
         level = option if option else {"scene_class": name}

@@ -6,9 +6,11 @@ on the training scenes (seed ``train_seed``), the chosen one is written to
 evaluation scenes (seed ``eval_seed``, disjoint fields): the same (scene, start) pairs for
 every controller, so every comparison is paired. Runs go through the batched compiled paths
 where a controller has one (:func:`cdfbench.studies.basins.runs_batched`), else one at a
-time. Each finished piece is stored under ``results/study/parts/`` by a key of its scenes'
-content, the controller, its parameters and the cdfbench version, so an interrupted study
-resumes and a changed one never mixes with old pieces. ``results/study/runs.csv`` holds
+time; the pieces run on ``jobs`` worker processes, the pairs' tunings side by side
+(:mod:`cdfbench.studies.piece_runner`). Each finished piece is stored under
+``results/study/parts/`` by a key of its scenes' content, the controller, its parameters,
+the cdfbench version and the code's fingerprint, so an interrupted study resumes and a
+changed one never mixes with old pieces. ``results/study/runs.csv`` holds
 one row per run with the scenes' difficulty features; the report's tables and findings are
 computed from it (:mod:`cdfbench.report.study_tables`).
 """
@@ -347,6 +349,24 @@ def stored_piece(directory: Path, fast: bool, piece, *, refresh: bool = False,
     return run_piece(piece.scenes, piece.controller, piece.params, PartStore(directory),
                      fast=fast, jobs=1, refresh=refresh,
                      also=tuple(PartStore(d) for d in also))  # fmt: skip
+
+
+def run_stored(pieces, store: PartStore, *, jobs: int = 1, refresh: bool = False,
+               also: Sequence[PartStore] = (), progress: bool = True) -> list:  # fmt: skip
+    """Every :class:`~cdfbench.studies.piece_runner.Piece`, in order, through ``jobs``
+    workers, each read from ``store`` (or ``also``) or run and written there; a progress
+    bar of pieces."""
+    from tqdm import tqdm
+
+    from cdfbench.studies.piece_runner import run_pieces
+
+    run = functools.partial(stored_piece, store.directory, True, refresh=refresh,
+                            also=tuple(s.directory for s in also))  # fmt: skip
+    bar = tqdm(total=len(pieces), unit="piece", disable=not progress, file=sys.stderr)
+    try:
+        return run_pieces(pieces, run, jobs=jobs, on_piece=bar.update)
+    finally:
+        bar.close()
 
 
 def add_causes(runs: pd.DataFrame, scenes: dict, name: str, params: dict) -> pd.DataFrame:
