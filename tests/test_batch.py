@@ -17,14 +17,15 @@ from cdfbench.sim.metrics import tail_stats, trajectory_metrics
 
 BATCH_COLUMNS = {
     "status", "n_steps", "qp_infeasible_steps", "min_clearance", "path_length",
-    "control_effort", "final_state", "time_to_goal", "wall_time_s", "tail_path", "tail_net",
-    "tail_infeasible",
+    "control_effort", "final_state", "time_to_goal", "wall_time_s", "cpu_time_s", "tail_path",
+    "tail_net", "tail_infeasible",
 }  # fmt: skip
 
 
 def assert_same_run(batch, i, scenario, traj, final_atol=1e-12, final_rtol=0.0):
     """Every column of the batch against the one-at-a-time run and its result row."""
     assert set(batch) == BATCH_COLUMNS  # a new column gets a comparison here
+    assert 0.0 < batch["cpu_time_s"] and 0.0 < batch["wall_time_s"]  # the batch's timings
     row = trajectory_metrics(traj, scenario)
     assert batch["status"][i] == traj.status
     assert batch["n_steps"][i] == row["n_steps"]

@@ -301,7 +301,7 @@ def leaderboard_markdown(boards: dict[str, list[dict]], settings: dict[str, str]
         "where the sign-flip test across fields separates it from every other controller "
         f"(Holm over the {family} tests of a lone leader against the others, 0.05; the note "
         "under each table says who led). Compute per step: the study's compiled batched "
-        "loop's wall time per step on one thread, the whole step (`grid.md`'s solve times "
+        "loop's CPU time per step on one thread, the whole step (`grid.md`'s solve times "
         "are single QP "
         "solves called one at a time, a different quantity). Time to goal: the median over "
         "the runs that reached (their number in brackets); compare it only within one speed "

@@ -419,7 +419,8 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
         path_length, control_effort (as :func:`cdfbench.sim.metrics.trajectory_metrics`),
         final_state, tail_path, tail_net, tail_infeasible (as
         :func:`cdfbench.sim.metrics.tail_stats` over :data:`TAIL_TIME`), time_to_goal
-        (NaN unless reached), and wall_time_s for the batch.
+        (NaN unless reached), and wall_time_s and cpu_time_s (the process's CPU time,
+        every thread's, which a busy core does not inflate) for the batch.
     """
     if not supports(scenario):
         raise CdfbenchError(
@@ -540,10 +541,10 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     final = np.empty_like(X0)
     tails = np.empty((B, 3))
     with _first_compile():
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, disturbance,
                status, steps, infeasible, min_clear, length, effort, final, tails)  # fmt: skip
-        wall = time.perf_counter() - start
+        wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     names = np.array(STATUS)[status]
     return {
         "status": names,
@@ -558,6 +559,7 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
         "tail_infeasible": tails[:, 2].astype(np.int64),
         "time_to_goal": np.where(names == "reached", steps * scenario.dt, np.nan),
         "wall_time_s": wall,
+        "cpu_time_s": cpu,
     }
 
 

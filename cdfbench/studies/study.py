@@ -213,7 +213,8 @@ def run_scene(scene, name: str, params: dict, *, fast: bool = True, jobs: int = 
         out["tail_solver_failures"] = np.zeros(len(states), dtype=int)  # exact solvers
         for i in range(len(states)):
             rows[i] = {k: out[k][i] for k in RUN_METRICS}
-        wall, steps = out["wall_time_s"], int(out["n_steps"].sum())
+        # CPU time: the workers share the cores with the parent's Python (decision P9)
+        wall, steps = out["cpu_time_s"], int(out["n_steps"].sum())
         todo = [i for i in todo if out["status"][i] == "infeasible"]  # the fallback's cases
     args = [(scene, name, solver, params, i) for i in todo]
     if jobs > 1 and len(args) > 1:
