@@ -157,16 +157,14 @@ def test_a_new_controller_leaves_the_others_configurations_unchanged():
         assert configurations(name, 24) == configs
 
 
-def test_only_the_bicycle_study_is_smaller_and_mpc_cbf_runs_everywhere_by_default():
-    """Decisions BI3 and P2: with MPC-CBF compiled and batched the double integrator gets
-    the full sample, and MPC-CBF runs on every system it applies to."""
-    from cdfbench.studies.study import DEFAULT_SIZE, default_only_on, system_size
+def test_every_system_gets_the_full_sample_and_mpc_cbf_runs_everywhere_by_default():
+    """Decisions P10 and P2: the bicycle and the double integrator get the 1,000 paired
+    starts of every system, and MPC-CBF runs on every system it applies to."""
+    from cdfbench.studies.study import DEFAULT_SIZE, SYSTEMS, default_only_on, system_size
 
-    small = system_size("bicycle", DEFAULT_SIZE)
-    assert (small.fields, small.starts, small.train_fields, small.train_starts) == (15, 10, 3, 5)
-    assert small.budget == DEFAULT_SIZE.budget  # the same tuning budget
-    assert system_size("double_integrator", DEFAULT_SIZE) == DEFAULT_SIZE
-    assert system_size("single_integrator", DEFAULT_SIZE) == DEFAULT_SIZE
+    for system in SYSTEMS:
+        assert system_size(system, DEFAULT_SIZE) == DEFAULT_SIZE
+    assert DEFAULT_SIZE.fields * DEFAULT_SIZE.starts == 1000
     assert default_only_on() == {}
 
 

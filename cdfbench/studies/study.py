@@ -47,9 +47,9 @@ SYSTEMS = (
     "double_integrator",  # the same kind of fields, circles on the position, starts at rest
 )
 # a smaller sample per study size, as fractions of the fields, starts, training fields and
-# training starts: the bicycle fits the default run's budget at part of the fields and
-# starts (BI3)
-SMALL_SAMPLE = {"bicycle": (0.3, 0.5, 0.3, 0.5)}
+# training starts: none since the study's pieces run on the workers (P10 supersedes BI3's
+# bicycle at 15 x 10); the mechanism stays for a system whose runs are too long
+SMALL_SAMPLE: dict[str, tuple[float, float, float, float]] = {}
 
 
 def default_controllers() -> list[str]:
