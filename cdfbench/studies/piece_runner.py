@@ -88,8 +88,9 @@ def _drive_one(index, pair, run, on_piece):
 @functools.cache
 def _pool(jobs: int, plugins: tuple) -> ProcessPoolExecutor:
     """One pool of ``jobs`` workers per command, kept from phase to phase (each spawned
-    worker imports the package and loads its compiled code once); ``plugins``: the names
-    it was built with, so a controller registered later gets a new pool."""
+    worker imports the package and loads its compiled code once); ``plugins``: the
+    (name, module, class name) of the controllers it was built with, so a controller
+    registered later, or again under its name, gets a new pool."""
     from cdfbench.controllers.registry import registered_plugins
 
     # spawned, not forked: a fork of a process whose numba threads have run (OpenMP) is unsafe
