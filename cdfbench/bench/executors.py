@@ -41,11 +41,17 @@ def run_processes(run_cell: Callable, cells, traces_dir, jobs: int) -> Iterator:
                 run_id, (row, path) = future.result()
                 yield run_id, row, path
     finally:
-        workers = list(getattr(pool, "_processes", {}).values())  # before shutdown forgets
-        pool.shutdown(wait=False, cancel_futures=True)
-        for process in workers:
-            if process.is_alive():
-                process.terminate()
+        stop_pool(pool)
+
+
+def stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel ``pool``'s queued work and terminate its workers at once, not waiting for
+    the running ones."""
+    workers = list(getattr(pool, "_processes", {}).values())  # before shutdown forgets
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in workers:
+        if process.is_alive():
+            process.terminate()
 
 
 def run_dask(

@@ -105,12 +105,10 @@ def _pool(jobs: int, plugins: tuple) -> ProcessPoolExecutor:
 def close_pools() -> None:
     """Stop every pool's workers at once (queued pieces are dropped: the finished ones are
     stored, and the same command resumes)."""
-    for pool in [_pool(*key) for key in list(_POOLS)]:
-        workers = list(getattr(pool, "_processes", {}).values())  # before shutdown forgets
-        pool.shutdown(wait=False, cancel_futures=True)
-        for process in workers:
-            if process.is_alive():
-                process.terminate()
+    from cdfbench.bench.executors import stop_pool
+
+    for key in list(_POOLS):
+        stop_pool(_pool(*key))
     _POOLS.clear()
     _pool.cache_clear()
 
