@@ -241,6 +241,25 @@ def test_choose_takes_the_fewest_collisions_then_the_plateau_then_the_margin():
     assert choose(summary) == 4  # the full tie goes to the one at no edge
 
 
+def test_clearances_within_one_per_cent_tie_and_go_to_the_fewer_edges():
+    """Decision V8: a median clearance 0.5% (or 1e-16) wider does not keep an edge."""
+    from cdfbench.studies.tuning import CLEARANCE_TOLERANCE, why_kept
+
+    summary = pd.DataFrame({
+        "config": [0, 1, 2],
+        "collisions": [0, 0, 0],
+        "success": [1.0, 1.0, 1.0],
+        "time_charged": [7.0, 7.0, 7.0],
+        "median_clearance": [0.1, 0.1 * (1 - CLEARANCE_TOLERANCE / 2), 0.1 + 2e-16],
+        "edges": [1, 0, 1],
+    })  # fmt: skip
+    assert choose(summary) == 1  # within 1% of the widest: the one at no edge
+    assert why_kept(summary, 0, 2) == "a full tie inward: the earlier configuration kept"
+    summary.loc[1, "median_clearance"] = 0.1 * (1 - 2 * CLEARANCE_TOLERANCE)
+    assert choose(summary) == 0  # 2% narrower is margin given up: 0 and 2 tie, the lower
+    assert why_kept(summary, 0, 1) == "median clearance -0.002 inward"
+
+
 def test_pareto_front_of_a_hand_made_set():
     time = np.array([10.0, 12.0, 8.0, 15.0, 8.0])
     clearance = np.array([0.5, 0.6, 0.2, 0.55, 0.1])

@@ -505,6 +505,7 @@ def run_study(
     from cdfbench.report.study_report import write_study_report
     from cdfbench.studies.piece_runner import Piece, drive
     from cdfbench.studies.tuning import (
+        CLEARANCE_TOLERANCE,
         PROBES,
         SEPARABLE_P,
         TIME_TOLERANCE,
@@ -710,6 +711,7 @@ def run_study(
                 **scope,
                 "train_seeds": train_seeds,
                 "time_tolerance": TIME_TOLERANCE,
+                "clearance_tolerance": CLEARANCE_TOLERANCE,
                 "cdfbench": __version__,
             },
             indent=2,

@@ -6,7 +6,8 @@ Configuration 0 is the controller's defaults; the others are a seeded Latin hype
 ``spec.tuning``, which bracket the values the controllers' authors and their published code use
 (``docs/study.md``). Every configuration runs on the training scenes; the one chosen is, of
 those tied at the top (the fewest collisions, the highest success, a mean time with failures
-charged at the horizon within 1% of the best), the one with the largest median clearance.
+charged at the horizon within 1% of the best), the one with the largest median clearance,
+clearances within 1% of the largest counting as equal (decision V8).
 
 A choice with a parameter at the edge of its range is then probed (decision V7): the same
 configuration with that parameter moved inward (:func:`inward`) runs on the training scenes
@@ -32,6 +33,7 @@ EDGE_MARGIN = 0.05  # a value within 5% of a bound of its log range is at the ed
 PROBE_AT = 0.15  # the inward probe: at 15% of the log range from the near bound (V7)
 PROBES = 4  # edge probes each controller may run on top of the budget, the same for all
 SEPARABLE_P = 0.05  # a probe's time differs from the choice's below this paired p (V7)
+CLEARANCE_TOLERANCE = 0.01  # median clearances within 1% of the plateau's largest tie (V8)
 
 
 def search_space(controller: str, system: str | None = None) -> dict[str, tuple[float, float]]:
@@ -97,16 +99,26 @@ def plateau(summary) -> pd.Series:
     return best & tied
 
 
+def widest(tied) -> pd.Series:
+    """The rows of ``tied`` whose median clearance is within :data:`CLEARANCE_TOLERANCE` of
+    the largest (decision V8: a margin 1e-16 or a twentieth of a per cent wider is no reason
+    to keep a parameter at an edge); all of them when no clearance is finite."""
+    clearance = tied["median_clearance"]
+    most = clearance.max()
+    if not np.isfinite(most):
+        return pd.Series(True, index=tied.index)
+    return clearance >= most - CLEARANCE_TOLERANCE * abs(most)
+
+
 def choose(summary) -> int:
-    """The chosen configuration: of the :func:`plateau`, the one with the largest median
-    clearance (a tie keeps the margin, not the last hundredth of a second), then the fewest
-    parameters at a range's edge (an ``edges`` column, where there is one: a full tie does
-    not ask for an edge, V7), then the lowest index (the defaults win ties)."""
+    """The chosen configuration: of the :func:`plateau`, those with the :func:`widest`
+    median clearance (a tie keeps the margin, not the last hundredth of a second), then the
+    fewest parameters at a range's edge (an ``edges`` column, where there is one: a full tie
+    does not ask for an edge, V7), then the lowest index (the defaults win ties)."""
     tied = summary[plateau(summary)]
-    keys = ["median_clearance", *(["edges"] if "edges" in tied else []), "config"]
-    ascending = [False] + [True] * (len(keys) - 1)
-    ranked = tied.sort_values(keys, ascending=ascending, kind="stable")
-    return int(ranked.iloc[0]["config"])
+    tied = tied[widest(tied)]
+    keys = [*(["edges"] if "edges" in tied else []), "config"]
+    return int(tied.sort_values(keys, kind="stable").iloc[0]["config"])
 
 
 def plateau_ranges(summary, controller: str, system=None) -> str:
@@ -183,6 +195,7 @@ def why_kept(summary, kept: int, probe: int) -> str:
         p = b.get("time_p", math.nan)
         paired = f", paired across fields p = {p:.2g}" if p == p else ""
         return f"time {b['time_charged'] / fastest - 1:+.1%} over the plateau's best inward{paired}"
-    if b["median_clearance"] == a["median_clearance"]:
+    pair = summary[summary["config"].isin([kept, probe])]
+    if widest(pair).all():
         return "a full tie inward: the earlier configuration kept"
     return f"median clearance {b['median_clearance'] - a['median_clearance']:+.3g} inward"
