@@ -53,6 +53,10 @@ def main(argv=None) -> int:
     except CdfbenchError as exc:
         print(f"cdfbench: error: {exc}", file=sys.stderr)
         return 2
+    finally:  # the command's workers and Dask clients, before the interpreter's exit
+        from cdfbench.studies.piece_runner import close_pools
+
+        close_pools()
 
 
 __all__ = ["main", "make_parser"]

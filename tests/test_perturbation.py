@@ -3,6 +3,7 @@ one-at-a-time rollout and the batched compiled loop."""
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
@@ -232,12 +233,14 @@ def test_a_disturbance_towards_the_obstacle_makes_the_run_collide():
 
 
 def test_the_same_seed_gives_the_same_runs_on_every_executor(tmp_path):
-    from cdfbench.studies.study import run_scene
+    from cdfbench.studies.piece_runner import Piece, run_pieces
+    from cdfbench.studies.study import run_scene, stored_piece
 
     scene = field(Perturbation(noise="gaussian", noise_scale=0.05, control_period=0.02, seed=2))
     batched = run_scene(scene, "qp_cdf", {}, fast=True)
-    serial = run_scene(scene, "qp_cdf", {}, fast=False, jobs=1)
-    processes = run_scene(scene, "qp_cdf", {}, fast=False, jobs=2)
+    serial = run_scene(scene, "qp_cdf", {}, fast=False)
+    one_at_a_time = functools.partial(stored_piece, tmp_path / "store", False)
+    (processes,) = run_pieces([Piece([scene], "qp_cdf", {})], one_at_a_time, jobs=2)
     for other in (serial, processes):
         assert list(other["status"]) == list(batched["status"])
         assert np.allclose(other["final_x1"], batched["final_x1"], rtol=0, atol=1e-9)

@@ -9,6 +9,7 @@ from pathlib import Path
 from cdfbench.cli.types import (
     _allow_errors_option,
     _csv,
+    _executor_options,
     _figure_options,
     _names,
     _out_dir,
@@ -100,20 +101,7 @@ def add_run(sub, *, suite_names, plugin_help) -> None:
     run.add_argument(
         "--starts", type=_positive_int, help="seeded suites: starts per field (the suite's default)"
     )
-    run.add_argument(
-        "--jobs", type=_positive_int, default=os.cpu_count() or 1, help="parallel processes"
-    )
-    run.add_argument(
-        "--executor",
-        default="processes",
-        choices=["serial", "processes", "dask"],
-        help="where runs execute (dask: a local cluster of --jobs workers)",
-    )
-    run.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="run on an existing dask.distributed scheduler (implies dask)",
-    )
+    _executor_options(run, jobs_help="parallel processes (the grid's, then the studies')")
     run.add_argument(
         "--study-starts",
         type=_study_starts,

@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 from cdfbench.cli.types import (
     _csv,
+    _executor_options,
     _figure_options,
     _names,
     _out_dir,
     _positive_int,
     _resolution,
     _seed,
+    _workers,
 )
 from cdfbench.exceptions import CdfbenchError
 
@@ -56,7 +57,7 @@ def cmd_basins(args) -> int:
                     scenario,
                     args.out,
                     resolution=args.resolution,
-                    jobs=args.jobs,
+                    jobs=_workers(args),
                     controllers=_csv(args.controllers) if args.controllers else None,
                     headings=headings,
                     seed=args.seed,
@@ -91,7 +92,7 @@ def add_basins(sub, *, suite_names, plugin_help) -> None:
         default="both",
         help="the car's initial headings: facing the goal, seeded random, or both maps",
     )
-    basins.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
+    _executor_options(basins, jobs_help="workers for the maps")
     basins.add_argument("--out", type=_out_dir, default="reports")
     _figure_options(basins)
     basins.set_defaults(func=cmd_basins)
@@ -157,7 +158,7 @@ def cmd_frames(args) -> int:
 
     scenes = frame_scenarios(args.seed, n_fields=args.fields, n_starts=args.starts)
     print(f"cdfbench: frame study of {len(scenes)} scenes", file=sys.stderr)
-    print(write_frames(args.results, args.out, scenes))
+    print(write_frames(args.results, args.out, scenes, jobs=_workers(args)))
     return 0
 
 
@@ -169,4 +170,5 @@ def add_frames(sub, *, suite_names, plugin_help) -> None:
     frames.add_argument("--starts", type=_positive_int, default=6, help="starts per field")
     frames.add_argument("--results", type=_out_dir, default="results", help="where frames.csv goes")
     frames.add_argument("--out", type=_out_dir, default="reports", help="where frames.md goes")
+    _executor_options(frames, jobs_help="workers for the scenes' variants")
     frames.set_defaults(func=cmd_frames)

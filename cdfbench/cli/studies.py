@@ -10,21 +10,23 @@ from cdfbench.cli.types import (
     _allow_errors_option,
     _csv,
     _dims,
+    _executor_options,
     _figure_options,
     _names,
     _out_dir,
     _positive_int,
     _seed,
     _tuned_run_options,
+    _workers,
     exit_for_errors,
 )
 from cdfbench.exceptions import CdfbenchError
 
 
 def _run_options(args) -> dict:
-    """What every study command passes on from its options: jobs, rerun, progress and the
-    figures' format and resolution."""
-    return {"jobs": args.jobs, "rerun": args.rerun, "progress": not args.no_progress,
+    """What every study command passes on from its options: where the pieces run, rerun,
+    progress and the figures' format and resolution."""
+    return {"jobs": _workers(args), "rerun": args.rerun, "progress": not args.no_progress,
             "formats": args.format, "dpi": args.dpi}  # fmt: skip
 
 
@@ -124,12 +126,7 @@ def add_study(sub, *, suite_names, plugin_help) -> None:
     study.add_argument("--train-seed", type=_seed, default=1, help="training seed")
     study.add_argument("--no-tune", action="store_true", help="defaults only, no tuning")
     study.add_argument("--quick", action="store_true", help="a small study, seconds")
-    study.add_argument(
-        "--jobs",
-        type=_positive_int,
-        default=os.cpu_count() or 1,
-        help="worker processes for the pieces (1: all in this process, decision P9)",
-    )
+    _executor_options(study, jobs_help="workers for the pieces (1: all in this process, P9)")
     study.add_argument("--rerun", action="store_true", help="run every piece again")
     study.add_argument(
         "--replace",

@@ -205,9 +205,35 @@ def _figure_options(parser) -> None:
     parser.add_argument("--dpi", type=_dpi, default=150, help="resolution of raster figures")
 
 
+def _executor_options(parser, *, jobs_help: str = "worker processes") -> None:
+    """``--jobs``, ``--executor`` and ``--scheduler``: where the command's work runs, the
+    same three options on every command that runs pieces (decision P11)."""
+    parser.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1, help=jobs_help)
+    parser.add_argument(
+        "--executor",
+        default="processes",
+        choices=["serial", "processes", "dask"],
+        help="where the work runs (processes with --jobs 1: in this process; dask: a local "
+        "cluster of --jobs workers; docs/cluster.md)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on an existing dask.distributed scheduler (implies dask; its workers must "
+        "see the output directory)",
+    )
+
+
+def _workers(args):
+    """The :class:`~cdfbench.studies.piece_runner.Workers` of :func:`_executor_options`."""
+    from cdfbench.studies.piece_runner import Workers
+
+    return Workers(args.jobs, "dask" if args.scheduler else args.executor, args.scheduler)
+
+
 def _tuned_run_options(parser) -> None:
     """The options robustness and scene-classes share, in their order: where the
-    parameters come from, jobs, rerun, out, progress and figures."""
+    parameters come from, where they run, rerun, out, progress and figures."""
     which = parser.add_mutually_exclusive_group()
     which.add_argument(
         "--tuned",
@@ -215,7 +241,7 @@ def _tuned_run_options(parser) -> None:
         help="tuned parameters (a tuned.toml); None: results/tuned.toml if the study wrote it",
     )
     which.add_argument("--defaults", action="store_true", help="every controller's defaults")
-    parser.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
+    _executor_options(parser)
     parser.add_argument("--rerun", action="store_true", help="run every piece again")
     parser.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
     parser.add_argument("--no-progress", action="store_true")

@@ -5,13 +5,14 @@ known to have stable equilibria on the safe-set boundary (Reis, Aguiar, Tabuada 
 map of outcomes over a grid of starts measures both. On the single integrator, the Duffing
 oscillator or the car with circle obstacles, QP-CDF (``cdf_exact``), CLF-CBF-QP (the exact
 solver of :mod:`cdfbench.solvers.cbf_exact`) and grad rho run batched
-(:mod:`cdfbench.sim.batch`); every other case runs one start at a time, in parallel processes.
+(:mod:`cdfbench.sim.batch`); every other case runs one start at a time. A command's maps
+run side by side on its workers (:mod:`cdfbench.studies.piece_runner`), one map a task.
 """
 
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -21,6 +22,9 @@ from cdfbench.controllers import make_controller
 from cdfbench.model.systems import DoubleIntegrator
 from cdfbench.report.stats import wilson_interval
 from cdfbench.studies.defaults import default_region, default_solver, runs_batched
+
+if TYPE_CHECKING:
+    from cdfbench.studies.piece_runner import Workers
 
 OUTCOME_COLOURS = {
     "reached": "#4daf4a",
@@ -89,7 +93,7 @@ def basin_map(
     resolution: int = 40,
     solver: str | None = None,
     region=None,
-    jobs: int = 1,
+    jobs: int | Workers = 1,
     batched: bool = True,
     headings: str = "goal",
     seed: int = 0,
@@ -97,8 +101,10 @@ def basin_map(
     """One row per grid start: x1, x2, the car's initial heading (theta0), status ("inside"
     for starts in an obstacle or at the goal), time (s), the final position, the last 5 s's
     tail statistics and the failure cause (:mod:`cdfbench.sim.causes`).
-    ``batched=False`` runs every start one at a time (the qpsolvers path); ``headings`` and
-    ``seed``: see :func:`start_grid`."""
+    ``batched=False`` runs every start one at a time (the qpsolvers path), those and the
+    batch's fallback starts on ``jobs`` (a count, or a
+    :class:`~cdfbench.studies.piece_runner.Workers`); ``headings`` and ``seed``: see
+    :func:`start_grid`."""
     from cdfbench.sim.batch import rollout_batch
 
     states, plane, inside = start_grid(scenario, resolution, region, headings, seed)
@@ -122,12 +128,10 @@ def basin_map(
         )
         todo = todo[result["status"] == "infeasible"]  # these need the fallback: one at a time
     if len(todo):
+        from cdfbench.studies.piece_runner import run_pieces
+
         args = [(scenario, controller, solver, states[i], i) for i in todo]
-        if jobs > 1:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                outcomes = list(pool.map(_one, args, chunksize=max(1, len(args) // (8 * jobs))))
-        else:
-            outcomes = [_one(a) for a in args]
+        outcomes = run_pieces(args, _one, jobs=jobs)  # on the command's workers
         for i, (st, t, xf, tail) in zip(todo, outcomes):
             status[i], time_s[i], final[i], tails[i] = st, t, xf, tail
     frame = pd.DataFrame(
@@ -284,13 +288,33 @@ def basin_scenarios(suites=None, scenario_files=(), seed: int = 0) -> list:
     return scenarios + [load_scenario(p) for p in scenario_files]
 
 
+class MapTask(NamedTuple):
+    """One controller's basin map: a task for the command's workers."""
+
+    scenario: object
+    controller: str
+    resolution: int
+    solver: str | None
+    region: object
+    batched: bool
+    headings: str
+    seed: int
+
+
+def _map(task: MapTask) -> pd.DataFrame:
+    """:func:`basin_map` of ``task``, its one-at-a-time starts in this process (a worker)."""
+    return basin_map(task.scenario, task.controller, resolution=task.resolution,
+                     solver=task.solver, region=task.region, batched=task.batched,
+                     headings=task.headings, seed=task.seed)  # fmt: skip
+
+
 def write_basins(
     scenario,
     out_dir,
     *,
     resolution: int,
     controllers=None,
-    jobs: int = 1,
+    jobs: int | Workers = 1,
     region=None,
     resolutions: dict | None = None,
     fast: bool = True,
@@ -318,23 +342,27 @@ def write_basins(
     label = scenario.name + ("_random_heading" if car and headings == "random" else "")
     for other in set(CONTROLLERS) - set(names):  # a map redone without it: no stale CSV
         (out / "basins" / f"{label}_{other}.csv").unlink(missing_ok=True)
-    maps = {}
-    for name in names:
-        res = (resolutions or {}).get(name, resolution)
-        frame = basin_map(
+    from cdfbench.studies.piece_runner import run_pieces
+
+    resolution_of = {name: (resolutions or {}).get(name, resolution) for name in names}
+    tasks = [
+        MapTask(
             scenario,
             name,
-            resolution=res,
-            solver=default_solver(name, fast, scenario),
-            region=region,
-            jobs=jobs,
-            batched=fast,
-            headings=headings,
-            seed=seed,
-        )
+            resolution_of[name],
+            default_solver(name, fast, scenario),
+            region,
+            fast,
+            headings,
+            seed,
+        )  # fmt: skip
+        for name in names
+    ]
+    maps = {}
+    for name, frame in zip(names, run_pieces(tasks, _map, jobs=jobs)):
         frame.to_csv(out / "basins" / f"{label}_{name}.csv", index=False)
         provenance.record(out / "basins" / f"{label}_{name}.csv")
-        maps[name] = (frame, res)
+        maps[name] = (frame, resolution_of[name])
     from cdfbench.report.plots import MAX_COLUMNS, panel_grid
 
     cols = min(MAX_COLUMNS, len(maps))

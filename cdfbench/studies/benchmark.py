@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cdfbench.bench import provenance
 from cdfbench.exceptions import CdfbenchError
+from cdfbench.studies.piece_runner import Workers
 
 DEFAULT_SUITES = ("duffing", "dubins", "random_obstacles")
 QUICK_SUITES = ("dubins", "random_obstacles")
@@ -57,7 +58,12 @@ def grid_solvers(solvers, *, quick: bool = False, qpsolvers_only: bool = False):
 
 
 def write_default_basins(
-    reports_dir, jobs: int, fast: bool = True, log=_stderr, formats=("png",), dpi: int = 150
+    reports_dir,
+    jobs: int | Workers,
+    fast: bool = True,
+    log=_stderr,
+    formats=("png",),
+    dpi: int = 150,
 ) -> Path:
     """The default report's basin maps, 30 x 30, of the study's
     controllers where the study runs them (M6): the Duffing scene, random field 0, field 0
@@ -136,7 +142,9 @@ def run_benchmark(
 
     With no suite and no scenario file, every suite runs and the report gets the comparison
     study and the basin maps (``quick``: a small grid and study, no maps). Finished runs stay
-    in the results file if the run is interrupted, and the same call resumes.
+    in the results file if the run is interrupted, and the same call resumes. The grid runs
+    on ``executor``; the studies, the maps and the frames share one pool of the same kind
+    (``jobs`` workers, or the Dask ``scheduler``'s).
     """
     from cdfbench.bench.grid import build_grid, run_grid
     from cdfbench.report.markdown import write_report
@@ -169,6 +177,7 @@ def run_benchmark(
         from cdfbench.studies.warm_cache import start_warming
 
         start_warming()
+    workers = Workers(jobs, "dask" if scheduler else executor, scheduler)
     clock = time.perf_counter()
 
     def phase(name: str) -> None:
@@ -203,7 +212,9 @@ def run_benchmark(
         from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, run_study
 
         # what every study phase takes alike
-        shared = dict(jobs=jobs, rerun=rerun, progress=progress, formats=formats, dpi=dpi, log=log)
+        shared = dict(
+            jobs=workers, rerun=rerun, progress=progress, formats=formats, dpi=dpi, log=log
+        )
 
         run_study(
             out,
@@ -246,7 +257,7 @@ def run_benchmark(
         phase("n-D scaling")
     if basins and default_grid and not quick:
         write_default_basins(
-            reports_dir, jobs, fast=not qpsolvers_only, log=log, formats=formats, dpi=dpi
+            reports_dir, workers, fast=not qpsolvers_only, log=log, formats=formats, dpi=dpi
         )
         phase("basin maps")
         from cdfbench.bench.suites import suite_scenarios
@@ -257,7 +268,7 @@ def run_benchmark(
         phase("diagnosis")
         from cdfbench.studies.frames import write_frames
 
-        write_frames(results_dir, reports_dir)
+        write_frames(results_dir, reports_dir, jobs=workers)
         phase("frame study")
     report = write_report(csv_path, reports_dir, formats=formats, dpi=dpi)
     phase("report")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -21,6 +22,9 @@ from cdfbench.bench import provenance
 from cdfbench.controllers import make_controller
 from cdfbench.exceptions import CdfbenchError
 from cdfbench.model.obstacles import Ellipse, Sphere
+
+if TYPE_CHECKING:
+    from cdfbench.studies.piece_runner import Workers
 
 
 def rotation(degrees: float) -> np.ndarray:
@@ -91,49 +95,59 @@ def _variants_for(scenario) -> dict:
     return {k: v for k, v in VARIANTS.items() if car or not v[2]}
 
 
-def frame_runs(scenarios, variants: dict | None = None, frames: dict | None = None):
+def frame_runs(scenarios, variants: dict | None = None, frames: dict | None = None, *,
+               jobs: int | Workers = 1) -> pd.DataFrame:  # fmt: skip
     """One row per (scene, variant, frame, start): status, time_to_goal (s, NaN unless
     reached), min_clearance. Batched (:mod:`cdfbench.sim.batch`); the runs whose QP needed
-    the one-at-a-time fallback are rerun one at a time."""
+    the one-at-a-time fallback are rerun one at a time. Each (scene, variant) is a task on
+    ``jobs`` (a count, or a :class:`~cdfbench.studies.piece_runner.Workers`)."""
+    from cdfbench.studies.piece_runner import run_pieces
+
+    tasks = [
+        (scene, label, variant, frames or FRAMES)
+        for scene in scenarios
+        for label, variant in (variants or _variants_for(scene)).items()
+    ]
+    rows = [row for task_rows in run_pieces(tasks, _variant_rows, jobs=jobs) for row in task_rows]
+    return pd.DataFrame(rows)
+
+
+def _variant_rows(task) -> list[dict]:
+    """The rows of one (scene, variant) over every frame: :func:`frame_runs`' task."""
     from cdfbench.sim.batch import rollout_batch
     from cdfbench.sim.metrics import trajectory_metrics
     from cdfbench.sim.rollout import rollout
 
+    scene, label, (name, params, heading), frames = task
     rows = []
-    for scene in scenarios:
-        for label, (name, params, heading) in (variants or _variants_for(scene)).items():
-            for frame, M in (frames or FRAMES).items():
-                moved = transform(scene, M, frame)
-                if heading:
-                    moved = dataclasses.replace(moved, heading={**moved.heading, **heading})
-                solver = SOLVERS[name]
-                X0 = np.array(moved.initial_states)
-                out = rollout_batch(moved, X0, make_controller(name, moved, solver, **params))
-                status = list(out["status"])
-                ttg, clearance = list(out["time_to_goal"]), list(out["min_clearance"])
-                for i in np.flatnonzero(out["status"] == "infeasible"):
-                    controller = make_controller(name, moved, solver, **params)
-                    traj = rollout(moved, controller, X0[i], start_index=i)
-                    m = trajectory_metrics(traj, moved)
-                    status[i], ttg[i], clearance[i] = (
-                        m["status"],
-                        m["time_to_goal"],
-                        m["min_clearance"],
-                    )
-                for i in range(len(X0)):
-                    rows.append(
-                        {
-                            "scenario": scene.name,
-                            "system": scene.system.name,
-                            "variant": label,
-                            "frame": frame,
-                            "start_index": i,
-                            "status": status[i],
-                            "time_to_goal": ttg[i],
-                            "min_clearance": clearance[i],
-                        }
-                    )
-    return pd.DataFrame(rows)
+    for frame, M in frames.items():
+        moved = transform(scene, M, frame)
+        if heading:
+            moved = dataclasses.replace(moved, heading={**moved.heading, **heading})
+        solver = SOLVERS[name]
+        X0 = np.array(moved.initial_states)
+        out = rollout_batch(moved, X0, make_controller(name, moved, solver, **params))
+        status = list(out["status"])
+        ttg, clearance = list(out["time_to_goal"]), list(out["min_clearance"])
+        for i in np.flatnonzero(out["status"] == "infeasible"):
+            controller = make_controller(name, moved, solver, **params)
+            traj = rollout(moved, controller, X0[i], start_index=i)
+            m = trajectory_metrics(traj, moved)
+            status[i], ttg[i], clearance[i] = m["status"], m["time_to_goal"], m["min_clearance"]
+        for i in range(len(X0)):
+            rows.append(
+                {
+                    "scenario": scene.name,
+                    "system": scene.system.name,
+                    "variant": label,
+                    "frame": frame,
+                    "start_index": i,
+                    "status": status[i],
+                    "time_to_goal": ttg[i],
+                    "min_clearance": clearance[i],
+                }
+            )
+    return rows
 
 
 def _spread(group: pd.DataFrame, frames) -> dict:
@@ -202,12 +216,12 @@ def frame_scenarios(seed: int = 0, n_fields: int = 4, n_starts: int = 6) -> list
     return random_scenarios(seed, n_fields=n_fields, n_starts=n_starts)
 
 
-def write_frames(results_dir, reports_dir, scenarios=None) -> str:
-    """Run the frame study; write ``results_dir/frames.csv`` and ``reports_dir/frames.md``
-    and return the markdown."""
+def write_frames(results_dir, reports_dir, scenarios=None, *, jobs: int | Workers = 1) -> str:
+    """Run the frame study on ``jobs``; write ``results_dir/frames.csv`` and
+    ``reports_dir/frames.md`` and return the markdown."""
     from pathlib import Path
 
-    runs = frame_runs(scenarios if scenarios is not None else frame_scenarios())
+    runs = frame_runs(scenarios if scenarios is not None else frame_scenarios(), jobs=jobs)
     Path(results_dir).mkdir(parents=True, exist_ok=True)
     runs.to_csv(Path(results_dir) / "frames.csv", index=False)
     provenance.record(Path(results_dir) / "frames.csv")

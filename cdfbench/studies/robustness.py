@@ -21,12 +21,16 @@ import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from cdfbench.bench import provenance
 from cdfbench.exceptions import CdfbenchError, ScenarioError, did_you_mean
+
+if TYPE_CHECKING:
+    from cdfbench.studies.piece_runner import Workers
 
 PARAMETERS = {
     "measurement_noise.sigma": "Gaussian noise on the state the controller sees: its standard "
@@ -186,7 +190,7 @@ def run_robustness(
     starts: int | None = None,
     noise_seed: int = 0,
     tuned: str | Path | None | bool = True,
-    jobs: int = 1,
+    jobs: int | Workers = 1,
     rerun: bool = False,
     progress: bool = True,
     log: Callable[[str], None] = _stderr,

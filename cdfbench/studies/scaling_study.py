@@ -17,11 +17,15 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
 from cdfbench.bench import provenance
 from cdfbench.exceptions import CdfbenchError
+
+if TYPE_CHECKING:
+    from cdfbench.studies.piece_runner import Workers
 
 DIMS = (2, 3, 5, 10)
 # the planar study's controllers that apply in n dimensions (CLF-CBF-QP runs one start at
@@ -46,7 +50,7 @@ def run_scaling(
     starts: int = STARTS,
     seed: int | None = None,
     tuned: bool | str | Path | None = True,
-    jobs: int = 1,
+    jobs: int | Workers = 1,
     rerun: bool = False,
     progress: bool = True,
     log: Callable[[str], None] = _stderr,

@@ -16,10 +16,14 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
 from cdfbench.exceptions import CdfbenchError
+
+if TYPE_CHECKING:
+    from cdfbench.studies.piece_runner import Workers
 
 CLASSES = ("head_on", "u_trap", "u_trap_towards", "corridor", "poisson_forest")
 # a class's measure-zero starts (on a symmetry set), run beside it into probes.csv and
@@ -53,7 +57,7 @@ def run_scene_study(
     seed: int | None = None,
     sweeps: bool = True,
     tuned: bool | str | Path | None = True,
-    jobs: int = 1,
+    jobs: int | Workers = 1,
     rerun: bool = False,
     progress: bool = True,
     log: Callable[[str], None] = _stderr,

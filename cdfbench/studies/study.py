@@ -28,6 +28,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -36,6 +37,9 @@ from cdfbench._version import __version__
 from cdfbench.bench import provenance
 from cdfbench.controllers.registry import names_where, spec_of
 from cdfbench.exceptions import CdfbenchError
+
+if TYPE_CHECKING:
+    from cdfbench.studies.piece_runner import Workers
 
 SYSTEMS = (
     "single_integrator",
@@ -185,19 +189,10 @@ RUN_METRICS = (
 )
 
 
-@functools.cache
-def worker_pool(jobs: int):
-    """The pool of :func:`run_scene`'s one-at-a-time runs when it is asked for ``jobs`` > 1
-    (the studies themselves spread whole pieces over :mod:`piece_runner`'s workers): its
-    workers keep their imports and compiled code from scene to scene; closed at exit."""
-    from concurrent.futures import ProcessPoolExecutor
-
-    return ProcessPoolExecutor(max_workers=jobs)
-
-
-def run_scene(scene, name: str, params: dict, *, fast: bool = True, jobs: int = 1) -> pd.DataFrame:
+def run_scene(scene, name: str, params: dict, *, fast: bool = True) -> pd.DataFrame:
     """Every start of ``scene`` under controller ``name`` with ``params``: one row per
-    start (the metrics of :data:`RUN_METRICS`), and the scene's compute time per step."""
+    start (the metrics of :data:`RUN_METRICS`), and the scene's compute time per step (in
+    this process: the studies spread whole pieces over the command's workers)."""
     from cdfbench.controllers import make_controller
     from cdfbench.sim.batch import rollout_batch
     from cdfbench.studies.basins import default_solver, runs_batched
@@ -216,17 +211,7 @@ def run_scene(scene, name: str, params: dict, *, fast: bool = True, jobs: int = 
         # CPU time: the workers share the cores with the parent's Python (decision P9)
         wall, steps = out["cpu_time_s"], int(out["n_steps"].sum())
         todo = [i for i in todo if out["status"][i] == "infeasible"]  # the fallback's cases
-    args = [(scene, name, solver, params, i) for i in todo]
-    if jobs > 1 and len(args) > 1:
-        from concurrent.futures.process import BrokenProcessPool
-
-        try:
-            results = list(worker_pool(jobs).map(_one_at_a_time, args))
-        except BrokenProcessPool:  # a worker died: the next piece gets a fresh pool
-            worker_pool.cache_clear()
-            raise
-    else:
-        results = [_one_at_a_time(a) for a in args]
+    results = [_one_at_a_time((scene, name, solver, params, i)) for i in todo]
     for i, row in zip(todo, results):
         wall += row.pop("wall_time_s")
         steps += int(row["n_steps"])
@@ -320,7 +305,7 @@ class PartStore:
         os.replace(tmp, self.directory / f"{key}.csv")
 
 
-def run_piece(scenes, name, params, store: PartStore, *, fast=True, jobs=1, refresh=False,
+def run_piece(scenes, name, params, store: PartStore, *, fast=True, refresh=False,
               also=()) -> pd.DataFrame:  # fmt: skip
     """One controller and parameter set on a list of scenes (stored, or run and stored).
     ``refresh`` runs it again; ``also``: other stores a stored piece may come from (read
@@ -332,7 +317,7 @@ def run_piece(scenes, name, params, store: PartStore, *, fast=True, jobs=1, refr
     if frame is None:
         parts = []
         for index, scene in enumerate(scenes):
-            part = run_scene(scene, name, params, fast=fast, jobs=jobs)
+            part = run_scene(scene, name, params, fast=fast)
             part.insert(0, "scene", scene.name)
             part.insert(1, "field", index)
             parts.append(part)
@@ -348,11 +333,11 @@ def stored_piece(directory: Path, fast: bool, piece, *, refresh: bool = False,
     ``directory`` (``also``: the directories of stores it may be read from), its
     one-at-a-time runs in this process (a worker's)."""
     return run_piece(piece.scenes, piece.controller, piece.params, PartStore(directory),
-                     fast=fast, jobs=1, refresh=refresh,
+                     fast=fast, refresh=refresh,
                      also=tuple(PartStore(d) for d in also))  # fmt: skip
 
 
-def run_stored(pieces, store: PartStore, *, jobs: int = 1, refresh: bool = False,
+def run_stored(pieces, store: PartStore, *, jobs: int | Workers = 1, refresh: bool = False,
                also: Sequence[PartStore] = (), progress: bool = True) -> list:  # fmt: skip
     """Every :class:`~cdfbench.studies.piece_runner.Piece`, in order, through ``jobs``
     workers, each read from ``store`` (or ``also``) or run and written there; a progress
@@ -485,7 +470,7 @@ def run_study(
     train_seed: int = TRAIN_SEED,
     tune: bool = True,
     fast: bool = True,
-    jobs: int = 1,
+    jobs: int | Workers = 1,
     rerun: bool = False,
     replace_existing: bool = False,
     progress: bool = True,
