@@ -25,7 +25,6 @@ import pickle
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import FIRST_COMPLETED, CancelledError, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
 from multiprocessing import get_context
 from typing import NamedTuple
 
@@ -198,20 +197,28 @@ def _dask(jobs: int, scheduler: str | None) -> _Dask:
                 n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None
             )
             client = Client(cluster)
+    _quiet_client_logs()
     return _Dask(client, client.get_executor(pure=False), cluster)
 
 
-@contextmanager
-def _quiet(logger: str):
-    """``logger`` silenced: a client closing on a scheduler that has gone logs a traceback
-    per reconnection attempt, after the one message the user gets."""
-    log = logging.getLogger(logger)
-    level = log.level
-    log.setLevel(logging.CRITICAL + 1)
-    try:
-        yield
-    finally:
-        log.setLevel(level)
+# the client side's loggers: on a lost scheduler they print a traceback per reconnection
+# attempt; every fault they report reaches the user as one message of ours (_outcome)
+CLIENT_LOGGERS = ("distributed.client", "distributed.comm", "distributed.core",
+                  "distributed.utils", "tornado.application")  # fmt: skip
+_LOG_LEVELS: dict[str, int] = {}  # their levels before the first client
+
+
+def _quiet_client_logs() -> None:
+    for name in CLIENT_LOGGERS:
+        log = logging.getLogger(name)
+        _LOG_LEVELS.setdefault(name, log.level)
+        log.setLevel(logging.CRITICAL + 1)
+
+
+def _restore_client_logs() -> None:
+    for name, level in _LOG_LEVELS.items():
+        logging.getLogger(name).setLevel(level)
+    _LOG_LEVELS.clear()
 
 
 def close_pools() -> None:
@@ -226,12 +233,12 @@ def close_pools() -> None:
     _pool.cache_clear()
     for key in list(_CLIENTS):
         dask = _dask(*key)
-        with _quiet("distributed"):  # the pieces it was running are released with it
-            dask.client.close(timeout=5)
-            if dask.cluster is not None:
-                dask.cluster.close(timeout=10)
+        dask.client.close(timeout=5)  # the pieces it was running are released with it
+        if dask.cluster is not None:
+            dask.cluster.close(timeout=10)
     _CLIENTS.clear()
     _dask.cache_clear()
+    _restore_client_logs()
 
 
 _POOLS: set[tuple] = set()  # the keys _pool was called with

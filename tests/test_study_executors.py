@@ -1,0 +1,189 @@
+"""The study's pieces on every executor (issue 32): local processes, a local Dask cluster
+and an existing scheduler give the serial runs; a worker killed, a piece that raises and a
+scheduler that goes away lose nothing and double nothing, and the same command resumes."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pandas as pd
+import pytest
+
+from cdfbench.__main__ import main
+from cdfbench.studies import study
+from cdfbench.studies.piece_runner import Workers, close_pools
+from cdfbench.studies.study import StudySize, run_study
+
+distributed = pytest.importorskip("distributed")
+
+SIZE = StudySize(fields=3, starts=3, train_fields=2, train_starts=2, budget=3)
+CONTROLLERS = ("qp_cdf", "apf", "nominal")
+SCOPE = dict(systems=("single_integrator",), controllers=CONTROLLERS, size=SIZE,
+             progress=False, log=lambda m: None)  # fmt: skip
+ARGS = ["study", "--systems", "single_integrator", "--controllers", ",".join(CONTROLLERS),
+        "--fields", "3", "--starts", "3", "--train-fields", "2", "--train-starts", "2",
+        "--budget", "3", "--no-progress"]  # fmt: skip
+
+
+def runs(out) -> pd.DataFrame:
+    """The study's runs, but for the step time (a timing: the one column that may move)."""
+    return pd.read_csv(out / "results" / "study" / "runs.csv").drop(columns=["step_time_us"])
+
+
+def tuning(out) -> pd.DataFrame:
+    return pd.read_csv(out / "results" / "study" / "tuning.csv")
+
+
+def stored(out) -> dict:
+    """The store's pieces and when each was written."""
+    parts = (out / "results" / "study" / "parts").glob("*.csv")
+    return {p.name: p.stat().st_mtime_ns for p in parts}
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial")
+    run_study(out, jobs=1, **SCOPE)
+    return out
+
+
+@pytest.fixture(autouse=True)
+def _no_pool_left():
+    yield
+    close_pools()
+
+
+class WhenStored(threading.Thread):
+    """Calls ``then()`` once ``count`` pieces are in ``out``'s store; ``seen``: how many
+    there were by then."""
+
+    def __init__(self, out, count: int, then, timeout: float = 120.0):
+        super().__init__(daemon=True)
+        self.out, self.count, self.then, self.timeout, self.seen = out, count, then, timeout, None
+        self.start()
+
+    def run(self):
+        deadline = time.monotonic() + self.timeout
+        while len(stored(self.out)) < self.count and time.monotonic() < deadline:
+            time.sleep(0.01)
+        self.seen = len(stored(self.out))
+        self.then()
+
+
+def assert_same_study(serial, out) -> None:
+    pd.testing.assert_frame_equal(runs(serial), runs(out), check_exact=True)
+    pd.testing.assert_frame_equal(tuning(serial), tuning(out), check_exact=True)
+
+
+def test_a_local_dask_cluster_and_an_existing_scheduler_give_the_serial_runs(serial, tmp_path):
+    run_study(tmp_path / "local", jobs=Workers(2, "dask"), **SCOPE)
+    close_pools()  # the command's end: its cluster closes
+    assert_same_study(serial, tmp_path / "local")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:  # fmt: skip
+        assert main([*ARGS, "--scheduler", cluster.scheduler_address,
+                     "--out", str(tmp_path / "remote")]) == 0  # fmt: skip
+    assert_same_study(serial, tmp_path / "remote")
+
+
+def test_a_dask_worker_killed_mid_study_loses_and_doubles_nothing(serial, tmp_path):
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:  # fmt: skip
+        with distributed.Client(cluster) as client:  # closed before the study's own opens
+            pids = list(client.run(os.getpid).values())
+        killer = WhenStored(tmp_path, 2, lambda: os.kill(pids[0], signal.SIGKILL))
+        run_study(tmp_path, jobs=Workers(2, "dask", cluster.scheduler_address), **SCOPE)
+        close_pools()
+        killer.join(timeout=5)
+    with pytest.raises(ProcessLookupError):
+        os.kill(pids[0], 0)  # the worker is really gone
+    assert killer.seen < len(stored(tmp_path))  # the study went on after the kill
+    assert_same_study(serial, tmp_path)
+
+
+def test_a_killed_local_worker_stops_the_study_and_the_same_command_resumes(
+    serial, tmp_path, capsys
+):
+    def kill_a_worker():
+        workers = [p for p in multiprocessing.active_children() if p.name.startswith("Spawn")]
+        os.kill(workers[0].pid, signal.SIGKILL)
+
+    killer = WhenStored(tmp_path, 1, kill_a_worker)
+    assert main([*ARGS, "--jobs", "2", "--out", str(tmp_path)]) == 2
+    killer.join(timeout=5)
+    assert "a worker process died" in capsys.readouterr().err
+    before = stored(tmp_path)
+    assert before and not (tmp_path / "results" / "study" / "runs.csv").exists()
+    assert main([*ARGS, "--jobs", "2", "--out", str(tmp_path)]) == 0
+    after = stored(tmp_path)
+    assert {name: after[name] for name in before} == before  # kept, not run again
+    assert_same_study(serial, tmp_path)
+
+
+def test_a_piece_that_raises_stops_the_study_with_one_message_and_it_resumes(
+    serial, tmp_path, capsys, monkeypatch
+):
+    calls = []
+    run_scene = study.run_scene
+
+    def third_fails(scene, name, params, **options):
+        calls.append(name)
+        if len(calls) == 3:
+            raise RuntimeError("a fault in the third scene")
+        return run_scene(scene, name, params, **options)
+
+    monkeypatch.setattr(study, "run_scene", third_fails)
+    assert main([*ARGS, "--jobs", "1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("cdfbench: error") == 1 and "error: a piece failed (qp_cdf {" in err
+    assert "RuntimeError: a fault in the third scene" in err and "resumes" in err
+    assert "Traceback" not in err
+    before = stored(tmp_path)
+    monkeypatch.setattr(study, "run_scene", run_scene)
+    assert main([*ARGS, "--jobs", "1", "--out", str(tmp_path)]) == 0
+    after = stored(tmp_path)
+    assert before and {name: after[name] for name in before} == before
+    assert_same_study(serial, tmp_path)
+
+
+def test_a_scheduler_that_goes_away_stops_the_study_with_one_message(serial, tmp_path, capsys):
+    address_file = tmp_path / "scheduler.json"
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                                  "--scheduler-file", str(address_file), "--port", "0",
+                                  "--no-dashboard"], **quiet)  # fmt: skip
+    worker = None
+    try:
+        deadline = time.monotonic() + 60
+        while not address_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(0.2)  # the file written whole
+        address = json.loads(address_file.read_text())["address"]
+        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address,
+                                   "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+                                  **quiet)  # fmt: skip
+        killer = WhenStored(tmp_path, 1, scheduler.kill)
+        code = main([*ARGS, "--scheduler", address, "--out", str(tmp_path)])
+        killer.join(timeout=5)
+    finally:
+        for process in (scheduler, worker):
+            if process is not None:
+                process.kill()
+                process.wait()
+    assert code == 2
+    err = capsys.readouterr().err
+    assert f"lost the Dask scheduler {address}" in err and err.count("cdfbench: error") == 1
+    assert "Traceback" not in err  # the client's reconnection attempts are not printed
+    before = stored(tmp_path)
+    assert before
+    assert main([*ARGS, "--jobs", "1", "--out", str(tmp_path)]) == 0  # resumed elsewhere
+    after = stored(tmp_path)
+    assert {name: after[name] for name in before} == before
+    assert_same_study(serial, tmp_path)
