@@ -33,8 +33,12 @@ def tiny_study(tmp_path_factory):
     return out
 
 
-def test_a_rerun_on_worker_processes_gives_the_same_tables(tiny_study, tmp_path):
-    """The fixture ran serially; the rerun spreads its pairs over two worker processes."""
+def test_a_rerun_on_worker_processes_gives_the_same_tables(tiny_study, tmp_path, monkeypatch):
+    """The fixture ran serially, each evaluation one piece; the rerun spreads its pairs over
+    two worker processes, each evaluation in pieces of 2 fields and 1 (decision P11)."""
+    from cdfbench.studies import study
+
+    monkeypatch.setattr(study, "EVAL_CHUNK", 2)
     run_study(tmp_path, systems=SYSTEMS, size=TINY, progress=False, log=lambda m: None, jobs=2)
     first = pd.read_csv(tiny_study / "results" / "study" / "runs.csv")
     again = pd.read_csv(tmp_path / "results" / "study" / "runs.csv")

@@ -72,6 +72,7 @@ def default_only_on() -> dict[str, tuple[str, ...]]:
 KAPPA_FIELDS = 10  # evaluation fields of the navigation function's kappa check
 EVAL_SEED, TRAIN_SEED = 100, 1  # fields are default_rng([seed, index]): disjoint streams
 TRAIN_SEEDS = 3  # the training fields come from seeds train_seed .. train_seed + 2 (V3)
+EVAL_CHUNK = 10  # evaluation scenes per piece: tasks sized for a cluster (decision P11)
 
 
 def training_seeds(train_seed: int, fields: int) -> list[tuple[int, int]]:
@@ -303,6 +304,20 @@ class PartStore:
         os.close(handle)
         frame.to_csv(tmp, index=False)
         os.replace(tmp, self.directory / f"{key}.csv")
+
+
+def chunks(scenes: Sequence) -> list[list]:
+    """``scenes`` in pieces of :data:`EVAL_CHUNK`: an evaluation of 500 fields is 50 tasks
+    a cluster can spread, not one."""
+    return [list(scenes[i : i + EVAL_CHUNK]) for i in range(0, len(scenes), EVAL_CHUNK)]
+
+
+def joined(frames: Sequence[pd.DataFrame]) -> pd.DataFrame:
+    """The runs of :func:`chunks`' pieces as one piece's: each chunk's ``field`` index
+    moved on by the scenes before it."""
+    for k, frame in enumerate(frames):
+        frame["field"] += k * EVAL_CHUNK
+    return pd.concat(frames, ignore_index=True)
 
 
 def run_piece(scenes, name, params, store: PartStore, *, fast=True, refresh=False,
@@ -554,8 +569,9 @@ def run_study(
             f"the controllers {', '.join(controllers)} apply to none of the systems "
             f"{', '.join(systems)}"
         )
-    pieces = sum((len(configurations(n, size.budget, system=s)) + 2 if tune else 1)
-                 for s, n, _, _ in plan)  # fmt: skip
+    pieces = sum((len(configurations(n, size.budget, system=s)) if tune else 0)
+                 + len(chunks(evaluate)) * (2 if tune else 1)
+                 for s, n, _, evaluate in plan)  # fmt: skip
     log(
         f"study: {len(plan)} (system, controller) pairs, {pieces} pieces; "
         f"{size.fields} x {size.starts} evaluation starts (seed {eval_seed}), "
@@ -571,9 +587,9 @@ def run_study(
         """One pair's pieces, asked of :func:`piece_runner.drive`: its budget with its
         defaults' evaluation, then one edge probe at a time (decision V7), then its tuned
         evaluation. Returns (its tuning table or None, its choice, its evaluation runs)."""
-        defaults = Piece(evaluate, name, {})
+        defaults = [Piece(scenes, name, {}) for scenes in chunks(evaluate)]
         if not tune:
-            (defaults_runs,) = yield [defaults]
+            defaults_runs = joined((yield defaults))
             return None, {}, [evaluated(defaults_runs, name, "defaults", {}, system)]
         configs = configurations(name, size.budget, system=system)
         n_budget = len(configs)  # the configurations after it are edge probes
@@ -586,7 +602,8 @@ def run_study(
             return {"system": system, "controller": name, **row, "edges": edges,
                     "probe": index >= n_budget, "joined": False, "time_p": math.nan}  # fmt: skip
 
-        *trained, defaults_runs = yield [Piece(train, name, p) for p in configs] + [defaults]
+        answered = yield [Piece(train, name, p) for p in configs] + defaults
+        trained, defaults_runs = answered[:n_budget], joined(answered[n_budget:])
         summary = [summarize(index, runs) for index, runs in enumerate(trained)]
         # a choice at a range's edge: probe it inward, choose again (decision V7);
         # each (parameter, choice) once, within the same allowance for everyone
@@ -629,7 +646,7 @@ def run_study(
             table.loc[best, "time_charged"] - table.loc[tied, "time_charged"].min()
         )
         chosen = configs[best]
-        (tuned_runs,) = yield [Piece(evaluate, name, chosen)]
+        tuned_runs = joined((yield [Piece(scenes, name, chosen) for scenes in chunks(evaluate)]))
         return table, chosen, [evaluated(defaults_runs, name, "defaults", {}, system),
                                evaluated(tuned_runs, name, "tuned", chosen, system)]  # fmt: skip
 
