@@ -187,3 +187,16 @@ def test_a_scheduler_that_goes_away_stops_the_study_with_one_message(serial, tmp
     after = stored(tmp_path)
     assert {name: after[name] for name in before} == before
     assert_same_study(serial, tmp_path)
+
+
+def test_a_worker_with_other_sources_refuses_the_piece(tmp_path):
+    """A cluster node with another checkout would store its runs under the command's keys."""
+    from cdfbench.exceptions import CdfbenchError
+    from cdfbench.studies.piece_runner import Piece
+    from cdfbench.studies.study import code_fingerprint, stored_piece, study_scenes
+
+    piece = Piece(study_scenes("single_integrator", 100, 1, 1), "nominal", {})
+    with pytest.raises(CdfbenchError, match="other code than the command"):
+        stored_piece(tmp_path, True, piece, code="0" * 16)
+    assert not list(tmp_path.glob("*.csv"))  # nothing run, nothing stored
+    assert len(stored_piece(tmp_path, True, piece, code=code_fingerprint())) == 1

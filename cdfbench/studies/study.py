@@ -259,9 +259,11 @@ def shortest_path_spl(runs: pd.DataFrame) -> np.ndarray:
 
 
 @functools.cache
+@functools.cache
 def code_fingerprint() -> str:
     """A hash of the package's and the baselines' sources: a stored piece is reused only
-    by the code that ran it (a version number does not change between commits)."""
+    by the code that ran it (a version number does not change between commits). Taken once
+    per process, so a file edited during a study does not split it between two codes."""
     root = Path(__file__).resolve().parents[2]
     digest = hashlib.sha256()
     for package in ("cdfbench", "baselines"):
@@ -342,11 +344,18 @@ def run_piece(scenes, name, params, store: PartStore, *, fast=True, refresh=Fals
     return frame
 
 
-def stored_piece(directory: Path, fast: bool, piece, *, refresh: bool = False,
-                 also: Sequence[Path] = ()) -> pd.DataFrame:  # fmt: skip
+def stored_piece(directory: Path, fast: bool, piece, *, code: str | None = None,
+                 refresh: bool = False, also: Sequence[Path] = ()) -> pd.DataFrame:  # fmt: skip
     """:func:`run_piece` of a :class:`~cdfbench.studies.piece_runner.Piece` in the store at
     ``directory`` (``also``: the directories of stores it may be read from), its
-    one-at-a-time runs in this process (a worker's)."""
+    one-at-a-time runs in this process (a worker's). ``code``: the command's
+    :func:`code_fingerprint`; a worker whose sources differ (another checkout on a cluster
+    node, a file edited since the command started) refuses the piece."""
+    if code is not None and code != code_fingerprint():
+        raise CdfbenchError(
+            f"a worker runs other code than the command (sources {code_fingerprint()} against "
+            f"{code}): install the same cdfbench checkout on every worker (docs/cluster.md)"
+        )
     return run_piece(piece.scenes, piece.controller, piece.params, PartStore(directory),
                      fast=fast, refresh=refresh,
                      also=tuple(PartStore(d) for d in also))  # fmt: skip
@@ -361,7 +370,8 @@ def run_stored(pieces, store: PartStore, *, jobs: int | Workers = 1, refresh: bo
 
     from cdfbench.studies.piece_runner import run_pieces
 
-    run = functools.partial(stored_piece, store.directory, True, refresh=refresh,
+    run = functools.partial(stored_piece, store.directory, True, code=code_fingerprint(),
+                            refresh=refresh,
                             also=tuple(s.directory for s in also))  # fmt: skip
     bar = tqdm(total=len(pieces), unit="piece", disable=not progress, file=sys.stderr)
     try:
@@ -665,7 +675,7 @@ def run_study(
 
     clock = time.perf_counter()
     try:
-        run = functools.partial(stored_piece, store.directory, fast)
+        run = functools.partial(stored_piece, store.directory, fast, code=code_fingerprint())
         done = drive([pair_study(*pair) for pair in plan], run, jobs=jobs, on_piece=finished)
     finally:
         bar.close()
