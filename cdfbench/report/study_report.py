@@ -47,7 +47,7 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
     path of study.md."""
     study_dir, reports = Path(study_dir), Path(reports_dir)
     fig_dir = reports / "figures"
-    runs = pd.read_csv(study_dir / "runs.csv")
+    runs = pd.read_csv(study_dir / "runs.csv", low_memory=False)  # one type per column
     meta = json.loads((study_dir / "study.json").read_text())
     tuning_csv = study_dir / "tuning.csv"
     tuning = pd.read_csv(tuning_csv) if meta["tuned"] and tuning_csv.exists() else None

@@ -364,20 +364,26 @@ def stored_piece(directory: Path, fast: bool, piece, *, code: str | None = None,
 def run_stored(pieces, store: PartStore, *, jobs: int | Workers = 1, refresh: bool = False,
                also: Sequence[PartStore] = (), progress: bool = True) -> list:  # fmt: skip
     """Every :class:`~cdfbench.studies.piece_runner.Piece`, in order, through ``jobs``
-    workers, each read from ``store`` (or ``also``) or run and written there; a progress
-    bar of pieces."""
+    workers, each read from ``store`` (or ``also``) or run and written there, in
+    :func:`chunks` of its scenes (tasks sized for a cluster, rejoined); a progress bar of
+    the chunks."""
     from tqdm import tqdm
 
-    from cdfbench.studies.piece_runner import run_pieces
+    from cdfbench.studies.piece_runner import Piece, run_pieces
+
+    split = [chunks(piece.scenes) for piece in pieces]
+    pieces = [Piece(part, p.controller, p.params) for p, parts in zip(pieces, split)
+              for part in parts]  # fmt: skip
 
     run = functools.partial(stored_piece, store.directory, True, code=code_fingerprint(),
                             refresh=refresh,
                             also=tuple(s.directory for s in also))  # fmt: skip
     bar = tqdm(total=len(pieces), unit="piece", disable=not progress, file=sys.stderr)
     try:
-        return run_pieces(pieces, run, jobs=jobs, on_piece=bar.update)
+        done = iter(run_pieces(pieces, run, jobs=jobs, on_piece=bar.update))
     finally:
         bar.close()
+    return [joined([next(done) for _ in parts]) for parts in split]
 
 
 def add_causes(runs: pd.DataFrame, scenes: dict, name: str, params: dict) -> pd.DataFrame:
