@@ -32,6 +32,9 @@ class UnknownName(CdfbenchError, KeyError):
     def __str__(self) -> str:  # KeyError would otherwise quote the message
         return self.args[0]
 
+    def __reduce__(self):  # sent back whole from a worker process (its args are the message)
+        return type(self), (self.kind, self.name, self.known)
+
 
 class NotApplicable(CdfbenchError):
     """The controller, or the solver asked of it, is not defined for the scenario's system
@@ -51,8 +54,11 @@ class InfeasibleQP(ControllerError):
     """Raised only by controllers built with ``strict=True``; keeps the evidence."""
 
     def __init__(self, problem, t: float, x, message: str = "QP infeasible"):
-        self.problem, self.t, self.x = problem, t, x
+        self.problem, self.t, self.x, self.message = problem, t, x, message
         super().__init__(f"{message} at t={t:.4g}, x={list(map(float, x))}")
+
+    def __reduce__(self):  # sent back whole from a worker process
+        return type(self), (self.problem, self.t, self.x, self.message)
 
 
 class ResultsError(CdfbenchError):

@@ -258,10 +258,14 @@ def test_clearances_within_one_per_cent_tie_and_go_to_the_fewer_edges():
         "edges": [1, 0, 1],
     })  # fmt: skip
     assert choose(summary) == 1  # within 1% of the widest: the one at no edge
-    assert why_kept(summary, 0, 2) == "a full tie inward: the earlier configuration kept"
+    assert why_kept(summary, 0, 2).startswith("a full tie inward")
     summary.loc[1, "median_clearance"] = 0.1 * (1 - 2 * CLEARANCE_TOLERANCE)
     assert choose(summary) == 0  # 2% narrower is margin given up: 0 and 2 tie, the lower
     assert why_kept(summary, 0, 1) == "median clearance -0.002 inward"
+    # within 1% of the choice but not of the plateau's widest: it lost on clearance
+    summary["median_clearance"] = [0.995, 0.989, 1.0]
+    summary["edges"] = [1, 0, 2]
+    assert choose(summary) == 0 and why_kept(summary, 0, 1).startswith("median clearance")
 
 
 def test_pareto_front_of_a_hand_made_set():

@@ -5,7 +5,6 @@ scheduler that goes away lose nothing and double nothing, and the same command r
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import signal
 import subprocess
@@ -17,7 +16,7 @@ import pandas as pd
 import pytest
 
 from cdfbench.__main__ import main
-from cdfbench.studies import study
+from cdfbench.studies import piece_runner, study
 from cdfbench.studies.piece_runner import Workers, close_pools
 from cdfbench.studies.study import StudySize, run_study
 
@@ -82,38 +81,39 @@ def assert_same_study(serial, out) -> None:
     pd.testing.assert_frame_equal(tuning(serial), tuning(out), check_exact=True)
 
 
-def test_a_local_dask_cluster_and_an_existing_scheduler_give_the_serial_runs(serial, tmp_path):
-    run_study(tmp_path / "local", jobs=Workers(2, "dask"), **SCOPE)
+def test_a_local_dask_cluster_gives_the_serial_runs(serial, tmp_path):
+    run_study(tmp_path, jobs=Workers(2, "dask"), **SCOPE)
     close_pools()  # the command's end: its cluster closes
-    assert_same_study(serial, tmp_path / "local")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:  # fmt: skip
-        assert main([*ARGS, "--scheduler", cluster.scheduler_address,
-                     "--out", str(tmp_path / "remote")]) == 0  # fmt: skip
-    assert_same_study(serial, tmp_path / "remote")
+    assert_same_study(serial, tmp_path)
 
 
-def test_a_dask_worker_killed_mid_study_loses_and_doubles_nothing(serial, tmp_path):
+def test_an_existing_scheduler_with_a_worker_killed_mid_study_gives_the_serial_runs(
+    serial, tmp_path
+):
+    """`study --scheduler ADDRESS`: a worker killed once pieces are stored has its pieces
+    run again elsewhere; nothing is lost or written twice."""
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:  # fmt: skip
         with distributed.Client(cluster) as client:  # closed before the study's own opens
             pids = list(client.run(os.getpid).values())
         killer = WhenStored(tmp_path, 2, lambda: os.kill(pids[0], signal.SIGKILL))
-        run_study(tmp_path, jobs=Workers(2, "dask", cluster.scheduler_address), **SCOPE)
-        close_pools()
+        assert main([*ARGS, "--scheduler", cluster.scheduler_address,
+                     "--out", str(tmp_path)]) == 0  # fmt: skip
         killer.join(timeout=5)
     with pytest.raises(ProcessLookupError):
         os.kill(pids[0], 0)  # the worker is really gone
     assert killer.seen < len(stored(tmp_path))  # the study went on after the kill
+    key = ["system", "controller", "setting", "scene", "start"]
+    assert not runs(tmp_path).duplicated(key).any()  # nothing written twice
     assert_same_study(serial, tmp_path)
 
 
 def test_a_killed_local_worker_stops_the_study_and_the_same_command_resumes(
     serial, tmp_path, capsys
 ):
-    def kill_a_worker():
-        workers = [p for p in multiprocessing.active_children() if p.name.startswith("Spawn")]
-        os.kill(workers[0].pid, signal.SIGKILL)
+    def kill_a_worker():  # one of the command's pool's, not another test's process
+        (pool,) = piece_runner._POOLS.values()
+        os.kill(next(iter(pool._processes)), signal.SIGKILL)
 
     killer = WhenStored(tmp_path, 1, kill_a_worker)
     assert main([*ARGS, "--jobs", "2", "--out", str(tmp_path)]) == 2
@@ -153,7 +153,13 @@ def test_a_piece_that_raises_stops_the_study_with_one_message_and_it_resumes(
     assert_same_study(serial, tmp_path)
 
 
-def test_a_scheduler_that_goes_away_stops_the_study_with_one_message(serial, tmp_path, capsys):
+@pytest.mark.parametrize("lost", ["scheduler", "workers"])
+def test_a_scheduler_or_every_worker_gone_stops_the_study_with_one_message(
+    serial, tmp_path, capsys, monkeypatch, lost
+):
+    """A scheduler killed mid-study, or its one worker (a batch job's walltime): one
+    message, no traceback, and the study resumed elsewhere loses and doubles nothing."""
+    monkeypatch.setattr(piece_runner, "NO_WORKERS_TIMEOUT", 2.0)
     address_file = tmp_path / "scheduler.json"
     quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
@@ -168,18 +174,28 @@ def test_a_scheduler_that_goes_away_stops_the_study_with_one_message(serial, tmp
         address = json.loads(address_file.read_text())["address"]
         worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address,
                                    "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
-                                  **quiet)  # fmt: skip
-        killer = WhenStored(tmp_path, 1, scheduler.kill)
+                                  start_new_session=True, **quiet)  # fmt: skip
+
+        def kill():
+            if lost == "scheduler":
+                scheduler.kill()
+            else:  # the nanny and the worker process it started
+                os.killpg(worker.pid, signal.SIGKILL)
+
+        killer = WhenStored(tmp_path, 1, kill)
         code = main([*ARGS, "--scheduler", address, "--out", str(tmp_path)])
         killer.join(timeout=5)
     finally:
+        scheduler.kill()
+        if worker is not None and worker.poll() is None:
+            os.killpg(worker.pid, signal.SIGKILL)
         for process in (scheduler, worker):
             if process is not None:
-                process.kill()
                 process.wait()
     assert code == 2
     err = capsys.readouterr().err
-    assert f"lost the Dask scheduler {address}" in err and err.count("cdfbench: error") == 1
+    said = f"lost the Dask scheduler {address}" if lost == "scheduler" else "no Dask worker for 2 s"
+    assert said in err and err.count("cdfbench: error") == 1
     assert "Traceback" not in err  # the client's reconnection attempts are not printed
     before = stored(tmp_path)
     assert before
@@ -200,3 +216,45 @@ def test_a_worker_with_other_sources_refuses_the_piece(tmp_path):
         stored_piece(tmp_path, True, piece, code="0" * 16)
     assert not list(tmp_path.glob("*.csv"))  # nothing run, nothing stored
     assert len(stored_piece(tmp_path, True, piece, code=code_fingerprint())) == 1
+
+
+def test_every_error_of_ours_comes_back_whole_from_a_worker():
+    """An exception a worker cannot send back breaks a process pool: bad input would be
+    reported as a dead worker."""
+    import pickle
+
+    from cdfbench import exceptions
+
+    samples = {exceptions.UnknownName: ("controller", "qp_cfd", ["qp_cdf"]),
+               exceptions.InfeasibleQP: (None, 1.0, [0.5, 2.0])}  # fmt: skip
+    for cls in vars(exceptions).values():
+        if isinstance(cls, type) and issubclass(cls, exceptions.CdfbenchError):
+            error = cls(*samples.get(cls, ("a message",)))
+            again = pickle.loads(pickle.dumps(error))
+            assert type(again) is cls and str(again) == str(error)
+
+
+def fails_on_two(task):
+    """A task for the pool that raises on one input (module level: workers import it)."""
+    if task == 2:
+        raise ValueError("two is not allowed")
+    return task
+
+
+def test_a_task_that_raises_on_a_worker_names_where():
+    from cdfbench.exceptions import CdfbenchError
+    from cdfbench.studies.piece_runner import run_pieces
+
+    with pytest.raises(CdfbenchError, match="ValueError: two is not allowed at ") as raised:
+        run_pieces([1, 2, 3], fails_on_two, jobs=2)
+    assert "test_study_executors.py:" in str(raised.value)  # the worker's frame, not ours
+
+
+def test_an_unreachable_scheduler_is_one_message(tmp_path, capsys, monkeypatch):
+    from cdfbench.bench import executors
+
+    monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT", 1.0)
+    assert main([*ARGS, "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("cdfbench: error: cannot reach the Dask scheduler") == 1
+    assert "Traceback" not in err

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
@@ -101,7 +100,7 @@ def add_run(sub, *, suite_names, plugin_help) -> None:
     run.add_argument(
         "--starts", type=_positive_int, help="seeded suites: starts per field (the suite's default)"
     )
-    _executor_options(run, jobs_help="parallel processes (the grid's, then the studies')")
+    _executor_options(run, jobs_help="workers (the grid's, then the studies')")
     run.add_argument(
         "--study-starts",
         type=_study_starts,
@@ -244,7 +243,8 @@ def cmd_reproduce(args) -> int:
     for part in sorted((reference / "results").glob("*/runs.csv")):
         provenance.warn_if_different(part)
     print(f"cdfbench: reproducing {reference} in {out}", file=sys.stderr)
-    run_benchmark(out, jobs=args.jobs, progress=not args.no_progress, quick=args.quick)
+    run_benchmark(out, jobs=args.jobs, executor=args.executor, scheduler=args.scheduler,
+                  progress=not args.no_progress, quick=args.quick)  # fmt: skip
     text, differences, paired = compare_runs(reference, out)
     print(text)
     if not paired:
@@ -267,7 +267,7 @@ def add_reproduce(sub, *, suite_names, plugin_help) -> None:
     reproduce.add_argument(
         "--out", type=_out_dir, help="an empty directory (default: a new temporary one)"
     )
-    reproduce.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1)
+    _executor_options(reproduce, jobs_help="workers (the grid's, then the studies')")
     reproduce.add_argument("--quick", action="store_true", help="the --quick grid (a smoke test)")
     reproduce.add_argument("--no-progress", action="store_true")
     reproduce.set_defaults(func=cmd_reproduce)

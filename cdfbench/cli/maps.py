@@ -39,6 +39,14 @@ def add_paper(sub, *, suite_names, plugin_help) -> None:
 
 
 def cmd_basins(args) -> int:
+    try:
+        return _basins(args)
+    except KeyboardInterrupt:  # the maps written so far stay; the command starts over
+        print("\ncdfbench: interrupted", file=sys.stderr)
+        return 130
+
+
+def _basins(args) -> int:
     from cdfbench.studies.basins import basin_scenarios, merge_sections, write_basins
 
     sections = []
@@ -158,7 +166,11 @@ def cmd_frames(args) -> int:
 
     scenes = frame_scenarios(args.seed, n_fields=args.fields, n_starts=args.starts)
     print(f"cdfbench: frame study of {len(scenes)} scenes", file=sys.stderr)
-    print(write_frames(args.results, args.out, scenes, jobs=_workers(args)))
+    try:
+        print(write_frames(args.results, args.out, scenes, jobs=_workers(args)))
+    except KeyboardInterrupt:
+        print("\ncdfbench: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 

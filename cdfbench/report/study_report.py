@@ -176,9 +176,14 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
             "whose mean time (failures charged at the horizon) is within "
             f"{meta.get('time_tolerance', 0.01):.0%} of the best of them, which the training "
             "set cannot tell apart; of those, the largest median clearance is chosen "
-            "(decision V3), clearances within "
-            f"{meta.get('clearance_tolerance', 0):.0%} of the largest counting as equal "
-            "(decision V8). A choice with a parameter at its range's edge (the outer 5% of the "
+            "(decision V3)"
+            + (
+                f", clearances within {meta['clearance_tolerance']:.0%} of the largest "
+                "counting as equal (decision V8)"
+                if "clearance_tolerance" in meta
+                else ""
+            )
+            + ". A choice with a parameter at its range's edge (the outer 5% of the "
             "log range) is probed: that parameter moved to 15% of the range from its near bound, "
             "on the same training starts, and the choice made again, a full tie going to the "
             "configuration with fewer parameters at an edge and a probe whose time the training "

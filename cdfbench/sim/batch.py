@@ -22,6 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -419,8 +420,10 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
         path_length, control_effort (as :func:`cdfbench.sim.metrics.trajectory_metrics`),
         final_state, tail_path, tail_net, tail_infeasible (as
         :func:`cdfbench.sim.metrics.tail_stats` over :data:`TAIL_TIME`), time_to_goal
-        (NaN unless reached), and wall_time_s and cpu_time_s (the process's CPU time,
-        every thread's, which a busy core does not inflate) for the batch.
+        (NaN unless reached), and wall_time_s and cpu_time_s for the batch: CPU time,
+        which a busy core does not inflate; the calling thread's when numba runs on one
+        thread (as on every study worker, whose other threads, a Dask worker's event loop
+        among them, are not the batch's), else the process's, every thread's.
     """
     if not supports(scenario):
         raise CdfbenchError(
@@ -540,11 +543,12 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     length, effort = np.empty(B), np.empty(B)
     final = np.empty_like(X0)
     tails = np.empty((B, 3))
+    clock = time.thread_time if numba.get_num_threads() == 1 else time.process_time
     with _first_compile():
-        start, cpu = time.perf_counter(), time.process_time()
+        start, cpu = time.perf_counter(), clock()
         _batch(X0, sim, prm, law, obs, target, P, K, u_eq, C, lo, hi, mpc, noise, disturbance,
                status, steps, infeasible, min_clear, length, effort, final, tails)  # fmt: skip
-        wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+        wall, cpu = time.perf_counter() - start, clock() - cpu
     names = np.array(STATUS)[status]
     return {
         "status": names,

@@ -358,8 +358,16 @@ def write_basins(
         )  # fmt: skip
         for name in names
     ]
+    from cdfbench.studies.piece_runner import Workers
+
+    if len(tasks) >= Workers.of(jobs).jobs:  # a map a task: every worker has one
+        frames = run_pieces(tasks, _map, jobs=jobs)
+    else:  # fewer maps than workers: one after another, their starts spread instead
+        frames = [basin_map(t.scenario, t.controller, resolution=t.resolution, solver=t.solver,
+                            region=t.region, jobs=jobs, batched=t.batched,
+                            headings=t.headings, seed=t.seed) for t in tasks]  # fmt: skip
     maps = {}
-    for name, frame in zip(names, run_pieces(tasks, _map, jobs=jobs)):
+    for name, frame in zip(names, frames):
         frame.to_csv(out / "basins" / f"{label}_{name}.csv", index=False)
         provenance.record(out / "basins" / f"{label}_{name}.csv")
         maps[name] = (frame, resolution_of[name])

@@ -23,7 +23,7 @@ import functools
 import logging
 import pickle
 from collections.abc import Callable, Generator, Sequence
-from concurrent.futures import FIRST_COMPLETED, CancelledError, ProcessPoolExecutor, wait
+from concurrent.futures import CancelledError, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from typing import NamedTuple
@@ -131,28 +131,46 @@ def _drive_one(index, pair, run, on_piece):
             return done.value
 
 
-def piece_failed(piece, exc: BaseException) -> CdfbenchError:
-    """One message for a piece that raised: which piece, what it raised and where (a
-    :class:`CdfbenchError` of its own, bad input, is passed on as it is)."""
-    if isinstance(exc, CdfbenchError):
-        return exc
-    import traceback
-
-    where = traceback.extract_tb(exc.__traceback__)
-    at = f" at {where[-1].filename}:{where[-1].lineno}" if where else ""
+def describe(piece) -> str:
+    """A task in a few words, for a message: a study piece's controller, parameters and
+    scenes, a basin map's controller and scene, or the task's type."""
     if isinstance(piece, Piece):
         names = sorted({getattr(s, "name", "?") for s in piece.scenes})
         scenes = names[0] if len(names) == 1 else f"{len(names)} scenes from {names[0]}"
-        what = f"{piece.controller} {piece.params or 'at its defaults'} on {scenes}"
-    else:
-        what = type(piece).__name__
-    return CdfbenchError(f"a piece failed ({what}): {type(exc).__name__}: {exc}{at}; {KEPT}")
+        return f"{piece.controller} {piece.params or 'at its defaults'} on {scenes}"
+    scenario = getattr(piece, "scenario", None)
+    if scenario is not None and hasattr(piece, "controller"):
+        return f"{piece.controller} on {getattr(scenario, 'name', '?')}"
+    return type(piece).__name__
 
 
-@functools.cache
+def _where(exc: BaseException) -> str:
+    """Where ``exc`` was raised: its innermost frame, or, for one sent back by a process
+    pool, the last frame of the worker's traceback (kept as text in its cause)."""
+    import re
+    import traceback
+
+    remote = re.findall(r'File "([^"]+)", line (\d+)', str(exc.__cause__ or ""))
+    if remote:
+        return f" at {remote[-1][0]}:{remote[-1][1]}"
+    frames = traceback.extract_tb(exc.__traceback__)
+    return f" at {frames[-1].filename}:{frames[-1].lineno}" if frames else ""
+
+
+def piece_failed(piece, exc: BaseException) -> CdfbenchError:
+    """One message for a task that raised: which, what it raised and where (a
+    :class:`CdfbenchError` of its own, bad input, is passed on as it is)."""
+    if isinstance(exc, CdfbenchError):
+        return exc
+    after = f"; {KEPT}" if isinstance(piece, Piece) else ""  # only a study's pieces are kept
+    return CdfbenchError(
+        f"a piece failed ({describe(piece)}): {type(exc).__name__}: {exc}{_where(exc)}{after}"
+    )
+
+
 def _pool(jobs: int, plugins: tuple) -> ProcessPoolExecutor:
-    """One pool of ``jobs`` workers per command, kept from phase to phase (each spawned
-    worker imports the package and loads its compiled code once); ``plugins``: the
+    """A pool of ``jobs`` spawned workers, kept from phase to phase in :data:`_POOLS`
+    (each worker imports the package and loads its compiled code once); ``plugins``: the
     (name, module, class name) of the controllers it was built with, so a controller
     registered later, or again under its name, gets a new pool."""
     from cdfbench.controllers.registry import registered_plugins
@@ -175,13 +193,16 @@ class _Dask(NamedTuple):
     cluster: object
 
 
-@functools.cache
 def _dask(jobs: int, scheduler: str | None) -> _Dask:
-    """One Dask client per command: a LocalCluster of ``jobs`` spawned worker processes
+    """The command's one Dask client: a LocalCluster of ``jobs`` spawned worker processes
     with a thread each, or the scheduler at ``scheduler`` (its workers must see the store's
-    directory: ``docs/cluster.md``). A worker that dies has its pieces run again, up to
-    :data:`DASK_WORKER_DEATHS` times; a piece that raises is not retried (it is
+    directory: ``docs/cluster.md``). On the LocalCluster a worker that dies has its pieces
+    run again, up to :data:`DASK_WORKER_DEATHS` times (an existing scheduler keeps its own
+    ``distributed.scheduler.allowed-failures``); a piece that raises is not retried (it is
     deterministic: it would raise again)."""
+    key = (jobs, scheduler)
+    if key in _CLIENTS:
+        return _CLIENTS[key]
     try:
         import dask
         from dask.distributed import Client, LocalCluster
@@ -198,13 +219,13 @@ def _dask(jobs: int, scheduler: str | None) -> _Dask:
             )
             client = Client(cluster)
     _quiet_client_logs()
-    return _Dask(client, client.get_executor(pure=False), cluster)
+    _CLIENTS[key] = _Dask(client, client.get_executor(pure=False), cluster)
+    return _CLIENTS[key]
 
 
 # the client side's loggers: on a lost scheduler they print a traceback per reconnection
-# attempt; every fault they report reaches the user as one message of ours (_outcome)
-CLIENT_LOGGERS = ("distributed.client", "distributed.comm", "distributed.core",
-                  "distributed.utils", "tornado.application")  # fmt: skip
+# attempt, which reaches the user as one message of ours (_fault)
+CLIENT_LOGGERS = ("distributed.client", "tornado.application")
 _LOG_LEVELS: dict[str, int] = {}  # their levels before the first client
 
 
@@ -224,32 +245,35 @@ def _restore_client_logs() -> None:
 def close_pools() -> None:
     """Stop every pool's workers at once, and close the Dask clients and the clusters
     started for them (queued pieces are dropped: the finished ones are stored, and the same
-    command resumes)."""
+    command resumes; on an existing scheduler a piece already running finishes there). Each
+    is closed whatever happens to the others, and nothing here raises: it runs after the
+    error the user is to see."""
     from cdfbench.bench.executors import stop_pool
 
-    for key in list(_POOLS):
-        stop_pool(_pool(*key))
-    _POOLS.clear()
-    _pool.cache_clear()
-    for key in list(_CLIENTS):
-        dask = _dask(*key)
-        dask.client.close(timeout=5)  # the pieces it was running are released with it
+    closers = [functools.partial(stop_pool, pool) for pool in _POOLS.values()]
+    for dask in _CLIENTS.values():
+        closers.append(functools.partial(dask.client.close, timeout=5))
         if dask.cluster is not None:
-            dask.cluster.close(timeout=10)
+            closers.append(functools.partial(dask.cluster.close, timeout=10))
+    _POOLS.clear()
     _CLIENTS.clear()
-    _dask.cache_clear()
+    for close in closers:
+        try:
+            close()
+        except Exception:  # noqa: S110 (a pool half gone: nothing left to stop)
+            pass
     _restore_client_logs()
 
 
-_POOLS: set[tuple] = set()  # the keys _pool was called with
-_CLIENTS: set[tuple] = set()  # the keys _dask was called with
+_POOLS: dict[tuple, ProcessPoolExecutor] = {}  # the command's process pools, by their keys
+_CLIENTS: dict[tuple, _Dask] = {}  # the command's Dask clients, by (jobs, scheduler)
 atexit.register(close_pools)
 
 
-def _submitter(workers: Workers) -> tuple[Callable, int]:
+def _submitter(workers: Workers) -> tuple[Callable, int, Callable[[], int]]:
     """``submit(run, piece) -> concurrent.futures.Future`` on the command's one pool of
-    ``workers``, and how many workers it has; checks first that the registered plugin
-    controllers can be sent."""
+    ``workers``, how many workers to keep busy, and a count of the workers alive now;
+    checks first that the registered plugin controllers can be sent."""
     from cdfbench.controllers.registry import registered_plugins
 
     plugins = registered_plugins()
@@ -261,81 +285,115 @@ def _submitter(workers: Workers) -> tuple[Callable, int]:
             "it at a module's top level, or run with --jobs 1"
         ) from None
     if workers.executor == "dask":
-        key = (workers.jobs, workers.scheduler)
-        _CLIENTS.add(key)
-        dask = _dask(*key)
-        width = max(workers.jobs, len(dask.client.scheduler_info().get("workers", ())))
-        return lambda run, p: dask.executor.submit(_on_dask_worker, plugins, run, p), width
+        dask = _dask(workers.jobs, workers.scheduler)
+
+        def alive() -> int:
+            return len(dask.client.nthreads())
+
+        return (lambda run, p: dask.executor.submit(_on_dask_worker, plugins, run, p),
+                max(workers.jobs, alive()), alive)  # fmt: skip
     key = (
         workers.jobs,
         tuple(sorted((n, c.__module__, c.__qualname__) for n, c in plugins.items())),
     )
-    _POOLS.add(key)
-    return _pool(*key).submit, workers.jobs
+    if key not in _POOLS:
+        _POOLS[key] = _pool(*key)
+    return _POOLS[key].submit, workers.jobs, lambda: workers.jobs
 
 
-def _outcome(future, piece, workers: Workers):
-    """The frame of a finished ``future``, or one message for what went wrong."""
-    try:
-        return future.result()
-    except BrokenProcessPool:
-        raise CdfbenchError(f"a worker process died while it ran a piece; {KEPT}") from None
-    except CancelledError:  # Dask cancels every future when its scheduler goes away
+NO_WORKERS_TIMEOUT = 120.0  # s a Dask study waits with no worker before it stops
+
+
+def _fault(exc: BaseException, piece, workers: Workers) -> BaseException:
+    """One message for what went wrong with ``piece`` (``exc``, from its future or from
+    submitting it); Ctrl-C and other interrupts are passed on as they are."""
+    if not isinstance(exc, Exception):
+        return exc
+    if isinstance(exc, BrokenProcessPool):
+        return CdfbenchError(f"a worker process died while it ran a piece; {KEPT}")
+    if isinstance(exc, CancelledError):  # Dask cancels every future when its scheduler goes
         where = workers.scheduler or "of the local Dask cluster"
-        raise CdfbenchError(f"lost the Dask scheduler {where}; {KEPT}") from None
-    except Exception as exc:
-        if type(exc).__name__ == "KilledWorker":  # distributed's; it may not be installed
-            raise CdfbenchError(
-                f"Dask workers died {DASK_WORKER_DEATHS + 1} times running one piece; {KEPT}"
-            ) from None
-        raise piece_failed(piece, exc) from exc
+        return CdfbenchError(f"lost the Dask scheduler {where}; {KEPT}")
+    if type(exc).__name__ == "KilledWorker":  # distributed's; it may not be installed
+        return CdfbenchError(
+            f"Dask workers died running one piece ({describe(piece)}) as often as the "
+            f"scheduler allows (distributed.scheduler.allowed-failures); {KEPT}"
+        )
+    return piece_failed(piece, exc)
 
 
 def _drive_pool(pairs, run, workers: Workers, on_piece):
-    submit_one, jobs = _submitter(workers)
+    """:func:`drive` on a pool: the answers are collected by done-callbacks into a queue,
+    each read once and in O(1) however many pieces are in flight."""
+    import queue
+    import time
+
+    submit_one, width, alive = _submitter(workers)
     results: list = [None] * len(pairs)
     waiting: dict[int, list] = {}  # pair -> the futures of its current request, in order
-    owner: dict = {}  # future -> pair
-    piece_of: dict = {}  # future -> the piece it computes
+    remaining: dict[int, int] = {}  # pair -> how many of those have not answered
+    owner: dict = {}  # future -> (pair, piece)
+    answered: queue.SimpleQueue = queue.SimpleQueue()
 
     def submit(index, asked):
-        futures = [submit_one(run, piece) for piece in asked]
-        waiting[index] = futures
-        owner.update((f, index) for f in futures)
-        piece_of.update(zip(futures, asked))
+        futures = []
+        for piece in asked:
+            try:
+                future = submit_one(run, piece)
+            except Exception as exc:  # a pool broken before its answers say so
+                raise _fault(exc, piece, workers) from None
+            owner[future] = (index, piece)
+            future.add_done_callback(answered.put)
+            futures.append(future)
+        waiting[index], remaining[index] = futures, len(futures)
 
     upcoming = iter(range(len(pairs)))
 
     def open_next():
         for index in upcoming:
             try:
-                submit(index, next(pairs[index]))
-                return
+                asked = next(pairs[index])
             except StopIteration as done:  # a pair with nothing to run
                 results[index] = done.value
+                continue
+            submit(index, asked)
+            return
 
     try:
-        for _ in range(PAIRS_PER_WORKER * jobs):
+        for _ in range(PAIRS_PER_WORKER * width):
             open_next()
+        idle_since = None
         while waiting:
-            if owner:
-                finished, _ = wait(list(owner), return_when=FIRST_COMPLETED)
-                for future in finished:
-                    index = owner.pop(future)
-                    _outcome(future, piece_of[future], workers)  # a fault stops it here
-                    on_piece(index)
-            for index, futures in list(waiting.items()):
-                if any(f in owner for f in futures):
-                    continue
-                del waiting[index]
-                for future in futures:
-                    del piece_of[future]
-                frames = [f.result() for f in futures]
-                try:
-                    submit(index, pairs[index].send(frames))
-                except StopIteration as done:
-                    results[index] = done.value
-                    open_next()
+            try:
+                future = answered.get(timeout=1.0)  # a second at most: Ctrl-C is heard
+            except queue.Empty:
+                if alive() > 0:
+                    idle_since = None
+                elif idle_since is None:
+                    idle_since = time.monotonic()
+                elif time.monotonic() - idle_since > NO_WORKERS_TIMEOUT:
+                    raise CdfbenchError(
+                        f"no Dask worker for {NO_WORKERS_TIMEOUT:g} s (their jobs ended?); {KEPT}"
+                    ) from None
+                continue
+            index, piece = owner.pop(future)
+            try:
+                future.result()
+            except BaseException as exc:
+                raise _fault(exc, piece, workers) from None
+            on_piece(index)
+            remaining[index] -= 1
+            if remaining[index]:
+                continue
+            futures = waiting.pop(index)
+            del remaining[index]
+            try:
+                asked = pairs[index].send([f.result() for f in futures])
+            except StopIteration as done:
+                results[index] = done.value
+                open_next()
+                continue
+            submit(index, asked)
     except BaseException:  # a piece raised, Ctrl-C: no worker goes on computing
         close_pools()
         raise

@@ -6,8 +6,8 @@ on the training scenes (seed ``train_seed``), the chosen one is written to
 evaluation scenes (seed ``eval_seed``, disjoint fields): the same (scene, start) pairs for
 every controller, so every comparison is paired. Runs go through the batched compiled paths
 where a controller has one (:func:`cdfbench.studies.basins.runs_batched`), else one at a
-time; the pieces run on ``jobs`` worker processes, the pairs' tunings side by side
-(:mod:`cdfbench.studies.piece_runner`). Each finished piece is stored under
+time; the pieces run on ``jobs`` workers (local processes or a Dask cluster), the pairs'
+tunings side by side (:mod:`cdfbench.studies.piece_runner`). Each finished piece is stored under
 ``results/study/parts/`` by a key of its scenes' content, the controller, its parameters,
 the cdfbench version and the code's fingerprint, so an interrupted study resumes and a
 changed one never mixes with old pieces. ``results/study/runs.csv`` holds
@@ -259,7 +259,6 @@ def shortest_path_spl(runs: pd.DataFrame) -> np.ndarray:
 
 
 @functools.cache
-@functools.cache
 def code_fingerprint() -> str:
     """A hash of the package's and the baselines' sources: a stored piece is reused only
     by the code that ran it (a version number does not change between commits). Taken once
@@ -317,9 +316,8 @@ def chunks(scenes: Sequence) -> list[list]:
 def joined(frames: Sequence[pd.DataFrame]) -> pd.DataFrame:
     """The runs of :func:`chunks`' pieces as one piece's: each chunk's ``field`` index
     moved on by the scenes before it."""
-    for k, frame in enumerate(frames):
-        frame["field"] += k * EVAL_CHUNK
-    return pd.concat(frames, ignore_index=True)
+    moved = [frame.assign(field=frame["field"] + k * EVAL_CHUNK) for k, frame in enumerate(frames)]
+    return pd.concat(moved, ignore_index=True)
 
 
 def run_piece(scenes, name, params, store: PartStore, *, fast=True, refresh=False,
@@ -372,17 +370,26 @@ def run_stored(pieces, store: PartStore, *, jobs: int | Workers = 1, refresh: bo
     from cdfbench.studies.piece_runner import Piece, run_pieces
 
     split = [chunks(piece.scenes) for piece in pieces]
-    pieces = [Piece(part, p.controller, p.params) for p, parts in zip(pieces, split)
-              for part in parts]  # fmt: skip
+    asked = [Piece(part, p.controller, p.params) for p, parts in zip(pieces, split)
+             for part in parts]  # fmt: skip
+    # the same content asked twice (robustness's tuned and default settings of a controller
+    # whose choice is its defaults) runs once
+    keys = [PartStore.key(p.scenes, p.controller, p.params, True) for p in asked]
+    unique: dict[str, Piece] = {}
+    for key, piece in zip(keys, asked):
+        unique.setdefault(key, piece)
+    order = {key: n for n, key in enumerate(unique)}
+    pieces = list(unique.values())
 
     run = functools.partial(stored_piece, store.directory, True, code=code_fingerprint(),
                             refresh=refresh,
                             also=tuple(s.directory for s in also))  # fmt: skip
     bar = tqdm(total=len(pieces), unit="piece", disable=not progress, file=sys.stderr)
     try:
-        done = iter(run_pieces(pieces, run, jobs=jobs, on_piece=bar.update))
+        frames = run_pieces(pieces, run, jobs=jobs, on_piece=bar.update)
     finally:
         bar.close()
+    done = iter(frames[order[key]] for key in keys)  # joined copies: each answer its own
     return [joined([next(done) for _ in parts]) for parts in split]
 
 

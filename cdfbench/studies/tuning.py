@@ -102,11 +102,13 @@ def plateau(summary) -> pd.Series:
 def widest(tied) -> pd.Series:
     """The rows of ``tied`` whose median clearance is within :data:`CLEARANCE_TOLERANCE` of
     the largest (decision V8: a margin 1e-16 or a twentieth of a per cent wider is no reason
-    to keep a parameter at an edge); all of them when no clearance is finite."""
+    to keep a parameter at an edge); all of them when no clearance is known (NaN)."""
     clearance = tied["median_clearance"]
     most = clearance.max()
-    if not np.isfinite(most):
+    if np.isnan(most):
         return pd.Series(True, index=tied.index)
+    if np.isinf(most):  # no obstacle ever in range: only those as wide
+        return clearance == most
     return clearance >= most - CLEARANCE_TOLERANCE * abs(most)
 
 
@@ -195,7 +197,8 @@ def why_kept(summary, kept: int, probe: int) -> str:
         p = b.get("time_p", math.nan)
         paired = f", paired across fields p = {p:.2g}" if p == p else ""
         return f"time {b['time_charged'] / fastest - 1:+.1%} over the plateau's best inward{paired}"
-    pair = summary[summary["config"].isin([kept, probe])]
-    if widest(pair).all():
-        return "a full tie inward: the earlier configuration kept"
+    tied = summary[on]
+    if widest(tied)[tied["config"] == probe].any():  # as wide as the choice, within V8
+        return ("a full tie inward: the choice kept on fewer parameters at an edge, or as "
+                "the earlier configuration")  # fmt: skip
     return f"median clearance {b['median_clearance'] - a['median_clearance']:+.3g} inward"
