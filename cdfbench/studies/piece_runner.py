@@ -288,7 +288,11 @@ def _submitter(workers: Workers) -> tuple[Callable, int, Callable[[], int]]:
         dask = _dask(workers.jobs, workers.scheduler)
 
         def alive() -> int:
-            return len(dask.client.nthreads())
+            try:
+                return len(dask.client.nthreads())
+            except Exception:  # the scheduler cannot be asked: it is gone
+                where = workers.scheduler or "of the local Dask cluster"
+                raise CdfbenchError(f"lost the Dask scheduler {where}; {KEPT}") from None
 
         return (lambda run, p: dask.executor.submit(_on_dask_worker, plugins, run, p),
                 max(workers.jobs, alive()), alive)  # fmt: skip
