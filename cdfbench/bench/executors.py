@@ -61,39 +61,48 @@ def run_dask(
     processes. A worker that dies takes its running cells with it; the scheduler runs them
     again elsewhere (``distributed.scheduler.allowed-failures``), so none is lost, and each
     future is read once, so none is written twice."""
+    client, cluster = start_dask(jobs, scheduler)
+    from dask.distributed import as_completed
+
+    try:
+        futures = [
+            client.submit(
+                _job,
+                run_cell,
+                cell,
+                traces_dir,
+                key=f"cdfbench-{cell.run_id}",
+                pure=False,
+                retries=DASK_RETRIES,
+            )
+            for cell in cells
+        ]
+        for future in as_completed(futures):
+            run_id, (row, path) = future.result()
+            yield run_id, row, path
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def start_dask(jobs: int, scheduler: str | None = None):
+    """(client, cluster): a client of the scheduler at ``scheduler`` (cluster None), or of a
+    new LocalCluster of ``jobs`` worker processes with a thread each, on which a task whose
+    worker died runs again up to :data:`DASK_RETRIES` times (an existing scheduler keeps its
+    own ``distributed.scheduler.allowed-failures``)."""
     try:
         import dask
-        from dask.distributed import Client, LocalCluster, as_completed
+        from dask.distributed import Client, LocalCluster
     except ImportError:
         raise CdfbenchError("the dask executor needs Dask: pip install -e '.[dask]'") from None
     with dask.config.set({"distributed.scheduler.allowed-failures": DASK_RETRIES}):
         if scheduler:
-            client, cluster = _connect(Client, scheduler), None
-        else:
-            cluster = LocalCluster(
-                n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None
-            )
-            client = Client(cluster)
-        try:
-            futures = [
-                client.submit(
-                    _job,
-                    run_cell,
-                    cell,
-                    traces_dir,
-                    key=f"cdfbench-{cell.run_id}",
-                    pure=False,
-                    retries=DASK_RETRIES,
-                )
-                for cell in cells
-            ]
-            for future in as_completed(futures):
-                run_id, (row, path) = future.result()
-                yield run_id, row, path
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            return _connect(Client, scheduler), None
+        cluster = LocalCluster(
+            n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        return Client(cluster), cluster
 
 
 def _connect(Client, address: str):

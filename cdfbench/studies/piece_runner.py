@@ -32,7 +32,6 @@ from cdfbench.exceptions import CdfbenchError, UnknownName
 
 PAIRS_PER_WORKER = 3  # open pairs per worker: enough queued pieces to keep each one busy
 EXECUTORS = ("serial", "processes", "dask")
-DASK_WORKER_DEATHS = 3  # a piece whose Dask worker died runs again, up to this often
 KEPT = "the finished pieces are stored, and the same command resumes"
 
 
@@ -196,28 +195,15 @@ class _Dask(NamedTuple):
 def _dask(jobs: int, scheduler: str | None) -> _Dask:
     """The command's one Dask client: a LocalCluster of ``jobs`` spawned worker processes
     with a thread each, or the scheduler at ``scheduler`` (its workers must see the store's
-    directory: ``docs/cluster.md``). On the LocalCluster a worker that dies has its pieces
-    run again, up to :data:`DASK_WORKER_DEATHS` times (an existing scheduler keeps its own
-    ``distributed.scheduler.allowed-failures``); a piece that raises is not retried (it is
-    deterministic: it would raise again)."""
+    directory: ``docs/cluster.md``). A worker that dies has its pieces run again
+    (:func:`cdfbench.bench.executors.start_dask`); a piece that raises is not retried (it
+    is deterministic: it would raise again)."""
     key = (jobs, scheduler)
     if key in _CLIENTS:
         return _CLIENTS[key]
-    try:
-        import dask
-        from dask.distributed import Client, LocalCluster
-    except ImportError:
-        raise CdfbenchError("the dask executor needs Dask: pip install -e '.[dask]'") from None
-    from cdfbench.bench.executors import _connect
+    from cdfbench.bench.executors import start_dask
 
-    with dask.config.set({"distributed.scheduler.allowed-failures": DASK_WORKER_DEATHS}):
-        if scheduler:
-            client, cluster = _connect(Client, scheduler), None
-        else:
-            cluster = LocalCluster(
-                n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None
-            )
-            client = Client(cluster)
+    client, cluster = start_dask(jobs, scheduler)
     _quiet_client_logs()
     _CLIENTS[key] = _Dask(client, client.get_executor(pure=False), cluster)
     return _CLIENTS[key]
