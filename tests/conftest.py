@@ -29,6 +29,18 @@ def pytest_addoption(parser):
     )  # fmt: skip
 
 
+def pytest_sessionstart(session):
+    """Compile the batched loop in a second process while the first tests run (none of
+    them batched): on a fresh clone it took 91-116 s alone, with one core idle. Off with
+    CDFBENCH_NO_WARM=1 (the mutation runner: most mutants' tests never run the loop)."""
+    import os
+
+    if not os.environ.get("CDFBENCH_NO_WARM"):
+        from cdfbench.studies.warm_cache import start_warming
+
+        start_warming(batched_loop=True)
+
+
 def pytest_collection_modifyitems(config, items):
     if config.getoption("--reverse-order"):
         items.reverse()

@@ -109,7 +109,7 @@ def test_an_existing_scheduler_with_a_worker_killed_mid_study_gives_the_serial_r
 
 
 def test_a_killed_local_worker_stops_the_study_and_the_same_command_resumes(
-    serial, tmp_path, capsys
+    serial, tmp_path, capfd
 ):
     def kill_a_worker():  # one of the command's pool's, not another test's process
         (pool,) = piece_runner._POOLS.values()
@@ -118,7 +118,7 @@ def test_a_killed_local_worker_stops_the_study_and_the_same_command_resumes(
     killer = WhenStored(tmp_path, 1, kill_a_worker)
     assert main([*ARGS, "--jobs", "2", "--out", str(tmp_path)]) == 2
     killer.join(timeout=5)
-    assert "a worker process died" in capsys.readouterr().err
+    assert "a worker process died" in capfd.readouterr().err
     before = stored(tmp_path)
     assert before and not (tmp_path / "results" / "study" / "runs.csv").exists()
     assert main([*ARGS, "--jobs", "2", "--out", str(tmp_path)]) == 0
@@ -128,7 +128,7 @@ def test_a_killed_local_worker_stops_the_study_and_the_same_command_resumes(
 
 
 def test_a_piece_that_raises_stops_the_study_with_one_message_and_it_resumes(
-    serial, tmp_path, capsys, monkeypatch
+    serial, tmp_path, capfd, monkeypatch
 ):
     calls = []
     run_scene = study.run_scene
@@ -141,7 +141,7 @@ def test_a_piece_that_raises_stops_the_study_with_one_message_and_it_resumes(
 
     monkeypatch.setattr(study, "run_scene", third_fails)
     assert main([*ARGS, "--jobs", "1", "--out", str(tmp_path)]) == 2
-    err = capsys.readouterr().err
+    err = capfd.readouterr().err
     assert err.count("cdfbench: error") == 1 and "error: a piece failed (qp_cdf {" in err
     assert "RuntimeError: a fault in the third scene" in err and "resumes" in err
     assert "Traceback" not in err
@@ -155,7 +155,7 @@ def test_a_piece_that_raises_stops_the_study_with_one_message_and_it_resumes(
 
 @pytest.mark.parametrize("lost", ["scheduler", "workers"])
 def test_a_scheduler_or_every_worker_gone_stops_the_study_with_one_message(
-    serial, tmp_path, capsys, monkeypatch, lost
+    serial, tmp_path, capfd, monkeypatch, lost
 ):
     """A scheduler killed mid-study, or its one worker (a batch job's walltime): one
     message, no traceback, and the study resumed elsewhere loses and doubles nothing."""
@@ -193,7 +193,7 @@ def test_a_scheduler_or_every_worker_gone_stops_the_study_with_one_message(
             if process is not None:
                 process.wait()
     assert code == 2
-    err = capsys.readouterr().err
+    err = capfd.readouterr().err
     said = f"lost the Dask scheduler {address}" if lost == "scheduler" else "no Dask worker for 2 s"
     assert said in err and err.count("cdfbench: error") == 1
     assert "Traceback" not in err  # the client's reconnection attempts are not printed
@@ -250,11 +250,24 @@ def test_a_task_that_raises_on_a_worker_names_where():
     assert "test_study_executors.py:" in str(raised.value)  # the worker's frame, not ours
 
 
-def test_an_unreachable_scheduler_is_one_message(tmp_path, capsys, monkeypatch):
+def test_an_unreachable_scheduler_is_one_message(tmp_path, capfd, monkeypatch):
     from cdfbench.bench import executors
 
     monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT", 1.0)
     assert main([*ARGS, "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path)]) == 2
-    err = capsys.readouterr().err
+    err = capfd.readouterr().err
     assert err.count("cdfbench: error: cannot reach the Dask scheduler") == 1
     assert "Traceback" not in err
+
+
+def test_a_pair_that_asks_for_nothing_finishes_on_a_pool():
+    """An empty request gets its empty answer at once, as in the serial path."""
+    from cdfbench.studies.piece_runner import drive, run_pieces
+
+    def asks_nothing_then_one():
+        first = yield []
+        second = yield [5]
+        return first, second
+
+    assert drive([asks_nothing_then_one()], fails_on_two, jobs=2) == [([], [5])]
+    assert run_pieces([], fails_on_two, jobs=2) == []

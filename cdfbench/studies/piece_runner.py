@@ -243,12 +243,17 @@ def close_pools() -> None:
             closers.append(functools.partial(dask.cluster.close, timeout=10))
     _POOLS.clear()
     _CLIENTS.clear()
-    for close in closers:
+    interrupted = None
+    for close in closers:  # every one, even past a second Ctrl-C, which is raised after
         try:
             close()
-        except Exception:  # noqa: S110 (a pool half gone: nothing left to stop)
+        except Exception:  # a pool half gone: nothing left to stop
             pass
+        except BaseException as exc:
+            interrupted = exc
     _restore_client_logs()
+    if interrupted is not None:
+        raise interrupted
 
 
 _POOLS: dict[tuple, ProcessPoolExecutor] = {}  # the command's process pools, by their keys
@@ -326,6 +331,10 @@ def _drive_pool(pairs, run, workers: Workers, on_piece):
     answered: queue.SimpleQueue = queue.SimpleQueue()
 
     def submit(index, asked):
+        """Send ``asked`` to the pool; a pair that asks for nothing is answered at once
+        (nothing would ever come back to wake the loop)."""
+        while not asked:
+            asked = pairs[index].send([])  # StopIteration: the caller's to handle
         futures = []
         for piece in asked:
             try:
@@ -342,11 +351,10 @@ def _drive_pool(pairs, run, workers: Workers, on_piece):
     def open_next():
         for index in upcoming:
             try:
-                asked = next(pairs[index])
+                submit(index, next(pairs[index]))
             except StopIteration as done:  # a pair with nothing to run
                 results[index] = done.value
                 continue
-            submit(index, asked)
             return
 
     try:
@@ -366,6 +374,7 @@ def _drive_pool(pairs, run, workers: Workers, on_piece):
                         f"no Dask worker for {NO_WORKERS_TIMEOUT:g} s (their jobs ended?); {KEPT}"
                     ) from None
                 continue
+            idle_since = None
             index, piece = owner.pop(future)
             try:
                 future.result()
@@ -378,12 +387,10 @@ def _drive_pool(pairs, run, workers: Workers, on_piece):
             futures = waiting.pop(index)
             del remaining[index]
             try:
-                asked = pairs[index].send([f.result() for f in futures])
+                submit(index, pairs[index].send([f.result() for f in futures]))
             except StopIteration as done:
                 results[index] = done.value
                 open_next()
-                continue
-            submit(index, asked)
     except BaseException:  # a piece raised, Ctrl-C: no worker goes on computing
         close_pools()
         raise

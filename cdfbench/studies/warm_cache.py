@@ -40,10 +40,30 @@ def _warm() -> None:
         return
 
 
-def start_warming():
-    """Start the warmer (a spawned daemon process) and return it; None if it cannot start."""
+def _warm_batched_loop() -> None:
+    """One batched rollout: the loop compiled into numba's cache under its lock."""
     try:
-        process = multiprocessing.get_context("spawn").Process(target=_warm, daemon=True)
+        import numpy as np
+
+        from cdfbench.bench.suites.random_obstacles import random_scenarios
+        from cdfbench.controllers import make_controller
+        from cdfbench.sim.batch import rollout_batch
+
+        scene = random_scenarios(0, n_fields=1, n_starts=1, systems=("single_integrator",))[0]
+        controller = make_controller("qp_cdf", scene, solver="cdf_exact")
+        rollout_batch(scene, np.asarray(scene.initial_states[:1], dtype=float), controller)
+    except Exception:  # a warmer that fails costs only the time it saves
+        return
+
+
+def start_warming(*, batched_loop: bool = False):
+    """Start the warmer (a spawned daemon process) and return it; None if it cannot start.
+    ``batched_loop``: warm the batched loop instead (the test suite's first tests run none,
+    so its compile overlaps them; the first batched test then waits on the compile lock of
+    :func:`cdfbench.sim.batch._first_compile` and loads it)."""
+    target = _warm_batched_loop if batched_loop else _warm
+    try:
+        process = multiprocessing.get_context("spawn").Process(target=target, daemon=True)
         process.start()
     except OSError:
         return None

@@ -73,6 +73,7 @@ def run_tests(mutant: dict | None, tests: list[str], files: list[str]) -> tuple[
             apply(dest, mutant)
         env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba"), "PYTHONPATH": str(dest)}
         env["COLUMNS"] = "250"  # pytest cuts its summary lines to the terminal width
+        env["CDFBENCH_NO_WARM"] = "1"  # no background compile beside the mutant's tests
         command = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
         start = time.perf_counter()
         try:
