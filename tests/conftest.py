@@ -35,7 +35,8 @@ def pytest_sessionstart(session):
     CDFBENCH_NO_WARM=1 (the mutation runner: most mutants' tests never run the loop)."""
     import os
 
-    if not os.environ.get("CDFBENCH_NO_WARM"):
+    # once, in the process that starts pytest-xdist's workers (or runs the tests itself)
+    if not os.environ.get("CDFBENCH_NO_WARM") and not os.environ.get("PYTEST_XDIST_WORKER"):
         from cdfbench.studies.warm_cache import start_warming
 
         start_warming(batched_loop=True)

@@ -74,7 +74,18 @@ def run_tests(mutant: dict | None, tests: list[str], files: list[str]) -> tuple[
         env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba"), "PYTHONPATH": str(dest)}
         env["COLUMNS"] = "250"  # pytest cuts its summary lines to the terminal width
         env["CDFBENCH_NO_WARM"] = "1"  # no background compile beside the mutant's tests
-        command = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
+        command = [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-x",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "-n",
+            "0",
+            *tests,
+        ]  # one process: the runner spreads the mutants itself
         start = time.perf_counter()
         try:
             done = subprocess.run(
