@@ -82,9 +82,12 @@ def assert_same_study(serial, out) -> None:
 
 
 def test_a_local_dask_cluster_gives_the_serial_runs(serial, tmp_path):
-    run_study(tmp_path, jobs=Workers(2, "dask"), **SCOPE)
+    """`study --executor dask --jobs 2`, and the API's Workers on a second cluster."""
+    assert main([*ARGS, "--executor", "dask", "--jobs", "2", "--out", str(tmp_path / "cli")]) == 0
+    assert_same_study(serial, tmp_path / "cli")
+    run_study(tmp_path / "api", jobs=Workers(2, "dask"), **SCOPE)
     close_pools()  # the command's end: its cluster closes
-    assert_same_study(serial, tmp_path)
+    assert_same_study(serial, tmp_path / "api")
 
 
 def test_an_existing_scheduler_with_a_worker_killed_mid_study_gives_the_serial_runs(
