@@ -1,4 +1,5 @@
-"""Run a study's pieces on local worker processes while each tuning decides what to run next.
+"""Run a study's pieces on workers (local processes or a Dask cluster) while each tuning
+decides what to run next.
 
 A study's unit of work is a piece: one controller with one parameter set on a list of
 scenes (:func:`cdfbench.studies.study.run_piece`). Each (system, controller) pair is a
@@ -28,10 +29,10 @@ from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from typing import NamedTuple
 
+from cdfbench.bench.executors import EXECUTORS
 from cdfbench.exceptions import CdfbenchError, UnknownName
 
 PAIRS_PER_WORKER = 3  # open pairs per worker: enough queued pieces to keep each one busy
-EXECUTORS = ("serial", "processes", "dask")
 KEPT = "the finished pieces are stored, and the same command resumes"
 
 
