@@ -228,7 +228,7 @@ def _workers(args):
     """The :class:`~cdfbench.studies.piece_runner.Workers` of :func:`_executor_options`."""
     from cdfbench.studies.piece_runner import Workers
 
-    return Workers(args.jobs, "dask" if args.scheduler else args.executor, args.scheduler)
+    return Workers(args.jobs, args.executor, args.scheduler)  # Workers.of: a scheduler is dask
 
 
 def _tuned_run_options(parser) -> None:

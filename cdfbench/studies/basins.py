@@ -301,10 +301,11 @@ class MapTask(NamedTuple):
     seed: int
 
 
-def _map(task: MapTask) -> pd.DataFrame:
-    """:func:`basin_map` of ``task``, its one-at-a-time starts in this process (a worker)."""
+def _map(task: MapTask, jobs: int | Workers = 1) -> pd.DataFrame:
+    """:func:`basin_map` of ``task``, its one-at-a-time starts on ``jobs`` (in this process
+    by default: a worker's, when the map is a task of the command's pool)."""
     return basin_map(task.scenario, task.controller, resolution=task.resolution,
-                     solver=task.solver, region=task.region, batched=task.batched,
+                     solver=task.solver, region=task.region, jobs=jobs, batched=task.batched,
                      headings=task.headings, seed=task.seed)  # fmt: skip
 
 
@@ -342,7 +343,7 @@ def write_basins(
     label = scenario.name + ("_random_heading" if car and headings == "random" else "")
     for other in set(CONTROLLERS) - set(names):  # a map redone without it: no stale CSV
         (out / "basins" / f"{label}_{other}.csv").unlink(missing_ok=True)
-    from cdfbench.studies.piece_runner import run_pieces
+    from cdfbench.studies.piece_runner import Workers, run_pieces
 
     resolution_of = {name: (resolutions or {}).get(name, resolution) for name in names}
     tasks = [
@@ -358,14 +359,10 @@ def write_basins(
         )  # fmt: skip
         for name in names
     ]
-    from cdfbench.studies.piece_runner import Workers
-
     if len(tasks) >= Workers.of(jobs).jobs:  # a map a task: every worker has one
         frames = run_pieces(tasks, _map, jobs=jobs)
     else:  # fewer maps than workers: one after another, their starts spread instead
-        frames = [basin_map(t.scenario, t.controller, resolution=t.resolution, solver=t.solver,
-                            region=t.region, jobs=jobs, batched=t.batched,
-                            headings=t.headings, seed=t.seed) for t in tasks]  # fmt: skip
+        frames = [_map(task, jobs) for task in tasks]
     maps = {}
     for name, frame in zip(names, frames):
         frame.to_csv(out / "basins" / f"{label}_{name}.csv", index=False)

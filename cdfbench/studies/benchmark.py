@@ -177,7 +177,7 @@ def run_benchmark(
         from cdfbench.studies.warm_cache import start_warming
 
         start_warming()
-    workers = Workers(jobs, "dask" if scheduler else executor, scheduler)
+    workers = Workers(jobs, executor, scheduler)  # a scheduler implies dask (Workers.of)
     clock = time.perf_counter()
 
     def phase(name: str) -> None:

@@ -283,8 +283,7 @@ def _submitter(workers: Workers) -> tuple[Callable, int, Callable[[], int]]:
             try:
                 return len(dask.client.nthreads())
             except Exception:  # the scheduler cannot be asked: it is gone
-                where = workers.scheduler or "of the local Dask cluster"
-                raise CdfbenchError(f"lost the Dask scheduler {where}; {KEPT}") from None
+                raise _lost_scheduler(workers) from None
 
         return (lambda run, p: dask.executor.submit(_on_dask_worker, plugins, run, p),
                 max(workers.jobs, alive()), alive)  # fmt: skip
@@ -300,6 +299,11 @@ def _submitter(workers: Workers) -> tuple[Callable, int, Callable[[], int]]:
 NO_WORKERS_TIMEOUT = 120.0  # s a Dask study waits with no worker before it stops
 
 
+def _lost_scheduler(workers: Workers) -> CdfbenchError:
+    where = workers.scheduler or "of the local Dask cluster"
+    return CdfbenchError(f"lost the Dask scheduler {where}; {KEPT}")
+
+
 def _fault(exc: BaseException, piece, workers: Workers) -> BaseException:
     """One message for what went wrong with ``piece`` (``exc``, from its future or from
     submitting it); Ctrl-C and other interrupts are passed on as they are."""
@@ -308,8 +312,7 @@ def _fault(exc: BaseException, piece, workers: Workers) -> BaseException:
     if isinstance(exc, BrokenProcessPool):
         return CdfbenchError(f"a worker process died while it ran a piece; {KEPT}")
     if isinstance(exc, CancelledError):  # Dask cancels every future when its scheduler goes
-        where = workers.scheduler or "of the local Dask cluster"
-        return CdfbenchError(f"lost the Dask scheduler {where}; {KEPT}")
+        return _lost_scheduler(workers)
     if type(exc).__name__ == "KilledWorker":  # distributed's; it may not be installed
         return CdfbenchError(
             f"Dask workers died running one piece ({describe(piece)}) as often as the "
