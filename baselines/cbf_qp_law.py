@@ -12,12 +12,15 @@ Obstacles come packed as rows ``[centre (n), r^2, r_s^2]``; the law as the float
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
+from cdfbench.model import batched
 from cdfbench.solvers.cbf_exact import (
     UNCONTROLLED,
+    cold_start,
     row_violation,
     solve_relaxed_qp,
     solve_small_qp,
@@ -214,3 +217,30 @@ def cbf_qp_step(x, law, obs, target, P, K, u_eq, lo, hi, code, damping, H, q, G,
     # the relaxed rows hold by their slacks
     violation = row_violation(G, h, w, 1, 0 if outcome == OPTIMAL else n_obs)
     return outcome, relaxation, violation, barrier_min, uncontrolled
+
+
+# the batched loop's record (cdfbench.model.batched): cbf_qp_step's arguments between x and
+# its work arrays
+CBFQPLaw = namedtuple("CBFQPLaw", "law obs target P K u_eq lo hi code damping")
+
+
+@njit(cache=True)
+def _batched_work(law, n, m):
+    """cbf_exact's arrays (H, q, G, h, w) and its warm start, per trajectory."""
+    rows = 1 + law.obs.shape[0] + 2 * m + 1  # CLF, CBFs, the box, delta >= 0
+    return (np.empty(m + 1), np.empty(m + 1), np.empty((rows, m + 1)), np.empty(rows),
+            np.empty(m + 1), cold_start())  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _batched_step(law, work, x, now, u):
+    H, q, G, h, w, warm = work
+    outcome, _, _, _, _ = cbf_qp_step(x, law.law, law.obs, law.target, law.P, law.K, law.u_eq,
+                                      law.lo, law.hi, law.code, law.damping, H, q, G, h, w,
+                                      warm, u)  # fmt: skip
+    if outcome == UNSOLVED:  # a relaxed QP over MAX_SOFT obstacles: the one-at-a-time path's
+        return batched.UNSOLVED
+    return batched.RELAXED if outcome == RELAXED else batched.SOLVED
+
+
+batched.register_law(CBFQPLaw, work=_batched_work, step=_batched_step)

@@ -17,6 +17,7 @@ from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover
 from cdfbench.controllers.heading import HeadingLaw
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.controllers.spec import ControllerSpec
+from cdfbench.exceptions import CdfbenchError
 from cdfbench.model.lqr import compute_lqr
 from cdfbench.model.systems import DubinsCar, SingleIntegrator
 from cdfbench.solvers.cbf_exact import (
@@ -158,6 +159,22 @@ class CBFQPNative(QPController):
             centres, r2, rs2 = spheres
             obs = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
             self._compiled = (self.law(), obs, self.target[:2].copy(), *self._small, self._warm)
+
+    def batched_law(self, scenario):
+        if not (self.solver == EXACT and self.fallback == "relaxed" and not self.strict):
+            raise CdfbenchError(
+                f"the batched path runs {self.name} with {EXACT} and the 'relaxed' "
+                "fallback (not strict) only"
+            )
+        box = (np.asarray(b, dtype=float).copy() for b in (scenario.u_min, scenario.u_max))
+        return law.NativeLaw(self.law(), np.ascontiguousarray(self._compiled[1]),
+                             self._compiled[2], np.ascontiguousarray(self.planar_lqr.K),
+                             self.planar_lqr.u_eq, *box)  # fmt: skip
+
+    def batched_drive(self, scenario):
+        from cdfbench.controllers.heading_law import heading_record
+
+        return heading_record(self.heading, scenario)  # its nominal's, filtered by the law
 
     def reference(self, x):
         return self._reference

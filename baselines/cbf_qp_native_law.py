@@ -11,11 +11,14 @@ Obstacles come packed as rows ``[centre (2), r^2, r_s^2]``; the law as the float
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
-from cdfbench.solvers.cbf_exact import row_violation, solve_relaxed_qp, solve_small_qp
+from cdfbench.model import batched
+from cdfbench.solvers.cbf_exact import cold_start, row_violation, solve_relaxed_qp, solve_small_qp
+from cdfbench.solvers.cdf_step import lqr_control
 
 NATIVE = 9  # the law's kind (the batched loop's numbering of every law)
 # the law vector: kind, gamma0, gamma1, the cost weights of a and omega, the bounds a_max
@@ -96,3 +99,44 @@ def native_step(x, v, reference, law, obs, target, H, q, G, h, w, warm, u):
         u[i] = min(max(w[i], -bounds[i]), bounds[i])
     violation = row_violation(G, h, w, 0, 0 if outcome == OPTIMAL else n_obs)
     return outcome, relaxation, violation, barrier_min, uncontrolled
+
+
+# the batched loop's record (cdfbench.model.batched): its nominal is the planar LQR (K,
+# u_eq, the scenario's box lo, hi) through the car's heading law; the filter then acts on
+# the drive's (v, omega), the speed a state of the trajectory
+NativeLaw = namedtuple("NativeLaw", "law obs target K u_eq lo hi")
+
+
+@njit(cache=True)
+def _batched_work(law, n, m):
+    """The speed state, the nominal (a, omega), the filtered (a, omega), H, q, G, h, w of its
+    2-variable QP and the warm start."""
+    rows = law.obs.shape[0] + 6
+    return (np.zeros(1), np.empty(2), np.empty(2), np.empty(2), np.empty(2),
+            np.empty((rows, 2)), np.empty(rows), np.empty(2), cold_start())  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _batched_step(law, work, x, now, u):
+    lqr_control(x, law.target, law.K, law.u_eq, law.lo, law.hi, u)
+    return batched.SOLVED
+
+
+@njit(cache=True, error_model="numpy")
+def _batched_vehicle(law, work, seen, command):
+    """As CBFQPNative.control: (a, omega) filtered, v integrated."""
+    speed, reference, filtered, H, q, G, h, w, warm = work
+    vector = law.law
+    reference[0] = vector[K_V] * (command[0] - speed[0])
+    reference[1] = command[1]
+    found = native_step(seen, speed[0], reference, vector, law.obs, law.target, H, q, G, h, w,
+                        warm, filtered)  # fmt: skip
+    if found[0] == UNSOLVED:  # over MAX_SOFT obstacles: the one-at-a-time path's
+        return batched.UNSOLVED
+    speed[0] = min(max(speed[0] + filtered[0] * vector[DT], 0.0), vector[V_MAX])
+    command[0], command[1] = speed[0], filtered[1]
+    return batched.RELAXED if found[0] == RELAXED else batched.SOLVED
+
+
+batched.register_law(NativeLaw, work=_batched_work, step=_batched_step,
+                     vehicle=_batched_vehicle)  # fmt: skip

@@ -23,7 +23,7 @@ import qpsolvers
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import NOMINAL_GAIN_RANGE, QPController
 from cdfbench.controllers.spec import ControllerSpec
-from cdfbench.exceptions import ControllerError, InfeasibleQP
+from cdfbench.exceptions import CdfbenchError, ControllerError, InfeasibleQP
 from cdfbench.model.systems import DoubleIntegrator
 from cdfbench.solvers.cbf_exact import (
     MAX_SOFT,
@@ -157,6 +157,23 @@ class CLFCBFQP(QPController):
 
     def reference(self, x):
         return self.lqr(x)
+
+    def batched_law(self, scenario):
+        from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays, system_code
+
+        if self.system.n_u > 2:
+            raise CdfbenchError(f"the batched {self.name} handles at most 2 inputs")
+        if self.fallback != "relaxed" or self.strict:
+            raise CdfbenchError(
+                f"the batched path runs {self.name} with the 'relaxed' fallback (not strict) only"
+            )
+        design = self.system
+        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))
+        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
+        return law.CBFQPLaw(self.law(), obs, self.target, self.P,
+                            np.ascontiguousarray(self.lqr.K), self.lqr.u_eq, self.u_min,
+                            self.u_max, int(system_code(design)),
+                            float(getattr(design, "damping", 0.0)))  # fmt: skip
 
     def compiled_law(self):
         if self.solver != EXACT or self._compiled is None:

@@ -26,6 +26,11 @@ class ClosedFormStep:
         args = (self.law, self.obs, self.target, self.K, self.lqr.u_eq, self.lo, self.hi)
         return closed_form_control, args
 
+    def batched_law(self, scenario):
+        from .closed_form_laws import ClosedFormLaw
+
+        return ClosedFormLaw(*self.compiled_law()[1])
+
     def control(self, t, x):
         n = self.system.n_x
         if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (n,):

@@ -10,10 +10,12 @@ float vector ``[kind, hand-over radius, bound, parameters...]``.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
+from cdfbench.model import batched
 from cdfbench.model.shortest_paths import TOUCH  # the visibility graph's slack, shared
 
 # law kinds (0-2 are QP-CDF, CLF-CBF-QP, grad rho; 6 is the HOCBF's in cdfbench.sim.batch)
@@ -225,3 +227,22 @@ def closed_form_control(x, law, obs, target, K, u_eq, lo, hi, out):
         for i in range(out.size):
             out[i] *= law[BOUND] / largest
     return mode
+
+
+# the batched loop's record (cdfbench.model.batched): closed_form_control's arguments
+# between x and out
+ClosedFormLaw = namedtuple("ClosedFormLaw", "law obs target K u_eq lo hi")
+
+
+@njit(cache=True)
+def _batched_work(law, n, m):
+    return np.zeros(0)  # a closed form keeps nothing between steps
+
+
+@njit(cache=True, error_model="numpy")
+def _batched_step(law, work, x, now, u):
+    closed_form_control(x, law.law, law.obs, law.target, law.K, law.u_eq, law.lo, law.hi, u)
+    return batched.SOLVED
+
+
+batched.register_law(ClosedFormLaw, work=_batched_work, step=_batched_step)

@@ -80,6 +80,15 @@ class DensityGradient(Controller):
             K = np.ascontiguousarray(self.lqr.K)
             self._compiled = (vector, obs, self.target, self.density.P, K, self.lqr.u_eq)
 
+    def batched_law(self, scenario):
+        from cdfbench.solvers.packed_scene import sphere_arrays
+
+        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, self.system.n_x)
+        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
+        vector = law.law_vector(self.k, self.alpha, self.goal_radius, self.u_bound)
+        return law.GradRhoLaw(vector, obs, self.target, self.density.P,
+                              np.ascontiguousarray(self.lqr.K), self.lqr.u_eq)  # fmt: skip
+
     def compiled_law(self):
         return None if self._compiled is None else (law.grad_rho_step, self._compiled)
 

@@ -11,9 +11,12 @@ float vector of :func:`law_vector`.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
+
+from cdfbench.model import batched
 
 GRAD_RHO = 2  # the law's kind (the batched loop's numbering of every law)
 KIND, K_GAIN, ALPHA, RADIUS, BOUND = range(5)  # the law vector's entries
@@ -101,3 +104,22 @@ def grad_rho_step(x, law, obs, target, P, K, u_eq, out):
         for i in range(out.size):
             out[i] *= law[BOUND] / largest
     return mode
+
+
+# the batched loop's record (cdfbench.model.batched): grad_rho_step's arguments between x
+# and out
+GradRhoLaw = namedtuple("GradRhoLaw", "law obs target P K u_eq")
+
+
+@njit(cache=True)
+def _batched_work(law, n, m):
+    return np.zeros(0)  # a closed form keeps nothing between steps
+
+
+@njit(cache=True, error_model="numpy")
+def _batched_step(law, work, x, now, u):
+    grad_rho_step(x, law.law, law.obs, law.target, law.P, law.K, law.u_eq, u)
+    return batched.SOLVED
+
+
+batched.register_law(GradRhoLaw, work=_batched_work, step=_batched_step)

@@ -44,7 +44,7 @@ from baselines.mpc_cbf_law import (
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.controllers.spec import ControllerSpec
-from cdfbench.exceptions import ControllerError, InfeasibleQP, ParameterError
+from cdfbench.exceptions import CdfbenchError, ControllerError, InfeasibleQP, ParameterError
 from cdfbench.model.obstacles import Ellipse, Sphere
 from cdfbench.model.systems import DoubleIntegrator, SingleIntegrator
 
@@ -207,6 +207,18 @@ class MPCCBF(QPController):
                                  self.relax_weight)  # fmt: skip
         self._work = make_work(self._model)
         self._handle = new_handle(self._model, self._work)
+
+    def batched_law(self, scenario):
+        from baselines.mpc_cbf_law import MPCCBFLaw
+
+        runs = self.solver == EXACT and self.fallback == "relaxed" and not self.strict
+        if not (runs and self._compiled_rows):
+            raise CdfbenchError(
+                f"the batched path runs MPC-CBF with {EXACT}, the 'relaxed' fallback (not "
+                "strict) and circle obstacles only"
+            )
+        return MPCCBFLaw(*self._model, float(self.eta), float(self.period), self.u_min,
+                         self.u_max)  # fmt: skip
 
     def reference(self, x):
         return self.lqr(x)

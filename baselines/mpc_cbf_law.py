@@ -19,6 +19,8 @@ import numpy as np
 from numba import njit, types
 from numba.experimental import structref
 
+from cdfbench.model import batched
+from cdfbench.solvers.cdf_step import lqr_control
 from cdfbench.solvers.dense_qp import (
     OPTIMAL,
     DenseQP,
@@ -348,3 +350,44 @@ def handle_solve_rows(handle, u):
 __all__ = ["FAILED", "INFEASIBLE", "MPCHandle", "MPCModel", "MPCWork", "SOLVED",
            "SOLVER_ERROR", "handle_solve_rows", "handle_step", "make_model", "make_work",
            "mpc_cbf_rows", "mpc_cbf_solve", "new_handle", "solve_rows", "violation"]  # fmt: skip
+
+
+# the batched loop's record (cdfbench.model.batched): the model's fields (it serves as the
+# model: numba's parallel loop cannot take a record nested in another), then the hand-over
+# radius (0: none), the control period and the input box of MPCCBF
+MPCCBFLaw = namedtuple("MPCCBFLaw", (*MPCModel._fields, "eta", "period", "lo", "hi"))
+
+
+@njit(cache=True)
+def _batched_work(law, n, m):
+    """The plan and scratch, the input held over a period, [next solve time, held or not]."""
+    return make_work(law), np.zeros(m), np.array([-np.inf, 0.0])
+
+
+@njit(cache=True, error_model="numpy")
+def _batched_step(law, work, x, now, u):
+    """As MPCCBF.control with mpc_exact: the LQR within eta, the held input within a period,
+    else a solve (its input clipped and held)."""
+    plan, held, clock = work
+    m = u.size
+    dist = 0.0
+    for i in range(x.size):
+        dist += (x[i] - law.target[i]) ** 2
+    if law.eta > 0.0 and math.sqrt(dist) <= law.eta:
+        lqr_control(x, law.target, law.K, law.u_eq, law.lo, law.hi, u)
+        return batched.SOLVED
+    if clock[1] > 0.0 and now < clock[0] - 1e-9:
+        for i in range(m):
+            u[i] = held[i]
+        return batched.SOLVED
+    outcome, _, _ = mpc_cbf_solve(x, law, plan, u)
+    if outcome != SOLVED and outcome != INFEASIBLE:
+        return batched.UNSOLVED  # the solver stopped short: the one-at-a-time path's
+    for i in range(m):
+        u[i] = min(max(u[i], law.lo[i]), law.hi[i])
+        held[i] = u[i]
+    clock[0], clock[1] = now + law.period, 1.0
+    return batched.RELAXED if outcome == INFEASIBLE else batched.SOLVED
+
+
+batched.register_law(MPCCBFLaw, work=_batched_work, step=_batched_step)

@@ -132,3 +132,17 @@ class Controller:
         control that :meth:`control` returns (the law the batched loop runs; ``perf`` times
         it in a compiled loop), else None."""
         return None
+
+    def batched_law(self, scenario):
+        """The record of this controller's law in the batched loop, once reset on
+        ``scenario`` (:mod:`cdfbench.model.batched`: a ``namedtuple`` registered with
+        ``register_law``), or None: it runs one start at a time. Raise
+        :class:`~cdfbench.exceptions.CdfbenchError` to say why a setting is not batched."""
+        return None
+
+    def batched_drive(self, scenario):
+        """The record of what turns the law's control into the plant's input (the car's
+        heading law); by default the plant applies it as it is."""
+        from cdfbench.controllers.heading_law import direct_record
+
+        return direct_record()

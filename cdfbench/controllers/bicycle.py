@@ -69,6 +69,11 @@ class BicycleLaw(HeadingLaw):
         self.wheelbase = scenario.system.wheelbase
         self.max_steer = scenario.system.max_steer
 
+    def batched_drive(self, scenario):
+        from cdfbench.controllers.heading_law import bicycle_record
+
+        return bicycle_record(self, scenario)
+
     def control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, StepInfo]:
         x = np.asarray(x, dtype=float)
         (v, omega), info = super().control(t, x[:3])

@@ -112,6 +112,14 @@ class HeadingLaw(Controller):
             v = self._guard(x, v)
         return np.array([v, omega]), _with_design_u(info, u)
 
+    def batched_law(self, scenario):
+        return self.inner.batched_law(scenario.design())
+
+    def batched_drive(self, scenario):
+        from cdfbench.controllers.heading_law import heading_record
+
+        return heading_record(self, scenario)
+
     def _guard(self, x: np.ndarray, v: float) -> float:
         """The largest speed <= v with c_k' >= -guard_gain c_k for every obstacle."""
         heading = np.array([math.cos(x[2]), math.sin(x[2]), 0.0])

@@ -27,7 +27,7 @@ import qpsolvers
 from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.qp_base import NOMINAL_GAIN_RANGE, QPController
 from cdfbench.controllers.spec import ControllerSpec
-from cdfbench.exceptions import ControllerError, InfeasibleQP, ParameterError
+from cdfbench.exceptions import CdfbenchError, ControllerError, InfeasibleQP, ParameterError
 from cdfbench.model.density import Density, compute_cdf_row_terms
 from cdfbench.model.obstacles import Sphere
 from cdfbench.model.systems import DoubleIntegrator
@@ -381,6 +381,15 @@ class QPCDF(QPController):
             fallback_used=True,
             message=f"infeasible, least slack {relaxation:.3g}",
         )
+
+    def batched_law(self, scenario):
+        from cdfbench.solvers.cdf_step import QPCDFLaw
+
+        if getattr(self, "fallback", None) != "relaxed":
+            raise CdfbenchError("the batched path runs QP-CDF with the 'relaxed' fallback only")
+        if self._kernel is None:
+            raise CdfbenchError("the batched path needs QP-CDF with nominal None or 'lqr'")
+        return QPCDFLaw(*self._kernel[:9])
 
     def compiled_law(self):
         if self._kernel is None or self.solver != cdf_exact.NAME:

@@ -7,9 +7,12 @@ from compiled rollout loops, so nothing here allocates: the caller passes the wo
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
 
+from cdfbench.model import batched
 from cdfbench.solvers.cdf_exact import INFEASIBLE, OPTIMAL, max_slack, solve_cdf_exact, violation
 from cdfbench.solvers.cdf_rows import cdf_rows
 
@@ -92,3 +95,23 @@ def qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active
     for i in range(m):
         u[i] = min(max(U[0, i], lo[i]), hi[i])
     return status, relaxation, viol
+
+
+# the batched loop's record (cdfbench.model.batched): qp_cdf_control's arguments between x
+# and its work arrays
+QPCDFLaw = namedtuple("QPCDFLaw", "prm obs target P K u_eq C lo hi")
+
+
+@njit(cache=True)
+def _batched_work(law, n, m):
+    return work_arrays(n, m)
+
+
+@njit(cache=True, error_model="numpy")
+def _batched_step(law, work, x, now, u):
+    status, _, _ = qp_cdf_control(x, law.prm, law.obs, law.target, law.P, law.K, law.u_eq,
+                                  law.C, law.lo, law.hi, work[0], work[1], work[2], u)  # fmt: skip
+    return batched.RELAXED if status == INFEASIBLE else batched.SOLVED
+
+
+batched.register_law(QPCDFLaw, work=_batched_work, step=_batched_step)

@@ -41,25 +41,40 @@ def _warm() -> None:
 
 
 def _warm_batched_loop() -> None:
-    """One batched rollout: the loop compiled into numba's cache under its lock."""
+    """One batched rollout of each built-in law (numba compiles a loop per law: decision
+    P12), each into numba's cache under its lock; the car-native CBF-QP on the car."""
     try:
         import numpy as np
 
         from cdfbench.bench.suites.random_obstacles import random_scenarios
         from cdfbench.controllers import make_controller
         from cdfbench.sim.batch import rollout_batch
+        from cdfbench.studies.defaults import default_solver
 
-        scene = random_scenarios(0, n_fields=1, n_starts=1, systems=("single_integrator",))[0]
-        controller = make_controller("qp_cdf", scene, solver="cdf_exact")
-        rollout_batch(scene, np.asarray(scene.initial_states[:1], dtype=float), controller)
+        for system, name in BATCHED_LAWS:
+            scene = random_scenarios(0, n_fields=1, n_starts=1, systems=(system,))[0]
+            solver = default_solver(name, True, scene)
+            controller = make_controller(name, scene, solver=solver)
+            rollout_batch(scene, np.asarray(scene.initial_states[:1], dtype=float), controller)
     except Exception:  # a warmer that fails costs only the time it saves
         return
 
 
+# one controller of each built-in law record, the most used first
+BATCHED_LAWS = (
+    ("single_integrator", "qp_cdf"),
+    ("single_integrator", "clf_cbf_qp"),
+    ("single_integrator", "nominal"),
+    ("single_integrator", "grad_rho"),
+    ("single_integrator", "mpc_cbf"),
+    ("dubins", "cbf_qp_native"),
+)
+
+
 def start_warming(*, batched_loop: bool = False):
     """Start the warmer (a spawned daemon process) and return it; None if it cannot start.
-    ``batched_loop``: warm the batched loop instead (the test suite's first tests run none,
-    so its compile overlaps them; the first batched test then waits on the compile lock of
+    ``batched_loop``: warm the batched loops instead (the test suite's first tests run none,
+    so their compile overlaps them; a batched test then waits on its law's compile lock of
     :func:`cdfbench.sim.batch._first_compile` and loads it)."""
     target = _warm_batched_loop if batched_loop else _warm
     try:

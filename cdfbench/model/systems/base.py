@@ -42,6 +42,12 @@ class ControlAffineSystem:
         goal's coordinates unless the goal also fixes a velocity (the double integrator)."""
         return self.goal_dims
 
+    def batched_plant(self, input_gain: float):
+        """The record of this system's compiled dynamics for the batched loop
+        (:mod:`cdfbench.model.batched`), the plant applying ``input_gain`` times the
+        input; None: runs one start at a time only."""
+        return None
+
     def spec(self) -> dict:
         """Name and parameters, as in a scenario file's [system] table."""
         return {"name": self.name}

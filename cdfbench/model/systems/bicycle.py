@@ -61,6 +61,14 @@ class KinematicBicycle(ControlAffineSystem):
         """The tightest turn's radius, L / tan(max_steer)."""
         return self.wheelbase / math.tan(self.max_steer)
 
+    def batched_plant(self, input_gain: float):
+        if type(self) is not KinematicBicycle:  # a subclass may change the dynamics
+            return None
+        from cdfbench.model.systems import plants
+
+        return plants.plant(plants.BICYCLE, input_gain, wheelbase=self.wheelbase,
+                            max_steer=self.max_steer)  # fmt: skip
+
     def spec(self):
         return {"name": self.name, "wheelbase": self.wheelbase, "max_steer": self.max_steer}
 

@@ -27,6 +27,13 @@ class DoubleIntegrator(ControlAffineSystem):
     def position_dims(self) -> tuple[int, ...]:
         return tuple(range(self.n))
 
+    def batched_plant(self, input_gain: float):
+        if type(self) is not DoubleIntegrator:  # a subclass may change the dynamics
+            return None
+        from cdfbench.model.systems import plants
+
+        return plants.plant(plants.DOUBLE_INTEGRATOR, input_gain)
+
     def spec(self):
         return {"name": self.name, "n": self.n}
 

@@ -27,6 +27,13 @@ class DubinsCar(ControlAffineSystem):
     def goal_dims(self):
         return (0, 1)
 
+    def batched_plant(self, input_gain: float):
+        if type(self) is not DubinsCar:  # a subclass may change the dynamics
+            return None
+        from cdfbench.model.systems import plants
+
+        return plants.plant(plants.CAR, input_gain)
+
     def f(self, x):
         return np.zeros(3)
 

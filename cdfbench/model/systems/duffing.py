@@ -17,6 +17,13 @@ class Duffing(ControlAffineSystem):
     def __init__(self, damping: float = 0.1):
         self.damping = float(damping)
 
+    def batched_plant(self, input_gain: float):
+        if type(self) is not Duffing:  # a subclass may change the dynamics
+            return None
+        from cdfbench.model.systems import plants
+
+        return plants.plant(plants.DUFFING, input_gain, damping=self.damping)
+
     def spec(self):
         return {"name": self.name, "damping": self.damping}
 

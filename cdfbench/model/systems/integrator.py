@@ -18,6 +18,13 @@ class SingleIntegrator(ControlAffineSystem):
             raise ValueError(f"single integrator dimension must be >= 1, got {n}")
         self.n_x = self.n_u = int(n)
 
+    def batched_plant(self, input_gain: float):
+        if type(self) is not SingleIntegrator:  # a subclass may change the dynamics
+            return None
+        from cdfbench.model.systems import plants
+
+        return plants.plant(plants.SINGLE_INTEGRATOR, input_gain)
+
     def spec(self):
         return {"name": self.name, "n": self.n_x}
 
