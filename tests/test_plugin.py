@@ -73,3 +73,29 @@ def test_the_plugin_joins_the_default_study_with_its_own_line(site):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split()[:2] == ["vortex", "#117733"]
+
+
+def test_the_plugin_runs_batched_as_one_at_a_time(site):
+    """Its compiled law, registered in its own module, runs in the batched loop, with the
+    outcomes of its control() one start at a time."""
+    code = ("import numpy as np\n"
+            "from cdfbench.bench.suites.random_obstacles import random_scenarios\n"
+            "from cdfbench.controllers import make_controller\n"
+            "from cdfbench.controllers.registry import load_entry_points\n"
+            "from cdfbench.sim.batch import rollout_batch\n"
+            "from cdfbench.sim.rollout import rollout\n"
+            "from cdfbench.studies.defaults import runs_batched\n"
+            "load_entry_points()\n"
+            "scene = random_scenarios(2, n_fields=1, n_starts=4)[0]\n"
+            "print(runs_batched('vortex', None, scene))\n"
+            "batch = rollout_batch(scene, scene.initial_states, make_controller('vortex', scene))\n"
+            "for i, x0 in enumerate(scene.initial_states):\n"
+            "    one = rollout(scene, make_controller('vortex', scene), x0)\n"
+            "    print(batch['status'][i] == one.status, batch['n_steps'][i] == len(one.t) - 1,\n"
+            "          np.array_equal(batch['final_state'][i], one.x[-1]))\n")  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.split("\n")
+    assert lines[0] == "True"
+    assert lines[1:5] == ["True True True"] * 4

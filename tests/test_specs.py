@@ -127,8 +127,15 @@ def test_a_batched_spec_needs_a_law_the_batched_path_has():
     class Retuned(PotentialField):  # the APF's own law, other defaults: batched as the APF
         spec = ControllerSpec(batched="any solver")
 
-    assert "no law for its control()" in " ".join(definition_problems(Replaced))
+    class Paired(Replaced):  # a law of its own beside its control(): batched as itself
+        def batched_law(self, scenario):
+            return super().batched_law(scenario)
+
+    assert "no batched_law() of its own beside its control()" in " ".join(
+        definition_problems(Replaced)
+    )
     assert definition_problems(Retuned) == []
+    assert definition_problems(Paired) == []
 
 
 def test_check_controller_runs_it_and_names_what_is_wrong():

@@ -185,8 +185,9 @@ def definition_problems(cls) -> list[str]:
         )
     if spec.batched is not None and not _has_a_batched_law(cls):
         found.append(
-            f"{cls.__name__}.spec.batched is {spec.batched!r}, but the batched path has no law "
-            "for its control() (sim/batch.py runs the built-ins' laws): leave it None"
+            f"{cls.__name__}.spec.batched is {spec.batched!r}, but {cls.__name__} has no "
+            "batched_law() of its own beside its control(): give it one "
+            "(docs/extending.md) or leave spec.batched None"
         )
     try:
         parameters = controller_defaults(cls)
@@ -196,13 +197,16 @@ def definition_problems(cls) -> list[str]:
 
 
 def _has_a_batched_law(cls) -> bool:
-    """Whether ``cls`` steers with a built-in's control() that the batched path runs (a
-    subclass that replaces control() would be batched as its parent, silently wrong)."""
-    for target in BUILTINS.values():
-        builtin = load_class(target)
-        if vars(builtin).get("spec", ControllerSpec()).batched and cls.control is builtin.control:
-            return True
-    return False
+    """Whether the class that gives ``cls`` its batched_law() also gives it its control()
+    or comes after it (a subclass that replaces control() under its parent's batched law
+    would be batched as its parent, silently wrong)."""
+    mro = cls.__mro__
+
+    def owner(method):
+        return next(k for k in mro if method in vars(k))
+
+    law_owner, control_owner = owner("batched_law"), owner("control")
+    return law_owner is not Controller and mro.index(law_owner) <= mro.index(control_owner)
 
 
 def check_controller(cls, scenario=None) -> None:

@@ -2,17 +2,65 @@
 obstacle's sensing ring turned along the circle, towards the side the target is on.
 
 The extension example of ``docs/extending.md``: the whole controller, its study ranges, its
-line in the figures and its family are this module; the package's entry point registers
-it. It runs one start at a time (the batched path has no law for it: ``spec.batched`` None).
+line in the figures, its family and its compiled law are this module; the package's entry
+point registers it. ``control()`` and the batched loop call the same compiled step
+(:func:`vortex_step`), which the law's record (:data:`VortexLaw`) and ``register_law``
+hand to the batched loop, so it runs batched like the built-ins.
 """
 
 from __future__ import annotations
 
+import math
+from collections import namedtuple
+
 import numpy as np
+from numba import njit
 
 from cdfbench import Controller, ControllerSpec, QPStatus, StepInfo
+from cdfbench.model.batched import SOLVED, register_law
 from cdfbench.model.obstacles import Sphere
 from cdfbench.model.systems import SingleIntegrator
+
+# the law as the batched loop takes it: the gains, the input bound, the target and one row
+# [centre x, centre y, radius, sensing radius] per obstacle
+VortexLaw = namedtuple("VortexLaw", "swirl push bound target obs")
+
+
+@njit(cache=True)
+def vortex_step(x, law, u):
+    """u = the vortex field's velocity at x, scaled so that max_i |u_i| = the bound."""
+    gx, gy = law.target[0] - x[0], law.target[1] - x[1]
+    reach = max(math.hypot(gx, gy), 1e-9)
+    u[0], u[1] = gx / reach, gy / reach
+    for o in range(law.obs.shape[0]):
+        ax, ay = x[0] - law.obs[o, 0], x[1] - law.obs[o, 1]
+        d = math.hypot(ax, ay)
+        radius, sensing = law.obs[o, 2], law.obs[o, 3]
+        if d >= sensing:
+            continue
+        weight = min(1.0, (sensing - d) / (sensing - radius))
+        nx, ny = ax / max(d, 1e-9), ay / max(d, 1e-9)
+        tx, ty = -ny, nx
+        if tx * gx + ty * gy < 0.0:  # turn towards the side the target is on
+            tx, ty = -tx, -ty
+        u[0] += weight * (law.swirl * tx + law.push * nx)
+        u[1] += weight * (law.swirl * ty + law.push * ny)
+    scale = law.bound / max(max(abs(u[0]), abs(u[1])), 1e-9)
+    u[0], u[1] = u[0] * scale, u[1] * scale
+
+
+@njit(cache=True)
+def _work(law, n, m):
+    return np.zeros(0)  # nothing kept between steps
+
+
+@njit(cache=True)
+def _step(law, work, x, now, u):
+    vortex_step(x, law, u)
+    return SOLVED
+
+
+register_law(VortexLaw, work=_work, step=_step)
 
 
 class Vortex(Controller):
@@ -24,6 +72,7 @@ class Vortex(Controller):
         dash=(0, (2, 2)),
         family="potential",
         in_study=True,
+        batched="any solver",  # batched_law() below
     )
 
     @classmethod
@@ -40,26 +89,17 @@ class Vortex(Controller):
         self.swirl, self.push = float(swirl), float(push)
 
     def reset(self, scenario) -> None:
-        self.target = np.asarray(scenario.target, float)
-        self.obstacles = [(ob.center, ob.radius, ob.sensing_radius)
-                          for ob in scenario.grown_obstacles]  # fmt: skip
-        self.bound = float(min(np.min(scenario.u_max), np.min(-np.asarray(scenario.u_min))))
+        rows = [[*ob.center, ob.radius, ob.sensing_radius] for ob in scenario.grown_obstacles]
+        bound = float(min(np.min(scenario.u_max), np.min(-np.asarray(scenario.u_min))))
+        self.law = VortexLaw(self.swirl, self.push, bound, np.asarray(scenario.target, float),
+                             np.asarray(rows, dtype=float).reshape(-1, 4))  # fmt: skip
+
+    def batched_law(self, scenario):
+        return self.law
 
     def control(self, t, x):
-        to_goal = self.target - x
-        u = to_goal / max(np.linalg.norm(to_goal), 1e-9)
-        for centre, radius, sensing in self.obstacles:
-            away = x - centre
-            d = np.linalg.norm(away)
-            if d >= sensing:
-                continue
-            weight = min(1.0, (sensing - d) / (sensing - radius))
-            normal = away / max(d, 1e-9)
-            tangent = np.array([-normal[1], normal[0]])
-            if tangent @ to_goal < 0:
-                tangent = -tangent
-            u = u + weight * (self.swirl * tangent + self.push * normal)
-        u = self.bound * u / max(np.max(np.abs(u)), 1e-9)
+        u = np.empty(2)
+        vortex_step(np.asarray(x, dtype=float), self.law, u)
         return u, StepInfo(QPStatus.NO_QP, mode="closed_form")
 
     def params(self) -> dict:
