@@ -5,8 +5,8 @@ small QP of :mod:`cdfbench.solvers.cbf_exact`, the relaxed QP when it has no sol
 ``control()`` of :class:`baselines.clf_cbf_qp.CLFCBFQP` (and of its two variants) and the
 batched loop (:mod:`cdfbench.sim.batch`) call the same :func:`cbf_qp_step`, so the two paths
 cannot drift apart, and one compiled call from Python costs what QP-CDF's does.
-Obstacles come packed as rows ``[centre (n), r^2, r_s^2]``; the law as the float vector
-``[kind, c, p, gamma, eta, relax_weight, theta]`` (:func:`law_vector`).
+The law comes as one record (:data:`CBFQPLaw`), obstacles in it packed as rows
+``[centre (n), r^2, r_s^2]``.
 """
 
 from __future__ import annotations
@@ -27,30 +27,32 @@ from cdfbench.solvers.cbf_exact import (
 )
 from cdfbench.solvers.packed_scene import SINGLE_INTEGRATOR
 
-CLF_CBF, HOCBF = 1, 6  # the law kinds (the batched loop's numbering of every law)
-# the law vector: its kind, the CLF rate c, the delta weight p, the (first) CBF gain, the
-# hand-over radius eta (0: none), the relaxed QP's slack weight, and the rotated variant's
-# theta_max (0: the plain row) or, for the HOCBF, its gamma2
-KIND, C_RATE, P_WEIGHT, GAMMA, ETA, RELAX_WEIGHT, THETA = range(7)
-GAMMA2 = THETA
+CLF_CBF, HOCBF = 1, 6  # the law kinds: CLF-CBF-QP's rows (and the rotated variant's), HOCBF's
 # what cbf_qp_step did: solved as posed; solved relaxed (the QP had no solution); the LQR
 # inside the hand-over radius; relaxed QP over MAX_SOFT rows, not solved here; x not finite
 OPTIMAL, RELAXED, LOCAL, UNSOLVED, NONFINITE = range(5)
-
-
-def law_vector(kind, c, p, gamma, eta, relax_weight, theta) -> np.ndarray:
-    """The packed law :func:`cbf_qp_step` reads."""
-    return np.array([kind, c, p, gamma, eta, relax_weight, theta], dtype=float)
+# the law as cbf_qp_step reads it (and the batched loop, cdfbench.model.batched): its kind,
+# the CLF rate c, the delta weight p, the (first) CBF gain, the HOCBF's gamma2 (0 for the
+# others), the hand-over radius eta (0: none), the relaxed QP's slack weight, the rotated
+# variant's theta_max (0: the plain CLF row); the obstacle rows, the target, V's P, the LQR
+# (K, u_eq), the input box, the system's code (packed_scene) and the model's damping
+CBFQPLaw = namedtuple(
+    "CBFQPLaw",
+    "kind c_rate p_weight gamma gamma2 eta relax_weight theta obs target P K u_eq lo hi code "
+    "damping",
+)
 
 
 @njit(cache=True, error_model="numpy")
-def clf_cbf_rows(x, target, P, K, u_eq, obs, c_rate, p_weight, gamma, code, damping, lo, hi,
-                 H, q, G, h):  # fmt: skip
+def clf_cbf_rows(x, law, H, q, G, h):
     """Fill the CLF-CBF-QP (H diagonal, q, G, h) at x, as baselines.clf_cbf_qp builds it.
 
     Returns:
         (smallest barrier value h_k(x), number of CBF rows with ||L_g h_k|| < UNCONTROLLED).
     """
+    target, P, K, u_eq, obs, lo, hi = law.target, law.P, law.K, law.u_eq, law.obs, law.lo, law.hi
+    code, damping, c_rate, gamma = law.code, law.damping, law.c_rate, law.gamma
+    p_weight = law.p_weight
     n, m = x.size, lo.size
     if code == SINGLE_INTEGRATOR:
         f = np.zeros(n)
@@ -99,10 +101,12 @@ def clf_cbf_rows(x, target, P, K, u_eq, obs, c_rate, p_weight, gamma, code, damp
 
 
 @njit(cache=True, error_model="numpy")
-def hocbf_rows(x, target, P, K, u_eq, obs, c_rate, p_weight, g1, g2, lo, hi, H, q, G, h):
+def hocbf_rows(x, law, H, q, G, h):
     """Fill the HOCBF QP (H diagonal, q, G, h) at x for the double integrator, as
     :meth:`HOCBF.build_qp` poses it, with the box and delta >= 0 as rows (cbf_exact's
     layout); obs rows [centre (m), r^2]. Returns (smallest h_k, uncontrolled rows)."""
+    target, P, K, u_eq, obs, lo, hi = law.target, law.P, law.K, law.u_eq, law.obs, law.lo, law.hi
+    c_rate, p_weight, g1, g2 = law.c_rate, law.p_weight, law.gamma, law.gamma2
     n, m = x.size, lo.size
     e = x - target
     grad_V = 2.0 * (P @ e)
@@ -171,16 +175,19 @@ def rotate_clf_row(x, obs, theta_max, G):
 
 
 @njit(cache=True, error_model="numpy")
-def cbf_qp_step(x, law, obs, target, P, K, u_eq, lo, hi, code, damping, H, q, G, h, w, warm, u):
+def cbf_qp_step(x, law, work, u):
     """u = the CBF-QP's control at x: the LQR clipped to the box within eta of the target,
     else the exact optimum of the QP (kind CLF_CBF: CLF-CBF-QP's rows, the CLF row turned
     when theta > 0; HOCBF: the HOCBF's), or of the relaxed QP on the CBF rows when it has
-    none, clipped to the box. H, q, G, h, w: cbf_exact's arrays; warm: its warm start.
+    none, clipped to the box. law: a :data:`CBFQPLaw`; work: cbf_exact's arrays (H, q, G,
+    h, w) and its warm start.
 
     Returns (what happened: OPTIMAL ... NONFINITE, the largest slack (0 unless RELAXED),
     the largest violation of the rows the returned w was solved under, the smallest barrier
     value, the uncontrolled CBF rows).
     """
+    H, q, G, h, w, warm = work
+    target, K, u_eq, lo, hi, obs = law.target, law.K, law.u_eq, law.lo, law.hi, law.obs
     m = lo.size
     for i in range(x.size):
         if not math.isfinite(x[i]):
@@ -188,27 +195,23 @@ def cbf_qp_step(x, law, obs, target, P, K, u_eq, lo, hi, code, damping, H, q, G,
     dist = 0.0
     for i in range(x.size):
         dist += (x[i] - target[i]) ** 2
-    if law[ETA] > 0.0 and math.sqrt(dist) <= law[ETA]:
+    if law.eta > 0.0 and math.sqrt(dist) <= law.eta:
         for i in range(m):
             v = u_eq[i]
             for k in range(x.size):
                 v -= K[i, k] * (x[k] - target[k])
             u[i] = min(max(v, lo[i]), hi[i])
         return LOCAL, 0.0, np.nan, np.nan, 0
-    if int(law[KIND]) == HOCBF:
-        barrier_min, uncontrolled = hocbf_rows(x, target, P, K, u_eq, obs, law[C_RATE],
-                                               law[P_WEIGHT], law[GAMMA], law[GAMMA2], lo, hi,
-                                               H, q, G, h)  # fmt: skip
+    if law.kind == HOCBF:
+        barrier_min, uncontrolled = hocbf_rows(x, law, H, q, G, h)
     else:
-        barrier_min, uncontrolled = clf_cbf_rows(x, target, P, K, u_eq, obs, law[C_RATE],
-                                                 law[P_WEIGHT], law[GAMMA], code, damping, lo,
-                                                 hi, H, q, G, h)  # fmt: skip
-        if law[THETA] > 0.0:
-            rotate_clf_row(x, obs, law[THETA], G)
+        barrier_min, uncontrolled = clf_cbf_rows(x, law, H, q, G, h)
+        if law.theta > 0.0:
+            rotate_clf_row(x, obs, law.theta, G)
     n_obs = obs.shape[0]
     outcome, relaxation = OPTIMAL, 0.0
     if not solve_small_qp(H, q, G, h, w, warm):
-        relaxation = solve_relaxed_qp(H, q, G, h, 1, n_obs, law[RELAX_WEIGHT], w)
+        relaxation = solve_relaxed_qp(H, q, G, h, 1, n_obs, law.relax_weight, w)
         if relaxation < 0.0:
             return UNSOLVED, 0.0, np.nan, barrier_min, uncontrolled
         outcome = RELAXED
@@ -217,11 +220,6 @@ def cbf_qp_step(x, law, obs, target, P, K, u_eq, lo, hi, code, damping, H, q, G,
     # the relaxed rows hold by their slacks
     violation = row_violation(G, h, w, 1, 0 if outcome == OPTIMAL else n_obs)
     return outcome, relaxation, violation, barrier_min, uncontrolled
-
-
-# the batched loop's record (cdfbench.model.batched): cbf_qp_step's arguments between x and
-# its work arrays
-CBFQPLaw = namedtuple("CBFQPLaw", "law obs target P K u_eq lo hi code damping")
 
 
 @njit(cache=True)
@@ -234,10 +232,7 @@ def _batched_work(law, n, m):
 
 @njit(cache=True, error_model="numpy")
 def _batched_step(law, work, x, now, u):
-    H, q, G, h, w, warm = work
-    outcome, _, _, _, _ = cbf_qp_step(x, law.law, law.obs, law.target, law.P, law.K, law.u_eq,
-                                      law.lo, law.hi, law.code, law.damping, H, q, G, h, w,
-                                      warm, u)  # fmt: skip
+    outcome, _, _, _, _ = cbf_qp_step(x, law, work, u)
     if outcome == UNSOLVED:  # a relaxed QP over MAX_SOFT obstacles: the one-at-a-time path's
         return batched.UNSOLVED
     return batched.RELAXED if outcome == RELAXED else batched.SOLVED

@@ -137,15 +137,9 @@ class CBFQPNative(QPController):
         self.u_min = np.array([-self.a_max, -self.omega_max])
         self.u_max = np.array([self.a_max, self.omega_max])
         self.reset_fallback_state()
-        self._compiled = None
+        self._law = None  # the compiled step's record, for circles with cbf_exact
         if self.solver == EXACT:
             self._reset_exact(scenario)
-
-    def law(self) -> np.ndarray:
-        """The packed law of :func:`baselines.cbf_qp_native_law.native_step`."""
-        return law.law_vector(self.gamma0, self.gamma1, self.weight_a, self.weight_omega,
-                              self.a_max, self.omega_max, self.v_max, self.dt, self.eta,
-                              self.relax_weight, self.k_v)  # fmt: skip
 
     def _reset_exact(self, scenario) -> None:
         from cdfbench.solvers.packed_scene import sphere_arrays
@@ -158,7 +152,16 @@ class CBFQPNative(QPController):
         if spheres is not None:  # else build_qp's rows, solved by cbf_exact (_dense_step)
             centres, r2, rs2 = spheres
             obs = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
-            self._compiled = (self.law(), obs, self.target[:2].copy(), *self._small, self._warm)
+            box = (np.asarray(b, dtype=float).copy() for b in (scenario.u_min, scenario.u_max))
+            self._law = law.NativeLaw(
+                gamma0=self.gamma0, gamma1=self.gamma1, weight_a=self.weight_a,
+                weight_omega=self.weight_omega, a_max=self.a_max, omega_max=self.omega_max,
+                v_max=self.v_max, dt=self.dt, eta=self.eta, relax_weight=self.relax_weight,
+                k_v=self.k_v, obs=obs, target=self.target[:2].copy(),
+                K=np.ascontiguousarray(self.planar_lqr.K), u_eq=self.planar_lqr.u_eq,
+                lo=next(box), hi=next(box),
+            )  # fmt: skip
+        self._work = (*self._small, self._warm)
 
     def batched_law(self, scenario):
         if not (self.solver == EXACT and self.fallback == "relaxed" and not self.strict):
@@ -166,10 +169,7 @@ class CBFQPNative(QPController):
                 f"the batched path runs {self.name} with {EXACT} and the 'relaxed' "
                 "fallback (not strict) only"
             )
-        box = (np.asarray(b, dtype=float).copy() for b in (scenario.u_min, scenario.u_max))
-        return law.NativeLaw(self.law(), np.ascontiguousarray(self._compiled[1]),
-                             self._compiled[2], np.ascontiguousarray(self.planar_lqr.K),
-                             self.planar_lqr.u_eq, *box)  # fmt: skip
+        return self._law
 
     def batched_drive(self, scenario):
         from cdfbench.controllers.heading_law import heading_record
@@ -212,7 +212,7 @@ class CBFQPNative(QPController):
         x = self.check_state(x, 3)
         (v_ref, omega_ref), _ = self.heading.control(t, x)
         self._reference = np.array([self.k_v * (v_ref - self.v), omega_ref])
-        if self._compiled is not None:
+        if self._law is not None:
             (a, omega), info = self._exact_step(t, x)
         elif self.solver == EXACT and np.linalg.norm(x[:2] - self.target) > self.eta:
             (a, omega), info = self._dense_step(t, x)
@@ -237,7 +237,7 @@ class CBFQPNative(QPController):
         u = np.empty(2)
         start = time.perf_counter_ns()
         status, relaxation, violation, barrier_min, uncontrolled = law.native_step(
-            x, self.v, self._reference, *self._compiled, u
+            x, self.v, self._reference, self._law, self._work, u
         )
         elapsed = (time.perf_counter_ns() - start) * 1e-9
         self._uncontrolled, self._barrier_min = uncontrolled, barrier_min

@@ -4,8 +4,8 @@ and the relaxed QP when they have no solution.
 
 ``control()`` of :class:`baselines.cbf_qp_native.CBFQPNative` with ``solver="cbf_exact"``
 and the batched loop (:mod:`cdfbench.sim.batch`) call the same :func:`native_step`.
-Obstacles come packed as rows ``[centre (2), r^2, r_s^2]``; the law as the float vector of
-:func:`law_vector`.
+The law comes as one record (:data:`NativeLaw`), obstacles in it packed as rows
+``[centre (2), r^2, r_s^2]``.
 """
 
 from __future__ import annotations
@@ -20,33 +20,32 @@ from cdfbench.model import batched
 from cdfbench.solvers.cbf_exact import cold_start, row_violation, solve_relaxed_qp, solve_small_qp
 from cdfbench.solvers.cdf_step import lqr_control
 
-NATIVE = 9  # the law's kind (the batched loop's numbering of every law)
-# the law vector: kind, gamma0, gamma1, the cost weights of a and omega, the bounds a_max
-# and omega_max, the speed limit v_max, the speed's integration step, the hand-over radius,
-# the relaxed QP's slack weight, the speed gain k_v of the nominal a_ref = k_v (v_ref - v)
-(KIND, GAMMA0, GAMMA1, WEIGHT_A, WEIGHT_OMEGA, A_MAX, OMEGA_MAX, V_MAX, DT, ETA, RELAX_WEIGHT,
- K_V) = range(12)  # fmt: skip
 OPTIMAL, RELAXED, LOCAL, UNSOLVED = range(4)  # what native_step did (cbf_qp_law's codes)
 UNCONTROLLED = 1e-9  # as CBFQPNative.build_qp: ||coefficient|| below this, the row cannot act
-
-
-def law_vector(gamma0, gamma1, weight_a, weight_omega, a_max, omega_max, v_max, dt, eta,
-               relax_weight, k_v) -> np.ndarray:  # fmt: skip
-    """The packed law :func:`native_step` reads."""
-    return np.array([NATIVE, gamma0, gamma1, weight_a, weight_omega, a_max, omega_max, v_max,
-                     dt, eta, relax_weight, k_v], dtype=float)  # fmt: skip
+# the law as native_step reads it (and the batched loop, cdfbench.model.batched): gamma0,
+# gamma1, the cost weights of a and omega, the bounds a_max and omega_max, the speed limit
+# v_max, the speed's integration step, the hand-over radius, the relaxed QP's slack weight,
+# the speed gain k_v of the nominal a_ref = k_v (v_ref - v), the obstacle rows and the
+# target; for the batched loop its nominal, the planar LQR (K, u_eq) clipped to the
+# scenario's box (lo, hi) and driven through the car's heading law, whose (v, omega) the
+# filter then acts on, the speed a state of the trajectory
+NativeLaw = namedtuple(
+    "NativeLaw",
+    "gamma0 gamma1 weight_a weight_omega a_max omega_max v_max dt eta relax_weight k_v obs "
+    "target K u_eq lo hi",
+)
 
 
 @njit(cache=True, error_model="numpy")
-def native_rows(x, v, reference, law, obs, H, q, G, h):
+def native_rows(x, v, reference, law, H, q, G, h):
     """Fill the QP of :meth:`CBFQPNative.build_qp` at the car state x and speed v (cost
     1/2 w^T diag(H) w + q^T w, rows G w <= h: one per obstacle, the two speed limits, the
     box). Returns (smallest barrier value, uncontrolled rows)."""
-    wa, wo = law[WEIGHT_A], law[WEIGHT_OMEGA]
+    wa, wo, obs = law.weight_a, law.weight_omega, law.obs
     H[0], H[1] = wa, wo
     q[0], q[1] = -wa * reference[0], -wo * reference[1]
     cos_t, sin_t = math.cos(x[2]), math.sin(x[2])
-    g0, g1 = law[GAMMA0], law[GAMMA1]
+    g0, g1 = law.gamma0, law.gamma1
     barrier_min, uncontrolled = np.inf, 0
     n_obs = obs.shape[0]
     for o in range(n_obs):
@@ -61,9 +60,9 @@ def native_rows(x, v, reference, law, obs, H, q, G, h):
         h[o] = 2.0 * v * v + (g0 + g1) * d_dot + g0 * g1 * d
         barrier_min = min(barrier_min, d)
     base = n_obs  # 0 <= v + a dt <= v_max, then the box on (a, omega)
-    G[base, 0], G[base, 1], h[base] = -1.0, 0.0, v / law[DT]
-    G[base + 1, 0], G[base + 1, 1], h[base + 1] = 1.0, 0.0, (law[V_MAX] - v) / law[DT]
-    for i, bound in ((0, law[A_MAX]), (1, law[OMEGA_MAX])):
+    G[base, 0], G[base, 1], h[base] = -1.0, 0.0, v / law.dt
+    G[base + 1, 0], G[base + 1, 1], h[base + 1] = 1.0, 0.0, (law.v_max - v) / law.dt
+    for i, bound in ((0, law.a_max), (1, law.omega_max)):
         row = base + 2 + 2 * i
         G[row, 0], G[row, 1], h[row] = 0.0, 0.0, bound
         G[row + 1, 0], G[row + 1, 1], h[row + 1] = 0.0, 0.0, bound
@@ -72,26 +71,28 @@ def native_rows(x, v, reference, law, obs, H, q, G, h):
 
 
 @njit(cache=True, error_model="numpy")
-def native_step(x, v, reference, law, obs, target, H, q, G, h, w, warm, u):
+def native_step(x, v, reference, law, work, u):
     """u = (a, omega): the nominal ``reference`` clipped to the box within eta of the target,
     else the exact optimum of the QP, or of the relaxed QP on the obstacle rows when it has
     none, clipped to the box.
 
     Returns (what happened: OPTIMAL, RELAXED, LOCAL or UNSOLVED (over MAX_SOFT obstacles,
     not solved here), the largest slack, the largest violation of the rows solved under,
-    the smallest barrier value, the uncontrolled rows).
+    the smallest barrier value, the uncontrolled rows). law: a :data:`NativeLaw`; work:
+    cbf_exact's arrays (H, q, G, h, w) and its warm start.
     """
-    bounds = (law[A_MAX], law[OMEGA_MAX])
-    dx, dy = x[0] - target[0], x[1] - target[1]
-    if math.sqrt(dx * dx + dy * dy) <= law[ETA]:  # the hand-over: the nominal itself
+    H, q, G, h, w, warm = work
+    bounds = (law.a_max, law.omega_max)
+    dx, dy = x[0] - law.target[0], x[1] - law.target[1]
+    if math.sqrt(dx * dx + dy * dy) <= law.eta:  # the hand-over: the nominal itself
         for i in range(2):
             u[i] = min(max(reference[i], -bounds[i]), bounds[i])
         return LOCAL, 0.0, np.nan, np.inf, 0
-    barrier_min, uncontrolled = native_rows(x, v, reference, law, obs, H, q, G, h)
-    n_obs = obs.shape[0]
+    barrier_min, uncontrolled = native_rows(x, v, reference, law, H, q, G, h)
+    n_obs = law.obs.shape[0]
     outcome, relaxation = OPTIMAL, 0.0
     if not solve_small_qp(H, q, G, h, w, warm):
-        relaxation = solve_relaxed_qp(H, q, G, h, 0, n_obs, law[RELAX_WEIGHT], w)
+        relaxation = solve_relaxed_qp(H, q, G, h, 0, n_obs, law.relax_weight, w)
         if relaxation < 0.0:
             return UNSOLVED, 0.0, np.nan, barrier_min, uncontrolled
         outcome = RELAXED
@@ -101,19 +102,13 @@ def native_step(x, v, reference, law, obs, target, H, q, G, h, w, warm, u):
     return outcome, relaxation, violation, barrier_min, uncontrolled
 
 
-# the batched loop's record (cdfbench.model.batched): its nominal is the planar LQR (K,
-# u_eq, the scenario's box lo, hi) through the car's heading law; the filter then acts on
-# the drive's (v, omega), the speed a state of the trajectory
-NativeLaw = namedtuple("NativeLaw", "law obs target K u_eq lo hi")
-
-
 @njit(cache=True)
 def _batched_work(law, n, m):
     """The speed state, the nominal (a, omega), the filtered (a, omega), H, q, G, h, w of its
     2-variable QP and the warm start."""
     rows = law.obs.shape[0] + 6
-    return (np.zeros(1), np.empty(2), np.empty(2), np.empty(2), np.empty(2),
-            np.empty((rows, 2)), np.empty(rows), np.empty(2), cold_start())  # fmt: skip
+    qp = (np.empty(2), np.empty(2), np.empty((rows, 2)), np.empty(rows), np.empty(2), cold_start())
+    return np.zeros(1), np.empty(2), np.empty(2), qp
 
 
 @njit(cache=True, error_model="numpy")
@@ -125,15 +120,13 @@ def _batched_step(law, work, x, now, u):
 @njit(cache=True, error_model="numpy")
 def _batched_vehicle(law, work, seen, command):
     """As CBFQPNative.control: (a, omega) filtered, v integrated."""
-    speed, reference, filtered, H, q, G, h, w, warm = work
-    vector = law.law
-    reference[0] = vector[K_V] * (command[0] - speed[0])
+    speed, reference, filtered, qp = work
+    reference[0] = law.k_v * (command[0] - speed[0])
     reference[1] = command[1]
-    found = native_step(seen, speed[0], reference, vector, law.obs, law.target, H, q, G, h, w,
-                        warm, filtered)  # fmt: skip
+    found = native_step(seen, speed[0], reference, law, qp, filtered)
     if found[0] == UNSOLVED:  # over MAX_SOFT obstacles: the one-at-a-time path's
         return batched.UNSOLVED
-    speed[0] = min(max(speed[0] + filtered[0] * vector[DT], 0.0), vector[V_MAX])
+    speed[0] = min(max(speed[0] + filtered[0] * law.dt, 0.0), law.v_max)
     command[0], command[1] = speed[0], filtered[1]
     return batched.RELAXED if found[0] == RELAXED else batched.SOLVED
 

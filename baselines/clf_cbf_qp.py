@@ -20,7 +20,14 @@ from dataclasses import replace
 import numpy as np
 import qpsolvers
 
-from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
+from cdfbench.controllers.base import (
+    QPStatus,
+    StepInfo,
+    bound_step,
+    check_number,
+    handover_radius,
+    is_plain_state,
+)
 from cdfbench.controllers.qp_base import NOMINAL_GAIN_RANGE, QPController
 from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import CdfbenchError, ControllerError, InfeasibleQP
@@ -119,16 +126,31 @@ class CLFCBFQP(QPController):
         if self.solver == EXACT:
             self._reset_exact(scenario)
 
-    def law(self) -> np.ndarray:
-        """The packed law of :func:`baselines.cbf_qp_law.cbf_qp_step` (a variant changes its
+    def law_parameters(self) -> dict:
+        """The parameters of :data:`baselines.cbf_qp_law.CBFQPLaw` (a variant changes its
         kind, or theta)."""
-        return law.law_vector(law.CLF_CBF, self.c, self.p, self.gamma, self.eta,
-                              self.relax_weight, 0.0)  # fmt: skip
+        return {"kind": law.CLF_CBF, "c_rate": self.c, "p_weight": self.p, "gamma": self.gamma,
+                "gamma2": 0.0, "eta": self.eta, "relax_weight": self.relax_weight,
+                "theta": 0.0}  # fmt: skip
+
+    def law_record(self, scenario):
+        """The :data:`baselines.cbf_qp_law.CBFQPLaw` on ``scenario`` (reset on it), or None
+        where the compiled rows do not serve (a system without a code, shapes not spheres)."""
+        from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays, system_code
+
+        code = system_code(self.system)
+        spheres = sphere_arrays(scenario.grown_obstacles, obstacle_width(self.system))
+        if code is None or spheres is None:
+            return None
+        centres, r2, rs2 = spheres
+        obs = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
+        return law.CBFQPLaw(**self.law_parameters(), obs=obs, target=self.target, P=self.P,
+                            K=np.ascontiguousarray(self.lqr.K), u_eq=self.lqr.u_eq,
+                            lo=self.u_min, hi=self.u_max, code=code,
+                            damping=float(getattr(self.system, "damping", 0.0)))  # fmt: skip
 
     def _reset_exact(self, scenario) -> None:
         """Work arrays for cbf_exact, and the compiled step if the system and shapes allow."""
-        from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays, system_code
-
         m, n_obs = self.n_u, len(scenario.grown_obstacles)
         if not self.solver_applies(EXACT, self.system):
             raise ControllerError(
@@ -144,41 +166,26 @@ class CLFCBFQP(QPController):
             np.empty(m + 1),
         )
         self._warm = cold_start()  # the last optimum's active set, tried first
-        code = system_code(self.system)
-        spheres = sphere_arrays(scenario.grown_obstacles, obstacle_width(self.system))
-        self._compiled = None  # the arguments of cbf_qp_step after x
-        if code is not None and spheres is not None:
-            centres, r2, rs2 = spheres
-            obs = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
-            damping = float(getattr(self.system, "damping", 0.0))
-            K = np.ascontiguousarray(self.lqr.K)
-            scene = (obs, self.target, self.P, K, self.lqr.u_eq, self.u_min, self.u_max)
-            self._compiled = (self.law(), *scene, code, damping, *self._small, self._warm)
+        self._law = self.law_record(scenario)  # the compiled step's, where it serves
+        self._bound = None  # the compiled step bound to it (controllers.base.bound_step)
+        self._work = (*self._small, self._warm)
 
     def reference(self, x):
         return self.lqr(x)
 
     def batched_law(self, scenario):
-        from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays, system_code
-
         if self.system.n_u > 2:
             raise CdfbenchError(f"the batched {self.name} handles at most 2 inputs")
         if self.fallback != "relaxed" or self.strict:
             raise CdfbenchError(
                 f"the batched path runs {self.name} with the 'relaxed' fallback (not strict) only"
             )
-        design = self.system
-        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, obstacle_width(design))
-        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
-        return law.CBFQPLaw(self.law(), obs, self.target, self.P,
-                            np.ascontiguousarray(self.lqr.K), self.lqr.u_eq, self.u_min,
-                            self.u_max, int(system_code(design)),
-                            float(getattr(design, "damping", 0.0)))  # fmt: skip
+        return self.law_record(scenario)
 
     def compiled_law(self):
-        if self.solver != EXACT or self._compiled is None:
+        if self.solver != EXACT or self._law is None:
             return None
-        return law.cbf_qp_step, self._compiled
+        return law.cbf_qp_step, (self._law, self._work)
 
     def build_qp(self, t, x):
         """Variables [u, delta]; rows: the CLF, then one CBF row per obstacle."""
@@ -207,7 +214,7 @@ class CLFCBFQP(QPController):
         return problem, np.arange(1, len(rows))
 
     def control(self, t, x):
-        if self.solver == EXACT and self._compiled is not None:
+        if self.solver == EXACT and self._law is not None:
             return self._compiled_step(t, x)
         x = self.check_state(x, self.system.n_x)
         if self.eta > 0 and np.linalg.norm(x - self.target) <= self.eta:
@@ -220,13 +227,15 @@ class CLFCBFQP(QPController):
     def _compiled_step(self, t, x):
         """The fast path: hand-over, rows, exact solve (and the relaxed QP) in one compiled
         call, the batched loop's (:func:`baselines.cbf_qp_law.cbf_qp_step`)."""
-        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (self.system.n_x,):
-            x = self.check_state(x, self.system.n_x)
+        if not is_plain_state(x, self.system.n_x):
+            x = np.ascontiguousarray(self.check_state(x, self.system.n_x))
         u = np.empty(self.n_u)
         start = time.perf_counter_ns()
-        status, relaxation, violation, barrier_min, uncontrolled = law.cbf_qp_step(
-            x, *self._compiled, u
-        )
+        if self._bound is None:  # the first step after reset binds the compiled step
+            self._bound, found = bound_step(law.cbf_qp_step, (self._law, self._work), x, u)
+        else:
+            found = self._bound(x, u)
+        status, relaxation, violation, barrier_min, uncontrolled = found
         elapsed = (time.perf_counter_ns() - start) * 1e-9  # rows and solve: one call
         record = {"uncontrolled_rows": uncontrolled, "barrier_min": barrier_min}
         if status in (law.OPTIMAL, law.RELAXED):

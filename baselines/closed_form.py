@@ -8,39 +8,53 @@ from typing import ClassVar
 
 import numpy as np
 
-from cdfbench.controllers.base import Controller, QPStatus, StepInfo, check_number, handover_radius
+from cdfbench.controllers.base import (
+    Controller,
+    QPStatus,
+    StepInfo,
+    bound_step,
+    check_number,
+    handover_radius,
+    is_plain_state,
+)
 from cdfbench.exceptions import ControllerError
 from cdfbench.model.lqr import compute_lqr
 from cdfbench.model.systems import SingleIntegrator
 from cdfbench.solvers.packed_scene import sphere_arrays
 
-from .closed_form_laws import MODES, NONFINITE, closed_form_control
+from .closed_form_laws import MODES, NONFINITE, ClosedFormLaw, closed_form_control
 
 
 class ClosedFormStep:
     """``control()`` and ``compiled_law()`` of a controller whose law is a
     :func:`~baselines.closed_form_laws.closed_form_control` kind, once its ``reset`` has set
-    ``law``, ``obs``, ``target``, ``K``, ``lqr``, ``lo``, ``hi`` and ``system``."""
+    ``law``, ``obs``, ``target``, ``K``, ``lqr``, ``lo``, ``hi`` and ``system`` and called
+    :meth:`pack`."""
+
+    def pack(self) -> None:
+        """The law's record, once ``reset`` has set what it reads."""
+        self._law = ClosedFormLaw(self.law, self.obs, self.target, self.K, self.lqr.u_eq,
+                                  self.lo, self.hi)  # fmt: skip
+        self._bound = None  # the compiled step bound to it (controllers.base.bound_step)
 
     def compiled_law(self):
-        args = (self.law, self.obs, self.target, self.K, self.lqr.u_eq, self.lo, self.hi)
-        return closed_form_control, args
+        return closed_form_control, (self._law,)
 
     def batched_law(self, scenario):
-        from .closed_form_laws import ClosedFormLaw
-
-        return ClosedFormLaw(*self.compiled_law()[1])
+        return self._law
 
     def control(self, t, x):
         n = self.system.n_x
-        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (n,):
-            x = np.asarray(x, dtype=float)
+        if not is_plain_state(x, n):
+            x = np.ascontiguousarray(x, dtype=float)
             if x.shape != (n,):
                 raise ControllerError(f"{self.name} got a state it cannot use: {x}")
         u = np.empty(self.system.n_u)
         start = time.perf_counter_ns()
-        mode = closed_form_control(x, self.law, self.obs, self.target, self.K, self.lqr.u_eq,
-                                   self.lo, self.hi, u)  # fmt: skip
+        if self._bound is None:  # the first step after reset binds the compiled step
+            self._bound, mode = bound_step(closed_form_control, (self._law,), x, u)
+        else:
+            mode = self._bound(x, u)
         elapsed = (time.perf_counter_ns() - start) * 1e-9
         if mode == NONFINITE:
             raise ControllerError(f"{self.name} got a state it cannot use: {x}")
@@ -97,14 +111,14 @@ class ClosedFormController(ClosedFormStep, Controller):
         self.lo, self.hi = np.asarray(scenario.u_min, float), np.asarray(scenario.u_max, float)
         head = [float(self.kind), self.goal_radius, self.u_bound]
         self.law = np.array(head + list(self.law_parameters(scenario)), dtype=float)
+        self.pack()
 
     def control_many(self, X) -> np.ndarray:
         """:meth:`control` at every row of X (the diagnosis maps the law over a grid)."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         U = np.empty((X.shape[0], self.system.n_u))
         for i, x in enumerate(X):
-            mode = closed_form_control(x, self.law, self.obs, self.target, self.K,
-                                       self.lqr.u_eq, self.lo, self.hi, U[i])  # fmt: skip
+            mode = closed_form_control(x, self._law, U[i])
             if mode == NONFINITE:
                 U[i] = np.nan
         return U

@@ -174,14 +174,23 @@ def navigation_value(x, law, obs, target):
     return gamma / (gamma**kappa + beta) ** (1.0 / kappa)
 
 
+# a closed-form law as closed_form_control reads it (and the batched loop,
+# cdfbench.model.batched): the law's vector (its kind, hand-over radius, bound, then the
+# kind's parameters: the planner's nodes make it as long as the scene needs), the obstacle
+# rows [centre, r^2, r_s^2], the target, the LQR (K, u_eq) and the input box
+ClosedFormLaw = namedtuple("ClosedFormLaw", "law obs target K u_eq lo hi")
+
+
 @njit(cache=True, error_model="numpy")
-def closed_form_control(x, law, obs, target, K, u_eq, lo, hi, out):
+def closed_form_control(x, record, out):
     """The control of a closed-form law at x: the LQR within the hand-over radius, the
     law elsewhere; then rescaled so that max_i |u_i| <= the bound, direction kept (as
     grad rho), except the nominal, which is the LQR clipped to the box [lo, hi].
 
     Returns CLOSED_FORM, LOCAL (the LQR within the radius; never for the nominal), or
-    NONFINITE (x not finite: nothing done)."""
+    NONFINITE (x not finite: nothing done). record: a :data:`ClosedFormLaw`."""
+    law, obs, target, K, u_eq = record.law, record.obs, record.target, record.K, record.u_eq
+    lo, hi = record.lo, record.hi
     kind = int(law[KIND])
     n = x.size
     for i in range(n):
@@ -229,11 +238,6 @@ def closed_form_control(x, law, obs, target, K, u_eq, lo, hi, out):
     return mode
 
 
-# the batched loop's record (cdfbench.model.batched): closed_form_control's arguments
-# between x and out
-ClosedFormLaw = namedtuple("ClosedFormLaw", "law obs target K u_eq lo hi")
-
-
 @njit(cache=True)
 def _batched_work(law, n, m):
     return np.zeros(0)  # a closed form keeps nothing between steps
@@ -241,7 +245,7 @@ def _batched_work(law, n, m):
 
 @njit(cache=True, error_model="numpy")
 def _batched_step(law, work, x, now, u):
-    closed_form_control(x, law.law, law.obs, law.target, law.K, law.u_eq, law.lo, law.hi, u)
+    closed_form_control(x, law, u)
     return batched.SOLVED
 
 

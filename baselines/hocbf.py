@@ -81,9 +81,9 @@ class HOCBF(CLFCBFQP):
                 raise ControllerError(f"{self.name} takes circles on the position only, got {ob!r}")
         super().reset(scenario)
 
-    def law(self) -> np.ndarray:
-        return cbf_qp_law.law_vector(cbf_qp_law.HOCBF, self.c, self.p, self.gamma1, self.eta,
-                                     self.relax_weight, self.gamma2)  # fmt: skip
+    def law_parameters(self) -> dict:
+        return {**super().law_parameters(), "kind": cbf_qp_law.HOCBF, "gamma": self.gamma1,
+                "gamma2": self.gamma2}  # fmt: skip
 
     def build_qp(self, t, x):
         """Variables [u, delta]; rows: the CLF, then one HOCBF row per obstacle."""

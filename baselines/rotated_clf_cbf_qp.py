@@ -32,7 +32,6 @@ from cdfbench.exceptions import ControllerError, ParameterError
 from cdfbench.model.systems import SingleIntegrator
 from cdfbench.solvers.packed_scene import sphere_arrays
 
-from . import cbf_qp_law
 from .cbf_qp_law import rotate_clf_row
 from .clf_cbf_qp import CLFCBFQP
 
@@ -81,10 +80,8 @@ class RotatedCLFCBFQP(CLFCBFQP):
         self.rings = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
         super().reset(scenario)
 
-    def law(self) -> np.ndarray:
-        found = super().law()
-        found[cbf_qp_law.THETA] = self.theta_max
-        return found
+    def law_parameters(self) -> dict:
+        return {**super().law_parameters(), "theta": self.theta_max}
 
     def build_qp(self, t, x):
         problem, relaxable = super().build_qp(t, x)

@@ -96,9 +96,9 @@ def test_cbf_exact_equals_quadprog(case, rows, rng):
     exact, reference = CLFCBFQP("cbf_exact"), CLFCBFQP("quadprog")
     exact.reset(scenario)
     reference.reset(scenario)
-    assert exact._compiled is not None
+    assert exact._law is not None
     if rows != "compiled":
-        exact._compiled = None
+        exact._law = None
     optimal = 0
     for x in safe_states(scenario, rng, 40, np.array(lo), np.array(hi)):
         u, info = exact.control(0.0, x)

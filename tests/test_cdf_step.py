@@ -22,9 +22,9 @@ def controllers(case, solver, **extra):
 def assert_rows_agree(ctrl, fast, x, rtol=1e-10, atol=1e-12):
     """The compiled rows (``fast``) and the general ones at x: the same active rows and
     values; returns the active flags."""
-    ctrl._fast = fast
+    ctrl._law = fast
     A1, b1, act1 = ctrl.compute_rows(x)
-    ctrl._fast = None
+    ctrl._law = None
     A2, b2, act2 = ctrl.compute_rows(x)
     assert np.array_equal(act1, act2), (x, act1, act2)
     assert np.allclose(A1, A2, rtol=rtol, atol=atol)
@@ -35,8 +35,8 @@ def assert_rows_agree(ctrl, fast, x, rtol=1e-10, atol=1e-12):
 @pytest.mark.parametrize("case", CASES)
 def test_compiled_rows_equal_general_rows(case, rng):
     scenario, ctrl = controllers(case, "cdf_exact")
-    assert ctrl._fast is not None
-    fast = ctrl._fast
+    assert ctrl._law is not None
+    fast = ctrl._law
     for x in random_states(ctrl, scenario, rng, 40):
         assert_rows_agree(ctrl, fast, x)
 
@@ -44,7 +44,7 @@ def test_compiled_rows_equal_general_rows(case, rng):
 def general_path(case, **extra):
     """A cdf_exact QP-CDF that takes the general rows and step (_exact_step_general)."""
     scenario, ctrl = controllers(case, "cdf_exact", **extra)
-    ctrl._fast = ctrl._kernel = None
+    ctrl._law, ctrl._whole_step = None, False
     return scenario, ctrl
 
 
@@ -87,7 +87,7 @@ def compare_with_quadprog(ctrl, reference, states, other=None):
 def test_exact_controller_matches_quadprog(case, rng, monkeypatch):
     """The compiled step, the general exact step on the same scene, and quadprog."""
     scenario, exact = controllers(case, "cdf_exact")
-    assert exact._kernel is not None
+    assert exact._whole_step
     _, reference = controllers(case, "quadprog")
     _, general = general_path(case)
     calls = spy_general_steps(monkeypatch)
@@ -101,7 +101,7 @@ def test_exact_controller_matches_quadprog(case, rng, monkeypatch):
 def test_general_exact_path_matches_quadprog(case, rng, monkeypatch):
     """Ellipses, a user system and a callable nominal: only the general path serves them."""
     scenario, exact = controllers(case, "cdf_exact")
-    assert exact._kernel is None
+    assert not exact._whole_step
     _, reference = controllers(case, "quadprog")
     calls = spy_general_steps(monkeypatch)
     states = random_states(exact, scenario, rng, 60)
@@ -152,7 +152,7 @@ def test_fast_path_refuses_non_finite_states():
     from cdfbench.exceptions import ControllerError
 
     scenario, ctrl = controllers("duffing", "cdf_exact")
-    assert ctrl._kernel is not None
+    assert ctrl._whole_step
     for bad in ([np.nan, 0.0], [np.inf, 1.0], [0.0, 1e200]):
         with pytest.raises(ControllerError, match="cannot use"):
             ctrl.control(0.0, np.array(bad))
@@ -178,7 +178,7 @@ def test_inactive_rows_do_not_read_what_the_work_arrays_held():
     )
     ctrl = QPCDF("cdf_exact")
     ctrl.reset(scene)
-    work, vec, active = ctrl._kernel[9:12]
+    work, vec, active = ctrl._work
     work[:], vec[:] = np.nan, np.nan
     u, info = ctrl.control(0.0, np.array([-0.9, 0.1]))
     assert info.qp_status == QPStatus.OPTIMAL and not active.any()
@@ -190,7 +190,7 @@ def test_compiled_rows_equal_general_rows_at_the_boundaries(case, rng):
     """States within 1e-4 of an obstacle's surface or of its sensing ring's edge, inside
     and outside: the same active rows and values (z_j may cross the surface)."""
     scenario, ctrl = controllers(case, "cdf_exact")
-    fast = ctrl._fast
+    fast = ctrl._law
     n = scenario.system.n_x
     checked = inside = 0
     for ob in scenario.obstacles:
@@ -198,9 +198,9 @@ def test_compiled_rows_equal_general_rows_at_the_boundaries(case, rng):
             for offset in (-1e-4, -1e-7, 1e-7, 1e-4):
                 direction = rng.normal(size=n)
                 x = ob.center + (radius + offset) * direction / np.linalg.norm(direction)
-                ctrl._fast = fast
+                ctrl._law = fast
                 A1, b1, act1 = ctrl.compute_rows(x)
-                ctrl._fast = None
+                ctrl._law = None
                 A2, b2, act2 = ctrl.compute_rows(x)
                 assert np.array_equal(act1, act2), (x, act1, act2)
                 assert np.allclose(A1[act1], A2[act2], rtol=1e-8, atol=1e-10)
@@ -215,7 +215,7 @@ def test_compiled_step_uses_the_margin(case, rng):
     """s_min = beta / 2 narrows the coupling to beta - s_min: the compiled step's optimum is
     quadprog's on that QP (the default s_min, 1e-10, is below every tolerance)."""
     scenario, exact = controllers(case, "cdf_exact", s_min=5e-4)
-    assert exact._kernel is not None
+    assert exact._whole_step
     _, reference = controllers(case, "quadprog", s_min=5e-4)
     compared, _ = compare_with_quadprog(exact, reference, random_states(exact, scenario, rng, 60))
     assert compared >= 20
@@ -226,7 +226,7 @@ def test_compiled_rows_equal_general_rows_near_the_rings_outer_edge(case, rng):
     """Within 0.01 (squared units) of the sensing ring's outer edge the bump is nearly flat
     but not quite (the Duffing ring is 0.24 wide: the gradient there is ~1e-7)."""
     scenario, ctrl = controllers(case, "cdf_exact")
-    fast = ctrl._fast
+    fast = ctrl._law
     ob = scenario.obstacles[0]
     n = scenario.system.n_x
     for gap in (0.002, 0.005, 0.008, 0.0099):

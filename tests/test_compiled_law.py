@@ -56,3 +56,25 @@ def test_the_like_with_like_table_has_every_controller_and_its_ways():
     assert ("planner", 2, 2) in sizes and ("planner", 3, 1) not in sizes  # planar only
     assert {("grad_rho", n, k) for n in (2, 3) for k in (1, 2)} <= set(sizes)
     assert sizes[("mpc_cbf", 3, 2)][1] and not sizes[("qp_cdf", 3, 2)][1]  # control(), compiled
+
+
+@pytest.mark.parametrize("name", ["qp_cdf", "clf_cbf_qp", "apf"])
+def test_control_takes_any_array_layout_through_its_bound_step(name):
+    """control() calls the compiled step's entry point once bound (controllers.base
+    .bound_step), which reads x as float64 and C-contiguous: a strided view, a list or
+    integers give the control of the same state as a plain array."""
+    scenario = random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
+    solver = default_solver(name, True, scenario)
+    plain, other = (make_controller(name, scenario, solver=solver) for _ in range(2))
+    plain.reset(scenario)
+    other.reset(scenario)
+    other.control(0.0, np.array(scenario.initial_states[0], dtype=float))  # binds: C layout
+    plain.control(0.0, np.array(scenario.initial_states[0], dtype=float))
+    for x in [*free_states(scenario, 10, seed=5), np.array([1.0, -1.0])]:
+        strided = np.repeat(x, 2)[::2]
+        assert not strided.flags.c_contiguous
+        expected, _ = plain.control(0.0, x.copy())
+        given = [strided, list(x)] + ([x.astype(int)] if np.all(x == x.astype(int)) else [])
+        for state in given:
+            u, _ = other.control(0.0, state)
+            assert np.array_equal(u, expected), (name, state)

@@ -65,8 +65,8 @@ def test_qp_cdf_compiled_rows_match_the_general_rows(name):
     )
     aware = name == "qp_cdf"
     assert qp.obstacle_function == ("velocity_aware" if aware else "position")
-    assert bool(qp._kernel[0][-1] == 1.7) is aware  # GAMMA_C: the compiled rows' switch
-    assert qp._kernel is not None  # the compiled path serves the double integrator
+    assert bool(qp._law.gamma_c == 1.7) is aware  # gamma_c: the compiled rows' switch
+    assert qp._whole_step  # the compiled path serves the double integrator
     for x in free_states(scene, 100):
         A, b, active = qp.compute_rows(x)
         for j, z in enumerate(np.vstack([x, x + qp.eps * np.eye(4)])):

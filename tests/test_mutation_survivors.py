@@ -19,7 +19,7 @@ def general_duffing(**params):
     scenario = duffing_scenario()
     ctrl = QPCDF("cdf_exact", **{**scenario.controllers.get("qp_cdf", {}), **params})
     ctrl.reset(scenario)
-    ctrl._fast = ctrl._kernel = None  # the general exact step
+    ctrl._law, ctrl._whole_step = None, False  # the general exact step
     return scenario, ctrl
 
 

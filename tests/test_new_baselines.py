@@ -322,7 +322,7 @@ def test_native_car_cbf_qp_exact_equals_quadprog_at_random_states_and_speeds():
     dense = make_controller("cbf_qp_native", scenario, solver="cbf_exact", **gains)
     for controller in (exact, piqp, dense):
         controller.reset(scenario)
-    dense._compiled = None  # build_qp's rows into cbf_exact: the path for other shapes
+    dense._law = None  # build_qp's rows into cbf_exact: the path for other shapes
     rng = np.random.default_rng(3)
     statuses = []
     obstacles = scenario.grown_obstacles

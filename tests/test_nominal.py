@@ -36,7 +36,7 @@ def controller(path, **params):
     ctrl = QPCDF(solver, nominal="lqr", eta=0.05, solver_settings=SETTINGS.get(solver), **params)
     ctrl.reset(free_space())
     if general:
-        ctrl._fast = ctrl._kernel = None
+        ctrl._law, ctrl._whole_step = None, False
     return ctrl
 
 

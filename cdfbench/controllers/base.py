@@ -146,3 +146,21 @@ class Controller:
         from cdfbench.controllers.heading_law import direct_record
 
         return direct_record()
+
+
+def is_plain_state(x, n: int) -> bool:
+    """x is what a compiled step bound by :func:`bound_step` takes: a float64,
+    C-contiguous ndarray of n entries."""
+    return (type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n,)
+            and x.flags.c_contiguous)  # fmt: skip
+
+
+def bound_step(step, args, x, u):
+    """``step(x, *args, u)`` for these argument types, as a function of (x, u) that calls the
+    compiled code without numba's dispatch: dispatching types a record's every field at each
+    call (1.1-1.7 us of a 3-6 us control step, measured), and a law's record and work arrays
+    are fixed from one ``reset`` to the next. Call it only with x and u of the first call's
+    kind (float64, C-contiguous, the same sizes): the entry point does not check them."""
+    found = step(x, *args, u)  # compiles the overload (or loads it from numba's cache)
+    entry = step.overloads[tuple(step.typeof_pyval(a) for a in (x, *args, u))].entry_point
+    return (lambda x, u: entry(x, *args, u)), found

@@ -24,7 +24,14 @@ from collections.abc import Callable
 import numpy as np
 import qpsolvers
 
-from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
+from cdfbench.controllers.base import (
+    QPStatus,
+    StepInfo,
+    bound_step,
+    check_number,
+    handover_radius,
+    is_plain_state,
+)
 from cdfbench.controllers.qp_base import NOMINAL_GAIN_RANGE, QPController
 from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import CdfbenchError, ControllerError, InfeasibleQP, ParameterError
@@ -35,7 +42,7 @@ from cdfbench.model.velocity_aware import VelocityAwareSphere
 from cdfbench.solvers import cdf_exact
 from cdfbench.solvers.cdf_exact import max_slack, solve_cdf_exact, violation
 from cdfbench.solvers.cdf_rows import cdf_rows
-from cdfbench.solvers.cdf_step import LOCAL, NONFINITE, qp_cdf_control, work_arrays
+from cdfbench.solvers.cdf_step import LOCAL, NONFINITE, QPCDFLaw, qp_cdf_control, work_arrays
 from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays, system_code
 
 OBSTACLE_FUNCTIONS = ("position", "velocity_aware")  # decision V1
@@ -191,39 +198,24 @@ class QPCDF(QPController):
             self.alpha,
         )
         code, spheres = system_code(system), sphere_arrays(obstacles, obstacle_width(system))
-        self._fast = None
-        if code is not None and spheres is not None:
-            self._fast = (*spheres, code, getattr(system, "damping", 0.0), gamma_c)
         self._C = self.coupling(self.target) if code is not None else None  # g is constant
-        self._kernel = None
-        if self._fast is not None and (self.nominal is None or self.nominal == "lqr"):
-            n, m = system.n_x, system.n_u
-            centres, r2, rs2, code, damping, gamma_c = self._fast
-            self._kernel = (
-                np.array(
-                    [
-                        self.eps,
-                        self.alpha,
-                        self.beta,
-                        self.s_min,
-                        damping,
-                        1.0 / self.relax_weight,
-                        self.eta,
-                        self._nominal_code(),
-                        code,
-                        gamma_c,
-                    ]
-                ),
-                np.hstack([centres, r2[:, None], rs2[:, None]]),
-                self.target,
-                self.density.P,
-                np.ascontiguousarray(self.lqr.K),
-                np.ascontiguousarray(self.lqr.u_eq),
-                self._C,
-                self.u_min,
-                self.u_max,
-                *work_arrays(n, m),
-            )
+        self._law = None  # the compiled rows' record, where the system and shapes allow
+        self._bound = None  # the compiled step bound to it (controllers.base.bound_step)
+        if code is not None and spheres is not None:
+            centres, r2, rs2 = spheres
+            self._law = QPCDFLaw(
+                eps=self.eps, alpha=self.alpha, beta=self.beta, s_min=self.s_min,
+                damping=float(getattr(system, "damping", 0.0)),
+                inv_w=1.0 / self.relax_weight, eta=self.eta, nominal=self._nominal_code(),
+                code=code, gamma_c=float(gamma_c),
+                obs=np.hstack([centres, r2[:, None], rs2[:, None]]), target=self.target,
+                P=self.density.P, K=np.ascontiguousarray(self.lqr.K),
+                u_eq=np.ascontiguousarray(self.lqr.u_eq), C=self._C, lo=self.u_min,
+                hi=self.u_max,
+            )  # fmt: skip
+            self._work = work_arrays(system.n_x, system.n_u)
+        # the whole step compiled: the rows compiled and the nominal None or the LQR
+        self._whole_step = self._law is not None and self.nominal in (None, "lqr")
 
     def _nominal_code(self) -> float:
         """The compiled step's HAS_NOMINAL: 0 none, 1 the LQR on u^0, 2 on every block."""
@@ -259,26 +251,8 @@ class QPCDF(QPController):
         """
         n, m = self.system.n_x, self.system.n_u
         A, b, active = np.zeros((n + 1, m)), np.zeros(n + 1), np.zeros(n + 1, dtype=bool)
-        if self._fast is not None:
-            centres, r2, rs2, code, damping, gamma_c = self._fast
-            cdf_rows(
-                x,
-                self.eps,
-                centres,
-                r2,
-                rs2,
-                self.target,
-                self.density.P,
-                self.alpha,
-                self.beta,
-                code,
-                damping,
-                gamma_c,
-                A,
-                b,
-                active,
-                np.empty(2 * n),
-            )
+        if self._law is not None:
+            cdf_rows(x, self._law, A, b, active, np.empty(2 * n))
             return A, b, active
         for j, z in enumerate(np.vstack([x, x + self.eps * np.eye(n)])):
             d, a, active[j] = compute_cdf_row_terms(self.system, self.density, z)
@@ -319,11 +293,15 @@ class QPCDF(QPController):
     def _exact_step(self, t, x):
         """The fast path: the whole step (LQR region, rows, exact solve) in one compiled call,
         which also checks that x is finite."""
-        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (self.system.n_x,):
-            x = self.check_state(x, self.system.n_x)
+        if not is_plain_state(x, self.system.n_x):
+            x = np.ascontiguousarray(self.check_state(x, self.system.n_x))
         u = np.empty(self.n_u)
         start = time.perf_counter_ns()
-        status, relaxation, viol = qp_cdf_control(x, *self._kernel, u)
+        if self._bound is None:  # the first step after reset binds the compiled step
+            self._bound, found = bound_step(qp_cdf_control, (self._law, self._work), x, u)
+        else:
+            found = self._bound(x, u)
+        status, relaxation, viol = found
         elapsed = (time.perf_counter_ns() - start) * 1e-9  # rows and solve: one call
         if status == cdf_exact.OPTIMAL:
             self._previous_u = u
@@ -334,7 +312,7 @@ class QPCDF(QPController):
         if status == NONFINITE:  # the general path's message
             raise ControllerError(f"{self.name} got a state it cannot use: {x}")
         # infeasible: the fallback decides (and "hold" needs the previous control intact)
-        work, vec, active = self._kernel[9:12]
+        work, vec, active = self._work
         U, A, R, b = work[0], work[1], work[2], vec[: self.system.n_x + 1]
         return self._exact_fallback(t, x, U, A, b, active, R, relaxation, 0.0, elapsed)
 
@@ -383,21 +361,19 @@ class QPCDF(QPController):
         )
 
     def batched_law(self, scenario):
-        from cdfbench.solvers.cdf_step import QPCDFLaw
-
         if getattr(self, "fallback", None) != "relaxed":
             raise CdfbenchError("the batched path runs QP-CDF with the 'relaxed' fallback only")
-        if self._kernel is None:
+        if not self._whole_step:
             raise CdfbenchError("the batched path needs QP-CDF with nominal None or 'lqr'")
-        return QPCDFLaw(*self._kernel[:9])
+        return self._law
 
     def compiled_law(self):
-        if self._kernel is None or self.solver != cdf_exact.NAME:
+        if not self._whole_step or self.solver != cdf_exact.NAME:
             return None
-        return qp_cdf_control, self._kernel
+        return qp_cdf_control, (self._law, self._work)
 
     def control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, StepInfo]:
-        if self._kernel is not None and self.solver == cdf_exact.NAME:
+        if self._whole_step and self.solver == cdf_exact.NAME:
             return self._exact_step(t, x)
         x = self.check_state(x, self.system.n_x)
         if np.linalg.norm(x - self.target) <= self.eta:

@@ -14,7 +14,10 @@ loop, so each (law, drive, plant) compiles its own loop, cached on disk like any
 - a **drive** turns u into the plant's inputs (the car's heading law), with its own state;
 - a **plant** gives x' at (x, applied input) and projects x onto its state space.
 
-A plugin registers its own law the same way (``examples/plugin``).
+A plugin registers its own law the same way (``examples/plugin``). Compiled functions that
+take a plugin's records are not written to numba's cache from ``cdfbench`` (its index would
+hold types that a process without the plugin cannot load): the plugin's own are cached in
+its package, and the batched loop compiles its twin for them in each process.
 """
 
 from __future__ import annotations
@@ -65,12 +68,14 @@ def _of(record):
     return lambda t: isinstance(t, types.BaseNamedTuple) and t.instance_class is record
 
 
-@njit(cache=True)
+# the defaults serve every record type, a plugin's too: not cached, as numba's cache index
+# would then hold a plugin's types, which a process without the plugin cannot read
+@njit
 def _no_filter(law, work, seen, command):
     return SOLVED
 
 
-@njit(cache=True)
+@njit
 def _no_projection(plant, x):
     return None
 

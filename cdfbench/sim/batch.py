@@ -17,6 +17,7 @@ import hashlib
 import math
 import tempfile
 import time
+import types
 from collections import namedtuple
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -208,20 +209,44 @@ def _batch(X0, scene, settings, law, drive, plant, streams, out):
         out.tail_infeasible[j] = one.tail_infeasible
 
 
+def _uncached(function, **replaced):
+    """A twin of the compiled ``function`` that numba compiles in each process and never
+    writes to its cache, its global names ``replaced``."""
+    py = function.py_func
+    twin = types.FunctionType(py.__code__, {**py.__globals__, **replaced}, f"{py.__name__}_own")
+    return njit(nogil=True, error_model="numpy")(twin)
+
+
+# the loop for records of other packages (a plugin's law): numba's cache index of a loop
+# holds the argument types of every loop it has cached, and a process without the plugin
+# could not read the index again (decision P12)
+_one_own = _uncached(_one)
+_batch_own = _uncached(_batch, _one=_one_own)
+BUILT_IN = ("cdfbench", "baselines")  # the packages whose records the cached loop takes
+
+
+def _loop(*records):
+    """The cached loop if every record is a built-in's, else the uncached twin."""
+    built_in = all(type(r).__module__.partition(".")[0] in BUILT_IN for r in records)
+    return _batch if built_in else _batch_own
+
+
 def _run(X0, scene, settings, law, drive, plant, streams, out) -> None:
-    """:func:`_batch` over numba's thread count (1 on every study worker): contiguous
-    slices of the batch on as many threads. Threads, not numba's ``prange``: a parallel
-    loop costs seconds more to compile for each law, and the rows are independent."""
+    """The loop (:func:`_loop`) over numba's thread count (1 on every study worker):
+    contiguous slices of the batch on as many threads. Threads, not numba's ``prange``: a
+    parallel loop costs seconds more to compile for each law, and the rows are
+    independent."""
+    batch = _loop(law, drive, plant)
     threads = min(numba.get_num_threads(), X0.shape[0])
     if threads <= 1:
-        _batch(X0, scene, settings, law, drive, plant, streams, out)
+        batch(X0, scene, settings, law, drive, plant, streams, out)
         return
     edges = np.linspace(0, X0.shape[0], threads + 1).astype(int)
 
     def part(a, b):
         part_streams = tuple(s[a:b] for s in streams)
         part_out = type(out)(*(column[a:b] for column in out))
-        _batch(X0[a:b], scene, settings, law, drive, plant, part_streams, part_out)
+        batch(X0[a:b], scene, settings, law, drive, plant, part_streams, part_out)
 
     with ThreadPoolExecutor(threads) as pool:
         for done in [pool.submit(part, a, b) for a, b in zip(edges[:-1], edges[1:])]:

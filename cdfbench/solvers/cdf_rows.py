@@ -25,11 +25,10 @@ def _inactive(j, A, b, active):
 
 
 @njit(cache=True, error_model="numpy")
-def cdf_rows(
-    x, eps, centres, r2, rs2, target, P, alpha, beta, code, damping, gamma_c, A, b, active,
-    scratch,
-):  # fmt: skip
-    """Fill A (n+1, m), b (n+1,), active (n+1,): rows a_j^T u^j >= b_j = beta - d(z_j).
+def cdf_rows(x, law, A, b, active, scratch):
+    """Fill A (n+1, m), b (n+1,), active (n+1,): rows a_j^T u^j >= b_j = beta - d(z_j), for
+    QP-CDF's law record (:data:`cdfbench.solvers.cdf_step.QPCDFLaw`: eps, alpha, beta, the
+    system's code and damping, gamma_c, the obstacle rows [centre, r^2, r_s^2], target, P).
 
     gamma_c > 0 (the double integrator only): the velocity-aware obstacle functions
     c = h + h'/gamma_c of :class:`cdfbench.model.velocity_aware.VelocityAwareSphere`;
@@ -40,7 +39,9 @@ def cdf_rows(
     scratch: at least 2 n floats (no allocation here: the batched loops call this per step).
     """
     n = x.size
-    nd = centres.shape[1]  # the obstacles' coordinates: the first nd of the state
+    eps, target, P, alpha, beta = law.eps, law.target, law.P, law.alpha, law.beta
+    code, damping, gamma_c, obs = law.code, law.damping, law.gamma_c, law.obs
+    nd = obs.shape[1] - 2  # the obstacles' coordinates: the first nd of the state
     z = scratch[:n]
     grad = scratch[n : 2 * n]
     for j in range(n + 1):
@@ -62,18 +63,18 @@ def cdf_rows(
             grad[i] *= -2.0 * alpha / V
         inside = False
         aware = gamma_c > 0.0  # the velocities z[nd:] enter c (the double integrator's)
-        for k in range(centres.shape[0]):
+        for k in range(obs.shape[0]):
             s = 0.0
             approach = 0.0
             for i in range(nd):
-                s += (z[i] - centres[k, i]) ** 2
+                s += (z[i] - obs[k, i]) ** 2
                 if aware:
-                    approach += (z[i] - centres[k, i]) * z[nd + i]
-            c = s - r2[k]
-            bb = s - rs2[k]
+                    approach += (z[i] - obs[k, i]) * z[nd + i]
+            c = s - obs[k, nd]
+            bb = s - obs[k, nd + 1]
             if aware:
                 c += 2.0 * approach / gamma_c
-                bb = c - (rs2[k] - r2[k])
+                bb = c - (obs[k, nd + 1] - obs[k, nd])
             if c <= 0.0:
                 inside = True
                 break
@@ -84,7 +85,7 @@ def cdf_rows(
                 if one_minus_psi > 0.0:
                     dlog_dm = one_minus_psi * width * width * (1.0 / (c * c) + 1.0 / (bb * bb))
                     for i in range(nd):  # grad m = (c grad b - b grad c) / width^2 = 2 dz / width
-                        dz = z[i] - centres[k, i]
+                        dz = z[i] - obs[k, i]
                         if aware:  # grad c = (2 dz + 2 v / gamma_c, 2 dz / gamma_c)
                             grad[i] += dlog_dm * (2.0 * dz + 2.0 * z[nd + i] / gamma_c) / width
                             grad[nd + i] += dlog_dm * 2.0 * dz / gamma_c / width

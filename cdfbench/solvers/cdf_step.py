@@ -38,21 +38,27 @@ def lqr_control(x, target, K, u_eq, lo, hi, out):
         out[i] = min(max(v, lo[i]), hi[i])
 
 
-# indices into the packed parameter vector of qp_cdf_control
-EPS, ALPHA, BETA, S_MIN, DAMPING, INV_W, ETA, HAS_NOMINAL, CODE, GAMMA_C = range(10)
-# HAS_NOMINAL: 0 no nominal, 1 the LQR pulls u^0, 2 it pulls every block
-# (QPCDF._nominal_code); GAMMA_C: the velocity-aware obstacle functions' gain, 0 for none
+# QP-CDF's law as its compiled step reads it (and the batched loop, cdfbench.model.batched):
+# the paper's eps, alpha, beta and s_min, the model's damping (the Duffing oscillator's), the
+# relaxed QP's 1 / weight, the hand-over radius eta, the nominal (0 none, 1 the LQR pulls
+# u^0, 2 it pulls every block: QPCDF._nominal_code), the system's code (packed_scene), the
+# velocity-aware obstacle functions' gain (0: position-only), the obstacle rows [centre,
+# r^2, r_s^2], the target, V's P, the LQR (K, u_eq), the coupling C and the input box
+QPCDFLaw = namedtuple(
+    "QPCDFLaw",
+    "eps alpha beta s_min damping inv_w eta nominal code gamma_c obs target P K u_eq C lo hi",
+)
 LOCAL, NONFINITE = 2, 3  # status codes: the local LQR, no QP; x not finite, nothing done
 
 
 @njit(cache=True, error_model="numpy")
-def qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active, u):
+def qp_cdf_control(x, law, work, u):
     """The whole control step: LQR inside the eta-ball, else the QP (relaxed if infeasible).
 
     Args:
-        prm: packed scalars (indices EPS ... GAMMA_C above); obs: (K, n + 2) rows
-            [centre, r^2, r_s^2]; work, vec, active: from :func:`work_arrays`, overwritten
-            (work[0] = U, the blocks' solution; work[1] = A and vec[:n+1] = b, the rows).
+        law: the :data:`QPCDFLaw`; work: ``(blocks, vec, active)`` from
+            :func:`work_arrays`, overwritten (blocks[0] = U, the blocks' solution;
+            blocks[1] = A and vec[:n+1] = b, the rows).
 
     Returns:
         (status, relaxation, violation): OPTIMAL, INFEASIBLE (then U is the relaxed QP's
@@ -62,44 +68,38 @@ def qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active
     n, m = x.size, u.size
     dist = 0.0
     for i in range(n):
-        dist += (x[i] - target[i]) ** 2
+        dist += (x[i] - law.target[i]) ** 2
     if not np.isfinite(dist):
         return NONFINITE, 0.0, 0.0
-    if np.sqrt(dist) <= prm[ETA]:
-        lqr_control(x, target, K, u_eq, lo, hi, u)
+    if np.sqrt(dist) <= law.eta:
+        lqr_control(x, law.target, law.K, law.u_eq, law.lo, law.hi, u)
         return LOCAL, 0.0, 0.0
-    U, A, R = work[0], work[1], work[2]
+    blocks, vec, active = work
+    U, A, R = blocks[0], blocks[1], blocks[2]
     b = vec[: n + 1]
     solver_scratch = vec[n + 1 : n + 1 + 3 * m]
     rows_scratch = vec[n + 1 + 3 * m : 3 * n + 1 + 3 * m]
     R[:] = 0.0
-    if prm[HAS_NOMINAL] > 0.0:  # the LQR law, unclipped: the cost pulls u^0 towards it,
-        blocks = n + 1 if prm[HAS_NOMINAL] > 1.5 else 1  # and every u^j with 2
+    if law.nominal > 0.0:  # the LQR law, unclipped: the cost pulls u^0 towards it,
+        pulled = n + 1 if law.nominal > 1.5 else 1  # and every u^j with 2
         for i in range(m):
-            v = u_eq[i]
+            v = law.u_eq[i]
             for k in range(n):
-                v -= K[i, k] * (x[k] - target[k])
-            for j in range(blocks):
+                v -= law.K[i, k] * (x[k] - law.target[k])
+            for j in range(pulled):
                 R[j, i] = v
-    beta = prm[BETA]
-    nd = obs.shape[1] - 2  # the obstacles' coordinates (the position block, or all n)
-    cdf_rows(x, prm[EPS], obs[:, :nd], obs[:, nd], obs[:, nd + 1], target, P, prm[ALPHA], beta,
-             int(prm[CODE]), prm[DAMPING], prm[GAMMA_C], A, b, active, rows_scratch)  # fmt: skip
-    beta_p = beta - prm[S_MIN]
-    status, _, _ = solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, solver_scratch)
+    cdf_rows(x, law, A, b, active, rows_scratch)
+    beta_p = law.beta - law.s_min
+    lo, hi = law.lo, law.hi
+    status, _, _ = solve_cdf_exact(A, b, active, law.C, R, lo, hi, beta_p, 0.0, U, solver_scratch)
     if status == OPTIMAL:
-        relaxation, viol = 0.0, violation(A, b, active, C, U, lo, hi, beta_p)
+        relaxation, viol = 0.0, violation(A, b, active, law.C, U, lo, hi, beta_p)
     else:
-        solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, prm[INV_W], U, solver_scratch)
+        solve_cdf_exact(A, b, active, law.C, R, lo, hi, beta_p, law.inv_w, U, solver_scratch)
         status, relaxation, viol = INFEASIBLE, max_slack(A, b, active, U), 0.0
     for i in range(m):
         u[i] = min(max(U[0, i], lo[i]), hi[i])
     return status, relaxation, viol
-
-
-# the batched loop's record (cdfbench.model.batched): qp_cdf_control's arguments between x
-# and its work arrays
-QPCDFLaw = namedtuple("QPCDFLaw", "prm obs target P K u_eq C lo hi")
 
 
 @njit(cache=True)
@@ -109,8 +109,7 @@ def _batched_work(law, n, m):
 
 @njit(cache=True, error_model="numpy")
 def _batched_step(law, work, x, now, u):
-    status, _, _ = qp_cdf_control(x, law.prm, law.obs, law.target, law.P, law.K, law.u_eq,
-                                  law.C, law.lo, law.hi, work[0], work[1], work[2], u)  # fmt: skip
+    status, _, _ = qp_cdf_control(x, law, work, u)
     return batched.RELAXED if status == INFEASIBLE else batched.SOLVED
 
 

@@ -34,9 +34,9 @@ BARE, COMPILED, PYTHON = (
 
 
 @njit(cache=True)
-def _compiled_steps(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active, u, repeat):
+def _compiled_steps(x, law, work, u, repeat):
     for _ in range(repeat):
-        qp_cdf_control(x, prm, obs, target, P, K, u_eq, C, lo, hi, work, vec, active, u)
+        qp_cdf_control(x, law, work, u)
 
 
 def _dubins_states(count: int):
@@ -87,7 +87,7 @@ def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200
         ways["rows in Python, daqp native"] = lambda x, c=ctrl: _native_daqp(c.build_qp(0.0, x)[0])
     exact = QPCDF("cdf_exact", **design.controllers.get("qp_cdf", {}))
     exact.reset(design)
-    kernel, u = exact._kernel, np.empty(exact.n_u)
+    law, work, u = exact._law, exact._work, np.empty(exact.n_u)
     prepared = []
     for x in states:
         A, b, active = exact.compute_rows(x)
@@ -102,7 +102,7 @@ def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200
 
     compiled = {
         BARE: lambda i, repeat: bare(i, repeat),
-        COMPILED: lambda i, repeat: _compiled_steps(states[i], *kernel, u, repeat),
+        COMPILED: lambda i, repeat: _compiled_steps(states[i], law, work, u, repeat),
     }
     for way in ways.values():  # warm up: compile, caches
         way(states[0])

@@ -27,8 +27,8 @@ DIMS, COUNTS = (2, 3, 5, 10), (1, 5, 20)
 BATCHED_SYSTEMS = ("single_integrator", "dubins", "bicycle", "double_integrator")
 
 
-@njit(cache=True)
-def _steps(step, x, args, u, repeat):
+@njit  # not cached: numba's cache cannot key a function argument (it never hits, and an
+def _steps(step, x, args, u, repeat):  # index entry from another process fails to load)
     """``repeat`` compiled calls of a controller's law at x."""
     for _ in range(repeat):
         step(x, *args, u)
