@@ -368,23 +368,25 @@ def _batched_work(law, n, m):
 def _batched_step(law, work, x, now, u):
     """As MPCCBF.control with mpc_exact: the LQR within eta, the held input within a period,
     else a solve (its input clipped and held)."""
-    plan, held, clock = work
-    m = u.size
+    clock, m = work[2], u.size  # the plan's records read only when it solves
+    target = law.target
     dist = 0.0
     for i in range(x.size):
-        dist += (x[i] - law.target[i]) ** 2
+        dist += (x[i] - target[i]) ** 2
     if law.eta > 0.0 and math.sqrt(dist) <= law.eta:
-        lqr_control(x, law.target, law.K, law.u_eq, law.lo, law.hi, u)
+        lqr_control(x, target, law.K, law.u_eq, law.lo, law.hi, u)
         return batched.SOLVED
+    held = work[1]
     if clock[1] > 0.0 and now < clock[0] - 1e-9:
         for i in range(m):
             u[i] = held[i]
         return batched.SOLVED
-    outcome, _, _ = mpc_cbf_solve(x, law, plan, u)
+    outcome, _, _ = mpc_cbf_solve(x, law, work[0], u)
     if outcome != SOLVED and outcome != INFEASIBLE:
         return batched.UNSOLVED  # the solver stopped short: the one-at-a-time path's
+    lo, hi = law.lo, law.hi
     for i in range(m):
-        u[i] = min(max(u[i], law.lo[i]), law.hi[i])
+        u[i] = min(max(u[i], lo[i]), hi[i])
         held[i] = u[i]
     clock[0], clock[1] = now + law.period, 1.0
     return batched.RELAXED if outcome == INFEASIBLE else batched.SOLVED

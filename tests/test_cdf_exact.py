@@ -140,7 +140,8 @@ def test_newton_needs_few_evaluations():
     for _ in range(600):
         inst = random_instance(rng, 2, 2)
         U, scratch = np.empty_like(inst[0]), np.empty(6)
-        status, _, count = cdf_exact.solve_cdf_exact(*inst, BETA_P, 0.0, U, scratch)
+        qp = cdf_exact.CDFQP(*inst)
+        status, _, count = cdf_exact.solve_cdf_exact(qp, BETA_P, 0.0, U, scratch)
         if status == cdf_exact.OPTIMAL:
             evals.append(count)
     assert len(evals) > 200 and np.mean(evals) < 3.5
@@ -199,7 +200,8 @@ def test_newton_needs_few_evaluations_on_relaxed_qps():
     for _ in range(400):
         inst = random_instance(rng, 2, 2, hard=True)
         U, scratch = np.empty_like(inst[0]), np.empty(6)
-        status, lam, count = cdf_exact.solve_cdf_exact(*inst, BETA_P, 1.0, U, scratch)
+        qp = cdf_exact.CDFQP(*inst)
+        status, lam, count = cdf_exact.solve_cdf_exact(qp, BETA_P, 1.0, U, scratch)
         if status == cdf_exact.OPTIMAL and lam != 0.0:
             evals.append(count)
     assert len(evals) > 100 and np.mean(evals) < 4.0, np.mean(evals)

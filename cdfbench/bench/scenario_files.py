@@ -280,45 +280,83 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     name = data.get("name", "")
     if "name" in data and (not isinstance(name, str) or not name):
         problems.add("name", f"must be a non-empty string, got {name!r}")
-
-    system = None
     spec = data.get("system")
-    if spec is not None:
-        if not isinstance(spec, dict) or "name" not in spec:
-            problems.add("system", "must be a table with a 'name'")
-        elif spec["name"] not in SYSTEMS:
-            hint = did_you_mean(spec["name"], SYSTEMS)
-            problems.add(
-                "system.name", f"must be one of {sorted(SYSTEMS)}, got {spec['name']!r}{hint}"
-            )
-        else:
-            keys = system_keys(spec["name"])
-            problems.unknown("system.", spec, keys)
-            params = {k: v for k, v in spec.items() if k in keys - {"name"}}
-            if "n" in params and (not isinstance(params["n"], int) or params["n"] < 1):
-                problems.add("system.n", f"must be an integer >= 1, got {params['n']!r}")
-            elif (
-                "damping" in params
-                and _number(problems, "system.damping", params["damping"]) is None
-            ):
-                pass
-            else:
-                try:
-                    system = SYSTEMS[spec["name"]](**params)
-                except (TypeError, ValueError) as exc:
-                    problems.add("system", f"cannot be built: {exc}")
-
-    n_goal = len(system.goal_dims) if system else None
+    system = _system(problems, spec)
     n_x = system.n_x if system else None
-    target = _vector(problems, "target", data["target"], n_goal) if "target" in data else None
-    states = []
-    if "initial_states" in data:
-        raw = data["initial_states"]
-        if not isinstance(raw, list) or not raw or not all(isinstance(s, list) for s in raw):
-            problems.add("initial_states", "must be a non-empty list of states (lists of numbers)")
-        else:
-            states = [_vector(problems, f"initial_states[{i}]", s, n_x) for i, s in enumerate(raw)]
+    target = (_vector(problems, "target", data["target"], len(system.goal_dims) if system
+                      else None) if "target" in data else None)  # fmt: skip
+    states = _states(problems, data, n_x)
+    kwargs = _settings(problems, data)
+    # obstacles act on the position: the car's plane, the double integrator's p
+    dims = len(system.position_dims) if system is not None else n_x
+    obstacles = _obstacles(problems, data.get("obstacles", []), dims)
+    controllers = _controllers(problems, data.get("controllers", {}))
+    heading = data.get("heading", {})
+    if not isinstance(heading, dict):
+        problems.add("heading", "must be a table")
+        heading = {}
+    bicycle = isinstance(spec, dict) and spec.get("name") == "bicycle"
+    problems.unknown("heading.", heading, BICYCLE_HEADING_KEYS if bicycle else HEADING_KEYS)
+    perturbation = _perturbation(problems, data)
+    problems.raise_if_any()
+    try:
+        return Scenario(
+            name=name,
+            system=system,
+            target=target,
+            initial_states=states,
+            obstacles=obstacles,
+            controllers=controllers,
+            heading=heading,
+            perturbation=perturbation,
+            **kwargs,
+        )
+    except ScenarioError as exc:  # cross-field checks: a start inside an obstacle, ...
+        raise ScenarioError(f"{source}: {str(exc).removeprefix(f'scenario {name!r}: ')}") from None
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
 
+
+def _system(problems: _Problems, spec):
+    """The [system] table's system, or None (its problems noted)."""
+    if spec is None:
+        return None
+    if not isinstance(spec, dict) or "name" not in spec:
+        problems.add("system", "must be a table with a 'name'")
+        return None
+    if spec["name"] not in SYSTEMS:
+        hint = did_you_mean(spec["name"], SYSTEMS)
+        problems.add("system.name", f"must be one of {sorted(SYSTEMS)}, got {spec['name']!r}{hint}")
+        return None
+    keys = system_keys(spec["name"])
+    problems.unknown("system.", spec, keys)
+    params = {k: v for k, v in spec.items() if k in keys - {"name"}}
+    if "n" in params and (not isinstance(params["n"], int) or params["n"] < 1):
+        problems.add("system.n", f"must be an integer >= 1, got {params['n']!r}")
+        return None
+    if "damping" in params and _number(problems, "system.damping", params["damping"]) is None:
+        return None
+    try:
+        return SYSTEMS[spec["name"]](**params)
+    except (TypeError, ValueError) as exc:
+        problems.add("system", f"cannot be built: {exc}")
+        return None
+
+
+def _states(problems: _Problems, data: dict, n_x) -> list:
+    """The initial states, each of n_x numbers."""
+    if "initial_states" not in data:
+        return []
+    raw = data["initial_states"]
+    if not isinstance(raw, list) or not raw or not all(isinstance(s, list) for s in raw):
+        problems.add("initial_states", "must be a non-empty list of states (lists of numbers)")
+        return []
+    return [_vector(problems, f"initial_states[{i}]", s, n_x) for i, s in enumerate(raw)]
+
+
+def _settings(problems: _Problems, data: dict) -> dict:
+    """The simulation settings given (steps, tolerances, radii, the input box, the
+    integrator) as Scenario keywords."""
     scalars = {}
     for key in ("dt", "horizon", "goal_tolerance", "stall_speed", "stall_time"):
         if key in data:
@@ -342,12 +380,19 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
             )
     if "integrator" in data and data["integrator"] not in ("euler", "rk4"):
         problems.add("integrator", f"must be 'euler' or 'rk4', got {data['integrator']!r}")
+    kwargs = {k: v for k, v in scalars.items() if v is not None}
+    kwargs.update({k: v for k, v in bounds.items() if v is not None})
+    if "integrator" in data:
+        kwargs["integrator"] = data["integrator"]
+    return kwargs
 
+
+def _obstacles(problems: _Problems, raw_obstacles, dims) -> list:
+    """The [[obstacles]] tables' circles and ellipses on ``dims`` position coordinates."""
     obstacles = []
-    raw_obstacles = data.get("obstacles", [])
     if not isinstance(raw_obstacles, list):
         problems.add("obstacles", "must be an array of tables ([[obstacles]])")
-        raw_obstacles = []
+        return obstacles
     for k, ob in enumerate(raw_obstacles):
         where = f"obstacles[{k}]"
         if not isinstance(ob, dict):
@@ -358,83 +403,63 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
             problems.add(f"{where}.shape", f"must be one of {sorted(OBSTACLE_KEYS)}, got {shape!r}")
             continue
         problems.unknown(f"{where}.", ob, OBSTACLE_KEYS[shape])
-        # obstacles act on the position: the car's plane, the double integrator's p
-        dims = len(system.position_dims) if system is not None else n_x
-        centre = _vector(problems, f"{where}.center", ob.get("center"), dims)
-        before = len(problems.messages)
         try:
-            if shape == "circle":
-                radius = _number(problems, f"{where}.radius", ob.get("radius"), positive=True)
-                sensing = _number(
-                    problems, f"{where}.sensing_radius", ob.get("sensing_radius"), positive=True
-                )
-                if None not in (radius, sensing) and sensing <= radius:
-                    problems.add(
-                        f"{where}.sensing_radius", f"must be > radius ({radius}), got {sensing}"
-                    )
-                if centre is not None and len(problems.messages) == before:
-                    obstacles.append(Sphere(centre, radius, sensing))
-            else:
-                axes = _vector(problems, f"{where}.axes", ob.get("axes"), dims)
-                extra = {}  # each checked here, so a NaN names its key (it hid the ellipse)
-                if "angle" in ob:
-                    extra["angle"] = _number(problems, f"{where}.angle", ob["angle"])
-                if "sensing_margin" in ob:
-                    extra["sensing_margin"] = _number(
-                        problems, f"{where}.sensing_margin", ob["sensing_margin"], positive=True
-                    )
-                if "sensing_axes" in ob:
-                    extra["sensing_axes"] = _vector(
-                        problems, f"{where}.sensing_axes", ob["sensing_axes"], dims
-                    )
-                if centre is not None and axes is not None and len(problems.messages) == before:
-                    obstacles.append(Ellipse(centre, axes, **extra))
+            made = (_circle if shape == "circle" else _ellipse)(problems, where, ob, dims)
         except ScenarioError as exc:
             problems.add(where, str(exc))
+        else:
+            if made is not None:
+                obstacles.append(made)
+    return obstacles
 
-    controllers = data.get("controllers", {})
+
+def _circle(problems: _Problems, where: str, ob: dict, dims):
+    """A circle (sphere) table's obstacle, or None (its problems noted)."""
+    before = len(problems.messages)
+    centre = _vector(problems, f"{where}.center", ob.get("center"), dims)
+    radius = _number(problems, f"{where}.radius", ob.get("radius"), positive=True)
+    sensing = _number(problems, f"{where}.sensing_radius", ob.get("sensing_radius"),
+                      positive=True)  # fmt: skip
+    if None not in (radius, sensing) and sensing <= radius:
+        problems.add(f"{where}.sensing_radius", f"must be > radius ({radius}), got {sensing}")
+    if centre is not None and len(problems.messages) == before:
+        return Sphere(centre, radius, sensing)
+    return None
+
+
+def _ellipse(problems: _Problems, where: str, ob: dict, dims):
+    """An ellipse table's obstacle, or None (its problems noted)."""
+    before = len(problems.messages)
+    centre = _vector(problems, f"{where}.center", ob.get("center"), dims)
+    axes = _vector(problems, f"{where}.axes", ob.get("axes"), dims)
+    extra = {}  # each checked here, so a NaN names its key (it hid the ellipse)
+    if "angle" in ob:
+        extra["angle"] = _number(problems, f"{where}.angle", ob["angle"])
+    if "sensing_margin" in ob:
+        extra["sensing_margin"] = _number(
+            problems, f"{where}.sensing_margin", ob["sensing_margin"], positive=True
+        )
+    if "sensing_axes" in ob:
+        extra["sensing_axes"] = _vector(problems, f"{where}.sensing_axes", ob["sensing_axes"], dims)
+    if centre is not None and axes is not None and len(problems.messages) == before:
+        return Ellipse(centre, axes, **extra)
+    return None
+
+
+def _controllers(problems: _Problems, controllers) -> dict:
+    """The [controllers.<name>] tables, each of a known controller."""
     if not isinstance(controllers, dict) or not all(
         isinstance(v, dict) for v in controllers.values()
     ):
         problems.add("controllers", "must be tables [controllers.<name>]")
-        controllers = {}
-    else:
-        from cdfbench.controllers import CONTROLLERS
+        return {}
+    from cdfbench.controllers import CONTROLLERS
 
-        for cname in controllers:
-            if cname not in CONTROLLERS:
-                hint = did_you_mean(cname, CONTROLLERS)
-                problems.add(f"controllers.{cname}", f"is not a known controller{hint}")
-    heading = data.get("heading", {})
-    if not isinstance(heading, dict):
-        problems.add("heading", "must be a table")
-        heading = {}
-    bicycle = isinstance(spec, dict) and spec.get("name") == "bicycle"
-    keys = BICYCLE_HEADING_KEYS if bicycle else HEADING_KEYS
-    problems.unknown("heading.", heading, keys)
-    perturbation = _perturbation(problems, data)
-
-    problems.raise_if_any()
-    kwargs = {k: v for k, v in scalars.items() if v is not None}
-    kwargs.update({k: v for k, v in bounds.items() if v is not None})
-    if "integrator" in data:
-        kwargs["integrator"] = data["integrator"]
-    try:
-        return Scenario(
-            name=name,
-            system=system,
-            target=target,
-            initial_states=states,
-            obstacles=obstacles,
-            controllers=controllers,
-            heading=heading,
-            perturbation=perturbation,
-            **kwargs,
-        )
-    except ScenarioError as exc:  # cross-field checks: a start inside an obstacle, ...
-        raise ScenarioError(f"{source}: {str(exc).removeprefix(f'scenario {name!r}: ')}") from None
-    except (TypeError, ValueError) as exc:
-        raise ScenarioError(f"{source}: {exc}") from None
+    for cname in controllers:
+        if cname not in CONTROLLERS:
+            hint = did_you_mean(cname, CONTROLLERS)
+            problems.add(f"controllers.{cname}", f"is not a known controller{hint}")
+    return controllers
 
 
 def load_scenario(path) -> Scenario:

@@ -49,14 +49,14 @@ def bicycle_record(law, scenario) -> Drive:
         creep=float(law.creep_speed))  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _wrap(a):
     """As cdfbench.controllers.heading.wrap_angle: into (-pi, pi]."""
     w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
     return np.pi if w == -np.pi else w
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _guard(seen, v, obs, gain):
     """As HeadingLaw._guard: the largest speed <= v with c' >= -gain c for each circle."""
     nd = obs.shape[1] - 2
@@ -75,7 +75,7 @@ def _work(drive):
     return np.zeros(2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _heading(drive, state, seen, u, obs):
     """The car's (v, omega) for the planar u at the seen state."""
     speed = math.hypot(u[0], u[1])
@@ -96,12 +96,12 @@ def _heading(drive, state, seen, u, obs):
     return v, omega
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _heading_step(drive, state, seen, u, obs, command):
     command[0], command[1] = _heading(drive, state, seen, u, obs)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _bicycle_step(drive, state, seen, u, obs, command):
     """As BicycleLaw.control: creep while turning, steer towards omega."""
     v, omega = _heading(drive, state, seen, u, obs)

@@ -40,7 +40,7 @@ from cdfbench.model.obstacles import Sphere
 from cdfbench.model.systems import DoubleIntegrator
 from cdfbench.model.velocity_aware import VelocityAwareSphere
 from cdfbench.solvers import cdf_exact
-from cdfbench.solvers.cdf_exact import max_slack, solve_cdf_exact, violation
+from cdfbench.solvers.cdf_exact import CDFQP, max_slack, solve_cdf_exact, violation
 from cdfbench.solvers.cdf_rows import cdf_rows
 from cdfbench.solvers.cdf_step import LOCAL, NONFINITE, QPCDFLaw, qp_cdf_control, work_arrays
 from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays, system_code
@@ -326,10 +326,11 @@ class QPCDF(QPController):
         mid = time.perf_counter_ns()
         U, scratch = np.empty_like(A), np.empty(3 * A.shape[1])
         lo, hi = self.u_min, self.u_max
-        status, _, _ = solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, scratch)
+        qp = CDFQP(A, b, active, C, R, lo, hi)
+        status, _, _ = solve_cdf_exact(qp, beta_p, 0.0, U, scratch)
         if status != cdf_exact.OPTIMAL:
             inv_w = 1.0 / self.relax_weight
-            solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U, scratch)
+            solve_cdf_exact(qp, beta_p, inv_w, U, scratch)
         end = time.perf_counter_ns()
         build_time, solve_time = (mid - start) * 1e-9, (end - mid) * 1e-9
         if status == cdf_exact.OPTIMAL:

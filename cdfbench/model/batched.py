@@ -63,6 +63,13 @@ def plant_project(plant, x):
     raise NotImplementedError("a compiled-only function: called inside the batched loop")
 
 
+def _inlined(function):
+    """``function`` (compiled) inlined into the loop that calls it: a call that is not
+    inlined passes the record's arrays, and counts their references, at every step (the
+    thin adaptors of each law cost the nominal 0.25 us of its 0.19 us step, measured)."""
+    return njit(inline="always", error_model="numpy")(function.py_func)
+
+
 def _of(record):
     """A typing test: is a numba type that of a ``record`` instance?"""
     return lambda t: isinstance(t, types.BaseNamedTuple) and t.instance_class is record
@@ -85,18 +92,19 @@ def register_law(record, *, work, step, vehicle=None) -> None:
     by default) compiled functions of the signatures of :func:`law_work`, :func:`law_step`,
     :func:`law_vehicle`."""
     is_record, vehicle = _of(record), _no_filter if vehicle is None else vehicle
+    work, step, vehicle = _inlined(work), _inlined(step), _inlined(vehicle)
 
-    @overload(law_work)
+    @overload(law_work, inline="always")
     def _work(law, n, m):
         if is_record(law):
             return lambda law, n, m: work(law, n, m)
 
-    @overload(law_step)
+    @overload(law_step, inline="always")
     def _step(law, work_, x, now, u):
         if is_record(law):
             return lambda law, work_, x, now, u: step(law, work_, x, now, u)
 
-    @overload(law_vehicle)
+    @overload(law_vehicle, inline="always")
     def _vehicle(law, work_, seen, command):
         if is_record(law):
             return lambda law, work_, seen, command: vehicle(law, work_, seen, command)
@@ -104,14 +112,14 @@ def register_law(record, *, work, step, vehicle=None) -> None:
 
 def register_drive(record, *, work, step) -> None:
     """Make ``record`` instances drives (:func:`drive_work`, :func:`drive_step`)."""
-    is_record = _of(record)
+    is_record, work, step = _of(record), _inlined(work), _inlined(step)
 
-    @overload(drive_work)
+    @overload(drive_work, inline="always")
     def _work(drive):
         if is_record(drive):
             return lambda drive: work(drive)
 
-    @overload(drive_step)
+    @overload(drive_step, inline="always")
     def _step(drive, state, seen, u, obs, command):
         if is_record(drive):
             return lambda drive, state, seen, u, obs, command: step(drive, state, seen, u, obs,
@@ -125,13 +133,14 @@ def register_plant(record, *, rates, project=None) -> None:
     if "joint_effort" not in record._fields:
         raise TypeError(f"a plant record needs a joint_effort field: {record.__name__}")
     is_record, project = _of(record), _no_projection if project is None else project
+    rates, project = _inlined(rates), _inlined(project)
 
-    @overload(plant_rates)
+    @overload(plant_rates, inline="always")
     def _rates(plant, x, applied, rates_):
         if is_record(plant):
             return lambda plant, x, applied, rates_: rates(plant, x, applied, rates_)
 
-    @overload(plant_project)
+    @overload(plant_project, inline="always")
     def _project(plant, x):
         if is_record(plant):
             return lambda plant, x: project(plant, x)

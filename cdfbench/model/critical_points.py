@@ -108,10 +108,11 @@ def _packed_spheres(density):
 
 
 @njit(cache=True, error_model="numpy")
-def _grad_sphere_row(y, dims, centres, r2, rs2, target, P, alpha, e, g):
+def _grad_sphere_row(y, field, e, g):
     """g = grad log rho at y among circles, as :meth:`Density.evaluate` computes it:
     the same operations in the same order, so the same values (zeros may differ in sign,
-    which no later step reads)."""
+    which no later step reads). field: (dims, centres, r2, rs2, target, P, alpha)."""
+    dims, centres, r2, rs2, target, P, alpha = field
     n, d = y.size, dims.size
     for i in range(n):
         e[i] = y[i] - target[i]
@@ -150,17 +151,17 @@ def _grad_sphere_row(y, dims, centres, r2, rs2, target, P, alpha, e, g):
 
 
 @njit(cache=True, error_model="numpy")
-def _grad_spheres(X, dims, centres, r2, rs2, target, P, alpha):
+def _grad_spheres(X, field):
     """grad log rho at every row of X among circles (compiled)."""
     out = np.empty_like(X)
     e = np.empty(X.shape[1])
     for row in range(X.shape[0]):
-        _grad_sphere_row(X[row], dims, centres, r2, rs2, target, P, alpha, e, out[row])
+        _grad_sphere_row(X[row], field, e, out[row])
     return out
 
 
 @njit(cache=True, error_model="numpy")
-def _climb_spheres(Y, steps, drop_nonfinite, dims, centres, r2, rs2, target, P, alpha):
+def _climb_spheres(Y, steps, drop_nonfinite, field):
     """:func:`_climb` among circles, compiled: the same normalised steps on the same
     gradient, non-finite rows as numpy treats them (``tests/test_diagnose.py``)."""
     n = Y.shape[1]
@@ -172,7 +173,7 @@ def _climb_spheres(Y, steps, drop_nonfinite, dims, centres, r2, rs2, target, P, 
                 if drop_nonfinite:
                     y[:] = np.nan
                 break  # without the drop numpy's steps are 0: the row stays as it is
-            _grad_sphere_row(y, dims, centres, r2, rs2, target, P, alpha, e, g)
+            _grad_sphere_row(y, field, e, g)
             norm = 0.0
             for i in range(n):
                 if not np.isfinite(g[i]):
@@ -194,7 +195,7 @@ def _gradient(density):
 
     def grad(X):
         X = np.ascontiguousarray(np.atleast_2d(np.asarray(X, dtype=float)))
-        return _grad_spheres(X, *packed, density.target, P, density.alpha)
+        return _grad_spheres(X, (*packed, density.target, P, float(density.alpha)))
 
     return grad
 
@@ -207,8 +208,8 @@ def _climb(density, X: np.ndarray, steps: int, drop_nonfinite: bool) -> np.ndarr
     packed = _packed_spheres(density) if COMPILED_CLIMB else None
     if packed is not None:
         P = np.ascontiguousarray(density.P, dtype=float)
-        return _climb_spheres(Y, steps, drop_nonfinite, *packed, density.target, P,
-                              density.alpha)  # fmt: skip
+        field = (*packed, density.target, P, float(density.alpha))
+        return _climb_spheres(Y, steps, drop_nonfinite, field)
     for _ in range(steps):
         with np.errstate(invalid="ignore", divide="ignore"):
             _, g = density.evaluate(Y)

@@ -394,11 +394,31 @@ def write_report(
     them, links to the parts, the setup), ``grid.md`` (the grid's tables and the sections
     of the other studies' files), ``summary.csv`` and ``figures/`` (each figure in every
     one of ``formats``) from the results file; return the path of README.md."""
-    from cdfbench.report.plots import plot_solve_times, plot_success_rates
-
     FIGURES.update(formats=tuple(formats), dpi=dpi)
-
     results_csv = Path(results_csv)
+    frame = _checked_results(results_csv)
+    out = Path(out_dir)
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    _bring_studies(results_csv.parent.parent / "reports", out)
+    summary = summarise(frame)
+    tmp = out / "summary.csv.tmp"
+    summary.to_csv(tmp, index=False)
+    os.replace(tmp, out / "summary.csv")
+    lines = [*_grid_tables(summary), *_failures(frame)]
+    lines += _figures(summary, frame, fig_dir, results_csv.parent / "paths")
+    for section in (_basins, _diagnosis, _frames):
+        lines += section(out)
+    lines += _accuracy(results_csv.parent / "accuracy.csv")
+    lines += _performance(out, perf_text) + _paper_figures(fig_dir)
+    _write_atomic(out / GRID_REPORT, "\n".join(lines))
+    report = out / "README.md"
+    _write_atomic(report, "\n".join(_index(out, _setup(frame, results_csv))))
+    return report
+
+
+def _checked_results(results_csv: Path) -> pd.DataFrame:
+    """The results file, refused when it holds no runs or two versions of one scenario."""
     frame = read_results(results_csv)
     if frame.empty:  # a 0-byte file or a header alone: nothing to tabulate
         raise ResultsError(
@@ -412,15 +432,11 @@ def write_report(
             f"{results_csv} holds runs of different versions of the same scenario ({names}); "
             "the report will not pool them: rerun with `run --rerun`, or split the file"
         )
-    out = Path(out_dir)
-    fig_dir = out / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    _bring_studies(results_csv.parent.parent / "reports", out)
-    summary = summarise(frame)
-    tmp = out / "summary.csv.tmp"
-    summary.to_csv(tmp, index=False)
-    os.replace(tmp, out / "summary.csv")
+    return frame
 
+
+def _setup(frame: pd.DataFrame, results_csv: Path) -> list[tuple[str, str]]:
+    """The setup table's rows: software, machine, the grid, its runs and conventions."""
     versions = {}
     for solver, version in (
         frame[["solver", "solver_version"]].drop_duplicates().itertuples(index=False)
@@ -429,7 +445,7 @@ def write_report(
             versions[solver] = version if isinstance(version, str) else ""
     first = frame.iloc[0] if len(frame) else {}
     runs = frame[frame["status"] != "not_applicable"]
-    header = [
+    return [
         ("date", dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")),
         ("cdfbench", first.get("cdfbench_version", "")),
         ("qpsolvers", first.get("qpsolvers_version", "")),
@@ -458,6 +474,10 @@ def write_report(
             + " (0: a point, the paper's model)",
         ),
     ]
+
+
+def _index(out: Path, header: list[tuple[str, str]]) -> list[str]:
+    """README.md: the findings (when the study wrote them), the contents, the setup."""
     index = [
         "# cdfbench report",
         "",
@@ -473,6 +493,11 @@ def write_report(
     index += ["", "## Setup", "", "| | |", "|---|---|"]
     index += [f"| {k} | {v} |" for k, v in header]
     index.append("")
+    return index
+
+
+def _grid_tables(summary: pd.DataFrame) -> list[str]:
+    """grid.md's opening and its tables, a section per suite (and its solver study)."""
     lines = [
         "# The benchmark grid",
         "",
@@ -499,6 +524,12 @@ def write_report(
                 summary_table(summary, suite, SOLVER_STUDY),
                 "",
             ]
+    return lines
+
+
+def _failures(frame: pd.DataFrame) -> list[str]:
+    """The failed runs by cause, the pairs not applicable, the runs that errored."""
+    lines = []
     failed = frame[~frame["status"].isin(["reached", "not_applicable", "error"])]
     if len(failed) and "failure_cause" in failed:
         table = failed.groupby(["suite", "controller"])["failure_cause"].value_counts()
@@ -528,7 +559,14 @@ def write_report(
             for r in errors.head(20).to_dict("records")
         ]
         lines += [""]
-    lines += ["## Figures", ""]
+    return lines
+
+
+def _figures(summary: pd.DataFrame, frame: pd.DataFrame, fig_dir: Path, paths: Path) -> list[str]:
+    """The grid's figures: success rates, solve times, the paths of each scenario."""
+    from cdfbench.report.plots import plot_solve_times, plot_success_rates
+
+    lines = ["## Figures", ""]
     if len(summary):
         main = summary[summary["table"] == ALL_STARTS]
         rates = _save(plot_success_rates(main), fig_dir / "success_rates.png")
@@ -539,116 +577,141 @@ def write_report(
             f"![solve times](figures/{times})",
             "",
         ]
-    for name, stem, fig in paths_figures(frame, results_csv.parent / "paths"):
+    for name, stem, fig in paths_figures(frame, paths):
         file = _save(fig, fig_dir / f"{stem}.png")
         lines += [f"### Paths: {name}", "", f"![{name}](figures/{file})", ""]
-    basins_md = out / "basins.md"
-    if basins_md.exists():
-        lines += [
-            "## Basin maps",
-            "",
-            "Each start of a grid over the scenario's region run to its outcome "
-            "(`python -m cdfbench basins`; grey: inside an obstacle; x: where stalled "
-            "runs stopped). Fractions are of the starts outside the obstacles, with "
-            "95% Wilson intervals.",
-            "",
-            basins_md.read_text(),
-            "",
-        ]
-    diagnosis = out / "diagnosis" / "summary.csv"
-    if diagnosis.exists():
-        summary_rows = pd.read_csv(diagnosis)
-        lines += [
-            "## Diagnosis",
-            "",
-            "Written by `python -m cdfbench diagnose` (`docs/study.md`, failure causes): the "
-            "critical points of QP-CDF's density (`diagnosis/critical_points.csv`), where its "
-            "QP is infeasible, and the share of the free grid (outside the hand-over ball) "
-            "where div(rho (f + g u)) < 0 for the control each controller applies.",
-            "",
-            "| scene | traps | saddles | QP-CDF infeasible | certificate fails: "
-            + " / ".join(
-                c.removeprefix("certificate_fails_")
-                for c in summary_rows.columns
-                if c.startswith("certificate_fails_")
-            )  # fmt: skip
-            + " |",
-            "|---|---|---|---|---|",
-        ]
-        for r in summary_rows.to_dict("records"):
-            fails = " / ".join(
-                f"{v:.1%}" for k, v in r.items() if k.startswith("certificate_fails_")
-            )
-            lines.append(
-                f"| {r['scenario']} | {r['traps']} | {r['saddles']} | "
-                f"{r.get('infeasible_fraction', float('nan')):.1%} | {fails} |"
-            )
-        lines.append("")
-        for r in summary_rows.to_dict("records"):
-            figure = f"diagnosis/diagnosis_{r['scenario']}.png"
-            if (out / figure).exists():
-                lines += [f"![diagnosis {r['scenario']}]({figure})", ""]
-    frames_md = out / "frames.md"
-    if frames_md.exists():
-        lines += [
-            "## Frame invariance",
-            "",
-            "The scenes of `results/frames.csv` (random fields of the random suite) "
-            "rotated by 90, 180 and 270 degrees, swapped and reflected (the input box's "
-            "symmetries: box frames), and rotated by 30 and 45 degrees (turned frames: the "
-            "scene turns, the input box |u_i| <= u_max stays), each start run by every "
-            "variant (batched; a variant that reached from no start shows no spread). Per "
-            "variant: the starts whose outcome differs from the unmoved scene's in any "
-            "frame of the group, the relative spread (max - min) / median of time to goal "
-            "over the starts reached in every frame, and the largest spread of clearance.",
-            "",
-            frames_md.read_text(),
-            "",
-        ]
-    accuracy_csv = results_csv.parent / "accuracy.csv"
-    if accuracy_csv.exists():
-        from cdfbench.report.accuracy_table import accuracy_markdown
+    return lines
 
-        lines += [
-            "## Solver accuracy",
-            "",
-            "Largest deviation of each solver's QP-CDF control from a high-accuracy "
-            "reference on the same states (paper scenarios and a random field), by "
-            "settings preset; measured by `run`, stored in "
-            f"`{accuracy_csv}`.",
-            "",
-            accuracy_markdown(pd.read_csv(accuracy_csv)),
-            "",
-        ]
+
+def _basins(out: Path) -> list[str]:
+    """The basin maps' section, from basins.md."""
+    basins_md = out / "basins.md"
+    if not basins_md.exists():
+        return []
+    return [
+        "## Basin maps",
+        "",
+        "Each start of a grid over the scenario's region run to its outcome "
+        "(`python -m cdfbench basins`; grey: inside an obstacle; x: where stalled "
+        "runs stopped). Fractions are of the starts outside the obstacles, with "
+        "95% Wilson intervals.",
+        "",
+        basins_md.read_text(),
+        "",
+    ]
+
+
+def _diagnosis(out: Path) -> list[str]:
+    """The diagnosis section, from diagnosis/summary.csv and its figures."""
+    diagnosis = out / "diagnosis" / "summary.csv"
+    if not diagnosis.exists():
+        return []
+    summary_rows = pd.read_csv(diagnosis)
+    lines = [
+        "## Diagnosis",
+        "",
+        "Written by `python -m cdfbench diagnose` (`docs/study.md`, failure causes): the "
+        "critical points of QP-CDF's density (`diagnosis/critical_points.csv`), where its "
+        "QP is infeasible, and the share of the free grid (outside the hand-over ball) "
+        "where div(rho (f + g u)) < 0 for the control each controller applies.",
+        "",
+        "| scene | traps | saddles | QP-CDF infeasible | certificate fails: "
+        + " / ".join(
+            c.removeprefix("certificate_fails_")
+            for c in summary_rows.columns
+            if c.startswith("certificate_fails_")
+        )  # fmt: skip
+        + " |",
+        "|---|---|---|---|---|",
+    ]
+    for r in summary_rows.to_dict("records"):
+        fails = " / ".join(f"{v:.1%}" for k, v in r.items() if k.startswith("certificate_fails_"))
+        lines.append(
+            f"| {r['scenario']} | {r['traps']} | {r['saddles']} | "
+            f"{r.get('infeasible_fraction', float('nan')):.1%} | {fails} |"
+        )
+    lines.append("")
+    for r in summary_rows.to_dict("records"):
+        figure = f"diagnosis/diagnosis_{r['scenario']}.png"
+        if (out / figure).exists():
+            lines += [f"![diagnosis {r['scenario']}]({figure})", ""]
+    return lines
+
+
+def _frames(out: Path) -> list[str]:
+    """The frame-invariance section, from frames.md."""
+    frames_md = out / "frames.md"
+    if not frames_md.exists():
+        return []
+    return [
+        "## Frame invariance",
+        "",
+        "The scenes of `results/frames.csv` (random fields of the random suite) "
+        "rotated by 90, 180 and 270 degrees, swapped and reflected (the input box's "
+        "symmetries: box frames), and rotated by 30 and 45 degrees (turned frames: the "
+        "scene turns, the input box |u_i| <= u_max stays), each start run by every "
+        "variant (batched; a variant that reached from no start shows no spread). Per "
+        "variant: the starts whose outcome differs from the unmoved scene's in any "
+        "frame of the group, the relative spread (max - min) / median of time to goal "
+        "over the starts reached in every frame, and the largest spread of clearance.",
+        "",
+        frames_md.read_text(),
+        "",
+    ]
+
+
+def _accuracy(accuracy_csv: Path) -> list[str]:
+    """The solver-accuracy section, from results/accuracy.csv."""
+    if not accuracy_csv.exists():
+        return []
+    from cdfbench.report.accuracy_table import accuracy_markdown
+
+    return [
+        "## Solver accuracy",
+        "",
+        "Largest deviation of each solver's QP-CDF control from a high-accuracy "
+        "reference on the same states (paper scenarios and a random field), by "
+        "settings preset; measured by `run`, stored in "
+        f"`{accuracy_csv}`.",
+        "",
+        accuracy_markdown(pd.read_csv(accuracy_csv)),
+        "",
+    ]
+
+
+def _performance(out: Path, perf_text: str | None) -> list[str]:
+    """The performance section: ``perf_text``, or perf.txt."""
     perf_file = out / "perf.txt"
     if perf_text is None and perf_file.exists():
         perf_text = perf_file.read_text()
-    if perf_text:
-        lines += [
-            "## Performance",
-            "",
-            "Written by `python -m cdfbench perf` (ratios from one "
-            "run on this machine; absolute times vary).",
-            "",
-            "```",
-            perf_text.rstrip(),
-            "```",
-            "",
-        ]
+    if not perf_text:
+        return []
+    return [
+        "## Performance",
+        "",
+        "Written by `python -m cdfbench perf` (ratios from one "
+        "run on this machine; absolute times vary).",
+        "",
+        "```",
+        perf_text.rstrip(),
+        "```",
+        "",
+    ]
+
+
+def _paper_figures(fig_dir: Path) -> list[str]:
+    """The paper's figures, where `paper` wrote them."""
     paper_figures = [
         f
         for f in ("fig1_density.png", "fig2_duffing.png", "fig3_dubins.png")
         if (fig_dir / f).exists()
     ]
-    if paper_figures:
-        lines += [
-            "## The paper's figures",
-            "",
-            "Written by `python -m cdfbench paper`; see `docs/reproduction.md`.",
-            "",
-        ]
-        lines += [f"![{f}](figures/{f})" for f in paper_figures] + [""]
-    _write_atomic(out / GRID_REPORT, "\n".join(lines))
-    report = out / "README.md"
-    _write_atomic(report, "\n".join(index))
-    return report
+    if not paper_figures:
+        return []
+    lines = [
+        "## The paper's figures",
+        "",
+        "Written by `python -m cdfbench paper`; see `docs/reproduction.md`.",
+        "",
+    ]
+    return lines + [f"![{f}](figures/{f})" for f in paper_figures] + [""]

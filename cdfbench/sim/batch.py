@@ -67,7 +67,7 @@ Outcome = namedtuple(
 )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _crossing(prev, x, obs):
     """(the segment prev -> x meets a (grown) sphere, its least clearance)."""
     nd = obs.shape[1] - 2
@@ -87,7 +87,7 @@ def _crossing(prev, x, obs):
     return inside, least
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _moved(prev, x, nd):
     """|x - prev| over the first nd coordinates."""
     step = 0.0

@@ -24,9 +24,12 @@ UNCONTROLLED = 1e-9  # ||L_g h|| below this: the CBF row cannot act
 
 
 @njit(cache=True, error_model="numpy")
-def _try_set(H, q, G, h, rows, k, w, lam, M, r, sol):
-    """Solve the KKT system (H a full matrix) with rows[:k] active; True if optimal.
-    M (6, 6), r, sol (6,) are scratch (allocating them here cost most of the solve)."""
+def _try_set(qp, rows, k, w, lam, scratch):
+    """Solve the KKT system of qp = (H, q, G, h) (H a full matrix) with rows[:k] active;
+    True if optimal. scratch = (M (6, 6), r, sol (6,)) (allocating them here cost most of
+    the solve)."""
+    H, q, G, h = qp
+    M, r, sol = scratch
     n = q.size
     size = n + k
     for i in range(size):
@@ -93,7 +96,7 @@ def _solve_dense(H, q, G, h, w, warm):
     n_rows = G.shape[0]
     rows = np.zeros(3, dtype=np.int64)
     lam = np.zeros(3)
-    M, r, sol = np.empty((6, 6)), np.empty(6), np.empty(6)
+    qp, scratch = (H, q, G, h), (np.empty((6, 6)), np.empty(6), np.empty(6))
     k = warm[0]
     usable = 0 <= k <= n
     for a in range(max(k, 0)):
@@ -101,22 +104,22 @@ def _solve_dense(H, q, G, h, w, warm):
     if usable:
         for a in range(k):
             rows[a] = warm[1 + a]
-        if _try_set(H, q, G, h, rows, k, w, lam, M, r, sol):
+        if _try_set(qp, rows, k, w, lam, scratch):
             return True
     found = -1
-    if _try_set(H, q, G, h, rows, 0, w, lam, M, r, sol):
+    if _try_set(qp, rows, 0, w, lam, scratch):
         found = 0
     if found < 0:
         for a in range(n_rows):
             rows[0] = a
-            if _try_set(H, q, G, h, rows, 1, w, lam, M, r, sol):
+            if _try_set(qp, rows, 1, w, lam, scratch):
                 found = 1
                 break
     if found < 0 and n >= 2:
         for a in range(n_rows):
             for b in range(a + 1, n_rows):
                 rows[0], rows[1] = a, b
-                if _try_set(H, q, G, h, rows, 2, w, lam, M, r, sol):
+                if _try_set(qp, rows, 2, w, lam, scratch):
                     found = 2
                     break
             if found >= 0:
@@ -126,7 +129,7 @@ def _solve_dense(H, q, G, h, w, warm):
             for b in range(a + 1, n_rows):
                 for c in range(b + 1, n_rows):
                     rows[0], rows[1], rows[2] = a, b, c
-                    if _try_set(H, q, G, h, rows, 3, w, lam, M, r, sol):
+                    if _try_set(qp, rows, 3, w, lam, scratch):
                         found = 3
                         break
                 if found >= 0:

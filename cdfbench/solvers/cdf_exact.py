@@ -25,9 +25,15 @@ Tested against clarabel and quadprog at high accuracy in ``tests/test_cdf_exact.
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
 
+# the QP's data: A (P, m) half-space normals a_j, b (P,) their right-hand sides, active (P,)
+# the rows present, C (P, m) the coupling coefficients, R (P, m) the points the cost pulls
+# to, lo and hi (m,) the box
+CDFQP = namedtuple("CDFQP", "A b active C R lo hi")
 OPTIMAL, INFEASIBLE = 0, 1
 NAME = "cdf_exact"
 TOLERANCE = 1e-12  # |tau - target| at which lambda is accepted (u is then exact to ~1e-14)
@@ -39,13 +45,14 @@ def _clip(v, lo, hi):
 
 
 @njit(cache=True, error_model="numpy")
-def _block_lp_min(C, sign, A, b, active, lo, hi, inv_w, j):
+def _block_lp_min(qp, sign, inv_w, j):
     """min c^T u over {a^T u >= b (hard rows only), lo <= u <= hi}, c = sign C[j], exactly.
 
     By LP duality it is max over nu >= 0 of nu b + sum_i min((c_i - nu a_i) lo_i,
     (c_i - nu a_i) hi_i), a concave piecewise-linear function whose maximum lies at nu = 0 or
     at a breakpoint nu = c_i / a_i.
     """
+    C, A, b, active, lo, hi = qp.C, qp.A, qp.b, qp.active, qp.lo, qp.hi
     m = C.shape[1]
     best = 0.0
     for i in range(m):
@@ -68,17 +75,17 @@ def _block_lp_min(C, sign, A, b, active, lo, hi, inv_w, j):
 
 
 @njit(cache=True, error_model="numpy")
-def _tau_range(A, b, active, C, lo, hi, inv_w):
+def _tau_range(qp, inv_w):
     """The smallest and largest coupling value over the feasible blocks."""
     low = high = 0.0
-    for j in range(A.shape[0]):
-        low += _block_lp_min(C, 1.0, A, b, active, lo, hi, inv_w, j)
-        high -= _block_lp_min(C, -1.0, A, b, active, lo, hi, inv_w, j)
+    for j in range(qp.A.shape[0]):
+        low += _block_lp_min(qp, 1.0, inv_w, j)
+        high -= _block_lp_min(qp, -1.0, inv_w, j)
     return low, high
 
 
 @njit(cache=True, error_model="numpy")
-def _tau(lam, A, b, active, C, R, lo, hi, inv_w, U, p, breaks):
+def _tau(lam, qp, inv_w, U, p, breaks):
     """Solve every block for multiplier lam into U.
 
     Block j is U[j] = clip(p + mu a) with p = R[j] - lam C[j] / 2, a = A[j], and mu >= 0 the
@@ -88,6 +95,7 @@ def _tau(lam, A, b, active, C, R, lo, hi, inv_w, U, p, breaks):
     Returns:
         (tau, dtau/dlam on the piece lam lies in, every half-space can be met in the box).
     """
+    A, b, active, C, R, lo, hi = qp
     P, m = A.shape
     tau_all = 0.0
     slope_all = 0.0
@@ -160,22 +168,22 @@ def _tau(lam, A, b, active, C, R, lo, hi, inv_w, U, p, breaks):
 
 
 @njit(cache=True, error_model="numpy")
-def solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U, scratch):
+def solve_cdf_exact(qp, beta_p, inv_w, U, scratch):
     """Solve the (relaxed, if inv_w > 0) QP-CDF QP into U (blocks x m).
 
     Args:
-        A: (P, m) half-space normals a_j; b: (P,) right-hand sides; active: (P,) rows present.
-        C: (P, m) coupling coefficients; R: (P, m) the points the cost pulls to.
-        lo, hi: (m,) box; beta_p: coupling bound beta - s_min; inv_w: 1 / slack weight
-            (0 for the hard QP); scratch: at least 3 m floats.
+        qp: the :data:`CDFQP` (A, b, active, C, R, lo, hi); beta_p: coupling bound
+            beta - s_min; inv_w: 1 / slack weight (0 for the hard QP); scratch: at least
+            3 m floats.
 
     Returns:
         status (OPTIMAL or INFEASIBLE), lam, number of tau evaluations.
     """
-    m = A.shape[1]
+    C = qp.C
+    m = C.shape[1]
     p = scratch[:m]
     breaks = scratch[m : 3 * m]
-    tau0, d, feasible = _tau(0.0, A, b, active, C, R, lo, hi, inv_w, U, p, breaks)
+    tau0, d, feasible = _tau(0.0, qp, inv_w, U, p, breaks)
     if not feasible:  # a half-space misses the box: no lam helps
         return INFEASIBLE, 0.0, 1
     if abs(tau0) <= beta_p:
@@ -206,7 +214,7 @@ def solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U, scratch):
                 cand = 0.5 * (t_lo + t_hi)
             else:
                 cand = t_lo + (t_hi - t_lo) * h_lo / (h_lo - h_hi)
-        tau, d, feasible = _tau(sign * cand, A, b, active, C, R, lo, hi, inv_w, U, p, breaks)
+        tau, d, feasible = _tau(sign * cand, qp, inv_w, U, p, breaks)
         evals += 1
         h = sign * (tau - target)
         t = cand
@@ -218,7 +226,7 @@ def solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U, scratch):
             t_hi, h_hi = t, h
         if t_hi == np.inf:
             if evals == 8:  # not bracketed yet: can the blocks meet the coupling at all?
-                low, high = _tau_range(A, b, active, C, lo, hi, inv_w)
+                low, high = _tau_range(qp, inv_w)
                 if (sign > 0 and low > target) or (sign < 0 and high < target):
                     return INFEASIBLE, sign * t, evals
             if evals > 300:  # the target is the bound itself, reached only as lam -> infinity
@@ -229,7 +237,7 @@ def solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U, scratch):
             width = new_width
             if new_width <= 1e-13 * t_hi or evals > 300:
                 break  # at the rounding floor of tau (p and mu a cancel when lam is large)
-    _tau(sign * t_hi, A, b, active, C, R, lo, hi, inv_w, U, p, breaks)
+    _tau(sign * t_hi, qp, inv_w, U, p, breaks)
     return OPTIMAL, sign * t_hi, evals
 
 
@@ -251,7 +259,7 @@ def solve(A, b, active, C, R, lo, hi, beta_p, relax_weight=None):
     U = np.empty_like(A)
     inv_w = 0.0 if relax_weight is None else 1.0 / relax_weight
     scratch = np.empty(3 * A.shape[1])
-    status, _, _ = solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, inv_w, U, scratch)
+    status, _, _ = solve_cdf_exact(CDFQP(A, b, active, C, R, lo, hi), beta_p, inv_w, U, scratch)
     return status, U
 
 

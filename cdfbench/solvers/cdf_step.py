@@ -13,7 +13,14 @@ import numpy as np
 from numba import njit
 
 from cdfbench.model import batched
-from cdfbench.solvers.cdf_exact import INFEASIBLE, OPTIMAL, max_slack, solve_cdf_exact, violation
+from cdfbench.solvers.cdf_exact import (
+    CDFQP,
+    INFEASIBLE,
+    OPTIMAL,
+    max_slack,
+    solve_cdf_exact,
+    violation,
+)
 from cdfbench.solvers.cdf_rows import cdf_rows
 
 
@@ -66,13 +73,14 @@ def qp_cdf_control(x, law, work, u):
         control, clipped to the box.
     """
     n, m = x.size, u.size
+    target, K, u_eq = law.target, law.K, law.u_eq  # once: each read of a field counts a reference
     dist = 0.0
     for i in range(n):
-        dist += (x[i] - law.target[i]) ** 2
+        dist += (x[i] - target[i]) ** 2
     if not np.isfinite(dist):
         return NONFINITE, 0.0, 0.0
     if np.sqrt(dist) <= law.eta:
-        lqr_control(x, law.target, law.K, law.u_eq, law.lo, law.hi, u)
+        lqr_control(x, target, K, u_eq, law.lo, law.hi, u)
         return LOCAL, 0.0, 0.0
     blocks, vec, active = work
     U, A, R = blocks[0], blocks[1], blocks[2]
@@ -83,19 +91,20 @@ def qp_cdf_control(x, law, work, u):
     if law.nominal > 0.0:  # the LQR law, unclipped: the cost pulls u^0 towards it,
         pulled = n + 1 if law.nominal > 1.5 else 1  # and every u^j with 2
         for i in range(m):
-            v = law.u_eq[i]
+            v = u_eq[i]
             for k in range(n):
-                v -= law.K[i, k] * (x[k] - law.target[k])
+                v -= K[i, k] * (x[k] - target[k])
             for j in range(pulled):
                 R[j, i] = v
     cdf_rows(x, law, A, b, active, rows_scratch)
     beta_p = law.beta - law.s_min
     lo, hi = law.lo, law.hi
-    status, _, _ = solve_cdf_exact(A, b, active, law.C, R, lo, hi, beta_p, 0.0, U, solver_scratch)
+    qp = CDFQP(A, b, active, law.C, R, lo, hi)
+    status, _, _ = solve_cdf_exact(qp, beta_p, 0.0, U, solver_scratch)
     if status == OPTIMAL:
         relaxation, viol = 0.0, violation(A, b, active, law.C, U, lo, hi, beta_p)
     else:
-        solve_cdf_exact(A, b, active, law.C, R, lo, hi, beta_p, law.inv_w, U, solver_scratch)
+        solve_cdf_exact(qp, beta_p, law.inv_w, U, solver_scratch)
         status, relaxation, viol = INFEASIBLE, max_slack(A, b, active, U), 0.0
     for i in range(m):
         u[i] = min(max(U[0, i], lo[i]), hi[i])

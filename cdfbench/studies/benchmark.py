@@ -154,21 +154,13 @@ def run_benchmark(
     default_grid = not suites and not scenario_files
     if not suites:
         suites = () if scenario_files else (QUICK_SUITES if quick else DEFAULT_SUITES)
-    options = dict(QUICK_OPTIONS) if quick else {}
-    if fields or starts:  # every seeded suite takes n_fields and n_starts
-        from cdfbench.bench.suites import SEEDED
-
-        for suite in SEEDED:
-            sized = dict(options.get(suite, {}))
-            sized.update({k: v for k, v in (("n_fields", fields), ("n_starts", starts)) if v})
-            options[suite] = sized
     cells = build_grid(
         suites=suites,
         controllers=controllers,
         solvers=grid_solvers(solvers, quick=quick, qpsolvers_only=qpsolvers_only),
         seeds=seeds,
         scenario_files=scenario_files,
-        suite_options=options,
+        suite_options=_suite_options(quick, fields, starts),
         settings=settings,
         study_starts=study_starts,
     )
@@ -178,14 +170,7 @@ def run_benchmark(
 
         start_warming()
     workers = Workers(jobs, executor, scheduler)  # a scheduler implies dask (Workers.of)
-    clock = time.perf_counter()
-
-    def phase(name: str) -> None:
-        nonlocal clock
-        now = time.perf_counter()
-        log(f"{name} done in {now - clock:.1f} s")
-        clock = now
-
+    phase = _Phases(log)
     csv_path = run_grid(
         cells,
         results_dir,
@@ -209,67 +194,100 @@ def run_benchmark(
         log("no comparison study: it runs through the batched paths, which --qpsolvers-only "
             "turns off (`python -m cdfbench study` runs it)")  # fmt: skip
     elif study and default_grid:
-        from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, run_study
-
         # what every study phase takes alike
         shared = dict(
             jobs=workers, rerun=rerun, progress=progress, formats=formats, dpi=dpi, log=log
         )
-
-        run_study(
-            out,
-            size=QUICK_SIZE if quick else DEFAULT_SIZE,
-            replace_existing=not quick,  # the default run is the study results/ holds
-            **shared,
-        )
-        phase("comparison study")
-        from cdfbench.studies.robustness import DEFAULT_SWEEPS, QUICK_SWEEPS, run_sweeps
-
-        run_sweeps(
-            out,
-            QUICK_SWEEPS if quick else DEFAULT_SWEEPS,
-            reports_dir / "robustness.md",
-            fields=4 if quick else None,
-            starts=5 if quick else None,
-            **shared,
-        )
-        phase("robustness")
-        from cdfbench.studies import scene_study
-
-        scene_study.write_scene_study(
-            out,
-            reports_dir,
-            fields=scene_study.QUICK_FIELDS if quick else scene_study.RUN_FIELDS,
-            starts=scene_study.QUICK_STARTS if quick else scene_study.RUN_STARTS,
-            sweeps=not quick,
-            **shared,
-        )
-        phase("scene classes")
-        from cdfbench.studies import scaling_study
-
-        scaling_study.write_scaling_study(
-            out,
-            reports_dir,
-            fields=scaling_study.QUICK_FIELDS if quick else scaling_study.RUN_FIELDS,
-            starts=scaling_study.QUICK_STARTS if quick else scaling_study.RUN_STARTS,
-            **shared,
-        )
-        phase("n-D scaling")
+        _studies(out, reports_dir, quick, shared, phase)
     if basins and default_grid and not quick:
-        write_default_basins(
-            reports_dir, workers, fast=not qpsolvers_only, log=log, formats=formats, dpi=dpi
-        )
-        phase("basin maps")
-        from cdfbench.bench.suites import suite_scenarios
-        from cdfbench.studies.diagnose import write_diagnosis
-
-        scenes = suite_scenarios("duffing") + suite_scenarios("random_obstacles", 0)[:1]
-        write_diagnosis(scenes, reports_dir, formats=formats, dpi=dpi, log=log)
-        phase("diagnosis")
-        from cdfbench.studies.frames import write_frames
-
-        write_frames(results_dir, reports_dir, jobs=workers)
-        phase("frame study")
+        _maps(results_dir, reports_dir, workers, qpsolvers_only, (formats, dpi), log, phase)
     report = write_report(csv_path, reports_dir, formats=formats, dpi=dpi)
     phase("report")
     return csv_path, report
+
+
+def _suite_options(quick: bool, fields: int | None, starts: int | None) -> dict:
+    """Each suite's options: the quick run's, and ``fields`` and ``starts`` on every seeded
+    suite (they all take n_fields and n_starts)."""
+    options = dict(QUICK_OPTIONS) if quick else {}
+    if fields or starts:
+        from cdfbench.bench.suites import SEEDED
+
+        for suite in SEEDED:
+            sized = dict(options.get(suite, {}))
+            sized.update({k: v for k, v in (("n_fields", fields), ("n_starts", starts)) if v})
+            options[suite] = sized
+    return options
+
+
+class _Phases:
+    """Logs each phase of the run with the time since the last one."""
+
+    def __init__(self, log: Callable[[str], None]):
+        self.log, self.clock = log, time.perf_counter()
+
+    def __call__(self, name: str) -> None:
+        now = time.perf_counter()
+        self.log(f"{name} done in {now - self.clock:.1f} s")
+        self.clock = now
+
+
+def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) -> None:
+    """The comparison study, robustness, the scene classes and the n-D scaling."""
+    from cdfbench.studies import scaling_study, scene_study
+    from cdfbench.studies.robustness import DEFAULT_SWEEPS, QUICK_SWEEPS, run_sweeps
+    from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, run_study
+
+    run_study(
+        out,
+        size=QUICK_SIZE if quick else DEFAULT_SIZE,
+        replace_existing=not quick,  # the default run is the study results/ holds
+        **shared,
+    )
+    phase("comparison study")
+    run_sweeps(
+        out,
+        QUICK_SWEEPS if quick else DEFAULT_SWEEPS,
+        reports_dir / "robustness.md",
+        fields=4 if quick else None,
+        starts=5 if quick else None,
+        **shared,
+    )
+    phase("robustness")
+    scene_study.write_scene_study(
+        out,
+        reports_dir,
+        fields=scene_study.QUICK_FIELDS if quick else scene_study.RUN_FIELDS,
+        starts=scene_study.QUICK_STARTS if quick else scene_study.RUN_STARTS,
+        sweeps=not quick,
+        **shared,
+    )
+    phase("scene classes")
+    scaling_study.write_scaling_study(
+        out,
+        reports_dir,
+        fields=scaling_study.QUICK_FIELDS if quick else scaling_study.RUN_FIELDS,
+        starts=scaling_study.QUICK_STARTS if quick else scaling_study.RUN_STARTS,
+        **shared,
+    )
+    phase("n-D scaling")
+
+
+def _maps(results_dir: Path, reports_dir: Path, workers, qpsolvers_only: bool, figures,
+          log, phase: _Phases) -> None:  # fmt: skip
+    """The default basin maps, the diagnosis and the frame study (``figures``: formats,
+    dpi)."""
+    from cdfbench.bench.suites import suite_scenarios
+    from cdfbench.studies.diagnose import write_diagnosis
+    from cdfbench.studies.frames import write_frames
+
+    formats, dpi = figures
+    write_default_basins(
+        reports_dir, workers, fast=not qpsolvers_only, log=log, formats=formats, dpi=dpi
+    )
+    phase("basin maps")
+    scenes = suite_scenarios("duffing") + suite_scenarios("random_obstacles", 0)[:1]
+    write_diagnosis(scenes, reports_dir, formats=formats, dpi=dpi, log=log)
+    phase("diagnosis")
+    write_frames(results_dir, reports_dir, jobs=workers)
+    phase("frame study")

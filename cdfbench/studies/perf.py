@@ -16,6 +16,7 @@ from numba import njit
 from baselines.mpc_cbf_law import mpc_cbf_solve
 from cdfbench.controllers import QPCDF, make_controller
 from cdfbench.sim.rollout import rollout
+from cdfbench.solvers.cdf_exact import CDFQP
 from cdfbench.solvers.cdf_step import qp_cdf_control
 from cdfbench.studies.perf_casadi import casadi_lines
 from cdfbench.studies.perf_controllers import (
@@ -98,7 +99,8 @@ def time_dubins_step(count: int = 200, inner: int = 5, compiled_inner: int = 200
 
     def bare(i, repeat):
         A, b, active, R = prepared[i]
-        _bare_solves(A, b, active, exact._C, R, exact.u_min, exact.u_max, beta_p, U, repeat)
+        qp = CDFQP(A, b, active, exact._C, R, exact.u_min, exact.u_max)
+        _bare_solves(qp, beta_p, U, repeat)
 
     compiled = {
         BARE: lambda i, repeat: bare(i, repeat),

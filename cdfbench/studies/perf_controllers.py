@@ -19,7 +19,7 @@ from numba import njit
 from baselines.cbf_qp_law import OPTIMAL
 from cdfbench.controllers import CONTROLLERS, QPCDF, is_applicable, make_controller
 from cdfbench.solvers.cbf_exact import solve_small_qp
-from cdfbench.solvers.cdf_exact import solve_cdf_exact
+from cdfbench.solvers.cdf_exact import CDFQP, solve_cdf_exact
 from cdfbench.studies.defaults import default_solver
 
 WAYS = ("compiled step", "bare solve", "control()")
@@ -35,10 +35,10 @@ def _steps(step, x, args, u, repeat):  # index entry from another process fails 
 
 
 @njit(cache=True)
-def _bare_solves(A, b, active, C, R, lo, hi, beta_p, U, repeat):
-    scratch = np.empty(3 * A.shape[1])
+def _bare_solves(qp, beta_p, U, repeat):
+    scratch = np.empty(3 * qp.A.shape[1])
     for _ in range(repeat):
-        solve_cdf_exact(A, b, active, C, R, lo, hi, beta_p, 0.0, U, scratch)
+        solve_cdf_exact(qp, beta_p, 0.0, U, scratch)
 
 
 @njit(cache=True)
@@ -58,7 +58,8 @@ def _bare_solve(controller, x):
         U = np.empty_like(A)
         beta_p = controller.beta - controller.s_min
         lo, hi, C = controller.u_min, controller.u_max, controller._C
-        return lambda repeat: _bare_solves(A, b, active, C, R, lo, hi, beta_p, U, repeat)
+        qp = CDFQP(A, b, active, C, R, lo, hi)
+        return lambda repeat: _bare_solves(qp, beta_p, U, repeat)
     found = controller.compiled_law()
     if found is None or not hasattr(controller, "_small"):  # no small QP: a closed form
         return None

@@ -25,6 +25,7 @@ import os
 import sys
 import tempfile
 import time
+from collections import namedtuple
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -523,41 +524,15 @@ def run_study(
     refused before any run unless ``replace_existing`` (decision H13)."""
     from tqdm import tqdm
 
-    from cdfbench.controllers import is_applicable
-    from cdfbench.controllers.registry import controller_class
     from cdfbench.report.study_report import write_study_report
-    from cdfbench.studies.piece_runner import Piece, drive
-    from cdfbench.studies.tuning import (
-        CLEARANCE_TOLERANCE,
-        PROBES,
-        SEPARABLE_P,
-        TIME_TOLERANCE,
-        at_edge,
-        choose,
-        configurations,
-        inward,
-        plateau,
-        plateau_ranges,
-        time_p,
-        why_kept,
-    )
+    from cdfbench.studies.piece_runner import drive
+    from cdfbench.studies.tuning import PROBES
 
     restricted = default_only_on() if controllers is None else {}
     controllers = default_controllers() if controllers is None else controllers
     systems, controllers = list(dict.fromkeys(systems)), list(dict.fromkeys(controllers))
     train_seeds = [seed for seed, _ in training_seeds(train_seed, size.train_fields)]
-    if eval_seed in train_seeds:
-        raise CdfbenchError(
-            f"the evaluation seed ({eval_seed}) must differ from the training seeds "
-            f"({', '.join(map(str, train_seeds))})"
-        )
-    for name in controllers:
-        controller_class(name)  # an unknown name: UnknownName, with a did-you-mean
-        if tune and spec_of(name).tuning is None:
-            raise CdfbenchError(
-                f"no tuning ranges for controller '{name}' (its spec.tuning); "
-                "--no-tune runs it with its defaults"
-            )
+    _check_study(controllers, eval_seed, train_seeds, tune)
     results = Path(out) / "results" if out else Path("results")
     reports = Path(out) / "reports" if out else Path("reports")
     study_dir = results / "study"
@@ -577,7 +552,64 @@ def run_study(
     if rerun and store.directory.exists():
         for path in store.directory.glob("*.csv"):
             path.unlink()
-    plan = []  # (system, controller, train scenes, eval scenes)
+    plan = _plan(systems, controllers, restricted, size, eval_seed, train_seed)
+    pieces = sum((len(_configurations(n, size.budget, s)) if tune else 0)
+                 + len(chunks(evaluate)) * (2 if tune else 1)
+                 for s, n, _, evaluate in plan)  # fmt: skip
+    log(
+        f"study: {len(plan)} (system, controller) pairs, {pieces} pieces; "
+        f"{size.fields} x {size.starts} evaluation starts (seed {eval_seed}), "
+        f"{size.train_fields} x {size.train_starts} training starts (seeds "
+        f"{', '.join(map(str, train_seeds))}), "
+        f"budget {size.budget if tune else 0} configurations each"
+        + (f" and up to {PROBES} edge probes" if tune else "")
+    )
+    bar = tqdm(total=pieces, unit="piece", disable=not progress, file=sys.stderr)
+    scenes_by_name = {s.name: s for _, _, train, evaluate in plan for s in train + evaluate}
+    context = _PairContext(size, tune, scenes_by_name, bar)
+
+    def finished(index):
+        system, name = plan[index][:2]
+        bar.set_postfix_str(f"{system} {name}", refresh=False)
+        bar.update(1)
+
+    clock = time.perf_counter()
+    try:
+        run = functools.partial(stored_piece, store.directory, fast, code=code_fingerprint())
+        pairs = [_pair_study(*pair, context) for pair in plan]
+        done = drive(pairs, run, jobs=jobs, on_piece=finished)
+    finally:
+        bar.close()
+    log(f"study runs done in {time.perf_counter() - clock:.1f} s")
+    _write_study(study_dir, plan, done, scope, size, train_seeds, tune)
+    return write_study_report(study_dir, reports, formats=formats, dpi=dpi)
+
+
+def _check_study(controllers, eval_seed: int, train_seeds: list[int], tune: bool) -> None:
+    """Refuse an evaluation seed among the training seeds, an unknown controller, and one
+    without tuning ranges when tuning."""
+    from cdfbench.controllers.registry import controller_class
+
+    if eval_seed in train_seeds:
+        raise CdfbenchError(
+            f"the evaluation seed ({eval_seed}) must differ from the training seeds "
+            f"({', '.join(map(str, train_seeds))})"
+        )
+    for name in controllers:
+        controller_class(name)  # an unknown name: UnknownName, with a did-you-mean
+        if tune and spec_of(name).tuning is None:
+            raise CdfbenchError(
+                f"no tuning ranges for controller '{name}' (its spec.tuning); "
+                "--no-tune runs it with its defaults"
+            )
+
+
+def _plan(systems, controllers, restricted: dict, size: StudySize, eval_seed: int,
+          train_seed: int) -> list:  # fmt: skip
+    """(system, controller, training scenes, evaluation scenes) of every pair that runs."""
+    from cdfbench.controllers import is_applicable
+
+    plan = []
     for system in systems:
         sized = system_size(system, size)
         train = training_scenes(system, train_seed, sized.train_fields, sized.train_starts)
@@ -592,113 +624,146 @@ def run_study(
             f"the controllers {', '.join(controllers)} apply to none of the systems "
             f"{', '.join(systems)}"
         )
-    pieces = sum((len(configurations(n, size.budget, system=s)) if tune else 0)
-                 + len(chunks(evaluate)) * (2 if tune else 1)
-                 for s, n, _, evaluate in plan)  # fmt: skip
-    log(
-        f"study: {len(plan)} (system, controller) pairs, {pieces} pieces; "
-        f"{size.fields} x {size.starts} evaluation starts (seed {eval_seed}), "
-        f"{size.train_fields} x {size.train_starts} training starts (seeds "
-        f"{', '.join(map(str, train_seeds))}), "
-        f"budget {size.budget if tune else 0} configurations each"
-        + (f" and up to {PROBES} edge probes" if tune else "")
+    return plan
+
+
+def _configurations(name: str, budget: int, system: str) -> list[dict]:
+    from cdfbench.studies.tuning import configurations
+
+    return configurations(name, budget, system=system)
+
+
+# what every pair's study shares: the study size, whether it tunes, the scenes by name (the
+# runs' derived metrics read them), the progress bar (edge probes add to its total)
+_PairContext = namedtuple("_PairContext", "size tune scenes bar")
+
+
+def _pair_study(system, name, train, evaluate, context):
+    """One pair's pieces, asked of :func:`piece_runner.drive`: its budget with its
+    defaults' evaluation, then one edge probe at a time (decision V7), then its tuned
+    evaluation. Returns (its tuning table or None, its choice, its evaluation runs)."""
+    from cdfbench.studies.piece_runner import Piece
+    from cdfbench.studies.tuning import at_edge
+
+    scenes_by_name = context.scenes
+    defaults = [Piece(scenes, name, {}) for scenes in chunks(evaluate)]
+    if not context.tune:
+        defaults_runs = joined((yield defaults))
+        return None, {}, [_evaluated(defaults_runs, name, "defaults", {}, system, scenes_by_name)]
+    configs = _configurations(name, context.size.budget, system)
+    n_budget = len(configs)  # the configurations after it are edge probes
+    runs_of: dict[int, pd.DataFrame] = {}  # each configuration's training runs
+
+    def summarize(index, runs):
+        runs = runs_of[index] = derived_metrics(runs, scenes_by_name)
+        row = training_row(runs, index, configs[index])
+        edges = len(at_edge(name, configs[index], system=system))
+        return {"system": system, "controller": name, **row, "edges": edges,
+                "probe": index >= n_budget, "joined": False, "time_p": math.nan}  # fmt: skip
+
+    answered = yield [Piece(train, name, p) for p in configs] + defaults
+    trained, defaults_runs = answered[:n_budget], joined(answered[n_budget:])
+    summary = [summarize(index, runs) for index, runs in enumerate(trained)]
+    lost = yield from _probe_edges(system, name, train, configs, summary, runs_of, summarize,
+                                   context.bar)  # fmt: skip
+    table, chosen = _tuning_table(system, name, configs, summary, lost)
+    tuned_runs = joined((yield [Piece(scenes, name, chosen) for scenes in chunks(evaluate)]))
+    return (
+        table,
+        chosen,
+        [
+            _evaluated(defaults_runs, name, "defaults", {}, system, scenes_by_name),
+            _evaluated(tuned_runs, name, "tuned", chosen, system, scenes_by_name),
+        ],
     )
-    bar = tqdm(total=pieces, unit="piece", disable=not progress, file=sys.stderr)
-    scenes_by_name = {s.name: s for _, _, train, evaluate in plan for s in train + evaluate}
 
-    def pair_study(system, name, train, evaluate):
-        """One pair's pieces, asked of :func:`piece_runner.drive`: its budget with its
-        defaults' evaluation, then one edge probe at a time (decision V7), then its tuned
-        evaluation. Returns (its tuning table or None, its choice, its evaluation runs)."""
-        defaults = [Piece(scenes, name, {}) for scenes in chunks(evaluate)]
-        if not tune:
-            defaults_runs = joined((yield defaults))
-            return None, {}, [evaluated(defaults_runs, name, "defaults", {}, system)]
-        configs = configurations(name, size.budget, system=system)
-        n_budget = len(configs)  # the configurations after it are edge probes
-        runs_of: dict[int, pd.DataFrame] = {}  # each configuration's training runs
 
-        def summarize(index, runs):
-            runs = runs_of[index] = derived_metrics(runs, scenes_by_name)
-            row = training_row(runs, index, configs[index])
-            edges = len(at_edge(name, configs[index], system=system))
-            return {"system": system, "controller": name, **row, "edges": edges,
-                    "probe": index >= n_budget, "joined": False, "time_p": math.nan}  # fmt: skip
+def _probe_edges(system, name, train, configs, summary, runs_of, summarize, bar):
+    """A choice at a range's edge, probed inward and chosen again (decision V7), each
+    (parameter, choice) once, within the same allowance for everyone: asks for each probe's
+    training runs; returns how each probe of a choice lost."""
+    from cdfbench.studies.piece_runner import Piece
+    from cdfbench.studies.tuning import (
+        PROBES,
+        SEPARABLE_P,
+        at_edge,
+        choose,
+        inward,
+        plateau,
+        time_p,
+        why_kept,
+    )
 
-        answered = yield [Piece(train, name, p) for p in configs] + defaults
-        trained, defaults_runs = answered[:n_budget], joined(answered[n_budget:])
-        summary = [summarize(index, runs) for index, runs in enumerate(trained)]
-        # a choice at a range's edge: probe it inward, choose again (decision V7);
-        # each (parameter, choice) once, within the same allowance for everyone
-        lost: dict[tuple[str, int], str] = {}  # how each probe of the choice lost
-        probes = 0
-        while probes < PROBES:
-            best = choose(pd.DataFrame(summary))
-            edges = [p for p in at_edge(name, configs[best], system=system)
-                     if (p, best) not in lost]  # fmt: skip
-            if not edges:
-                break
-            probe, probes = len(configs), probes + 1
-            configs.append(inward(name, configs[best], edges[0], system))
-            bar.total += 1
-            (probe_runs,) = yield [Piece(train, name, configs[probe])]
-            summary.append(summarize(probe, probe_runs))
-            kept, mine = summary[best], summary[probe]
-            same = (mine["collisions"], mine["success"]) == (kept["collisions"],
-                                                             kept["success"])  # fmt: skip
-            if same and not plateau(pd.DataFrame(summary))[probe]:  # slower: separable?
-                mine["time_p"] = time_p(runs_of[best], runs_of[probe])
-                mine["joined"] = bool(mine["time_p"] >= SEPARABLE_P)
-            if choose(pd.DataFrame(summary)) == best:
-                why = why_kept(pd.DataFrame(summary), best, probe)
-                lost[(edges[0], best)] = f"probe {probe} lost: {why}"
-        table = pd.DataFrame(summary)
-        best = choose(table)
-        table["chosen"] = table["config"] == best
-        edges = at_edge(name, configs[best], system=system)
-        table["at_edge"] = ",".join(edges)
-        table["edge_evidence"] = "; ".join(
-            f"{p}: {lost.get((p, best), f'not probed (the {PROBES} probes were spent)')}"
-            for p in edges
-        )
-        tied = plateau(table)
-        table["plateau"] = tied
-        table["plateau_ranges"] = plateau_ranges(table, name, system)
-        # what the margin cost: the chosen time over the plateau's fastest
-        table["time_for_margin"] = float(
-            table.loc[best, "time_charged"] - table.loc[tied, "time_charged"].min()
-        )
-        chosen = configs[best]
-        tuned_runs = joined((yield [Piece(scenes, name, chosen) for scenes in chunks(evaluate)]))
-        return table, chosen, [evaluated(defaults_runs, name, "defaults", {}, system),
-                               evaluated(tuned_runs, name, "tuned", chosen, system)]  # fmt: skip
+    lost: dict[tuple[str, int], str] = {}
+    probes = 0
+    while probes < PROBES:
+        best = choose(pd.DataFrame(summary))
+        edges = [p for p in at_edge(name, configs[best], system=system)
+                 if (p, best) not in lost]  # fmt: skip
+        if not edges:
+            break
+        probe, probes = len(configs), probes + 1
+        configs.append(inward(name, configs[best], edges[0], system))
+        bar.total += 1
+        (probe_runs,) = yield [Piece(train, name, configs[probe])]
+        summary.append(summarize(probe, probe_runs))
+        kept, mine = summary[best], summary[probe]
+        same = (mine["collisions"], mine["success"]) == (kept["collisions"],
+                                                         kept["success"])  # fmt: skip
+        if same and not plateau(pd.DataFrame(summary))[probe]:  # slower: separable?
+            mine["time_p"] = time_p(runs_of[best], runs_of[probe])
+            mine["joined"] = bool(mine["time_p"] >= SEPARABLE_P)
+        if choose(pd.DataFrame(summary)) == best:
+            why = why_kept(pd.DataFrame(summary), best, probe)
+            lost[(edges[0], best)] = f"probe {probe} lost: {why}"
+    return lost
 
-    def evaluated(runs, name, setting, params, system):
-        runs.insert(0, "system", system)
-        runs.insert(1, "controller", name)
-        runs.insert(2, "setting", setting)
-        runs["params"] = json.dumps(params, sort_keys=True)
-        runs = add_causes(runs, scenes_by_name, name, params)
-        return derived_metrics(runs, scenes_by_name)
 
-    def finished(index):
-        system, name = plan[index][:2]
-        bar.set_postfix_str(f"{system} {name}", refresh=False)
-        bar.update(1)
+def _tuning_table(system, name, configs, summary, lost) -> tuple[pd.DataFrame, dict]:
+    """The pair's tuning table (its choice, edges and their evidence, plateau) and choice."""
+    from cdfbench.studies.tuning import PROBES, at_edge, choose, plateau, plateau_ranges
 
-    clock = time.perf_counter()
-    try:
-        run = functools.partial(stored_piece, store.directory, fast, code=code_fingerprint())
-        done = drive([pair_study(*pair) for pair in plan], run, jobs=jobs, on_piece=finished)
-    finally:
-        bar.close()
+    table = pd.DataFrame(summary)
+    best = choose(table)
+    table["chosen"] = table["config"] == best
+    edges = at_edge(name, configs[best], system=system)
+    table["at_edge"] = ",".join(edges)
+    table["edge_evidence"] = "; ".join(
+        f"{p}: {lost.get((p, best), f'not probed (the {PROBES} probes were spent)')}" for p in edges
+    )
+    tied = plateau(table)
+    table["plateau"] = tied
+    table["plateau_ranges"] = plateau_ranges(table, name, system)
+    # what the margin cost: the chosen time over the plateau's fastest
+    table["time_for_margin"] = float(
+        table.loc[best, "time_charged"] - table.loc[tied, "time_charged"].min()
+    )
+    return table, configs[best]
+
+
+def _evaluated(runs, name, setting, params, system, scenes_by_name) -> pd.DataFrame:
+    """An evaluation's runs labelled (system, controller, setting, parameters), with their
+    failure causes and derived metrics."""
+    runs.insert(0, "system", system)
+    runs.insert(1, "controller", name)
+    runs.insert(2, "setting", setting)
+    runs["params"] = json.dumps(params, sort_keys=True)
+    runs = add_causes(runs, scenes_by_name, name, params)
+    return derived_metrics(runs, scenes_by_name)
+
+
+def _write_study(study_dir, plan, done, scope, size, train_seeds, tune) -> None:
+    """runs.csv (with clusters, features, SPL), the navigation function's kappa check,
+    tuning.csv and tuned.toml (or none, untuned), study.json."""
+    from cdfbench.studies.tuning import CLEARANCE_TOLERANCE, TIME_TOLERANCE
+
+    results = study_dir.parent
     tuning_rows = [table for table, _, _ in done if table is not None]
     eval_frames = [frame for _, _, frames in done for frame in frames]
     tuned: dict = {}
     for (system, name, _, _), (_, chosen, _) in zip(plan, done):
         if tune:
             tuned.setdefault(system, {})[name] = chosen
-    log(f"study runs done in {time.perf_counter() - clock:.1f} s")
     study_dir.mkdir(parents=True, exist_ok=True)
     runs = pd.concat(eval_frames, ignore_index=True)
     # the unit the intervals resample: a field; the Duffing study's one scene has only starts
@@ -712,14 +777,15 @@ def run_study(
     provenance.record(study_dir / "runs.csv")
     kappa_csv = study_dir / "nav_kappa.csv"
     kappa_csv.unlink(missing_ok=True)
+    systems = scope["systems"]
     if "single_integrator" in systems and any(n == "nav_fn" for _, n, _, _ in plan):
         from cdfbench.studies.navigation import kappa_check
 
         chosen = tuned.get("single_integrator", {}).get("nav_fn", {})
         kappas = sorted({1.0, 2.0, 4.0, 8.0, float(chosen.get("kappa", 4.0))})
         # the evaluation scenes themselves (all their starts: phi's workspace holds them)
-        fields = study_scenes("single_integrator", eval_seed, min(size.fields, KAPPA_FIELDS),
-                              size.starts)  # fmt: skip
+        fields = study_scenes("single_integrator", scope["eval_seed"],
+                              min(size.fields, KAPPA_FIELDS), size.starts)  # fmt: skip
         kappa_check(fields, kappas).to_csv(kappa_csv, index=False)
     tuning = pd.concat(tuning_rows, ignore_index=True) if tuning_rows else pd.DataFrame()
     if tune:
@@ -742,4 +808,3 @@ def run_study(
             indent=2,
         )
     )
-    return write_study_report(study_dir, reports, formats=formats, dpi=dpi)

@@ -26,45 +26,45 @@ def plant(kind: int, gain: float, *, damping=0.0, wheelbase=0.0, max_steer=0.0) 
                  kind in (CAR, BICYCLE))  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _single_integrator(plant, x, applied, rates):
     for i in range(x.size):
         rates[i] = plant.gain * applied[i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _double_integrator(plant, x, applied, rates):
     m = applied.size  # p' = v, v' = u
     for i in range(m):
         rates[i], rates[m + i] = x[m + i], plant.gain * applied[i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _duffing(plant, x, applied, rates):
     cube = x[0] * x[0] * x[0]  # x1^3 written as in Duffing.f
     rates[0] = x[1]
     rates[1] = x[0] - cube - plant.damping * x[1] + plant.gain * applied[0]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _car(plant, x, applied, rates):
     v, omega = plant.gain * applied[0], plant.gain * applied[1]
     rates[0], rates[1], rates[2] = math.cos(x[2]) * v, math.sin(x[2]) * v, omega
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _bicycle(plant, x, applied, rates):
     v = plant.gain * applied[0]
     rates[0], rates[1] = math.cos(x[2]) * v, math.sin(x[2]) * v
     rates[2], rates[3] = math.tan(x[3]) / plant.wheelbase * v, plant.gain * applied[1]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _steering_stop(plant, x):
     x[3] = min(max(x[3], -plant.max_steer), plant.max_steer)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _rates(plant, x, applied, rates):
     if plant.kind == SINGLE_INTEGRATOR:
         _single_integrator(plant, x, applied, rates)
@@ -78,7 +78,7 @@ def _rates(plant, x, applied, rates):
         _bicycle(plant, x, applied, rates)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _project(plant, x):
     if plant.kind == BICYCLE:
         _steering_stop(plant, x)
