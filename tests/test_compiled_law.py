@@ -78,3 +78,21 @@ def test_control_takes_any_array_layout_through_its_bound_step(name):
         for state in given:
             u, _ = other.control(0.0, state)
             assert np.array_equal(u, expected), (name, state)
+
+
+@pytest.mark.parametrize("name", ["qp_cdf", "clf_cbf_qp", "apf"])
+def test_a_controller_pickles_after_its_step_is_bound(name):
+    """A controller whose compiled step is bound (a closure numba cannot pickle) still
+    pickles, as the study's workers need, and its copy computes the same control."""
+    import pickle
+
+    scenario = random_scenarios(0, n_fields=1, systems=("single_integrator",))[0]
+    controller = make_controller(name, scenario, solver=default_solver(name, True, scenario))
+    controller.reset(scenario)
+    x = np.array(scenario.initial_states[0], dtype=float)
+    expected, _ = controller.control(0.0, x)
+    assert controller._bound is not None
+    copy = pickle.loads(pickle.dumps(controller))
+    assert copy._bound is None
+    u, _ = copy.control(0.0, x.copy())
+    assert np.array_equal(u, expected)

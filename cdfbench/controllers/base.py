@@ -127,6 +127,14 @@ class Controller:
         """The parameters that define this controller (recorded in every result row)."""
         return {}
 
+    def __getstate__(self):
+        """A controller pickles without its bound compiled step (:func:`bound_step`, a
+        closure over numba's entry point): the next ``control()`` binds it again."""
+        state = self.__dict__.copy()
+        if state.get("_bound") is not None:
+            state["_bound"] = None
+        return state
+
     def compiled_law(self):
         """``(step, args)`` once reset, if ``step(x, *args, u)`` computes in compiled code the
         control that :meth:`control` returns (the law the batched loop runs; ``perf`` times
@@ -152,7 +160,7 @@ def is_plain_state(x, n: int) -> bool:
     """x is what a compiled step bound by :func:`bound_step` takes: a float64,
     C-contiguous ndarray of n entries."""
     return (type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n,)
-            and x.flags.c_contiguous)  # fmt: skip
+            and x.flags.c_contiguous and x.flags.aligned)  # fmt: skip
 
 
 def bound_step(step, args, x, u):

@@ -397,6 +397,7 @@ def write_report(
     FIGURES.update(formats=tuple(formats), dpi=dpi)
     results_csv = Path(results_csv)
     frame = _checked_results(results_csv)
+    setup = _setup(frame, results_csv)  # before this report's own files change the tree
     out = Path(out_dir)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -413,7 +414,7 @@ def write_report(
     lines += _performance(out, perf_text) + _paper_figures(fig_dir)
     _write_atomic(out / GRID_REPORT, "\n".join(lines))
     report = out / "README.md"
-    _write_atomic(report, "\n".join(_index(out, _setup(frame, results_csv))))
+    _write_atomic(report, "\n".join(_index(out, setup)))
     return report
 
 

@@ -226,8 +226,10 @@ BUILT_IN = ("cdfbench", "baselines")  # the packages whose records the cached lo
 
 
 def _loop(*records):
-    """The cached loop if every record is a built-in's, else the uncached twin."""
-    built_in = all(type(r).__module__.partition(".")[0] in BUILT_IN for r in records)
+    """The cached loop if every record (or record type) is a built-in's, else the uncached
+    twin."""
+    types_ = [r if isinstance(r, type) else type(r) for r in records]
+    built_in = all(t.__module__.partition(".")[0] in BUILT_IN for t in types_)
     return _batch if built_in else _batch_own
 
 
@@ -258,13 +260,14 @@ def _first_compile(kinds):
     """Until this process has the loop of these (law, drive, plant) record types, hold a
     machine-wide lock while it gets it: on a fresh clone the first process compiles it and
     writes numba's cache, and the others, waiting, load it (seconds), instead of each
-    compiling it at once on cores they share (decision P9)."""
-    if kinds in _LOADED or fcntl is None:
+    compiling it at once on cores they share (decision P9). One lock for every law's loop:
+    numba's cache index of the loop is one file, which two processes writing at once could
+    leave pointing one law's key at another's code. A plugin's loop (never cached) takes
+    no lock."""
+    if kinds in _LOADED or fcntl is None or _loop(*kinds) is _batch_own:
         yield
         return
-    names = ",".join(f"{k.__module__}.{k.__qualname__}" for k in kinds)
-    law_key = hashlib.sha256(names.encode()).hexdigest()[:12]  # other laws compile meanwhile
-    path = Path(tempfile.gettempdir()) / f"cdfbench-compile-{_SOURCE_KEY}-{law_key}.lock"
+    path = Path(tempfile.gettempdir()) / f"cdfbench-compile-{_SOURCE_KEY}.lock"
     try:
         handle = open(path, "a")  # noqa: SIM115 (closed below; closing releases the lock)
     except OSError:  # another user's lock file: compile without waiting, as without a lock
