@@ -12,8 +12,8 @@ from cdfbench import duffing_scenario, make_controller, rollout
 from cdfbench.bench.suites.dubins import dubins_scenario
 from cdfbench.bench.suites.random_obstacles import random_scenarios
 from cdfbench.exceptions import CdfbenchError
-from cdfbench.sim.batch import TAIL_TIME, rollout_batch, supports
-from cdfbench.sim.metrics import tail_stats, trajectory_metrics
+from cdfbench.sim.batch import rollout_batch, supports
+from cdfbench.sim.metrics import TAIL_TIME, tail_stats, trajectory_metrics
 
 BATCH_COLUMNS = {
     "status", "n_steps", "qp_infeasible_steps", "min_clearance", "path_length",
@@ -276,3 +276,29 @@ def test_batched_car_collisions_equal_one_at_a_time():
     for i, x0 in enumerate(x0s):  # the aligned law, compiled and one at a time
         traj = rollout(aligned, make_controller("qp_cdf", aligned, solver="cdf_exact"), x0)
         assert_same_run(safe, i, aligned, traj, final_atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["qp_cdf", "clf_cbf_qp"])
+def test_one_row_builder_gives_both_paths_the_same_row(name):
+    """sim.runs.run_starts builds the rows of both paths with sim.metrics (one vocabulary,
+    RUN_METRICS): batched and one at a time, every start's row has the same columns, the
+    same status and step count, and the same numbers to rounding."""
+    from cdfbench.sim.metrics import OUTCOMES, RUN_METRICS
+    from cdfbench.sim.runs import run_starts
+
+    scenario = random_scenarios(3, n_fields=1, n_starts=6, systems=("single_integrator",))[0]
+    solver = "cdf_exact" if name == "qp_cdf" else "daqp"
+
+    def controller():
+        return make_controller(name, scenario, solver=solver)
+
+    batched, b_seconds, b_steps = run_starts(scenario, controller, scenario.initial_states,
+                                             batched=True)  # fmt: skip
+    single, _, s_steps = run_starts(scenario, controller, scenario.initial_states, batched=False)
+    assert b_steps == s_steps > 0 and b_seconds > 0
+    for b, s in zip(batched, single, strict=True):
+        assert tuple(b) == tuple(s) == RUN_METRICS
+        assert b["status"] == s["status"] and b["status"] in OUTCOMES
+        assert b["n_steps"] == s["n_steps"] and b["tail_infeasible"] == s["tail_infeasible"]
+        for key in RUN_METRICS[1:]:
+            assert b[key] == pytest.approx(s[key], rel=1e-9, abs=1e-12, nan_ok=True), key

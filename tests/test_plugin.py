@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from cdfbench.sim.rollout import OUTCOMES
+from cdfbench.sim.metrics import OUTCOMES
 
 PLUGIN = Path(__file__).resolve().parents[1] / "examples" / "plugin"
 

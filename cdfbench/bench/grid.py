@@ -271,9 +271,8 @@ def run_cause(traj, scenario, controller) -> str:
     errored. The car's planar controller (its density, its P) is the heading law's inner."""
     import pandas as pd
 
-    from cdfbench.sim.batch import TAIL_TIME
     from cdfbench.sim.causes import failure_causes
-    from cdfbench.sim.metrics import tail_stats
+    from cdfbench.sim.metrics import TAIL_TIME, tail_stats
 
     if traj.status in ("reached", "error"):
         return ""

@@ -11,7 +11,7 @@ from pathlib import Path
 import pandas as pd
 
 from cdfbench.exceptions import ResultsError
-from cdfbench.sim.rollout import OUTCOMES
+from cdfbench.sim.metrics import OUTCOMES
 
 # (name, dtype, unit, meaning); docs/results.md lists them (tests/test_grid.py checks it).
 COLUMNS: list[tuple[str, str, str, str]] = [

@@ -43,11 +43,15 @@ from cdfbench.model.batched import (
     plant_project,
     plant_rates,
 )
+from cdfbench.sim.metrics import OUTCOMES, TAIL_TIME
 from cdfbench.sim.rollout import DIVERGED
 from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays
 
-STATUS = ("reached", "collision", "stalled", "timeout", "diverged", "infeasible")
-TAIL_TIME = 5.0  # s: the window of the tail statistics (sim.metrics.tail_stats)
+# the batch's statuses: the outcomes a run can end in here (sim.metrics.OUTCOMES; "error" is
+# the one-at-a-time path's), and HAND_OVER for a start whose law returned UNSOLVED, which
+# the one-at-a-time path must run (sim.runs.run_starts does): it never reaches a row
+HAND_OVER = "unsolved"
+STATUS = (*OUTCOMES[:5], HAND_OVER)
 
 # the scene as the loop checks it: obstacle rows [centre, r^2, r_s^2] (the grown circles or
 # spheres on the position) and the target (the goal coordinates: the first target.size)
@@ -372,4 +376,4 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     }
 
 
-__all__ = ["STATUS", "TAIL_TIME", "rollout_batch", "supports"]
+__all__ = ["HAND_OVER", "STATUS", "TAIL_TIME", "rollout_batch", "supports"]

@@ -9,6 +9,25 @@ import numpy as np
 from cdfbench.controllers.base import QPStatus
 from cdfbench.model.obstacles import min_clearance, path_clearance
 
+# how a run ends (a row's status): every path, one at a time or batched, ends in one of these
+OUTCOMES = ("reached", "collision", "stalled", "timeout", "diverged", "error")
+# the columns of one run that both paths give (the study's runs, the basin maps, the frames)
+RUN_METRICS = (
+    "status",
+    "time_to_goal",
+    "min_clearance",
+    "path_length",
+    "control_effort",
+    "n_steps",
+    "final_x1",
+    "final_x2",
+    "tail_path",
+    "tail_net",
+    "tail_infeasible",
+    "tail_solver_failures",
+)
+TAIL_TIME = 5.0  # s: the window of the tail statistics (tail_stats)
+
 
 def _quantiles_us(seconds) -> tuple[float, float, float]:
     if len(seconds) == 0:
@@ -91,3 +110,22 @@ def tail_stats(traj, scenario, window: float = 5.0) -> dict:
         "tail_infeasible": sum(i.qp_status is QPStatus.INFEASIBLE for i in infos),
         "tail_solver_failures": sum(i.qp_status is QPStatus.SOLVER_ERROR for i in infos),
     }
+
+
+def run_row(traj, scenario) -> dict:
+    """The :data:`RUN_METRICS` of one run on the one-at-a-time path, and its wall time."""
+    row = trajectory_metrics(traj, scenario) | tail_stats(traj, scenario, TAIL_TIME)
+    final = traj.x[-1][list(scenario.system.position_dims)]
+    row |= {"final_x1": float(final[0]), "final_x2": float(final[1])}
+    return {k: row[k] for k in RUN_METRICS} | {"wall_time_s": row["wall_time_s"]}
+
+
+def batch_rows(out: dict, scenario) -> list[dict]:
+    """The :data:`RUN_METRICS` of each start of a batch (:func:`cdfbench.sim.batch
+    .rollout_batch`'s arrays), computed as :func:`run_row` computes them one at a time.
+    The batched laws solve their QPs exactly: no solver fails (``tail_solver_failures``)."""
+    final = out["final_state"][:, list(scenario.system.position_dims)[:2]]
+    columns = {k: out[k] for k in RUN_METRICS if k in out}
+    columns |= {"final_x1": final[:, 0], "final_x2": final[:, 1],
+                "tail_solver_failures": np.zeros(len(final), dtype=int)}  # fmt: skip
+    return [{k: columns[k][i] for k in RUN_METRICS} for i in range(len(final))]

@@ -13,7 +13,6 @@ from cdfbench.controllers.base import Controller, QPStatus, StepInfo
 from cdfbench.exceptions import CdfbenchError, ScenarioError
 from cdfbench.model.obstacles import FunctionObstacle, Sphere
 
-OUTCOMES = ("reached", "collision", "stalled", "timeout", "diverged", "error")
 DIVERGED = 1e12  # a state coordinate beyond this counts as diverged (before it overflows)
 MAX_WALL_TIME = 600.0  # s: a run still going after this ends "timeout" (decision S8)
 

@@ -21,6 +21,7 @@ from cdfbench.bench import provenance
 from cdfbench.controllers import make_controller
 from cdfbench.model.systems import DoubleIntegrator
 from cdfbench.report.stats import wilson_interval
+from cdfbench.sim.metrics import RUN_METRICS
 from cdfbench.studies.defaults import default_region, default_solver, runs_batched
 
 if TYPE_CHECKING:
@@ -73,17 +74,11 @@ def start_grid(scenario, resolution: int, region=None, headings: str = "goal", s
 
 
 def _one(args):
-    from cdfbench.sim.batch import TAIL_TIME
-    from cdfbench.sim.metrics import tail_stats
-    from cdfbench.sim.rollout import rollout
+    """One start of a map one at a time (:func:`cdfbench.sim.runs.run_one`), on a worker."""
+    from cdfbench.sim.runs import run_one
 
     scenario, name, solver, x0, index = args
-    controller = make_controller(name, scenario, solver=solver)
-    traj = rollout(scenario, controller, x0, start_index=index)  # a perturbation's streams
-    dims = list(scenario.system.position_dims)[:2]
-    tail = tail_stats(traj, scenario, TAIL_TIME)
-    return (traj.status, float(traj.t[-1]), traj.x[-1][dims],
-            (tail["tail_path"], tail["tail_net"], tail["tail_infeasible"]))  # fmt: skip
+    return run_one(scenario, make_controller(name, scenario, solver=solver), x0, index)
 
 
 def basin_map(
@@ -105,51 +100,44 @@ def basin_map(
     batch's fallback starts on ``jobs`` (a count, or a
     :class:`~cdfbench.studies.piece_runner.Workers`); ``headings`` and ``seed``: see
     :func:`start_grid`."""
-    from cdfbench.sim.batch import rollout_batch
+    from cdfbench.sim.runs import run_starts
+    from cdfbench.studies.piece_runner import run_pieces
 
     states, plane, inside = start_grid(scenario, resolution, region, headings, seed)
     todo = np.flatnonzero(~inside)
-    status = np.full(len(states), "inside", dtype=object)
-    time_s = np.full(len(states), np.nan)
-    final = np.full((len(states), 2), np.nan)
-    tails = np.full((len(states), 3), np.nan)
-    if batched and runs_batched(controller, solver, scenario):
-        result = rollout_batch(
-            scenario,
-            states[todo],
-            make_controller(controller, scenario, solver=solver),
-            start_indices=todo,
-        )
-        status[todo] = result["status"]
-        time_s[todo] = result["n_steps"] * scenario.dt
-        final[todo] = result["final_state"][:, :2]
-        tails[todo] = np.column_stack(
-            [result["tail_path"], result["tail_net"], result["tail_infeasible"]]
-        )
-        todo = todo[result["status"] == "infeasible"]  # these need the fallback: one at a time
-    if len(todo):
-        from cdfbench.studies.piece_runner import run_pieces
 
-        args = [(scenario, controller, solver, states[i], i) for i in todo]
-        outcomes = run_pieces(args, _one, jobs=jobs)  # on the command's workers
-        for i, (st, t, xf, tail) in zip(todo, outcomes):
-            status[i], time_s[i], final[i], tails[i] = st, t, xf, tail
+    def on_workers(positions):  # the batch's hand-overs, or every start, on the workers
+        args = [(scenario, controller, solver, states[todo[p]], todo[p]) for p in positions]
+        return run_pieces(args, _one, jobs=jobs) if args else []
+
+    found, _, _ = run_starts(
+        scenario,
+        lambda: make_controller(controller, scenario, solver=solver),
+        states[todo],
+        batched=batched and runs_batched(controller, solver, scenario),
+        indices=todo,
+        one_at_a_time=on_workers,
+    )
+    runs = pd.DataFrame(found, index=todo, columns=list(RUN_METRICS))
+    status = np.full(len(states), "inside", dtype=object)
+    status[todo] = runs["status"].to_numpy(object)
+    every = runs.reindex(range(len(states)))  # NaN at the starts inside
     frame = pd.DataFrame(
         {
             "x1": plane[:, 0],
             "x2": plane[:, 1],
             "theta0": states[:, 2] if scenario.system.planar_model is not None else np.nan,
             "status": status,
-            "time_s": time_s,
-            "final_x1": final[:, 0],
-            "final_x2": final[:, 1],
-            "tail_path": tails[:, 0],
-            "tail_net": tails[:, 1],
-            "tail_infeasible": tails[:, 2],
+            "time_s": every["n_steps"].to_numpy(float) * scenario.dt,
+            "final_x1": every["final_x1"].to_numpy(float),
+            "final_x2": every["final_x2"].to_numpy(float),
+            "tail_path": every["tail_path"].to_numpy(float),
+            "tail_net": every["tail_net"].to_numpy(float),
+            "tail_infeasible": every["tail_infeasible"].to_numpy(float),
         }
     )
-    from cdfbench.sim.batch import TAIL_TIME
     from cdfbench.sim.causes import failure_causes
+    from cdfbench.sim.metrics import TAIL_TIME
     from cdfbench.studies.diagnose import design_controller
 
     frame["failure_cause"] = ""

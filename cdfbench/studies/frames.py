@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from functools import partial
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -114,9 +115,7 @@ def frame_runs(scenarios, variants: dict | None = None, frames: dict | None = No
 
 def _variant_rows(task) -> list[dict]:
     """The rows of one (scene, variant) over every frame: :func:`frame_runs`' task."""
-    from cdfbench.sim.batch import rollout_batch
-    from cdfbench.sim.metrics import trajectory_metrics
-    from cdfbench.sim.rollout import rollout
+    from cdfbench.sim.runs import run_starts
 
     scene, label, (name, params, heading), frames = task
     rows = []
@@ -126,14 +125,9 @@ def _variant_rows(task) -> list[dict]:
             moved = dataclasses.replace(moved, heading={**moved.heading, **heading})
         solver = SOLVERS[name]
         X0 = np.array(moved.initial_states)
-        out = rollout_batch(moved, X0, make_controller(name, moved, solver, **params))
-        status = list(out["status"])
-        ttg, clearance = list(out["time_to_goal"]), list(out["min_clearance"])
-        for i in np.flatnonzero(out["status"] == "infeasible"):
-            controller = make_controller(name, moved, solver, **params)
-            traj = rollout(moved, controller, X0[i], start_index=i)
-            m = trajectory_metrics(traj, moved)
-            status[i], ttg[i], clearance[i] = m["status"], m["time_to_goal"], m["min_clearance"]
+        runs, _, _ = run_starts(
+            moved, partial(make_controller, name, moved, solver, **params), X0, batched=True
+        )
         for i in range(len(X0)):
             rows.append(
                 {
@@ -142,9 +136,9 @@ def _variant_rows(task) -> list[dict]:
                     "variant": label,
                     "frame": frame,
                     "start_index": i,
-                    "status": status[i],
-                    "time_to_goal": ttg[i],
-                    "min_clearance": clearance[i],
+                    "status": runs[i]["status"],
+                    "time_to_goal": runs[i]["time_to_goal"],
+                    "min_clearance": runs[i]["min_clearance"],
                 }
             )
     return rows

@@ -160,68 +160,26 @@ def study_scenes(system: str, seed: int, fields: int, starts: int) -> list:
     return random_scenarios(seed, n_fields=fields, n_starts=starts, systems=(system,))
 
 
-def _one_at_a_time(args):
-    from cdfbench.controllers import make_controller
-    from cdfbench.sim.batch import TAIL_TIME
-    from cdfbench.sim.metrics import tail_stats, trajectory_metrics
-    from cdfbench.sim.rollout import rollout
-
-    scene, name, solver, params, index = args
-    controller = make_controller(name, scene, solver=solver, **params)
-    traj = rollout(scene, controller, scene.initial_states[index], start_index=index)
-    row = trajectory_metrics(traj, scene) | tail_stats(traj, scene, TAIL_TIME)
-    final = traj.x[-1][list(scene.system.position_dims)]
-    row |= {"final_x1": float(final[0]), "final_x2": float(final[1])}
-    return {k: row[k] for k in RUN_METRICS} | {"wall_time_s": row["wall_time_s"]}
-
-
-RUN_METRICS = (
-    "status",
-    "time_to_goal",
-    "min_clearance",
-    "path_length",
-    "control_effort",
-    "n_steps",
-    "final_x1",
-    "final_x2",
-    "tail_path",
-    "tail_net",
-    "tail_infeasible",
-    "tail_solver_failures",
-)
-
-
 def run_scene(scene, name: str, params: dict, *, fast: bool = True) -> pd.DataFrame:
     """Every start of ``scene`` under controller ``name`` with ``params``: one row per
-    start (the metrics of :data:`RUN_METRICS`), and the scene's compute time per step (in
-    this process: the studies spread whole pieces over the command's workers)."""
+    start (the metrics of :data:`~cdfbench.sim.metrics.RUN_METRICS`), and the scene's
+    compute time per step (in this process: the studies spread whole pieces over the
+    command's workers; CPU time for the batch, decision P9)."""
     from cdfbench.controllers import make_controller
-    from cdfbench.sim.batch import rollout_batch
+    from cdfbench.sim.runs import run_starts
     from cdfbench.studies.basins import default_solver, runs_batched
 
     solver = default_solver(name, fast, scene)
-    states = np.asarray(scene.initial_states, dtype=float)
-    rows: list[dict] = [{} for _ in states]
-    wall, steps = 0.0, 0
-    todo = list(range(len(states)))
-    if fast and runs_batched(name, solver, scene):
-        out = rollout_batch(scene, states, make_controller(name, scene, solver=solver, **params))
-        out["final_x1"], out["final_x2"] = out["final_state"][:, 0], out["final_state"][:, 1]
-        out["tail_solver_failures"] = np.zeros(len(states), dtype=int)  # exact solvers
-        for i in range(len(states)):
-            rows[i] = {k: out[k][i] for k in RUN_METRICS}
-        # CPU time: the workers share the cores with the parent's Python (decision P9)
-        wall, steps = out["cpu_time_s"], int(out["n_steps"].sum())
-        todo = [i for i in todo if out["status"][i] == "infeasible"]  # the fallback's cases
-    results = [_one_at_a_time((scene, name, solver, params, i)) for i in todo]
-    for i, row in zip(todo, results):
-        wall += row.pop("wall_time_s")
-        steps += int(row["n_steps"])
-        rows[i] = row
+    rows, seconds, steps = run_starts(
+        scene,
+        lambda: make_controller(name, scene, solver=solver, **params),
+        scene.initial_states,
+        batched=fast and runs_batched(name, solver, scene),
+    )
     frame = pd.DataFrame(rows)
-    frame.insert(0, "start", np.arange(len(states)))
+    frame.insert(0, "start", np.arange(len(rows)))
     frame["solver"] = solver or "none"
-    frame["step_time_us"] = 1e6 * wall / steps if steps else math.nan
+    frame["step_time_us"] = 1e6 * seconds / steps if steps else math.nan
     return frame
 
 
@@ -396,8 +354,8 @@ def run_stored(pieces, store: PartStore, *, jobs: int | Workers = 1, refresh: bo
 
 def add_causes(runs: pd.DataFrame, scenes: dict, name: str, params: dict) -> pd.DataFrame:
     """The failure_cause column (:mod:`cdfbench.sim.causes`) of one controller's runs."""
-    from cdfbench.sim.batch import TAIL_TIME
     from cdfbench.sim.causes import failure_causes
+    from cdfbench.sim.metrics import TAIL_TIME
     from cdfbench.studies.diagnose import design_controller
 
     runs = runs.copy()

@@ -1,0 +1,51 @@
+"""Every start of a scene under one controller, as rows of :data:`~cdfbench.sim.metrics
+.RUN_METRICS`: batched where the compiled loop covers the law, one at a time for the rest
+and for the starts the loop hands over. The one place the two paths meet."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cdfbench.sim.metrics import batch_rows, run_row
+
+
+def run_one(scenario, controller, x0, index: int) -> dict:
+    """One start on the one-at-a-time path: its row and its wall time (``wall_time_s``).
+    ``index`` picks the perturbation's streams, as the batch's start index does."""
+    from cdfbench.sim.rollout import rollout
+
+    return run_row(rollout(scenario, controller, x0, start_index=index), scenario)
+
+
+def run_starts(scenario, make_controller, states, *, batched: bool, indices=None,
+               one_at_a_time=None) -> tuple[list[dict], float, int]:  # fmt: skip
+    """Rows of every state of ``states`` (B, n_x) under controllers from
+    ``make_controller()`` (a fresh one per call), with the compute time and steps they took.
+
+    ``batched``: try the compiled loop first (the caller knows whether it covers this
+    controller and solver); the starts it hands over run one at a time. ``indices``: each
+    start's index for the perturbation's streams (default 0 .. B-1). ``one_at_a_time``:
+    maps ``(positions,)`` to their rows (:func:`run_one`'s) elsewhere, on a pool, else here.
+
+    Returns ``(rows, seconds, steps)``: the batch's CPU time (which a busy core does not
+    inflate) plus each one-at-a-time run's wall time, and the steps of all of them."""
+    from cdfbench.sim.batch import HAND_OVER, rollout_batch
+
+    states = np.asarray(states, dtype=float)
+    indices = np.arange(len(states)) if indices is None else np.asarray(indices)
+    rows: list[dict] = [{} for _ in states]
+    seconds, steps, todo = 0.0, 0, list(range(len(states)))
+    if batched and len(states):
+        out = rollout_batch(scenario, states, make_controller(), start_indices=indices)
+        rows = batch_rows(out, scenario)
+        seconds, steps = out["cpu_time_s"], int(out["n_steps"].sum())
+        todo = [i for i in todo if out["status"][i] == HAND_OVER]
+    if one_at_a_time is None:
+        found = [run_one(scenario, make_controller(), states[i], int(indices[i])) for i in todo]
+    else:
+        found = one_at_a_time(todo)
+    for i, row in zip(todo, found):
+        seconds += row.pop("wall_time_s")
+        steps += int(row["n_steps"])
+        rows[i] = row
+    return rows, seconds, steps
