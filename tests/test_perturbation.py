@@ -234,7 +234,7 @@ def test_a_disturbance_towards_the_obstacle_makes_the_run_collide():
 
 def test_the_same_seed_gives_the_same_runs_on_every_executor(tmp_path):
     from cdfbench.studies.piece_runner import Piece, run_pieces
-    from cdfbench.studies.study import run_scene, stored_piece
+    from cdfbench.studies.pieces import run_scene, stored_piece
 
     scene = field(Perturbation(noise="gaussian", noise_scale=0.05, control_period=0.02, seed=2))
     batched = run_scene(scene, "qp_cdf", {}, fast=True)

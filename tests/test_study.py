@@ -36,9 +36,9 @@ def tiny_study(tmp_path_factory):
 def test_a_rerun_on_worker_processes_gives_the_same_tables(tiny_study, tmp_path, monkeypatch):
     """The fixture ran serially, each evaluation one piece; the rerun spreads its pairs over
     two worker processes, each evaluation in pieces of 2 fields and 1 (decision P11)."""
-    from cdfbench.studies import study
+    from cdfbench.studies import pieces
 
-    monkeypatch.setattr(study, "EVAL_CHUNK", 2)
+    monkeypatch.setattr(pieces, "EVAL_CHUNK", 2)
     run_study(tmp_path, systems=SYSTEMS, size=TINY, progress=False, log=lambda m: None, jobs=2)
     first = pd.read_csv(tiny_study / "results" / "study" / "runs.csv")
     again = pd.read_csv(tmp_path / "results" / "study" / "runs.csv")

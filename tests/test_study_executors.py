@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 
 from cdfbench.__main__ import main
-from cdfbench.studies import piece_runner, study
+from cdfbench.studies import piece_runner, pieces
 from cdfbench.studies.piece_runner import Workers, close_pools
 from cdfbench.studies.study import StudySize, run_study
 
@@ -134,7 +134,7 @@ def test_a_piece_that_raises_stops_the_study_with_one_message_and_it_resumes(
     serial, tmp_path, capfd, monkeypatch
 ):
     calls = []
-    run_scene = study.run_scene
+    run_scene = pieces.run_scene
 
     def third_fails(scene, name, params, **options):
         calls.append(name)
@@ -142,14 +142,14 @@ def test_a_piece_that_raises_stops_the_study_with_one_message_and_it_resumes(
             raise RuntimeError("a fault in the third scene")
         return run_scene(scene, name, params, **options)
 
-    monkeypatch.setattr(study, "run_scene", third_fails)
+    monkeypatch.setattr(pieces, "run_scene", third_fails)
     assert main([*ARGS, "--jobs", "1", "--out", str(tmp_path)]) == 2
     err = capfd.readouterr().err
     assert err.count("cdfbench: error") == 1 and "error: a piece failed (qp_cdf {" in err
     assert "RuntimeError: a fault in the third scene" in err and "resumes" in err
     assert "Traceback" not in err
     before = stored(tmp_path)
-    monkeypatch.setattr(study, "run_scene", run_scene)
+    monkeypatch.setattr(pieces, "run_scene", run_scene)
     assert main([*ARGS, "--jobs", "1", "--out", str(tmp_path)]) == 0
     after = stored(tmp_path)
     assert before and {name: after[name] for name in before} == before
@@ -212,7 +212,8 @@ def test_a_worker_with_other_sources_refuses_the_piece(tmp_path):
     """A cluster node with another checkout would store its runs under the command's keys."""
     from cdfbench.exceptions import CdfbenchError
     from cdfbench.studies.piece_runner import Piece
-    from cdfbench.studies.study import code_fingerprint, stored_piece, study_scenes
+    from cdfbench.studies.pieces import code_fingerprint, stored_piece
+    from cdfbench.studies.study import study_scenes
 
     piece = Piece(study_scenes("single_integrator", 100, 1, 1), "nominal", {})
     with pytest.raises(CdfbenchError, match="other code than the command"):

@@ -2,7 +2,7 @@
 decides what to run next.
 
 A study's unit of work is a piece: one controller with one parameter set on a list of
-scenes (:func:`cdfbench.studies.study.run_piece`). Each (system, controller) pair is a
+scenes (:func:`cdfbench.studies.pieces.run_piece`). Each (system, controller) pair is a
 generator that yields the pieces it needs next (its budget's configurations, then one edge
 probe at a time, then its tuned evaluation) and is sent their frames, in the order asked; it
 returns what the study keeps of the pair. :func:`drive` runs the generators serially, or

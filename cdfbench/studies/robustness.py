@@ -206,7 +206,8 @@ def run_robustness(
     from cdfbench.controllers.registry import controller_class
     from cdfbench.studies.basins import default_solver
     from cdfbench.studies.piece_runner import Piece
-    from cdfbench.studies.study import EVAL_SEED, PartStore, run_stored
+    from cdfbench.studies.pieces import PartStore, run_stored
+    from cdfbench.studies.study import EVAL_SEED
 
     check_sweep(params)
     for name in controllers:

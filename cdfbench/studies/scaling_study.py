@@ -64,8 +64,9 @@ def run_scaling(
     from cdfbench.controllers.registry import controller_class
     from cdfbench.studies.perf import qp_scaling
     from cdfbench.studies.piece_runner import Piece
+    from cdfbench.studies.pieces import PartStore, run_stored
     from cdfbench.studies.robustness import piece_rows, tuned_parameters, write_runs
-    from cdfbench.studies.study import EVAL_SEED, PartStore, run_stored, with_features
+    from cdfbench.studies.study import EVAL_SEED, with_features
 
     bad = [n for n in dims if n not in FAMILY]
     if bad or not dims:

@@ -71,8 +71,9 @@ def run_scene_study(
     from cdfbench.bench.suites import suite_scenarios
     from cdfbench.controllers.registry import controller_class
     from cdfbench.studies.piece_runner import Piece
+    from cdfbench.studies.pieces import PartStore, run_stored
     from cdfbench.studies.robustness import piece_rows, tuned_parameters, write_runs
-    from cdfbench.studies.study import EVAL_SEED, PartStore, run_stored, with_features
+    from cdfbench.studies.study import EVAL_SEED, with_features
 
     for name in classes:
         if name not in CLASSES:

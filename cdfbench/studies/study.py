@@ -18,12 +18,10 @@ computed from it (:mod:`cdfbench.report.study_tables`).
 from __future__ import annotations
 
 import functools
-import hashlib
 import json
 import math
 import os
 import sys
-import tempfile
 import time
 from collections import namedtuple
 from collections.abc import Callable, Sequence
@@ -38,6 +36,13 @@ from cdfbench._version import __version__
 from cdfbench.bench import provenance
 from cdfbench.controllers.registry import names_where, spec_of
 from cdfbench.exceptions import CdfbenchError
+from cdfbench.studies.pieces import (
+    PartStore,
+    chunks,
+    code_fingerprint,
+    joined,
+    stored_piece,
+)
 
 if TYPE_CHECKING:
     from cdfbench.studies.piece_runner import Workers
@@ -73,7 +78,6 @@ def default_only_on() -> dict[str, tuple[str, ...]]:
 KAPPA_FIELDS = 10  # evaluation fields of the navigation function's kappa check
 EVAL_SEED, TRAIN_SEED = 100, 1  # fields are default_rng([seed, index]): disjoint streams
 TRAIN_SEEDS = 3  # the training fields come from seeds train_seed .. train_seed + 2 (V3)
-EVAL_CHUNK = 10  # evaluation scenes per piece: tasks sized for a cluster (decision P11)
 
 
 def training_seeds(train_seed: int, fields: int) -> list[tuple[int, int]]:
@@ -160,29 +164,6 @@ def study_scenes(system: str, seed: int, fields: int, starts: int) -> list:
     return random_scenarios(seed, n_fields=fields, n_starts=starts, systems=(system,))
 
 
-def run_scene(scene, name: str, params: dict, *, fast: bool = True) -> pd.DataFrame:
-    """Every start of ``scene`` under controller ``name`` with ``params``: one row per
-    start (the metrics of :data:`~cdfbench.sim.metrics.RUN_METRICS`), and the scene's
-    compute time per step (in this process: the studies spread whole pieces over the
-    command's workers; CPU time for the batch, decision P9)."""
-    from cdfbench.controllers import make_controller
-    from cdfbench.sim.runs import run_starts
-    from cdfbench.studies.basins import default_solver, runs_batched
-
-    solver = default_solver(name, fast, scene)
-    rows, seconds, steps = run_starts(
-        scene,
-        lambda: make_controller(name, scene, solver=solver, **params),
-        scene.initial_states,
-        batched=fast and runs_batched(name, solver, scene),
-    )
-    frame = pd.DataFrame(rows)
-    frame.insert(0, "start", np.arange(len(rows)))
-    frame["solver"] = solver or "none"
-    frame["step_time_us"] = 1e6 * seconds / steps if steps else math.nan
-    return frame
-
-
 def derived_metrics(frame: pd.DataFrame, scenes: dict) -> pd.DataFrame:
     """success, collided, time_charged (time to goal, the horizon for a failure),
     straight_line (the start's distance to the goal) and spl (success weighted by
@@ -215,141 +196,6 @@ def shortest_path_spl(runs: pd.DataFrame) -> np.ndarray:
     length = np.where(np.isfinite(shortest), shortest, straight)
     path = runs["path_length"].to_numpy(float)
     return np.where(runs["success"], length / np.maximum(path, length), 0.0)
-
-
-@functools.cache
-def code_fingerprint() -> str:
-    """A hash of the package's and the baselines' sources: a stored piece is reused only
-    by the code that ran it (a version number does not change between commits). Taken once
-    per process, so a file edited during a study does not split it between two codes."""
-    root = Path(__file__).resolve().parents[2]
-    digest = hashlib.sha256()
-    for package in ("cdfbench", "baselines"):
-        for path in sorted((root / package).rglob("*.py")):
-            digest.update(path.relative_to(root).as_posix().encode())
-            digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
-
-
-class PartStore:
-    """Finished pieces of a study by content key, so reruns resume and never mix."""
-
-    def __init__(self, directory: Path):
-        self.directory = directory
-
-    @staticmethod
-    def key(scenes, name: str, params: dict, fast: bool) -> str:
-        text = json.dumps(
-            {
-                "version": __version__,
-                "code": code_fingerprint(),
-                "scenes": [s.fingerprint() for s in scenes],
-                "controller": name,
-                "params": params,
-                "fast": fast,
-            },
-            sort_keys=True,
-        )
-        return hashlib.sha256(text.encode()).hexdigest()[:20]
-
-    def get(self, key: str) -> pd.DataFrame | None:
-        path = self.directory / f"{key}.csv"
-        return pd.read_csv(path) if path.exists() else None
-
-    def put(self, key: str, frame: pd.DataFrame) -> None:
-        """Write atomically under a temporary name of its own: two workers computing the
-        same piece (a tuned choice that is the defaults) each replace it whole."""
-        self.directory.mkdir(parents=True, exist_ok=True)
-        handle, tmp = tempfile.mkstemp(suffix=".csv.tmp", prefix=f"{key}.", dir=self.directory)
-        os.close(handle)
-        frame.to_csv(tmp, index=False)
-        os.replace(tmp, self.directory / f"{key}.csv")
-
-
-def chunks(scenes: Sequence) -> list[list]:
-    """``scenes`` in pieces of :data:`EVAL_CHUNK`: an evaluation of 500 fields is 50 tasks
-    a cluster can spread, not one."""
-    return [list(scenes[i : i + EVAL_CHUNK]) for i in range(0, len(scenes), EVAL_CHUNK)]
-
-
-def joined(frames: Sequence[pd.DataFrame]) -> pd.DataFrame:
-    """The runs of :func:`chunks`' pieces as one piece's: each chunk's ``field`` index
-    moved on by the scenes before it."""
-    moved = [frame.assign(field=frame["field"] + k * EVAL_CHUNK) for k, frame in enumerate(frames)]
-    return pd.concat(moved, ignore_index=True)
-
-
-def run_piece(scenes, name, params, store: PartStore, *, fast=True, refresh=False,
-              also=()) -> pd.DataFrame:  # fmt: skip
-    """One controller and parameter set on a list of scenes (stored, or run and stored).
-    ``refresh`` runs it again; ``also``: other stores a stored piece may come from (read
-    only: the key is of the content, so a piece is the same wherever it was stored)."""
-    key = store.key(scenes, name, params, fast)
-    frame = None
-    if not refresh:
-        frame = next((f for s in (store, *also) if (f := s.get(key)) is not None), None)
-    if frame is None:
-        parts = []
-        for index, scene in enumerate(scenes):
-            part = run_scene(scene, name, params, fast=fast)
-            part.insert(0, "scene", scene.name)
-            part.insert(1, "field", index)
-            parts.append(part)
-        frame = pd.concat(parts, ignore_index=True)
-        store.put(key, frame)
-    frame["status"] = frame["status"].astype(str)
-    return frame
-
-
-def stored_piece(directory: Path, fast: bool, piece, *, code: str | None = None,
-                 refresh: bool = False, also: Sequence[Path] = ()) -> pd.DataFrame:  # fmt: skip
-    """:func:`run_piece` of a :class:`~cdfbench.studies.piece_runner.Piece` in the store at
-    ``directory`` (``also``: the directories of stores it may be read from), its
-    one-at-a-time runs in this process (a worker's). ``code``: the command's
-    :func:`code_fingerprint`; a worker whose sources differ (another checkout on a cluster
-    node, a file edited since the command started) refuses the piece."""
-    if code is not None and code != code_fingerprint():
-        raise CdfbenchError(
-            f"a worker runs other code than the command (sources {code_fingerprint()} against "
-            f"{code}): install the same cdfbench checkout on every worker (docs/cluster.md)"
-        )
-    return run_piece(piece.scenes, piece.controller, piece.params, PartStore(directory),
-                     fast=fast, refresh=refresh,
-                     also=tuple(PartStore(d) for d in also))  # fmt: skip
-
-
-def run_stored(pieces, store: PartStore, *, jobs: int | Workers = 1, refresh: bool = False,
-               also: Sequence[PartStore] = (), progress: bool = True) -> list:  # fmt: skip
-    """Every :class:`~cdfbench.studies.piece_runner.Piece`, in order, through ``jobs``
-    workers, each read from ``store`` (or ``also``) or run and written there, in
-    :func:`chunks` of its scenes (tasks sized for a cluster, rejoined); a progress bar of
-    the chunks."""
-    from tqdm import tqdm
-
-    from cdfbench.studies.piece_runner import Piece, run_pieces
-
-    split = [chunks(piece.scenes) for piece in pieces]
-    asked = [Piece(part, p.controller, p.params) for p, parts in zip(pieces, split)
-             for part in parts]  # fmt: skip
-    # the same content asked twice (robustness's tuned and default settings of a controller
-    # whose choice is its defaults) runs once
-    keys = [PartStore.key(p.scenes, p.controller, p.params, True) for p in asked]
-    unique: dict[str, Piece] = {}
-    for key, piece in zip(keys, asked):
-        unique.setdefault(key, piece)
-    order = {key: n for n, key in enumerate(unique)}
-    pieces = list(unique.values())
-
-    run = functools.partial(stored_piece, store.directory, True, code=code_fingerprint(),
-                            refresh=refresh,
-                            also=tuple(s.directory for s in also))  # fmt: skip
-    bar = tqdm(total=len(pieces), unit="piece", disable=not progress, file=sys.stderr)
-    try:
-        frames = run_pieces(pieces, run, jobs=jobs, on_piece=bar.update)
-    finally:
-        bar.close()
-    done = iter(frames[order[key]] for key in keys)  # joined copies: each answer its own
-    return [joined([next(done) for _ in parts]) for parts in split]
 
 
 def add_causes(runs: pd.DataFrame, scenes: dict, name: str, params: dict) -> pd.DataFrame:
