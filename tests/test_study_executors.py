@@ -275,3 +275,40 @@ def test_a_pair_that_asks_for_nothing_finishes_on_a_pool():
 
     assert drive([asks_nothing_then_one()], fails_on_two, jobs=2) == [([], [5])]
     assert run_pieces([], fails_on_two, jobs=2) == []
+
+
+@pytest.mark.parametrize(
+    "damage",
+    ["half_rows", "unknown_status", "other_start", "no_column", "empty", "garbage"],
+)
+def test_a_damaged_stored_piece_is_run_again_not_used(tmp_path, capfd, damage):
+    """A piece cut to half its rows, an edited status or start, a lost column, an empty or
+    garbage file: said on stderr with the file's name, run again, and the study gets the
+    runs it would have got (issue 30: a cut piece changed the findings, exit 0)."""
+    from cdfbench.studies.pieces import PartStore, run_piece
+    from cdfbench.studies.study import study_scenes
+
+    scenes = study_scenes("single_integrator", 100, 2, 3)
+    store = PartStore(tmp_path)
+    whole = run_piece(scenes, "nominal", {}, store)
+    (path,) = tmp_path.glob("*.csv")
+    frame = pd.read_csv(path)
+    text = {
+        "half_rows": lambda: frame.iloc[: len(frame) // 2].to_csv(index=False),
+        "unknown_status": lambda: frame.assign(status="banana").to_csv(index=False),
+        "other_start": lambda: frame.assign(start=frame["start"] + 1).to_csv(index=False),
+        "no_column": lambda: frame.drop(columns="min_clearance").to_csv(index=False),
+        "empty": lambda: "",
+        "garbage": lambda: '\x00\x01"unterminated\n,,\n',
+    }[damage]()
+    path.write_text(text)
+    capfd.readouterr()
+    again = run_piece(scenes, "nominal", {}, store)
+    err = capfd.readouterr().err
+    assert f"the stored piece {path} is damaged" in err and "running it again" in err
+    timing = ["step_time_us"]
+    pd.testing.assert_frame_equal(again.drop(columns=timing), whole.drop(columns=timing))
+    assert len(pd.read_csv(path)) == len(whole)  # replaced whole
+    capfd.readouterr()
+    run_piece(scenes, "nominal", {}, store)
+    assert "damaged" not in capfd.readouterr().err

@@ -23,6 +23,7 @@ import pandas as pd
 
 from cdfbench._version import __version__
 from cdfbench.exceptions import CdfbenchError
+from cdfbench.sim.metrics import OUTCOMES, RUN_METRICS
 
 if TYPE_CHECKING:
     from cdfbench.studies.piece_runner import Workers
@@ -88,9 +89,24 @@ class PartStore:
         )
         return hashlib.sha256(text.encode()).hexdigest()[:20]
 
-    def get(self, key: str) -> pd.DataFrame | None:
+    def get(self, key: str, scenes: Sequence = ()) -> pd.DataFrame | None:
+        """The stored piece, or None: none stored, or one that is not whole (checked against
+        ``scenes``: a row per (scene, start) in order, every run column, known statuses).
+        A damaged piece (a cut file, an edited row) is said on stderr and run again, never
+        used: it would change the study's findings without a word."""
         path = self.directory / f"{key}.csv"
-        return pd.read_csv(path) if path.exists() else None
+        if not path.exists():
+            return None
+        try:
+            frame = pd.read_csv(path)
+            problem = piece_problem(frame, scenes)
+        except (OSError, ValueError, pd.errors.ParserError) as exc:  # EmptyDataError too
+            problem = f"unreadable ({type(exc).__name__}: {exc})"
+        if problem is None:
+            return frame
+        print(f"cdfbench: the stored piece {path} is damaged ({problem}): running it again",
+              file=sys.stderr)  # fmt: skip
+        return None
 
     def put(self, key: str, frame: pd.DataFrame) -> None:
         """Write atomically under a temporary name of its own: two workers computing the
@@ -100,6 +116,28 @@ class PartStore:
         os.close(handle)
         frame.to_csv(tmp, index=False)
         os.replace(tmp, self.directory / f"{key}.csv")
+
+
+PIECE_COLUMNS = ("scene", "field", "start", *RUN_METRICS, "solver", "step_time_us")
+
+
+def piece_problem(frame: pd.DataFrame, scenes: Sequence) -> str | None:
+    """What is wrong with a stored piece of ``scenes`` (None: nothing)."""
+    missing = [c for c in PIECE_COLUMNS if c not in frame.columns]
+    if missing:
+        return f"no column {', '.join(missing)}"
+    if scenes:
+        expected = [(s.name, f, i) for f, s in enumerate(scenes)
+                    for i in range(len(s.initial_states))]  # fmt: skip
+        if len(frame) != len(expected):
+            return f"{len(frame)} rows for {len(expected)} runs"
+        found = zip(frame["scene"].astype(str), frame["field"], frame["start"])
+        if any((s, int(f), int(i)) != e for (s, f, i), e in zip(found, expected)):
+            return "rows of other scenes or starts"
+    unknown = sorted(set(frame["status"].astype(str)) - set(OUTCOMES))
+    if unknown:
+        return f"unknown status {', '.join(unknown[:3])}"
+    return None
 
 
 def chunks(scenes: Sequence) -> list[list]:
@@ -123,7 +161,7 @@ def run_piece(scenes, name, params, store: PartStore, *, fast=True, refresh=Fals
     key = store.key(scenes, name, params, fast)
     frame = None
     if not refresh:
-        frame = next((f for s in (store, *also) if (f := s.get(key)) is not None), None)
+        frame = next((f for s in (store, *also) if (f := s.get(key, scenes)) is not None), None)
     if frame is None:
         parts = []
         for index, scene in enumerate(scenes):
