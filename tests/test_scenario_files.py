@@ -217,3 +217,32 @@ def test_a_generator_takes_the_field_it_names_on_one_system(tmp_path):
     path.write_text('schema_version = 1\nname = "s"\n[system]\nname = "single_integrator"\n'
                     'n = 5\n[generator]\nsuite = "random_spheres"\n')  # fmt: skip
     assert load_scenario(path).system.n_x == 5
+
+
+def test_the_obstacle_and_heading_keys_are_the_model_constructors(monkeypatch):
+    """The [[obstacles]] and [heading] schema is read from the model's constructors (issue
+    27 item 7): a parameter a shape's class gains is a key the file accepts with no edit of
+    the reader, checked as a number under its own name, and a required one is missing."""
+    from cdfbench.bench import scenario_files
+    from cdfbench.model.obstacles import Sphere
+
+    class SoftCircle(Sphere):
+        def __init__(self, center, radius: float, sensing_radius: float, dims=None,
+                     softness: float = 0.0):  # fmt: skip
+            super().__init__(center, radius, sensing_radius, dims)
+            self.softness = softness
+
+    monkeypatch.setitem(scenario_files.SHAPES, "soft_circle", SoftCircle)
+    data = good()
+    data["obstacles"][0] |= {"shape": "soft_circle", "softness": 0.25}
+    (made,) = parse_scenario(data).obstacles
+    assert type(made) is SoftCircle and made.softness == 0.25 and made.radius == 0.5
+    data["obstacles"][0]["softness"] = float("inf")
+    with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.softness must be finite"):
+        parse_scenario(data, "bad.toml")
+    del data["obstacles"][0]["radius"]
+    data["obstacles"][0]["softness"] = 0.1
+    with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.radius is missing"):
+        parse_scenario(data, "bad.toml")
+    heading = scenario_files.heading_keys(bicycle=True)
+    assert {"k", "omega_max", "steer_gain", "creep_speed"} <= heading and "inner" not in heading

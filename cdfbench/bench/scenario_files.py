@@ -47,22 +47,48 @@ TOP_KEYS = {
 GENERATED = ("target", "initial_states", "obstacles")  # what a [generator] table sets
 
 
-def system_keys(name: str) -> set[str]:
-    """The keys of a ``[system]`` table: "name" and the system class's constructor
-    parameters, read from its signature (a system added to ``SYSTEMS`` needs no edit here)."""
+def constructor_keys(cls, *skip: str) -> set[str]:
+    """The keyword parameters of ``cls``'s constructor, read from its signature, with those
+    of the parent it passes ``**kwargs`` on to: the file's keys are the model's own, so a
+    parameter added to a class needs no edit here (issue 27 item 7)."""
     import inspect
 
     taken = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
-    signature = inspect.signature(SYSTEMS[name].__init__).parameters.values()
-    return {"name"} | {p.name for p in signature if p.kind in taken and p.name != "self"}
+    keys: set[str] = set()
+    for klass in cls.__mro__:
+        if "__init__" not in vars(klass):
+            continue
+        parameters = inspect.signature(klass.__init__).parameters.values()
+        keys |= {p.name for p in parameters if p.kind in taken and p.name not in ("self", *skip)}
+        if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters):
+            break
+    return keys
 
 
-OBSTACLE_KEYS = {
-    "circle": {"shape", "center", "radius", "sensing_radius"},
-    "ellipse": {"shape", "center", "axes", "angle", "sensing_axes", "sensing_margin"},
-}
-HEADING_KEYS = {"k", "omega_max", "v_max", "min_speed", "speed", "guard_gain"}
-BICYCLE_HEADING_KEYS = HEADING_KEYS | {"steer_gain", "max_steer_rate", "creep_speed"}
+def system_keys(name: str) -> set[str]:
+    """The keys of a ``[system]`` table: "name" and the system class's constructor
+    parameters (a system added to ``SYSTEMS`` needs no edit here)."""
+    return {"name"} | constructor_keys(SYSTEMS[name])
+
+
+SHAPES = {"circle": Sphere, "ellipse": Ellipse}  # an [[obstacles]] table's shape: its class
+
+
+def obstacle_keys(shape: str) -> set[str]:
+    """The keys of an ``[[obstacles]]`` table of ``shape``: its class's constructor
+    parameters but the coordinates it acts on (the position's, set by the system)."""
+    return {"shape"} | constructor_keys(SHAPES[shape], "dims")
+
+
+def heading_keys(bicycle: bool) -> set[str]:
+    """The keys of a ``[heading]`` table: the car's heading law's parameters (the
+    bicycle's adds its steering's), but the planar controller it wraps."""
+    from cdfbench.controllers.bicycle import BicycleLaw
+    from cdfbench.controllers.heading import HeadingLaw
+
+    return constructor_keys(BicycleLaw if bicycle else HeadingLaw, "inner")
+
+
 GENERATOR_KEYS = {"suite", "seed", "field", "starts"}  # and the suite's own options
 MODEL_ERROR_KEYS = {"damping", "input_gain"}
 
@@ -296,7 +322,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         problems.add("heading", "must be a table")
         heading = {}
     bicycle = isinstance(spec, dict) and spec.get("name") == "bicycle"
-    problems.unknown("heading.", heading, BICYCLE_HEADING_KEYS if bicycle else HEADING_KEYS)
+    problems.unknown("heading.", heading, heading_keys(bicycle))
     perturbation = _perturbation(problems, data)
     problems.raise_if_any()
     try:
@@ -399,51 +425,48 @@ def _obstacles(problems: _Problems, raw_obstacles, dims) -> list:
             problems.add(where, "must be a table")
             continue
         shape = ob.get("shape")
-        if shape not in OBSTACLE_KEYS:
-            problems.add(f"{where}.shape", f"must be one of {sorted(OBSTACLE_KEYS)}, got {shape!r}")
+        if shape not in SHAPES:
+            problems.add(f"{where}.shape", f"must be one of {sorted(SHAPES)}, got {shape!r}")
             continue
-        problems.unknown(f"{where}.", ob, OBSTACLE_KEYS[shape])
-        try:
-            made = (_circle if shape == "circle" else _ellipse)(problems, where, ob, dims)
-        except ScenarioError as exc:
-            problems.add(where, str(exc))
-        else:
-            if made is not None:
-                obstacles.append(made)
+        problems.unknown(f"{where}.", ob, obstacle_keys(shape))
+        made = _shape(problems, where, ob, dims)
+        if made is not None:
+            obstacles.append(made)
     return obstacles
 
 
-def _circle(problems: _Problems, where: str, ob: dict, dims):
-    """A circle (sphere) table's obstacle, or None (its problems noted)."""
-    before = len(problems.messages)
-    centre = _vector(problems, f"{where}.center", ob.get("center"), dims)
-    radius = _number(problems, f"{where}.radius", ob.get("radius"), positive=True)
-    sensing = _number(problems, f"{where}.sensing_radius", ob.get("sensing_radius"),
-                      positive=True)  # fmt: skip
-    if None not in (radius, sensing) and sensing <= radius:
-        problems.add(f"{where}.sensing_radius", f"must be > radius ({radius}), got {sensing}")
-    if centre is not None and len(problems.messages) == before:
-        return Sphere(centre, radius, sensing)
-    return None
+def _shape(problems: _Problems, where: str, ob: dict, dims):
+    """An obstacle table's obstacle, or None (its problems noted): each constructor
+    parameter of its shape's class read as given (a list, or a parameter annotated as a
+    sequence: a vector on the position's ``dims``; else a number), every number checked finite under its key (a NaN
+    angle had hidden the ellipse), the ranges by the class itself."""
+    import inspect
 
-
-def _ellipse(problems: _Problems, where: str, ob: dict, dims):
-    """An ellipse table's obstacle, or None (its problems noted)."""
-    before = len(problems.messages)
-    centre = _vector(problems, f"{where}.center", ob.get("center"), dims)
-    axes = _vector(problems, f"{where}.axes", ob.get("axes"), dims)
-    extra = {}  # each checked here, so a NaN names its key (it hid the ellipse)
-    if "angle" in ob:
-        extra["angle"] = _number(problems, f"{where}.angle", ob["angle"])
-    if "sensing_margin" in ob:
-        extra["sensing_margin"] = _number(
-            problems, f"{where}.sensing_margin", ob["sensing_margin"], positive=True
-        )
-    if "sensing_axes" in ob:
-        extra["sensing_axes"] = _vector(problems, f"{where}.sensing_axes", ob["sensing_axes"], dims)
-    if centre is not None and axes is not None and len(problems.messages) == before:
-        return Ellipse(centre, axes, **extra)
-    return None
+    cls = SHAPES[ob["shape"]]
+    before, values = len(problems.messages), {}
+    for p in list(inspect.signature(cls.__init__).parameters.values())[1:]:
+        key = f"{where}.{p.name}"
+        if p.name == "dims" or p.kind is inspect.Parameter.VAR_KEYWORD:
+            continue
+        if p.name not in ob:
+            if p.default is inspect.Parameter.empty:
+                problems.add(key, "is missing")
+            continue
+        if isinstance(ob[p.name], list) or "Sequence" in str(p.annotation):
+            values[p.name] = _vector(problems, key, ob[p.name], dims)
+        else:
+            values[p.name] = _number(problems, key, ob[p.name])
+    if len(problems.messages) > before:
+        return None
+    try:
+        return cls(**values)
+    except ScenarioError as exc:  # a range the class checks: named by its key
+        first, _, rest = str(exc).partition(" ")
+        if first in values:
+            problems.add(f"{where}.{first}", rest)
+        else:
+            problems.add(where, str(exc))
+        return None
 
 
 def _controllers(problems: _Problems, controllers) -> dict:
