@@ -438,8 +438,8 @@ def _obstacles(problems: _Problems, raw_obstacles, dims) -> list:
 def _shape(problems: _Problems, where: str, ob: dict, dims):
     """An obstacle table's obstacle, or None (its problems noted): each constructor
     parameter of its shape's class read as given (a list, or a parameter annotated as a
-    sequence: a vector on the position's ``dims``; else a number), every number checked finite under its key (a NaN
-    angle had hidden the ellipse), the ranges by the class itself."""
+    sequence: a vector on the position's ``dims``; else a number), every number checked
+    finite under its key (a NaN angle had hidden the ellipse), the ranges by the class."""
     import inspect
 
     cls = SHAPES[ob["shape"]]
