@@ -76,6 +76,11 @@ SCENARIO_CASES = [
 ] + [
     _file_case("not TOML", "name = [unclosed\n", "is not valid TOML"),
     _file_case(
+        "`name` of 5,000 characters (it crashed the report)",
+        _example('name = "dubins_three_obstacles"', f'name = "{"x" * 5000}"'),
+        "a scenario's name must be 1-100 letters",
+    ),  # fmt: skip
+    _file_case(
         "several problems at once",
         'schema_version = 1\nname = ""\n',
         "name must be a non-empty string",

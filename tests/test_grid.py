@@ -300,3 +300,65 @@ def test_docs_results_lists_every_column_as_the_code_defines_it():
     for name, dtype, unit, meaning in COLUMNS:
         text = meaning.replace(" | ", " / ").replace("|", "/")  # a table cell holds no bar
         assert f"| `{name}` | {dtype} | {unit or '-'} | {text} |" in doc, name
+
+
+def test_the_report_assembles_the_sections_the_studies_wrote(tiny_run, tmp_path):
+    """report/markdown.py knows no study by name: a section file a study writes
+    (report.sections.write_section) is linked from README.md (a part) or stitched into
+    grid.md (a grid section) in its order, and a rebuilt report elsewhere brings it."""
+    from cdfbench.report.sections import read_sections, write_section
+
+    _, csv, out = tiny_run
+    reports = out / "reports"
+    write_section(reports / "zz_part.md", "# Mine\n\nmy table", title="Mine",
+                  summary="a study of my own", place="part", order=5)  # fmt: skip
+    write_section(reports / "zz_grid.md", "my map", title="My maps", summary="",
+                  place="grid", order=99)  # fmt: skip
+    index = write_report(csv, reports).read_text()
+    contents = index[index.index("## Contents") : index.index("## Setup")]
+    assert contents.index("[zz_part.md](zz_part.md): a study of my own") < contents.index(
+        "[grid.md](grid.md)"
+    )
+    assert "my maps" in contents  # grid.md's line names the sections it holds
+    grid = (reports / "grid.md").read_text()
+    assert "## My maps\n\nmy map\n" in grid
+    assert grid.index("## My maps") > grid.index("## random_obstacles")
+    elsewhere = tmp_path / "elsewhere"
+    write_report(csv, elsewhere)  # a report rebuilt from the run's results
+    assert {s.name for s in read_sections(elsewhere)} >= {"zz_part.md", "zz_grid.md"}
+    for name in ("zz_part.md", "zz_grid.md"):
+        (reports / name).unlink()
+
+
+class Flaky(StraightLine):
+    """Raises until the fault is fixed (a class attribute the test flips)."""
+
+    name = "flaky"
+    fixed = False
+
+    def control(self, t, x):
+        if not Flaky.fixed:
+            raise RuntimeError("a fault fixed since")
+        return super().control(t, x)
+
+
+def test_a_resume_runs_the_error_rows_again(tmp_path):
+    """A row that ended in error is not reused on resume (issue 30: "reused 2 of 2"): it
+    runs again, the new row replaces it, and the runs that ended otherwise are reused."""
+    register_controller("flaky", Flaky)
+    cells = build_grid(suites=["dubins"], controllers=["flaky", "grad_rho"])
+    first = ResultsFile(run_grid(cells, tmp_path, progress=False)).read()
+    assert dict(zip(first["controller"], first["status"]))["flaky"] == "error"
+    Flaky.fixed = True
+    try:
+        said: list[str] = []
+        second = ResultsFile(run_grid(cells, tmp_path, progress=False, log=said.append)).read()
+    finally:
+        Flaky.fixed = False
+    assert len(second) == 2 and dict(zip(second["controller"], second["status"]))["flaky"] == (
+        "stalled"
+    )
+    assert any("running again 1 runs that ended in error" in m for m in said)
+    assert any("reused 1 of 2 runs" in m for m in said)
+    kept = second.set_index("controller").loc["grad_rho", "wall_time_s"]
+    assert kept == first.set_index("controller").loc["grad_rho", "wall_time_s"]  # reused

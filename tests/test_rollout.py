@@ -109,3 +109,28 @@ def test_stall_needs_stall_time_without_a_break():
     assert traj.status == "timeout" and traj.t[-1] == pytest.approx(7.0)
     still = rollout(scenario(horizon=7.0, target=(50.0, 0.0)), Constant([0.0, 0.0]), np.zeros(2))
     assert still.status == "stalled" and still.t[-1] == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize(
+    "u, phrase",
+    [([np.nan, 0.0], "not finite"), ([np.inf, 1.0], "not finite"),
+     ([1.0] * 7, "of shape (7,)"), ([1.0], "of shape (1,)"), (["fast", 1.0], "not numbers")],
+)  # fmt: skip
+@pytest.mark.parametrize("car", [False, True])
+def test_a_bad_control_is_an_error_naming_the_controller(u, phrase, car):
+    """A control of the wrong size or not finite ends the run "error" with the controller's
+    name (issue 30: NaN ended "diverged" on the plane and "stalled" on the car, 7 entries
+    were taken on the car), on the plane and through the car's heading law alike."""
+    from cdfbench.bench.suites.dubins import dubins_scenario
+    from cdfbench.controllers.heading import HeadingLaw
+
+    bad = Constant([0.0, 0.0])
+    bad.u = np.array(u, dtype=object)
+    if car:
+        scene = dubins_scenario()
+        traj = rollout(scene, HeadingLaw(bad), scene.initial_states[0])
+    else:
+        traj = rollout(scenario(), bad, [0.0, 0.0])
+    assert traj.status == "error"
+    assert "controller 'constant'" in traj.message and phrase in traj.message
+    assert len(traj.u) == 0  # the first control: nothing was applied

@@ -90,6 +90,8 @@ CASES = [
     (("control_period",), 0.015, "control_period = 0.015 s is not a whole number of steps"),
     (("control_delay",), -0.01, "control_delay must be >= 0"),
     (("perturbation_seed",), -1, "perturbation_seed must be an integer >= 0"),
+    (("name",), "../../../../../ESCAPED", "a scenario's name must be 1-100 letters"),
+    (("name",), "a/b", "a scenario's name must be 1-100 letters"),
 ]
 
 

@@ -398,7 +398,10 @@ def run_grid(
     done = set() if rerun else results.done_ids()
     todo = [c for c in cells if c.run_id not in done]
     reused = len(cells) - len(todo)
+    retried = 0 if rerun else len({c.run_id for c in todo} & results.errored_ids())
     if log is not None:
+        if retried:
+            log(f"running again {retried} runs that ended in error in {results.path}")
         if reused:
             log(
                 f"reused {reused} of {len(cells)} runs from {results.path} (same scenario "

@@ -208,7 +208,14 @@ class ResultsFile:
         return frame.drop_duplicates("run_id", keep="last")
 
     def done_ids(self) -> set[str]:
-        return set(self.read()["run_id"].astype(str))
+        """The runs a resume reuses: every row's but those that ended in error (a fault
+        fixed since, a solver installed since: run again, the new row replacing it)."""
+        frame = self.read()
+        return set(frame.loc[frame["status"] != "error", "run_id"].astype(str))
+
+    def errored_ids(self) -> set[str]:
+        frame = self.read()
+        return set(frame.loc[frame["status"] == "error", "run_id"].astype(str))
 
     def start(self, replace_stale: bool = False) -> None:
         """Create the file with its header, or drop a torn last line of an existing one.

@@ -271,3 +271,12 @@ def add_reproduce(sub, *, suite_names, plugin_help) -> None:
     reproduce.add_argument("--quick", action="store_true", help="the --quick grid (a smoke test)")
     reproduce.add_argument("--no-progress", action="store_true")
     reproduce.set_defaults(func=cmd_reproduce)
+
+
+# the commands this module adds, each with its place in --help (cli/parser.py)
+COMMANDS = (
+    (10, add_run),
+    (60, add_report),
+    (140, add_compare),
+    (150, add_reproduce),
+)

@@ -100,3 +100,11 @@ def add_perf(sub, *, suite_names, plugin_help) -> None:
         "--out", type=_out_file, default="reports/perf.txt", help="also write the text here"
     )
     perf.set_defaults(func=cmd_perf)
+
+
+# the commands this module adds, each with its place in --help (cli/parser.py)
+COMMANDS = (
+    (70, add_list),
+    (80, add_check_scenario),
+    (160, add_perf),
+)

@@ -184,3 +184,12 @@ def add_frames(sub, *, suite_names, plugin_help) -> None:
     frames.add_argument("--out", type=_out_dir, default="reports", help="where frames.md goes")
     _executor_options(frames, jobs_help="workers for the scenes' variants")
     frames.set_defaults(func=cmd_frames)
+
+
+# the commands this module adds, each with its place in --help (cli/parser.py)
+COMMANDS = (
+    (90, add_paper),
+    (100, add_basins),
+    (110, add_diagnose),
+    (120, add_frames),
+)

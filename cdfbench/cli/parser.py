@@ -5,10 +5,20 @@ from __future__ import annotations
 
 import argparse
 
-from cdfbench.cli import grid, info, maps, studies
 
-DESCRIPTION = """cdfbench command line: run | study | report | list | check-scenario | paper |
-basins | diagnose | frames | sweep | compare | reproduce | perf."""
+def command_adders() -> list:
+    """Every module of ``cdfbench/cli`` that adds commands (its ``COMMANDS``: (place,
+    adder) pairs), in their places: a new command group is its module, no edit here."""
+    import importlib
+    import pkgutil
+
+    import cdfbench.cli as package
+
+    found = []
+    for info in pkgutil.iter_modules(package.__path__):
+        module = importlib.import_module(f"{package.__name__}.{info.name}")
+        found += getattr(module, "COMMANDS", ())
+    return [add for _, add in sorted(found, key=lambda command: command[0])]
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -19,7 +29,6 @@ def make_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(
         prog="cdfbench",
-        description=DESCRIPTION,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"cdfbench {__version__}")
@@ -28,22 +37,9 @@ def make_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     shared = {"suite_names": suite_names, "plugin_help": plugin_help}
-    grid.add_run(sub, **shared)
-    studies.add_study(sub, **shared)
-    studies.add_robustness(sub, **shared)
-    studies.add_scene_classes(sub, **shared)
-    studies.add_scaling(sub, **shared)
-    grid.add_report(sub, **shared)
-    info.add_list(sub, **shared)
-    info.add_check_scenario(sub, **shared)
-    maps.add_paper(sub, **shared)
-    maps.add_basins(sub, **shared)
-    maps.add_diagnose(sub, **shared)
-    maps.add_frames(sub, **shared)
-    studies.add_sweep(sub, **shared)
-    grid.add_compare(sub, **shared)
-    grid.add_reproduce(sub, **shared)
-    info.add_perf(sub, **shared)
+    for add in command_adders():
+        add(sub, **shared)
+    parser.description = "cdfbench command line: " + " | ".join(sub.choices) + "."
     for command in sub.choices.values():  # every option's help shows its default
         command.formatter_class = argparse.ArgumentDefaultsHelpFormatter
         for action in command._actions:

@@ -306,3 +306,13 @@ def add_sweep(sub, *, suite_names, plugin_help) -> None:
     )
     _allow_errors_option(sweep)
     sweep.set_defaults(func=cmd_sweep)
+
+
+# the commands this module adds, each with its place in --help (cli/parser.py)
+COMMANDS = (
+    (20, add_study),
+    (30, add_robustness),
+    (40, add_scene_classes),
+    (50, add_scaling),
+    (130, add_sweep),
+)

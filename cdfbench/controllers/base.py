@@ -156,6 +156,26 @@ class Controller:
         return direct_record()
 
 
+def checked_control(name: str, u, n_u: int, t: float) -> np.ndarray:
+    """``u`` as a float array of the system's ``n_u`` inputs, or a ControllerError naming the
+    controller: a control of another size, or not finite, would be run as a real outcome
+    (a NaN control had ended "diverged" on the plane and "stalled" on the car, exit 0)."""
+    from cdfbench.exceptions import ControllerError
+
+    try:
+        u = np.array(u, dtype=float)  # a copy: held and delayed, it must not change
+    except (TypeError, ValueError):
+        raise ControllerError(f"controller '{name}' returned a control that is not numbers "
+                              f"at t = {t:g}: {u!r}"[:300]) from None  # fmt: skip
+    if u.shape != (n_u,):
+        raise ControllerError(f"controller '{name}' returned a control of shape {u.shape} at "
+                              f"t = {t:g}; the system takes {n_u} inputs")  # fmt: skip
+    if not np.all(np.isfinite(u)):
+        raise ControllerError(f"controller '{name}' returned a control that is not finite at "
+                              f"t = {t:g}: {u.tolist()}")  # fmt: skip
+    return u
+
+
 def is_plain_state(x, n: int) -> bool:
     """x is what a compiled step bound by :func:`bound_step` takes: a float64,
     C-contiguous ndarray of n entries."""

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from cdfbench.controllers.base import Controller, StepInfo, check_number
+from cdfbench.controllers.base import Controller, StepInfo, check_number, checked_control
 from cdfbench.exceptions import ParameterError
 
 SPEED_LAWS = ("aligned", "paper")  # the default first
@@ -95,6 +95,7 @@ class HeadingLaw(Controller):
     def control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, StepInfo]:
         x = np.asarray(x, dtype=float)
         u, info = self.inner.control(t, x[:2])
+        u = checked_control(self.name, u, 2, t)  # the planar law's: NaN had become v = 0
         speed = float(np.hypot(u[0], u[1]))
         previous = self._previous_reference
         if speed > self.min_speed:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -15,6 +16,7 @@ from cdfbench.model.obstacles import Obstacle
 from cdfbench.model.perturbation import NOMINAL, Perturbation
 from cdfbench.model.systems import ControlAffineSystem
 
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.@+-]{0,99}")  # a scenario's name: files are named by it
 MAX_STEPS = 10_000_000  # horizon / dt beyond this is refused: hours per run (decision S8)
 
 
@@ -166,6 +168,12 @@ class Scenario:
     def validate(self) -> None:
         """Check dimensions, finiteness and that no start or target is inside an obstacle."""
         sys_ = self.system
+        if not (isinstance(self.name, str) and NAME.fullmatch(self.name)) or ".." in self.name:
+            raise ScenarioError(
+                f"a scenario's name must be 1-100 letters, digits and _ . @ + -, starting with a "
+                f"letter or digit, with no '..' (results, paths and figures are named by it), "
+                f"got {str(self.name)[:60]!r}{'...' if len(str(self.name)) > 60 else ''}"
+            )
         where = f"scenario '{self.name}'"
         if self.target.size != len(sys_.goal_dims):
             raise ScenarioError(

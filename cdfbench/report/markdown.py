@@ -16,6 +16,7 @@ from cdfbench.bench.provenance import read as recorded_tables
 from cdfbench.bench.provenance import summary as summarise_versions
 from cdfbench.bench.results import read_results
 from cdfbench.exceptions import ResultsError
+from cdfbench.report.sections import read_sections
 from cdfbench.report.stats import shifted_geometric_mean, wilson_interval
 
 TIME_LIMIT_US = 1e6  # what a run that ended in error is charged in the shifted geometric mean
@@ -262,30 +263,9 @@ def _status_colour(status: str) -> str:
     )
 
 
-STUDY_FILES = (
-    "findings.md",
-    "leaderboard.csv",
-    "comparisons.csv",
-    "study.md",
-    "robustness.md",
-    "scene_classes.md",
-    "scaling.md",
-    "basins.md",
-    "frames.md",
-    "perf.txt",
-)  # sections the run wrote beside the report
-
-
+STUDY_FILES = ("findings.md", "leaderboard.csv", "comparisons.csv", "perf.txt")  # not sections
 GRID_REPORT = "grid.md"
-SUB_REPORTS = (  # the report's parts, linked from README.md where they were written
-    ("study.md", "the comparison study: every controller per system, all paired tables, tuning"),
-    (GRID_REPORT, "the grid (suites x controllers x solvers), its failures, paths, basin maps, "
-                  "diagnosis, frame invariance, solver accuracy, performance, the paper's "
-                  "figures"),
-    ("scene_classes.md", "head-on, U-traps, corridors and forests"),
-    ("scaling.md", "the n-D single integrator"),
-    ("robustness.md", "measurement noise and time step"),
-)  # fmt: skip
+GRID_ORDER = 20  # grid.md's place among the parts in README.md's contents
 
 
 def _bring_studies(source: Path, out: Path) -> None:
@@ -296,7 +276,7 @@ def _bring_studies(source: Path, out: Path) -> None:
 
     if not source.is_dir() or source.resolve() == out.resolve():
         return
-    for name in STUDY_FILES:
+    for name in [*STUDY_FILES, *(section.name for section in read_sections(source))]:
         if (out / name).exists() or not (source / name).exists():
             continue
         shutil.copyfile(source / name, out / name)
@@ -408,13 +388,14 @@ def write_report(
     os.replace(tmp, out / "summary.csv")
     lines = [*_grid_tables(summary), *_failures(frame)]
     lines += _figures(summary, frame, fig_dir, results_csv.parent / "paths")
-    for section in (_basins, _diagnosis, _frames):
-        lines += section(out)
+    sections = read_sections(out)
+    for section in (s for s in sections if s.place == "grid"):  # each study's, as written
+        lines += [f"## {section.title}", "", section.body.rstrip("\n"), ""]
     lines += _accuracy(results_csv.parent / "accuracy.csv")
     lines += _performance(out, perf_text) + _paper_figures(fig_dir)
     _write_atomic(out / GRID_REPORT, "\n".join(lines))
     report = out / "README.md"
-    _write_atomic(report, "\n".join(_index(out, setup)))
+    _write_atomic(report, "\n".join(_index(out, setup, sections)))
     return report
 
 
@@ -477,8 +458,9 @@ def _setup(frame: pd.DataFrame, results_csv: Path) -> list[tuple[str, str]]:
     ]
 
 
-def _index(out: Path, header: list[tuple[str, str]]) -> list[str]:
-    """README.md: the findings (when the study wrote them), the contents, the setup."""
+def _index(out: Path, header: list[tuple[str, str]], sections) -> list[str]:
+    """README.md: the findings (when the study wrote them), the contents (grid.md and the
+    parts the studies wrote), the setup."""
     index = [
         "# cdfbench report",
         "",
@@ -488,9 +470,14 @@ def _index(out: Path, header: list[tuple[str, str]]) -> list[str]:
     findings_md = out / "findings.md"
     if findings_md.exists():
         index += [findings_md.read_text().rstrip(), ""]
+    stitched = [s.title[0].lower() + s.title[1:] for s in sections if s.place == "grid"]
+    grid = ("the grid (suites x controllers x solvers), its failures, paths, "
+            + "".join(f"{t}, " for t in stitched)
+            + "solver accuracy, performance, the paper's figures")  # fmt: skip
+    parts = [(s.order, s.name, s.summary) for s in sections if s.place == "part"]
     index += ["## Contents", ""]
-    index += [f"- [{name}]({name}): {what}" for name, what in SUB_REPORTS if (out / name).exists()
-              or name == GRID_REPORT]  # fmt: skip
+    index += [f"- [{name}]({name}): {what}"
+              for _, name, what in sorted([*parts, (GRID_ORDER, GRID_REPORT, grid)])]  # fmt: skip
     index += ["", "## Setup", "", "| | |", "|---|---|"]
     index += [f"| {k} | {v} |" for k, v in header]
     index.append("")
@@ -582,83 +569,6 @@ def _figures(summary: pd.DataFrame, frame: pd.DataFrame, fig_dir: Path, paths: P
         file = _save(fig, fig_dir / f"{stem}.png")
         lines += [f"### Paths: {name}", "", f"![{name}](figures/{file})", ""]
     return lines
-
-
-def _basins(out: Path) -> list[str]:
-    """The basin maps' section, from basins.md."""
-    basins_md = out / "basins.md"
-    if not basins_md.exists():
-        return []
-    return [
-        "## Basin maps",
-        "",
-        "Each start of a grid over the scenario's region run to its outcome "
-        "(`python -m cdfbench basins`; grey: inside an obstacle; x: where stalled "
-        "runs stopped). Fractions are of the starts outside the obstacles, with "
-        "95% Wilson intervals.",
-        "",
-        basins_md.read_text(),
-        "",
-    ]
-
-
-def _diagnosis(out: Path) -> list[str]:
-    """The diagnosis section, from diagnosis/summary.csv and its figures."""
-    diagnosis = out / "diagnosis" / "summary.csv"
-    if not diagnosis.exists():
-        return []
-    summary_rows = pd.read_csv(diagnosis)
-    lines = [
-        "## Diagnosis",
-        "",
-        "Written by `python -m cdfbench diagnose` (`docs/study.md`, failure causes): the "
-        "critical points of QP-CDF's density (`diagnosis/critical_points.csv`), where its "
-        "QP is infeasible, and the share of the free grid (outside the hand-over ball) "
-        "where div(rho (f + g u)) < 0 for the control each controller applies.",
-        "",
-        "| scene | traps | saddles | QP-CDF infeasible | certificate fails: "
-        + " / ".join(
-            c.removeprefix("certificate_fails_")
-            for c in summary_rows.columns
-            if c.startswith("certificate_fails_")
-        )  # fmt: skip
-        + " |",
-        "|---|---|---|---|---|",
-    ]
-    for r in summary_rows.to_dict("records"):
-        fails = " / ".join(f"{v:.1%}" for k, v in r.items() if k.startswith("certificate_fails_"))
-        lines.append(
-            f"| {r['scenario']} | {r['traps']} | {r['saddles']} | "
-            f"{r.get('infeasible_fraction', float('nan')):.1%} | {fails} |"
-        )
-    lines.append("")
-    for r in summary_rows.to_dict("records"):
-        figure = f"diagnosis/diagnosis_{r['scenario']}.png"
-        if (out / figure).exists():
-            lines += [f"![diagnosis {r['scenario']}]({figure})", ""]
-    return lines
-
-
-def _frames(out: Path) -> list[str]:
-    """The frame-invariance section, from frames.md."""
-    frames_md = out / "frames.md"
-    if not frames_md.exists():
-        return []
-    return [
-        "## Frame invariance",
-        "",
-        "The scenes of `results/frames.csv` (random fields of the random suite) "
-        "rotated by 90, 180 and 270 degrees, swapped and reflected (the input box's "
-        "symmetries: box frames), and rotated by 30 and 45 degrees (turned frames: the "
-        "scene turns, the input box |u_i| <= u_max stays), each start run by every "
-        "variant (batched; a variant that reached from no start shows no spread). Per "
-        "variant: the starts whose outcome differs from the unmoved scene's in any "
-        "frame of the group, the relative spread (max - min) / median of time to goal "
-        "over the starts reached in every frame, and the largest spread of clearance.",
-        "",
-        frames_md.read_text(),
-        "",
-    ]
 
 
 def _accuracy(accuracy_csv: Path) -> list[str]:

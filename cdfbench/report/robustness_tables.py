@@ -17,6 +17,7 @@ import pandas as pd
 from cdfbench.bench.difficulty import FEATURES
 from cdfbench.report.paired import cluster_mean_interval, cluster_signed_rank, holm, mcnemar_exact
 from cdfbench.report.plots import save_figure
+from cdfbench.report.sections import write_section
 from cdfbench.report.study_tables import (
     EQUAL_RATES,
     RESAMPLES,
@@ -352,7 +353,14 @@ def write_robustness_report(paths, out: Path, *, formats=("png",), dpi=150) -> P
         explained = path.parent / (path.name.removesuffix(".csv") + ".collisions.csv")
         table = pd.read_csv(explained) if explained.exists() else None
         lines += sweep_markdown(runs, name, table)
-    out.write_text("\n".join(lines))
+    write_section(
+        out,
+        "\n".join(lines),
+        title="Robustness",
+        summary="measurement noise and time step",
+        place="part",
+        order=50,
+    )
     return out
 
 

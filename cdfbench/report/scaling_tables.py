@@ -11,6 +11,7 @@ import pandas as pd
 
 from cdfbench.report.plots import save_figure
 from cdfbench.report.robustness_tables import plot_rates, summarise, sweep_markdown
+from cdfbench.report.sections import write_section
 
 QP_VARIABLES = {"qp_cdf": lambda n: (n + 1) * n + 1, "clf_cbf_qp": lambda n: n + 1}
 
@@ -80,7 +81,14 @@ def write_scaling_report(runs_csv, costs_csv, out: Path, *, formats=("png",), dp
     ]
     lines += sweep_markdown(runs, name, title="### Success against the dimension n")
     lines += ["### Per-step cost against the dimension n", ""] + cost_markdown(costs)
-    out.write_text("\n".join(lines))
+    write_section(
+        out,
+        "\n".join(lines),
+        title="n-D scaling",
+        summary="the n-D single integrator",
+        place="part",
+        order=40,
+    )
     return out
 
 

@@ -11,6 +11,7 @@ import pandas as pd
 
 from cdfbench.report.plots import save_figure
 from cdfbench.report.robustness_tables import plot_rates, summarise, sweep_markdown
+from cdfbench.report.sections import write_section
 from cdfbench.report.solvability import solvable_lines
 
 TITLES = {
@@ -62,7 +63,14 @@ def write_scene_report(paths, out: Path, *, formats=("png",), dpi=150) -> Path:
             lines += solvable_lines(runs, [option])
     for runs in probes:
         lines += probe_markdown(runs)
-    out.write_text("\n".join(lines))
+    write_section(
+        out,
+        "\n".join(lines),
+        title="Scene classes",
+        summary="head-on, U-traps, corridors and forests",
+        place="part",
+        order=30,
+    )
     return out
 
 

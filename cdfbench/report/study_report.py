@@ -18,6 +18,7 @@ from cdfbench.report.findings import (
     primary_family,
 )
 from cdfbench.report.plots import save_figure
+from cdfbench.report.sections import write_section
 from cdfbench.report.solvability import solvable_lines
 from cdfbench.report.study_figures import plot_difficulty, plot_pareto, plot_profiles
 from cdfbench.report.study_tables import (
@@ -84,7 +85,14 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
     write_opening_tables(boards, setting_of, family, reports)
     (reports / "findings.md").write_text("\n".join(head) + "\n")
     path = reports / "study.md"
-    path.write_text("\n".join(body) + "\n")
+    write_section(
+        path,
+        "\n".join(body),
+        title="Comparison study",
+        place="part",
+        order=10,
+        summary="the comparison study: every controller per system, all paired tables, tuning",
+    )
     return path
 
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from cdfbench.controllers.base import Controller, QPStatus, StepInfo
+from cdfbench.controllers.base import Controller, QPStatus, StepInfo, checked_control
 from cdfbench.exceptions import CdfbenchError, ScenarioError
 from cdfbench.model.obstacles import FunctionObstacle, Sphere
 
@@ -170,7 +170,7 @@ def rollout(
             if k % period == 0:
                 seen = x if noise is None else x + noise[k]
                 u, info = controller.control(k * dt, seen)
-                u = np.array(u, dtype=float)  # a copy: held and delayed, it must not change
+                u = checked_control(controller.name, u, system.n_u, k * dt)  # a copy
             else:
                 info = held
             if delay:

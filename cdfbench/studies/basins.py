@@ -402,11 +402,22 @@ def write_basins(
     return "\n".join(lines)
 
 
+BASINS_INTRO = (
+    "Each start of a grid over the scenario's region run to its outcome "
+    "(`python -m cdfbench basins`; grey: inside an obstacle; x: where stalled "
+    "runs stopped). Fractions are of the starts outside the obstacles, with "
+    "95% Wilson intervals."
+)
+
+
 def merge_sections(path, sections) -> str:
-    """Write ``sections`` (each opening with ``### label``) into the markdown file ``path``:
-    a section whose label the file holds replaces it in place, a new one is appended, and
-    the file's other maps stay (``basins --suite duffing`` must not drop the others)."""
+    """Write ``sections`` (each opening with ``### label``) into the report section
+    ``path`` (basins.md): a section whose label the file holds replaces it in place, a new
+    one is appended, and the file's other maps stay (``basins --suite duffing`` must not
+    drop the others)."""
     from pathlib import Path
+
+    from cdfbench.report.sections import body_of, write_section
 
     def label(section: str) -> str:
         return section.split("\n", 1)[0].strip()
@@ -414,10 +425,11 @@ def merge_sections(path, sections) -> str:
     path = Path(path)
     kept = {}
     if path.exists():
-        for part in ("\n" + path.read_text()).split("\n### ")[1:]:
+        for part in ("\n" + body_of(path)).split("\n### ")[1:]:
             kept[label("### " + part)] = "### " + part.strip("\n") + "\n"
     for section in sections:
         kept[label(section)] = section.strip("\n") + "\n"
     text = "\n".join(kept.values())
-    path.write_text(text)
+    write_section(path, BASINS_INTRO + "\n\n" + text, title="Basin maps", summary="",
+                  place="grid", order=10)  # fmt: skip
     return text

@@ -233,7 +233,41 @@ def write_diagnosis(scenarios, out_dir, *, resolution=RESOLUTION, controllers=No
     columns = ["scenario", "kind", "x", "log_rho", "grad_norm", "hessian_eigenvalues", "rings"]
     pd.DataFrame(points, columns=columns).to_csv(out / "critical_points.csv", index=False)
     pd.DataFrame(summaries).to_csv(out / "summary.csv", index=False)
+    write_diagnosis_section(Path(out_dir))
     return out
+
+
+def write_diagnosis_section(reports_dir: Path) -> Path:
+    """The report's diagnosis section (``diagnosis.md``), from ``diagnosis/summary.csv`` and
+    the figures beside it."""
+    from cdfbench.report.sections import write_section
+
+    summary_rows = pd.read_csv(reports_dir / "diagnosis" / "summary.csv")
+    fails = [c for c in summary_rows.columns if c.startswith("certificate_fails_")]
+    lines = [
+        "Written by `python -m cdfbench diagnose` (`docs/study.md`, failure causes): the "
+        "critical points of QP-CDF's density (`diagnosis/critical_points.csv`), where its "
+        "QP is infeasible, and the share of the free grid (outside the hand-over ball) "
+        "where div(rho (f + g u)) < 0 for the control each controller applies.",
+        "",
+        "| scene | traps | saddles | QP-CDF infeasible | certificate fails: "
+        + " / ".join(c.removeprefix("certificate_fails_") for c in fails)
+        + " |",
+        "|---|---|---|---|---|",
+    ]
+    for r in summary_rows.to_dict("records"):
+        shares = " / ".join(f"{r[c]:.1%}" for c in fails)
+        lines.append(
+            f"| {r['scenario']} | {r['traps']} | {r['saddles']} | "
+            f"{r.get('infeasible_fraction', float('nan')):.1%} | {shares} |"
+        )
+    lines.append("")
+    for r in summary_rows.to_dict("records"):
+        figure = f"diagnosis/diagnosis_{r['scenario']}.png"
+        if (reports_dir / figure).exists():
+            lines += [f"![diagnosis {r['scenario']}]({figure})", ""]
+    return write_section(reports_dir / "diagnosis.md", "\n".join(lines), title="Diagnosis",
+                         summary="", place="grid", order=20)  # fmt: skip
 
 
 def _summary_line(summary: dict) -> str:

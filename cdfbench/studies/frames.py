@@ -23,6 +23,7 @@ from cdfbench.bench import provenance
 from cdfbench.controllers import make_controller
 from cdfbench.exceptions import CdfbenchError
 from cdfbench.model.obstacles import Ellipse, Sphere
+from cdfbench.report.sections import write_section
 
 if TYPE_CHECKING:
     from cdfbench.studies.piece_runner import Workers
@@ -221,6 +222,18 @@ def write_frames(results_dir, reports_dir, scenarios=None, *, jobs: int | Worker
     provenance.record(Path(results_dir) / "frames.csv")
     spread = frame_spread(runs)
     text = frames_markdown(spread)
-    Path(reports_dir).mkdir(parents=True, exist_ok=True)
-    (Path(reports_dir) / "frames.md").write_text(text + "\n")
+    write_section(Path(reports_dir) / "frames.md", FRAMES_INTRO + "\n\n" + text,
+                  title="Frame invariance", summary="", place="grid", order=30)  # fmt: skip
     return text
+
+
+FRAMES_INTRO = (
+    "The scenes of `results/frames.csv` (random fields of the random suite) "
+    "rotated by 90, 180 and 270 degrees, swapped and reflected (the input box's "
+    "symmetries: box frames), and rotated by 30 and 45 degrees (turned frames: the "
+    "scene turns, the input box |u_i| <= u_max stays), each start run by every "
+    "variant (batched; a variant that reached from no start shows no spread). Per "
+    "variant: the starts whose outcome differs from the unmoved scene's in any "
+    "frame of the group, the relative spread (max - min) / median of time to goal "
+    "over the starts reached in every frame, and the largest spread of clearance."
+)
