@@ -362,3 +362,40 @@ def test_a_resume_runs_the_error_rows_again(tmp_path):
     assert any("reused 1 of 2 runs" in m for m in said)
     kept = second.set_index("controller").loc["grad_rho", "wall_time_s"]
     assert kept == first.set_index("controller").loc["grad_rho", "wall_time_s"]  # reused
+
+
+def test_an_edited_plugin_does_not_reuse_its_old_rows(tmp_path, monkeypatch):
+    """A run id carries the source of a controller's module when it is not cdfbench's
+    (issue 30: a plugin edited from speed 2 to 1 was "reused 6 of 6" with the old times);
+    a built-in's is the version's, so the committed results stay reusable."""
+    import importlib
+    import os
+    import sys
+
+    from cdfbench.bench.grid import plugin_fingerprint
+
+    source = (
+        "import numpy as np\n"
+        "from cdfbench.controllers.base import Controller, QPStatus, StepInfo\n\n"
+        "class GoEdited(Controller):\n"
+        "    name = 'go_edited'\n"
+        "    def reset(self, scenario):\n"
+        "        self.target = scenario.target\n"
+        "    def control(self, t, x):\n"
+        "        d = self.target - x[:2]\n"
+        "        return SPEED * d / max(np.linalg.norm(d), 1e-9), StepInfo(QPStatus.NO_QP)\n"
+    )
+    module_file = tmp_path / "plugin_being_edited.py"
+    module_file.write_text("SPEED = 2.0\n" + source)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = importlib.import_module("plugin_being_edited")
+    register_controller("go_edited", module.GoEdited)
+    plugin_fingerprint.cache_clear()
+    before = build_grid(suites=["dubins"], controllers=["go_edited"])[0].run_id
+    module_file.write_text("SPEED = 1.0\n" + source)
+    os.utime(module_file, (1e9, 1e9))  # another mtime: the source is read again
+    plugin_fingerprint.cache_clear()
+    after = build_grid(suites=["dubins"], controllers=["go_edited"])[0].run_id
+    assert before != after
+    assert plugin_fingerprint("qp_cdf") is None and plugin_fingerprint("apf") is None
+    sys.modules.pop("plugin_being_edited", None)

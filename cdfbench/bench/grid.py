@@ -3,6 +3,7 @@ cell, executed serially or in processes, each result written the moment it arriv
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -74,15 +75,45 @@ class Cell:
         }
         from cdfbench._version import __version__
 
-        spec = self.scenario.spec()
+        spec = dict(_spec(self.scenario))  # the whole scenario's, once: then per start
         spec["initial_states"] = spec["initial_states"][self.start_index]  # this start only
-        key = json.dumps(
-            [spec, self.controller, controller_params, self.solver, self.settings, self.seed,
-             __version__],
-            sort_keys=True,
-            default=repr,
-        )  # fmt: skip
-        return hashlib.sha1(key.encode()).hexdigest()[:16]
+        key = [spec, self.controller, controller_params, self.solver, self.settings, self.seed,
+               __version__]  # fmt: skip
+        plugin = plugin_fingerprint(self.controller)
+        if plugin is not None:  # a user's edited controller never reuses its old rows
+            key.append(plugin)
+        text = json.dumps(key, sort_keys=True, default=repr)
+        return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+def _spec(scenario) -> dict:
+    """``scenario.spec()``, kept on the scenario: a run id of each of 10,000 starts had
+    serialised all 10,000 (the cost of a grid grew with the square of its starts)."""
+    cached = scenario.__dict__.get("_run_spec")
+    if cached is None:
+        cached = scenario.spec()
+        object.__setattr__(scenario, "_run_spec", cached)  # frozen: not one of its fields
+    return cached
+
+
+@functools.cache
+def plugin_fingerprint(controller: str) -> str | None:
+    """A hash of the source of a controller's module when it is not cdfbench's own (a
+    plugin's, a test's): None for a built-in, whose code the version stands for. Taken once
+    per process."""
+    import inspect
+    import sys
+
+    from cdfbench.controllers.registry import controller_class
+
+    module = sys.modules.get(controller_class(controller).__module__)
+    if module is None or module.__name__.partition(".")[0] in ("cdfbench", "baselines"):
+        return None
+    try:
+        source = inspect.getsource(module)
+    except (OSError, TypeError):  # defined where no source is kept (an interactive session)
+        return "no source"
+    return hashlib.sha256(source.encode()).hexdigest()[:16]
 
 
 def own_solvers() -> list[str]:
