@@ -399,3 +399,27 @@ def test_an_edited_plugin_does_not_reuse_its_old_rows(tmp_path, monkeypatch):
     assert before != after
     assert plugin_fingerprint("qp_cdf") is None and plugin_fingerprint("apf") is None
     sys.modules.pop("plugin_being_edited", None)
+
+
+def test_a_row_cut_mid_file_is_refused_and_a_torn_last_row_is_said(tmp_path, capfd):
+    """A row with fewer fields than the header (cut mid-file, after its status) was read
+    as a run with NaN metrics; a torn last row was dropped without a word."""
+    from cdfbench.bench import results as results_module
+
+    path = tmp_path / "results.csv"
+    results = ResultsFile(path)
+    results.start()
+    for run_id in ("a", "b"):
+        results.append({"run_id": run_id, "status": "reached", "min_clearance": 0.5})
+    lines = path.read_text().splitlines(keepends=True)
+    cut = lines[1][: lines[1].index("reached") + len("reached")] + "\n"
+    path.write_text(lines[0] + cut + lines[2])
+    with pytest.raises(ResultsError, match=r"its row 1 has not the \d+ fields of the header"):
+        results.read()
+    path.write_text(lines[0] + lines[1] + lines[2][:20])  # torn by a crash mid-write
+    results_module._TORN_SAID.discard(path)
+    capfd.readouterr()
+    assert results.read()["run_id"].tolist() == ["a"]
+    results.read()
+    err = capfd.readouterr().err
+    assert err.count("its last row was cut by a crash mid-write") == 1  # said once

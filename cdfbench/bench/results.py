@@ -6,6 +6,7 @@ import csv
 import io
 import math
 import os
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -167,6 +168,9 @@ def format_row(row: dict) -> str:
     return buffer.getvalue()
 
 
+_TORN_SAID: set = set()  # results files whose torn last row this process has reported
+
+
 class ResultsFile:
     """An append-only CSV: each finished run is one line, written and fsynced at once.
 
@@ -188,7 +192,11 @@ class ResultsFile:
             raise ResultsError(f"{self.path}: is not a results file (not UTF-8 text)") from None
         lines = text.splitlines(keepends=True)
         if lines and not lines[-1].endswith("\n"):
-            lines = lines[:-1]  # torn by a crash mid-write
+            lines = lines[:-1]  # torn by a crash mid-write: said once, never used
+            if self.path not in _TORN_SAID:
+                _TORN_SAID.add(self.path)
+                print(f"cdfbench: {self.path}: its last row was cut by a crash mid-write; it is "
+                      "not used (a resume runs it again)", file=sys.stderr)  # fmt: skip
         if not lines or lines[0].rstrip("\n").split(",") != COLUMN_NAMES:
             raise ResultsError(
                 f"{self.path} is not a results file of this cdfbench version (its columns "
@@ -204,6 +212,14 @@ class ResultsFile:
             )
         except pd.errors.ParserError as exc:  # a row with more fields than the header
             raise ResultsError(f"{self.path} is damaged: {exc}") from None
+        short = [n for n, fields in enumerate(csv.reader(lines[1:]), start=1)
+                 if len(fields) != len(COLUMN_NAMES)]  # fmt: skip
+        if short:  # a row cut mid-file: pandas would fill its last columns with NaN
+            raise ResultsError(
+                f"{self.path} is damaged: its row {short[0]} has not the {len(COLUMN_NAMES)} "
+                f"fields of the header ({len(short)} such rows): restore the file, or move it "
+                "away and run again"
+            )
         damaged(self.path, frame)
         return frame.drop_duplicates("run_id", keep="last")
 
