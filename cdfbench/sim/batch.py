@@ -213,28 +213,41 @@ def _batch(X0, scene, settings, law, drive, plant, streams, out):
         out.tail_infeasible[j] = one.tail_infeasible
 
 
-def _uncached(function, **replaced):
-    """A twin of the compiled ``function`` that numba compiles in each process and never
-    writes to its cache, its global names ``replaced``."""
+def _twin(function, name: str, *, cache: bool, **replaced):
+    """A twin of the compiled ``function`` named ``name`` (numba's cache files are named by
+    it), its global names ``replaced``."""
     py = function.py_func
-    twin = types.FunctionType(py.__code__, {**py.__globals__, **replaced}, f"{py.__name__}_own")
-    return njit(nogil=True, error_model="numpy")(twin)
+    twin = types.FunctionType(py.__code__, {**py.__globals__, **replaced}, name)
+    twin.__qualname__ = name
+    return njit(cache=cache, nogil=True, error_model="numpy")(twin)
 
 
 # the loop for records of other packages (a plugin's law): numba's cache index of a loop
 # holds the argument types of every loop it has cached, and a process without the plugin
 # could not read the index again (decision P12)
-_one_own = _uncached(_one)
-_batch_own = _uncached(_batch, _one=_one_own)
+_one_own = _twin(_one, "_one_own", cache=False)
+_batch_own = _twin(_batch, "_batch_own", cache=False, _one=_one_own)
 BUILT_IN = ("cdfbench", "baselines")  # the packages whose records the cached loop takes
+_LOOPS: dict = {}  # a built-in law's loop, by its record type
+
+
+def _law_key(law_type: type) -> str:
+    name = f"{law_type.__module__}.{law_type.__qualname__}"
+    return hashlib.sha256(name.encode()).hexdigest()[:10]
 
 
 def _loop(*records):
-    """The cached loop if every record (or record type) is a built-in's, else the uncached
-    twin."""
+    """The loop of these records: a cached loop of its own for each built-in law (its own
+    cache files, so that two processes compiling two laws at once write different indexes),
+    the uncached twin for a plugin's."""
     types_ = [r if isinstance(r, type) else type(r) for r in records]
-    built_in = all(t.__module__.partition(".")[0] in BUILT_IN for t in types_)
-    return _batch if built_in else _batch_own
+    if not all(t.__module__.partition(".")[0] in BUILT_IN for t in types_):
+        return _batch_own
+    key = _law_key(types_[0])
+    if key not in _LOOPS:
+        one = _twin(_one, f"_one_{key}", cache=True)
+        _LOOPS[key] = _twin(_batch, f"_batch_{key}", cache=True, _one=one)
+    return _LOOPS[key]
 
 
 def _run(X0, scene, settings, law, drive, plant, streams, out) -> None:
@@ -264,14 +277,14 @@ def _first_compile(kinds):
     """Until this process has the loop of these (law, drive, plant) record types, hold a
     machine-wide lock while it gets it: on a fresh clone the first process compiles it and
     writes numba's cache, and the others, waiting, load it (seconds), instead of each
-    compiling it at once on cores they share (decision P9). One lock for every law's loop:
-    numba's cache index of the loop is one file, which two processes writing at once could
-    leave pointing one law's key at another's code. A plugin's loop (never cached) takes
-    no lock."""
+    compiling it at once on cores they share (decision P9). One lock per law: each law's
+    loop has its own cache files (:func:`_loop`), so two processes compile two laws at once
+    without writing one index. A plugin's loop (never cached) takes no lock."""
     if kinds in _LOADED or fcntl is None or _loop(*kinds) is _batch_own:
         yield
         return
-    path = Path(tempfile.gettempdir()) / f"cdfbench-compile-{_SOURCE_KEY}.lock"
+    name = f"cdfbench-compile-{_SOURCE_KEY}-{_law_key(kinds[0])}.lock"
+    path = Path(tempfile.gettempdir()) / name
     try:
         handle = open(path, "a")  # noqa: SIM115 (closed below; closing releases the lock)
     except OSError:  # another user's lock file: compile without waiting, as without a lock
