@@ -519,10 +519,15 @@ CLI_CASES = [
         "`compare` of a run whose results file has a row cut mid-file",
         ("compare", "a", "b"),
         "is damaged: its row 1 has not the",
-        {"a/results/results.csv": _committed_rows(2).split("\n")[0] + "\n"
-         + _committed_rows(2).split("\n")[1][:60] + "\n" + _committed_rows(2).split("\n")[2]
-         + "\n",
-         "b/results/results.csv": _committed_rows(2)},
+        {
+            "a/results/results.csv": _committed_rows(2).split("\n")[0]
+            + "\n"
+            + _committed_rows(2).split("\n")[1][:60]
+            + "\n"
+            + _committed_rows(2).split("\n")[2]
+            + "\n",
+            "b/results/results.csv": _committed_rows(2),
+        },
     ),  # fmt: skip
     Case(
         "`compare` with one argument", ("compare", "a"), "the following arguments are required: b"

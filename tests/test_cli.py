@@ -193,21 +193,31 @@ def test_a_sweep_whose_runs_fail_exits_1_and_says_why(tmp_path, capsys):
     assert main([*argv, "--allow-errors"]) == 0
 
 
-def test_basins_of_one_suite_keep_the_other_maps(tmp_path):
-    """Issue 30: ``basins --suite duffing`` replaced basins.md with Duffing's section alone;
-    a map redone with fewer controllers left the dropped controllers' CSVs behind."""
+def test_basins_of_one_suite_keep_the_other_maps(tmp_path, capsys):
+    """Issue 30: ``basins --suite duffing`` replaced basins.md with Duffing's section alone,
+    and the committed maps without a word; a map redone with fewer controllers left the
+    dropped controllers' CSVs behind. Maps already held are refused, before any run and
+    with every file as it was, unless --replace; the other scenes' maps stay."""
+    from cdfbench.report.sections import body_of, read_sections
+
     (tmp_path / "basins").mkdir()
     (tmp_path / "basins.md").write_text("### other_scene\n\n| a table |\n\n### duffing\n\nold\n")
     (tmp_path / "basins" / "duffing_apf.csv").write_text("stale\n")
     (tmp_path / "basins" / "other_scene_apf.csv").write_text("kept\n")
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
     args = ["basins", "--suite", "duffing", "--resolution", "3", "--controllers", "qp_cdf",
             "--out", str(tmp_path), "--jobs", "1"]  # fmt: skip
-    assert main(args) == 0
-    text = (tmp_path / "basins.md").read_text()
-    assert text.startswith("### other_scene\n\n| a table |\n")  # kept, in its place
+    assert main(args) == 2
+    assert "already holds maps of duffing (duffing_apf.csv)" in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+    assert main([*args, "--replace"]) == 0
+    text = body_of(tmp_path / "basins.md")
+    assert "### other_scene\n\n| a table |\n" in text  # kept, before the new one
+    assert text.index("### other_scene") < text.index("### duffing")
     assert text.count("### duffing") == 1 and "old" not in text and "| qp_cdf |" in text
     assert not (tmp_path / "basins" / "duffing_apf.csv").exists()
     assert (tmp_path / "basins" / "other_scene_apf.csv").read_text() == "kept\n"
+    assert [s.title for s in read_sections(tmp_path)] == ["Basin maps"]
 
 
 def test_default_basin_maps_show_the_studys_controllers():

@@ -163,3 +163,41 @@ def test_any_module_imports_first(first):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "clf_cbf_qp" in out.stdout and "qp_cdf" in out.stdout
+
+
+def _functions():
+    """(module file, function node) of every function of the package and the baselines."""
+    for _, path in modules():
+        if path.suffix != ".py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                yield path, node
+
+
+def _compiled(node) -> bool:
+    names = []
+    for decorator in node.decorator_list:
+        target = decorator.func if isinstance(decorator, ast.Call) else decorator
+        names.append(
+            target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
+        )
+    return any(name in ("njit", "jit", "overload", "register_jitable") for name in names)
+
+
+def test_no_function_is_over_120_lines_and_no_kernel_takes_over_8_arguments():
+    """Issue 27's limits: a function a reader can hold (120 lines), a compiled kernel whose
+    inputs are records, not 14-22 positional arrays (8 arguments)."""
+    long, wide = [], []
+    for path, node in _functions():
+        where = f"{path.relative_to(ROOT)}:{node.lineno} {node.name}"
+        lines = node.end_lineno - node.lineno + 1
+        if lines > 120:
+            long.append(f"{where} ({lines} lines)")
+        arguments = node.args
+        count = len(arguments.posonlyargs) + len(arguments.args) + len(arguments.kwonlyargs)
+        if _compiled(node) and count > 8:
+            wide.append(f"{where} ({count} arguments)")
+    assert not long, long
+    assert not wide, wide
+    assert sum(_compiled(node) for _, node in _functions()) > 50  # the check sees the kernels

@@ -47,32 +47,44 @@ def cmd_basins(args) -> int:
 
 
 def _basins(args) -> int:
-    from cdfbench.studies.basins import basin_scenarios, merge_sections, write_basins
+    from cdfbench.studies.basins import (
+        basin_scenarios,
+        map_label,
+        merge_sections,
+        refuse_to_replace,
+        write_basins,
+    )
 
-    sections = []
+    asked = []
     for scenario in basin_scenarios(args.suite, args.scenario or (), args.seed):
         car = scenario.system.planar_model is not None  # the car, the bicycle: headings
         for headings in ("goal", "random") if args.headings == "both" else (args.headings,):
-            if headings == "random" and not car:
-                continue
-            print(
-                f"cdfbench: basin maps of {scenario.name} at {args.resolution} x "
-                f"{args.resolution}" + (f" ({headings} headings)" if car else ""),
-                file=sys.stderr,
+            if headings != "random" or car:
+                asked.append((scenario, headings))
+    if not args.replace:  # before any run: none of the maps asked for replaces one held
+        refuse_to_replace(args.out, [map_label(s, h) for s, h in asked])
+    sections = []
+    for scenario, headings in asked:
+        car = scenario.system.planar_model is not None
+        print(
+            f"cdfbench: basin maps of {scenario.name} at {args.resolution} x "
+            f"{args.resolution}" + (f" ({headings} headings)" if car else ""),
+            file=sys.stderr,
+        )
+        sections.append(
+            write_basins(
+                scenario,
+                args.out,
+                resolution=args.resolution,
+                jobs=_workers(args),
+                controllers=_csv(args.controllers) if args.controllers else None,
+                headings=headings,
+                seed=args.seed,
+                formats=args.format,
+                dpi=args.dpi,
+                replace=True,  # checked above, for every map at once
             )
-            sections.append(
-                write_basins(
-                    scenario,
-                    args.out,
-                    resolution=args.resolution,
-                    jobs=_workers(args),
-                    controllers=_csv(args.controllers) if args.controllers else None,
-                    headings=headings,
-                    seed=args.seed,
-                    formats=args.format,
-                    dpi=args.dpi,
-                )
-            )
+        )
     if not sections:
         raise CdfbenchError(
             "--headings random maps the car only; none of the scenarios asked for is a car"
@@ -102,6 +114,8 @@ def add_basins(sub, *, suite_names, plugin_help) -> None:
     )
     _executor_options(basins, jobs_help="workers for the maps")
     basins.add_argument("--out", type=_out_dir, default="reports")
+    basins.add_argument("--replace", action="store_true",
+                        help="replace the maps of the same scenes that --out holds")  # fmt: skip
     _figure_options(basins)
     basins.set_defaults(func=cmd_basins)
 

@@ -297,6 +297,38 @@ def _map(task: MapTask, jobs: int | Workers = 1) -> pd.DataFrame:
                      headings=task.headings, seed=task.seed)  # fmt: skip
 
 
+def map_label(scenario, headings: str = "goal") -> str:
+    """A map's name: the scene's, and ``_random_heading`` for a car's random headings."""
+    car = scenario.system.planar_model is not None  # the car, the bicycle
+    return scenario.name + ("_random_heading" if car and headings == "random" else "")
+
+
+def refuse_to_replace(out_dir, labels) -> None:
+    """Refuse, before any run, maps that would replace (or, with fewer controllers, delete)
+    maps of the same scenes in ``out_dir``: ``basins --suite duffing`` in the repository
+    replaced the committed maps without a word (issue 30)."""
+    from pathlib import Path
+
+    from cdfbench.controllers import CONTROLLERS
+    from cdfbench.exceptions import CdfbenchError
+
+    folder = Path(out_dir) / "basins"
+    held = {}
+    for label in labels:
+        files = sorted(f"{label}_{c}.csv" for c in CONTROLLERS
+                       if (folder / f"{label}_{c}.csv").exists())  # fmt: skip
+        if files:
+            held[label] = files
+    if held:
+        label, files = next(iter(held.items()))
+        more = f" and of {len(held) - 1} more scenes" if len(held) > 1 else ""
+        raise CdfbenchError(
+            f"{folder} already holds maps of {label} ({', '.join(files[:3])}"
+            f"{', ...' if len(files) > 3 else ''}){more}: pass --replace to replace them, "
+            "or --out another directory"
+        )
+
+
 def write_basins(
     scenario,
     out_dir,
@@ -311,12 +343,14 @@ def write_basins(
     seed: int = 0,
     formats=("png",),
     dpi: int = 150,
+    replace: bool = False,
 ) -> str:
     """Run every applicable controller's basin map of ``scenario``; write the CSVs under
     ``out_dir/basins/``, one figure ``out_dir/figures/basins_<name>.png``, and return the
     markdown section (fractions with 95% CIs). ``fast=False``: qpsolvers, one at a time.
     For the car, ``headings="random"`` maps seeded random initial headings (the map's name
-    gets ``_random_heading``)."""
+    gets ``_random_heading``). Maps of this scene already in ``out_dir`` are refused
+    before any run unless ``replace`` (:func:`refuse_to_replace`)."""
     from pathlib import Path
 
     from matplotlib.figure import Figure
@@ -324,11 +358,13 @@ def write_basins(
     from cdfbench.controllers import CONTROLLERS, is_applicable
 
     out = Path(out_dir)
+    label = map_label(scenario, headings)
+    if not replace:
+        refuse_to_replace(out, [label])
     (out / "basins").mkdir(parents=True, exist_ok=True)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     names = [c for c in (controllers or CONTROLLERS) if is_applicable(c, scenario)]
     car = scenario.system.planar_model is not None  # the car, the bicycle
-    label = scenario.name + ("_random_heading" if car and headings == "random" else "")
     for other in set(CONTROLLERS) - set(names):  # a map redone without it: no stale CSV
         (out / "basins" / f"{label}_{other}.csv").unlink(missing_ok=True)
     from cdfbench.studies.piece_runner import Workers, run_pieces

@@ -103,6 +103,7 @@ def write_default_basins(
                 headings=headings,
                 formats=formats,
                 dpi=dpi,
+                replace=True,  # the default run's maps are the report's own
             )
         )
     path = Path(reports_dir) / "basins.md"
