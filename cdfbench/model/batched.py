@@ -112,7 +112,10 @@ def register_law(record, *, work, step, vehicle=None) -> None:
 
 def register_drive(record, *, work, step) -> None:
     """Make ``record`` instances drives (:func:`drive_work`, :func:`drive_step`)."""
-    is_record, work, step = _of(record), _inlined(work), _inlined(step)
+    # not inlined: compiled once and shared by every law's loop (inlined, each law's loop
+    # compiled the drives and the plants again: 29.5 against 17.3 s of a cold compile of the
+    # nominal's loop; the step as fast, its records all scalars)
+    is_record = _of(record)
 
     @overload(drive_work, inline="always")
     def _work(drive):
@@ -133,7 +136,7 @@ def register_plant(record, *, rates, project=None) -> None:
     if "joint_effort" not in record._fields:
         raise TypeError(f"a plant record needs a joint_effort field: {record.__name__}")
     is_record, project = _of(record), _no_projection if project is None else project
-    rates, project = _inlined(rates), _inlined(project)
+    # not inlined, as the drives (register_drive)
 
     @overload(plant_rates, inline="always")
     def _rates(plant, x, applied, rates_):

@@ -43,10 +43,13 @@ from cdfbench.report.study_tables import (
 )
 
 
-def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> Path:
+def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150,
+                       map_=None) -> Path:  # fmt: skip
     """Write ``reports/study.md`` (tables, figures) and ``reports/findings.md`` (the
     leaderboard and the findings that open the report) from the study's files; return the
-    path of study.md."""
+    path of study.md. ``map_(function, tasks)``: the systems' sections (their bootstraps
+    and figures, a minute and a half of one core) computed elsewhere, in order, as the
+    study's workers do; default here, one after another."""
     study_dir, reports = Path(study_dir), Path(reports_dir)
     fig_dir = reports / "figures"
     runs = pd.read_csv(study_dir / "runs.csv", low_memory=False)  # one type per column
@@ -57,9 +60,12 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
         old.unlink()
     figures = (fig_dir, formats, dpi)
     sections, reported, boards, runs_by_system, setting_of = [], {}, {}, {}, {}
-    for system in dict.fromkeys(runs["system"]):
-        sys_runs = runs[runs["system"] == system]
-        part = _system_section(system, sys_runs, meta, figures)
+    systems = list(dict.fromkeys(runs["system"]))
+    by_system = {system: runs[runs["system"] == system] for system in systems}
+    tasks = [(system, by_system[system], meta, figures) for system in systems]
+    parts = (map_ or _serial)(_system_task, tasks)
+    for system, part in zip(systems, parts, strict=True):
+        sys_runs = by_system[system]
         sections += part.lines
         setting_of[system], runs_by_system[system] = part.setting, sys_runs
         reported[system], boards[system] = part.reported, part.board
@@ -94,6 +100,15 @@ def write_study_report(study_dir, reports_dir, *, formats=("png",), dpi=150) -> 
         summary="the comparison study: every controller per system, all paired tables, tuning",
     )
     return path
+
+
+def _serial(function, tasks) -> list:
+    return [function(task) for task in tasks]
+
+
+def _system_task(task) -> SystemSection:
+    """:func:`_system_section` of one ``(system, runs, meta, figures)`` task (on a worker)."""
+    return _system_section(*task)
 
 
 # one system's part of the study report: its lines, the setting it reports (the last

@@ -386,7 +386,12 @@ def run_study(
         bar.close()
     log(f"study runs done in {time.perf_counter() - clock:.1f} s")
     _write_study(study_dir, plan, done, scope, size, train_seeds, tune)
-    return write_study_report(study_dir, reports, formats=formats, dpi=dpi)
+    from cdfbench.studies.piece_runner import run_pieces
+
+    def on_workers(function, tasks):  # the systems' sections side by side, as the pieces ran
+        return run_pieces(tasks, function, jobs=jobs)
+
+    return write_study_report(study_dir, reports, formats=formats, dpi=dpi, map_=on_workers)
 
 
 def _check_study(controllers, eval_seed: int, train_seeds: list[int], tune: bool) -> None:

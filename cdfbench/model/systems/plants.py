@@ -64,7 +64,7 @@ def _steering_stop(plant, x):
     x[3] = min(max(x[3], -plant.max_steer), plant.max_steer)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _rates(plant, x, applied, rates):
     if plant.kind == SINGLE_INTEGRATOR:
         _single_integrator(plant, x, applied, rates)
@@ -78,7 +78,7 @@ def _rates(plant, x, applied, rates):
         _bicycle(plant, x, applied, rates)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _project(plant, x):
     if plant.kind == BICYCLE:
         _steering_stop(plant, x)
