@@ -76,6 +76,21 @@ SCENARIO_CASES = [
 ] + [
     _file_case("not TOML", "name = [unclosed\n", "is not valid TOML"),
     _file_case(
+        "`[controllers.qp_cdf] P = [[1.0, 0.0]]` (1 x 2)",
+        _example("alpha = 0.2", "alpha = 0.2\nP = [[1.0, 0.0]]"),
+        "controllers.qp_cdf: a parameter is malformed: P must be (2, 2), got (1, 2)",
+    ),  # fmt: skip
+    _file_case(
+        '`[controllers.qp_cdf] solver_settings = "x"`',
+        _example("alpha = 0.2", 'alpha = 0.2\nsolver_settings = "x"'),
+        "controllers.qp_cdf: a parameter is malformed",
+    ),  # fmt: skip
+    _file_case(
+        '`[controllers.clf_cbf_qp] u_max = "big"`',
+        _example("gamma = 0.5", 'gamma = 0.5\nu_max = "big"'),
+        "controllers.clf_cbf_qp: a parameter is malformed",
+    ),  # fmt: skip
+    _file_case(
         "`name` of 5,000 characters (it crashed the report)",
         _example('name = "dubins_three_obstacles"', f'name = "{"x" * 5000}"'),
         "a scenario's name must be 1-100 letters",
@@ -513,6 +528,12 @@ CLI_CASES = [
         ("robustness", "--fields", "1", "--starts", "2", "--out", "o", "--tuned", "bad.toml"),
         "bad.toml: not a tuned-parameters file",
         {"bad.toml": "[single_integrator\n"},
+    ),  # fmt: skip
+    Case(
+        "`run --out o` where `o/results` is a file",
+        ("run", "--suite", "duffing", "--out", "o"),
+        "holds a file named 'results' where its results directory goes",
+        {"o/results": "not a directory\n"},
     ),  # fmt: skip
     Case("`compare` of missing directories", ("compare", "a", "b"), "a: no results/results.csv"),
     Case(

@@ -538,6 +538,11 @@ def check_controllers(scenario, source: str) -> None:
             controller.reset(scenario)
         except CdfbenchError as exc:
             raise ScenarioError(f"{source}: controllers.{name}: {exc}") from None
+        except (TypeError, ValueError) as exc:  # a value of the wrong kind or shape (a P of
+            # 1 x 2, solver_settings = "x", u_max = "big"): a traceback before
+            raise ScenarioError(
+                f"{source}: controllers.{name}: a parameter is malformed: {exc}"
+            ) from None
 
 
 def check_files(paths) -> list[tuple[str, str | None]]:

@@ -129,6 +129,11 @@ def _out_dir(text: str) -> str:
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is a file; give a directory")
+    for part in ("results", "reports"):  # where the commands write inside it
+        if (path / part).exists() and not (path / part).is_dir():
+            raise argparse.ArgumentTypeError(
+                f"{text!r} holds a file named {part!r} where its {part} directory goes"
+            )
     return _writable_from(text, path.absolute())
 
 
