@@ -204,12 +204,17 @@ def test_basins_of_one_suite_keep_the_other_maps(tmp_path, capsys):
     (tmp_path / "basins.md").write_text("### other_scene\n\n| a table |\n\n### duffing\n\nold\n")
     (tmp_path / "basins" / "duffing_apf.csv").write_text("stale\n")
     (tmp_path / "basins" / "other_scene_apf.csv").write_text("kept\n")
-    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+
+    def files():  # but the output directory's lock (decision H14), empty
+        return {p: p.read_bytes() for p in tmp_path.rglob("*")
+                if p.is_file() and p.name != ".cdfbench.lock"}  # fmt: skip
+
+    before = files()
     args = ["basins", "--suite", "duffing", "--resolution", "3", "--controllers", "qp_cdf",
             "--out", str(tmp_path), "--jobs", "1"]  # fmt: skip
     assert main(args) == 2
     assert "already holds maps of duffing (duffing_apf.csv)" in capsys.readouterr().err
-    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+    assert files() == before
     assert main([*args, "--replace"]) == 0
     text = body_of(tmp_path / "basins.md")
     assert "### other_scene\n\n| a table |\n" in text  # kept, before the new one
@@ -414,3 +419,28 @@ def test_quick_without_out_writes_beside_not_over_the_committed_results(monkeypa
     with pytest.raises(Ran) as ran:
         main(["run", "--quick", "--no-progress", "--out", "elsewhere"])
     assert Path(ran.value.args[0]) == Path("elsewhere")
+
+
+def test_basins_whose_runs_end_in_error_exit_1_and_say_how_many(tmp_path, capsys):
+    """Issue 30 item 4: `basins` exited 0 whatever its runs did; a map whose starts end in
+    error (here a controller returning NaN: an error row since H18) exits 1 with the count,
+    0 with --allow-errors."""
+    from cdfbench import register_controller
+    from cdfbench.controllers.base import Controller, QPStatus, StepInfo
+
+    class NotANumber(Controller):
+        name = "not_a_number"
+
+        def reset(self, scenario):
+            pass
+
+        def control(self, t, x):
+            return np.full(2, np.nan), StepInfo(QPStatus.NO_QP, mode="closed_form")
+
+    register_controller("not_a_number", NotANumber)
+    argv = ["basins", "--suite", "duffing", "--resolution", "2", "--controllers",
+            "not_a_number", "--out", str(tmp_path), "--jobs", "1"]  # fmt: skip
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "of 4 map starts ended in error" in err and "--allow-errors" in err
+    assert main([*argv, "--replace", "--allow-errors"]) == 0

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from cdfbench.cli.types import (
+    _allow_errors_option,
     _csv,
     _executor_options,
     _figure_options,
@@ -15,6 +16,7 @@ from cdfbench.cli.types import (
     _resolution,
     _seed,
     _workers,
+    exit_for_error_rows,
 )
 from cdfbench.exceptions import CdfbenchError
 
@@ -91,7 +93,15 @@ def _basins(args) -> int:
         )
     merge_sections(Path(args.out) / "basins.md", sections)  # the other maps stay
     print("\n".join(sections))
-    return 0
+    import pandas as pd
+
+    from cdfbench.controllers import CONTROLLERS
+
+    written = [Path(args.out) / "basins" / f"{map_label(s, h)}_{c}.csv"
+               for s, h in asked for c in CONTROLLERS]  # fmt: skip
+    statuses = [status for path in written if path.exists()
+                for status in pd.read_csv(path, usecols=["status"])["status"]]  # fmt: skip
+    return exit_for_error_rows(statuses, "map starts", args.allow_errors)
 
 
 def add_basins(sub, *, suite_names, plugin_help) -> None:
@@ -114,6 +124,7 @@ def add_basins(sub, *, suite_names, plugin_help) -> None:
     )
     _executor_options(basins, jobs_help="workers for the maps")
     basins.add_argument("--out", type=_out_dir, default="reports")
+    _allow_errors_option(basins)
     basins.add_argument("--replace", action="store_true",
                         help="replace the maps of the same scenes that --out holds")  # fmt: skip
     _figure_options(basins)

@@ -18,6 +18,7 @@ from cdfbench.cli.types import (
     _seed,
     _tuned_run_options,
     _workers,
+    exit_for_error_rows,
     exit_for_errors,
 )
 from cdfbench.exceptions import CdfbenchError
@@ -98,7 +99,11 @@ def cmd_study(args) -> int:
     except KeyboardInterrupt:
         return _interrupted()
     print(f"cdfbench: wrote {path}", file=sys.stderr)
-    return 0
+    import pandas as pd
+
+    runs = pd.read_csv(Path(args.out or ".") / "results" / "study" / "runs.csv",
+                       usecols=["status"])  # fmt: skip
+    return exit_for_error_rows(runs["status"], "study runs", args.allow_errors)
 
 
 def add_study(sub, *, suite_names, plugin_help) -> None:
@@ -137,6 +142,7 @@ def add_study(sub, *, suite_names, plugin_help) -> None:
     study.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
     study.add_argument("--no-progress", action="store_true")
     _figure_options(study)
+    _allow_errors_option(study)
     study.set_defaults(func=cmd_study)
 
 

@@ -194,6 +194,20 @@ def exit_for_errors(runs, what: str, allow_errors: bool, listed_in: str = "") ->
     return 1
 
 
+def exit_for_error_rows(statuses, what: str, allow_errors: bool) -> int:
+    """1, with one line saying how many of ``statuses`` (a study's or a map's runs) are
+    "error", unless none is or ``--allow-errors``; else 0."""
+    import pandas as pd
+
+    statuses = pd.Series(statuses, dtype=object)
+    errors = int((statuses == "error").sum())
+    if not errors or allow_errors:
+        return 0
+    print(f"cdfbench: {errors} of {len(statuses)} {what} ended in error; --allow-errors "
+          "accepts them with exit status 0", file=sys.stderr)  # fmt: skip
+    return 1
+
+
 def _allow_errors_option(parser) -> None:
     """``--allow-errors``, which :func:`exit_for_errors` reads."""
     parser.add_argument(
