@@ -53,13 +53,24 @@ def main(argv=None) -> int:
     except CdfbenchError as exc:
         print(f"cdfbench: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # a command without its own word on what it kept
+        print("\ncdfbench: interrupted", file=sys.stderr)
+        return 130
     finally:  # the command's workers and Dask clients, before the interpreter's exit
         from cdfbench.studies.piece_runner import close_pools
 
         close_pools()
 
 
+def _terminated(signum, frame):
+    """SIGTERM as Ctrl-C: the same line, the finished runs kept, the workers ended."""
+    raise KeyboardInterrupt
+
+
 __all__ = ["main", "make_parser"]
 
 if __name__ == "__main__":
+    import signal
+
+    signal.signal(signal.SIGTERM, _terminated)
     sys.exit(main())

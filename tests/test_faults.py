@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import signal
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -108,7 +111,6 @@ def test_a_raising_user_system_is_an_error_row_and_the_grid_goes_on(tmp_path):
 def test_a_second_writer_into_one_out_is_refused_and_a_dead_holder_frees_it(tmp_path, capsys):
     """Issue 30: two commands writing one --out interleaved their rows. The second is now
     refused with one message and changes nothing; a holder killed by SIGKILL leaves no lock."""
-    import signal
     import subprocess
     import sys
 
@@ -179,3 +181,56 @@ def test_a_refused_command_leaves_no_directory_and_frames_locks_its_results(tmp_
     (tmp_path / "o2" / "results" / "results.csv").write_text("x\n")
     args = make_parser().parse_args(["report", "o2/results"])
     assert _output_directories(args) == ["o2/reports"]  # where cmd_report writes
+
+
+def _gone(pid: int) -> bool:
+    """No such process, or a zombie nobody reaps (a container's init may not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
+def test_a_worker_ends_when_its_parent_is_killed():
+    """Issue 30: after a SIGKILL of the command its --jobs workers stayed alive for an hour
+    (100-190 MB each); a worker watching its parent (executors.watch_parent) ends."""
+    import subprocess
+    import sys
+    import time
+
+    child = ("from cdfbench.bench.executors import watch_parent\nimport time\n"
+             "watch_parent(0.1)\nprint('watching', flush=True)\ntime.sleep(60)")  # fmt: skip
+    middle = subprocess.Popen(
+        [sys.executable, "-c", "import subprocess, sys, time\n"
+         f"c = subprocess.Popen([sys.executable, '-c', {child!r}])\n"
+         "print(c.pid, flush=True)\ntime.sleep(60)"],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    pid = int(middle.stdout.readline())
+    time.sleep(1.5)  # the child is watching
+    assert not _gone(pid)
+    middle.send_signal(signal.SIGKILL)
+    middle.wait()
+    deadline = time.monotonic() + 10
+    while not _gone(pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _gone(pid)
+
+
+def test_sigterm_is_ctrl_c(tmp_path):
+    """SIGTERM printed nothing (exit -15); now the same line as Ctrl-C and exit 130."""
+    import subprocess
+    import sys
+
+    command = subprocess.Popen(
+        [sys.executable, "-m", "cdfbench", "basins", "--suite", "duffing", "--resolution", "60",
+         "--controllers", "qp_cdf", "--jobs", "1", "--out", str(tmp_path)],
+        stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert "basin maps of duffing" in command.stderr.readline()  # running: the handler is set
+    command.send_signal(signal.SIGTERM)
+    err = command.stderr.read()
+    assert command.wait(timeout=60) == 130
+    assert "interrupted" in err and "Traceback" not in err

@@ -18,6 +18,24 @@ DASK_RETRIES = 3  # a cell whose worker died is run again on another, up to this
 DASK_CONNECT_TIMEOUT = 5.0  # s to reach a scheduler, and then to see its first worker
 
 
+def watch_parent(interval: float = 1.0) -> None:
+    """In a worker process: end it when its parent is gone (a SIGKILL of the command left
+    its workers running for an hour, 100-190 MB each). A daemon thread polls the parent's
+    pid: a reparented worker exits at once."""
+    import os
+    import threading
+    import time
+
+    parent = os.getppid()
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(interval)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="cdfbench-watch-parent", daemon=True).start()
+
+
 def _job(run_cell: Callable, cell, traces_dir):
     return cell.run_id, run_cell(cell, traces_dir)
 
@@ -32,7 +50,7 @@ def run_processes(run_cell: Callable, cells, traces_dir, jobs: int) -> Iterator:
     """In ``jobs`` local processes. On Ctrl-C (or any exit before the end) the queued runs
     are cancelled and the workers terminated at once, not waited for: the finished runs
     are already written, and the same command resumes."""
-    pool = ProcessPoolExecutor(max_workers=jobs)
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=watch_parent)
     try:
         pending = {pool.submit(_job, run_cell, c, traces_dir) for c in cells}
         while pending:

@@ -79,6 +79,14 @@ def _init_worker(plugins: dict) -> None:
         CONTROLLERS[name] = cls
 
 
+def _init_pool_worker(plugins: dict) -> None:
+    """A local pool's worker: :func:`_init_worker`, and it ends with its parent."""
+    from cdfbench.bench.executors import watch_parent
+
+    _init_worker(plugins)
+    watch_parent()
+
+
 def _on_dask_worker(plugins: dict, run: Callable, piece):
     """One piece on a Dask worker, which has no initializer of ours: the same set-up as
     :func:`_init_worker`, on the thread that runs it."""
@@ -179,7 +187,7 @@ def _pool(jobs: int, plugins: tuple) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(
         max_workers=jobs,
         mp_context=get_context("spawn"),
-        initializer=_init_worker,
+        initializer=_init_pool_worker,
         initargs=(registered_plugins(),),
     )
 
