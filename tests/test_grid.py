@@ -423,3 +423,16 @@ def test_a_row_cut_mid_file_is_refused_and_a_torn_last_row_is_said(tmp_path, cap
     results.read()
     err = capfd.readouterr().err
     assert err.count("its last row was cut by a crash mid-write") == 1  # said once
+
+
+def test_a_results_file_that_is_a_symbolic_link_is_refused(tmp_path):
+    """Issue 30: the rows were appended through a symlink to a file outside --out."""
+    outside = tmp_path / "outside.csv"
+    outside.write_text("")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "results.csv").symlink_to(outside)
+    cells = build_grid(suites=["duffing"], controllers=["nominal"])[:1]
+    with pytest.raises(ResultsError, match="is a symbolic link"):
+        run_grid(cells, out, progress=False)
+    assert outside.read_text() == ""

@@ -240,6 +240,11 @@ class ResultsFile:
         or, with ``replace_stale``, renamed to ``<name>.stale`` (never deleted).
         """
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.is_symlink():  # its appends would land wherever the link points
+            raise ResultsError(
+                f"{self.path} is a symbolic link (to {os.readlink(self.path)}): cdfbench "
+                "writes results only into --out; copy the file there, or remove the link"
+            )
         if self.path.exists() and self.path.stat().st_size > 0:
             with open(self.path) as fh:
                 header = fh.readline().rstrip("\n").split(",")
