@@ -53,8 +53,13 @@ def test_the_sweeps_run_every_level_on_their_own_scenes(study):
         assert sorted(runs[option].unique()) == sorted(values)
         assert runs.groupby(option)["scene"].nunique().eq(2).all()
         assert (out / "reports" / "figures" / f"scene_{suite}__{option}.png").exists()
-    text = report.read_text()
+    from cdfbench.report.sections import body_of, read_sections
+
+    text = body_of(report)
     assert text.startswith("## Scene classes")
+    assert [s.title for s in read_sections(report.parent) if s.name == report.name] == [
+        "Scene classes"
+    ]
     for heading in ("### Head-on", "### U-trap open away", "### U-trap open towards",
                     "### Corridor", "### Poisson forest", "against the forest's intensity",
                     "against the gap width"):  # fmt: skip

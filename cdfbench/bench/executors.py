@@ -20,12 +20,16 @@ DASK_CONNECT_TIMEOUT = 5.0  # s to reach a scheduler, and then to see its first 
 
 def watch_parent(interval: float = 1.0) -> None:
     """In a worker process: end it when its parent is gone (a SIGKILL of the command left
-    its workers running for an hour, 100-190 MB each). A daemon thread polls the parent's
-    pid: a reparented worker exits at once."""
+    its workers running for an hour, 100-190 MB each), and on SIGTERM. A daemon thread
+    polls the parent's pid: a reparented worker exits at once."""
     import os
+    import signal
     import threading
     import time
 
+    # a forked worker inherits the command's SIGTERM handler (SIGTERM as Ctrl-C): then the
+    # parent's terminate() raised KeyboardInterrupt in it instead of ending it
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     parent = os.getppid()
 
     def watch():

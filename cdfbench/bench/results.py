@@ -298,3 +298,32 @@ def damaged(path, frame: pd.DataFrame) -> None:
 
 def read_results(path) -> pd.DataFrame:
     return ResultsFile(path).read()
+
+
+def read_any_results(path) -> pd.DataFrame:
+    """A results file of any cdfbench version (``compare`` pairs runs across versions):
+    its own columns, each row checked as :meth:`ResultsFile.read` checks them (every field
+    of the header, a known status, a run id); an empty or missing file is no rows."""
+    path = Path(path)
+    if not path.exists() or path.stat().st_size == 0:
+        return pd.DataFrame(columns=COLUMN_NAMES)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    except UnicodeDecodeError:
+        raise ResultsError(f"{path}: is not a results file (not UTF-8 text)") from None
+    if lines and not lines[-1].endswith("\n"):
+        lines = lines[:-1]  # torn by a crash mid-write
+    header = next(csv.reader(lines[:1]), [])
+    if not {"run_id", "status"} <= set(header):
+        raise ResultsError(f"{path} is not a results file (no run_id and status columns)")
+    short = [n for n, fields in enumerate(csv.reader(lines[1:]), start=1)
+             if len(fields) != len(header)]  # fmt: skip
+    if short:
+        raise ResultsError(
+            f"{path} is damaged: its row {short[0]} has not the {len(header)} fields of the "
+            f"header ({len(short)} such rows): restore the file, or move it away and run again"
+        )
+    frame = pd.read_csv(io.StringIO("".join(lines)), dtype={"run_id": str},
+                        keep_default_na=False, na_values=["nan", ""])  # fmt: skip
+    damaged(path, frame)
+    return frame.drop_duplicates("run_id", keep="last")

@@ -15,7 +15,7 @@ from pathlib import Path
 import pandas as pd
 
 from cdfbench.bench import provenance
-from cdfbench.bench.results import read_results
+from cdfbench.bench.results import read_any_results
 
 KEY = ["suite", "scenario", "seed", "start_index", "controller"]
 
@@ -60,8 +60,8 @@ def compare_runs(a, b) -> tuple[str, int, int]:
     basin map in both; how many paired cells and map starts differ (0: the runs agree);
     and how many cells and map starts were paired at all (0: nothing to agree on)."""
     a, b = Path(a), Path(b)
-    ra = read_results(a / "results" / "results.csv")  # a damaged file is refused, not compared
-    rb = read_results(b / "results" / "results.csv")
+    ra = read_any_results(a / "results" / "results.csv")  # damaged: refused, not compared
+    rb = read_any_results(b / "results" / "results.csv")
     same_solver = ra.merge(rb, on=[*KEY, "solver", "settings"], suffixes=("_a", "_b"))
     same_solver["solver_a"] = same_solver["solver_b"] = same_solver["solver"]
     mains = _main_rows(ra).merge(_main_rows(rb), on=KEY, suffixes=("_a", "_b"))
