@@ -73,7 +73,7 @@ def grad_rho_sphere(x, centres, r2, rs2, target, P, alpha, out):
         out[i] = rho * out[i] if rho > 0.0 else 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def grad_rho_step(x, law, obs, target, P, K, u_eq, out):
     """out = grad rho's control at x: u_eq - K (x - x_T) within the hand-over radius, else
     k grad rho(x); then rescaled so that max_i |u_i| <= the bound, its direction kept.
