@@ -24,8 +24,9 @@ def run_starts(scenario, make_controller, states, *, batched: bool, indices=None
 
     ``batched``: try the compiled loop first (the caller knows whether it covers this
     controller and solver); the starts it hands over run one at a time. ``indices``: each
-    start's index for the perturbation's streams (default 0 .. B-1). ``one_at_a_time``:
-    maps ``(positions,)`` to their rows (:func:`run_one`'s) elsewhere, on a pool, else here.
+    start's index for the perturbation's streams (default 0 .. B-1).
+    ``one_at_a_time(positions)``: the rows of those positions of ``states`` (each with its
+    ``wall_time_s``, as :func:`run_one` gives them) run elsewhere, on a pool; default here.
 
     Returns ``(rows, seconds, steps)``: the batch's CPU time (which a busy core does not
     inflate) plus each one-at-a-time run's wall time, and the steps of all of them."""
