@@ -537,6 +537,12 @@ CLI_CASES = [
     ),  # fmt: skip
     Case("`compare` of missing directories", ("compare", "a", "b"), "a: no results/results.csv"),
     Case(
+        "`compare` of a run whose results file is empty",
+        ("compare", "a", "b"),
+        "a/results/results.csv is empty",
+        {"a/results/results.csv": "", "b/results/results.csv": _committed_rows(2)},
+    ),  # fmt: skip
+    Case(
         "`compare` of a run whose results file has a row cut mid-file",
         ("compare", "a", "b"),
         "is damaged: its row 1 has not the",

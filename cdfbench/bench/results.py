@@ -303,10 +303,13 @@ def read_results(path) -> pd.DataFrame:
 def read_any_results(path) -> pd.DataFrame:
     """A results file of any cdfbench version (``compare`` pairs runs across versions):
     its own columns, each row checked as :meth:`ResultsFile.read` checks them (every field
-    of the header, a known status, a run id); an empty or missing file is no rows."""
+    of the header, a known status, a run id); a missing file is no rows, an empty one is
+    refused."""
     path = Path(path)
-    if not path.exists() or path.stat().st_size == 0:
+    if not path.exists():
         return pd.DataFrame(columns=COLUMN_NAMES)
+    if path.stat().st_size == 0:  # not "nothing paired": a file emptied or cut to nothing
+        raise ResultsError(f"{path} is empty (not even its header): restore it, or run again")
     try:
         lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
     except UnicodeDecodeError:
