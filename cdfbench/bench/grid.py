@@ -426,10 +426,10 @@ def run_grid(
     paths_dir = out / "paths"
     paths_dir.mkdir(parents=True, exist_ok=True)
     traces_dir = str(out / "traces") if traces else None
-    done = set() if rerun else results.done_ids()
+    done, errored = (set(), set()) if rerun else results.resume_ids()
     todo = [c for c in cells if c.run_id not in done]
     reused = len(cells) - len(todo)
-    retried = 0 if rerun else len({c.run_id for c in todo} & results.errored_ids())
+    retried = len({c.run_id for c in todo} & errored)
     if log is not None:
         if retried:
             log(f"running again {retried} runs that ended in error in {results.path}")

@@ -203,35 +203,17 @@ class ResultsFile:
                 "differ): move it away, or run with --rerun, which sets it aside as "
                 f"{self.path.name}.stale and starts a new one"
             )
-        try:
-            frame = pd.read_csv(
-                io.StringIO("".join(lines)),
-                dtype={"run_id": str},
-                keep_default_na=False,
-                na_values=["nan", ""],
-            )
-        except pd.errors.ParserError as exc:  # a row with more fields than the header
-            raise ResultsError(f"{self.path} is damaged: {exc}") from None
-        short = [n for n, fields in enumerate(csv.reader(lines[1:]), start=1)
-                 if len(fields) != len(COLUMN_NAMES)]  # fmt: skip
-        if short:  # a row cut mid-file: pandas would fill its last columns with NaN
-            raise ResultsError(
-                f"{self.path} is damaged: its row {short[0]} has not the {len(COLUMN_NAMES)} "
-                f"fields of the header ({len(short)} such rows): restore the file, or move it "
-                "away and run again"
-            )
-        damaged(self.path, frame)
-        return frame.drop_duplicates("run_id", keep="last")
+        return checked_rows(self.path, lines, len(COLUMN_NAMES))
 
-    def done_ids(self) -> set[str]:
-        """The runs a resume reuses: every row's but those that ended in error (a fault
-        fixed since, a solver installed since: run again, the new row replacing it)."""
+    def resume_ids(self) -> tuple[set[str], set[str]]:
+        """(the runs a resume reuses, the runs it runs again): every row's but those that
+        ended in error (a fault fixed since, a solver installed since), and those. A run
+        run again gets a new row, which replaces the old one (:meth:`read` keeps the last)."""
         frame = self.read()
-        return set(frame.loc[frame["status"] != "error", "run_id"].astype(str))
-
-    def errored_ids(self) -> set[str]:
-        frame = self.read()
-        return set(frame.loc[frame["status"] == "error", "run_id"].astype(str))
+        error = frame["status"] == "error"
+        return set(frame.loc[~error, "run_id"].astype(str)), set(
+            frame.loc[error, "run_id"].astype(str)
+        )
 
     def start(self, replace_stale: bool = False) -> None:
         """Create the file with its header, or drop a torn last line of an existing one.
@@ -300,6 +282,27 @@ def read_results(path) -> pd.DataFrame:
     return ResultsFile(path).read()
 
 
+def checked_rows(path, lines: list[str], n_fields: int) -> pd.DataFrame:
+    """The rows of a results file's ``lines`` (its header first; a torn last line already
+    dropped), one row per run id (the last): refused if a row is not ``n_fields`` fields
+    (more: pandas says which; fewer, a row cut mid-file, which pandas would fill with NaN),
+    or has no run id, no status or one cdfbench does not write (:func:`damaged`)."""
+    try:
+        frame = pd.read_csv(io.StringIO("".join(lines)), dtype={"run_id": str},
+                            keep_default_na=False, na_values=["nan", ""])  # fmt: skip
+    except pd.errors.ParserError as exc:  # a row with more fields than the header
+        raise ResultsError(f"{path} is damaged: {exc}") from None
+    short = [n for n, fields in enumerate(csv.reader(lines[1:]), start=1)
+             if len(fields) != n_fields]  # fmt: skip
+    if short:
+        raise ResultsError(
+            f"{path} is damaged: its row {short[0]} has not the {n_fields} fields of the "
+            f"header ({len(short)} such rows): restore the file, or move it away and run again"
+        )
+    damaged(path, frame)
+    return frame.drop_duplicates("run_id", keep="last")
+
+
 def read_any_results(path) -> pd.DataFrame:
     """A results file of any cdfbench version (``compare`` pairs runs across versions):
     its own columns, each row checked as :meth:`ResultsFile.read` checks them (every field
@@ -319,14 +322,4 @@ def read_any_results(path) -> pd.DataFrame:
     header = next(csv.reader(lines[:1]), [])
     if not {"run_id", "status"} <= set(header):
         raise ResultsError(f"{path} is not a results file (no run_id and status columns)")
-    short = [n for n, fields in enumerate(csv.reader(lines[1:]), start=1)
-             if len(fields) != len(header)]  # fmt: skip
-    if short:
-        raise ResultsError(
-            f"{path} is damaged: its row {short[0]} has not the {len(header)} fields of the "
-            f"header ({len(short)} such rows): restore the file, or move it away and run again"
-        )
-    frame = pd.read_csv(io.StringIO("".join(lines)), dtype={"run_id": str},
-                        keep_default_na=False, na_values=["nan", ""])  # fmt: skip
-    damaged(path, frame)
-    return frame.drop_duplicates("run_id", keep="last")
+    return checked_rows(path, lines, len(header))
