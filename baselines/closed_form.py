@@ -22,26 +22,27 @@ from cdfbench.model.lqr import compute_lqr
 from cdfbench.model.systems import SingleIntegrator
 from cdfbench.solvers.packed_scene import sphere_arrays
 
-from .closed_form_laws import MODES, NONFINITE, ClosedFormLaw, closed_form_control
+from .closed_form_laws import MODES, NONFINITE, closed_form_control, closed_form_law
 
 
 class ClosedFormStep:
     """``control()`` and ``compiled_law()`` of a controller whose law is a
     :func:`~baselines.closed_form_laws.closed_form_control` kind, once its ``reset`` has set
-    ``law``, ``obs``, ``target``, ``K``, ``lqr``, ``lo``, ``hi`` and ``system`` and called
+    ``obs``, ``target``, ``K``, ``lqr``, ``lo``, ``hi`` and ``system`` and called
     :meth:`pack`."""
 
-    def pack(self) -> None:
-        """The law's record, once ``reset`` has set what it reads."""
-        self._law = ClosedFormLaw(self.law, self.obs, self.target, self.K, self.lqr.u_eq,
-                                  self.lo, self.hi)  # fmt: skip
+    def pack(self, kind: int, **fields) -> None:
+        """The law's record (:data:`~baselines.closed_form_laws.ClosedFormLaw`), once
+        ``reset`` has set what it reads; ``fields``: the kind's named parameters."""
+        self.law = closed_form_law(kind, self.obs, self.target, K=self.K, u_eq=self.lqr.u_eq,
+                                   lo=self.lo, hi=self.hi, **fields)  # fmt: skip
         self._bound = None  # the compiled step bound to it (controllers.base.bound_step)
 
     def compiled_law(self):
-        return closed_form_control, (self._law,)
+        return closed_form_control, (self.law,)
 
     def batched_law(self, scenario):
-        return self._law
+        return self.law
 
     def control(self, t, x):
         n = self.system.n_x
@@ -52,7 +53,7 @@ class ClosedFormStep:
         u = np.empty(self.system.n_u)
         start = time.perf_counter_ns()
         if self._bound is None:  # the first step after reset binds the compiled step
-            self._bound, mode = bound_step(closed_form_control, (self._law,), x, u)
+            self._bound, mode = bound_step(closed_form_control, (self.law,), x, u)
         else:
             mode = self._bound(x, u)
         elapsed = (time.perf_counter_ns() - start) * 1e-9
@@ -89,8 +90,9 @@ class ClosedFormController(ClosedFormStep, Controller):
         self.goal_radius = self._goal_radius  # the scenario's hand-over radius once reset
         self._u_bound = None if u_bound is None else check_number(self.name, "u_bound", u_bound)
 
-    def law_parameters(self, scenario) -> list[float]:
-        """The law's parameters after [kind, hand-over radius, bound]."""
+    def law_parameters(self, scenario) -> dict:
+        """The law's named parameters (fields of
+        :data:`~baselines.closed_form_laws.ClosedFormLaw`) beyond the hand-over and bound."""
         raise NotImplementedError
 
     def reset(self, scenario) -> None:
@@ -109,16 +111,15 @@ class ClosedFormController(ClosedFormStep, Controller):
         box = min(np.min(scenario.u_max), np.min(-np.asarray(scenario.u_min)))  # symmetric inside
         self.u_bound = float(box if self._u_bound is None else self._u_bound)
         self.lo, self.hi = np.asarray(scenario.u_min, float), np.asarray(scenario.u_max, float)
-        head = [float(self.kind), self.goal_radius, self.u_bound]
-        self.law = np.array(head + list(self.law_parameters(scenario)), dtype=float)
-        self.pack()
+        self.pack(self.kind, radius=self.goal_radius, bound=self.u_bound,
+                  **self.law_parameters(scenario))  # fmt: skip
 
     def control_many(self, X) -> np.ndarray:
         """:meth:`control` at every row of X (the diagnosis maps the law over a grid)."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         U = np.empty((X.shape[0], self.system.n_u))
         for i, x in enumerate(X):
-            mode = closed_form_control(x, self._law, U[i])
+            mode = closed_form_control(x, self.law, U[i])
             if mode == NONFINITE:
                 U[i] = np.nan
         return U

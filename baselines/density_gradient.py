@@ -72,22 +72,20 @@ class DensityGradient(Controller):
         self.density = Density(scenario.grown_obstacles, self.target, self.lqr.P, self.alpha)
         self.u_bound = float(np.min(scenario.u_max) if self._u_bound is None else self._u_bound)
         spheres = sphere_arrays(scenario.grown_obstacles, self.system.n_x)
-        self._compiled = None  # the arguments of the compiled step after x (circles only)
+        self._compiled = None  # the compiled step's arguments after x (circles only)
         if spheres is not None:
-            centres, r2, rs2 = spheres
-            obs = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
-            vector = law.law_vector(self.k, self.alpha, self.goal_radius, self.u_bound)
-            K = np.ascontiguousarray(self.lqr.K)
-            self._compiled = (vector, obs, self.target, self.density.P, K, self.lqr.u_eq)
+            self._compiled = (self._record(spheres),)
+
+    def _record(self, spheres):
+        centres, r2, rs2 = spheres
+        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
+        return law.grad_rho_law(self.k, self.alpha, self.goal_radius, self.u_bound, obs,
+                                self.target, self.density.P, self.lqr.K, self.lqr.u_eq)  # fmt: skip
 
     def batched_law(self, scenario):
         from cdfbench.solvers.packed_scene import sphere_arrays
 
-        centres, r2, rs2 = sphere_arrays(scenario.grown_obstacles, self.system.n_x)
-        obs = np.hstack([centres, r2[:, None], rs2[:, None]])
-        vector = law.law_vector(self.k, self.alpha, self.goal_radius, self.u_bound)
-        return law.GradRhoLaw(vector, obs, self.target, self.density.P,
-                              np.ascontiguousarray(self.lqr.K), self.lqr.u_eq)  # fmt: skip
+        return self._record(sphere_arrays(scenario.grown_obstacles, self.system.n_x))
 
     def compiled_law(self):
         return None if self._compiled is None else (law.grad_rho_step, self._compiled)

@@ -4,8 +4,8 @@ rescaled to the bound with its direction kept).
 
 ``control()`` of :class:`baselines.density_gradient.DensityGradient` and the batched loop
 (:mod:`cdfbench.sim.batch`) call the same :func:`grad_rho_step`, so the two paths cannot
-drift apart. Obstacles come packed as rows ``[centre (n), r^2, r_s^2]``; the law as the
-float vector of :func:`law_vector`.
+drift apart. The law is one named record (:data:`GradRhoLaw`), its obstacles packed as rows
+``[centre (n), r^2, r_s^2]``.
 """
 
 from __future__ import annotations
@@ -18,15 +18,22 @@ from numba import njit
 
 from cdfbench.model import batched
 
-GRAD_RHO = 2  # the law's kind (the batched loop's numbering of every law)
-KIND, K_GAIN, ALPHA, RADIUS, BOUND = range(5)  # the law vector's entries
 CLOSED_FORM, LOCAL, NONFINITE = range(3)  # what grad_rho_step did
 MODES = ("closed_form", "local")  # the StepInfo mode of each
 
+# the law as grad_rho_step and the batched loop (cdfbench.model.batched) read it: the gain
+# k, the density's alpha, the hand-over radius, the bound, the obstacle rows, the target, the
+# Lyapunov matrix P and the LQR (K, u_eq)
+GradRhoLaw = namedtuple("GradRhoLaw", "k alpha radius bound obs target P K u_eq")
 
-def law_vector(k, alpha, radius, bound) -> np.ndarray:
-    """The packed law :func:`grad_rho_step` reads (kind first, as every batched law)."""
-    return np.array([GRAD_RHO, k, alpha, radius, bound], dtype=float)
+
+def grad_rho_law(k, alpha, radius, bound, obs, target, P, K, u_eq) -> GradRhoLaw:
+    """The record, every number a float and every array contiguous (one compiled type)."""
+    def array(a):
+        return np.ascontiguousarray(a, dtype=float)
+
+    return GradRhoLaw(float(k), float(alpha), float(radius), float(bound), array(obs),
+                      array(target), array(P), array(K), array(u_eq))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
@@ -74,11 +81,11 @@ def grad_rho_sphere(x, centres, r2, rs2, target, P, alpha, out):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def grad_rho_step(x, law, obs, target, P, K, u_eq, out):
+def grad_rho_step(x, law, out):
     """out = grad rho's control at x: u_eq - K (x - x_T) within the hand-over radius, else
     k grad rho(x); then rescaled so that max_i |u_i| <= the bound, its direction kept.
     Returns CLOSED_FORM, LOCAL, or NONFINITE (x not finite: nothing done)."""
-    n = x.size
+    n, obs, target, K, u_eq = x.size, law.obs, law.target, law.K, law.u_eq
     for i in range(n):
         if not math.isfinite(x[i]):
             return NONFINITE
@@ -86,7 +93,7 @@ def grad_rho_step(x, law, obs, target, P, K, u_eq, out):
     for i in range(n):
         dist += (x[i] - target[i]) ** 2
     mode = CLOSED_FORM
-    if math.sqrt(dist) <= law[RADIUS]:
+    if math.sqrt(dist) <= law.radius:
         mode = LOCAL
         for i in range(out.size):
             v = u_eq[i]
@@ -94,21 +101,16 @@ def grad_rho_step(x, law, obs, target, P, K, u_eq, out):
                 v -= K[i, k] * (x[k] - target[k])
             out[i] = v
     else:
-        grad_rho_sphere(x, obs[:, :n], obs[:, n], obs[:, n + 1], target, P, law[ALPHA], out)
+        grad_rho_sphere(x, obs[:, :n], obs[:, n], obs[:, n + 1], target, law.P, law.alpha, out)
         for i in range(out.size):
-            out[i] *= law[K_GAIN]
+            out[i] *= law.k
     largest = 0.0
     for i in range(out.size):
         largest = max(largest, abs(out[i]))
-    if largest > law[BOUND]:
+    if largest > law.bound:
         for i in range(out.size):
-            out[i] *= law[BOUND] / largest
+            out[i] *= law.bound / largest
     return mode
-
-
-# the batched loop's record (cdfbench.model.batched): grad_rho_step's arguments between x
-# and out
-GradRhoLaw = namedtuple("GradRhoLaw", "law obs target P K u_eq")
 
 
 @njit(cache=True)
@@ -118,7 +120,7 @@ def _batched_work(law, n, m):
 
 @njit(cache=True, error_model="numpy")
 def _batched_step(law, work, x, now, u):
-    grad_rho_step(x, law.law, law.obs, law.target, law.P, law.K, law.u_eq, u)
+    grad_rho_step(x, law, u)
     return batched.SOLVED
 
 

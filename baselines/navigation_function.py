@@ -74,6 +74,6 @@ class NavigationFunction(ClosedFormController):
             "goal_radius": self.goal_radius,
         }
 
-    def law_parameters(self, scenario) -> list[float]:
+    def law_parameters(self, scenario) -> dict:
         self.q0, self.R0 = workspace_ball(scenario, self.workspace_margin)
-        return [self.kappa, self.gain, self.R0, *self.q0]
+        return {"kappa": self.kappa, "gain": self.gain, "r0": self.R0, "q0": self.q0}

@@ -32,9 +32,8 @@ class Nominal(ClosedFormStep, Controller):
         self.lqr = compute_lqr(self.system, self.target)
         self.K = np.ascontiguousarray(self.lqr.K)
         self.lo, self.hi = np.asarray(scenario.u_min, float), np.asarray(scenario.u_max, float)
-        self.law = np.array([float(NOMINAL), 0.0, 0.0])
         self.obs = np.zeros((0, self.system.n_x + 2))
-        self.pack()
+        self.pack(NOMINAL)
 
     def control_many(self, X) -> np.ndarray:
         X = np.atleast_2d(np.asarray(X, dtype=float))

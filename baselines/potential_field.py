@@ -65,5 +65,6 @@ class PotentialField(ClosedFormController):
             "goal_radius": self.goal_radius,
         }
 
-    def law_parameters(self, scenario) -> list[float]:
-        return [self.k_att, self.conic_radius or 0.0, self.k_rep, self.influence or 0.0]
+    def law_parameters(self, scenario) -> dict:
+        return {"k_att": self.k_att, "conic": self.conic_radius or 0.0, "k_rep": self.k_rep,
+                "influence": self.influence or 0.0}  # fmt: skip

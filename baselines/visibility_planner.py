@@ -57,9 +57,9 @@ class VisibilityPlanner(ClosedFormController):
     def params(self) -> dict:
         return {"margin": self.margin, "goal_radius": self.goal_radius}
 
-    def law_parameters(self, scenario) -> list[float]:
-        """[margin, node count, the nodes (x, y), each node's distance to go]."""
+    def law_parameters(self, scenario) -> dict:
+        """The margin, the nodes (x, y) and each node's distance to go."""
         obstacles = scenario.grown_obstacles
         graph = VisibilityGraph([ob.center for ob in obstacles], [ob.radius for ob in obstacles],
                                 scenario.target_position, self.margin)  # fmt: skip
-        return [self.margin, len(graph.nodes), *graph.nodes.ravel(), *graph.to_go]
+        return {"margin": self.margin, "nodes": graph.nodes, "to_go": graph.to_go}

@@ -79,24 +79,20 @@ def test_navigation_function_value_and_gradient():
 
     scenario = random_scenarios(3, n_fields=1, systems=("single_integrator",))[0]
     nav = reset("nav_fn", scenario, kappa=3.0)
-    law, obs, target = nav.law, nav.obs, nav.target
-    assert navigation_value(target, law, obs, target) == 0.0
+    law, target = nav.law, nav.target
+    assert navigation_value(target, law) == 0.0
     for ob in scenario.obstacles:
         edge = ob.center + ob.radius * np.array([math.cos(0.3), math.sin(0.3)])
-        assert navigation_value(edge, law, obs, target) == pytest.approx(1.0, abs=1e-9)
+        assert navigation_value(edge, law) == pytest.approx(1.0, abs=1e-9)
     rim = nav.q0 + nav.R0 * np.array([0.0, 1.0])
-    assert navigation_value(rim, law, obs, target) == pytest.approx(1.0, abs=1e-9)
+    assert navigation_value(rim, law) == pytest.approx(1.0, abs=1e-9)
     out = np.empty(2)
     for x in np.random.default_rng(1).uniform([0.0, -4.0], [10.0, 4.0], size=(300, 2)):
         if any(ob.c(x) < 0.05 for ob in scenario.obstacles):
             continue
-        navigation_gradient(x, law, obs, target, out)
+        navigation_gradient(x, law, out)
         fd = [
-            (
-                navigation_value(x + H * e, law, obs, target)
-                - navigation_value(x - H * e, law, obs, target)
-            )
-            / (2 * H)
+            (navigation_value(x + H * e, law) - navigation_value(x - H * e, law)) / (2 * H)
             for e in np.eye(2)
         ]
         assert out == pytest.approx(fd, rel=1e-5, abs=1e-9)
@@ -105,12 +101,11 @@ def test_navigation_function_value_and_gradient():
 def test_navigation_function_hand_case():
     """No obstacle, workspace ball R_0 centred at q_0: with y = (x - q_0)/R_0,
     grad_x phi = s^(-1/k - 1) (beta 2 (y - y_T) + (gamma/k) 2 y) / R_0, s = gamma^k + beta."""
-    from baselines.closed_form_laws import navigation_gradient
+    from baselines.closed_form_laws import NAVIGATION, closed_form_law, navigation_gradient
 
     kappa, R0 = 2.0, 4.0
-    law = np.array([5.0, 0.0, 1.0, kappa, 1.0, R0, 0.0, 0.0])
-    obs = np.zeros((0, 4))
     x, target = np.array([1.0, 2.0]), np.array([-1.0, 0.0])
+    law = closed_form_law(NAVIGATION, np.zeros((0, 4)), target, kappa=kappa, gain=1.0, r0=R0)
     y, yt = x / R0, target / R0
     gamma, beta = np.sum((y - yt) ** 2), 1 - np.sum(y**2)  # 0.5, 0.6875
     expected = (
@@ -119,7 +114,7 @@ def test_navigation_function_hand_case():
         / R0
     )
     out = np.empty(2)
-    navigation_gradient(x, law, obs, target, out)
+    navigation_gradient(x, law, out)
     assert out == pytest.approx(expected, rel=1e-14)
 
 
@@ -267,16 +262,15 @@ def test_the_planner_heads_for_the_best_visible_node():
     """The compiled law tries the nodes in order of segment plus distance to go; at random
     states its direction is the one a plain search over every visible node picks (the least
     sum, the lower index among equals)."""
-    from baselines.closed_form_laws import MARGIN, N_NODES, NODES, planner_direction, sees
+    from baselines.closed_form_laws import planner_direction, sees
 
     checked = 0
     for field in range(3):
         scenario = random_scenarios(field, n_fields=1, systems=("single_integrator",))[0]
         planner = make_controller("planner", scenario)
         planner.reset(scenario)
-        law, count = planner.law, int(planner.law[N_NODES])
-        nodes = law[NODES : NODES + 2 * count].reshape(count, 2)
-        to_go = law[NODES + 2 * count : NODES + 3 * count]
+        law = planner.law
+        nodes, to_go, count = law.nodes, law.to_go, len(law.nodes)
         rng = np.random.default_rng(field)
         for x in rng.uniform([-1.0, -5.0], [11.0, 5.0], size=(200, 2)):
             if any(ob.c(x) <= 0 for ob in scenario.grown_obstacles):
@@ -286,10 +280,10 @@ def test_the_planner_heads_for_the_best_visible_node():
                 dist = math.hypot(*(nodes[j] - x))
                 if not math.isfinite(to_go[j]) or dist < 1e-9 or dist + to_go[j] >= best:
                     continue
-                if sees(x, nodes[j, 0], nodes[j, 1], planner.obs, law[MARGIN]):
+                if sees(x, nodes[j, 0], nodes[j, 1], planner.obs, law.margin):
                     best, expected = dist + to_go[j], (nodes[j] - x) / dist
             out = np.empty(2)
-            planner_direction(x, law, planner.obs, out)
+            planner_direction(x, law, out)
             assert np.allclose(out, expected, rtol=0.0, atol=1e-12)  # numba's hypot: an ulp
             checked += 1
     assert checked > 400

@@ -164,9 +164,9 @@ def test_a_new_controller_leaves_the_others_configurations_unchanged():
 def test_every_system_gets_the_full_sample_and_mpc_cbf_runs_everywhere_by_default():
     """Decisions P10 and P2: the bicycle and the double integrator get the 1,000 paired
     starts of every system, and MPC-CBF runs on every system it applies to."""
-    from cdfbench.studies.study import DEFAULT_SIZE, SYSTEMS, default_only_on, system_size
+    from cdfbench.studies.study import DEFAULT_SIZE, default_only_on, study_systems, system_size
 
-    for system in SYSTEMS:
+    for system in study_systems():
         assert system_size(system, DEFAULT_SIZE) == DEFAULT_SIZE
     assert DEFAULT_SIZE.fields * DEFAULT_SIZE.starts == 1000
     assert default_only_on() == {}

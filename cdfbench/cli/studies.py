@@ -64,7 +64,7 @@ def _resumable(write, args, **options) -> int:
 def cmd_study(args) -> int:
     from dataclasses import replace
 
-    from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, SYSTEMS, run_study
+    from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, run_study, study_systems
 
     size = QUICK_SIZE if args.quick else DEFAULT_SIZE
     changes = {
@@ -72,14 +72,15 @@ def cmd_study(args) -> int:
         for k in ("fields", "starts", "train_fields", "train_starts", "budget")
         if getattr(args, k) is not None
     }
-    systems = _csv(args.systems) if args.systems else list(SYSTEMS)
-    unknown = [s for s in systems if s not in SYSTEMS]
+    known = study_systems()
+    systems = _csv(args.systems) if args.systems else list(known)
+    unknown = [s for s in systems if s not in known]
     if unknown:
         from cdfbench.exceptions import did_you_mean
 
         raise CdfbenchError(
-            f"the study has no system '{unknown[0]}'{did_you_mean(unknown[0], SYSTEMS)}; "
-            f"its systems: {', '.join(SYSTEMS)}"
+            f"the study has no system '{unknown[0]}'{did_you_mean(unknown[0], known)}; "
+            f"its systems: {', '.join(known)}"
         )
     kwargs = {}
     if args.controllers:

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 from numba import njit, prange
 
-from baselines.closed_form_laws import KAPPA, navigation_gradient
+from baselines.closed_form_laws import navigation_gradient
 
 STEP = 0.02  # units per descent step
 STEPS = 3000
@@ -26,7 +26,7 @@ SEEDS = 15  # grid points per axis of the starts
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _descend(X, law, obs, target, steps, step, out, moved):
+def _descend(X, law, steps, step, out, moved):
     for j in prange(X.shape[0]):
         x = X[j].copy()
         g = np.empty(x.size)
@@ -34,7 +34,7 @@ def _descend(X, law, obs, target, steps, step, out, moved):
         for k in range(steps):
             if k == steps - 100:
                 late[:] = x
-            navigation_gradient(x, law, obs, target, g)
+            navigation_gradient(x, law, g)
             norm = 0.0
             for i in range(x.size):
                 norm += g[i] * g[i]
@@ -62,7 +62,7 @@ def spurious_minima(scenario, kappa: float, seeds: int = SEEDS) -> np.ndarray:
     grown = scenario.grown_obstacles  # the obstacles phi is built on
     X = X[[all(ob.c(x) > 0.0 for ob in grown) for x in X]]
     ends, moved = np.empty_like(X), np.empty(len(X))
-    _descend(np.ascontiguousarray(X), nav.law, nav.obs, nav.target, STEPS, STEP, ends, moved)
+    _descend(np.ascontiguousarray(X), nav.law, STEPS, STEP, ends, moved)
     keep = (moved < SETTLED) & (np.linalg.norm(ends - nav.target, axis=1) > GOAL_NEAR)
     keep &= np.array([all(ob.c(x) > 0.0 for ob in grown) for x in ends], dtype=bool)
     found: list[np.ndarray] = []
@@ -84,4 +84,4 @@ def kappa_check(scenes, kappas) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-__all__ = ["KAPPA", "kappa_check", "spurious_minima"]
+__all__ = ["kappa_check", "spurious_minima"]

@@ -114,16 +114,17 @@ def robustness_scenes(suite: str, seed: int, fields: int | None, starts: int | N
     """The scenes of ``suite``: a study system's evaluation scenes (the study's sizes,
     unless ``fields``/``starts`` are given) or a named suite's (its seeded generator)."""
     from cdfbench.bench.suites import SEEDED, SUITES, suite_scenarios
-    from cdfbench.studies.study import DEFAULT_SIZE, SYSTEMS, study_scenes, system_size
+    from cdfbench.studies.study import DEFAULT_SIZE, study_scenes, study_systems, system_size
 
-    if suite in SYSTEMS:
+    systems = study_systems()
+    if suite in systems:
         size = system_size(suite, DEFAULT_SIZE)
         return study_scenes(suite, seed, fields or size.fields, starts or size.starts)
     if suite not in SUITES:
-        known = [*SYSTEMS, *sorted(SUITES)]
+        known = [*systems, *sorted(SUITES)]
         raise CdfbenchError(
             f"robustness has no suite '{suite}'{did_you_mean(suite, known)}; the study's "
-            f"systems ({', '.join(SYSTEMS)}) or a suite ({', '.join(sorted(SUITES))})"
+            f"systems ({', '.join(systems)}) or a suite ({', '.join(sorted(SUITES))})"
         )
     options = {}
     if suite in SEEDED:
@@ -363,9 +364,9 @@ def collisions_path(runs_csv: Path) -> Path:
 
 
 def _system_of(suite: str, scenes) -> str:
-    from cdfbench.studies.study import SYSTEMS
+    from cdfbench.studies.study import study_systems
 
-    return suite if suite in SYSTEMS else scenes[0].system.name
+    return suite if suite in study_systems() else scenes[0].system.name
 
 
 def _label(combo: dict) -> str:

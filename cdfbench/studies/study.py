@@ -47,15 +47,24 @@ from cdfbench.studies.pieces import (
 if TYPE_CHECKING:
     from cdfbench.studies.piece_runner import Workers
 
-SYSTEMS = (
-    "single_integrator",
-    "single_integrator_disjoint_rings",  # the same suite, sensing rings kept apart
-    "dubins",
-    "dubins_random_heading",
-    "bicycle",  # the kinematic bicycle from the random headings: no turning in place
-    "duffing",
-    "double_integrator",  # the same kind of fields, circles on the position, starts at rest
-)
+# the study's readings of a system beside its plain row: the same fields with the sensing
+# rings kept apart, the car from random headings (the suite's variant)
+VARIANTS = {
+    "single_integrator": ("single_integrator_disjoint_rings",),
+    "dubins": ("dubins_random_heading",),
+}
+
+
+def study_systems() -> tuple[str, ...]:
+    """The study's rows: every registered system whose ``in_study`` is set, in registry
+    order, each followed by its variants. A new system's row runs on the random planar
+    fields (:func:`study_scenes`), so it needs no edit here."""
+    from cdfbench.model.systems import SYSTEMS
+
+    rows = [(name, *VARIANTS.get(name, ())) for name, cls in SYSTEMS.items() if cls.in_study]
+    return tuple(row for group in rows for row in group)
+
+
 # a smaller sample per study size, as fractions of the fields, starts, training fields and
 # training starts: none since the study's pieces run on the workers (P10 supersedes BI3's
 # bicycle at 15 x 10); the mechanism stays for a system whose runs are too long
@@ -154,10 +163,9 @@ def study_scenes(system: str, seed: int, fields: int, starts: int) -> list:
         base = duffing_scenario()
         starts_ = duffing_starts(seed, fields * starts, base)
         return [replace(duffing_scenario(initial_states=starts_), name=f"duffing_s{seed}")]
-    if system not in SYSTEMS:
-        raise CdfbenchError(f"the study has no system '{system}' (known: {', '.join(SYSTEMS)})")
-    if system == "double_integrator":
-        return random_scenarios(seed, n_fields=fields, n_starts=starts, systems=(system,))
+    if system not in study_systems():
+        known = ", ".join(study_systems())
+        raise CdfbenchError(f"the study has no system '{system}' (known: {known})")
     if system == "single_integrator_disjoint_rings":
         return random_scenarios(seed, n_fields=fields, n_starts=starts,
                                 systems=("single_integrator",), rings="disjoint")  # fmt: skip
@@ -306,7 +314,7 @@ def training_row(runs, index: int, params: dict) -> dict:
 def run_study(
     out: str | Path | None = None,
     *,
-    systems: Sequence[str] = SYSTEMS,
+    systems: Sequence[str] | None = None,
     controllers: Sequence[str] | None = None,
     size: StudySize = DEFAULT_SIZE,
     eval_seed: int = EVAL_SEED,
@@ -334,7 +342,8 @@ def run_study(
 
     restricted = default_only_on() if controllers is None else {}
     controllers = default_controllers() if controllers is None else controllers
-    systems, controllers = list(dict.fromkeys(systems)), list(dict.fromkeys(controllers))
+    systems = list(dict.fromkeys(study_systems() if systems is None else systems))
+    controllers = list(dict.fromkeys(controllers))
     train_seeds = [seed for seed, _ in training_seeds(train_seed, size.train_fields)]
     _check_study(controllers, eval_seed, train_seeds, tune)
     results = Path(out) / "results" if out else Path("results")

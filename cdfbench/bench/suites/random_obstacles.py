@@ -13,7 +13,7 @@ import numpy as np
 from cdfbench.exceptions import ScenarioError
 from cdfbench.model.obstacles import Sphere
 from cdfbench.model.scenario import Scenario
-from cdfbench.model.systems import DoubleIntegrator, DubinsCar, KinematicBicycle, SingleIntegrator
+from cdfbench.model.systems import SYSTEMS
 
 GOAL = (10.0, 0.0)
 RINGS = ("any", "disjoint")
@@ -88,6 +88,24 @@ def random_field(
     return obstacles, starts
 
 
+# the suite's own readings of a system: the car from random headings
+VARIANTS = {"dubins_random_heading": ("dubins", "random")}
+
+
+def field_system(name: str):
+    """The system a row ``name`` of these fields runs, and how its starts are headed: any
+    registered system whose position is planar (a new one needs no edit here)."""
+    base, headings = VARIANTS.get(name, (name, None))
+    if base not in SYSTEMS:
+        known = ", ".join([*SYSTEMS, *VARIANTS])
+        raise ScenarioError(f"random_obstacles has no system '{name}' (known: {known})")
+    system = SYSTEMS[base]()
+    if len(system.position_dims) != 2:
+        raise ScenarioError(f"random_obstacles needs a planar position; {name} has "
+                            f"{len(system.position_dims)} position coordinates")  # fmt: skip
+    return system, headings or system.field_headings
+
+
 def random_scenarios(
     seed: int,
     *,
@@ -110,30 +128,20 @@ def random_scenarios(
         rng = np.random.default_rng([seed, index])
         obstacles, starts = random_field(rng, n_starts=n_starts, overlap=overlap, rings=rings)
         for system_name in systems:
-            if system_name == "single_integrator":
-                system, states, extra = SingleIntegrator(2), starts, {}
-            elif system_name in ("dubins", "dubins_random_heading", "bicycle"):
-                system = KinematicBicycle() if system_name == "bicycle" else DubinsCar()
-                if system_name == "dubins":
-                    headings = [math.atan2(GOAL[1] - p[1], GOAL[0] - p[0]) for p in starts]
-                else:
-                    headings = np.random.default_rng([seed, index, 1]).uniform(
-                        -math.pi, math.pi, len(starts)
-                    )
-                states = [np.array([p[0], p[1], h]) for p, h in zip(starts, headings)]
-                if system_name == "bicycle":  # the steering angle: straight
-                    states = [np.append(x, 0.0) for x in states]
-                extra = {"heading": dict(HEADING)}
-            elif system_name == "double_integrator":  # at rest, circles on the position
-                system = DoubleIntegrator(2)
-                states = [np.array([p[0], p[1], 0.0, 0.0]) for p in starts]
-                extra = {"target": (*GOAL, 0.0, 0.0)}
+            system, headings_from = field_system(system_name)
+            if headings_from == "random":
+                headings = np.random.default_rng([seed, index, 1]).uniform(
+                    -math.pi, math.pi, len(starts)
+                )
             else:
-                raise ScenarioError(f"random_obstacles has no system '{system_name}'")
+                headings = [math.atan2(GOAL[1] - p[1], GOAL[0] - p[0]) for p in starts]
+            states = [system.field_state(p, h) for p, h in zip(starts, headings)]
+            extra = {"heading": dict(HEADING)} if system.planar_model is not None else {}
             field = obstacles
-            if system_name == "double_integrator":
+            if system.position_dims != (0, 1):  # circles on the position, not the state
                 field = [
-                    Sphere(ob.center, ob.radius, ob.sensing_radius, (0, 1)) for ob in obstacles
+                    Sphere(ob.center, ob.radius, ob.sensing_radius, system.position_dims)
+                    for ob in obstacles
                 ]
             scenarios.append(
                 Scenario(
@@ -144,7 +152,8 @@ def random_scenarios(
                     obstacles=field,
                     horizon=horizon,
                     **FIELD_SETTINGS,
-                    **({"target": GOAL} | extra),
+                    target=system.field_target(GOAL),
+                    **extra,
                 )
             )
     return scenarios

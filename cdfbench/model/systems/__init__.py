@@ -9,12 +9,13 @@ from cdfbench.model.systems.dubins import DubinsCar as DubinsCar
 from cdfbench.model.systems.duffing import Duffing as Duffing
 from cdfbench.model.systems.integrator import SingleIntegrator as SingleIntegrator
 
+# in the order of the study's rows (a system whose ``in_study`` is set joins them)
 SYSTEMS = {
-    "duffing": Duffing,
     "single_integrator": SingleIntegrator,
     "dubins": DubinsCar,
-    "double_integrator": DoubleIntegrator,
     "bicycle": KinematicBicycle,
+    "duffing": Duffing,
+    "double_integrator": DoubleIntegrator,
 }
 
 

@@ -29,6 +29,10 @@ class ControlAffineSystem:
     # the plane a law drives it through (the car's, the bicycle's): controllers are designed
     # on this model and their planar velocity mapped to the inputs; None: controlled directly
     planar_model: ControlAffineSystem | None = None
+    # a row of the study (cdfbench.studies.study), run on the random planar fields
+    in_study: bool = False
+    # the headings a random field starts it at: "facing" the goal, or "random" ones
+    field_headings: str = "facing"
     n_x: int
     n_u: int
 
@@ -47,6 +51,25 @@ class ControlAffineSystem:
         (:mod:`cdfbench.model.batched`), the plant applying ``input_gain`` times the
         input; None: runs one start at a time only."""
         return None
+
+    def field_state(self, position, heading: float) -> np.ndarray:
+        """Its start at a planar ``position`` of a random field: the position on
+        :attr:`position_dims`, at rest (zeros elsewhere). A system with a heading
+        coordinate puts ``heading`` there (overridden)."""
+        if len(self.position_dims) != len(position):
+            raise ValueError(
+                f"{self.name} has {len(self.position_dims)} position coordinates, "
+                f"a planar field {len(position)}"
+            )
+        state = np.zeros(self.n_x)
+        state[list(self.position_dims)] = position
+        return state
+
+    def field_target(self, goal) -> tuple[float, ...]:
+        """Its target for a planar ``goal``: the goal on the position coordinates of
+        :attr:`goal_dims`, zero on the others (the double integrator's velocity)."""
+        where = dict(zip(self.position_dims, goal))
+        return tuple(float(where.get(d, 0.0)) for d in self.goal_dims)
 
     def spec(self) -> dict:
         """Name and parameters, as in a scenario file's [system] table."""

@@ -37,6 +37,8 @@ class KinematicBicycle(ControlAffineSystem):
     """
 
     name = "bicycle"
+    in_study = True
+    field_headings = "random"  # it cannot turn in place: a facing start hides its steering
     n_x = 4
     n_u = 2
     goal_is_position = True
@@ -55,6 +57,10 @@ class KinematicBicycle(ControlAffineSystem):
     @property
     def goal_dims(self):
         return (0, 1)
+
+    def field_state(self, position, heading: float) -> np.ndarray:
+        """(x1, x2, theta, delta): the heading after the position; the wheels straight."""
+        return np.array([float(position[0]), float(position[1]), float(heading), 0.0])
 
     @property
     def turning_radius(self) -> float:

@@ -16,6 +16,7 @@ class DoubleIntegrator(ControlAffineSystem):
     """
 
     name = "double_integrator"
+    in_study = True
 
     def __init__(self, n: int = 2):
         if int(n) < 1:

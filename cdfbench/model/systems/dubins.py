@@ -18,6 +18,7 @@ class DubinsCar(ControlAffineSystem):
     """
 
     name = "dubins"
+    in_study = True
     n_x = 3
     goal_is_position = True
     n_u = 2
@@ -26,6 +27,10 @@ class DubinsCar(ControlAffineSystem):
     @property
     def goal_dims(self):
         return (0, 1)
+
+    def field_state(self, position, heading: float) -> np.ndarray:
+        """(x1, x2, theta): the heading after the position."""
+        return np.array([float(position[0]), float(position[1]), float(heading)])
 
     def batched_plant(self, input_gain: float):
         if type(self) is not DubinsCar:  # a subclass may change the dynamics

@@ -11,6 +11,7 @@ class Duffing(ControlAffineSystem):
     r"""x1' = x2,  x2' = x1 - x1^3 - d x2 + u  (the paper uses d = 0.1)."""
 
     name = "duffing"
+    in_study = True
     n_x = 2
     n_u = 1
 

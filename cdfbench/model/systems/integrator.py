@@ -11,6 +11,7 @@ class SingleIntegrator(ControlAffineSystem):
     """x' = u with x, u in R^n; no drift, so div f = 0 and div g_i = 0."""
 
     name = "single_integrator"
+    in_study = True
     goal_is_position = True
 
     def __init__(self, n: int = 2):
