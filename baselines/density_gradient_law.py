@@ -29,6 +29,7 @@ GradRhoLaw = namedtuple("GradRhoLaw", "k alpha radius bound obs target P K u_eq"
 
 def grad_rho_law(k, alpha, radius, bound, obs, target, P, K, u_eq) -> GradRhoLaw:
     """The record, every number a float and every array contiguous (one compiled type)."""
+
     def array(a):
         return np.ascontiguousarray(a, dtype=float)
 

@@ -51,6 +51,13 @@ from cdfbench.solvers.packed_scene import obstacle_width, sphere_arrays
 # the one-at-a-time path's), and HAND_OVER for a start whose law returned UNSOLVED, which
 # the one-at-a-time path must run (sim.runs.run_starts does): it never reaches a row
 HAND_OVER = "unsolved"
+
+
+class NotBatched(CdfbenchError):
+    """The controller gives no compiled law for this scene (QP-CDF's rows on a system
+    without a code): its starts run one at a time."""
+
+
 STATUS = (*OUTCOMES[:5], HAND_OVER)
 
 # the scene as the loop checks it: obstacle rows [centre, r^2, r_s^2] (the grown circles or
@@ -352,7 +359,7 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     controller.reset(scenario.as_modelled())
     law = controller.batched_law(scenario)
     if law is None:
-        raise CdfbenchError(f"the batched path does not run {controller.name}")
+        raise NotBatched(f"the batched path does not run {controller.name} on {scenario.name}")
     drive = controller.batched_drive(scenario)
     perturbation, dt, design = scenario.perturbation, scenario.dt, scenario.design_system
     plant = scenario.system.batched_plant(perturbation.input_gain)

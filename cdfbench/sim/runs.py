@@ -23,21 +23,27 @@ def run_starts(scenario, make_controller, states, *, batched: bool, indices=None
     ``make_controller()`` (a fresh one per call), with the compute time and steps they took.
 
     ``batched``: try the compiled loop first (the caller knows whether it covers this
-    controller and solver); the starts it hands over run one at a time. ``indices``: each
+    controller and solver); the starts it hands over run one at a time, and all of them
+    where the controller has no compiled law for this scene. ``indices``: each
     start's index for the perturbation's streams (default 0 .. B-1).
     ``one_at_a_time(positions)``: the rows of those positions of ``states`` (each with its
     ``wall_time_s``, as :func:`run_one` gives them) run elsewhere, on a pool; default here.
 
     Returns ``(rows, seconds, steps)``: the batch's CPU time (which a busy core does not
     inflate) plus each one-at-a-time run's wall time, and the steps of all of them."""
-    from cdfbench.sim.batch import HAND_OVER, rollout_batch
+    from cdfbench.sim.batch import HAND_OVER, NotBatched, rollout_batch
 
     states = np.asarray(states, dtype=float)
     indices = np.arange(len(states)) if indices is None else np.asarray(indices)
     rows: list[dict] = [{} for _ in states]
     seconds, steps, todo = 0.0, 0, list(range(len(states)))
+    out = None
     if batched and len(states):
-        out = rollout_batch(scenario, states, make_controller(), start_indices=indices)
+        try:
+            out = rollout_batch(scenario, states, make_controller(), start_indices=indices)
+        except NotBatched:  # no compiled law here (QP-CDF's rows on a system without a code)
+            pass
+    if out is not None:
         rows = batch_rows(out, scenario)
         seconds, steps = out["cpu_time_s"], int(out["n_steps"].sum())
         todo = [i for i in todo if out["status"][i] == HAND_OVER]
