@@ -225,6 +225,22 @@ CLI_CASES = [
         {"bad.toml": _example("alpha = 0.2", "alpah = 0.2")},
     ),  # fmt: skip
     Case("`run --jobs 0`", ("run", "--jobs", "0"), "argument --jobs: must be a whole number >= 1"),
+    Case(
+        "`run --solvers cdf_exact --controllers clf_cbf_qp` (no run in the grid)",
+        ("run", "--suite", "dubins", "--solvers", "cdf_exact", "--controllers", "clf_cbf_qp",
+         "--out", "o"),
+        "clf_cbf_qp takes none of the solvers asked (cdf_exact)",
+    ),  # fmt: skip
+    Case(
+        "`sweep --param alpha=-1` (a value the controller refuses)",
+        ("sweep", "--suite", "duffing", "--param", "alpha=-1", "--out", "o", "--jobs", "1"),
+        "--param alpha=-1: qp_cdf: alpha must be a number > 0, got -1",
+    ),
+    Case(
+        "`sweep --param beta=1,nan`",
+        ("sweep", "--suite", "duffing", "--param", "beta=1,nan", "--out", "o", "--jobs", "1"),
+        "--param beta=nan: qp_cdf: beta must be a number > 0",
+    ),
     Case("`run --fields 0`", ("run", "--fields", "0"), "argument --fields: must be a whole number"),
     Case("`run --starts -1`", ("run", "--starts", "-1"), "argument --starts: must be a whole"),
     Case("`run --seeds 5:2` (reversed)", ("run", "--seeds", "5:2"), "start < stop"),
@@ -698,8 +714,19 @@ def without_progress(stderr: str) -> str:
     return re.sub(r"\n{2,}", "\n", PROGRESS_BAR.sub("", lines)).strip()
 
 
-def run_case(case: Case) -> tuple[int, str]:
-    """(exit status, stderr with the scratch directory written TMP)."""
+def _files(directory: str) -> dict[str, bytes]:
+    """Every file under ``directory`` and its bytes (the lock file of an ``--out`` aside: it
+    is empty and says only that a command held it)."""
+    found = {}
+    for path in Path(directory).rglob("*"):
+        if path.is_file() and path.name != ".cdfbench.lock":
+            found[str(path.relative_to(directory))] = path.read_bytes()
+    return found
+
+
+def run_case(case: Case) -> tuple[int, str, tuple[str, ...]]:
+    """(exit status, stderr with the scratch directory written TMP, the files the command
+    wrote, changed or removed: none for a refused input)."""
     with tempfile.TemporaryDirectory() as tmp:
         for name, text in case.files.items():
             path = Path(tmp) / name
@@ -708,12 +735,16 @@ def run_case(case: Case) -> tuple[int, str]:
         for command in case.setup:
             done = _cdfbench(command, tmp)
             assert done.returncode == 0, (case.description, command, done.stderr)
+        before = _files(tmp)
         done = _cdfbench(case.argv, tmp)
-        return done.returncode, without_progress(done.stderr).replace(tmp, "TMP")
+        after = _files(tmp)
+        changed = sorted(name for name in before.keys() | after.keys()
+                         if before.get(name) != after.get(name))  # fmt: skip
+        return done.returncode, without_progress(done.stderr).replace(tmp, "TMP"), tuple(changed)
 
 
 @cache
-def outcomes() -> tuple[tuple[int, str], ...]:
+def outcomes() -> tuple[tuple[int, str, tuple[str, ...]], ...]:
     """Every case's outcome, two processes at a time (computed once per session)."""
     forkers = []
 
@@ -750,7 +781,7 @@ def document() -> str:
         "| input | exit | message |",
         "|---|---|---|",
     ]
-    for case, (code, message) in zip(CASES, outcomes()):
+    for case, (code, message, _) in zip(CASES, outcomes()):
         text = message.replace("|", "/").replace("\n", "<br>")
         lines.append(f"| {case.description} | {code} | {text} |")
     return "\n".join(lines) + "\n"

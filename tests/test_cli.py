@@ -183,16 +183,6 @@ def test_basins_command_writes_maps(tmp_path):
     assert "duffing" in (tmp_path / "basins.md").read_text()
 
 
-def test_a_sweep_whose_runs_fail_exits_1_and_says_why(tmp_path, capsys):
-    """Issue 30: ``sweep --param alpha=-1`` wrote a 100% error table and exited 0."""
-    argv = ["sweep", "--suite", "duffing", "--param", "alpha=-1", "--out", str(tmp_path),
-            "--jobs", "1", "--no-progress"]  # fmt: skip
-    assert main(argv) == 1
-    err = capsys.readouterr().err
-    assert "7 of 7 sweep runs ended in error" in err and "alpha must be a number > 0" in err
-    assert main([*argv, "--allow-errors"]) == 0
-
-
 def test_basins_of_one_suite_keep_the_other_maps(tmp_path, capsys):
     """Issue 30: ``basins --suite duffing`` replaced basins.md with Duffing's section alone,
     and the committed maps without a word; a map redone with fewer controllers left the
@@ -360,6 +350,35 @@ def test_a_plugin_module_adds_controllers_the_cli_runs(tmp_path):
     missing = _cli(["--plugin", "nosuch", "list"], tmp_path)
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1
     assert "cannot import plugin 'nosuch': ModuleNotFoundError" in missing.stderr
+
+
+BOOM = PLUGIN.replace('name = "hold"', 'name = "boom"').replace(
+    "        return np.zeros(self.n_u), StepInfo(QPStatus.NO_QP, mode=\"closed_form\")",
+    "        raise ValueError(\"boom\")",
+).replace('register_controller("hold", Hold)', 'register_controller("boom", Hold)')
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["scene-classes", "--classes", "corridor", "--no-sweeps", "--fields", "1",
+         "--starts", "2"],
+        ["robustness", "--param", "dt=0.01", "--fields", "1", "--starts", "2"],
+    ],
+    ids=["scene-classes", "robustness"],
+)  # fmt: skip
+def test_a_study_command_whose_runs_fail_exits_1_and_says_how_many(tmp_path, command):
+    """Issue 30: robustness, scene-classes and scaling exited 0 with every run an error."""
+    (tmp_path / "boom.py").write_text(BOOM)
+    assert "raise ValueError" in BOOM
+    args = ["--plugin", "boom", command[0], "--controllers", "boom", *command[1:], "--defaults",
+            "--jobs", "1", "--out", "o", "--no-progress"]  # fmt: skip
+    ran = _cli(args, tmp_path)
+    assert ran.returncode == 1, ran.stderr
+    assert f"2 of 2 {command[0]} runs ended in error" in ran.stderr
+    assert "Traceback" not in ran.stderr
+    accepted = _cli([*args, "--allow-errors"], tmp_path)
+    assert accepted.returncode == 0, accepted.stderr
 
 
 def test_an_installed_package_ships_controllers_by_entry_point(tmp_path):

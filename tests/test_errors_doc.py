@@ -1,5 +1,5 @@
-"""Each bad input, through the command line: exit 2, its message, no traceback; and
-docs/errors.md as generated from them."""
+"""Each bad input, through the command line: exit 2, its message, no traceback, no file
+written or changed; and docs/errors.md as generated from them."""
 
 from __future__ import annotations
 
@@ -23,8 +23,9 @@ def test_enough_cases_and_every_command():
 
 @pytest.mark.parametrize("index", range(len(CASES)), ids=[c.description[:50] for c in CASES])
 def test_message(index):
-    case, (code, message) = CASES[index], outcomes()[index]
+    case, (code, message, changed) = CASES[index], outcomes()[index]
     assert code == 2, message
+    assert changed == (), f"a refused input changed {changed}"
     assert case.expected in message
     assert "Traceback" not in message
     lines = message.splitlines()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 from pathlib import Path
 
@@ -106,6 +107,34 @@ def test_a_raising_user_system_is_an_error_row_and_the_grid_goes_on(tmp_path):
     write_report(tmp_path / "r" / "results.csv", tmp_path / "rep")
     report = (tmp_path / "rep" / "grid.md").read_text()
     assert "Runs that ended in error" in report and "model out of range" in report
+
+
+def _crashing_drift(x):
+    """A model that kills the process running it beyond x1 = 0.5 (a native crash, as a
+    segfault in a compiled extension would)."""
+    if x[0] > 0.5:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return np.zeros(2)
+
+
+def _identity(x):
+    return np.eye(2)
+
+
+def test_a_run_that_kills_its_worker_is_an_error_row_and_the_grid_goes_on(tmp_path):
+    """Issue 30: a native crash in one run broke the process pool, aborted the grid with 0
+    rows and did so again on every resume. Now the runs in flight run again alone; the one
+    that kills its worker alone is an error row, every other run is written."""
+    crashing = plane(UserSystem(_crashing_drift, _identity, n_x=2, n_u=2), name="crashing")
+    good = plane(name="good")
+    cells = build_grid(suites=[], scenarios=[crashing, good], controllers=["grad_rho", "qp_cdf"],
+                       solvers=["piqp"])  # fmt: skip
+    frame = pd.read_csv(run_grid(cells, tmp_path / "r", progress=False, jobs=2))
+    assert sorted(frame["run_id"]) == sorted(c.run_id for c in cells)
+    died = frame[frame["error_type"] == "WorkerDied"]
+    assert len(died) >= 1 and set(died["scenario"]) == {"crashing"}
+    assert died["error_msg"].str.contains("killed by SIGKILL").all()
+    assert set(frame[frame["scenario"] == "good"]["status"]) <= {"reached", "stalled", "timeout"}
 
 
 def test_a_second_writer_into_one_out_is_refused_and_a_dead_holder_frees_it(tmp_path, capsys):

@@ -8,8 +8,11 @@ it must be a module-level function that pickles by reference.
 
 from __future__ import annotations
 
+import signal
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 
 from cdfbench.exceptions import CdfbenchError, UnknownName
 
@@ -23,7 +26,6 @@ def watch_parent(interval: float = 1.0) -> None:
     its workers running for an hour, 100-190 MB each), and on SIGTERM. A daemon thread
     polls the parent's pid: a reparented worker exits at once."""
     import os
-    import signal
     import threading
     import time
 
@@ -50,20 +52,79 @@ def run_serial(run_cell: Callable, cells, traces_dir) -> Iterator:
         yield run_id, row, path
 
 
-def run_processes(run_cell: Callable, cells, traces_dir, jobs: int) -> Iterator:
+def run_processes(run_cell: Callable, cells, traces_dir, jobs: int, crashed=None) -> Iterator:
     """In ``jobs`` local processes. On Ctrl-C (or any exit before the end) the queued runs
     are cancelled and the workers terminated at once, not waited for: the finished runs
-    are already written, and the same command resumes."""
+    are already written, and the same command resumes.
+
+    A worker that dies (a native crash, the kernel's OOM killer) breaks the pool and takes
+    the runs in flight with it: those run again, each alone in a worker of its own, and one
+    that kills its worker alone is ``crashed(cell, reason)``'s row (an error row, so one
+    crashing run never loses the grid); the rest go on in a new pool. ``crashed`` None: the
+    grid stops with the error."""
+    queue = deque(cells)
+    while queue:
+        suspects = yield from _until_broken(run_cell, queue, traces_dir, jobs)
+        for cell in suspects:
+            yield from _alone(run_cell, cell, traces_dir, crashed)
+
+
+def _until_broken(run_cell: Callable, queue: deque, traces_dir, jobs: int):
+    """Run ``queue``'s cells (taken from it) with at most 2 ``jobs`` in flight, so that a
+    worker's death names few suspects; return the cells in flight when the pool broke."""
     pool = ProcessPoolExecutor(max_workers=jobs, initializer=watch_parent)
+    flight: dict = {}
     try:
-        pending = {pool.submit(_job, run_cell, c, traces_dir) for c in cells}
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+        while queue or flight:
+            while queue and len(flight) < 2 * jobs:
+                cell = queue.popleft()
+                flight[pool.submit(_job, run_cell, cell, traces_dir)] = cell
+            finished, _ = wait(flight, return_when=FIRST_COMPLETED)
+            broken = []
             for future in finished:
-                run_id, (row, path) = future.result()
+                cell = flight.pop(future)
+                try:
+                    run_id, (row, path) = future.result()
+                except BrokenProcessPool:
+                    broken.append(cell)
+                    continue
                 yield run_id, row, path
+            if broken:
+                return broken + list(flight.values())
+        return []
     finally:
         stop_pool(pool)
+
+
+def _alone(run_cell: Callable, cell, traces_dir, crashed) -> Iterator:
+    """``cell`` in a worker of its own: its row, or ``crashed``'s if the worker dies."""
+    pool = ProcessPoolExecutor(max_workers=1, initializer=watch_parent)
+    try:
+        future = pool.submit(_job, run_cell, cell, traces_dir)
+        try:
+            run_id, (row, path) = future.result()
+        except BrokenProcessPool:
+            if crashed is None:
+                raise CdfbenchError(f"a worker died running {cell.run_id}") from None
+            codes = [p.exitcode for p in getattr(pool, "_processes", {}).values()]
+            yield cell.run_id, crashed(cell, _death(codes)), None
+            return
+        yield run_id, row, path
+    finally:
+        stop_pool(pool)
+
+
+def _death(codes) -> str:
+    """What killed a worker, from its exit code (negative: the signal's number)."""
+    code = next((c for c in codes if c), None)
+    if code is None:
+        return "its worker process died"
+    if code < 0:
+        try:
+            return f"its worker process was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"its worker process was killed by signal {-code}"
+    return f"its worker process exited with status {code}"
 
 
 def stop_pool(pool: ProcessPoolExecutor) -> None:
@@ -155,12 +216,14 @@ def execute(
     executor: str,
     jobs: int,
     scheduler=None,
+    crashed=None,
 ) -> Iterator:
-    """Run ``run_cell`` on every cell with the named executor (one of :data:`EXECUTORS`)."""
+    """Run ``run_cell`` on every cell with the named executor (one of :data:`EXECUTORS`);
+    ``crashed(cell, reason)``: the row of a cell that kills its worker process."""
     if executor not in EXECUTORS:
         raise UnknownName("executor", executor, EXECUTORS)
     if executor == "serial" or (executor == "processes" and jobs <= 1):
         return run_serial(run_cell, cells, traces_dir)
     if executor == "processes":
-        return run_processes(run_cell, cells, traces_dir, jobs)
+        return run_processes(run_cell, cells, traces_dir, jobs, crashed)
     return run_dask(run_cell, cells, traces_dir, jobs, scheduler)

@@ -212,7 +212,23 @@ def build_grid(
                         cells.append(
                             Cell(suite, scenario, start, name, solver, seed, preset, params)
                         )
+    if not cells:  # before any file is written: an empty grid would leave a header-only file
+        raise CdfbenchError(f"the grid has no run: {_why_empty(sources, controllers, solvers)}")
     return cells
+
+
+def _why_empty(sources, controllers, solvers) -> str:
+    if not any(len(scenario.initial_states) for _, _, scenario in sources):
+        return "its suites and scenario files give no start"
+    for name in controllers:
+        cls = CONTROLLERS[name]
+        own = tuple(getattr(cls, "extra_solvers", ()))
+        takes = [s for s in solvers if s in qpsolvers.available_solvers or s in own]
+        if cls.uses_qp and not takes:
+            offered = [*sorted(qpsolvers.available_solvers), *own]
+            return (f"{name} takes none of the solvers asked ({', '.join(solvers) or 'none'}); "
+                    f"it takes {', '.join(offered)}")  # fmt: skip
+    return "no controller asked takes a solver asked"
 
 
 def _versions(solver: str) -> dict:
@@ -232,14 +248,10 @@ def _versions(solver: str) -> dict:
     }
 
 
-def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarray | None]:
-    """Run one cell; every failure becomes a row (status "error"), never an exception.
-
-    Returns:
-        (row, path): the result row and the run's path (subsampled), or None.
-    """
+def _row_head(cell: Cell) -> dict:
+    """What every row of ``cell`` says before its run: which run it is, and the software."""
     scenario = cell.scenario
-    row = {
+    return {
         "run_id": cell.run_id,
         "suite": cell.suite,
         "scenario": scenario.name,
@@ -254,6 +266,16 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
         "body_radius": scenario.body_radius,
         **_versions(cell.solver),
     }
+
+
+def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarray | None]:
+    """Run one cell; every failure becomes a row (status "error"), never an exception.
+
+    Returns:
+        (row, path): the result row and the run's path (subsampled), or None.
+    """
+    scenario = cell.scenario
+    row = _row_head(cell)
     reason = why_not_applicable(cell.controller, scenario, cell.solver)
     if reason:
         row.update(status="not_applicable", success=False, collided=False, error_msg=reason)
@@ -295,6 +317,13 @@ def run_cell(cell: Cell, traces_dir: str | None = None) -> tuple[dict, np.ndarra
     stride = max(1, int(np.ceil(len(traj.x) / PATH_POINTS)))
     path = np.vstack([traj.x[::stride], traj.x[-1:]])[:, dims[:2]].astype(np.float32)
     return row, path
+
+
+def crash_row(cell: Cell, reason: str) -> dict:
+    """The error row of a cell whose run killed its worker process (a native crash, the
+    kernel's OOM killer): the grid goes on, and a resume runs it again (H19)."""
+    return {**_row_head(cell), "status": "error", "success": False, "collided": False,
+            "error_type": "WorkerDied", "error_msg": f"the run ended when {reason}"}  # fmt: skip
 
 
 def run_cause(traj, scenario, controller) -> str:
@@ -359,6 +388,19 @@ def handover_of(controller) -> float:
     return math.nan
 
 
+def write_path(path: Path, points: np.ndarray) -> None:
+    """``points`` to ``path`` atomically; a failed write (a full disk) leaves no partial
+    file and says which file it was."""
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npy")
+    try:
+        np.save(tmp, points)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise CdfbenchError(f"cannot write {path}: {exc.strerror or exc}; the runs written "
+                            "so far are kept, and the same command resumes") from None  # fmt: skip
+
+
 def write_trace(path: Path, traj) -> None:
     """Per-step time, state, control and step record of one run (NPZ; docs/results.md)."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -421,6 +463,7 @@ def run_grid(
     """
     out = Path(out_dir)
     results = ResultsFile(out / "results.csv")
+    created = not results.path.exists()  # removed again if no run gets written
     results.start(replace_stale=rerun)
     _set_aside_mixed_rows(results, cells, rerun)
     paths_dir = out / "paths"
@@ -447,18 +490,23 @@ def run_grid(
         if traces and reused:
             log(f"no traces for the {reused} reused runs: --rerun --traces writes them")
     bar = _Progress(len(todo), progress)
-    written = set()
+    written: set[str] = set()
     try:
-        for run_id, row, path in execute(run_cell, todo, traces_dir, executor, jobs, scheduler):
+        runs = execute(run_cell, todo, traces_dir, executor, jobs, scheduler, crash_row)
+        for run_id, row, path in runs:
             if run_id in written:  # a retried cell whose first run also came back
                 continue
             written.add(run_id)
+            if path is not None:  # before its row: a row never lacks its path
+                write_path(paths_dir / f"{run_id}.npy", path)
             results.append(row)
-            if path is not None:
-                tmp = paths_dir / f"{run_id}.tmp.npy"
-                np.save(tmp, path)
-                os.replace(tmp, paths_dir / f"{run_id}.npy")
             bar.update(f"{row['scenario']} {row['controller']} {row['solver']}: {row['status']}")
+    except BaseException:  # e.g. an unreachable scheduler: no header-only file left behind
+        if created and not written:
+            results.path.unlink(missing_ok=True)
+            if paths_dir.is_dir() and not any(paths_dir.iterdir()):
+                paths_dir.rmdir()
+        raise
     finally:
         bar.close()
     frame = results.read()

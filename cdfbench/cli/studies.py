@@ -46,9 +46,9 @@ def _interrupted() -> int:
 
 def _resumable(write, args, **options) -> int:
     """Run a study section writer with the shared options of :func:`_tuned_run_options`;
-    an interrupt keeps the finished pieces (exit 130)."""
+    an interrupt keeps the finished pieces (exit 130); runs that ended in error, exit 1."""
     try:
-        path = write(
+        written = write(
             args.out,
             Path(args.out or ".") / "reports",
             tuned=_tuned(args),
@@ -57,8 +57,8 @@ def _resumable(write, args, **options) -> int:
         )
     except KeyboardInterrupt:
         return _interrupted()
-    print(f"cdfbench: wrote {path}", file=sys.stderr)
-    return 0
+    print(f"cdfbench: wrote {written.report}", file=sys.stderr)
+    return exit_for_error_rows(written.statuses(), f"{args.command} runs", args.allow_errors)
 
 
 def cmd_study(args) -> int:
@@ -157,7 +157,7 @@ def cmd_robustness(args) -> int:
     stem = f"{args.suite}__{'__'.join(params)}"
     report = Path(args.out or ".") / "reports" / "robustness" / f"{stem}.md"
     try:
-        path = run_sweeps(
+        written = run_sweeps(
             args.out,
             [params],
             report,
@@ -172,9 +172,9 @@ def cmd_robustness(args) -> int:
         )
     except KeyboardInterrupt:
         return _interrupted()
-    print(path.read_text())
-    print(f"cdfbench: wrote {path}", file=sys.stderr)
-    return 0
+    print(written.report.read_text())
+    print(f"cdfbench: wrote {written.report}", file=sys.stderr)
+    return exit_for_error_rows(written.statuses(), "robustness runs", args.allow_errors)
 
 
 def add_robustness(sub, *, suite_names, plugin_help) -> None:

@@ -265,3 +265,4 @@ def _tuned_run_options(parser) -> None:
     parser.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
     parser.add_argument("--no-progress", action="store_true")
     _figure_options(parser)
+    _allow_errors_option(parser)

@@ -4,17 +4,39 @@ and for the starts the loop hands over. The one place the two paths meet."""
 
 from __future__ import annotations
 
+import math
+import sys
+import time
+
 import numpy as np
 
-from cdfbench.sim.metrics import batch_rows, run_row
+from cdfbench.sim.metrics import RUN_METRICS, batch_rows, run_row
+
+_SAID: set[tuple[str, str]] = set()  # (controller, error) pairs this process has reported
 
 
 def run_one(scenario, controller, x0, index: int) -> dict:
     """One start on the one-at-a-time path: its row and its wall time (``wall_time_s``).
-    ``index`` picks the perturbation's streams, as the batch's start index does."""
+    ``index`` picks the perturbation's streams, as the batch's start index does.
+
+    An exception the rollout lets through (a controller's own bug: a ValueError in its
+    ``control``) ends this run as an "error" row, as the grid records it, not the study;
+    the first of each kind is said on stderr, as the rows carry no message."""
     from cdfbench.sim.rollout import rollout
 
-    return run_row(rollout(scenario, controller, x0, start_index=index), scenario)
+    start = time.perf_counter()
+    try:
+        traj = rollout(scenario, controller, x0, start_index=index)
+    except Exception as exc:
+        said = (getattr(controller, "name", type(controller).__name__), type(exc).__name__)
+        if said not in _SAID:
+            _SAID.add(said)
+            print(f"cdfbench: {said[0]} on {scenario.name}, start {index}: {said[1]}: {exc} "
+                  "(an error row; no more of this kind are said)", file=sys.stderr)  # fmt: skip
+        return {k: math.nan for k in RUN_METRICS} | {
+            "status": "error", "n_steps": 0, "wall_time_s": time.perf_counter() - start,
+        }  # fmt: skip
+    return run_row(traj, scenario)
 
 
 def run_starts(scenario, make_controller, states, *, batched: bool, indices=None,

@@ -16,7 +16,7 @@ import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -29,6 +29,18 @@ if TYPE_CHECKING:
     from cdfbench.studies.piece_runner import Workers
 
 EVAL_CHUNK = 10  # evaluation scenes per piece: tasks sized for a cluster (decision P11)
+
+
+class StudyOutput(NamedTuple):
+    """What a study command wrote: its report section and the run tables behind it (the
+    command's exit status counts their error rows)."""
+
+    report: Path
+    runs: list[Path]
+
+    def statuses(self) -> pd.Series:
+        columns = [pd.read_csv(p, usecols=["status"])["status"] for p in self.runs]
+        return pd.concat(columns, ignore_index=True) if columns else pd.Series([], dtype=object)
 
 
 def run_scene(scene, name: str, params: dict, *, fast: bool = True) -> pd.DataFrame:

@@ -28,6 +28,7 @@ import pandas as pd
 
 from cdfbench.bench import provenance
 from cdfbench.exceptions import CdfbenchError, ScenarioError, did_you_mean
+from cdfbench.studies.pieces import StudyOutput
 
 if TYPE_CHECKING:
     from cdfbench.studies.piece_runner import Workers
@@ -348,14 +349,15 @@ def run_sweeps(
     formats: Sequence[str] = ("png",),
     dpi: int = 150,
     **options,
-) -> Path:
+) -> StudyOutput:
     """Each sweep of ``sweeps`` by :func:`run_robustness` (``options``), then the section
     of the report at ``report`` from exactly these sweeps."""
     from cdfbench.report.robustness_tables import write_robustness_report
 
     paths = [run_robustness(out, params=params, **options)[1] for params in sweeps]
     Path(report).parent.mkdir(parents=True, exist_ok=True)
-    return write_robustness_report(paths, Path(report), formats=formats, dpi=dpi)
+    written = write_robustness_report(paths, Path(report), formats=formats, dpi=dpi)
+    return StudyOutput(written, [Path(p) for p in paths])
 
 
 def collisions_path(runs_csv: Path) -> Path:

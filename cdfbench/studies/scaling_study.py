@@ -23,6 +23,7 @@ import pandas as pd
 
 from cdfbench.bench import provenance
 from cdfbench.exceptions import CdfbenchError
+from cdfbench.studies.pieces import StudyOutput
 
 if TYPE_CHECKING:
     from cdfbench.studies.piece_runner import Workers
@@ -109,13 +110,15 @@ def run_scaling(
     return runs, cost_path
 
 
-def write_scaling_study(out, reports_dir, *, formats=("png",), dpi=150, **options) -> Path:
+def write_scaling_study(out, reports_dir, *, formats=("png",), dpi=150,
+                        **options) -> StudyOutput:  # fmt: skip
     """Run :func:`run_scaling` and write its report section, ``reports_dir/scaling.md``."""
     from cdfbench.report.scaling_tables import write_scaling_report
 
     runs, costs = run_scaling(out, **options)
-    return write_scaling_report(runs, costs, Path(reports_dir) / "scaling.md", formats=formats,
-                                dpi=dpi)  # fmt: skip
+    report = write_scaling_report(runs, costs, Path(reports_dir) / "scaling.md",
+                                  formats=formats, dpi=dpi)  # fmt: skip
+    return StudyOutput(report, [Path(runs)])
 
 
 __all__ = ["CONTROLLERS", "DIMS", "run_scaling", "write_scaling_study"]

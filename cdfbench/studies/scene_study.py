@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 import pandas as pd
 
 from cdfbench.exceptions import CdfbenchError
+from cdfbench.studies.pieces import StudyOutput
 
 if TYPE_CHECKING:
     from cdfbench.studies.piece_runner import Workers
@@ -134,14 +135,15 @@ def run_scene_study(
     return paths
 
 
-def write_scene_study(out, reports_dir, *, formats=("png",), dpi=150, **options) -> Path:
+def write_scene_study(out, reports_dir, *, formats=("png",), dpi=150, **options) -> StudyOutput:
     """Run :func:`run_scene_study` and write its report section,
     ``reports_dir/scene_classes.md``."""
     from cdfbench.report.scene_tables import write_scene_report
 
     paths = run_scene_study(out, **options)
-    return write_scene_report(paths, Path(reports_dir) / "scene_classes.md", formats=formats,
-                              dpi=dpi)  # fmt: skip
+    report = write_scene_report(paths, Path(reports_dir) / "scene_classes.md", formats=formats,
+                                dpi=dpi)  # fmt: skip
+    return StudyOutput(report, list(paths))
 
 
 __all__ = ["CLASSES", "SWEEPS", "run_scene_study", "write_scene_study"]

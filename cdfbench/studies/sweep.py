@@ -74,6 +74,7 @@ def run_sweep(
             suite_options=suite_options,
             controller_params={controller: combo},
         )
+    _check_values(controller, solver, combos, cells[0].scenario)
     out = Path(out_dir)
     csv = run_grid(cells, out, jobs=jobs, progress=progress, rerun=rerun)
     frame = pd.read_csv(csv)
@@ -100,6 +101,19 @@ def run_sweep(
     summary = pd.DataFrame(rows)
     summary.to_csv(out / f"sweep_{controller}.csv", index=False)
     return summary, frame
+
+
+def _check_values(controller: str, solver, combos, scenario) -> None:
+    """Build and reset the controller with every combination before any run: a value it
+    refuses (alpha = -1, beta = nan) is bad input, not a table of errors."""
+    from cdfbench.controllers import make_controller
+
+    for combo in combos:
+        try:
+            make_controller(controller, scenario, solver=solver, **combo).reset(scenario)
+        except (CdfbenchError, TypeError, ValueError) as exc:
+            shown = ", ".join(f"{k}={v}" for k, v in combo.items())
+            raise ParameterError(f"--param {shown}: {exc}") from None
 
 
 def plot_sweep(summary: pd.DataFrame, names: list[str], title: str = ""):
