@@ -16,6 +16,10 @@ DEFAULT_SUITES = ("duffing", "dubins", "random_obstacles")
 QUICK_SUITES = ("dubins", "random_obstacles")
 QUICK_OPTIONS = {"random_obstacles": {"n_fields": 1, "n_starts": 1}}
 QUICK_SOLVERS = ("piqp", "cdf_exact")
+# the quick run's studies: the two methods the benchmark compares, on two systems. Each
+# batched law compiles a loop of its own on a fresh clone (about 18 s each on 2 cores,
+# decision P12): with every controller, --quick took 203 s there, 48 s warm
+QUICK_STUDY = {"systems": ("single_integrator", "duffing"), "controllers": ("qp_cdf", "clf_cbf_qp")}
 
 
 def default_basin_points() -> dict[str, int]:
@@ -166,10 +170,10 @@ def run_benchmark(
         study_starts=study_starts,
     )
     log(f"{len(cells)} runs in the grid; results in {results_dir}/results.csv")
-    if study and default_grid and not quick:  # compile the other kernels beside the loop's
+    if study and default_grid:  # compile the other kernels (quick: its loops) beside the grid
         from cdfbench.studies.warm_cache import start_warming
 
-        start_warming()
+        start_warming(batched_loop=quick, laws=QUICK_STUDY["controllers"])
     workers = Workers(jobs, executor, scheduler)  # a scheduler implies dask (Workers.of)
     phase = _Phases(log)
     csv_path = run_grid(
@@ -239,10 +243,12 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
     from cdfbench.studies.robustness import DEFAULT_SWEEPS, QUICK_SWEEPS, run_sweeps
     from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, run_study
 
+    scope = QUICK_STUDY if quick else {}
     run_study(
         out,
         size=QUICK_SIZE if quick else DEFAULT_SIZE,
         replace_existing=not quick,  # the default run is the study results/ holds
+        **scope,
         **shared,
     )
     phase("comparison study")
@@ -252,6 +258,7 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
         reports_dir / "robustness.md",
         fields=4 if quick else None,
         starts=5 if quick else None,
+        **({"controllers": QUICK_STUDY["controllers"]} if quick else {}),
         **shared,
     )
     phase("robustness")
@@ -261,6 +268,7 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
         fields=scene_study.QUICK_FIELDS if quick else scene_study.RUN_FIELDS,
         starts=scene_study.QUICK_STARTS if quick else scene_study.RUN_STARTS,
         sweeps=not quick,
+        **({"controllers": QUICK_STUDY["controllers"]} if quick else {}),
         **shared,
     )
     phase("scene classes")
@@ -269,6 +277,7 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
         reports_dir,
         fields=scaling_study.QUICK_FIELDS if quick else scaling_study.RUN_FIELDS,
         starts=scaling_study.QUICK_STARTS if quick else scaling_study.RUN_STARTS,
+        **({"controllers": QUICK_STUDY["controllers"]} if quick else {}),
         **shared,
     )
     phase("n-D scaling")

@@ -40,9 +40,10 @@ def _warm() -> None:
         return
 
 
-def _warm_batched_loop() -> None:
+def _warm_batched_loop(laws=None) -> None:
     """One batched rollout of each built-in law (numba compiles a loop per law: decision
-    P12), each into numba's cache under its lock; the car-native CBF-QP on the car."""
+    P12), each into numba's cache under its lock; the car-native CBF-QP on the car.
+    ``laws``: those of :data:`BATCHED_LAWS` named (default: all)."""
     try:
         import numpy as np
 
@@ -51,7 +52,7 @@ def _warm_batched_loop() -> None:
         from cdfbench.sim.batch import rollout_batch
         from cdfbench.studies.defaults import default_solver
 
-        for system, name in BATCHED_LAWS:
+        for system, name in [(s, n) for s, n in BATCHED_LAWS if laws is None or n in laws]:
             scene = random_scenarios(0, n_fields=1, n_starts=1, systems=(system,))[0]
             solver = default_solver(name, True, scene)
             controller = make_controller(name, scene, solver=solver)
@@ -64,21 +65,22 @@ def _warm_batched_loop() -> None:
 BATCHED_LAWS = (
     ("single_integrator", "qp_cdf"),
     ("single_integrator", "clf_cbf_qp"),
-    ("single_integrator", "nominal"),
+    ("single_integrator", "nominal"),  # the closed-form laws' record: apf's too
     ("single_integrator", "grad_rho"),
     ("single_integrator", "mpc_cbf"),
     ("dubins", "cbf_qp_native"),
 )
 
 
-def start_warming(*, batched_loop: bool = False):
+def start_warming(*, batched_loop: bool = False, laws=None):
     """Start the warmer (a spawned daemon process) and return it; None if it cannot start.
     ``batched_loop``: warm the batched loops instead (the test suite's first tests run none,
     so their compile overlaps them; a batched test then waits on its law's compile lock of
-    :func:`cdfbench.sim.batch._first_compile` and loads it)."""
-    target = _warm_batched_loop if batched_loop else _warm
+    :func:`cdfbench.sim.batch._first_compile` and loads it), ``laws`` of them (default all)."""
+    target, args = (_warm_batched_loop, (laws,)) if batched_loop else (_warm, ())
     try:
-        process = multiprocessing.get_context("spawn").Process(target=target, daemon=True)
+        process = multiprocessing.get_context("spawn").Process(target=target, args=args,
+                                                               daemon=True)  # fmt: skip
         process.start()
     except OSError:
         return None
