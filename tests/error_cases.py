@@ -227,8 +227,17 @@ CLI_CASES = [
     Case("`run --jobs 0`", ("run", "--jobs", "0"), "argument --jobs: must be a whole number >= 1"),
     Case(
         "`run --solvers cdf_exact --controllers clf_cbf_qp` (no run in the grid)",
-        ("run", "--suite", "dubins", "--solvers", "cdf_exact", "--controllers", "clf_cbf_qp",
-         "--out", "o"),
+        (
+            "run",
+            "--suite",
+            "dubins",
+            "--solvers",
+            "cdf_exact",
+            "--controllers",
+            "clf_cbf_qp",
+            "--out",
+            "o",
+        ),
         "clf_cbf_qp takes none of the solvers asked (cdf_exact)",
     ),  # fmt: skip
     Case(

@@ -352,10 +352,14 @@ def test_a_plugin_module_adds_controllers_the_cli_runs(tmp_path):
     assert "cannot import plugin 'nosuch': ModuleNotFoundError" in missing.stderr
 
 
-BOOM = PLUGIN.replace('name = "hold"', 'name = "boom"').replace(
-    "        return np.zeros(self.n_u), StepInfo(QPStatus.NO_QP, mode=\"closed_form\")",
-    "        raise ValueError(\"boom\")",
-).replace('register_controller("hold", Hold)', 'register_controller("boom", Hold)')
+BOOM = (
+    PLUGIN.replace('name = "hold"', 'name = "boom"')
+    .replace(
+        '        return np.zeros(self.n_u), StepInfo(QPStatus.NO_QP, mode="closed_form")',
+        '        raise ValueError("boom")',
+    )
+    .replace('register_controller("hold", Hold)', 'register_controller("boom", Hold)')
+)
 
 
 @pytest.mark.parametrize(

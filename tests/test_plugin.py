@@ -41,7 +41,7 @@ def test_the_installed_plugin_is_listed_with_its_parameters(site, tmp_path):
     listed = _cli(["list", "controllers"], site, tmp_path)
     assert listed.returncode == 0, listed.stderr
     lines = listed.stdout.splitlines()
-    at = lines.index("vortex")
+    at = lines.index("vortex (plugin: cdfbench_vortex)")
     assert lines[at + 1 : at + 3] == ["  swirl = 2.0", "  push = 0.5"]
 
 

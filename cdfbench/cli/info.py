@@ -27,10 +27,12 @@ def cmd_list(args) -> int:
         from cdfbench.controllers import HeadingLaw
         from cdfbench.controllers.registry import Derived, controller_defaults
 
-        entries = [
-            (f"{n}{' (QP: takes a solver)' if c.uses_qp else ''}", controller_defaults(c))
-            for n, c in CONTROLLERS.items()
-        ]
+        def title(name, cls):  # a plugin's module named: its code is what runs
+            built_in = cls.__module__.split(".")[0] in ("cdfbench", "baselines")
+            return (name + (" (QP: takes a solver)" if cls.uses_qp else "")
+                    + ("" if built_in else f" (plugin: {cls.__module__})"))  # fmt: skip
+
+        entries = [(title(n, c), controller_defaults(c)) for n, c in CONTROLLERS.items()]
         entries.append(
             (
                 "heading law (the car, for every planar controller; scenario table [heading])",

@@ -26,7 +26,8 @@ def cmd_paper(args) -> int:
 
     from cdfbench.studies.paper import reproduce_paper
 
-    summary = reproduce_paper(args.out, args.solver, args.format, args.dpi, car_sample=True)
+    summary = reproduce_paper(args.out, args.solver, args.format, args.dpi, car_sample=True,
+                              progress=not args.no_progress)  # fmt: skip
     print(json.dumps(summary, indent=1))
     return 0
 
@@ -36,6 +37,7 @@ def add_paper(sub, *, suite_names, plugin_help) -> None:
     paper = sub.add_parser("paper", help="reproduce the paper's Figs. 1-3")
     paper.add_argument("--out", type=_out_dir, default="reports/figures")
     paper.add_argument("--solver", default="cdf_exact")
+    paper.add_argument("--no-progress", action="store_true")
     _figure_options(paper)
     paper.set_defaults(func=cmd_paper)
 

@@ -32,7 +32,8 @@ def make_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"cdfbench {__version__}")
-    plugin_help = "import MODULE first (its register_controller calls add controllers); repeatable"
+    plugin_help = ("import MODULE first (its register_controller calls add controllers; its code "
+                   "runs, as any import's: only modules you trust); repeatable")  # fmt: skip
     parser.add_argument("--plugin", action="append", metavar="MODULE", help=plugin_help)
     sub = parser.add_subparsers(dest="command", required=True)
 

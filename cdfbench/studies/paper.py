@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 from pathlib import Path
 
 from cdfbench.bench.suites.dubins import dubins_scenario
@@ -56,15 +57,16 @@ SAMPLE_CONTROLLERS = {  # label -> controller, solver (batched where it can), sc
 }
 
 
-def car_start_sample(n_starts: int = 200, seed: int = 0) -> list[dict]:
+def car_start_sample(n_starts: int = 200, seed: int = 0, progress: bool = False) -> list[dict]:
     """The paper's car scene from ``n_starts`` starts drawn uniformly from
     :data:`CAR_START_BOX` at uniform headings (``numpy.random.default_rng(seed)``), the
     same starts for every controller: one row per controller with the outcome counts, their
     95% Wilson intervals, and the median time to goal with a 95% percentile-bootstrap
     interval (``scipy.stats.bootstrap``; times lie on the dt grid, so BCa degenerates),
-    over the runs that reached."""
+    over the runs that reached. ``progress``: a bar over the controllers."""
     import numpy as np
     from scipy.stats import bootstrap
+    from tqdm import tqdm
 
     from cdfbench.report.stats import wilson_interval
     from cdfbench.sim.batch import rollout_batch, supports
@@ -80,7 +82,10 @@ def car_start_sample(n_starts: int = 200, seed: int = 0) -> list[dict]:
     )
     base = dubins_scenario()
     rows = []
-    for label, (name, solver, heading) in SAMPLE_CONTROLLERS.items():
+    bar = tqdm(SAMPLE_CONTROLLERS.items(), desc=f"car, {n_starts} starts", unit="controller",
+               disable=not progress, file=sys.stderr)  # fmt: skip
+    for label, (name, solver, heading) in bar:
+        bar.set_postfix_str(label)
         scene = paper_setting(base) if heading == "paper" else base
         if name != "cbf_qp_native" and supports(scene):
             out = rollout_batch(scene, starts, make_controller(name, scene, solver=solver))
@@ -90,7 +95,14 @@ def car_start_sample(n_starts: int = 200, seed: int = 0) -> list[dict]:
                 trajectory_metrics(
                     rollout(scene, make_controller(name, scene, solver=solver), x0), scene
                 )
-                for x0 in starts
+                for x0 in tqdm(
+                    starts,
+                    desc=f"{label}, one at a time",
+                    unit="run",
+                    leave=False,
+                    disable=not progress,
+                    file=sys.stderr,
+                )  # fmt: skip
             ]
             status = np.array([m["status"] for m in metrics])
             ttg = np.array([m["time_to_goal"] for m in metrics])
@@ -117,19 +129,26 @@ def reproduce_paper(
     formats=("png",),
     dpi: int = 150,
     car_sample: bool = False,
+    progress: bool = False,
 ) -> dict:
     """Run the Duffing (7 starts) and Dubins examples with QP-CDF; save the three figures
     in each of ``formats``. ``car_sample`` adds the car scene from 200 sampled starts
     (:func:`car_start_sample`, every controller: minutes, not seconds, so only on request;
-    ``python -m cdfbench paper`` asks for it).
+    ``python -m cdfbench paper`` asks for it). ``progress``: say each phase on stderr.
 
     Returns:
         {"duffing": [summary per start], "dubins": [summary], "figures": [paths]}, and
         "dubins_sample" (one row per controller) with ``car_sample``.
     """
+
+    def say(message):
+        if progress:
+            print(f"cdfbench: paper: {message}", file=sys.stderr, flush=True)
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     duffing = paper_setting(duffing_scenario())
+    say(f"the Duffing oscillator from its {len(duffing.initial_states)} starts, and the car")
     duffing_runs = [
         rollout(duffing, make_controller("qp_cdf", duffing, solver=solver), x0)
         for x0 in duffing.initial_states
@@ -139,6 +158,7 @@ def reproduce_paper(
         dubins, make_controller("qp_cdf", dubins, solver=solver), dubins.initial_states[0]
     )
 
+    say("the three figures")
     density_duffing = make_controller("qp_cdf", duffing, solver=solver)
     density_duffing.reset(duffing)
     fig1 = plot_density(
@@ -158,5 +178,6 @@ def reproduce_paper(
         "figures": paths,
     }
     if car_sample:
-        summary["dubins_sample"] = car_start_sample()
+        say("the car from 200 sampled starts, every controller (minutes)")
+        summary["dubins_sample"] = car_start_sample(progress=progress)
     return summary
