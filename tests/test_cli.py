@@ -385,6 +385,19 @@ def test_a_study_command_whose_runs_fail_exits_1_and_says_how_many(tmp_path, com
     assert accepted.returncode == 0, accepted.stderr
 
 
+def test_a_plugin_reaches_the_dask_workers_the_grid_starts(tmp_path):
+    """Issue 30: `--plugin` did not reach the workers of the LocalCluster `run --executor
+    dask` starts (spawned processes, which import nothing of the parent's)."""
+    pytest.importorskip("dask.distributed")
+    (tmp_path / "myctl.py").write_text(PLUGIN)
+    ran = _cli(["--plugin", "myctl", "run", "--controllers", "hold", "--suite", "dubins",
+                "--executor", "dask", "--jobs", "2", "--out", "o", "--no-progress",
+                "--no-accuracy"], tmp_path)  # fmt: skip
+    assert ran.returncode == 0, ran.stderr
+    rows = pd.read_csv(tmp_path / "o" / "results" / "results.csv")
+    assert set(rows["controller"]) == {"hold"} and set(rows["status"]) == {"stalled"}
+
+
 def test_an_installed_package_ships_controllers_by_entry_point(tmp_path):
     """A package's ``[project.entry-points."cdfbench.controllers"]`` table: the CLI sees
     its controllers without --plugin (here a dist-info on the path stands for the install)."""

@@ -46,6 +46,16 @@ def _job(run_cell: Callable, cell, traces_dir):
     return cell.run_id, run_cell(cell, traces_dir)
 
 
+def _dask_job(plugins: dict, run_cell: Callable, cell, traces_dir):
+    """:func:`_job` on a Dask worker, a process of its own that imported none of the parent's
+    plugins: the controllers they registered are registered here first."""
+    from cdfbench.controllers.registry import CONTROLLERS
+
+    for name, cls in plugins.items():  # each class pickles by reference: its module imports
+        CONTROLLERS.setdefault(name, cls)
+    return _job(run_cell, cell, traces_dir)
+
+
 def run_serial(run_cell: Callable, cells, traces_dir) -> Iterator:
     for cell in cells:
         run_id, (row, path) = _job(run_cell, cell, traces_dir)
@@ -144,13 +154,17 @@ def run_dask(
     processes. A worker that dies takes its running cells with it; the scheduler runs them
     again elsewhere (``distributed.scheduler.allowed-failures``), so none is lost, and each
     future is read once, so none is written twice."""
+    from cdfbench.controllers.registry import registered_plugins
+
+    plugins = registered_plugins()
     client, cluster = start_dask(jobs, scheduler)
     from dask.distributed import as_completed
 
     try:
         futures = [
             client.submit(
-                _job,
+                _dask_job,
+                plugins,
                 run_cell,
                 cell,
                 traces_dir,
