@@ -148,6 +148,11 @@ SCENARIO_CASES = [
         "`dt = 1e-9` (2.5e10 steps)", _example("dt = 0.01", "dt = 1e-9"), "over the per-run limit"
     ),  # fmt: skip
     _file_case(
+        "`dt = 1e-5` (2.5e6 steps: about 1.4 GB kept by one run)",
+        _example("dt = 0.01", "dt = 1e-5"),
+        "2.5e+06 steps is over the per-run limit of 2e+06",
+    ),
+    _file_case(
         "`heading.speeed`",
         _example('speed = "aligned"', 'speeed = "aligned"'),
         "heading.speeed is not a known key",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -328,6 +330,17 @@ def test_the_report_assembles_the_sections_the_studies_wrote(tiny_run, tmp_path)
     assert {s.name for s in read_sections(elsewhere)} >= {"zz_part.md", "zz_grid.md"}
     for name in ("zz_part.md", "zz_grid.md"):
         (reports / name).unlink()
+
+
+def test_the_grid_report_writes_no_other_command_s_section():
+    """The solver accuracy, performance and paper sections are written by `run`'s accuracy
+    phase, `perf` and `paper` as section files; report/markdown.py builds none of them."""
+    from cdfbench.report import markdown
+
+    source = Path(markdown.__file__).read_text()
+    for title in ("Solver accuracy", "## Performance", "The paper's figures", "accuracy.csv",
+                  "Basin maps", "Frame invariance", "Diagnosis"):  # fmt: skip
+        assert title not in source, title
 
 
 class Flaky(StraightLine):

@@ -159,9 +159,11 @@ def cmd_report(args) -> int:
         )
     if not results.exists():
         raise CdfbenchError(f"{results}: no such results file; run `python -m cdfbench run` first")
-    print(f"cdfbench: the report of {results} into {out}/ (tables, figures: seconds)",
-          file=sys.stderr, flush=True)  # fmt: skip
-    print(write_report(results, out, formats=args.format, dpi=args.dpi))
+
+    def say(message):
+        print(f"cdfbench: {message}", file=sys.stderr, flush=True)
+
+    print(write_report(results, out, formats=args.format, dpi=args.dpi, log=say))
     if args.latex is not None:
         from cdfbench.report.latex import write_latex
 

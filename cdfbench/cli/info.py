@@ -90,8 +90,11 @@ def cmd_perf(args) -> int:
     text = perf_report()
     print(text)
     if args.out:
+        from cdfbench.studies.perf import write_perf_section
+
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(text + "\n")
+        write_perf_section(text, Path(args.out).parent)  # grid.md's section, beside it
     return 0
 
 

@@ -17,7 +17,9 @@ from cdfbench.model.perturbation import NOMINAL, Perturbation
 from cdfbench.model.systems import ControlAffineSystem
 
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.@+-]{0,99}")  # a scenario's name: files are named by it
-MAX_STEPS = 10_000_000  # horizon / dt beyond this is refused: hours per run (decision S8)
+# horizon / dt beyond this is refused: a one-at-a-time run keeps every step, about 570 bytes
+# each (measured, the nominal's 3e5-step run), so a run stays near 1 GB (decision H21)
+MAX_STEPS = 2_000_000
 
 
 @dataclass(frozen=True, eq=False)

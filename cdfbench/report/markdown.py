@@ -366,17 +366,20 @@ def write_report(
     results_csv="results/results.csv",
     out_dir="reports",
     *,
-    perf_text: str | None = None,
     formats=("png",),
     dpi: int = 110,
+    log=None,
 ) -> Path:
     """Write ``out_dir/README.md`` (the study's leaderboard and findings when the run wrote
     them, links to the parts, the setup), ``grid.md`` (the grid's tables and the sections
     of the other studies' files), ``summary.csv`` and ``figures/`` (each figure in every
-    one of ``formats``) from the results file; return the path of README.md."""
+    one of ``formats``) from the results file; return the path of README.md. ``log``: told
+    what is being written once the results file is read and checked."""
     FIGURES.update(formats=tuple(formats), dpi=dpi)
     results_csv = Path(results_csv)
     frame = _checked_results(results_csv)
+    if log is not None:
+        log(f"the report of {len(frame)} runs of {results_csv} into {out_dir}/ (seconds)")
     setup = _setup(frame, results_csv)  # before this report's own files change the tree
     out = Path(out_dir)
     fig_dir = out / "figures"
@@ -391,8 +394,6 @@ def write_report(
     sections = read_sections(out)
     for section in (s for s in sections if s.place == "grid"):  # each study's, as written
         lines += [f"## {section.title}", "", section.body.rstrip("\n"), ""]
-    lines += _accuracy(results_csv.parent / "accuracy.csv")
-    lines += _performance(out, perf_text) + _paper_figures(fig_dir)
     _write_atomic(out / GRID_REPORT, "\n".join(lines))
     report = out / "README.md"
     _write_atomic(report, "\n".join(_index(out, setup, sections)))
@@ -471,9 +472,8 @@ def _index(out: Path, header: list[tuple[str, str]], sections) -> list[str]:
     if findings_md.exists():
         index += [findings_md.read_text().rstrip(), ""]
     stitched = [s.title[0].lower() + s.title[1:] for s in sections if s.place == "grid"]
-    grid = ("the grid (suites x controllers x solvers), its failures, paths, "
-            + "".join(f"{t}, " for t in stitched)
-            + "solver accuracy, performance, the paper's figures")  # fmt: skip
+    grid = ", ".join(["the grid (suites x controllers x solvers), its failures, paths",
+                      *stitched])  # fmt: skip
     parts = [(s.order, s.name, s.summary) for s in sections if s.place == "part"]
     index += ["## Contents", ""]
     index += [f"- [{name}]({name}): {what}"
@@ -569,60 +569,3 @@ def _figures(summary: pd.DataFrame, frame: pd.DataFrame, fig_dir: Path, paths: P
         file = _save(fig, fig_dir / f"{stem}.png")
         lines += [f"### Paths: {name}", "", f"![{name}](figures/{file})", ""]
     return lines
-
-
-def _accuracy(accuracy_csv: Path) -> list[str]:
-    """The solver-accuracy section, from results/accuracy.csv."""
-    if not accuracy_csv.exists():
-        return []
-    from cdfbench.report.accuracy_table import accuracy_markdown
-
-    return [
-        "## Solver accuracy",
-        "",
-        "Largest deviation of each solver's QP-CDF control from a high-accuracy "
-        "reference on the same states (paper scenarios and a random field), by "
-        "settings preset; measured by `run`, stored in "
-        f"`{accuracy_csv}`.",
-        "",
-        accuracy_markdown(pd.read_csv(accuracy_csv)),
-        "",
-    ]
-
-
-def _performance(out: Path, perf_text: str | None) -> list[str]:
-    """The performance section: ``perf_text``, or perf.txt."""
-    perf_file = out / "perf.txt"
-    if perf_text is None and perf_file.exists():
-        perf_text = perf_file.read_text()
-    if not perf_text:
-        return []
-    return [
-        "## Performance",
-        "",
-        "Written by `python -m cdfbench perf` (ratios from one "
-        "run on this machine; absolute times vary).",
-        "",
-        "```",
-        perf_text.rstrip(),
-        "```",
-        "",
-    ]
-
-
-def _paper_figures(fig_dir: Path) -> list[str]:
-    """The paper's figures, where `paper` wrote them."""
-    paper_figures = [
-        f
-        for f in ("fig1_density.png", "fig2_duffing.png", "fig3_dubins.png")
-        if (fig_dir / f).exists()
-    ]
-    if not paper_figures:
-        return []
-    lines = [
-        "## The paper's figures",
-        "",
-        "Written by `python -m cdfbench paper`; see `docs/reproduction.md`.",
-        "",
-    ]
-    return lines + [f"![{f}](figures/{f})" for f in paper_figures] + [""]

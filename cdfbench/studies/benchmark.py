@@ -189,11 +189,13 @@ def run_benchmark(
     )
     phase("grid")
     if accuracy:
+        from cdfbench.report.accuracy_table import write_accuracy_section
         from cdfbench.studies.accuracy import measure_accuracy
 
         table = measure_accuracy(states_per_scenario=20 if quick else 100)
         table.to_csv(results_dir / "accuracy.csv", index=False)
         provenance.record(results_dir / "accuracy.csv")
+        write_accuracy_section(results_dir / "accuracy.csv", reports_dir)
         phase("accuracy table")
     if study and default_grid and qpsolvers_only:
         log("no comparison study: it runs through the batched paths, which --qpsolvers-only "

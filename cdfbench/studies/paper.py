@@ -123,6 +123,17 @@ def car_start_sample(n_starts: int = 200, seed: int = 0, progress: bool = False)
     return rows
 
 
+def write_paper_section(reports_dir, figures) -> Path:
+    """grid.md's section of the paper's figures (``reports_dir/paper.md``), as ``paper``
+    wrote them into ``reports_dir/figures``."""
+    from cdfbench.report.sections import write_section
+
+    body = "\n".join(["Written by `python -m cdfbench paper`; see `docs/reproduction.md`.", "",
+                      *[f"![{f}](figures/{f})" for f in figures]])  # fmt: skip
+    return write_section(Path(reports_dir) / "paper.md", body, title="The paper's figures",
+                         summary="", place="grid", order=60)  # fmt: skip
+
+
 def reproduce_paper(
     out_dir="reports/figures",
     solver: str = "cdf_exact",
@@ -148,6 +159,7 @@ def reproduce_paper(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     duffing = paper_setting(duffing_scenario())
+    make_controller("qp_cdf", duffing, solver=solver)  # a bad solver: one message, first
     say(f"the Duffing oscillator from its {len(duffing.initial_states)} starts, and the car")
     duffing_runs = [
         rollout(duffing, make_controller("qp_cdf", duffing, solver=solver), x0)
@@ -177,6 +189,8 @@ def reproduce_paper(
         "dubins": [summarise(car_run, dubins)],
         "figures": paths,
     }
+    if out.name == "figures":  # a report's figures: its section lists them
+        write_paper_section(out.parent, [Path(p).name for p in paths if p.endswith(".png")])
     if car_sample:
         say("the car from 200 sampled starts, every controller (minutes)")
         summary["dubins_sample"] = car_start_sample(progress=progress)

@@ -8,6 +8,7 @@ by state, so machine noise hits all of them alike.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import qpsolvers
@@ -295,6 +296,16 @@ def qp_scaling(dims=(2, 3, 5, 10), count: int = 5, samples: int = 60, inner: int
         for way, values in times.items():
             out[(n, way)] = float(np.median(values))
     return out
+
+
+def write_perf_section(text: str, reports_dir) -> Path:
+    """grid.md's performance section (``reports_dir/performance.md``) from ``perf``'s text."""
+    from cdfbench.report.sections import write_section
+
+    body = ("Written by `python -m cdfbench perf` (ratios from one run on this machine; "
+            f"absolute times vary).\n\n```\n{text.rstrip()}\n```")  # fmt: skip
+    return write_section(Path(reports_dir) / "performance.md", body, title="Performance",
+                         summary="", place="grid", order=50)  # fmt: skip
 
 
 def perf_report() -> str:
