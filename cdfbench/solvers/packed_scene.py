@@ -8,7 +8,8 @@ import numpy as np
 from cdfbench.model.obstacles import Sphere
 from cdfbench.model.systems import DoubleIntegrator, Duffing, SingleIntegrator
 
-SINGLE_INTEGRATOR, DUFFING, DOUBLE_INTEGRATOR = 0, 1, 2
+# the plants' kinds (one numbering: two that shared names but not values invited a mix-up)
+from cdfbench.model.systems.plants import DOUBLE_INTEGRATOR, DUFFING, SINGLE_INTEGRATOR
 
 
 def system_code(system) -> int | None:
@@ -23,8 +24,8 @@ def system_code(system) -> int | None:
 
 def obstacle_width(system) -> int:
     """How many leading state coordinates the compiled kernels' spheres act on: the
-    position block of a double integrator, else the whole state."""
-    return system.n if type(system) is DoubleIntegrator else system.n_x
+    position's (the whole state of an integrator, a double integrator's position block)."""
+    return len(system.position_dims)
 
 
 def sphere_arrays(obstacles, width: int):
