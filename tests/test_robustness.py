@@ -152,7 +152,7 @@ def test_with_tuned_parameters_every_controller_runs_tuned_and_with_its_defaults
 
 def test_a_small_sweep_writes_runs_tables_and_the_collision_replays(tmp_path):
     stem = "single_integrator__measurement_noise.sigma"
-    report = run_sweeps(
+    written = run_sweeps(
         tmp_path,
         [{"measurement_noise.sigma": [0.0, 0.2]}],
         tmp_path / "reports" / "robustness.md",
@@ -163,10 +163,11 @@ def test_a_small_sweep_writes_runs_tables_and_the_collision_replays(tmp_path):
         log=lambda m: None,
     )
     runs = pd.read_csv(tmp_path / "results" / "robustness" / f"{stem}.csv")
+    assert written.runs == [tmp_path / "results" / "robustness" / f"{stem}.csv"]
     assert len(runs) == 2 * 3 * 15  # levels x controllers x starts
     nominal = runs[runs["measurement_noise.sigma"] == 0.0]
     assert set(nominal.groupby("controller").size()) == {15}
-    text = report.read_text()
+    text = written.report.read_text()
     assert "### single_integrator: measurement_noise.sigma" in text
     assert (tmp_path / "reports" / "figures" / f"robustness_{stem}.png").exists()
     table = pd.read_csv(tmp_path / "results" / "robustness" / f"{stem}.collisions.csv")

@@ -44,9 +44,10 @@ def test_clf_cbf_qp_runs_one_at_a_time_beyond_two_inputs():
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("scaling")
-    report = write_scaling_study(out, out / "reports", dims=(2, 3), fields=2, starts=2,
-                                 tuned=False, progress=False, log=lambda m: None)  # fmt: skip
-    return out, report
+    written = write_scaling_study(out, out / "reports", dims=(2, 3), fields=2, starts=2,
+                                  tuned=False, progress=False, log=lambda m: None)  # fmt: skip
+    assert written.runs == [out / "results" / "scaling" / "runs.csv"]
+    return out, written.report
 
 
 def test_every_controller_runs_the_same_starts_at_each_dimension(study):

@@ -15,9 +15,10 @@ from cdfbench.studies.scene_study import CLASSES, CONTROLLERS, SWEEPS, write_sce
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("scenes")
-    report = write_scene_study(out, out / "reports", fields=2, starts=2, tuned=False,
-                               progress=False, log=lambda m: None)  # fmt: skip
-    return out, report
+    written = write_scene_study(out, out / "reports", fields=2, starts=2, tuned=False,
+                                progress=False, log=lambda m: None)  # fmt: skip
+    assert set(written.statuses()) <= {"reached", "collision", "stalled", "timeout"}
+    return out, written.report
 
 
 def test_every_class_has_every_applicable_controller_on_the_same_starts(study):

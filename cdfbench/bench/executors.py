@@ -111,13 +111,15 @@ def _alone(run_cell: Callable, cell, traces_dir, crashed) -> Iterator:
     pool = ProcessPoolExecutor(max_workers=1, initializer=watch_parent)
     try:
         future = pool.submit(_job, run_cell, cell, traces_dir)
+        workers = list(getattr(pool, "_processes", {}).values())  # the pool forgets them
         try:
             run_id, (row, path) = future.result()
         except BrokenProcessPool:
             if crashed is None:
                 raise CdfbenchError(f"a worker died running {cell.run_id}") from None
-            codes = [p.exitcode for p in getattr(pool, "_processes", {}).values()]
-            yield cell.run_id, crashed(cell, _death(codes)), None
+            for process in workers:
+                process.join(timeout=1.0)
+            yield cell.run_id, crashed(cell, _death([p.exitcode for p in workers])), None
             return
         yield run_id, row, path
     finally:
