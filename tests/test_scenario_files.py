@@ -246,5 +246,7 @@ def test_the_obstacle_and_heading_keys_are_the_model_constructors(monkeypatch):
     data["obstacles"][0]["softness"] = 0.1
     with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.radius is missing"):
         parse_scenario(data, "bad.toml")
-    heading = scenario_files.heading_keys(bicycle=True)
+    from cdfbench.model.systems import KinematicBicycle
+
+    heading = scenario_files.heading_keys(KinematicBicycle())
     assert {"k", "omega_max", "steer_gain", "creep_speed"} <= heading and "inner" not in heading

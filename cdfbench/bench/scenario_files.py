@@ -80,13 +80,15 @@ def obstacle_keys(shape: str) -> set[str]:
     return {"shape"} | constructor_keys(SHAPES[shape], "dims")
 
 
-def heading_keys(bicycle: bool) -> set[str]:
-    """The keys of a ``[heading]`` table: the car's heading law's parameters (the
-    bicycle's adds its steering's), but the planar controller it wraps."""
-    from cdfbench.controllers.bicycle import BicycleLaw
+def heading_keys(system=None) -> set[str]:
+    """The keys of a ``[heading]`` table: the parameters of the law that drives ``system``
+    (its class's ``drive_law``: the car's heading law, the bicycle's adds its steering's;
+    the car's for a system without one), but the planar controller it wraps."""
     from cdfbench.controllers.heading import HeadingLaw
+    from cdfbench.controllers.registry import planar_law
 
-    return constructor_keys(BicycleLaw if bicycle else HeadingLaw, "inner")
+    law = planar_law(system) if system is not None else None
+    return constructor_keys(law or HeadingLaw, "inner")
 
 
 GENERATOR_KEYS = {"suite", "seed", "field", "starts"}  # and the suite's own options
@@ -321,8 +323,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     if not isinstance(heading, dict):
         problems.add("heading", "must be a table")
         heading = {}
-    bicycle = isinstance(spec, dict) and spec.get("name") == "bicycle"
-    problems.unknown("heading.", heading, heading_keys(bicycle))
+    problems.unknown("heading.", heading, heading_keys(system))
     perturbation = _perturbation(problems, data)
     problems.raise_if_any()
     try:

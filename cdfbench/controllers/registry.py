@@ -15,7 +15,6 @@ from cdfbench.exceptions import (
     UnknownName,
     did_you_mean,
 )
-from cdfbench.model.systems import DubinsCar, KinematicBicycle
 
 # the built-ins as "module:Class", imported on first use: the registry imports no baseline
 # (the one import that went up a layer), and this order is the grid's and the study's
@@ -297,12 +296,13 @@ def controller_class(name: str) -> type[Controller]:
 
 def planar_law(system) -> type[HeadingLaw] | None:
     """The law that drives ``system`` from a controller of its planar model (the car's
-    heading law, the bicycle's law), or None when controllers act on it directly."""
-    from cdfbench.controllers.bicycle import BicycleLaw
-
-    if isinstance(system, KinematicBicycle):
-        return BicycleLaw
-    return HeadingLaw if isinstance(system, DubinsCar) else None
+    heading law, the bicycle's law: its class's ``drive_law``), or None when controllers
+    act on it directly."""
+    where = getattr(system, "drive_law", None)
+    if where is None or getattr(system, "planar_model", None) is None:
+        return None
+    module, _, name = where.partition(":")
+    return getattr(importlib.import_module(module), name)
 
 
 def controlled_system(name: str, scenario):

@@ -29,6 +29,9 @@ class ControlAffineSystem:
     # the plane a law drives it through (the car's, the bicycle's): controllers are designed
     # on this model and their planar velocity mapped to the inputs; None: controlled directly
     planar_model: ControlAffineSystem | None = None
+    # the law that maps a planar controller's velocity to its inputs, as "module:Class" (the
+    # registry imports it: the model names no controller); None: controlled directly
+    drive_law: str | None = None
     # a row of the study (cdfbench.studies.study), run on the random planar fields
     in_study: bool = False
     # the headings a random field starts it at: "facing" the goal, or "random" ones

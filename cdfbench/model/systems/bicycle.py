@@ -43,6 +43,7 @@ class KinematicBicycle(ControlAffineSystem):
     n_u = 2
     goal_is_position = True
     planar_model = SingleIntegrator(2)
+    drive_law = "cdfbench.controllers.bicycle:BicycleLaw"
 
     def __init__(self, wheelbase: float = 0.33, max_steer: float = 0.6):
         def number(v):

@@ -23,6 +23,7 @@ class DubinsCar(ControlAffineSystem):
     goal_is_position = True
     n_u = 2
     planar_model = SingleIntegrator(2)
+    drive_law = "cdfbench.controllers.heading:HeadingLaw"
 
     @property
     def goal_dims(self):
