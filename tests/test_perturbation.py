@@ -77,6 +77,23 @@ def test_a_zero_perturbation_reproduces_the_nominal_run_exactly():
             assert np.array_equal(one[key], two[key]), key
 
 
+def test_a_batch_drawn_a_chunk_at_a_time_equals_one_drawn_whole(monkeypatch):
+    """Issue 30: a batch held every start's noise at once (160 MB a start at dt 5e-6). Its
+    streams are drawn a chunk of starts at a time now (sim.batch.STREAM_BYTES); each
+    start's are its own, so one start a chunk gives the same runs bit for bit."""
+    from cdfbench.sim import batch
+
+    scene = field(PERTURBED["everything"])
+    x0s = np.array(scene.initial_states)
+    whole = rollout_batch(scene, x0s, controller("qp_cdf", scene))
+    monkeypatch.setattr(batch, "STREAM_BYTES", 1)  # one start a chunk
+    assert batch._chunks(scene, len(x0s)) == [(0, 1), (1, 2), (2, 3)]
+    chunked = rollout_batch(scene, x0s, controller("qp_cdf", scene))
+    for key, value in whole.items():
+        if key not in ("wall_time_s", "cpu_time_s"):
+            assert np.array_equal(value, chunked[key], equal_nan=value.dtype.kind == "f"), key
+
+
 def test_a_nominal_scenario_keeps_its_fingerprint():
     """Results stored before perturbations existed still match their scenarios."""
     scene = field()

@@ -320,6 +320,20 @@ def _streams(scenario, B: int, start_indices) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
+STREAM_BYTES = 64 * 2**20  # the noise and disturbance rows a batch holds at once, at most
+
+
+def _chunks(scenario, B: int) -> list[tuple[int, int]]:
+    """Start ranges whose perturbation streams fit in :data:`STREAM_BYTES` (robustness at
+    dt 5e-6 held 160 MB per start, every start of a scene at once); one range without
+    streams. Each start's streams are its own, so the chunks change no result."""
+    perturbation = scenario.perturbation
+    kinds = (perturbation.noise != "none") + (perturbation.disturbance != "none")
+    per_start = kinds * scenario.n_steps * scenario.system.n_x * 8
+    size = max(1, B if per_start == 0 else STREAM_BYTES // per_start)
+    return [(lo, min(lo + size, B)) for lo in range(0, B, size)] or [(0, 0)]
+
+
 def supports(scenario) -> bool:
     """True if the batched path covers this scenario: its system has a compiled plant, its
     obstacles are circles or spheres on the position, and it steps with Euler (the compiled
@@ -369,15 +383,19 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
                         float(scenario.stall_speed), round(scenario.stall_time / dt),
                         max(1, round(TAIL_TIME / dt)), perturbation.period_steps(dt),
                         perturbation.delay_steps(dt), design.n_u, scenario.system.n_u)  # fmt: skip
-    streams = _streams(scenario, B, start_indices)
+    indices = np.arange(B) if start_indices is None else np.asarray(start_indices)
     count = (np.empty(B, dtype=np.int64) for _ in range(3))
     out = Outcome(*count, np.empty(B), np.empty(B), np.empty(B), np.empty_like(X0),
                   np.empty(B), np.empty(B), np.empty(B))  # fmt: skip
     clock = time.thread_time if numba.get_num_threads() == 1 else time.process_time
-    with _first_compile((type(law), type(drive), type(plant))):
-        start, cpu = time.perf_counter(), clock()
-        _run(X0, scene, settings, law, drive, plant, streams, out)
-        wall, cpu = time.perf_counter() - start, clock() - cpu
+    wall = cpu = 0.0
+    for lo, hi in _chunks(scenario, B):  # the perturbation's streams, a chunk's at a time
+        streams = _streams(scenario, hi - lo, indices[lo:hi])
+        part = Outcome(*(a[lo:hi] for a in out))  # views: the chunk fills its rows of out
+        with _first_compile((type(law), type(drive), type(plant))):
+            start, began = time.perf_counter(), clock()
+            _run(X0[lo:hi], scene, settings, law, drive, plant, streams, part)
+            wall, cpu = wall + time.perf_counter() - start, cpu + clock() - began
     names = np.array(STATUS)[out.status]
     return {
         "status": names,
