@@ -8,8 +8,10 @@ import numpy as np
 from cdfbench.model.obstacles import Sphere
 from cdfbench.model.systems import DoubleIntegrator, Duffing, SingleIntegrator
 
-# the plants' kinds (one numbering: two that shared names but not values invited a mix-up)
-from cdfbench.model.systems.plants import DOUBLE_INTEGRATOR, DUFFING, SINGLE_INTEGRATOR
+# the compiled rows' codes: not the plants' kinds (model/systems/plants.py numbers its own),
+# and kept as they were: numba's cache holds them compiled into every caller of the rows, and
+# a checkout updated over a warm cache would run the old code with new values (decision T2)
+SINGLE_INTEGRATOR, DUFFING, DOUBLE_INTEGRATOR = 0, 1, 2
 
 
 def system_code(system) -> int | None:
