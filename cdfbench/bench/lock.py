@@ -86,9 +86,9 @@ def _created(directory: Path) -> list[Path]:
 
 def _remove_empty(created: list[Path], held: set[Path]) -> None:
     """Remove the directories a command created and left empty (and the empty ones it made
-    inside them), innermost first; a
-    directory in ``held`` (its exclusive lock is still held) may keep its lock file, which
-    goes with it. A lock file elsewhere may be another command's: such a directory stays."""
+    inside them), innermost first; a directory in ``held`` (its exclusive lock is still
+    held) may keep its lock file, which goes with it. A lock file elsewhere may be another
+    command's: such a directory stays."""
     for path in sorted(created, key=lambda p: len(p.parts), reverse=True):
         try:
             inside = sorted(path.rglob("*"), key=lambda p: len(p.parts), reverse=True)

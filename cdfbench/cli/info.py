@@ -25,12 +25,17 @@ def cmd_list(args) -> int:
         )
     if what == "controllers":  # every parameter with its default: suites and files share them
         from cdfbench.controllers import HeadingLaw
-        from cdfbench.controllers.registry import Derived, controller_defaults
+        from cdfbench.controllers.registry import (
+            Derived,
+            controller_defaults,
+            registered_plugins,
+        )
+
+        plugins = registered_plugins()
 
         def title(name, cls):  # a plugin's module named: its code is what runs
-            built_in = cls.__module__.split(".")[0] in ("cdfbench", "baselines")
             return (name + (" (QP: takes a solver)" if cls.uses_qp else "")
-                    + ("" if built_in else f" (plugin: {cls.__module__})"))  # fmt: skip
+                    + (f" (plugin: {cls.__module__})" if name in plugins else ""))  # fmt: skip
 
         entries = [(title(n, c), controller_defaults(c)) for n, c in CONTROLLERS.items()]
         entries.append(

@@ -307,15 +307,15 @@ _LOADED: set[tuple[type, type, type]] = set()  # the loops this process has
 _SOURCE_KEY = hashlib.sha256(__file__.encode()).hexdigest()[:12]  # one lock per checkout
 
 
-def _streams(scenario, B: int, start_indices) -> tuple[np.ndarray, np.ndarray]:
-    """(B, L, n_x) noise and disturbance rows of each start, L = 0 where one is off."""
+def _streams(scenario, indices) -> tuple[np.ndarray, np.ndarray]:
+    """(B, L, n_x) noise and disturbance rows of the starts ``indices`` (B of them), L = 0
+    where one is off."""
     n_x, n_steps = scenario.system.n_x, scenario.n_steps
-    indices = range(B) if start_indices is None else [int(i) for i in start_indices]
-    drawn = [scenario.perturbation.streams(scenario.name, i, n_steps, n_x) for i in indices]
+    drawn = [scenario.perturbation.streams(scenario.name, int(i), n_steps, n_x) for i in indices]
     return tuple(
         np.ascontiguousarray([d[which] for d in drawn])
         if drawn and drawn[0][which] is not None
-        else np.zeros((B, 0, n_x))
+        else np.zeros((len(indices), 0, n_x))
         for which in (0, 1)
     )
 
@@ -390,7 +390,7 @@ def rollout_batch(scenario, x0s, controller, start_indices=None) -> dict:
     clock = time.thread_time if numba.get_num_threads() == 1 else time.process_time
     wall = cpu = 0.0
     for lo, hi in _chunks(scenario, B):  # the perturbation's streams, a chunk's at a time
-        streams = _streams(scenario, hi - lo, indices[lo:hi])
+        streams = _streams(scenario, indices[lo:hi])
         part = Outcome(*(a[lo:hi] for a in out))  # views: the chunk fills its rows of out
         with _first_compile((type(law), type(drive), type(plant))):
             start, began = time.perf_counter(), clock()

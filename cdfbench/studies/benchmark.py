@@ -246,6 +246,7 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
     from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, run_study
 
     scope = QUICK_STUDY if quick else {}
+    only = {"controllers": QUICK_STUDY["controllers"]} if quick else {}  # the other studies'
     run_study(
         out,
         size=QUICK_SIZE if quick else DEFAULT_SIZE,
@@ -260,7 +261,7 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
         reports_dir / "robustness.md",
         fields=4 if quick else None,
         starts=5 if quick else None,
-        **({"controllers": QUICK_STUDY["controllers"]} if quick else {}),
+        **only,
         **shared,
     )
     phase("robustness")
@@ -270,7 +271,7 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
         fields=scene_study.QUICK_FIELDS if quick else scene_study.RUN_FIELDS,
         starts=scene_study.QUICK_STARTS if quick else scene_study.RUN_STARTS,
         sweeps=not quick,
-        **({"controllers": QUICK_STUDY["controllers"]} if quick else {}),
+        **only,
         **shared,
     )
     phase("scene classes")
@@ -279,7 +280,7 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
         reports_dir,
         fields=scaling_study.QUICK_FIELDS if quick else scaling_study.RUN_FIELDS,
         starts=scaling_study.QUICK_STARTS if quick else scaling_study.RUN_STARTS,
-        **({"controllers": QUICK_STUDY["controllers"]} if quick else {}),
+        **only,
         **shared,
     )
     phase("n-D scaling")
