@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Lowest first: a module may import its own room and the rooms before it, never one after.
 LAYERS = [
-    ("cdfbench.exceptions", "cdfbench._version", "cdfbench.threads"),
+    ("cdfbench.exceptions", "cdfbench._version", "cdfbench.threads", "cdfbench.jit_cache"),
     ("cdfbench.model",),
     ("cdfbench.solvers",),
     ("cdfbench.controllers",),

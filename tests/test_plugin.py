@@ -100,9 +100,8 @@ def test_the_plugin_runs_batched_as_one_at_a_time(site):
     assert lines[0] == "True"
     assert lines[1:5] == ["True True True"] * 4
     # numba's cache of cdfbench holds no type of the plugin: a process without it loads it
-    repository = Path(__file__).resolve().parents[1]
-    cached = os.environ.get("NUMBA_CACHE_DIR")
-    roots = [Path(cached)] if cached else [repository / "cdfbench", repository / "baselines"]
-    indexes = [path for root in roots for path in root.rglob("*.nbi")]
-    assert indexes  # the loop's own, at least
-    assert [p.name for p in indexes if b"cdfbench_vortex" in p.read_bytes()] == []
+    # (the directory import cdfbench chose, decision T2; the plugin's own functions are there)
+    indexes = list(Path(os.environ["NUMBA_CACHE_DIR"]).rglob("*.nbi"))
+    ours = [path for path in indexes if not path.name.startswith("cdfbench_vortex.")]
+    assert ours and len(ours) < len(indexes)  # the loop's own and the plugin's step, at least
+    assert [p.name for p in ours if b"cdfbench_vortex" in p.read_bytes()] == []

@@ -211,8 +211,9 @@ def test_a_scheduler_or_every_worker_gone_stops_the_study_with_one_message(
 def test_a_worker_with_other_sources_refuses_the_piece(tmp_path):
     """A cluster node with another checkout would store its runs under the command's keys."""
     from cdfbench.exceptions import CdfbenchError
+    from cdfbench.jit_cache import code_fingerprint
     from cdfbench.studies.piece_runner import Piece
-    from cdfbench.studies.pieces import code_fingerprint, stored_piece
+    from cdfbench.studies.pieces import stored_piece
     from cdfbench.studies.study import study_scenes
 
     piece = Piece(study_scenes("single_integrator", 100, 1, 1), "nominal", {})

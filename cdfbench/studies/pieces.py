@@ -23,6 +23,7 @@ import pandas as pd
 
 from cdfbench._version import __version__
 from cdfbench.exceptions import CdfbenchError
+from cdfbench.jit_cache import code_fingerprint
 from cdfbench.sim.metrics import OUTCOMES, RUN_METRICS
 
 if TYPE_CHECKING:
@@ -64,20 +65,6 @@ def run_scene(scene, name: str, params: dict, *, fast: bool = True) -> pd.DataFr
     frame["solver"] = solver or "none"
     frame["step_time_us"] = 1e6 * seconds / steps if steps else math.nan
     return frame
-
-
-@functools.cache
-def code_fingerprint() -> str:
-    """A hash of the package's and the baselines' sources: a stored piece is reused only
-    by the code that ran it (a version number does not change between commits). Taken once
-    per process, so a file edited during a study does not split it between two codes."""
-    root = Path(__file__).resolve().parents[2]
-    digest = hashlib.sha256()
-    for package in ("cdfbench", "baselines"):
-        for path in sorted((root / package).rglob("*.py")):
-            digest.update(path.relative_to(root).as_posix().encode())
-            digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
 
 
 class PartStore:
@@ -241,7 +228,6 @@ def run_stored(pieces, store: PartStore, *, jobs: int | Workers = 1, refresh: bo
 __all__ = [
     "EVAL_CHUNK",
     "PartStore",
-    "code_fingerprint",
     "run_piece",
     "run_scene",
     "run_stored",

@@ -36,13 +36,8 @@ from cdfbench._version import __version__
 from cdfbench.bench import provenance
 from cdfbench.controllers.registry import names_where, spec_of
 from cdfbench.exceptions import CdfbenchError
-from cdfbench.studies.pieces import (
-    PartStore,
-    chunks,
-    code_fingerprint,
-    joined,
-    stored_piece,
-)
+from cdfbench.jit_cache import code_fingerprint
+from cdfbench.studies.pieces import PartStore, chunks, joined, stored_piece
 
 if TYPE_CHECKING:
     from cdfbench.studies.piece_runner import Workers

@@ -1,0 +1,88 @@
+"""numba's on-disk cache in a directory named by the hash of the sources (decision T2).
+
+numba invalidates a cached function only when its own file changes. A compiled function
+that calls a kernel or reads a constant of another file keeps running the old code after
+that file changes: a checkout updated over a warm cache gave wrong Duffing runs that way.
+Keying the whole cache by the sources' hash makes such a mix impossible; any edit compiles
+afresh. This module imports nothing heavy: ``cdfbench/__init__.py`` calls it before any
+module of the package defines a compiled function, and worker processes inherit the
+directory through the environment.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+PREFIX = "cdfbench-"
+KEEP = 8  # the newest cache directories kept under the base (about 17 MB each)
+IN_USE_SECONDS = 24 * 3600  # a directory touched this recently may be in use: never pruned
+
+_fingerprint: str | None = None
+
+
+def code_fingerprint() -> str:
+    """A hash of the package's and the baselines' sources: a stored piece or a compiled
+    function is reused only by the code that made it (a version number does not change
+    between commits). Taken once per process, so a file edited during a study does not
+    split it between two codes."""
+    global _fingerprint
+    if _fingerprint is None:
+        root = Path(__file__).resolve().parents[1]
+        digest = hashlib.sha256()
+        for package in ("cdfbench", "baselines"):
+            for path in sorted((root / package).rglob("*.py")):
+                digest.update(path.relative_to(root).as_posix().encode())
+                digest.update(path.read_bytes())
+        _fingerprint = digest.hexdigest()[:16]
+    return _fingerprint
+
+
+def default_base() -> Path:
+    cache_home = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(cache_home) / "cdfbench" / "numba"
+
+
+def use_keyed_cache() -> Path:
+    """Point ``NUMBA_CACHE_DIR`` at ``<base>/cdfbench-<fingerprint>``. The base is the
+    user's ``NUMBA_CACHE_DIR`` if set, else the user's cache directory; a value that is
+    already this code's directory (a worker started by a cdfbench process) is kept."""
+    directory_name = PREFIX + code_fingerprint()
+    current = os.environ.get("NUMBA_CACHE_DIR")
+    if current and Path(current).name == directory_name:
+        return Path(current)
+    for base in (Path(current) if current else default_base(), _temporary_base()):
+        directory = base / directory_name
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            os.utime(directory)
+        except OSError:
+            continue  # unwritable: numba would fall back to the unkeyed __pycache__
+        _prune(base, keep=directory)
+        break
+    os.environ["NUMBA_CACHE_DIR"] = str(directory)
+    if "numba" in sys.modules:  # loaded before cdfbench: its config read the old value
+        sys.modules["numba"].core.config.reload_config()
+    return directory
+
+
+def _temporary_base() -> Path:
+    return Path(tempfile.gettempdir()) / "cdfbench-numba"
+
+
+def _prune(base: Path, keep: Path) -> None:
+    """Remove the oldest of this base's cache directories beyond the newest ``KEEP``,
+    but none touched within a day (another checkout may be running with it)."""
+    others = [p for p in base.glob(PREFIX + "*") if p.is_dir() and p != keep]
+    others.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+    for old in others[KEEP - 1 :]:
+        try:
+            if time.time() - old.stat().st_mtime > IN_USE_SECONDS:
+                shutil.rmtree(old, ignore_errors=True)
+        except OSError:
+            pass  # another process pruned it first
