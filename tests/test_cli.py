@@ -113,6 +113,7 @@ def test_study_starts_and_qpsolvers_only_are_checked(capsys, tmp_path):
 
 def test_qpsolvers_only_runs_no_fast_path(tmp_path):
     code = main(["run", "--quick", "--qpsolvers-only", "--suite", "dubins", "--no-basins",
+                 "--controllers", "qp_cdf,clf_cbf_qp,nominal",
                  "--no-accuracy", "--no-progress", "--out", str(tmp_path)])  # fmt: skip
     assert code == 0
 

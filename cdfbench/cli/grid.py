@@ -81,7 +81,9 @@ def add_run(sub, *, suite_names, plugin_help) -> None:
     run.add_argument(
         "--plugin", dest="sub_plugin", action="append", metavar="MODULE", help=plugin_help
     )
-    run.add_argument("--controllers", type=_names, help="comma-separated (default: all registered)")
+    run.add_argument("--controllers", type=_names,
+                     help="comma-separated (default: all registered; --quick: qp_cdf, "
+                     "clf_cbf_qp)")  # fmt: skip
     run.add_argument(
         "--solvers",
         type=_names,
@@ -117,7 +119,8 @@ def add_run(sub, *, suite_names, plugin_help) -> None:
     run.add_argument("--rerun", action="store_true", help="rerun cells already in the results")
     run.add_argument("--traces", action="store_true", help="also write per-step traces (NPZ)")
     run.add_argument("--quick", action="store_true",
-                     help="a small grid and study, into quick/ unless --out")  # fmt: skip
+                     help="a small grid and study of QP-CDF and CLF-CBF-QP (a smoke test: "
+                     "under a minute on a fresh clone), into quick/ unless --out")  # fmt: skip
     run.add_argument("--out", type=_out_dir, help="write DIR/results and DIR/reports instead")
     run.add_argument("--no-progress", action="store_true")
     run.add_argument(

@@ -27,7 +27,8 @@ UNCONTROLLED = 1e-9  # ||L_g h|| below this: the CBF row cannot act
 def _try_set(qp, rows, k, w, lam, scratch):
     """Solve the KKT system of qp = (H, q, G, h) (H a full matrix) with rows[:k] active;
     True if optimal. scratch = (M (6, 6), r, sol (6,)) (allocating them here cost most of
-    the solve)."""
+    the solve). Callers pass ``k`` as an int64, never a literal: numba compiled this
+    function once per literal count, four more compiles (about 6 s cold)."""
     H, q, G, h = qp
     M, r, sol = scratch
     n = q.size
@@ -107,19 +108,19 @@ def _solve_dense(H, q, G, h, w, warm):
         if _try_set(qp, rows, k, w, lam, scratch):
             return True
     found = -1
-    if _try_set(qp, rows, 0, w, lam, scratch):
+    if _try_set(qp, rows, np.int64(0), w, lam, scratch):
         found = 0
     if found < 0:
         for a in range(n_rows):
             rows[0] = a
-            if _try_set(qp, rows, 1, w, lam, scratch):
+            if _try_set(qp, rows, np.int64(1), w, lam, scratch):
                 found = 1
                 break
     if found < 0 and n >= 2:
         for a in range(n_rows):
             for b in range(a + 1, n_rows):
                 rows[0], rows[1] = a, b
-                if _try_set(qp, rows, 2, w, lam, scratch):
+                if _try_set(qp, rows, np.int64(2), w, lam, scratch):
                     found = 2
                     break
             if found >= 0:
@@ -129,7 +130,7 @@ def _solve_dense(H, q, G, h, w, warm):
             for b in range(a + 1, n_rows):
                 for c in range(b + 1, n_rows):
                     rows[0], rows[1], rows[2] = a, b, c
-                    if _try_set(qp, rows, 3, w, lam, scratch):
+                    if _try_set(qp, rows, np.int64(3), w, lam, scratch):
                         found = 3
                         break
                 if found >= 0:

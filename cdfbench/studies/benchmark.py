@@ -16,9 +16,9 @@ DEFAULT_SUITES = ("duffing", "dubins", "random_obstacles")
 QUICK_SUITES = ("dubins", "random_obstacles")
 QUICK_OPTIONS = {"random_obstacles": {"n_fields": 1, "n_starts": 1}}
 QUICK_SOLVERS = ("piqp", "cdf_exact")
-# the quick run's studies: the two methods the benchmark compares, on two systems. Each
-# batched law compiles a loop of its own on a fresh clone (about 18 s each on 2 cores,
-# decision P12): with every controller, --quick took 203 s there, 48 s warm
+# the quick run's grid and studies: the two methods the benchmark compares, the studies on
+# two systems. On a fresh clone numba compiles each batched law's loop (decision P12) and
+# the grid's one-at-a-time laws: with every controller, --quick took 203 s there (H20)
 QUICK_STUDY = {"systems": ("single_integrator", "duffing"), "controllers": ("qp_cdf", "clf_cbf_qp")}
 
 
@@ -159,6 +159,8 @@ def run_benchmark(
     default_grid = not suites and not scenario_files
     if not suites:
         suites = () if scenario_files else (QUICK_SUITES if quick else DEFAULT_SUITES)
+    if quick and controllers is None:  # the quick run's controllers throughout (H20)
+        controllers = QUICK_STUDY["controllers"]
     cells = build_grid(
         suites=suites,
         controllers=controllers,
@@ -171,15 +173,15 @@ def run_benchmark(
     )
     log(f"{len(cells)} runs in the grid; results in {results_dir}/results.csv")
     if study and default_grid:  # compile the other kernels (quick: its loops) beside the grid
-        from cdfbench.studies.warm_cache import start_warming
+        from cdfbench.studies.warm_cache import start_quick_warmers, start_warming
 
-        start_warming(batched_loop=quick, laws=QUICK_STUDY["controllers"])
+        start_quick_warmers(QUICK_STUDY["controllers"]) if quick else start_warming()
     workers = Workers(jobs, executor, scheduler)  # a scheduler implies dask (Workers.of)
     phase = _Phases(log)
     csv_path = run_grid(
         cells,
         results_dir,
-        jobs=jobs,
+        jobs=1 if quick and study and default_grid else jobs,  # the warmers have the cores
         rerun=rerun,
         traces=traces,
         progress=progress,
@@ -280,6 +282,9 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
         reports_dir,
         fields=scaling_study.QUICK_FIELDS if quick else scaling_study.RUN_FIELDS,
         starts=scaling_study.QUICK_STARTS if quick else scaling_study.RUN_STARTS,
+        timing_samples=(
+            scaling_study.QUICK_TIMING_SAMPLES if quick else scaling_study.TIMING_SAMPLES
+        ),
         **only,
         **shared,
     )

@@ -35,6 +35,7 @@ CONTROLLERS = ("qp_cdf", "clf_cbf_qp", "grad_rho", "apf", "nav_fn")
 FIELDS, STARTS = 10, 10  # per dimension, the command's default
 RUN_FIELDS, RUN_STARTS = 8, 5  # the default run's (decision N1)
 QUICK_FIELDS, QUICK_STARTS = 2, 2
+TIMING_SAMPLES, QUICK_TIMING_SAMPLES = 60, 10  # states per dimension of the step costs
 LEVEL = "dimension"  # the level column ("n" is the tables' count of runs)
 
 
@@ -54,10 +55,12 @@ def run_scaling(
     jobs: int | Workers = 1,
     rerun: bool = False,
     progress: bool = True,
+    timing_samples: int = TIMING_SAMPLES,
     log: Callable[[str], None] = _stderr,
 ) -> tuple[Path, Path]:
     """The runs (``results/scaling/runs.csv``, a ``dimension`` column) and the per-step
-    costs (``results/scaling/step_cost.csv``: n, way, median seconds per control call)."""
+    costs (``results/scaling/step_cost.csv``: n, way, median seconds per control call over
+    ``timing_samples`` states)."""
 
     from cdfbench.bench.suites.random_spheres import DIMS as FAMILY
     from cdfbench.bench.suites.random_spheres import random_spheres
@@ -100,7 +103,7 @@ def run_scaling(
         frames.append(with_features(pd.concat(parts, ignore_index=True), scene_sets[n]))
     runs = write_runs(pd.concat(frames, ignore_index=True), "n-D single integrator", "scene",
                       directory / "runs.csv")  # fmt: skip
-    costs = qp_scaling(dims=tuple(dims), scenes=first, params=chosen)
+    costs = qp_scaling(dims=tuple(dims), samples=timing_samples, scenes=first, params=chosen)
     table = pd.DataFrame([{"n": n, "way": way, "seconds": s} for (n, way), s in costs.items()])
     cost_path = directory / "step_cost.csv"
     table.to_csv(cost_path.with_suffix(".csv.tmp"), index=False)

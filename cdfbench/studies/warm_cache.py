@@ -40,10 +40,43 @@ def _warm() -> None:
         return
 
 
-def _warm_batched_loop(laws=None) -> None:
+def _warm_batched_loop(laws=None, analysis: bool = False) -> None:
     """One batched rollout of each built-in law (numba compiles a loop per law: decision
     P12), each into numba's cache under its lock; the car-native CBF-QP on the car.
-    ``laws``: those of :data:`BATCHED_LAWS` named (default: all)."""
+    ``laws``: those of :data:`BATCHED_LAWS` named (default: all); ``analysis``: first the
+    study's compiled statistics and path lengths (meanwhile the grid compiles and caches
+    the one-at-a-time parts the loop shares with it, which the loop then loads)."""
+    if analysis:
+        _warm_analysis()
+    _warm_loops(laws)
+
+
+def _warm_analysis() -> None:
+    """The compiled parts of the study's analysis: the clustered Hodges-Lehmann interval,
+    the visibility graph's path lengths and the trap search (about 10 s cold)."""
+    try:
+        import numpy as np
+
+        from cdfbench.bench.suites.random_obstacles import random_scenarios
+        from cdfbench.controllers import make_controller
+        from cdfbench.model.critical_points import ascent_ends, traps
+        from cdfbench.model.shortest_paths import shortest_path_lengths
+        from cdfbench.report.paired import cluster_bootstrap, hodges_lehmann
+
+        values = np.linspace(-1.0, 1.0, 12)
+        cluster_bootstrap(np.repeat(np.arange(4), 3), values, hodges_lehmann, n_resamples=20)
+        centres, radii = np.array([[2.0, 0.5]]), np.array([0.5])
+        shortest_path_lengths(np.zeros((1, 2)), centres, radii, np.array([4.0, 0.0]))
+        scene = random_scenarios(0, n_fields=1, n_starts=1)[0]
+        qp = make_controller("qp_cdf", scene, solver="cdf_exact")
+        qp.reset(scene)
+        ascent_ends(qp.density, np.array([[0.0, 0.0], [10.0, 0.0]]))
+        traps(qp.density)
+    except Exception:  # as the other warmers: a failure costs only the time it saves
+        return
+
+
+def _warm_loops(laws) -> None:
     try:
         import numpy as np
 
@@ -87,4 +120,21 @@ def start_warming(*, batched_loop: bool = False, laws=None):
     return process
 
 
-__all__ = ["start_warming"]
+def start_quick_warmers(laws) -> list:
+    """``run --quick``'s warmers: a process per batched law (the longest compile is one
+    law's loop, about 35 s cold for CLF-CBF-QP's), the first law's then warming the
+    analysis first, so both cores compile while the grid runs in the command's process."""
+    processes = []
+    for index, law in enumerate(laws):
+        try:
+            process = multiprocessing.get_context("spawn").Process(
+                target=_warm_batched_loop, args=((law,), index == 0), daemon=True
+            )
+            process.start()
+        except OSError:
+            continue
+        processes.append(process)
+    return processes
+
+
+__all__ = ["start_quick_warmers", "start_warming"]
