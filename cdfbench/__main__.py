@@ -69,8 +69,23 @@ def _terminated(signum, frame):
 
 __all__ = ["main", "make_parser"]
 
-if __name__ == "__main__":
+
+def _command() -> int:
+    """``main()`` as a process: SIGTERM as Ctrl-C, and a reader that goes away (``| head``)
+    ends the command quietly, as a Unix tool killed by SIGPIPE would (exit 141), not with a
+    traceback and then another at exit when Python flushes the closed pipe."""
+    import os
     import signal
 
     signal.signal(signal.SIGTERM, _terminated)
-    sys.exit(main())
+    try:
+        code = main()
+        sys.stdout.flush()
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(_command())

@@ -458,6 +458,26 @@ def test_quick_without_out_writes_beside_not_over_the_committed_results(monkeypa
     assert Path(ran.value.args[0]) == Path("elsewhere")
 
 
+def test_the_default_run_exits_1_when_a_study_run_ended_in_error(monkeypatch, tmp_path, capsys):
+    """Issue 30 item 4: `run` counted the grid's error rows only; a study run in error was
+    reported and the run exited 0."""
+    import cdfbench.bench.results as results
+    import cdfbench.studies.benchmark as benchmark
+
+    study = tmp_path / "runs.csv"
+    pd.DataFrame({"status": ["reached", "error", "collision"],
+                  "error_type": ["", "WorkerDied", ""],
+                  "error_msg": ["", "signal 9", ""]}).to_csv(study, index=False)  # fmt: skip
+    written = benchmark.BenchmarkOutput(tmp_path / "results.csv", tmp_path / "README.md", [study])
+    monkeypatch.setattr(benchmark, "run_benchmark", lambda out, **options: written)
+    monkeypatch.setattr(results, "read_results", lambda path: pd.DataFrame({"status": ["reached"]}))
+    argv = ["run", "--no-progress", "--out", str(tmp_path / "o")]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "1 of 3 study runs ended in error (the first: WorkerDied: signal 9)" in err
+    assert main([*argv, "--allow-errors"]) == 0
+
+
 def test_basins_whose_runs_end_in_error_exit_1_and_say_how_many(tmp_path, capsys):
     """Issue 30 item 4: `basins` exited 0 whatever its runs did; a map whose starts end in
     error (here a controller returning NaN: an error row since H18) exits 1 with the count,
@@ -481,3 +501,14 @@ def test_basins_whose_runs_end_in_error_exit_1_and_say_how_many(tmp_path, capsys
     err = capsys.readouterr().err
     assert "of 4 map starts ended in error" in err and "--allow-errors" in err
     assert main([*argv, "--replace", "--allow-errors"]) == 0
+
+
+def test_a_reader_that_goes_away_ends_the_command_without_a_traceback():
+    """`python -m cdfbench list controllers | head -1` printed a BrokenPipeError traceback
+    (the reader closed the pipe first) and another at exit."""
+    process = subprocess.Popen([sys.executable, "-m", "cdfbench", "list", "controllers"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    process.stdout.close()  # before the command has written anything
+    stderr = process.stderr.read().decode()
+    assert process.wait(timeout=120) == 141
+    assert "Traceback" not in stderr and "BrokenPipe" not in stderr, stderr

@@ -137,6 +137,25 @@ def test_a_run_that_kills_its_worker_is_an_error_row_and_the_grid_goes_on(tmp_pa
     assert set(frame[frame["scenario"] == "good"]["status"]) <= {"reached", "stalled", "timeout"}
 
 
+def test_a_run_that_kills_its_dask_workers_is_an_error_row_and_the_grid_goes_on(tmp_path):
+    """The same on Dask: the scheduler runs the cell again on a restarted worker until its
+    allowed failures are spent, then its future raises KilledWorker, which aborted the
+    grid. A cell queued on the same worker dies with it as often; each runs again alone,
+    and only the one that crashes alone is an error row."""
+    pytest.importorskip("distributed")
+    crashing = plane(UserSystem(_crashing_drift, _identity, n_x=2, n_u=2), name="crashing")
+    good = plane(name="good")
+    cells = build_grid(suites=[], scenarios=[crashing, good], controllers=["qp_cdf"],
+                       solvers=["piqp"])  # fmt: skip
+    results = run_grid(cells, tmp_path / "r", progress=False, jobs=1, executor="dask")
+    frame = pd.read_csv(results)
+    assert sorted(frame["run_id"]) == sorted(c.run_id for c in cells)
+    died = frame[frame["error_type"] == "WorkerDied"]
+    assert list(died["scenario"]) == ["crashing"]
+    assert died["error_msg"].str.contains("killed by SIGKILL").all()
+    assert set(frame[frame["scenario"] == "good"]["status"]) <= {"reached", "stalled", "timeout"}
+
+
 def test_a_second_writer_into_one_out_is_refused_and_a_dead_holder_frees_it(tmp_path, capsys):
     """Issue 30: two commands writing one --out interleaved their rows. The second is now
     refused with one message and changes nothing; a holder killed by SIGKILL leaves no lock."""

@@ -17,7 +17,8 @@ def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("scenes")
     written = write_scene_study(out, out / "reports", fields=2, starts=2, tuned=False,
                                 progress=False, log=lambda m: None)  # fmt: skip
-    assert set(written.statuses()) <= {"reached", "collision", "stalled", "timeout"}
+    statuses = pd.concat([pd.read_csv(path)["status"] for path in written.runs])
+    assert set(statuses) <= {"reached", "collision", "stalled", "timeout"}
     return out, written.report
 
 

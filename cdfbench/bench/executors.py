@@ -150,20 +150,24 @@ def stop_pool(pool: ProcessPoolExecutor) -> None:
 
 
 def run_dask(
-    run_cell: Callable, cells, traces_dir, jobs: int, scheduler: str | None = None
+    run_cell: Callable, cells, traces_dir, jobs: int, scheduler: str | None = None, crashed=None
 ) -> Iterator:
     """On an existing scheduler (``scheduler`` address) or a LocalCluster of ``jobs`` worker
     processes. A worker that dies takes its running cells with it; the scheduler runs them
     again elsewhere (``distributed.scheduler.allowed-failures``), so none is lost, and each
-    future is read once, so none is written twice."""
+    future is read once, so none is written twice. A cell whose workers died as often as
+    the scheduler allows (a cell queued on the same worker as one that crashes it dies
+    with it) runs again alone in a local process, as in :func:`run_processes`: its row, or
+    ``crashed(cell, reason)``'s if it kills that process too."""
     from cdfbench.controllers.registry import registered_plugins
 
     plugins = registered_plugins()
     client, cluster = start_dask(jobs, scheduler)
     from dask.distributed import as_completed
+    from distributed import KilledWorker
 
     try:
-        futures = [
+        futures = {
             client.submit(
                 _dask_job,
                 plugins,
@@ -173,11 +177,15 @@ def run_dask(
                 key=f"cdfbench-{cell.run_id}",
                 pure=False,
                 retries=DASK_RETRIES,
-            )
+            ): cell
             for cell in cells
-        ]
+        }
         for future in as_completed(futures):
-            run_id, (row, path) = future.result()
+            try:
+                run_id, (row, path) = future.result()
+            except KilledWorker:  # it, or a cell queued beside it, killed the workers
+                yield from _alone(run_cell, futures[future], traces_dir, crashed)
+                continue
             yield run_id, row, path
     finally:
         client.close()
@@ -242,4 +250,4 @@ def execute(
         return run_serial(run_cell, cells, traces_dir)
     if executor == "processes":
         return run_processes(run_cell, cells, traces_dir, jobs, crashed)
-    return run_dask(run_cell, cells, traces_dir, jobs, scheduler)
+    return run_dask(run_cell, cells, traces_dir, jobs, scheduler, crashed)

@@ -16,6 +16,7 @@ from cdfbench.cli.types import (
     _seeds,
     _study_starts,
     exit_for_errors,
+    run_rows,
 )
 from cdfbench.exceptions import CdfbenchError
 
@@ -30,7 +31,7 @@ def cmd_run(args) -> int:
         print(f"cdfbench: --quick writes to {QUICK_OUT}/ (results/ and reports/ stay as they are)",
               file=sys.stderr)  # fmt: skip
     try:
-        csv_path, report = run_benchmark(
+        written = run_benchmark(
             args.out,
             suites=[s for name in args.suite or () for s in _csv(name)],
             scenario_files=args.scenario or (),
@@ -63,10 +64,12 @@ def cmd_run(args) -> int:
             file=sys.stderr,
         )
         return 130
-    print(f"cdfbench: wrote {csv_path} and {report}", file=sys.stderr)
+    print(f"cdfbench: wrote {written.results} and {written.report}", file=sys.stderr)
     from cdfbench.bench.results import read_results
 
-    return exit_for_errors(read_results(csv_path), "runs", args.allow_errors, "the report")
+    grid = exit_for_errors(read_results(written.results), "runs", args.allow_errors, "the report")
+    studies = exit_for_errors(run_rows(written.study_runs), "study runs", args.allow_errors)
+    return max(grid, studies)
 
 
 def add_run(sub, *, suite_names, plugin_help) -> None:

@@ -16,7 +16,8 @@ from cdfbench.cli.types import (
     _resolution,
     _seed,
     _workers,
-    exit_for_error_rows,
+    exit_for_errors,
+    run_rows,
 )
 from cdfbench.exceptions import CdfbenchError
 
@@ -95,15 +96,11 @@ def _basins(args) -> int:
         )
     merge_sections(Path(args.out) / "basins.md", sections)  # the other maps stay
     print("\n".join(sections))
-    import pandas as pd
-
     from cdfbench.controllers import CONTROLLERS
 
     written = [Path(args.out) / "basins" / f"{map_label(s, h)}_{c}.csv"
                for s, h in asked for c in CONTROLLERS]  # fmt: skip
-    statuses = [status for path in written if path.exists()
-                for status in pd.read_csv(path, usecols=["status"])["status"]]  # fmt: skip
-    return exit_for_error_rows(statuses, "map starts", args.allow_errors)
+    return exit_for_errors(run_rows(written), "map starts", args.allow_errors)
 
 
 def add_basins(sub, *, suite_names, plugin_help) -> None:

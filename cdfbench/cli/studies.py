@@ -18,8 +18,8 @@ from cdfbench.cli.types import (
     _seed,
     _tuned_run_options,
     _workers,
-    exit_for_error_rows,
     exit_for_errors,
+    run_rows,
 )
 from cdfbench.exceptions import CdfbenchError
 
@@ -58,7 +58,7 @@ def _resumable(write, args, **options) -> int:
     except KeyboardInterrupt:
         return _interrupted()
     print(f"cdfbench: wrote {written.report}", file=sys.stderr)
-    return exit_for_error_rows(written.statuses(), f"{args.command} runs", args.allow_errors)
+    return exit_for_errors(run_rows(written.runs), f"{args.command} runs", args.allow_errors)
 
 
 def cmd_study(args) -> int:
@@ -100,11 +100,8 @@ def cmd_study(args) -> int:
     except KeyboardInterrupt:
         return _interrupted()
     print(f"cdfbench: wrote {path}", file=sys.stderr)
-    import pandas as pd
-
-    runs = pd.read_csv(Path(args.out or ".") / "results" / "study" / "runs.csv",
-                       usecols=["status"])  # fmt: skip
-    return exit_for_error_rows(runs["status"], "study runs", args.allow_errors)
+    runs = run_rows([Path(args.out or ".") / "results" / "study" / "runs.csv"])
+    return exit_for_errors(runs, "study runs", args.allow_errors)
 
 
 def add_study(sub, *, suite_names, plugin_help) -> None:
@@ -174,7 +171,7 @@ def cmd_robustness(args) -> int:
         return _interrupted()
     print(written.report.read_text())
     print(f"cdfbench: wrote {written.report}", file=sys.stderr)
-    return exit_for_error_rows(written.statuses(), "robustness runs", args.allow_errors)
+    return exit_for_errors(run_rows(written.runs), "robustness runs", args.allow_errors)
 
 
 def add_robustness(sub, *, suite_names, plugin_help) -> None:

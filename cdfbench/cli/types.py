@@ -7,6 +7,10 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def _csv(text: str) -> list[str]:
@@ -176,35 +180,34 @@ _positive_int = _whole_number(1, MAX_COUNT)
 _resolution = _whole_number(2, MAX_RESOLUTION)
 
 
+def run_rows(paths) -> pd.DataFrame:
+    """The status column (and the error columns, where a table has them) of the run tables
+    at ``paths`` that exist: what a command's exit status counts."""
+    import pandas as pd
+
+    wanted = ("status", "error_type", "error_msg")
+    frames = [pd.read_csv(path, usecols=lambda column: column in wanted)
+              for path in paths if Path(path).exists()]  # fmt: skip
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame({"status": []})
+
+
 def exit_for_errors(runs, what: str, allow_errors: bool, listed_in: str = "") -> int:
-    """1, with one line saying how many of ``runs`` (rows of a results file) ended in error
-    and the first one's error, unless none did or ``--allow-errors``; else 0."""
+    """1, with one line saying how many of ``runs`` (rows with a status, as a results file
+    or :func:`run_rows` gives them) ended in error and the first one's error where the rows
+    have it, unless none did or ``--allow-errors``; else 0."""
     errors = runs[runs["status"] == "error"]
     if errors.empty or allow_errors:
         return 0
     ran = int((runs["status"] != "not_applicable").sum())
     first = errors.iloc[0]
     where = f"; {listed_in} lists them" if listed_in else ""
+    if "error_type" in errors.columns:
+        where = f" (the first: {first['error_type']}: {first['error_msg']}{where})"
     print(
-        f"cdfbench: {len(errors)} of {ran} {what} ended in error (the first: "
-        f"{first['error_type']}: {first['error_msg']}{where}); --allow-errors accepts them "
-        "with exit status 0",
+        f"cdfbench: {len(errors)} of {ran} {what} ended in error{where}; --allow-errors "
+        "accepts them with exit status 0",
         file=sys.stderr,
     )
-    return 1
-
-
-def exit_for_error_rows(statuses, what: str, allow_errors: bool) -> int:
-    """1, with one line saying how many of ``statuses`` (a study's or a map's runs) are
-    "error", unless none is or ``--allow-errors``; else 0."""
-    import pandas as pd
-
-    statuses = pd.Series(statuses, dtype=object)
-    errors = int((statuses == "error").sum())
-    if not errors or allow_errors:
-        return 0
-    print(f"cdfbench: {errors} of {len(statuses)} {what} ended in error; --allow-errors "
-          "accepts them with exit status 0", file=sys.stderr)  # fmt: skip
     return 1
 
 

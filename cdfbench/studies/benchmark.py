@@ -7,6 +7,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 from cdfbench.bench import provenance
 from cdfbench.exceptions import CdfbenchError
@@ -115,6 +116,15 @@ def write_default_basins(
     return path
 
 
+class BenchmarkOutput(NamedTuple):
+    """What the default run wrote: the grid's results, its report, the studies' run tables
+    (the command's exit status counts the error rows of both)."""
+
+    results: Path
+    report: Path
+    study_runs: list[Path]
+
+
 def run_benchmark(
     out: str | Path | None = None,
     *,
@@ -141,9 +151,10 @@ def run_benchmark(
     formats: Sequence[str] = ("png",),
     dpi: int = 150,
     log: Callable[[str], None] = _stderr,
-) -> tuple[Path, Path]:
+) -> BenchmarkOutput:
     """Run the benchmark into ``out/results`` and ``out/reports`` (``results/`` and
-    ``reports/`` without ``out``) and return the results CSV's and the report's paths.
+    ``reports/`` without ``out``) and return the results CSV's and the report's paths and
+    the studies' run tables.
 
     With no suite and no scenario file, every suite runs and the report gets the comparison
     study and the basin maps (``quick``: a small grid and study, no maps). Finished runs stay
@@ -199,6 +210,7 @@ def run_benchmark(
         provenance.record(results_dir / "accuracy.csv")
         write_accuracy_section(results_dir / "accuracy.csv", reports_dir)
         phase("accuracy table")
+    study_runs: list[Path] = []
     if study and default_grid and qpsolvers_only:
         log("no comparison study: it runs through the batched paths, which --qpsolvers-only "
             "turns off (`python -m cdfbench study` runs it)")  # fmt: skip
@@ -207,12 +219,12 @@ def run_benchmark(
         shared = dict(
             jobs=workers, rerun=rerun, progress=progress, formats=formats, dpi=dpi, log=log
         )
-        _studies(out, reports_dir, quick, shared, phase)
+        study_runs = _studies(out, reports_dir, quick, shared, phase)
     if basins and default_grid and not quick:
         _maps(results_dir, reports_dir, workers, qpsolvers_only, (formats, dpi), log, phase)
     report = write_report(csv_path, reports_dir, formats=formats, dpi=dpi)
     phase("report")
-    return csv_path, report
+    return BenchmarkOutput(csv_path, report, study_runs)
 
 
 def _suite_options(quick: bool, fields: int | None, starts: int | None) -> dict:
@@ -241,8 +253,9 @@ class _Phases:
         self.clock = now
 
 
-def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) -> None:
-    """The comparison study, robustness, the scene classes and the n-D scaling."""
+def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) -> list[Path]:
+    """The comparison study, robustness, the scene classes and the n-D scaling; their run
+    tables."""
     from cdfbench.studies import scaling_study, scene_study
     from cdfbench.studies.robustness import DEFAULT_SWEEPS, QUICK_SWEEPS, run_sweeps
     from cdfbench.studies.study import DEFAULT_SIZE, QUICK_SIZE, run_study
@@ -257,7 +270,8 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
         **shared,
     )
     phase("comparison study")
-    run_sweeps(
+    runs = [Path(out or ".") / "results" / "study" / "runs.csv"]
+    robustness = run_sweeps(
         out,
         QUICK_SWEEPS if quick else DEFAULT_SWEEPS,
         reports_dir / "robustness.md",
@@ -267,7 +281,7 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
         **shared,
     )
     phase("robustness")
-    scene_study.write_scene_study(
+    scenes = scene_study.write_scene_study(
         out,
         reports_dir,
         fields=scene_study.QUICK_FIELDS if quick else scene_study.RUN_FIELDS,
@@ -277,7 +291,7 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
         **shared,
     )
     phase("scene classes")
-    scaling_study.write_scaling_study(
+    scaling = scaling_study.write_scaling_study(
         out,
         reports_dir,
         fields=scaling_study.QUICK_FIELDS if quick else scaling_study.RUN_FIELDS,
@@ -289,6 +303,7 @@ def _studies(out, reports_dir: Path, quick: bool, shared: dict, phase: _Phases) 
         **shared,
     )
     phase("n-D scaling")
+    return runs + robustness.runs + scenes.runs + scaling.runs
 
 
 def _maps(results_dir: Path, reports_dir: Path, workers, qpsolvers_only: bool, figures,

@@ -39,10 +39,6 @@ class StudyOutput(NamedTuple):
     report: Path
     runs: list[Path]
 
-    def statuses(self) -> pd.Series:
-        columns = [pd.read_csv(p, usecols=["status"])["status"] for p in self.runs]
-        return pd.concat(columns, ignore_index=True) if columns else pd.Series([], dtype=object)
-
 
 def run_scene(scene, name: str, params: dict, *, fast: bool = True) -> pd.DataFrame:
     """Every start of ``scene`` under controller ``name`` with ``params``: one row per
