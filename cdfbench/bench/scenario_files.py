@@ -429,11 +429,25 @@ def _obstacles(problems: _Problems, raw_obstacles, dims) -> list:
         if shape not in SHAPES:
             problems.add(f"{where}.shape", f"must be one of {sorted(SHAPES)}, got {shape!r}")
             continue
-        problems.unknown(f"{where}.", ob, obstacle_keys(shape))
+        problems.unknown(f"{where}.", ob, obstacle_keys(shape) | {"motion"})
         made = _shape(problems, where, ob, dims)
+        if made is not None and "motion" in ob:
+            made = _moving(problems, f"{where}.motion", made, ob["motion"])
         if made is not None:
             obstacles.append(made)
     return obstacles
+
+
+def _moving(problems: _Problems, where: str, shape, motion):
+    """``shape`` moving by a ``motion = {kind = ..., ...}`` table, or None (its problem
+    noted): :func:`cdfbench.model.motion.motion_from_spec` checks every value."""
+    from cdfbench.model.moving import Moving
+
+    try:
+        return Moving(shape, motion)
+    except ScenarioError as exc:
+        problems.add(where, str(exc).removeprefix("motion "))
+        return None
 
 
 def _shape(problems: _Problems, where: str, ob: dict, dims):

@@ -315,8 +315,11 @@ def controlled_system(name: str, scenario):
 
 
 def is_applicable(name: str, scenario) -> bool:
+    """Whether controller ``name`` runs on ``scenario``: its system, and its obstacles as
+    the controller is given them (moving ones where they are at each step, H22)."""
     cls, system = controller_class(name), controlled_system(name, scenario)
-    return cls.applies_to(system) and cls.applies_to_obstacles(scenario.grown_obstacles, system)
+    seen = scenario.at(0.0) if scenario.moving else scenario
+    return cls.applies_to(system) and cls.applies_to_obstacles(seen.grown_obstacles, system)
 
 
 def solver_applies(name: str, solver: str, scenario) -> bool:

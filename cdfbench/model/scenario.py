@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import json
@@ -12,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cdfbench.exceptions import ScenarioError
+from cdfbench.model.moving import Moving, at_time
 from cdfbench.model.obstacles import Obstacle
 from cdfbench.model.perturbation import NOMINAL, Perturbation
 from cdfbench.model.systems import ControlAffineSystem
@@ -143,6 +145,19 @@ class Scenario:
             return self
         system = type(self.system)(damping=self.system.damping * scale)
         return dataclasses.replace(self, system=system)
+
+    @property
+    def moving(self) -> bool:
+        """Whether an obstacle moves (:class:`~cdfbench.model.moving.Moving`)."""
+        return any(isinstance(ob, Moving) for ob in self.obstacles)
+
+    def at(self, t: float) -> Scenario:
+        """The scenario with every obstacle where it is at ``t``, static: what a controller
+        that knows no motion is given at each step (the "frozen" reading). Not checked
+        again: an obstacle may cover a start by then."""
+        snapshot = copy.copy(self)
+        object.__setattr__(snapshot, "obstacles", tuple(at_time(ob, t) for ob in self.obstacles))
+        return snapshot
 
     @property
     def grown_obstacles(self) -> tuple[Obstacle, ...]:

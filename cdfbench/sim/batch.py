@@ -337,8 +337,8 @@ def _chunks(scenario, B: int) -> list[tuple[int, int]]:
 def supports(scenario) -> bool:
     """True if the batched path covers this scenario: its system has a compiled plant, its
     obstacles are circles or spheres on the position, and it steps with Euler (the compiled
-    loops' only scheme)."""
-    if scenario.integrator != "euler":
+    loops' only scheme), and no obstacle moves (moving scenes run one start at a time)."""
+    if scenario.integrator != "euler" or scenario.moving:
         return False
     spheres = sphere_arrays(scenario.grown_obstacles, obstacle_width(scenario.design_system))
     return spheres is not None and scenario.system.batched_plant(1.0) is not None

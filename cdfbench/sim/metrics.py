@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 from cdfbench.controllers.base import QPStatus
-from cdfbench.model.obstacles import min_clearance, path_clearance
+from cdfbench.model.moving import in_frames
+from cdfbench.model.obstacles import path_clearance
 
 # how a run ends (a row's status): every path, one at a time or batched, ends in one of these
 OUTCOMES = ("reached", "collision", "stalled", "timeout", "diverged", "error")
@@ -36,6 +37,14 @@ def _quantiles_us(seconds) -> tuple[float, float, float]:
     return (float(np.median(us)), float(np.percentile(us, 95)), float(np.max(us)))
 
 
+def _path_clearance(scenario, frames, finite) -> float:
+    """The path's clearance from every obstacle, each moving one on the path relative to
+    it (:func:`~cdfbench.model.moving.in_frames`)."""
+    if not scenario.moving:
+        return path_clearance(scenario.obstacles, frames[0][1][finite]) if frames else math.inf
+    return min(path_clearance([ob], x[finite]) for ob, x in frames)
+
+
 def trajectory_metrics(traj, scenario) -> dict:
     """Safety, convergence, effort and QP columns of one run's result row.
 
@@ -44,10 +53,14 @@ def trajectory_metrics(traj, scenario) -> dict:
     dt = scenario.dt
     positions = traj.x[:, list(scenario.system.position_dims)]
     body = scenario.body_radius  # clearances are from the body's surface
-    clearance = min_clearance(scenario.obstacles, traj.x) - body
+    # each obstacle with the path relative to it (itself and the path when it is static)
+    frames = in_frames(scenario.obstacles, traj.x, traj.t)
+    clearance = np.full(len(traj.x), np.inf)
     in_sensing = np.zeros(len(traj.x), dtype=bool)
-    for ob in scenario.obstacles:
-        in_sensing |= (ob.b(traj.x) <= 0) & (ob.c(traj.x) > 0)
+    for ob, x in frames:
+        clearance = np.minimum(clearance, ob.clearance(x))
+        in_sensing |= (ob.b(x) <= 0) & (ob.c(x) > 0)
+    clearance = clearance - body
     u = traj.u
     steps = len(u)
     du = np.diff(u, axis=0) if steps > 1 else np.zeros((0, u.shape[1]))
@@ -62,7 +75,7 @@ def trajectory_metrics(traj, scenario) -> dict:
         "status": traj.status,
         "success": traj.status == "reached",
         "collided": traj.status == "collision",
-        "min_clearance": path_clearance(scenario.obstacles, traj.x[finite]) - body
+        "min_clearance": _path_clearance(scenario, frames, finite) - body
         if finite.any()
         else math.nan,
         "mean_clearance": float(np.mean(clearance[finite])) if finite.any() else math.nan,

@@ -11,6 +11,7 @@ from numba import njit
 
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo, checked_control
 from cdfbench.exceptions import CdfbenchError, ScenarioError
+from cdfbench.model.moving import segment_clearance_at
 from cdfbench.model.obstacles import FunctionObstacle, Sphere
 
 DIVERGED = 1e12  # a state coordinate beyond this counts as diverged (before it overflows)
@@ -124,7 +125,10 @@ def rollout(
     stall_steps = int(round(scenario.stall_time / dt))
     stopped = 0
     body = scenario.body_radius
-    spheres, sphere_dims = _packed_spheres(scenario.obstacles)
+    # moving obstacles: collisions on the relative motion, and the controller given the
+    # obstacles where they are at each of its steps (the frozen reading, H22)
+    moving = scenario.moving
+    spheres, sphere_dims = (None, None) if moving else _packed_spheres(scenario.obstacles)
     # a user's obstacle function can return NaN; the built-in shapes are checked when made
     user_functions = [ob for ob in scenario.obstacles if isinstance(ob, FunctionObstacle)]
     perturbation = scenario.perturbation
@@ -136,7 +140,7 @@ def rollout(
     computed: list[np.ndarray] = []  # the controls by step, for the delay
     held = StepInfo(QPStatus.NO_QP, mode="held")
     try:
-        controller.reset(scenario.as_modelled())
+        controller.reset((scenario.at(0.0) if moving else scenario).as_modelled())
         for k in range(scenario.n_steps + 1):
             if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > DIVERGED:
                 status = "diverged"
@@ -144,6 +148,11 @@ def rollout(
             previous = xs[-2] if k > 0 else x  # the segment since the last sample
             if spheres is not None:
                 clear = _segment_clearance(previous[sphere_dims], x[sphere_dims], *spheres)
+                unknown, hit = clear != clear, clear <= body
+            elif moving:
+                t0, t1 = max(k - 1, 0) * dt, k * dt
+                clear = min(segment_clearance_at(ob, previous, x, t0, t1)
+                            for ob in scenario.obstacles)  # fmt: skip
                 unknown, hit = clear != clear, clear <= body
             else:
                 unknown = not all(np.isfinite(ob.c(x)) for ob in user_functions)
@@ -168,6 +177,8 @@ def rollout(
                 message = f"wall-time limit: stopped after {max_wall_time:g} s at t = {k * dt:g} s"
                 break
             if k % period == 0:
+                if moving:
+                    controller.reset(scenario.at(k * dt).as_modelled())
                 seen = x if noise is None else x + noise[k]
                 u, info = controller.control(k * dt, seen)
                 u = checked_control(controller.name, u, system.n_u, k * dt)  # a copy
