@@ -171,3 +171,38 @@ def test_scenario_files_carry_a_motion_and_refuse_a_bad_one():
     data["obstacles"][0]["motion"]["velocity"] = [float("inf"), 0.0]
     with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.motion velocity must be 2 finite"):
         parse_scenario(data)
+
+
+@pytest.mark.parametrize("suite", ["crossing", "oncoming"])
+def test_a_dynamic_class_keeps_its_geometry_and_starts_at_every_speed(suite):
+    from cdfbench import suite_scenarios
+
+    slow, fast, still = (suite_scenarios(suite, 3, n_fields=2, n_starts=2, speed=v)
+                         for v in (0.25, 1.0, 0.0))  # fmt: skip
+    for a, b, c in zip(slow, fast, still):
+        assert [x.tolist() for x in a.initial_states] == [x.tolist() for x in b.initial_states]
+        for p, q, r in zip(a.obstacles, b.obstacles, c.obstacles):
+            assert p.shape.radius == q.shape.radius == r.shape.radius
+            assert r.motion.top_speed() == 0.0
+            np.testing.assert_allclose(4 * p.motion.top_speed(), q.motion.top_speed())
+            if suite == "crossing":  # each crosses the line at the same point and moment
+                crossing_time = -p.shape.center[1] / p.motion.velocity(0.0)[1]
+                np.testing.assert_allclose(q.at(crossing_time).center, r.shape.center)
+                np.testing.assert_allclose(r.shape.center[1], 0.0)
+    with pytest.raises(ScenarioError, match="speed must be in"):
+        suite_scenarios(suite, 0, speed=float("nan"))
+
+
+def test_the_scene_study_runs_a_dynamic_class_against_speed(tmp_path):
+    from cdfbench.studies.scene_study import write_scene_study
+
+    written = write_scene_study(tmp_path, tmp_path / "reports", classes=["crossing"],
+                                controllers=["qp_cdf", "nominal"], fields=1, starts=1,
+                                tuned=False, progress=False, log=lambda m: None)  # fmt: skip
+    import pandas as pd
+
+    sweep = pd.read_csv(tmp_path / "results" / "scene_classes" / "crossing__speed.csv")
+    assert sorted(set(sweep["speed"])) == [0.0, 0.25, 0.5, 1.0, 2.0]
+    assert set(sweep["controller"]) == {"qp_cdf", "nominal"}
+    assert set(sweep["status"]) <= {"reached", "collision", "stalled", "timeout"}
+    assert "crossing" in written.report.read_text()

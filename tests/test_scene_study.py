@@ -51,6 +51,8 @@ def test_the_symmetry_probe_runs_apart_and_is_never_pooled(study):
 def test_the_sweeps_run_every_level_on_their_own_scenes(study):
     out, report = study
     for suite, (option, values) in SWEEPS.items():
+        if suite not in CLASSES:  # the moving classes, asked for by name (test_moving.py)
+            continue
         runs = pd.read_csv(out / "results" / "scene_classes" / f"{suite}__{option}.csv")
         assert sorted(runs[option].unique()) == sorted(values)
         assert runs.groupby(option)["scene"].nunique().eq(2).all()

@@ -95,7 +95,7 @@ def test_suites_and_files_build_the_same_controllers():
             solver = "piqp" if CONTROLLERS[name].uses_qp else None
             built = [make_controller(name, s, solver=solver) for s in (scenario, loaded)]
             for controller, s in zip(built, (scenario, loaded)):
-                controller.reset(s)
+                controller.reset(s.at(0.0) if s.moving else s)  # as the rollout gives it
             assert built[0].params() == built[1].params(), (suite, name)
 
 

@@ -58,7 +58,9 @@ def _crosses(p0, p1, q0, q1) -> bool:
 
 def scene_features(scenario) -> dict:
     """n_obstacles, area_covered (fraction of the box of :func:`_box`; planar scenes),
-    ring_overlaps (pairs of sensing spheres that intersect)."""
+    ring_overlaps (pairs of sensing spheres that intersect); moving obstacles where they
+    are at t = 0."""
+    scenario = scenario.at(0.0) if scenario.moving else scenario
     obstacles = scenario.grown_obstacles
     spheres = all(isinstance(ob, Sphere) for ob in obstacles)
     overlaps = math.nan

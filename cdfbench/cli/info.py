@@ -17,7 +17,10 @@ def cmd_list(args) -> int:
 
     what = args.what
     if what in (None, "suites"):
+        from cdfbench.studies.scene_study import DYNAMIC
+
         print("suites:      " + ", ".join(SUITES))
+        print("moving:      " + ", ".join(DYNAMIC) + " (scene classes whose obstacles move)")
     if what is None:
         print(
             "controllers: "

@@ -221,7 +221,11 @@ def add_scene_classes(sub, *, suite_names, plugin_help) -> None:
         "scene-classes",
         help="every planar controller on the head-on, U-trap, corridor and forest scenes",
     )
-    scenes.add_argument("--classes", type=_names, default=",".join(scene_study.CLASSES))
+    scenes.add_argument(
+        "--classes", type=_names, default=",".join(scene_study.CLASSES),
+        help=f"comma-separated; with moving obstacles (one start at a time: slower): "
+        f"{', '.join(scene_study.DYNAMIC)}",
+    )  # fmt: skip
     scenes.add_argument(
         "--controllers", type=_names, default=",".join(scene_study.CONTROLLERS),
         help="comma-separated (mpc_cbf runs one start at a time: slow)",
@@ -230,7 +234,9 @@ def add_scene_classes(sub, *, suite_names, plugin_help) -> None:
     scenes.add_argument("--starts", type=_positive_int, default=scene_study.STARTS)
     scenes.add_argument("--seed", type=_seed, help="the scenes' seed; None: the study's 100")
     scenes.add_argument(
-        "--no-sweeps", action="store_true", help="no intensity and gap sweeps, the classes only"
+        "--no-sweeps",
+        action="store_true",
+        help="no intensity, gap and speed sweeps, the classes only",
     )
     _tuned_run_options(scenes)
     scenes.set_defaults(func=cmd_scene_classes)

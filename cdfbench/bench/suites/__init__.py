@@ -1,6 +1,13 @@
 """Built-in scenario suites by name: each is a function seed -> list of Scenarios."""
 
-from cdfbench.bench.suites import dubins, duffing, random_obstacles, random_spheres, scene_classes
+from cdfbench.bench.suites import (
+    dubins,
+    duffing,
+    dynamic_classes,
+    random_obstacles,
+    random_spheres,
+    scene_classes,
+)
 from cdfbench.exceptions import UnknownName
 
 SUITES = {
@@ -14,6 +21,8 @@ SUITES = {
     "u_trap_towards": scene_classes.u_trap_towards,
     "corridor": scene_classes.corridor,
     "poisson_forest": scene_classes.poisson_forest,
+    "crossing": dynamic_classes.crossing,  # moving obstacles (issue 33)
+    "oncoming": dynamic_classes.oncoming,
 }
 # the others ignore the seed: they run once, at seed 0
 SEEDED = {
@@ -25,6 +34,8 @@ SEEDED = {
     "u_trap_towards",
     "corridor",
     "poisson_forest",
+    "crossing",
+    "oncoming",
 }
 
 
