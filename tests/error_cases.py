@@ -130,6 +130,19 @@ SCENARIO_CASES = [
         "guard_gain must be < 1 / (control step) = 100",
     ),  # fmt: skip
     _file_case(
+        "`[[obstacles]] motion` of an unknown kind",
+        _example("sensing_radius = 2.0", 'sensing_radius = 2.0\nmotion = { kind = "teleport" }'),
+        "obstacles[0].motion kind must be one of constant_velocity, waypoints, sinusoid",
+    ),  # fmt: skip
+    _file_case(
+        "`[[obstacles]] motion` with a NaN velocity",
+        _example(
+            "sensing_radius = 2.0",
+            'sensing_radius = 2.0\nmotion = { kind = "constant_velocity", velocity = [nan, 0.0] }',
+        ),
+        "obstacles[0].motion velocity must be 2 finite numbers",
+    ),  # fmt: skip
+    _file_case(
         "`body_radius = -0.1`",
         _example("body_radius = 0.1", "body_radius = -0.1"),
         "body_radius must be >= 0",
