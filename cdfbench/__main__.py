@@ -79,7 +79,10 @@ def _command() -> int:
 
     signal.signal(signal.SIGTERM, _terminated)
     try:
-        code = main()
+        try:
+            code = main()
+        except SystemExit as exc:  # argparse's --help and usage errors: flushed here too
+            code = exc.code
         sys.stdout.flush()
     except BrokenPipeError:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

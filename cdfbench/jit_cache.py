@@ -37,14 +37,22 @@ def code_fingerprint() -> str:
         digest = hashlib.sha256()
         for package in ("cdfbench", "baselines"):
             for path in sorted((root / package).rglob("*.py")):
-                digest.update(path.relative_to(root).as_posix().encode())
-                digest.update(path.read_bytes())
+                try:  # an editor's lock file (.#x.py) is a dangling link; a file may go
+                    content = path.read_bytes() if path.is_file() else None
+                except OSError:
+                    content = None
+                if content is not None:
+                    digest.update(path.relative_to(root).as_posix().encode())
+                    digest.update(content)
         _fingerprint = digest.hexdigest()[:16]
     return _fingerprint
 
 
 def default_base() -> Path:
-    cache_home = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    try:
+        cache_home = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    except RuntimeError:  # no home directory
+        return _temporary_base()
     return Path(cache_home) / "cdfbench" / "numba"
 
 
@@ -55,7 +63,10 @@ def use_keyed_cache() -> Path:
     directory_name = PREFIX + code_fingerprint()
     current = os.environ.get("NUMBA_CACHE_DIR")
     if current and Path(current).name == directory_name:
+        _touch(Path(current))
         return Path(current)
+    if current and Path(current).name.startswith(PREFIX):  # another code's: its base
+        current = str(Path(current).parent)
     for base in (Path(current) if current else default_base(), _temporary_base()):
         directory = base / directory_name
         try:
@@ -72,17 +83,31 @@ def use_keyed_cache() -> Path:
 
 
 def _temporary_base() -> Path:
-    return Path(tempfile.gettempdir()) / "cdfbench-numba"
+    """The user's own directory under the temporary one (a name shared by every user would
+    let one user's cache files be loaded by another's process)."""
+    user = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
+    return Path(tempfile.gettempdir()) / f"cdfbench-numba-{user}"
+
+
+def _touch(directory: Path) -> None:
+    """Mark ``directory`` as in use (a worker's import too), so no prune takes it."""
+    try:
+        os.utime(directory)
+    except OSError:
+        pass
 
 
 def _prune(base: Path, keep: Path) -> None:
     """Remove the oldest of this base's cache directories beyond the newest ``KEEP``,
     but none touched within a day (another checkout may be running with it)."""
-    others = [p for p in base.glob(PREFIX + "*") if p.is_dir() and p != keep]
-    others.sort(key=lambda p: p.stat().st_mtime, reverse=True)
-    for old in others[KEEP - 1 :]:
+    stamps = []
+    for path in base.glob(PREFIX + "*"):
         try:
-            if time.time() - old.stat().st_mtime > IN_USE_SECONDS:
-                shutil.rmtree(old, ignore_errors=True)
+            if path.is_dir() and path != keep:
+                stamps.append((path.stat().st_mtime, path))
         except OSError:
             pass  # another process pruned it first
+    stamps.sort(reverse=True)
+    for mtime, old in stamps[KEEP - 1 :]:
+        if time.time() - mtime > IN_USE_SECONDS:
+            shutil.rmtree(old, ignore_errors=True)

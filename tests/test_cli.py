@@ -506,9 +506,11 @@ def test_basins_whose_runs_end_in_error_exit_1_and_say_how_many(tmp_path, capsys
 def test_a_reader_that_goes_away_ends_the_command_without_a_traceback():
     """`python -m cdfbench list controllers | head -1` printed a BrokenPipeError traceback
     (the reader closed the pipe first) and another at exit."""
-    process = subprocess.Popen([sys.executable, "-m", "cdfbench", "list", "controllers"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
-    process.stdout.close()  # before the command has written anything
-    stderr = process.stderr.read().decode()
-    assert process.wait(timeout=120) == 141
-    assert "Traceback" not in stderr and "BrokenPipe" not in stderr, stderr
+    for argv in (["list", "controllers"], ["--help"]):  # --help: argparse's own exit
+        process = subprocess.Popen([sys.executable, "-m", "cdfbench", *argv],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+        process.stdout.close()  # before the command has written anything
+        stderr = process.stderr.read().decode()
+        # argparse swallows the failed write of --help itself: 0 there, else SIGPIPE's 141
+        assert process.wait(timeout=120) in ((0, 141) if argv == ["--help"] else (141,)), argv
+        assert "Traceback" not in stderr and "BrokenPipe" not in stderr, stderr

@@ -62,6 +62,9 @@ def test_the_directory_is_keyed_once_and_inherited_by_workers(tmp_path):
     assert _python(code, ROOT, tmp_path / "base").split("\n") == [str(keyed)] * 2
     # a worker started by a cdfbench process inherits the keyed directory: not nested again
     assert _python(code, ROOT, keyed).split("\n") == [str(keyed)] * 2
+    # a directory keyed by other sources (a parent that imported another tree): its base
+    other = tmp_path / "base" / (jit_cache.PREFIX + "0123456789abcdef")
+    assert _python(code, ROOT, other).split("\n") == [str(keyed)] * 2
     # numba loaded before cdfbench reads the keyed directory too
     first = "import numba\n" + code
     assert _python(first, ROOT, tmp_path / "base").split("\n") == [str(keyed)] * 2

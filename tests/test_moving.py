@@ -52,6 +52,8 @@ def test_a_motion_starts_at_its_centre_and_its_velocity_is_its_offsets_rate(moti
         ({"kind": "waypoints", "times": [0.0, 1.0], "points": [[1, 0], [1, 1]]}, "zero"),
         ({"kind": "waypoints", "times": [0.0, 1.0], "points": [[0, 0]]}, "a point per time"),
         ("fast", "a table"),
+        ({"kind": "constant_velocity", "velocity": ["1", "0"]}, "2 finite numbers"),
+        ({"kind": "sinusoid", "amplitude": [1.0, 0.0], "omega": True}, "must be a number"),
     ],
 )
 def test_a_bad_motion_is_refused_with_one_message(spec, message):
@@ -206,3 +208,16 @@ def test_the_scene_study_runs_a_dynamic_class_against_speed(tmp_path):
     assert set(sweep["controller"]) == {"qp_cdf", "nominal"}
     assert set(sweep["status"]) <= {"reached", "collision", "stalled", "timeout"}
     assert "crossing" in written.report.read_text()
+
+
+def test_what_moving_obstacles_do_not_support_yet_is_refused():
+    from cdfbench.model.systems import DubinsCar
+
+    moving = Moving(Sphere([5.0, 0.5], 0.6, 1.2), ConstantVelocity([0.0, 0.1]))
+    with pytest.raises(ScenarioError, match="without a heading law"):
+        Scenario(name="car", system=DubinsCar(), target=np.array([10.0, 0.0]),
+                 initial_states=(np.zeros(3),), obstacles=(moving,))  # fmt: skip
+    fast = Moving(Sphere([5.0, 0.5], 0.6, 1.2), Sinusoid([1.0, 0.0], omega=50.0))
+    with pytest.raises(ScenarioError, match="rad of its sinusoid in a step"):
+        Scenario(name="fast", system=SingleIntegrator(2), target=np.array([10.0, 0.0]),
+                 initial_states=(np.zeros(2),), obstacles=(fast,), dt=0.01)  # fmt: skip

@@ -16,7 +16,17 @@ import numpy as np
 from cdfbench.exceptions import ScenarioError
 
 
+def _is_number(value) -> bool:
+    """A number as a file gives one: not a bool, not a string of digits."""
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool | np.bool_
+    )
+
+
 def _vector(name: str, value, dim: int) -> np.ndarray:
+    if not (isinstance(value, list | tuple | np.ndarray)
+            and all(_is_number(v) for v in np.ravel(np.asarray(value, dtype=object)))):  # fmt: skip
+        raise ScenarioError(f"motion {name} must be {dim} finite numbers, got {value!r}")
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -27,6 +37,8 @@ def _vector(name: str, value, dim: int) -> np.ndarray:
 
 
 def _number(name: str, value, *, positive: bool = False) -> float:
+    if not _is_number(value):
+        raise ScenarioError(f"motion {name} must be a number, got {value!r}")
     try:
         number = float(value)
     except (TypeError, ValueError):

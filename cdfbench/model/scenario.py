@@ -22,6 +22,9 @@ NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.@+-]{0,99}")  # a scenario's name: fi
 # horizon / dt beyond this is refused: a one-at-a-time run keeps every step, about 570 bytes
 # each (measured, the nominal's 3e5-step run), so a run stays near 1 GB (decision H21)
 MAX_STEPS = 2_000_000
+# a moving obstacle's sinusoid turns at most this much phase in a step: its centre is then
+# within a (0.1)^2 / 8 = 0.13% of its amplitude of the straight line the collision test uses
+MAX_PHASE_PER_STEP = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,6 +162,24 @@ class Scenario:
         object.__setattr__(snapshot, "obstacles", tuple(at_time(ob, t) for ob in self.obstacles))
         return snapshot
 
+    def _check_motion(self, where: str) -> None:
+        """What the moving obstacles support so far (decision H22): the snapshots a car's
+        heading law or a model error designs on would be checked again, and a snapshot's
+        obstacle may cover a start by then; and a sinusoid slow enough over one step that
+        the centre's linear interpolation, on which the collision test is exact, holds."""
+        if self.system.planar_model is not None or self.perturbation.damping != 1.0:
+            raise ScenarioError(
+                f"{where}: moving obstacles run on systems without a heading law and without "
+                "a model error (damping) so far"
+            )
+        for k, ob in enumerate(self.obstacles):
+            omega = getattr(ob.motion, "omega", 0.0) if isinstance(ob, Moving) else 0.0
+            if omega * self.dt > MAX_PHASE_PER_STEP:
+                raise ScenarioError(
+                    f"{where}: obstacles[{k}] turns {omega * self.dt:.3g} rad of its sinusoid "
+                    f"in a step (at most {MAX_PHASE_PER_STEP}: a smaller dt or omega)"
+                )
+
     @property
     def grown_obstacles(self) -> tuple[Obstacle, ...]:
         """The obstacles grown by the body radius: what a point controller must avoid so
@@ -243,6 +264,8 @@ class Scenario:
             )
         except ScenarioError as exc:
             raise ScenarioError(f"{where}: {exc}") from None
+        if self.moving:
+            self._check_motion(where)
         goal_state = np.zeros(sys_.n_x)
         goal_state[list(sys_.goal_dims)] = self.target
         for k, ob in enumerate(self.obstacles):

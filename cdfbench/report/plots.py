@@ -58,8 +58,12 @@ def save_figure(fig, directory, stem: str, formats: Sequence[str] = ("png",), dp
 
 
 def draw_obstacles(ax, obstacles, sensing: bool = True) -> None:
-    """Obstacles in grey, sensing boundaries dashed (2-D shapes only)."""
+    """Obstacles in grey, sensing boundaries dashed (2-D shapes only; a moving one where it
+    is at t = 0)."""
+    from cdfbench.model.moving import Moving
+
     for ob in obstacles:
+        ob = ob.shape if isinstance(ob, Moving) else ob
         if isinstance(ob, Sphere) and ob.center.size == 2:
             ax.add_patch(CirclePatch(ob.center, ob.radius, color="0.55", zorder=3))
             if sensing:

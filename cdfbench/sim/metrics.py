@@ -42,7 +42,7 @@ def _path_clearance(scenario, frames, finite) -> float:
     it (:func:`~cdfbench.model.moving.in_frames`)."""
     if not scenario.moving:
         return path_clearance(scenario.obstacles, frames[0][1][finite]) if frames else math.inf
-    return min(path_clearance([ob], x[finite]) for ob, x in frames)
+    return float(np.min([path_clearance([ob], x[finite]) for ob, x in frames]))
 
 
 def trajectory_metrics(traj, scenario) -> dict:

@@ -88,6 +88,12 @@ def _segment_clearance(p0, p1, centres, radii):
     return best
 
 
+def _moving_clearance(obstacles, previous, x, k: int, dt: float) -> float:
+    """The smallest clearance over step k - 1 -> k with moving obstacles (NaN propagates)."""
+    t0, t1 = max(k - 1, 0) * dt, k * dt
+    return float(np.min([segment_clearance_at(ob, previous, x, t0, t1) for ob in obstacles]))
+
+
 def rollout(
     scenario,
     controller: Controller,
@@ -125,9 +131,7 @@ def rollout(
     stall_steps = int(round(scenario.stall_time / dt))
     stopped = 0
     body = scenario.body_radius
-    # moving obstacles: collisions on the relative motion, and the controller given the
-    # obstacles where they are at each of its steps (the frozen reading, H22)
-    moving = scenario.moving
+    moving = scenario.moving  # collisions on the relative motion; a snapshot a step (H22)
     spheres, sphere_dims = (None, None) if moving else _packed_spheres(scenario.obstacles)
     # a user's obstacle function can return NaN; the built-in shapes are checked when made
     user_functions = [ob for ob in scenario.obstacles if isinstance(ob, FunctionObstacle)]
@@ -150,9 +154,7 @@ def rollout(
                 clear = _segment_clearance(previous[sphere_dims], x[sphere_dims], *spheres)
                 unknown, hit = clear != clear, clear <= body
             elif moving:
-                t0, t1 = max(k - 1, 0) * dt, k * dt
-                clear = min(segment_clearance_at(ob, previous, x, t0, t1)
-                            for ob in scenario.obstacles)  # fmt: skip
+                clear = _moving_clearance(scenario.obstacles, previous, x, k, dt)
                 unknown, hit = clear != clear, clear <= body
             else:
                 unknown = not all(np.isfinite(ob.c(x)) for ob in user_functions)

@@ -10,7 +10,7 @@ def default_region(scenario, margin: float = 1.0):
     """A box around the obstacles, the target and the scenario's starts (plane coordinates)."""
     dims = list(scenario.system.position_dims)[:2]
     points = [scenario.target[:2]] + [x0[dims] for x0 in scenario.initial_states]
-    for ob in scenario.obstacles:
+    for ob in scenario.at(0.0).obstacles:  # moving ones where they start
         c = ob.center[:2]
         r = getattr(ob, "sensing_radius", None) or float(np.max(ob.sensing_axes))
         points += [c - r, c + r]

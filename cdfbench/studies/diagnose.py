@@ -19,6 +19,7 @@ import pandas as pd
 
 from cdfbench.controllers import make_controller
 from cdfbench.controllers.base import QPStatus
+from cdfbench.exceptions import CdfbenchError
 from cdfbench.model.critical_points import critical_points
 
 CERTIFICATE_STEP = 1e-4  # central-difference step of the divergence (state units)
@@ -213,6 +214,10 @@ def write_diagnosis(scenarios, out_dir, *, resolution=RESOLUTION, controllers=No
     ``out_dir/diagnosis/critical_points.csv``, ``summary.csv`` and one figure per scene."""
     from cdfbench.report.plots import save_figure
 
+    moving = [s.name for s in scenarios if s.moving]
+    if moving:  # its traps and infeasible set are of a density that changes in time
+        raise CdfbenchError(f"diagnose reads static scenes; {', '.join(moving[:3])} "
+                            "has moving obstacles")  # fmt: skip
     out = Path(out_dir) / "diagnosis"
     out.mkdir(parents=True, exist_ok=True)
     seen, points, summaries = set(), [], []
