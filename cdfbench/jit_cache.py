@@ -59,7 +59,8 @@ def default_base() -> Path:
 def use_keyed_cache() -> Path:
     """Point ``NUMBA_CACHE_DIR`` at ``<base>/cdfbench-<fingerprint>``. The base is the
     user's ``NUMBA_CACHE_DIR`` if set, else the user's cache directory; a value that is
-    already this code's directory (a worker started by a cdfbench process) is kept."""
+    already this code's directory (a worker started by a cdfbench process) is kept, one
+    keyed by other sources gives its base."""
     directory_name = PREFIX + code_fingerprint()
     current = os.environ.get("NUMBA_CACHE_DIR")
     if current and Path(current).name == directory_name:
