@@ -105,12 +105,8 @@ BATCHED_LAWS = (
 )
 
 
-def start_warming(*, batched_loop: bool = False, laws=None):
-    """Start the warmer (a spawned daemon process) and return it; None if it cannot start.
-    ``batched_loop``: warm the batched loops instead (the test suite's first tests run none,
-    so their compile overlaps them; a batched test then waits on its law's compile lock of
-    :func:`cdfbench.sim.batch._first_compile` and loads it), ``laws`` of them (default all)."""
-    target, args = (_warm_batched_loop, (laws,)) if batched_loop else (_warm, ())
+def _spawn(target, args):
+    """``target(*args)`` in a spawned daemon process; None if it cannot start."""
     try:
         process = multiprocessing.get_context("spawn").Process(target=target, args=args,
                                                                daemon=True)  # fmt: skip
@@ -120,21 +116,20 @@ def start_warming(*, batched_loop: bool = False, laws=None):
     return process
 
 
+def start_warming(*, batched_loop: bool = False, laws=None):
+    """Start the warmer (a spawned daemon process) and return it; None if it cannot start.
+    ``batched_loop``: warm the batched loops instead (the test suite's first tests run none,
+    so their compile overlaps them; a batched test then waits on its law's compile lock of
+    :func:`cdfbench.sim.batch._first_compile` and loads it), ``laws`` of them (default all)."""
+    return _spawn(*((_warm_batched_loop, (laws,)) if batched_loop else (_warm, ())))
+
+
 def start_quick_warmers(laws) -> list:
     """``run --quick``'s warmers: a process per batched law (the longest compile is one
     law's loop, about 35 s cold for CLF-CBF-QP's), the first law's then warming the
     analysis first, so both cores compile while the grid runs in the command's process."""
-    processes = []
-    for index, law in enumerate(laws):
-        try:
-            process = multiprocessing.get_context("spawn").Process(
-                target=_warm_batched_loop, args=((law,), index == 0), daemon=True
-            )
-            process.start()
-        except OSError:
-            continue
-        processes.append(process)
-    return processes
+    started = [_spawn(_warm_batched_loop, ((law,), i == 0)) for i, law in enumerate(laws)]
+    return [process for process in started if process is not None]
 
 
 __all__ = ["start_quick_warmers", "start_warming"]
