@@ -35,17 +35,19 @@ OPTIMAL, RELAXED, LOCAL, UNSOLVED, NONFINITE = range(5)
 # the CLF rate c, the delta weight p, the (first) CBF gain, the HOCBF's gamma2 (0 for the
 # others), the hand-over radius eta (0: none), the relaxed QP's slack weight, the rotated
 # variant's theta_max (0: the plain CLF row); the obstacle rows, the target, V's P, the LQR
-# (K, u_eq), the input box, the system's code (packed_scene) and the model's damping
+# (K, u_eq), the input box, the system's code (packed_scene), the model's damping, and the
+# obstacles' velocities (n_obs, n) that the time term reads (zero: the frozen reading)
 CBFQPLaw = namedtuple(
     "CBFQPLaw",
     "kind c_rate p_weight gamma gamma2 eta relax_weight theta obs target P K u_eq lo hi code "
-    "damping",
+    "damping vel",
 )
 
 
 @njit(cache=True, error_model="numpy")
 def clf_cbf_rows(x, law, H, q, G, h):
-    """Fill the CLF-CBF-QP (H diagonal, q, G, h) at x, as baselines.clf_cbf_qp builds it.
+    """Fill the CLF-CBF-QP (H diagonal, q, G, h) at x, as baselines.clf_cbf_qp builds it,
+    with a moving barrier's dh/dt = -grad h . w_k in each row (w_k = law.vel[k]).
 
     Returns:
         (smallest barrier value h_k(x), number of CBF rows with ||L_g h_k|| < UNCONTROLLED).
@@ -88,7 +90,7 @@ def clf_cbf_rows(x, law, H, q, G, h):
             G[1 + o, i] = -(grad_h[i] if code == SINGLE_INTEGRATOR else grad_h[1])
             lg_h2 += G[1 + o, i] ** 2
         uncontrolled += np.sqrt(lg_h2) < UNCONTROLLED
-        h[1 + o] = grad_h @ f + gamma * hk
+        h[1 + o] = grad_h @ f - grad_h @ law.vel[o] + gamma * hk
     base = 1 + obs.shape[0]
     for i in range(m):  # box rows, then delta >= 0
         G[base + 2 * i, i] = 1.0

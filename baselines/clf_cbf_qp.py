@@ -147,7 +147,8 @@ class CLFCBFQP(QPController):
         return law.CBFQPLaw(**self.law_parameters(), obs=obs, target=self.target, P=self.P,
                             K=np.ascontiguousarray(self.lqr.K), u_eq=self.lqr.u_eq,
                             lo=self.u_min, hi=self.u_max, code=code,
-                            damping=float(getattr(self.system, "damping", 0.0)))  # fmt: skip
+                            damping=float(getattr(self.system, "damping", 0.0)),
+                            vel=self.obstacle_velocities(scenario, centres.shape[1]))  # fmt: skip
 
     def _reset_exact(self, scenario) -> None:
         """Work arrays for cbf_exact, and the compiled step if the system and shapes allow."""
@@ -197,14 +198,15 @@ class CLFCBFQP(QPController):
         rows = [np.concatenate([grad_V @ g, [-1.0]])]
         rhs = [-(grad_V @ f) - self.c * V]
         self._uncontrolled, self._barrier_min = 0, math.inf
-        for ob in self.scenario.grown_obstacles:
+        velocities = self.obstacle_velocities(self.scenario)  # dh/dt = -grad h . w (H23)
+        for ob, w in zip(self.scenario.grown_obstacles, velocities, strict=True):
             h = float(ob.c(x))
             grad_h = ob.grad_c(x)
             Lg_h = grad_h @ g
             if np.linalg.norm(Lg_h) < UNCONTROLLED:
                 self._uncontrolled += 1
             rows.append(np.concatenate([-Lg_h, [0.0]]))
-            rhs.append(grad_h @ f + self.gamma * h)
+            rhs.append(grad_h @ f - grad_h @ w + self.gamma * h)
             self._barrier_min = min(self._barrier_min, h)
         P = np.diag(np.concatenate([np.ones(m), [self.p]]))
         q = np.concatenate([-self.lqr(x), [0.0]])
@@ -279,6 +281,22 @@ class CLFCBFQP(QPController):
             return self._finish(w[: self.n_u]), info
         return infeasible_step(self, t, x, w[:self.n_u].copy(), relaxation, violation, build,
                                solve, record)  # fmt: skip
+
+
+class CLFCBFQPTimeTerm(CLFCBFQP):
+    """CLF-CBF-QP with the time derivative of a moving barrier in each row: for obstacle k
+    translating at w_k, h_k(x, t) = c_k(x - o_k(t)) and the row is
+    L_f h + L_g h u - grad h . w_k + gamma h >= 0 (decision H23). On a static scene it is
+    CLF-CBF-QP; in a moving one it differs from CLF-CBF-QP's frozen reading by the term
+    alone (it runs with CLF-CBF-QP's tuned parameters)."""
+
+    name = "clf_cbf_qp_tv"
+    time_term = True
+    spec = ControllerSpec(
+        tuning=CLFCBFQP.spec.tuning, colour="#D55E00", dash=(0, (5, 1, 1, 1)),
+        family="barrier variant", in_grid=False, batched="any solver", batched_max_inputs=2,
+        time_term_of="clf_cbf_qp",
+    )  # fmt: skip
 
 
 def over_max_soft(controller, t, x, record):

@@ -9,7 +9,7 @@ import numpy as np
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo, check_number, handover_radius
 from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError
-from cdfbench.model.density import Density
+from cdfbench.model.density import Density, bump
 from cdfbench.model.lqr import compute_lqr
 from cdfbench.model.systems import SingleIntegrator
 from cdfbench.solvers.packed_scene import sphere_arrays
@@ -72,6 +72,7 @@ class DensityGradient(Controller):
         self.density = Density(scenario.grown_obstacles, self.target, self.lqr.P, self.alpha)
         self.u_bound = float(np.min(scenario.u_max) if self._u_bound is None else self._u_bound)
         spheres = sphere_arrays(scenario.grown_obstacles, self.system.n_x)
+        self._velocities = self.obstacle_velocities(scenario)  # zero unless the time term
         self._compiled = None  # the compiled step's arguments after x (circles only)
         if spheres is not None:
             self._compiled = (self._record(spheres),)
@@ -80,7 +81,8 @@ class DensityGradient(Controller):
         centres, r2, rs2 = spheres
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
         return law.grad_rho_law(self.k, self.alpha, self.goal_radius, self.u_bound, obs,
-                                self.target, self.density.P, self.lqr.K, self.lqr.u_eq)  # fmt: skip
+                                self.target, self.density.P, self.lqr.K, self.lqr.u_eq,
+                                self._velocities)  # fmt: skip
 
     def batched_law(self, scenario):
         from cdfbench.solvers.packed_scene import sphere_arrays
@@ -116,6 +118,9 @@ class DensityGradient(Controller):
             u, mode = self.lqr(x), "local"
         else:
             u, mode = self.k * self.density.grad_rho(x), "closed_form"
+            for ob, w in zip(self.density.obstacles, self._velocities, strict=True):
+                if np.any(w):  # the time term's feed-forward (add_feed_forward's)
+                    u = u + (1.0 - bump(ob, x)) * w
         largest = np.max(np.abs(u))
         if largest > self.u_bound:
             u = u * (self.u_bound / largest)
@@ -139,3 +144,19 @@ class DensityGradient(Controller):
         largest = np.max(np.abs(U), axis=1)
         scale = np.where(largest > self.u_bound, self.u_bound / np.maximum(largest, 1e-300), 1.0)
         return U * scale[:, None]
+
+
+class DensityGradientTimeTerm(DensityGradient):
+    """grad rho with the obstacles' motion fed forward: u = k grad rho(x, t) +
+    sum_k (1 - Psi_k(x, t)) w_k, then the same rescaling (decision H23). Relative to an
+    obstacle, near its boundary, the motion is then grad rho's static flow. Our construction:
+    the authors' time-varying controller (Narayanan et al., arXiv 2411.12206, and their
+    code) is u = k grad rho(x, t), which is grad rho's frozen reading. It runs with grad
+    rho's tuned parameters."""
+
+    name = "grad_rho_tv"
+    time_term = True
+    spec = ControllerSpec(
+        tuning=DensityGradient.spec.tuning, colour="#009E73", dash=(0, (5, 1, 1, 1)),
+        family="density", in_grid=False, batched="any solver", time_term_of="grad_rho",
+    )  # fmt: skip

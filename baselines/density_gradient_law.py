@@ -23,18 +23,46 @@ MODES = ("closed_form", "local")  # the StepInfo mode of each
 
 # the law as grad_rho_step and the batched loop (cdfbench.model.batched) read it: the gain
 # k, the density's alpha, the hand-over radius, the bound, the obstacle rows, the target, the
-# Lyapunov matrix P and the LQR (K, u_eq)
-GradRhoLaw = namedtuple("GradRhoLaw", "k alpha radius bound obs target P K u_eq")
+# Lyapunov matrix P, the LQR (K, u_eq), and the obstacles' velocities the time term's
+# feed-forward reads (zero: the frozen reading, the authors' u = k grad rho(x, t))
+GradRhoLaw = namedtuple("GradRhoLaw", "k alpha radius bound obs target P K u_eq vel")
 
 
-def grad_rho_law(k, alpha, radius, bound, obs, target, P, K, u_eq) -> GradRhoLaw:
+def grad_rho_law(k, alpha, radius, bound, obs, target, P, K, u_eq, vel=None) -> GradRhoLaw:
     """The record, every number a float and every array contiguous (one compiled type)."""
 
     def array(a):
         return np.ascontiguousarray(a, dtype=float)
 
+    vel = np.zeros((obs.shape[0], target.size)) if vel is None else vel
     return GradRhoLaw(float(k), float(alpha), float(radius), float(bound), array(obs),
-                      array(target), array(P), array(K), array(u_eq))  # fmt: skip
+                      array(target), array(P), array(K), array(u_eq), array(vel))  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def add_feed_forward(x, obs, vel, out):
+    """out += sum_k (1 - Psi_k(x)) w_k: near obstacle k's boundary (Psi_k -> 0) the robot
+    moves with it, so that relative to it the motion is the static gradient flow
+    (decision H23); outside its sensing ring (Psi_k = 1) nothing is added."""
+    n = x.size
+    for k in range(obs.shape[0]):
+        moving = False
+        for i in range(n):
+            moving = moving or vel[k, i] != 0.0
+        if not moving:
+            continue
+        s = 0.0
+        for i in range(n):
+            s += (x[i] - obs[k, i]) ** 2
+        c, bb = s - obs[k, n], s - obs[k, n + 1]
+        if bb >= 0.0:
+            continue
+        share = 1.0  # inside the obstacle: grad rho is 0 there, the run has collided
+        if c > 0.0:
+            phi = (c - bb) / c + (c - bb) / bb
+            share = 1.0 / (1.0 + math.exp(-phi)) if phi > -700.0 else 0.0
+        for i in range(n):
+            out[i] += share * vel[k, i]
 
 
 @njit(cache=True, error_model="numpy")
@@ -105,6 +133,7 @@ def grad_rho_step(x, law, out):
         grad_rho_sphere(x, obs[:, :n], obs[:, n], obs[:, n + 1], target, law.P, law.alpha, out)
         for i in range(out.size):
             out[i] *= law.k
+        add_feed_forward(x, obs, law.vel, out)
     largest = 0.0
     for i in range(out.size):
         largest = max(largest, abs(out[i]))

@@ -60,14 +60,21 @@ def test_the_tables_read_from_the_specs_hold_the_values_the_studies_ran_with():
     assert spaces["nominal"] == {} and spaces["nav_fn"] == {"kappa": (1.0, 30.0),
                                                             "gain": (10.0, 1e9)}  # fmt: skip
     assert set(spaces) == set(BUILTINS)
-    assert set(default_controllers()) == set(BUILTINS)
+    time_terms = {
+        "qp_cdf_tv",
+        "clf_cbf_qp_tv",
+        "grad_rho_tv",
+    }  # moving scenes only: their parents' rows
+    assert {n for n in BUILTINS if spec_of(n).time_term_of} == time_terms
+    assert set(default_controllers()) == set(BUILTINS) - time_terms
     assert default_only_on() == {}
     points = default_basin_points()
     assert points["mpc_cbf"] == 30 and points["cbf_qp_native"] == 30 and points["qp_cdf"] == 30
     field = _scene(SingleIntegrator(2))
     batched = {n for n in BUILTINS if runs_batched(n, "piqp", field)}
     assert batched == {"clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf", "grad_rho", "apf", "nav_fn",
-                       "nominal", "planner"}  # fmt: skip
+                       "nominal", "planner", "clf_cbf_qp_tv",
+                       "grad_rho_tv"}  # fmt: skip
     assert runs_batched("qp_cdf", "cdf_exact", field) and not runs_batched("qp_cdf", "piqp", field)
     assert runs_batched("mpc_cbf", "mpc_exact", field) and not runs_batched(
         "mpc_cbf", "piqp", field

@@ -26,6 +26,10 @@ def cmd_list(args) -> int:
             "controllers: "
             + ", ".join(f"{n}{' (QP)' if c.uses_qp else ''}" for n, c in CONTROLLERS.items())
         )
+        pairs = [f"{n} ({c.spec.time_term_of} + d/dt)" for n, c in CONTROLLERS.items()
+                 if c.spec.time_term_of]  # fmt: skip
+        print("time term:   " + ", ".join(pairs) + " (the others: the frozen reading in a "
+              "moving scene)")  # fmt: skip
     if what == "controllers":  # every parameter with its default: suites and files share them
         from cdfbench.controllers import HeadingLaw
         from cdfbench.controllers.registry import (

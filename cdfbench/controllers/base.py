@@ -100,6 +100,9 @@ class Controller:
     # its place in the studies and figures; a subclass declares its own (one it inherits is
     # not read: a variant is not its parent's line in a figure nor a study member)
     spec: ClassVar[ControllerSpec] = ControllerSpec()
+    # True: its rows read the obstacles' velocities in a moving scene (the time term, H23);
+    # False: it treats each obstacle as static where it is at each step (the frozen reading)
+    time_term: ClassVar[bool] = False
 
     @classmethod
     def applies_to(cls, system) -> bool:
@@ -119,6 +122,16 @@ class Controller:
 
     def reset(self, scenario) -> None:
         raise NotImplementedError
+
+    def obstacle_velocities(self, scenario, width: int | None = None) -> np.ndarray:
+        """(n_obstacles, width or n_x): the obstacles' velocities this controller's rows
+        use on ``scenario``: the snapshot's (:meth:`Scenario.at`) with the time term, zero
+        in the frozen reading and on a static scene."""
+        n = scenario.system.n_x if width is None else width
+        rates = scenario.obstacle_velocities
+        if not self.time_term or rates is None:
+            return np.zeros((len(scenario.obstacles), n))
+        return np.ascontiguousarray(rates[:, :n])
 
     def control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, StepInfo]:
         raise NotImplementedError

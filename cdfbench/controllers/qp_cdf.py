@@ -191,6 +191,13 @@ class QPCDF(QPController):
                 f"integrator, not {system.name}"
             )
         gamma_c = self.gamma_c if aware else 0.0  # the compiled rows' switch
+        velocities = self.obstacle_velocities(scenario)  # the time term's (zero: frozen)
+        if aware and np.any(velocities):
+            raise ControllerError(
+                f"{self.name}: the time term is built on the position obstacle functions; "
+                "the velocity-aware ones of a moving obstacle would need its relative velocity"
+            )
+        self._velocities = velocities if np.any(velocities) else None
         self.density = Density(
             [velocity_aware(ob, system, self.gamma_c) for ob in obstacles] if aware else obstacles,
             self.target,
@@ -211,7 +218,7 @@ class QPCDF(QPController):
                 obs=np.hstack([centres, r2[:, None], rs2[:, None]]), target=self.target,
                 P=self.density.P, K=np.ascontiguousarray(self.lqr.K),
                 u_eq=np.ascontiguousarray(self.lqr.u_eq), C=self._C, lo=self.u_min,
-                hi=self.u_max,
+                hi=self.u_max, vel=np.ascontiguousarray(velocities[:, : centres.shape[1]]),
             )  # fmt: skip
             self._work = work_arrays(system.n_x, system.n_u)
         # the whole step compiled: the rows compiled and the nominal None or the LQR
@@ -255,7 +262,8 @@ class QPCDF(QPController):
             cdf_rows(x, self._law, A, b, active, np.empty(2 * n))
             return A, b, active
         for j, z in enumerate(np.vstack([x, x + self.eps * np.eye(n)])):
-            d, a, active[j] = compute_cdf_row_terms(self.system, self.density, z)
+            d, a, active[j] = compute_cdf_row_terms(self.system, self.density, z,
+                                                    self._velocities)  # fmt: skip
             A[j], b[j] = a, self.beta - d
         return A, b, active
 
@@ -408,3 +416,19 @@ class QPCDFPosition(QPCDF):
             if name in options:
                 raise ParameterError(f"{self.name} has the position-only obstacle function")
         super().__init__(solver, obstacle_function="position", **options)
+
+
+class QPCDFTimeTerm(QPCDF):
+    """QP-CDF whose density moves with the obstacles: each row is that of
+    d rho/dt + div(rho (f + g u)) >= beta rho, with d/dt log rho = -sum_k grad log Psi_k . w_k
+    from the obstacles' velocities w_k at the step (decision H23; the time-varying density
+    of Narayanan et al., arXiv 2411.12206). On a static scene it is QP-CDF; in a moving one
+    it differs from QP-CDF's frozen reading by that term alone (it runs with QP-CDF's tuned
+    parameters). Built on the position obstacle functions."""
+
+    name = "qp_cdf_tv"
+    time_term = True
+    spec = ControllerSpec(
+        tuning=QPCDF.spec.tuning, colour="#0072B2", dash=(0, (5, 1, 1, 1)), family="density",
+        in_grid=False, batched="own solver", time_term_of="qp_cdf",
+    )  # fmt: skip

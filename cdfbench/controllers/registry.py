@@ -31,6 +31,10 @@ BUILTINS = {
     "nav_fn": "baselines.navigation_function:NavigationFunction",
     "nominal": "baselines.nominal:Nominal",
     "planner": "baselines.visibility_planner:VisibilityPlanner",
+    # with the time term of moving obstacles (issue 33)
+    "qp_cdf_tv": "cdfbench.controllers.qp_cdf:QPCDFTimeTerm",
+    "clf_cbf_qp_tv": "baselines.clf_cbf_qp:CLFCBFQPTimeTerm",
+    "grad_rho_tv": "baselines.density_gradient:DensityGradientTimeTerm",
 }
 
 
@@ -359,7 +363,9 @@ def make_controller(name: str, scenario, solver: str | None = None, **params) ->
     reason = why_not_applicable(name, scenario, solver)
     if reason:
         raise NotApplicable(reason)
-    merged = {**dict(scenario.controllers.get(name, {})), **params}
+    # a controller with the time term takes its frozen parent's overrides, then its own
+    inherited = dict(scenario.controllers.get(cls.spec.time_term_of or name, {}))
+    merged = {**inherited, **dict(scenario.controllers.get(name, {})), **params}
     if cls.uses_qp:
         if solver is None:
             raise CdfbenchError(f"controller '{name}' solves a QP: give a solver")

@@ -45,6 +45,9 @@ class ControllerSpec:
             None (one start at a time). The law itself is in ``sim/batch.py`` (issue 27).
         batched_max_inputs: the batched law's largest planar input count (None: any).
         basin_points: grid points per axis of the default report's basin maps.
+        time_term_of: the controller this one is with the obstacles' time derivative in its
+            rows (issue 33): it runs with that one's tuned parameters, so in a moving scene
+            the two differ by the term alone, and the dynamic tables pair them.
     """
 
     tuning: Mapping[str, tuple[float, float]] | None = None
@@ -58,6 +61,7 @@ class ControllerSpec:
     batched: str | None = None
     batched_max_inputs: int | None = None
     basin_points: int = 30
+    time_term_of: str | None = None
 
     def __post_init__(self):
         if self.tuning is not None:  # read-only: one spec is shared by every run

@@ -100,6 +100,16 @@ class Density:
             grad = grad + grad_psi
         return log_rho, grad
 
+    def dt_log_rho(self, x, velocities) -> np.ndarray:
+        """d/dt log rho at x when obstacle k translates at ``velocities[k]`` (state
+        coordinates): Psi_k(x - o_k(t)) gives -grad log Psi_k . w_k (the time term, H23)."""
+        x = np.asarray(x, dtype=float)
+        total = np.zeros(x.shape[:-1])
+        for ob, w in zip(self.obstacles, velocities, strict=True):
+            if np.any(w):
+                total = total - compute_bump(ob, x)[1] @ np.asarray(w, dtype=float)
+        return total
+
     def log_rho(self, x) -> np.ndarray:
         return self.evaluate(x)[0]
 
@@ -116,13 +126,18 @@ class Density:
         return np.where(rho[..., None] > 0, rho[..., None] * grad, 0.0)
 
 
-def compute_cdf_row_terms(system, density: Density, z) -> tuple[float, np.ndarray, bool]:
+def compute_cdf_row_terms(
+    system, density: Density, z, velocities=None
+) -> tuple[float, np.ndarray, bool]:
     r"""The rho-normalised terms of one CDF density row at the point z.
 
     div(f rho) + div(g rho) u >= beta rho, divided by rho > 0, reads d + a^T u >= beta with
 
     .. math::  d = \nabla\cdot f + f^\top \nabla \log\rho, \qquad
-               a_i = \nabla\cdot g_i + g_i^\top \nabla \log\rho.
+               a_i = \nabla\cdot g_i + g_i^\top \nabla \log\rho;
+
+    with the obstacles moving at ``velocities`` (state coordinates) the row is that of
+    d rho/dt + div(rho F) >= beta rho, and d gains d/dt log rho (:meth:`Density.dt_log_rho`).
 
     Returns:
         (d, a, active): ``active`` is False where rho(z) = 0 (inside an obstacle), where
@@ -134,5 +149,7 @@ def compute_cdf_row_terms(system, density: Density, z) -> tuple[float, np.ndarra
     f = system.f(z)
     g = system.g(z)
     d = system.div_f(z) + f @ grad_log
+    if velocities is not None:
+        d = d + density.dt_log_rho(z, velocities)
     a = system.div_g(z) + g.T @ grad_log
     return float(d), a, True

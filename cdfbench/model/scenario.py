@@ -154,13 +154,28 @@ class Scenario:
         """Whether an obstacle moves (:class:`~cdfbench.model.moving.Moving`)."""
         return any(isinstance(ob, Moving) for ob in self.obstacles)
 
+    # on a snapshot (``at``): each obstacle's velocity there, (n_obstacles, n_x); None
+    # on a scenario as written (a plain class attribute, not a field)
+    obstacle_velocities = None
+
     def at(self, t: float) -> Scenario:
         """The scenario with every obstacle where it is at ``t``, static: what a controller
-        that knows no motion is given at each step (the "frozen" reading). Not checked
-        again: an obstacle may cover a start by then."""
+        that knows no motion is given at each step (the "frozen" reading). The snapshot
+        also carries :attr:`obstacle_velocities` at ``t``, which a controller with the time
+        term reads (decision H23). Not checked again: an obstacle may cover a start by then."""
         snapshot = copy.copy(self)
         object.__setattr__(snapshot, "obstacles", tuple(at_time(ob, t) for ob in self.obstacles))
+        object.__setattr__(snapshot, "obstacle_velocities", self.velocities_at(t))
         return snapshot
+
+    def velocities_at(self, t: float) -> np.ndarray:
+        """(n_obstacles, n_x): each obstacle's velocity at ``t`` in the state's coordinates
+        (its own coordinates; zero elsewhere, and for a static obstacle)."""
+        found = np.zeros((len(self.obstacles), self.system.n_x))
+        for k, ob in enumerate(self.obstacles):
+            if isinstance(ob, Moving):
+                found[k, list(ob.dims)] = ob.motion.velocity(t)
+        return found
 
     def _check_motion(self, where: str) -> None:
         """What the moving obstacles support so far (decision H22): the snapshots a car's

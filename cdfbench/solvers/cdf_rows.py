@@ -34,6 +34,10 @@ def cdf_rows(x, law, A, b, active, scratch):
     c = h + h'/gamma_c of :class:`cdfbench.model.velocity_aware.VelocityAwareSphere`;
     0: the position-only c = h.
 
+    law.vel: the obstacles' velocities w_k. The row of the moving density is
+    d/dt log rho + d + a^T u >= beta, with d/dt log rho = -sum_k grad log Psi_k . w_k (a
+    translating bump); zero velocities give the static row (decision H23).
+
     An inactive row (rho(z_j) = 0, or V = 0) is written as 0 >= 0: the solver multiplies
     a_j by mu = 0 there, and a stale or uninitialised a_j (NaN) would poison u^j.
     scratch: at least 2 n floats (no allocation here: the batched loops call this per step).
@@ -63,6 +67,7 @@ def cdf_rows(x, law, A, b, active, scratch):
             grad[i] *= -2.0 * alpha / V
         inside = False
         aware = gamma_c > 0.0  # the velocities z[nd:] enter c (the double integrator's)
+        dt_log = 0.0  # d/dt log rho: the time term of moving obstacles
         for k in range(obs.shape[0]):
             s = 0.0
             approach = 0.0
@@ -91,6 +96,7 @@ def cdf_rows(x, law, A, b, active, scratch):
                             grad[nd + i] += dlog_dm * 2.0 * dz / gamma_c / width
                         else:
                             grad[i] += dlog_dm * 2.0 * dz / width
+                            dt_log -= dlog_dm * 2.0 * dz / width * law.vel[k, i]
         if inside:
             _inactive(j, A, b, active)
             continue
@@ -98,16 +104,16 @@ def cdf_rows(x, law, A, b, active, scratch):
         if code == SINGLE_INTEGRATOR:
             for i in range(n):
                 A[j, i] = grad[i]
-            b[j] = beta
+            b[j] = beta - dt_log
         elif code == DOUBLE_INTEGRATOR:  # f = (v, 0), g = (0; I), div f = 0
             m = n // 2
             drift = 0.0
             for i in range(m):
                 A[j, i] = grad[m + i]
                 drift += grad[i] * z[m + i]
-            b[j] = beta - drift
+            b[j] = beta - drift - dt_log
         else:  # DUFFING: f = (x2, x1 - x1^3 - d x2), g = e2, div f = -d
             f0 = z[1]
             f1 = z[0] - z[0] * z[0] * z[0] - damping * z[1]
             A[j, 0] = grad[1]
-            b[j] = beta - (-damping + f0 * grad[0] + f1 * grad[1])
+            b[j] = beta - (-damping + f0 * grad[0] + f1 * grad[1]) - dt_log

@@ -50,10 +50,11 @@ def lqr_control(x, target, K, u_eq, lo, hi, out):
 # relaxed QP's 1 / weight, the hand-over radius eta, the nominal (0 none, 1 the LQR pulls
 # u^0, 2 it pulls every block: QPCDF._nominal_code), the system's code (packed_scene), the
 # velocity-aware obstacle functions' gain (0: position-only), the obstacle rows [centre,
-# r^2, r_s^2], the target, V's P, the LQR (K, u_eq), the coupling C and the input box
+# r^2, r_s^2], the target, V's P, the LQR (K, u_eq), the coupling C, the input box, and the
+# obstacles' velocities (n_obs, width of a centre) the time term reads (zero: frozen)
 QPCDFLaw = namedtuple(
     "QPCDFLaw",
-    "eps alpha beta s_min damping inv_w eta nominal code gamma_c obs target P K u_eq C lo hi",
+    "eps alpha beta s_min damping inv_w eta nominal code gamma_c obs target P K u_eq C lo hi vel",
 )
 LOCAL, NONFINITE = 2, 3  # status codes: the local LQR, no QP; x not finite, nothing done
 

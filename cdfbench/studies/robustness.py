@@ -134,13 +134,22 @@ def robustness_scenes(suite: str, seed: int, fields: int | None, starts: int | N
 
 
 def load_tuned(path: Path | None, system: str) -> dict:
-    """{controller: parameters} of ``system`` in a tuned.toml ({} without one)."""
+    """{controller: parameters} of ``system`` in a tuned.toml ({} without one); a controller
+    with the time term that the file does not name gets its frozen parent's (the pair then
+    differs by the term alone, decision H23)."""
     if path is None or not path.exists():
         return {}
     try:
-        return tomllib.loads(path.read_text()).get(system, {})
+        chosen = tomllib.loads(path.read_text()).get(system, {})
     except tomllib.TOMLDecodeError as exc:
         raise CdfbenchError(f"{path}: not a tuned-parameters file: {exc}") from None
+    from cdfbench.controllers.registry import CONTROLLERS
+
+    for name, cls in CONTROLLERS.items():
+        parent = cls.spec.time_term_of
+        if parent in chosen and name not in chosen:
+            chosen[name] = dict(chosen[parent])
+    return chosen
 
 
 def tuned_parameters(results: Path, tuned, system: str) -> tuple[dict, str]:
