@@ -106,7 +106,8 @@ def clf_cbf_rows(x, law, H, q, G, h):
 def hocbf_rows(x, law, H, q, G, h):
     """Fill the HOCBF QP (H diagonal, q, G, h) at x for the double integrator, as
     :meth:`HOCBF.build_qp` poses it, with the box and delta >= 0 as rows (cbf_exact's
-    layout); obs rows [centre (m), r^2]. Returns (smallest h_k, uncontrolled rows)."""
+    layout); obs rows [centre (m), r^2]; the velocity in h' and h'' is the robot's relative
+    to obstacle k's (law.vel[k], zero: frozen). Returns (smallest h_k, uncontrolled rows)."""
     target, P, K, u_eq, obs, lo, hi = law.target, law.P, law.K, law.u_eq, law.obs, law.lo, law.hi
     c_rate, p_weight, g1, g2 = law.c_rate, law.p_weight, law.gamma, law.gamma2
     n, m = x.size, lo.size
@@ -129,15 +130,14 @@ def hocbf_rows(x, law, H, q, G, h):
     G[0, m] = -1.0
     h[0] = -lf_V - c_rate * V
     barrier_min, uncontrolled = np.inf, 0
-    speed2 = 0.0
-    for i in range(m):
-        speed2 += x[m + i] ** 2
     for o in range(obs.shape[0]):
-        hk, h_dot, norm2 = -obs[o, m], 0.0, 0.0
+        hk, h_dot, norm2, speed2 = -obs[o, m], 0.0, 0.0, 0.0
         for i in range(m):
             d = x[i] - obs[o, i]
+            relative = x[m + i] - law.vel[o, i]
+            speed2 += relative * relative
             hk += d * d
-            h_dot += 2.0 * d * x[m + i]
+            h_dot += 2.0 * d * relative
             G[1 + o, i] = -2.0 * d
             norm2 += 4.0 * d * d
         uncontrolled += np.sqrt(norm2) < UNCONTROLLED

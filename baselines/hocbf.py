@@ -93,10 +93,12 @@ class HOCBF(CLFCBFQP):
         grad_V = 2.0 * self.P @ e
         rows = [np.concatenate([grad_V @ g, [-1.0]])]
         rhs = [-(grad_V @ f) - self.c * (e @ self.P @ e)]
-        p, v = x[:m], x[m:]
+        p = x[:m]
         self._uncontrolled, self._barrier_min = 0, math.inf
-        for ob in self.scenario.grown_obstacles:
+        velocities = self.obstacle_velocities(self.scenario, m)  # zero unless the time term
+        for ob, w in zip(self.scenario.grown_obstacles, velocities, strict=True):
             d = p - ob.center
+            v = x[m:] - w  # relative to the obstacle
             h = float(d @ d - ob.radius**2)
             h_dot = 2.0 * float(d @ v)
             if np.linalg.norm(2.0 * d) < UNCONTROLLED:
@@ -111,3 +113,19 @@ class HOCBF(CLFCBFQP):
         ub = np.concatenate([self.u_max, [np.inf]])
         problem = qpsolvers.Problem(P, q, np.array(rows), np.array(rhs), lb=lb, ub=ub)
         return problem, np.arange(1, len(rows))
+
+
+class HOCBFTimeTerm(HOCBF):
+    """HOCBF with a moving circle: h' and h'' use the robot's velocity relative to the
+    obstacle's w_k, h' = 2 (p - o_k).(v - w_k), h'' = 2 ||v - w_k||^2 + 2 (p - o_k).u, which
+    holds while w_k is constant (its rate over a step is left out: exact for constant
+    velocity, decision H23). On a static scene it is HOCBF; it runs with HOCBF's tuned
+    parameters."""
+
+    name = "hocbf_tv"
+    time_term = True
+    spec = ControllerSpec(
+        tuning=HOCBF.spec.tuning, colour="#882255", dash=(0, (5, 1, 1, 1)),
+        family="barrier variant", in_grid=False, batched="any solver", batched_max_inputs=2,
+        time_term_of="hocbf",
+    )  # fmt: skip

@@ -60,11 +60,8 @@ def test_the_tables_read_from_the_specs_hold_the_values_the_studies_ran_with():
     assert spaces["nominal"] == {} and spaces["nav_fn"] == {"kappa": (1.0, 30.0),
                                                             "gain": (10.0, 1e9)}  # fmt: skip
     assert set(spaces) == set(BUILTINS)
-    time_terms = {
-        "qp_cdf_tv",
-        "clf_cbf_qp_tv",
-        "grad_rho_tv",
-    }  # moving scenes only: their parents' rows
+    # moving scenes only: on static ones they are their parents
+    time_terms = {"qp_cdf_tv", "clf_cbf_qp_tv", "hocbf_tv", "grad_rho_tv"}
     assert {n for n in BUILTINS if spec_of(n).time_term_of} == time_terms
     assert set(default_controllers()) == set(BUILTINS) - time_terms
     assert default_only_on() == {}
@@ -73,7 +70,7 @@ def test_the_tables_read_from_the_specs_hold_the_values_the_studies_ran_with():
     field = _scene(SingleIntegrator(2))
     batched = {n for n in BUILTINS if runs_batched(n, "piqp", field)}
     assert batched == {"clf_cbf_qp", "clf_cbf_qp_rotated", "hocbf", "grad_rho", "apf", "nav_fn",
-                       "nominal", "planner", "clf_cbf_qp_tv",
+                       "nominal", "planner", "clf_cbf_qp_tv", "hocbf_tv",
                        "grad_rho_tv"}  # fmt: skip
     assert runs_batched("qp_cdf", "cdf_exact", field) and not runs_batched("qp_cdf", "piqp", field)
     assert runs_batched("mpc_cbf", "mpc_exact", field) and not runs_batched(

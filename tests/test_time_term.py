@@ -210,3 +210,37 @@ def test_qp_cdf_time_term_refuses_the_velocity_aware_obstacle_functions_in_a_mov
         controller.reset(scene.at(0.5))
     trajectory = rollout(scene, controller, scene.initial_states[0])
     assert trajectory.status == "error" and "position obstacle functions" in trajectory.message
+
+
+@pytest.mark.parametrize("solver", ["cbf_exact", "piqp"])
+def test_the_hocbf_row_with_the_time_term_is_psi1_rate_plus_gamma2_psi1(solver):
+    """On the double integrator, with a circle moving at constant w: for a control u, the
+    row's rhs + 2 (p - o).u = psi_1' + gamma2 psi_1 with psi_1 = h' + gamma1 h and h' the
+    total rate in time (central differences along the motion and the flow)."""
+    w = np.array([-0.7, 0.4])
+    ob = Moving(Sphere([3.0, 0.5], 1.0, 2.0), {"kind": "constant_velocity", "velocity": list(w)})
+    scene = Scenario(name="di", system=DoubleIntegrator(2), target=[10.0, 0.0, 0.0, 0.0],
+                     initial_states=[np.zeros(4)], obstacles=[ob])  # fmt: skip
+    t, x, u, dt = 0.8, np.array([0.9, -0.2, 1.1, 0.3]), np.array([0.4, -0.9]), 1e-5
+    controller = make_controller("hocbf_tv", scene, solver)
+    controller.reset(scene.at(t))
+    problem, _ = controller.build_qp(t, x)
+    g1, g2 = controller.gamma1, controller.gamma2
+
+    def h(s, state):
+        d = state[:2] - scene.at(s).obstacles[0].center
+        return d @ d - 1.0
+
+    def psi1(s, state):
+        rate = (h(s + dt, state + dt * np.r_[state[2:], 0, 0]) -
+                h(s - dt, state - dt * np.r_[state[2:], 0, 0])) / (2 * dt)  # fmt: skip
+        return rate + g1 * h(s, state)
+
+    flow = np.r_[x[2:], u]
+    rate = (psi1(t + dt, x + dt * flow) - psi1(t - dt, x - dt * flow)) / (2 * dt)
+    lhs = problem.h[1] - problem.G[1, :2] @ u  # rhs - (-2 d).u
+    np.testing.assert_allclose(lhs, rate + g2 * psi1(t, x), rtol=1e-4)
+    if solver == "cbf_exact":
+        H, q, G, rhs, _ = controller._small
+        cbf_qp_law.hocbf_rows(x, controller._law, H, q, G, rhs)
+        np.testing.assert_allclose(rhs[1], problem.h[1], rtol=1e-12)

@@ -34,6 +34,7 @@ BUILTINS = {
     # with the time term of moving obstacles (issue 33)
     "qp_cdf_tv": "cdfbench.controllers.qp_cdf:QPCDFTimeTerm",
     "clf_cbf_qp_tv": "baselines.clf_cbf_qp:CLFCBFQPTimeTerm",
+    "hocbf_tv": "baselines.hocbf:HOCBFTimeTerm",
     "grad_rho_tv": "baselines.density_gradient:DensityGradientTimeTerm",
 }
 
