@@ -27,6 +27,7 @@ from cdfbench.controllers.base import (
     check_number,
     handover_radius,
     is_plain_state,
+    move_packed,
 )
 from cdfbench.controllers.qp_base import NOMINAL_GAIN_RANGE, QPController
 from cdfbench.controllers.spec import ControllerSpec
@@ -125,6 +126,17 @@ class CLFCBFQP(QPController):
         self.P = self.P_V
         if self.solver == EXACT:
             self._reset_exact(scenario)
+
+    def follow(self, snapshot) -> None:
+        """The obstacles moved (:meth:`Controller.follow`): ``build_qp`` reads them from the
+        scenario, the compiled step from its law's rows, moved in place; else a reset."""
+        law = self._law if self.solver == EXACT else None
+        if law is not None:
+            velocities = self.obstacle_velocities(snapshot, law.vel.shape[1])
+            if not move_packed(law.obs, snapshot, law.vel, velocities):
+                self.reset(snapshot)
+                return
+        self.scenario = snapshot
 
     def law_parameters(self) -> dict:
         """The parameters of :data:`baselines.cbf_qp_law.CBFQPLaw` (a variant changes its

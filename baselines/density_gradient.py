@@ -6,7 +6,14 @@ import time
 
 import numpy as np
 
-from cdfbench.controllers.base import Controller, QPStatus, StepInfo, check_number, handover_radius
+from cdfbench.controllers.base import (
+    Controller,
+    QPStatus,
+    StepInfo,
+    check_number,
+    handover_radius,
+    move_packed,
+)
 from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError
 from cdfbench.model.density import Density, bump
@@ -77,6 +84,17 @@ class DensityGradient(Controller):
         if spheres is not None:
             self._compiled = (self._record(spheres),)
 
+    def follow(self, snapshot) -> None:
+        """The obstacles moved (:meth:`Controller.follow`): the compiled law's circles and
+        velocities in place, the density for the general step; else a reset."""
+        velocities = self.obstacle_velocities(snapshot)
+        law = self._compiled[0] if self._compiled is not None else None
+        if law is None or not move_packed(law.obs, snapshot, law.vel, velocities):
+            self.reset(snapshot)
+            return
+        self._velocities = velocities
+        self.density = Density(snapshot.grown_obstacles, self.target, self.lqr.P, self.alpha)
+
     def _record(self, spheres):
         centres, r2, rs2 = spheres
         obs = np.hstack([centres, r2[:, None], rs2[:, None]])
@@ -118,14 +136,17 @@ class DensityGradient(Controller):
             u, mode = self.lqr(x), "local"
         else:
             u, mode = self.k * self.density.grad_rho(x), "closed_form"
+        u = self._rescaled(u)
+        if mode == "closed_form" and np.any(self._velocities):
             for ob, w in zip(self.density.obstacles, self._velocities, strict=True):
-                if np.any(w):  # the time term's feed-forward (add_feed_forward's)
-                    u = u + (1.0 - bump(ob, x)) * w
-        largest = np.max(np.abs(u))
-        if largest > self.u_bound:
-            u = u * (self.u_bound / largest)
+                u = u + (1.0 - bump(ob, x)) * w  # the time term's (add_feed_forward's)
+            u = self._rescaled(u)
         elapsed = (time.perf_counter_ns() - start) * 1e-9
         return u, StepInfo(QPStatus.NO_QP, None, build_time=elapsed, mode=mode)
+
+    def _rescaled(self, u):
+        largest = np.max(np.abs(u))
+        return u * (self.u_bound / largest) if largest > self.u_bound else u
 
     def control_many(self, X) -> np.ndarray:
         """The controls of :meth:`control` at every row of X at once (the diagnosis maps
@@ -147,9 +168,10 @@ class DensityGradient(Controller):
 
 
 class DensityGradientTimeTerm(DensityGradient):
-    """grad rho with the obstacles' motion fed forward: u = k grad rho(x, t) +
-    sum_k (1 - Psi_k(x, t)) w_k, then the same rescaling (decision H23). Relative to an
-    obstacle, near its boundary, the motion is then grad rho's static flow. Our construction:
+    """grad rho with the obstacles' motion fed forward: u = S(S(k grad rho(x, t)) +
+    sum_k (1 - Psi_k(x, t)) w_k), S grad rho's rescaling to the bound (decision H23).
+    Relative to an obstacle, near its boundary, the motion is then grad rho's static flow
+    while the sum is within the bound. Our construction:
     the authors' time-varying controller (Narayanan et al., arXiv 2411.12206, and their
     code) is u = k grad rho(x, t), which is grad rho's frozen reading. It runs with grad
     rho's tuned parameters."""

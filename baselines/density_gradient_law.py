@@ -42,15 +42,18 @@ def grad_rho_law(k, alpha, radius, bound, obs, target, P, K, u_eq, vel=None) -> 
 @njit(cache=True, error_model="numpy")
 def add_feed_forward(x, obs, vel, out):
     """out += sum_k (1 - Psi_k(x)) w_k: near obstacle k's boundary (Psi_k -> 0) the robot
-    moves with it, so that relative to it the motion is the static gradient flow
-    (decision H23); outside its sensing ring (Psi_k = 1) nothing is added."""
+    moves with it, so that relative to it the motion is the static (rescaled) gradient
+    flow (decision H23); outside its sensing ring (Psi_k = 1) nothing is added. Returns
+    whether anything was."""
     n = x.size
+    added = False
     for k in range(obs.shape[0]):
         moving = False
         for i in range(n):
             moving = moving or vel[k, i] != 0.0
         if not moving:
             continue
+        added = True
         s = 0.0
         for i in range(n):
             s += (x[i] - obs[k, i]) ** 2
@@ -63,6 +66,7 @@ def add_feed_forward(x, obs, vel, out):
             share = 1.0 / (1.0 + math.exp(-phi)) if phi > -700.0 else 0.0
         for i in range(n):
             out[i] += share * vel[k, i]
+    return added
 
 
 @njit(cache=True, error_model="numpy")
@@ -133,14 +137,21 @@ def grad_rho_step(x, law, out):
         grad_rho_sphere(x, obs[:, :n], obs[:, n], obs[:, n + 1], target, law.P, law.alpha, out)
         for i in range(out.size):
             out[i] *= law.k
-        add_feed_forward(x, obs, law.vel, out)
+    rescale(out, law.bound)
+    if mode == CLOSED_FORM and add_feed_forward(x, obs, law.vel, out):
+        rescale(out, law.bound)  # the feed-forward on the rescaled flow, within the bound
+    return mode
+
+
+@njit(cache=True, inline="always")
+def rescale(out, bound):
+    """out scaled so that max_i |out_i| <= bound, its direction kept."""
     largest = 0.0
     for i in range(out.size):
         largest = max(largest, abs(out[i]))
-    if largest > law.bound:
+    if largest > bound:
         for i in range(out.size):
-            out[i] *= law.bound / largest
-    return mode
+            out[i] *= bound / largest
 
 
 @njit(cache=True)

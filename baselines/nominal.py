@@ -35,6 +35,9 @@ class Nominal(ClosedFormStep, Controller):
         self.obs = np.zeros((0, self.system.n_x + 2))
         self.pack(NOMINAL)
 
+    def follow(self, snapshot) -> None:
+        """The obstacles moved: nothing to do, it ignores them."""
+
     def control_many(self, X) -> np.ndarray:
         X = np.atleast_2d(np.asarray(X, dtype=float))
         E = X - self.target

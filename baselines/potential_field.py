@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from cdfbench.controllers.base import check_number
+from cdfbench.controllers.base import check_number, move_packed
 from cdfbench.controllers.spec import ControllerSpec
 
 from .closed_form import ClosedFormController
@@ -64,6 +64,11 @@ class PotentialField(ClosedFormController):
             "conic_radius": "none" if self.conic_radius is None else self.conic_radius,
             "goal_radius": self.goal_radius,
         }
+
+    def follow(self, snapshot) -> None:
+        """The obstacles moved: the law reads only their packed rows, moved in place."""
+        if not move_packed(self.law.obs, snapshot):
+            self.reset(snapshot)
 
     def law_parameters(self, scenario) -> dict:
         return {"k_att": self.k_att, "conic": self.conic_radius or 0.0, "k_rep": self.k_rep,

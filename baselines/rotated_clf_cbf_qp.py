@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from cdfbench.controllers.base import check_number
+from cdfbench.controllers.base import check_number, move_packed
 from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import ControllerError, ParameterError
 from cdfbench.model.systems import SingleIntegrator
@@ -79,6 +79,12 @@ class RotatedCLFCBFQP(CLFCBFQP):
         centres, r2, rs2 = spheres
         self.rings = np.ascontiguousarray(np.hstack([centres, r2[:, None], rs2[:, None]]))
         super().reset(scenario)
+
+    def follow(self, snapshot) -> None:
+        if move_packed(self.rings, snapshot):  # the rings the numpy rows rotate by
+            super().follow(snapshot)
+        else:
+            self.reset(snapshot)
 
     def law_parameters(self) -> dict:
         return {**super().law_parameters(), "theta": self.theta_max}

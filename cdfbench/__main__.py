@@ -15,7 +15,7 @@ from cdfbench.cli.parser import make_parser  # noqa: E402
 from cdfbench.exceptions import CdfbenchError  # noqa: E402
 
 # the commands that write into their --out (or the working directory): one at a time there
-WRITERS = ("run", "study", "robustness", "scene-classes", "scaling", "report", "paper",
+WRITERS = ("run", "study", "robustness", "scene-classes", "dynamic", "scaling", "report", "paper",
            "basins", "diagnose", "frames", "sweep", "perf", "reproduce")  # fmt: skip
 
 

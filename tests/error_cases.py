@@ -539,6 +539,31 @@ CLI_CASES = [
         ("scene-classes", "--fields", "0"),
         "must be a whole number >= 1",
     ),  # fmt: skip
+    Case(
+        "`scene-classes --classes crossing` (a moving class)",
+        ("scene-classes", "--classes", "crossing", "--out", "o"),
+        "python -m cdfbench dynamic runs it",
+    ),  # fmt: skip
+    Case(
+        "`dynamic --classes crossin`",
+        ("dynamic", "--classes", "crossin", "--out", "o"),
+        "no moving scene class 'crossin' (did you mean 'crossing'?)",
+    ),  # fmt: skip
+    Case(
+        "`dynamic --speeds 0,nan`",
+        ("dynamic", "--speeds", "0,nan"),
+        "each speed must be a number in 0..4",
+    ),  # fmt: skip
+    Case(
+        "`dynamic --speeds 1,1`",
+        ("dynamic", "--speeds", "1,1"),
+        "expected distinct comma-separated speeds",
+    ),  # fmt: skip
+    Case(
+        "`dynamic --controllers bogus`",
+        ("dynamic", "--controllers", "bogus", "--out", "o"),
+        "controller 'bogus' not in",
+    ),  # fmt: skip
     Case("`scaling --dims 2,11`", ("scaling", "--dims", "2,11"), "expected dimensions in 2..10"),
     Case(
         "`scaling --controllers bogus`",

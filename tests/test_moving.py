@@ -10,7 +10,7 @@ from cdfbench.bench.scenario_files import parse_scenario
 from cdfbench.controllers import make_controller
 from cdfbench.exceptions import ScenarioError
 from cdfbench.model.motion import ConstantVelocity, Sinusoid, Waypoints, motion_from_spec
-from cdfbench.model.moving import Moving, in_frames, shifted
+from cdfbench.model.moving import Moving, in_frames, segment_clearance_at, shifted
 from cdfbench.model.obstacles import Ellipse, Sphere, path_clearance
 from cdfbench.model.scenario import Scenario
 from cdfbench.model.systems import SingleIntegrator
@@ -129,23 +129,50 @@ def test_the_clearance_metric_is_relative_to_each_obstacle():
 
 
 def test_each_controller_step_sees_the_obstacles_where_they_are_then():
-    """The frozen reading: a controller that knows no motion is reset on the scene at its
-    step's time, so the centre it avoids is the obstacle's centre then."""
+    """The frozen reading: a controller that knows no motion is reset on the scene at t = 0
+    and follows it at each step's time, so the centre it avoids is the obstacle's then."""
     scene = _crossing(velocity=(0.0, 0.5))
-    controller = make_controller("nominal", scene)
+    controller = make_controller("clf_cbf_qp", scene, "cbf_exact")
     seen = []
-    reset = controller.reset
+    follow = controller.follow
 
     def recording(scenario):
-        seen.append(scenario.obstacles[0].center.copy())
-        reset(scenario)
+        follow(scenario)
+        seen.append(controller._law.obs[0, :2].copy())  # the compiled rows' centre
 
-    controller.reset = recording
+    controller.follow = recording
     traj = rollout(scene, controller, scene.initial_states[0])
     steps = len(traj.t) - 1
-    assert len(seen) == steps + 1  # the first reset and one per control step
+    assert len(seen) == steps  # one per control step
     for k in (0, steps // 2, steps - 1):
-        np.testing.assert_allclose(seen[k + 1], [5.0, -3.0 + 0.5 * k * scene.dt])
+        np.testing.assert_allclose(seen[k], [5.0, -3.0 + 0.5 * k * scene.dt])
+
+
+FOLLOWERS = [("qp_cdf", "cdf_exact"), ("qp_cdf", "piqp"), ("qp_cdf_tv", "cdf_exact"),
+             ("clf_cbf_qp", "cbf_exact"), ("clf_cbf_qp", "piqp"), ("clf_cbf_qp_tv", "cbf_exact"),
+             ("clf_cbf_qp_rotated", "cbf_exact"), ("clf_cbf_qp_rotated", "piqp"),
+             ("grad_rho", None), ("grad_rho_tv", None), ("apf", None),
+             ("nominal", None)]  # fmt: skip
+
+
+@pytest.mark.parametrize("name,solver", FOLLOWERS)
+def test_following_the_obstacles_in_place_gives_the_controls_of_a_reset(name, solver):
+    """``follow`` moves a law's packed circles in place instead of resetting: the controls
+    it gives must be a fresh reset's, at the snapshot's time, over several steps."""
+    scene = _crossing(velocity=(0.3, 0.6))
+    moved = make_controller(name, scene, solver)
+    moved.reset(scene.at(0.0))
+    rng = np.random.default_rng(7)
+    for t in (0.4, 1.3, 2.2, 3.1):
+        snapshot = scene.at(t)
+        moved.follow(snapshot)
+        fresh = make_controller(name, scene, solver)
+        fresh.reset(snapshot)
+        for x in rng.uniform([1.0, -2.0], [6.0, 2.0], (5, 2)):
+            if any(ob.c(x) <= 0 for ob in snapshot.grown_obstacles):
+                continue
+            np.testing.assert_allclose(moved.control(t, x)[0], fresh.control(t, x)[0],
+                                       rtol=1e-9, atol=1e-9)  # fmt: skip
 
 
 def test_moving_scenes_run_one_start_at_a_time():
@@ -195,19 +222,15 @@ def test_a_dynamic_class_keeps_its_geometry_and_starts_at_every_speed(suite):
         suite_scenarios(suite, 0, speed=float("nan"))
 
 
-def test_the_scene_study_runs_a_dynamic_class_against_speed(tmp_path):
-    from cdfbench.studies.scene_study import write_scene_study
+def test_the_static_scene_study_refuses_a_moving_class_and_points_at_its_own(tmp_path):
+    """The moving classes have their own study (results/dynamic/): through the static one
+    they would replace its classes.csv."""
+    from cdfbench.exceptions import CdfbenchError
+    from cdfbench.studies.scene_study import run_scene_study
 
-    written = write_scene_study(tmp_path, tmp_path / "reports", classes=["crossing"],
-                                controllers=["qp_cdf", "nominal"], fields=1, starts=1,
-                                tuned=False, progress=False, log=lambda m: None)  # fmt: skip
-    import pandas as pd
-
-    sweep = pd.read_csv(tmp_path / "results" / "scene_classes" / "crossing__speed.csv")
-    assert sorted(set(sweep["speed"])) == [0.0, 0.25, 0.5, 1.0, 2.0]
-    assert set(sweep["controller"]) == {"qp_cdf", "nominal"}
-    assert set(sweep["status"]) <= {"reached", "collision", "stalled", "timeout"}
-    assert "crossing" in written.report.read_text()
+    with pytest.raises(CdfbenchError, match="cdfbench dynamic runs it"):
+        run_scene_study(tmp_path, classes=["crossing"], tuned=False, log=lambda m: None)
+    assert not (tmp_path / "results").exists()
 
 
 def test_what_moving_obstacles_do_not_support_yet_is_refused():
@@ -221,3 +244,21 @@ def test_what_moving_obstacles_do_not_support_yet_is_refused():
     with pytest.raises(ScenarioError, match="rad of its sinusoid in a step"):
         Scenario(name="fast", system=SingleIntegrator(2), target=np.array([10.0, 0.0]),
                  initial_states=(np.zeros(2),), obstacles=(fast,), dt=0.01)  # fmt: skip
+
+
+def test_the_compiled_moving_circle_test_is_each_circles_exact_relative_test():
+    """The rollout's compiled clearance among circles (static and moving) equals the smallest
+    of the shape-by-shape relative segment tests, step after step and after a jump."""
+    from cdfbench.sim.rollout import moving_clearance
+
+    obstacles = [Moving(Sphere([3.0, 1.0], 0.7, 1.4), ConstantVelocity([0.4, -0.9])),
+                 Sphere([6.0, -1.0], 0.5, 1.0),
+                 Moving(Sphere([5.0, 2.0], 0.6, 1.2), Sinusoid([1.0, -0.5], 0.8, 0.2))]  # fmt: skip
+    dt = 0.05
+    compiled = moving_clearance(obstacles, dt)
+    rng = np.random.default_rng(11)
+    for k in [*range(1, 40), 75, 76, 12]:
+        previous, x = rng.uniform([0.0, -2.0], [8.0, 3.0], (2, 2))
+        t0, t1 = (k - 1) * dt, k * dt
+        expected = min(segment_clearance_at(ob, previous, x, t0, t1) for ob in obstacles)
+        assert compiled(previous, x, k) == pytest.approx(expected, abs=1e-12)

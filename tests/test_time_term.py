@@ -190,12 +190,14 @@ def test_the_grad_rho_feed_forward_is_the_same_in_the_compiled_and_the_general_s
             continue
         u = np.empty(2)
         grad_rho_step(x, *controller._compiled, u)
-        expected = controller.k * controller.density.grad_rho(x)
+
+        def rescaled(v):
+            return v * min(1.0, controller.u_bound / np.max(np.abs(v)))
+
+        expected = rescaled(controller.k * controller.density.grad_rho(x))
         for ob, w in zip(controller.density.obstacles, controller._velocities, strict=True):
             expected = expected + (1.0 - bump(ob, x)) * w
-        largest = np.max(np.abs(expected))
-        if largest > controller.u_bound:
-            expected = expected * controller.u_bound / largest
+        expected = rescaled(expected)
         np.testing.assert_allclose(u, expected, rtol=1e-9, atol=1e-12)
         seen += bool(np.any([bump(ob, x) < 1 for ob in controller.density.obstacles]))
     assert seen > 20  # many points in a sensing ring, where the feed-forward acts

@@ -17,10 +17,11 @@ def cmd_list(args) -> int:
 
     what = args.what
     if what in (None, "suites"):
-        from cdfbench.studies.scene_study import DYNAMIC
+        from cdfbench.studies.dynamic_study import CLASSES as DYNAMIC
 
         print("suites:      " + ", ".join(SUITES))
-        print("moving:      " + ", ".join(DYNAMIC) + " (scene classes whose obstacles move)")
+        print(f"moving:      {', '.join(DYNAMIC)} (scene classes whose obstacles move: "
+              "python -m cdfbench dynamic)")  # fmt: skip
     if what is None:
         print(
             "controllers: "

@@ -223,8 +223,7 @@ def add_scene_classes(sub, *, suite_names, plugin_help) -> None:
     )
     scenes.add_argument(
         "--classes", type=_names, default=",".join(scene_study.CLASSES),
-        help=f"comma-separated; with moving obstacles (one start at a time: slower): "
-        f"{', '.join(scene_study.DYNAMIC)}",
+        help="comma-separated (those with moving obstacles: the dynamic command)",
     )  # fmt: skip
     scenes.add_argument(
         "--controllers", type=_names, default=",".join(scene_study.CONTROLLERS),
@@ -240,6 +239,63 @@ def add_scene_classes(sub, *, suite_names, plugin_help) -> None:
     )
     _tuned_run_options(scenes)
     scenes.set_defaults(func=cmd_scene_classes)
+
+
+def cmd_dynamic(args) -> int:
+    from cdfbench.studies.dynamic_study import write_dynamic_study
+
+    return _resumable(write_dynamic_study, args, classes=_csv(args.classes),
+                      controllers=_csv(args.controllers), speeds=args.speeds,
+                      fields=args.fields, starts=args.starts, seed=args.seed,
+                      animate=not args.no_animation)  # fmt: skip
+
+
+def _speeds(text: str) -> list[float]:
+    """An argparse type: comma-separated obstacle speeds, each in 0 .. MAX_SPEED."""
+    import argparse
+    import math
+
+    from cdfbench.bench.suites.dynamic_classes import MAX_SPEED
+
+    found = []
+    for part in _csv(text):
+        try:
+            value = float(part)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and 0.0 <= value <= MAX_SPEED):
+            raise argparse.ArgumentTypeError(
+                f"each speed must be a number in 0..{MAX_SPEED:g} (times the robot's bound), "
+                f"got {part!r}"
+            )
+        found.append(value)
+    if not found or len(set(found)) != len(found):
+        raise argparse.ArgumentTypeError(f"expected distinct comma-separated speeds, got {text!r}")
+    return found
+
+
+def add_dynamic(sub, *, suite_names, plugin_help) -> None:
+    """The ``dynamic`` command's options."""
+    from cdfbench.studies import dynamic_study as dyn
+
+    dynamic = sub.add_parser(
+        "dynamic",
+        help="moving obstacles: every planar controller frozen and with its time term, "
+        "against the obstacles' speed",
+    )
+    dynamic.add_argument("--classes", type=_names, default=",".join(dyn.CLASSES),
+                         help=f"comma-separated, of {', '.join(dyn.CLASSES)}")  # fmt: skip
+    dynamic.add_argument("--controllers", type=_names, default=",".join(dyn.CONTROLLERS),
+                         help="comma-separated (mpc_cbf, 10 ms a step, is left out)")  # fmt: skip
+    speeds = ",".join(f"{s:g}" for s in dyn.SPEEDS)
+    dynamic.add_argument("--speeds", type=_speeds, default=speeds,
+                         help="the obstacles' speeds over the robot's bound, 0 to 4")  # fmt: skip
+    dynamic.add_argument("--fields", type=_positive_int, default=dyn.FIELDS)
+    dynamic.add_argument("--starts", type=_positive_int, default=dyn.STARTS)
+    dynamic.add_argument("--seed", type=_seed, help="the scenes' seed; None: the study's 100")
+    dynamic.add_argument("--no-animation", action="store_true", help="no GIFs (faster)")
+    _tuned_run_options(dynamic)
+    dynamic.set_defaults(func=cmd_dynamic)
 
 
 def cmd_scaling(args) -> int:
@@ -323,6 +379,7 @@ COMMANDS = (
     (20, add_study),
     (30, add_robustness),
     (40, add_scene_classes),
+    (45, add_dynamic),
     (50, add_scaling),
     (130, add_sweep),
 )

@@ -123,6 +123,14 @@ class Controller:
     def reset(self, scenario) -> None:
         raise NotImplementedError
 
+    def follow(self, snapshot) -> None:
+        """Take the obstacles of ``snapshot``: the scene this controller was reset on, later
+        (each obstacle translated, :meth:`Scenario.at`). By default a reset on it; a law
+        that packs circles moves their centres in place instead (:func:`move_packed`),
+        which keeps its compiled step bound, its warm start and its fallback's state, and
+        saves the reset's LQR (about 0.5 ms a step, decision H22)."""
+        self.reset(snapshot)
+
     def obstacle_velocities(self, scenario, width: int | None = None) -> np.ndarray:
         """(n_obstacles, width or n_x): the obstacles' velocities this controller's rows
         use on ``scenario``: the snapshot's (:meth:`Scenario.at`) with the time term, zero
@@ -167,6 +175,28 @@ class Controller:
         from cdfbench.controllers.heading_law import direct_record
 
         return direct_record()
+
+
+def move_packed(obs, snapshot, vel=None, velocities=None) -> bool:
+    """Write the centres of ``snapshot``'s (grown) obstacles into the packed rows ``obs``
+    ([centre (w), r^2, r_s^2]) and ``velocities`` (w columns) into ``vel``, in place. False,
+    with nothing written, unless they are as many circles on the first w coordinates with
+    the radii packed there (a snapshot of the scene the rows were packed from)."""
+    from cdfbench.model.obstacles import Sphere
+
+    obstacles, width = snapshot.grown_obstacles, obs.shape[1] - 2
+    if len(obstacles) != obs.shape[0]:
+        return False
+    for k, ob in enumerate(obstacles):
+        if not (type(ob) is Sphere and ob.dims == tuple(range(width))
+                and ob.radius**2 == obs[k, width]
+                and ob.sensing_radius**2 == obs[k, width + 1]):  # fmt: skip
+            return False
+    for k, ob in enumerate(obstacles):
+        obs[k, :width] = ob.center
+    if vel is not None:
+        vel[:] = velocities
+    return True
 
 
 def checked_control(name: str, u, n_u: int, t: float) -> np.ndarray:

@@ -31,6 +31,7 @@ from cdfbench.controllers.base import (
     check_number,
     handover_radius,
     is_plain_state,
+    move_packed,
 )
 from cdfbench.controllers.qp_base import NOMINAL_GAIN_RANGE, QPController
 from cdfbench.controllers.spec import ControllerSpec
@@ -223,6 +224,20 @@ class QPCDF(QPController):
             self._work = work_arrays(system.n_x, system.n_u)
         # the whole step compiled: the rows compiled and the nominal None or the LQR
         self._whole_step = self._law is not None and self.nominal in (None, "lqr")
+
+    def follow(self, snapshot) -> None:
+        """The obstacles moved (:meth:`Controller.follow`): the compiled rows' circles and
+        velocities in place, the density for the general code; else a reset."""
+        law = self._law
+        velocities = self.obstacle_velocities(snapshot)
+        moved = law is not None and self.obstacle_function == "position"
+        width = law.vel.shape[1] if moved else 0
+        if not (moved and move_packed(law.obs, snapshot, law.vel, velocities[:, :width])):
+            self.reset(snapshot)
+            return
+        self.scenario = snapshot
+        self._velocities = velocities if np.any(velocities) else None
+        self.density = Density(snapshot.grown_obstacles, self.target, self.P_V, self.alpha)
 
     def _nominal_code(self) -> float:
         """The compiled step's HAS_NOMINAL: 0 none, 1 the LQR on u^0, 2 on every block."""

@@ -13,6 +13,8 @@ sinusoid to O(dt^2 a omega^2)). For a circle this is the quadratic in time of th
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from cdfbench.exceptions import ScenarioError
@@ -21,7 +23,11 @@ from cdfbench.model.obstacles import Ellipse, Obstacle, Sphere
 
 
 def shifted(shape: Obstacle, offset: np.ndarray) -> Obstacle:
-    """``shape`` translated by ``offset`` (its coordinates)."""
+    """``shape`` translated by ``offset`` (its coordinates; finite, as a checked motion's)."""
+    if type(shape) is Sphere:  # a snapshot a step: a copy, not checked again (25 us less)
+        moved = copy.copy(shape)
+        moved.center = shape.center + offset
+        return moved
     if isinstance(shape, Sphere):
         return Sphere(shape.center + offset, shape.radius, shape.sensing_radius, shape.dims)
     return Ellipse(shape.center + offset, shape.axes, shape.angle,

@@ -22,13 +22,8 @@ TITLES = {
     "u_trap_towards": "U-trap open towards the goal (the starts face its closed back)",
     "corridor": "Corridor: a wall with one passage (gap 1.5 unless swept)",
     "poisson_forest": "Poisson forest (intensity 0.2 per unit area unless swept)",
-    "crossing": "Crossing traffic: two circles crossing the line to the goal (speed 0.5 of "
-    "the robot's bound unless swept; each controller sees them where they are at each step)",
-    "oncoming": "Oncoming: a circle coming down the line towards the starts (speed 0.5 of "
-    "the robot's bound unless swept)",
 }
-OPTIONS = {"intensity": "the forest's intensity (circles per unit area)", "gap": "the gap width",
-           "speed": "the obstacles' speed (times the robot's speed bound)"}  # fmt: skip
+OPTIONS = {"intensity": "the forest's intensity (circles per unit area)", "gap": "the gap width"}
 
 
 def write_scene_report(paths, out: Path, *, formats=("png",), dpi=150) -> Path:

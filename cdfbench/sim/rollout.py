@@ -11,7 +11,7 @@ from numba import njit
 
 from cdfbench.controllers.base import Controller, QPStatus, StepInfo, checked_control
 from cdfbench.exceptions import CdfbenchError, ScenarioError
-from cdfbench.model.moving import segment_clearance_at
+from cdfbench.model.moving import Moving, segment_clearance_at
 from cdfbench.model.obstacles import FunctionObstacle, Sphere
 
 DIVERGED = 1e12  # a state coordinate beyond this counts as diverged (before it overflows)
@@ -88,10 +88,63 @@ def _segment_clearance(p0, p1, centres, radii):
     return best
 
 
-def _moving_clearance(obstacles, previous, x, k: int, dt: float) -> float:
-    """The smallest clearance over step k - 1 -> k with moving obstacles (NaN propagates)."""
-    t0, t1 = max(k - 1, 0) * dt, k * dt
-    return float(np.min([segment_clearance_at(ob, previous, x, t0, t1) for ob in obstacles]))
+@njit(cache=True, error_model="numpy")
+def _relative_segment_clearance(p0, p1, centres, radii, offsets0, offsets1):
+    """min over circles o of the distance from centres[o] to the segment p0 - offsets0[o] ->
+    p1 - offsets1[o] minus radii[o]: each circle's Moving.moving_segment_clearance (its
+    centre displaced by offsets0 at the step's start and offsets1 at its end)."""
+    best = np.inf
+    for o in range(centres.shape[0]):
+        dd, along = 0.0, 0.0
+        for i in range(p0.size):
+            d = (p1[i] - offsets1[o, i]) - (p0[i] - offsets0[o, i])
+            dd += d * d
+            along += (centres[o, i] - (p0[i] - offsets0[o, i])) * d
+        t = min(max(along / dd, 0.0), 1.0) if dd > 0.0 else 0.0
+        s = 0.0
+        for i in range(p0.size):
+            q0, q1 = p0[i] - offsets0[o, i], p1[i] - offsets1[o, i]
+            s += (q0 + t * (q1 - q0) - centres[o, i]) ** 2
+        value = math.sqrt(s) - radii[o]
+        if value != value:  # NaN: no test of safety passes on it
+            return value
+        best = min(best, value)
+    return best
+
+
+def moving_clearance(obstacles, dt: float):
+    """``clearance(previous, x, k)``: the smallest clearance over step k - 1 -> k among
+    ``obstacles``, some moving (exact on the relative motion, NaN propagating). Circles on
+    one set of coordinates are tested in compiled code with their offsets at both ends of
+    the step (each computed once); other shapes shape by shape."""
+    shapes = [ob.shape if isinstance(ob, Moving) else ob for ob in obstacles]
+    spheres, dims = _packed_spheres(shapes)
+    if spheres is None:
+
+        def clearance(previous, x, k):
+            t0, t1 = max(k - 1, 0) * dt, k * dt
+            found = [segment_clearance_at(ob, previous, x, t0, t1) for ob in obstacles]
+            return float(np.min(found))
+
+        return clearance
+    offsets = np.zeros((len(obstacles), len(dims)))
+    movers = [(i, ob.motion) for i, ob in enumerate(obstacles) if isinstance(ob, Moving)]
+    state = {"k": 0, "at": offsets, "before": offsets}
+
+    def at(k):
+        found = offsets.copy()
+        for i, motion in movers:
+            found[i] = motion.offset(k * dt)
+        return found
+
+    def clearance(previous, x, k):
+        if k != state["k"]:  # the last step's end is this one's start
+            state["before"] = state["at"] if k == state["k"] + 1 else at(max(k - 1, 0))
+            state["at"], state["k"] = at(k), k
+        return _relative_segment_clearance(previous[dims], x[dims], *spheres, state["before"],
+                                           state["at"])  # fmt: skip
+
+    return clearance
 
 
 def rollout(
@@ -133,6 +186,7 @@ def rollout(
     body = scenario.body_radius
     moving = scenario.moving  # collisions on the relative motion; a snapshot a step (H22)
     spheres, sphere_dims = (None, None) if moving else _packed_spheres(scenario.obstacles)
+    moving_test = moving_clearance(scenario.obstacles, dt) if moving else None
     # a user's obstacle function can return NaN; the built-in shapes are checked when made
     user_functions = [ob for ob in scenario.obstacles if isinstance(ob, FunctionObstacle)]
     perturbation = scenario.perturbation
@@ -154,7 +208,7 @@ def rollout(
                 clear = _segment_clearance(previous[sphere_dims], x[sphere_dims], *spheres)
                 unknown, hit = clear != clear, clear <= body
             elif moving:
-                clear = _moving_clearance(scenario.obstacles, previous, x, k, dt)
+                clear = moving_test(previous, x, k)
                 unknown, hit = clear != clear, clear <= body
             else:
                 unknown = not all(np.isfinite(ob.c(x)) for ob in user_functions)
@@ -180,7 +234,7 @@ def rollout(
                 break
             if k % period == 0:
                 if moving:
-                    controller.reset(scenario.at(k * dt).as_modelled())
+                    controller.follow(scenario.at(k * dt).as_modelled())
                 seen = x if noise is None else x + noise[k]
                 u, info = controller.control(k * dt, seen)
                 u = checked_control(controller.name, u, system.n_u, k * dt)  # a copy

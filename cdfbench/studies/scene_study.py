@@ -27,9 +27,6 @@ if TYPE_CHECKING:
     from cdfbench.studies.piece_runner import Workers
 
 CLASSES = ("head_on", "u_trap", "u_trap_towards", "corridor", "poisson_forest")
-# the classes with moving obstacles: asked for by name (--classes), never in the default run
-# (they run one start at a time, about 1 ms a step: decision H22)
-DYNAMIC = ("crossing", "oncoming")
 # a class's measure-zero starts (on a symmetry set), run beside it into probes.csv and
 # reported apart, never pooled into a success rate (decision V2)
 PROBES = {"head_on": "head_on_axis"}
@@ -37,9 +34,6 @@ PROBES = {"head_on": "head_on_axis"}
 SWEEPS = {
     "poisson_forest": ("intensity", (0.05, 0.1, 0.2, 0.3, 0.4)),
     "corridor": ("gap", (0.8, 1.0, 1.5, 2.0, 3.0)),
-    # the obstacles' speed over the robot's bound; 0 is the class's static reading
-    "crossing": ("speed", (0.0, 0.25, 0.5, 1.0, 2.0)),
-    "oncoming": ("speed", (0.0, 0.25, 0.5, 1.0, 2.0)),
 }
 # the study's default controllers that have a batched path on the plane (MPC-CBF since it is
 # compiled, P2), and the planner's reference row (decision V6)
@@ -77,18 +71,22 @@ def run_scene_study(
 
     from cdfbench.bench.suites import suite_scenarios
     from cdfbench.controllers.registry import controller_class
+    from cdfbench.studies import dynamic_study
     from cdfbench.studies.piece_runner import Piece
     from cdfbench.studies.pieces import PartStore, run_stored
     from cdfbench.studies.robustness import piece_rows, tuned_parameters, write_runs
     from cdfbench.studies.study import EVAL_SEED, with_features
 
     for name in classes:
-        if name not in CLASSES + DYNAMIC:
+        if name in dynamic_study.CLASSES:  # their own study, tables and results/dynamic/
+            raise CdfbenchError(f"'{name}' is a class with moving obstacles: python -m "
+                                "cdfbench dynamic runs it")  # fmt: skip
+        if name not in CLASSES:
             from cdfbench.exceptions import did_you_mean
 
             raise CdfbenchError(
-                f"no scene class '{name}'{did_you_mean(name, CLASSES + DYNAMIC)}; the "
-                f"classes: {', '.join(CLASSES + DYNAMIC)}"
+                f"no scene class '{name}'{did_you_mean(name, CLASSES)}; the classes: "
+                f"{', '.join(CLASSES)}"
             )
     from cdfbench.controllers import is_applicable
 
@@ -152,4 +150,4 @@ def write_scene_study(out, reports_dir, *, formats=("png",), dpi=150, **options)
     return StudyOutput(report, list(paths))
 
 
-__all__ = ["CLASSES", "DYNAMIC", "SWEEPS", "run_scene_study", "write_scene_study"]
+__all__ = ["CLASSES", "SWEEPS", "run_scene_study", "write_scene_study"]
