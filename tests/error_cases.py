@@ -560,6 +560,11 @@ CLI_CASES = [
         "expected distinct comma-separated speeds",
     ),  # fmt: skip
     Case(
+        "`dynamic --swap-agents 1,4`",
+        ("dynamic", "--swap-agents", "1,4"),
+        "expected comma-separated agent counts in 2..16",
+    ),  # fmt: skip
+    Case(
         "`dynamic --controllers bogus`",
         ("dynamic", "--controllers", "bogus", "--out", "o"),
         "controller 'bogus' not in",

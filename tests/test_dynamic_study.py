@@ -19,7 +19,7 @@ def written(tmp_path_factory):
     output = write_dynamic_study(
         out, out / "reports", classes=("crossing",), speeds=(0.0, 1.0), fields=2, starts=1,
         controllers=("qp_cdf", "qp_cdf_tv", "clf_cbf_qp", "clf_cbf_qp_tv", "nominal"),
-        tuned=False, progress=False, log=lambda _: None,
+        tuned=False, progress=False, log=lambda _: None, swap_agents=(2, 4), swap_instances=1,
     )  # fmt: skip
     return out, output
 
@@ -71,3 +71,20 @@ def test_the_figures_show_the_tracks_and_an_animation(written):
     assert (figures / "dynamic_crossing_tracks.png").stat().st_size > 10_000
     assert (figures / "dynamic_crossing.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
     assert "figures/dynamic_crossing.gif" in output.report.read_text()
+
+
+def test_the_swap_runs_every_controller_but_the_planner_and_its_table_counts_them(written):
+    out, output = written
+    swap = pd.read_csv(out / "results" / "dynamic" / "swap.csv")
+    assert output.runs[-1] == out / "results" / "dynamic" / "swap.csv"
+    assert set(swap["controller"]) == {"qp_cdf", "qp_cdf_tv", "clf_cbf_qp", "clf_cbf_qp_tv",
+                                       "nominal"}  # fmt: skip
+    assert sorted(set(swap["agents"])) == [2, 4] and (swap["instance"] == 0).all()
+    text = output.report.read_text()
+    assert "### Multi-agent position swap" in text
+    for r in swap.to_dict("records"):
+        row = re.search(rf"^\| {r['controller']} \| (.*) \|$", text.split("### Multi-agent")[1],
+                        flags=re.M).group(1)  # fmt: skip
+        cell = row.split(" | ")[[2, 4].index(r["agents"])]
+        ok, hit = int(r["status"] == "reached"), int(r["status"] == "collision")
+        assert cell.startswith(f"{ok} / {hit};") and f"gap {r['min_clearance']:.3f}" in cell

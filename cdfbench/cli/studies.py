@@ -247,7 +247,22 @@ def cmd_dynamic(args) -> int:
     return _resumable(write_dynamic_study, args, classes=_csv(args.classes),
                       controllers=_csv(args.controllers), speeds=args.speeds,
                       fields=args.fields, starts=args.starts, seed=args.seed,
-                      animate=not args.no_animation)  # fmt: skip
+                      animate=not args.no_animation, swap=not args.no_swap,
+                      swap_agents=args.swap_agents, swap_instances=args.swap_instances)  # fmt: skip
+
+
+def _agent_counts(text: str) -> list[int]:
+    """An argparse type: comma-separated agent counts, each in 2 .. MAX_AGENTS."""
+    import argparse
+
+    from cdfbench.sim.swap import MAX_AGENTS
+
+    parts = _csv(text)
+    if not parts or not all(p.isdigit() and 2 <= int(p) <= MAX_AGENTS for p in parts):
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated agent counts in 2..{MAX_AGENTS}, got {text!r}"
+        )
+    return sorted({int(p) for p in parts})
 
 
 def _speeds(text: str) -> list[float]:
@@ -294,6 +309,11 @@ def add_dynamic(sub, *, suite_names, plugin_help) -> None:
     dynamic.add_argument("--starts", type=_positive_int, default=dyn.STARTS)
     dynamic.add_argument("--seed", type=_seed, help="the scenes' seed; None: the study's 100")
     dynamic.add_argument("--no-animation", action="store_true", help="no GIFs (faster)")
+    dynamic.add_argument("--swap-agents", type=_agent_counts, default="4,8,16",
+                         help="the multi-agent swap's numbers of agents, 2 to 16")  # fmt: skip
+    dynamic.add_argument("--swap-instances", type=_positive_int, default=dyn.SWAP_INSTANCES,
+                         help="seeded circles per number of agents")  # fmt: skip
+    dynamic.add_argument("--no-swap", action="store_true", help="no multi-agent swap")
     _tuned_run_options(dynamic)
     dynamic.set_defaults(func=cmd_dynamic)
 

@@ -19,14 +19,14 @@ from cdfbench.report.paired import cluster_mean_interval, cluster_signed_rank, h
 from cdfbench.report.plots import save_figure
 from cdfbench.report.robustness_tables import plot_rates, summarise
 from cdfbench.report.sections import write_section
-from cdfbench.report.study_tables import RESAMPLES, SEED, _pct, _pp, fmt_p
+from cdfbench.report.study_tables import RESAMPLES, SEED, _num, _pct, _pp, fmt_p
+from cdfbench.sim.swap import BODY as SWAP_BODY
 
 TITLES = {
     "crossing": "Crossing traffic: two circles cross the line to the goal, timed to meet a "
     "robot at its speed bound",
     "oncoming": "Oncoming: a circle comes down the line towards the starts",
 }
-LEVEL = ["speed"]  # the one swept column the shared summaries see
 
 
 def _speed(value: float) -> str:
@@ -161,7 +161,39 @@ def _floor_p(fields: int) -> str:
     return fmt_p(2.0 / 2**fields) if fields else "-"
 
 
-def write_dynamic_report(runs_csv, out: Path, *, figures=(), formats=("png",), dpi=150) -> Path:
+def swap_lines(swap: pd.DataFrame) -> list[str]:
+    """The multi-agent swap: per controller and number of agents, how many circles every
+    agent reached with no contact, how many had a contact, the median time of the
+    successes and the smallest gap between two bodies (counts: a few circles a cell)."""
+    counts = sorted(swap["agents"].unique())
+    n = swap.groupby(["controller", "agents"])["instance"].nunique().max()
+    lines = [
+        "### Multi-agent position swap",
+        "",
+        f"N agents (body radius {_num(SWAP_BODY)}) start on a circle, seeded jitter of the "
+        "angles, and each goes to the antipode; every agent runs the same controller and sees "
+        "the others as moving circles, with their last velocities for a controller with the "
+        "time term (decision H24). Success: every agent reached with no two bodies touching. "
+        f"Cells: all reached / contact, of {n} circles; then the median time of the successes "
+        "[s] and the smallest gap between two bodies over every circle.",
+        "",
+        "| controller | " + " | ".join(f"{a} agents" for a in counts) + " |",
+        "|---|" + "---|" * len(counts),
+    ]
+    for name in dict.fromkeys(swap["controller"]):
+        cells = []
+        for a in counts:
+            g = swap[(swap["controller"] == name) & (swap["agents"] == a)]
+            ok, hit = int((g["status"] == "reached").sum()), int((g["status"] == "collision").sum())
+            median = g.loc[g["status"] == "reached", "time"].median()
+            took = f"{median:.1f} s" if math.isfinite(median) else "-"
+            cells.append(f"{ok} / {hit}; {took}; gap {_num(g['min_clearance'].min(), '.3f')}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def write_dynamic_report(runs_csv, out: Path, *, figures=(), swap=None, formats=("png",),
+                         dpi=150) -> Path:  # fmt: skip
     """``out`` (``reports/dynamic.md``) from the runs, with the success-against-speed figure
     of each class and the ``figures`` (paths with the obstacles' tracks, animations: (title,
     file name) pairs, already written beside it in ``figures/``)."""
@@ -214,6 +246,8 @@ def write_dynamic_report(runs_csv, out: Path, *, figures=(), formats=("png",), d
             *buys_lines(table),
             "",
         ]
+    if swap is not None:
+        lines += swap_lines(pd.read_csv(swap))
     for title, stem in figures:
         lines += [f"### {title}", "", f"![{title}](figures/{stem})", ""]
     write_section(

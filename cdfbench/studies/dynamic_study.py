@@ -13,6 +13,7 @@ content key under ``results/dynamic/parts/``; the runs go to ``results/dynamic/r
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -116,6 +117,100 @@ def run_dynamic_study(
     return [path]
 
 
+# the multi-agent swap (cdfbench.sim.swap): every planar controller but the planner (a
+# replan a step for each agent) on 4, 8 and 16 agents, a few seeded circles each
+SWAP_CONTROLLERS = ("qp_cdf", "qp_cdf_tv", "clf_cbf_qp", "clf_cbf_qp_tv", "clf_cbf_qp_rotated",
+                    "grad_rho", "grad_rho_tv", "apf", "nav_fn", "nominal")  # fmt: skip
+SWAP_AGENTS = (4, 8, 16)
+SWAP_INSTANCES = 4
+
+
+def _swap_row(job) -> dict:
+    """One swap run as a row (a worker's task: module level, so it pickles)."""
+    from cdfbench.controllers import make_controller
+    from cdfbench.sim.swap import run_swap
+    from cdfbench.studies.defaults import default_solver
+
+    name, params, n_agents, seed = job
+
+    def make(scene):
+        return make_controller(name, scene, default_solver(name, True, scene), **params)
+
+    run = run_swap(make, n_agents, seed)
+    return {"controller": name, "agents": n_agents, "instance": seed, "status": run.status,
+            "time": run.time, "reached": run.reached, "min_clearance": run.min_clearance,
+            "step_time_us": run.step_time_us, "error_msg": run.message,
+            "params": json.dumps(params, sort_keys=True)}  # fmt: skip
+
+
+def run_swap_study(
+    out: str | Path | None = None,
+    *,
+    controllers: Sequence[str] = SWAP_CONTROLLERS,
+    agents: Sequence[int] = SWAP_AGENTS,
+    instances: int = SWAP_INSTANCES,
+    tuned: bool | str | Path | None = True,
+    jobs: int | Workers = 1,
+    progress: bool = True,
+    log: Callable[[str], None] = _stderr,
+) -> Path:
+    """Every controller on the swap of each number of ``agents``, ``instances`` seeded
+    circles each (the same for every controller), into ``results/dynamic/swap.csv``."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    from cdfbench.bench import provenance
+    from cdfbench.controllers.registry import controller_class
+    from cdfbench.studies.piece_runner import Workers
+    from cdfbench.studies.robustness import tuned_parameters
+
+    from cdfbench.controllers import is_applicable
+    from cdfbench.sim.swap import agent_scene, swap_positions
+
+    for name in controllers:
+        controller_class(name)
+    probe = agent_scene(0, *swap_positions(4))
+    controllers = [c for c in controllers if is_applicable(c, probe)]
+    results = Path(out) / "results" if out else Path("results")
+    chosen, where = tuned_parameters(results, tuned, "single_integrator")
+    plan = [(c, dict(chosen.get(c, {})), n, seed) for n in agents for seed in range(instances)
+            for c in controllers]  # fmt: skip
+    log(f"multi-agent swap: {', '.join(map(str, agents))} agents, {instances} circles each, "
+        f"{len(controllers)} controllers with the parameters of {where}")  # fmt: skip
+    clock = time.perf_counter()
+    workers = Workers.of(jobs).jobs
+    bar = tqdm(total=len(plan), unit="swap", disable=not progress, file=sys.stderr)
+    rows = []
+    with ProcessPoolExecutor(max_workers=workers) if workers > 1 else _InProcess() as pool:
+        for row in pool.map(_swap_row, plan):
+            rows.append(row)
+            bar.update()
+    bar.close()
+    directory = results / "dynamic"
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / "swap.csv"
+    tmp = path.with_suffix(".csv.tmp")
+    pd.DataFrame(rows).to_csv(tmp, index=False)
+    tmp.replace(path)
+    provenance.record(path)
+    log(f"multi-agent swap: {len(rows)} runs in {time.perf_counter() - clock:.1f} s")
+    return path
+
+
+class _InProcess:
+    """``map`` in this process (one job), as the pool's context manager."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def map(self, function, items):
+        return map(function, items)
+
+
 SHOWN = ("qp_cdf", "qp_cdf_tv", "clf_cbf_qp", "clf_cbf_qp_tv")  # the figures' runs
 SHOWN_SPEED = 1.0  # the figures' obstacle speed (the highest swept below it if not swept)
 
@@ -159,7 +254,14 @@ def write_dynamic_study(out, reports_dir, *, formats=("png",), dpi=150, animate=
     from cdfbench.report.dynamic_tables import write_dynamic_report
     from cdfbench.report.plots import save_figure
 
+    swap = options.pop("swap", True)
+    swap_options = {k: options[k] for k in ("tuned", "jobs", "progress", "log") if k in options}
+    swap_options["agents"] = options.pop("swap_agents", SWAP_AGENTS)
+    if "controllers" in options:  # the planner replans each step for every agent: not here
+        swap_options["controllers"] = [c for c in options["controllers"] if c != "planner"]
+    swap_options["instances"] = options.pop("swap_instances", SWAP_INSTANCES)
     paths = run_dynamic_study(out, **options)
+    swap_path = run_swap_study(out, **swap_options) if swap else None
     fig_dir = Path(reports_dir) / "figures"
     figures = []
     for name, (scenario, pairs, speed) in replay_runs(paths[0], seed=options.get("seed")).items():
@@ -171,8 +273,8 @@ def write_dynamic_study(out, reports_dir, *, formats=("png",), dpi=150, animate=
             gif = animate_runs(scenario, pairs, fig_dir / f"dynamic_{name}.gif")
             figures.append((f"Animation, {what}", gif.name))
     report = write_dynamic_report(paths[0], Path(reports_dir) / "dynamic.md", figures=figures,
-                                  formats=formats, dpi=dpi)  # fmt: skip
-    return StudyOutput(report, list(paths))
+                                  swap=swap_path, formats=formats, dpi=dpi)  # fmt: skip
+    return StudyOutput(report, [*paths, *([swap_path] if swap_path else [])])
 
 
 __all__ = ["CLASSES", "CONTROLLERS", "SPEEDS", "run_dynamic_study", "write_dynamic_study"]
