@@ -161,12 +161,11 @@ def run_swap_study(
     from tqdm import tqdm
 
     from cdfbench.bench import provenance
+    from cdfbench.controllers import is_applicable
     from cdfbench.controllers.registry import controller_class
+    from cdfbench.sim.swap import agent_scene, swap_positions
     from cdfbench.studies.piece_runner import Workers
     from cdfbench.studies.robustness import tuned_parameters
-
-    from cdfbench.controllers import is_applicable
-    from cdfbench.sim.swap import agent_scene, swap_positions
 
     for name in controllers:
         controller_class(name)
