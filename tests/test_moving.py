@@ -202,7 +202,7 @@ def test_scenario_files_carry_a_motion_and_refuse_a_bad_one():
         parse_scenario(data)
 
 
-@pytest.mark.parametrize("suite", ["crossing", "oncoming"])
+@pytest.mark.parametrize("suite", ["crossing", "oncoming", "crowd"])
 def test_a_dynamic_class_keeps_its_geometry_and_starts_at_every_speed(suite):
     from cdfbench import suite_scenarios
 
@@ -218,6 +218,10 @@ def test_a_dynamic_class_keeps_its_geometry_and_starts_at_every_speed(suite):
                 crossing_time = -p.shape.center[1] / p.motion.velocity(0.0)[1]
                 np.testing.assert_allclose(q.at(crossing_time).center, r.shape.center)
                 np.testing.assert_allclose(r.shape.center[1], 0.0)
+            if suite == "crowd":  # each is at the same point at the same moment
+                when = (r.shape.center - p.shape.center) @ p.motion.v / (p.motion.v @ p.motion.v)
+                np.testing.assert_allclose(p.at(when).center, r.shape.center, atol=1e-9)
+                np.testing.assert_allclose(q.at(when).center, r.shape.center, atol=1e-9)
     with pytest.raises(ScenarioError, match="speed must be in"):
         suite_scenarios(suite, 0, speed=float("nan"))
 

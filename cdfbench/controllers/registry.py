@@ -36,6 +36,7 @@ BUILTINS = {
     "clf_cbf_qp_tv": "baselines.clf_cbf_qp:CLFCBFQPTimeTerm",
     "hocbf_tv": "baselines.hocbf:HOCBFTimeTerm",
     "grad_rho_tv": "baselines.density_gradient:DensityGradientTimeTerm",
+    "social_force": "baselines.social_force:SocialForce",  # reads the motion by its own law
 }
 
 

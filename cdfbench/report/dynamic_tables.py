@@ -26,6 +26,7 @@ TITLES = {
     "crossing": "Crossing traffic: two circles cross the line to the goal, timed to meet a "
     "robot at its speed bound",
     "oncoming": "Oncoming: a circle comes down the line towards the starts",
+    "crowd": "Crowd: eight discs walk straight lines in seeded directions across the way",
 }
 
 
@@ -192,6 +193,14 @@ def swap_lines(swap: pd.DataFrame) -> list[str]:
     return [*lines, ""]
 
 
+def _untuned(runs: pd.DataFrame) -> list[str]:
+    """The controllers with something to tune that ran with their defaults."""
+    from cdfbench.controllers.registry import spec_of
+
+    return [name for name, g in runs.groupby("controller", sort=False)
+            if (g["params"] == "{}").all() and spec_of(name).tuning]  # fmt: skip
+
+
 def write_dynamic_report(runs_csv, out: Path, *, figures=(), swap=None, formats=("png",),
                          dpi=150) -> Path:  # fmt: skip
     """``out`` (``reports/dynamic.md``) from the runs, with the success-against-speed figure
@@ -203,6 +212,7 @@ def write_dynamic_report(runs_csv, out: Path, *, figures=(), swap=None, formats=
     runs = pd.read_csv(runs_csv)
     speeds = sorted(set(runs["speed"]))
     tuned = (runs["params"] != "{}").any()
+    untuned = _untuned(runs) if tuned else []
     fields, starts = (
         runs.groupby(["scene_class", "speed", "controller"])["scene"].agg(["nunique", "size"]).min()
     )
@@ -217,6 +227,12 @@ def write_dynamic_report(runs_csv, out: Path, *, figures=(), swap=None, formats=
             "with the parameters it chose on the study's static random training fields"
             if tuned
             else "with its defaults (no tuned parameters were found)"
+        )
+        + (
+            f" ({', '.join(untuned)}: {'its' if len(untuned) == 1 else 'their'} defaults, "
+            "which the static study does not tune)"
+            if untuned
+            else ""
         )
         + " and nothing is tuned on moving scenes. The **frozen** reading sees each obstacle "
         "static where it is at each step (decision H22); a controller **with the time term** "

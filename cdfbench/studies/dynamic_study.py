@@ -28,12 +28,13 @@ from cdfbench.studies.pieces import StudyOutput
 if TYPE_CHECKING:
     from cdfbench.studies.piece_runner import Workers
 
-CLASSES = ("crossing", "oncoming")
+CLASSES = ("crossing", "oncoming", "crowd")
 SPEEDS = (0.0, 0.5, 1.0, 2.0)  # times the robot's speed bound; 0: the class's static reading
 # the planar controllers, each frozen one beside its time term (MPC-CBF left out: its frozen
 # reading condenses its QP every step, 9.7 ms a step, and its prediction is not built)
 CONTROLLERS = ("qp_cdf", "qp_cdf_tv", "clf_cbf_qp", "clf_cbf_qp_tv", "clf_cbf_qp_rotated",
-               "grad_rho", "grad_rho_tv", "apf", "nav_fn", "nominal", "planner")  # fmt: skip
+               "grad_rho", "grad_rho_tv", "apf", "nav_fn", "social_force", "nominal",
+               "planner")  # fmt: skip
 FIELDS, STARTS = 10, 4  # per class and speed, the command's default
 RUN_FIELDS, RUN_STARTS = 6, 2  # the default run's (decision H23 gives its cost)
 QUICK_FIELDS, QUICK_STARTS = 2, 1
@@ -120,7 +121,8 @@ def run_dynamic_study(
 # the multi-agent swap (cdfbench.sim.swap): every planar controller but the planner (a
 # replan a step for each agent) on 4, 8 and 16 agents, a few seeded circles each
 SWAP_CONTROLLERS = ("qp_cdf", "qp_cdf_tv", "clf_cbf_qp", "clf_cbf_qp_tv", "clf_cbf_qp_rotated",
-                    "grad_rho", "grad_rho_tv", "apf", "nav_fn", "nominal")  # fmt: skip
+                    "grad_rho", "grad_rho_tv", "apf", "nav_fn", "social_force",
+                    "nominal")  # fmt: skip
 SWAP_AGENTS = (4, 8, 16)
 SWAP_INSTANCES = 4
 

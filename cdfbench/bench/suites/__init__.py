@@ -23,6 +23,7 @@ SUITES = {
     "poisson_forest": scene_classes.poisson_forest,
     "crossing": dynamic_classes.crossing,  # moving obstacles (issue 33)
     "oncoming": dynamic_classes.oncoming,
+    "crowd": dynamic_classes.crowd,
 }
 # the others ignore the seed: they run once, at seed 0
 SEEDED = {
@@ -36,6 +37,7 @@ SEEDED = {
     "poisson_forest",
     "crossing",
     "oncoming",
+    "crowd",
 }
 
 

@@ -6,6 +6,7 @@
   0.75 s: the crossing-traffic scene of the dynamic-navigation papers.
 - **oncoming**: one circle starts before the goal and comes down the line towards the
   starts at ``speed`` times the bound, a little off the axis.
+- **crowd**: discs walking straight lines in seeded directions across the way to the goal.
 
 At ``speed`` 0 each is the same scene with its obstacles still where they would cross (the
 static reading of the class), so success against speed starts from a static baseline.
@@ -79,4 +80,49 @@ def oncoming(seed: int = 0, *, n_fields: int = 4, n_starts: int = 6,
     return scenes
 
 
-__all__ = ["MAX_SPEED", "ROBOT_SPEED", "crossing", "oncoming"]
+def _segment_gap(a, b, q) -> float:
+    """The distance from q to the segment a -> b."""
+    d = b - a
+    t = 0.0 if not d.any() else min(max(float((q - a) @ d / (d @ d)), 0.0), 1.0)
+    return float(np.linalg.norm(a + t * d - q))
+
+
+def crowd(seed: int = 0, *, n_fields: int = 4, n_starts: int = 6, speed: float = 0.5,
+          n_people: int = 8) -> list[Scenario]:  # fmt: skip
+    """A crowd: ``n_people`` discs (radius uniform in [0.35, 0.5]) walking straight lines
+    in seeded directions, each at ``speed`` times the robot's bound times a factor uniform
+    in [0.7, 1], placed so that each is at a point of [2, 8] x [-2.5, 2.5] when a robot at its
+    bound would pass it (give or take 1 s); a disc that would cover a start or the goal at
+    t = 0 is drawn again. The discs pass through one another (straight-line motion, not a
+    social force)."""
+    v = _speed(speed) * ROBOT_SPEED
+    if not 1 <= n_people <= 30:
+        raise ScenarioError(f"n_people must be in 1..30, got {n_people}")
+    scenes = []
+    for index in range(n_fields):
+        rng = np.random.default_rng([seed, index])
+        ys = rng.uniform(-0.3, 0.3, n_starts)
+        starts = [np.array([0.0, float(y)]) for y in ys]
+        people = []
+        while len(people) < n_people:
+            point = rng.uniform([2.0, -2.5], [8.0, 2.5])
+            r = float(rng.uniform(0.35, 0.5))
+            heading = float(rng.uniform(0.0, 2.0 * np.pi))
+            direction = np.array([np.cos(heading), np.sin(heading)])
+            factor = float(rng.uniform(0.7, 1.0))
+            when = point[0] / ROBOT_SPEED + float(rng.uniform(-1.0, 1.0))
+            step = v * factor * direction
+            centre = point - step * when
+            # clear of the starts and the goal at t = 0 at every speed (the centres of all
+            # speeds lie on one segment), so every speed draws the same crowd
+            farthest = point - MAX_SPEED * ROBOT_SPEED * factor * direction * when
+            if all(_segment_gap(point, farthest, q) > r for q in (*starts, np.array(GOAL))):
+                shape = Sphere(tuple(centre), r, r + SENSING_MARGIN)
+                people.append(Moving(shape, ConstantVelocity(step.tolist())))
+        scenes.append(Scenario(name=f"crowd_s{seed}_f{index}_v{speed:g}",
+                               system=SingleIntegrator(2), target=GOAL, initial_states=starts,
+                               obstacles=people, horizon=30.0, **FIELD_SETTINGS))  # fmt: skip
+    return scenes
+
+
+__all__ = ["MAX_SPEED", "ROBOT_SPEED", "crossing", "crowd", "oncoming"]
