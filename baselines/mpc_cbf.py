@@ -63,19 +63,21 @@ def _outside(ob, points: np.ndarray, x: np.ndarray) -> np.ndarray:
     obstacle moved to the surface point facing the current state x (a sphere; else to x),
     where the tangent is the supporting half-space on x's side (the tangent at a point
     inside excludes nearly everything, and a radial projection past the centre lands on
-    the far side)."""
+    the far side). x: (n,), or (N + 1, n) with the obstacle's frame moving (the current
+    state relative to where the obstacle is predicted at each step)."""
     at = points.copy()
     inside = ob.c(points) <= 0.0
     inside[0] = False  # x_0 is the measured state: exact
     if not inside.any():
         return at
+    xs = np.broadcast_to(x, points.shape)
     if isinstance(ob, Sphere):  # the surface point facing the current state
         dims = list(ob.dims)
-        ray = x[dims] - ob.center
         for k in np.flatnonzero(inside):
+            ray = xs[k, dims] - ob.center
             at[k, dims] = ob.center + ob.radius * ray / np.linalg.norm(ray)
     else:
-        at[inside] = x
+        at[inside] = xs[inside]
     return at
 
 
@@ -203,10 +205,34 @@ class MPCCBF(QPController):
                                                    np.zeros(len(obstacles)))  # fmt: skip
         self._model = make_model(self.A, self.B, self.Phi, self.Gamma, self.Qbar, self.H,
                                  self.X_T, self.lb, self.ub, self.target, self.lqr.K,
-                                 self.lqr.u_eq, centres, r2, self.gamma,
-                                 self.relax_weight)  # fmt: skip
+                                 self.lqr.u_eq, centres, r2, self.gamma, self.relax_weight,
+                                 self._steps(scenario, width))  # fmt: skip
         self._work = make_work(self._model)
         self._handle = new_handle(self._model, self._work)
+
+    def _steps(self, scenario, width: int) -> np.ndarray:
+        """Each obstacle's predicted move over a period (zero: the frozen reading)."""
+        return self.obstacle_velocities(scenario, width) * self.period
+
+    def follow(self, snapshot) -> None:
+        """The obstacles moved (:meth:`Controller.follow`): the compiled rows' centres (and
+        predicted steps) in place, the scenario the Python rows read; the plan and the
+        hold of the input over a period are kept. Else a reset."""
+        if self.solver == EXACT and self._compiled_rows:
+            model = self._model
+            width = model.centres.shape[1]
+            obstacles = snapshot.grown_obstacles
+            same = len(obstacles) == len(model.centres) and all(
+                type(ob) is Sphere and ob.dims == tuple(range(width)) and ob.radius**2 == r2
+                for ob, r2 in zip(obstacles, model.r2)
+            )
+            if not same:
+                self.reset(snapshot)
+                return
+            for k, ob in enumerate(obstacles):
+                model.centres[k] = ob.center
+            model.step[:] = self._steps(snapshot, width)
+        self.scenario = snapshot
 
     def batched_law(self, scenario):
         from baselines.mpc_cbf_law import MPCCBFLaw
@@ -248,11 +274,15 @@ class MPCCBF(QPController):
         keep = 1.0 - self.gamma
         rows, rhs = [], []
         self._barrier_min = math.inf
-        for ob in self.scenario.grown_obstacles:
-            at = _outside(ob, points, x)
+        ahead = self.period * np.arange(N + 1)[:, None]  # the prediction's times, from now
+        velocities = self.obstacle_velocities(self.scenario)  # zero unless the time term
+        for ob, w in zip(self.scenario.grown_obstacles, velocities, strict=True):
+            shift = ahead * w  # (N + 1, n): the obstacle's predicted move at each step
+            at = _outside(ob, points - shift, x - shift)  # in the obstacle's frame
             a = ob.grad_c(at)  # (N + 1, n): the tangent of h at each linearisation point
-            # h_lin(x_k) = h(at_k) + a_k (x_k - at_k): the tangent at the linearisation point
-            lin = np.einsum("kn,kn->k", a, offsets) + ob.c(at) - np.einsum("kn,kn->k", a, at)
+            # h_lin(x_k) = h(at_k) + a_k (x_k - shift_k - at_k): the tangent there
+            lin = (np.einsum("kn,kn->k", a, offsets) + ob.c(at) - np.einsum("kn,kn->k", a, at)
+                   - np.einsum("kn,kn->k", a, shift))  # fmt: skip
             a_gamma = np.einsum("kn,knj->kj", a, blocks)  # h_lin(x_k) = a_gamma_k U + lin_k
             rows.append(-(a_gamma[1:] - keep * a_gamma[:-1]))  # h(x_{k+1}) >= keep h(x_k)
             rhs.append(lin[1:] - keep * lin[:-1])
@@ -346,3 +376,17 @@ def _dense_rows(problem, work) -> None:
     the model's bounds already)."""
     work.qp.q[:] = problem.q
     work.qp.C[:], work.qp.d[:] = problem.G, problem.h
+
+
+class MPCCBFTimeTerm(MPCCBF):
+    """MPC-CBF predicting the obstacles over its horizon: obstacle k is where its velocity
+    at the step takes it, o_k + w_k (t_j - t), at each predicted state x_j (constant
+    velocity; decision H23). On a static scene it is MPC-CBF; it runs with MPC-CBF's
+    tuned parameters."""
+
+    name = "mpc_cbf_tv"
+    time_term = True
+    spec = ControllerSpec(
+        tuning=MPCCBF.spec.tuning, colour="#332288", dash=(0, (5, 1, 1, 1)),
+        family="barrier variant", in_grid=False, batched="own solver", time_term_of="mpc_cbf",
+    )  # fmt: skip

@@ -44,6 +44,8 @@ MPCModel = namedtuple(
         "target", "K", "u_eq",  # the LQR whose rollout gives the first linearisation points
         "centres", "r2",  # the grown spheres on the first nd coordinates
         "keep",  # 1 - gamma
+        "step",  # (n_obs, nd): each centre's move over a period the prediction assumes
+        # (its velocity times T: the time term; zero: the frozen reading)
     ],
 )  # fmt: skip
 MPCWork = namedtuple(
@@ -60,7 +62,7 @@ MPCWork = namedtuple(
 
 
 def make_model(A, B, Phi, Gamma, Qbar, H, X_T, lb, ub, target, K, u_eq, centres, r2, gamma,
-               weight) -> MPCModel:  # fmt: skip
+               weight, step=None) -> MPCModel:  # fmt: skip
     """The model record of one MPC-CBF design on one scene (arrays contiguous, for numba)."""
     n_rows = centres.shape[0] * (Phi.shape[0] // A.shape[0])  # a CBF row per obstacle, step
     J0 = inverse_cholesky_transpose(H)
@@ -71,7 +73,8 @@ def make_model(A, B, Phi, Gamma, Qbar, H, X_T, lb, ub, target, K, u_eq, centres,
     return MPCModel(c(A), c(B), c(Phi), c(Gamma), c(2.0 * Gamma.T @ Qbar), c(X_T), c(lb), c(ub),
                     J0, relaxed, c(target, dtype=float), c(K),
                     c(u_eq, dtype=float), c(centres, dtype=float), c(r2, dtype=float),
-                    1.0 - gamma)  # fmt: skip
+                    1.0 - gamma,
+                    np.zeros(centres.shape) if step is None else c(step, dtype=float))  # fmt: skip
 
 
 @njit(cache=True)
@@ -145,7 +148,8 @@ def _guess(x, model, work):
 @njit(cache=True, error_model="numpy")
 def mpc_cbf_rows(x, model, work):
     """Fill the QP (q; C U <= d: the CBF rows, obstacle by obstacle and step by step; the box
-    is the QP's bounds) at x, as MPCCBF.build_qp; returns the smallest barrier value at x."""
+    is the QP's bounds) at x, as MPCCBF.build_qp; returns the smallest barrier value at x.
+    Obstacle o is where it is predicted at step k: centres[o] + k step[o]."""
     n, m = model.B.shape
     N = work.plan.shape[0]
     nv = N * m
@@ -171,16 +175,22 @@ def mpc_cbf_rows(x, model, work):
         for k in range(N + 1):
             c_at = -model.r2[o]
             for i in range(nd):
-                c_at += (work.points[k, i] - model.centres[o, i]) ** 2
+                c_at += (work.points[k, i] - model.centres[o, i] - k * model.step[o, i]) ** 2
             inside = k > 0 and c_at <= 0.0  # moved to the surface point facing x
+            if inside and k > 0:  # x from the predicted centre
+                ray = 0.0
+                for i in range(nd):
+                    ray += (x[i] - model.centres[o, i] - k * model.step[o, i]) ** 2
+                ray = math.sqrt(ray)
             lin = 0.0
             c_at = -model.r2[o]
             for i in range(nd):
+                centre = model.centres[o, i] + k * model.step[o, i]
                 at = work.points[k, i]
                 if inside:
-                    at = model.centres[o, i] + rad * (x[i] - model.centres[o, i]) / ray
-                a[i] = 2.0 * (at - model.centres[o, i])
-                c_at += (at - model.centres[o, i]) ** 2
+                    at = centre + rad * (x[i] - centre) / ray
+                a[i] = 2.0 * (at - centre)
+                c_at += (at - centre) ** 2
                 lin += a[i] * (work.offsets[k, i] - at)
             lin += c_at  # h_lin(x_k) = a_k Gamma_k U + lin_k
             for s in range(nv):

@@ -61,7 +61,7 @@ def test_the_tables_read_from_the_specs_hold_the_values_the_studies_ran_with():
                                                             "gain": (10.0, 1e9)}  # fmt: skip
     assert set(spaces) == set(BUILTINS)
     # moving scenes only: on static ones they are their parents
-    time_terms = {"qp_cdf_tv", "clf_cbf_qp_tv", "hocbf_tv", "grad_rho_tv"}
+    time_terms = {"qp_cdf_tv", "clf_cbf_qp_tv", "hocbf_tv", "mpc_cbf_tv", "grad_rho_tv"}
     assert {n for n in BUILTINS if spec_of(n).time_term_of} == time_terms
     assert set(default_controllers()) == set(BUILTINS) - time_terms - {"social_force"}
     assert default_only_on() == {}

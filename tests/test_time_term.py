@@ -22,7 +22,12 @@ from cdfbench.model.systems import DoubleIntegrator, SingleIntegrator
 from cdfbench.sim.rollout import rollout
 
 PAIRS = {"qp_cdf_tv": "qp_cdf", "clf_cbf_qp_tv": "clf_cbf_qp", "grad_rho_tv": "grad_rho"}
-SOLVER = {"qp_cdf": "cdf_exact", "clf_cbf_qp": "cbf_exact", "grad_rho": None}
+SOLVER = {
+    "qp_cdf": "cdf_exact",
+    "clf_cbf_qp": "cbf_exact",
+    "grad_rho": None,
+    "mpc_cbf": "mpc_exact",
+}
 
 
 def _scene(obstacles, **options) -> Scenario:
@@ -161,7 +166,7 @@ def test_a_variant_is_tuned_as_its_parent(name, tmp_path):
     assert getattr(_make(name, scene), key) == 2.5  # a scenario file's overrides of the parent
 
 
-@pytest.mark.parametrize("name", ["clf_cbf_qp", "qp_cdf"])
+@pytest.mark.parametrize("name", ["clf_cbf_qp", "qp_cdf", "mpc_cbf"])
 def test_an_obstacle_that_rams_the_robot_hits_the_frozen_reading_not_the_time_term(name):
     """A circle comes down the line to the goal at half the robot's speed bound: a filter
     that sees it static lets the robot wait at its boundary and is hit; with the time term
@@ -246,3 +251,41 @@ def test_the_hocbf_row_with_the_time_term_is_psi1_rate_plus_gamma2_psi1(solver):
         H, q, G, rhs, _ = controller._small
         cbf_qp_law.hocbf_rows(x, controller._law, H, q, G, rhs)
         np.testing.assert_allclose(rhs[1], problem.h[1], rtol=1e-12)
+
+
+@pytest.mark.parametrize("system", ["single_integrator", "double_integrator"])
+def test_mpc_cbf_predicting_the_obstacles_solves_the_same_qp_compiled_and_through_qpsolvers(
+    system,
+):
+    """mpc_cbf_tv's compiled rows (each circle where its velocity takes it at every
+    predicted step) against the Python rows of the same QP solved by quadprog; and the
+    prediction's rows differ from the frozen ones by exactly the shifted circles'."""
+    import qpsolvers
+
+    from cdfbench.model.systems import DoubleIntegrator
+
+    sys_ = SingleIntegrator(2) if system == "single_integrator" else DoubleIntegrator(2)
+    pad = [0.0] * (sys_.n_x - 2)
+    towards = {"kind": "constant_velocity", "velocity": [0.0, 0.5]}
+    scene = Scenario(name="mpc", system=sys_, target=[10.0, 0.0, *pad],
+                     initial_states=[np.array([0.0, 0.2, *pad])],
+                     obstacles=[Moving(Sphere([4.0, -0.5], 1.0, 1.8), towards)])  # fmt: skip
+    t = 0.6
+    snapshot = scene.at(t)
+    x = np.array([0.8, 0.1, *([0.3, 0.0] if pad else [])])
+    exact = make_controller("mpc_cbf_tv", scene, "mpc_exact")
+    exact.reset(scene.at(0.0))
+    exact.follow(snapshot)
+    exact.eta = 0.0
+    u, info = exact.control(t, x)
+    reference = make_controller("mpc_cbf_tv", scene, "quadprog")
+    reference.reset(snapshot)
+    reference.eta = 0.0
+    problem, _ = reference.build_qp(t, x)
+    assert info.qp_status == "optimal"
+    theirs = qpsolvers.solve_problem(problem, solver="quadprog")
+    inputs = exact.horizon * exact.n_u
+    np.testing.assert_allclose(exact._work.solver.w[:inputs], theirs.x[:inputs], atol=1e-8)
+    frozen = make_controller("mpc_cbf", scene, "quadprog")
+    frozen.reset(snapshot)
+    assert not np.allclose(frozen.build_qp(t, x)[0].h, problem.h)  # the prediction acts

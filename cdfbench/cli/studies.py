@@ -301,7 +301,7 @@ def add_dynamic(sub, *, suite_names, plugin_help) -> None:
     dynamic.add_argument("--classes", type=_names, default=",".join(dyn.CLASSES),
                          help=f"comma-separated, of {', '.join(dyn.CLASSES)}")  # fmt: skip
     dynamic.add_argument("--controllers", type=_names, default=",".join(dyn.CONTROLLERS),
-                         help="comma-separated (mpc_cbf, 10 ms a step, is left out)")  # fmt: skip
+                         help="comma-separated")  # fmt: skip
     speeds = ",".join(f"{s:g}" for s in dyn.SPEEDS)
     dynamic.add_argument("--speeds", type=_speeds, default=speeds,
                          help="the obstacles' speeds over the robot's bound, 0 to 4")  # fmt: skip

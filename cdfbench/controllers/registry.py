@@ -35,6 +35,7 @@ BUILTINS = {
     "qp_cdf_tv": "cdfbench.controllers.qp_cdf:QPCDFTimeTerm",
     "clf_cbf_qp_tv": "baselines.clf_cbf_qp:CLFCBFQPTimeTerm",
     "hocbf_tv": "baselines.hocbf:HOCBFTimeTerm",
+    "mpc_cbf_tv": "baselines.mpc_cbf:MPCCBFTimeTerm",
     "grad_rho_tv": "baselines.density_gradient:DensityGradientTimeTerm",
     "social_force": "baselines.social_force:SocialForce",  # reads the motion by its own law
 }

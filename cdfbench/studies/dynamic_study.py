@@ -30,9 +30,9 @@ if TYPE_CHECKING:
 
 CLASSES = ("crossing", "oncoming", "crowd")
 SPEEDS = (0.0, 0.5, 1.0, 2.0)  # times the robot's speed bound; 0: the class's static reading
-# the planar controllers, each frozen one beside its time term (MPC-CBF left out: its frozen
-# reading condenses its QP every step, 9.7 ms a step, and its prediction is not built)
+# the planar controllers, each frozen one beside its time term
 CONTROLLERS = ("qp_cdf", "qp_cdf_tv", "clf_cbf_qp", "clf_cbf_qp_tv", "clf_cbf_qp_rotated",
+               "mpc_cbf", "mpc_cbf_tv",
                "grad_rho", "grad_rho_tv", "apf", "nav_fn", "social_force", "nominal",
                "planner")  # fmt: skip
 FIELDS, STARTS = 10, 4  # per class and speed, the command's default
@@ -121,6 +121,7 @@ def run_dynamic_study(
 # the multi-agent swap (cdfbench.sim.swap): every planar controller but the planner (a
 # replan a step for each agent) on 4, 8 and 16 agents, a few seeded circles each
 SWAP_CONTROLLERS = ("qp_cdf", "qp_cdf_tv", "clf_cbf_qp", "clf_cbf_qp_tv", "clf_cbf_qp_rotated",
+                    "mpc_cbf", "mpc_cbf_tv",
                     "grad_rho", "grad_rho_tv", "apf", "nav_fn", "social_force",
                     "nominal")  # fmt: skip
 SWAP_AGENTS = (4, 8, 16)
