@@ -28,6 +28,12 @@ CASES = [  # controller, solver, scene
     ("qp_cdf", "cdf_exact", "double"),
     ("qp_cdf_position", "cdf_exact", "double"),
     ("planner", None, "planar"),
+    ("qp_cdf_tv", "cdf_exact", "planar"),  # the time term's variants: their parents' hand-over
+    ("clf_cbf_qp_tv", "cbf_exact", "planar"),
+    ("hocbf_tv", "cbf_exact", "double"),
+    ("mpc_cbf_tv", "piqp", "planar"),
+    ("grad_rho_tv", None, "planar"),
+    ("social_force", None, "planar"),
 ]
 HAS_NO_HANDOVER = {"nominal"}  # the LQR everywhere: there is nothing to hand over
 

@@ -19,6 +19,8 @@ ZERO_ALLOWED = {
     "theta_max",  # no rotation: the plain CLF-CBF-QP
     "k_rep",  # no repulsion
     "margin",  # the planner's polygons on the grown circles themselves
+    "strength",  # the social force without repulsion: its driving force alone
+    "step_time",  # the social force's circular interaction (no ellipse along the step)
 }  # a radius or threshold may be 0: off
 LOWER = {"kappa": 1}  # a navigation function's exponent is at least 1
 
