@@ -63,21 +63,21 @@ def _outside(ob, points: np.ndarray, x: np.ndarray) -> np.ndarray:
     obstacle moved to the surface point facing the current state x (a sphere; else to x),
     where the tangent is the supporting half-space on x's side (the tangent at a point
     inside excludes nearly everything, and a radial projection past the centre lands on
-    the far side). x: (n,), or (N + 1, n) with the obstacle's frame moving (the current
-    state relative to where the obstacle is predicted at each step)."""
+    the far side). With a moving obstacle ``points`` are in its frame at each step and x
+    in its frame now: the face is the one towards the robot's position relative to it now
+    (a direction that does not flip as the predicted centre passes the robot)."""
     at = points.copy()
     inside = ob.c(points) <= 0.0
     inside[0] = False  # x_0 is the measured state: exact
     if not inside.any():
         return at
-    xs = np.broadcast_to(x, points.shape)
     if isinstance(ob, Sphere):  # the surface point facing the current state
         dims = list(ob.dims)
+        ray = x[dims] - ob.center
         for k in np.flatnonzero(inside):
-            ray = xs[k, dims] - ob.center
             at[k, dims] = ob.center + ob.radius * ray / np.linalg.norm(ray)
     else:
-        at[inside] = xs[inside]
+        at[inside] = x
     return at
 
 
@@ -278,7 +278,7 @@ class MPCCBF(QPController):
         velocities = self.obstacle_velocities(self.scenario)  # zero unless the time term
         for ob, w in zip(self.scenario.grown_obstacles, velocities, strict=True):
             shift = ahead * w  # (N + 1, n): the obstacle's predicted move at each step
-            at = _outside(ob, points - shift, x - shift)  # in the obstacle's frame
+            at = _outside(ob, points - shift, x)  # in the obstacle's frame
             a = ob.grad_c(at)  # (N + 1, n): the tangent of h at each linearisation point
             # h_lin(x_k) = h(at_k) + a_k (x_k - shift_k - at_k): the tangent there
             lin = (np.einsum("kn,kn->k", a, offsets) + ob.c(at) - np.einsum("kn,kn->k", a, at)

@@ -176,19 +176,16 @@ def mpc_cbf_rows(x, model, work):
             c_at = -model.r2[o]
             for i in range(nd):
                 c_at += (work.points[k, i] - model.centres[o, i] - k * model.step[o, i]) ** 2
-            inside = k > 0 and c_at <= 0.0  # moved to the surface point facing x
-            if inside and k > 0:  # x from the predicted centre
-                ray = 0.0
-                for i in range(nd):
-                    ray += (x[i] - model.centres[o, i] - k * model.step[o, i]) ** 2
-                ray = math.sqrt(ray)
+            # inside: moved to the surface point facing x, from where the obstacle is
+            # predicted (x's direction from its centre now: the obstacle's frame)
+            inside = k > 0 and c_at <= 0.0
             lin = 0.0
             c_at = -model.r2[o]
             for i in range(nd):
                 centre = model.centres[o, i] + k * model.step[o, i]
                 at = work.points[k, i]
                 if inside:
-                    at = centre + rad * (x[i] - centre) / ray
+                    at = centre + rad * (x[i] - model.centres[o, i]) / ray
                 a[i] = 2.0 * (at - centre)
                 c_at += (at - centre) ** 2
                 lin += a[i] * (work.offsets[k, i] - at)

@@ -52,7 +52,8 @@ def interaction(r, step):
     with np.errstate(divide="ignore", invalid="ignore"):
         unit = r / a[..., None] + r2 / c[..., None]
         grad = (a + c)[..., None] * unit / (4.0 * b[..., None])
-    return b, np.nan_to_num(grad)
+    # at b = 0 (the robot on the obstacle's centre or on its step) no direction: no push
+    return b, np.where(np.isfinite(grad), grad, 0.0)
 
 
 class SocialForce(Controller):

@@ -87,4 +87,5 @@ def test_the_swap_runs_every_controller_but_the_planner_and_its_table_counts_the
                         flags=re.M).group(1)  # fmt: skip
         cell = row.split(" | ")[[2, 4].index(r["agents"])]
         ok, hit = int(r["status"] == "reached"), int(r["status"] == "collision")
-        assert cell.startswith(f"{ok} / {hit};") and f"gap {r['min_clearance']:.3f}" in cell
+        assert cell.startswith(f"{ok} / {hit} / {1 - ok - hit};")
+        assert f"gap {r['min_clearance']:.3f}" in cell

@@ -266,3 +266,13 @@ def test_the_compiled_moving_circle_test_is_each_circles_exact_relative_test():
         t0, t1 = (k - 1) * dt, k * dt
         expected = min(segment_clearance_at(ob, previous, x, t0, t1) for ob in obstacles)
         assert compiled(previous, x, k) == pytest.approx(expected, abs=1e-12)
+
+
+def test_a_crowd_does_not_depend_on_the_number_of_starts():
+    """The figures replay field 0 with one start: it must be the table's crowd."""
+    from cdfbench import suite_scenarios
+
+    one, many = (suite_scenarios("crowd", 5, n_fields=2, n_starts=n, speed=1.0) for n in (1, 6))
+    for a, b in zip(one, many):
+        assert [ob.spec() for ob in a.obstacles] == [ob.spec() for ob in b.obstacles]
+        np.testing.assert_array_equal(a.initial_states[0], b.initial_states[0])

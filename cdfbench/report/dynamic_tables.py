@@ -29,6 +29,12 @@ TITLES = {
     "crowd": "Crowd: eight discs walk straight lines in seeded directions across the way",
 }
 
+# what a reader must know of a row that is not held out (decision H25)
+CAVEATS = {
+    "social_force": "its range sigma = 0.5 was our choice, made partly on crossing "
+    "scenes of this seed, so its rows are not held out"
+}
+
 
 def _speed(value: float) -> str:
     return f"{value:g}"
@@ -40,7 +46,7 @@ def buys(runs: pd.DataFrame) -> pd.DataFrame:
     where the term did better, worse or the same, and the signed-rank p across fields (each
     field's mean difference once), Holm-adjusted over the table."""
     rows = []
-    timed = runs[runs["reading"] == "time term"]
+    timed = runs[(runs["reading"] == "time term") & (runs["pair"] != runs["controller"])]
     for (name, pair, speed), mine in timed.groupby(["scene_class", "pair", "speed"], sort=False):
         if speed == 0:
             continue
@@ -150,9 +156,13 @@ def buys_lines(table: pd.DataFrame) -> list[str]:
         f"With {int(table['fields'].max()) if len(table) else 0} fields a level, the "
         "signed-rank p across fields cannot fall below "
         f"{_floor_p(int(table['fields'].max()) if len(table) else 0)} before the Holm "
-        f"adjustment; the smallest adjusted p here is {fmt_p(smallest)}. The intervals, not "
-        "the p-values, carry this table; more fields (`python -m cdfbench dynamic --fields "
-        "N`) narrow them.",
+        f"adjustment; the smallest adjusted p here is {fmt_p(smallest)}. The intervals are "
+        f"95% each and unadjusted: of these {len(table)} levels about "
+        f"{0.05 * len(table):.1f} would exclude 0 by chance if no term did anything, and the "
+        "levels are not independent (a class's speeds share its fields' geometry). A level "
+        "where every field moved alike, or whose interval excludes 0 by far, carries a "
+        "reading; one whose interval barely excludes 0 does not. More fields "
+        "(`python -m cdfbench dynamic --fields N`) narrow them.",
     ]
     return lines
 
@@ -175,8 +185,9 @@ def swap_lines(swap: pd.DataFrame) -> list[str]:
         "angles, and each goes to the antipode; every agent runs the same controller and sees "
         "the others as moving circles, with their last velocities for a controller with the "
         "time term (decision H24). Success: every agent reached with no two bodies touching. "
-        f"Cells: all reached / contact, of {n} circles; then the median time of the successes "
-        "[s] and the smallest gap between two bodies over every circle.",
+        f"Cells: all reached / contact / neither (a timeout, or an error), of {n} circles; "
+        "then the median time of the successes and the smallest gap between two bodies over "
+        "every circle.",
         "",
         "| controller | " + " | ".join(f"{a} agents" for a in counts) + " |",
         "|---|" + "---|" * len(counts),
@@ -188,7 +199,8 @@ def swap_lines(swap: pd.DataFrame) -> list[str]:
             ok, hit = int((g["status"] == "reached").sum()), int((g["status"] == "collision").sum())
             median = g.loc[g["status"] == "reached", "time"].median()
             took = f"{median:.1f} s" if math.isfinite(median) else "-"
-            cells.append(f"{ok} / {hit}; {took}; gap {_num(g['min_clearance'].min(), '.3f')}")
+            gap = _num(g["min_clearance"].min(), ".3f")
+            cells.append(f"{ok} / {hit} / {len(g) - ok - hit}; {took}; gap {gap}")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
@@ -201,6 +213,35 @@ def _untuned(runs: pd.DataFrame) -> list[str]:
             if (g["params"] == "{}").all() and spec_of(name).tuning]  # fmt: skip
 
 
+def _header(runs: pd.DataFrame, speeds) -> str:
+    """The section's opening paragraph: the design, as the runs show it."""
+    fields, size = (
+        runs.groupby(["scene_class", "speed", "controller"])["scene"].agg(["nunique", "size"]).min()
+    )
+    tuned = (runs["params"] != "{}").any()
+    if tuned:
+        how = "with the parameters it chose on the study's static random training fields"
+        untuned = _untuned(runs)
+        if untuned:
+            notes = "".join(f"; {CAVEATS[c]}" for c in untuned if c in CAVEATS)
+            how += (f" ({', '.join(untuned)}: {'its' if len(untuned) == 1 else 'their'} "
+                    f"defaults, which the static study does not tune{notes})")  # fmt: skip
+    else:
+        how = "with its defaults (no tuned parameters were found)"
+    return (
+        f"The moving classes at obstacle speeds {', '.join(map(_speed, speeds))} times the "
+        f"robot's speed bound (0: the same scenes with the obstacles still), {fields} fields "
+        f"of {size // max(fields, 1)} starts per class, speed and controller, the same starts "
+        "for every controller; a run ends at a contact, at the goal or at the horizon (no "
+        "stall rule here: waiting for an obstacle to pass is a way through). Each controller "
+        f"runs {how}, and nothing is tuned on moving scenes. The **frozen** reading sees each "
+        "obstacle static where it is at each step (decision H22); a controller **with the "
+        "time term** (`_tv`) adds the obstacles' velocities to its rows (H23) and runs with "
+        "its frozen parent's parameters, so the pair differs by the term alone. Cells: "
+        "success / collision; the figures give 95% intervals that resample fields."
+    )
+
+
 def write_dynamic_report(runs_csv, out: Path, *, figures=(), swap=None, formats=("png",),
                          dpi=150) -> Path:  # fmt: skip
     """``out`` (``reports/dynamic.md``) from the runs, with the success-against-speed figure
@@ -211,36 +252,7 @@ def write_dynamic_report(runs_csv, out: Path, *, figures=(), swap=None, formats=
     fig_dir.mkdir(parents=True, exist_ok=True)
     runs = pd.read_csv(runs_csv)
     speeds = sorted(set(runs["speed"]))
-    tuned = (runs["params"] != "{}").any()
-    untuned = _untuned(runs) if tuned else []
-    fields, starts = (
-        runs.groupby(["scene_class", "speed", "controller"])["scene"].agg(["nunique", "size"]).min()
-    )
-    lines = [
-        "## Moving obstacles",
-        "",
-        f"The moving classes at obstacle speeds {', '.join(map(_speed, speeds))} "
-        f"times the robot's speed bound (0: the same scenes with the obstacles still), {fields} "
-        f"fields and {starts} starts per class, speed and controller, the same starts for "
-        "every controller. Each controller runs "
-        + (
-            "with the parameters it chose on the study's static random training fields"
-            if tuned
-            else "with its defaults (no tuned parameters were found)"
-        )
-        + (
-            f" ({', '.join(untuned)}: {'its' if len(untuned) == 1 else 'their'} defaults, "
-            "which the static study does not tune)"
-            if untuned
-            else ""
-        )
-        + " and nothing is tuned on moving scenes. The **frozen** reading sees each obstacle "
-        "static where it is at each step (decision H22); a controller **with the time term** "
-        "(`_tv`) adds the obstacles' velocities to its rows (H23) and runs with its frozen "
-        "parent's parameters, so the pair differs by the term alone. Cells: success / "
-        "collision; the figures give 95% intervals that resample fields.",
-        "",
-    ]
+    lines = ["## Moving obstacles", "", _header(runs, speeds), ""]
     for name, group in runs.groupby("scene_class", sort=False):
         lines += [f"### {TITLES.get(name, name)}", "", *speed_matrix(group), ""]
         view = group.drop(columns=["scene_class", "reading", "pair"])
@@ -270,7 +282,8 @@ def write_dynamic_report(runs_csv, out: Path, *, figures=(), swap=None, formats=
         out,
         "\n".join(lines),
         title="Moving obstacles",
-        summary="crossing and oncoming traffic; what the time term buys",
+        summary="crossing, oncoming and crowd traffic, the multi-agent swap; what the time "
+        "term buys",
         place="part",
         order=35,
     )

@@ -162,7 +162,8 @@ def rollout(
     when the segment from the last state (or the body of ``body_radius`` swept along it)
     touches an obstacle ("collision"), within ``goal_tolerance`` of the target ("reached"),
     stopped away from the goal (speed below ``stall_speed`` for ``stall_time`` seconds:
-    "stalled"), or at the horizon or after ``max_wall_time`` seconds of wall time ("timeout",
+    "stalled"; not among moving obstacles, where waiting for one to pass is a way through),
+    or at the horizon or after ``max_wall_time`` seconds of wall time ("timeout",
     the latter with a message). A :class:`CdfbenchError` raised by the
     controller or the system ends it with status "error" and the message; other exceptions
     propagate (the harness records them).
@@ -221,7 +222,7 @@ def rollout(
             if scenario.distance_to_goal(x) <= scenario.goal_tolerance:
                 status = "reached"
                 break
-            if k > 0:
+            if k > 0 and not moving:  # among moving obstacles waiting can be a strategy
                 speed = np.linalg.norm(x[position_dims] - xs[-2][position_dims]) / dt
                 stopped = stopped + 1 if speed < scenario.stall_speed else 0
                 if stopped >= stall_steps:

@@ -25,6 +25,7 @@ from cdfbench.exceptions import CdfbenchError, ScenarioError
 from cdfbench.model.obstacles import Sphere
 from cdfbench.model.scenario import Scenario
 from cdfbench.model.systems import SingleIntegrator
+from cdfbench.sim.rollout import MAX_WALL_TIME
 
 CIRCLE = 5.0  # the radius of the circle the agents start on
 BODY = 0.25  # each agent's radius
@@ -101,9 +102,11 @@ def _snapshot(scene: Scenario, positions, velocities) -> Scenario:
     return snapshot
 
 
-def run_swap(make, n_agents: int, seed: int = 0) -> SwapRun:
+def run_swap(make, n_agents: int, seed: int = 0, max_wall_time: float = MAX_WALL_TIME) -> SwapRun:
     """The swap of ``n_agents`` with ``make(scene)`` giving each agent's controller (reset
-    by this function). A :class:`CdfbenchError` from a controller ends the run "error"."""
+    by this function). A :class:`CdfbenchError` from a controller ends the run "error";
+    ``max_wall_time`` seconds of wall time, "timeout" with a message (as the rollout's)."""
+    clock = time.perf_counter()
     starts, targets = swap_positions(n_agents, seed)
     scenes = [agent_scene(i, starts, targets) for i in range(n_agents)]
     x, v = starts.copy(), np.zeros_like(starts)
@@ -126,6 +129,9 @@ def run_swap(make, n_agents: int, seed: int = 0) -> SwapRun:
                 status, finished = "reached", k * DT
                 break
             if k == steps:
+                break
+            if k % 64 == 63 and time.perf_counter() - clock > max_wall_time:
+                message = f"wall-time limit: stopped after {max_wall_time:g} s at t = {k * DT:g} s"
                 break
             u = np.zeros_like(x)
             for i in np.flatnonzero(~done):

@@ -96,7 +96,8 @@ def cdf_rows(x, law, A, b, active, scratch):
                             grad[nd + i] += dlog_dm * 2.0 * dz / gamma_c / width
                         else:
                             grad[i] += dlog_dm * 2.0 * dz / width
-                            dt_log -= dlog_dm * 2.0 * dz / width * law.vel[k, i]
+                            if law.vel[k, i] != 0.0:  # (a still one adds nothing, not 0 * inf)
+                                dt_log -= dlog_dm * 2.0 * dz / width * law.vel[k, i]
         if inside:
             _inactive(j, A, b, active)
             continue

@@ -1,6 +1,6 @@
-"""Moving obstacles in the study (issue 33): every planar controller on the crossing and
-oncoming classes, with the obstacles' speed swept from 0 (the static reading of the same
-scenes) to twice the robot's speed bound.
+"""Moving obstacles in the study (issue 33): every planar controller on the crossing,
+oncoming and crowd classes, with the obstacles' speed swept from 0 (the static reading of
+the same scenes) to twice the robot's speed bound, and the multi-agent position swap.
 
 Each controller treats the obstacles as static where they are at each step (the frozen
 reading, decision H22), and each one with a time term (``spec.time_term_of``) runs beside
@@ -36,8 +36,6 @@ CONTROLLERS = ("qp_cdf", "qp_cdf_tv", "clf_cbf_qp", "clf_cbf_qp_tv", "clf_cbf_qp
                "grad_rho", "grad_rho_tv", "apf", "nav_fn", "social_force", "nominal",
                "planner")  # fmt: skip
 FIELDS, STARTS = 10, 4  # per class and speed, the command's default
-RUN_FIELDS, RUN_STARTS = 6, 2  # the default run's (decision H23 gives its cost)
-QUICK_FIELDS, QUICK_STARTS = 2, 1
 
 
 def _stderr(message: str) -> None:
@@ -60,8 +58,8 @@ def run_dynamic_study(
     log: Callable[[str], None] = _stderr,
 ) -> list[Path]:
     """The runs, one row per (controller, class, speed, scene, start), in
-    ``results/dynamic/runs.csv`` (columns ``scene_class``, ``speed``, ``reading``: "frozen"
-    or "time term", and ``pair``: the frozen controller a row is read against)."""
+    ``results/dynamic/runs.csv`` (columns ``scene_class``, ``speed``, ``reading``: "frozen",
+    "time term" or "own law", and ``pair``: the frozen controller a row is read against)."""
     from cdfbench.bench.suites import suite_scenarios
     from cdfbench.controllers import is_applicable
     from cdfbench.controllers.registry import controller_class
@@ -109,8 +107,7 @@ def run_dynamic_study(
                           for c in controllers], ignore_index=True)  # fmt: skip
         parts.append(with_features(runs, scenes))
     frame = pd.concat(parts, ignore_index=True)
-    frame["reading"] = ["time term" if classes_of[c].time_term else "frozen"
-                        for c in frame["controller"]]  # fmt: skip
+    frame["reading"] = [_reading(classes_of[c]) for c in frame["controller"]]
     frame["pair"] = [classes_of[c].spec.time_term_of or c for c in frame["controller"]]
     # each scene is one field of one class at one speed: the intervals resample them
     path = write_runs(frame, "dynamic", "scene", directory / "runs.csv")
@@ -245,6 +242,14 @@ def replay_runs(runs_csv: Path, *, seed: int | None = None):
         if pairs:
             shown[name] = (scenario, pairs, speed)
     return shown
+
+
+def _reading(cls) -> str:
+    """ "time term" (a frozen parent's variant), "own law" (reads the motion with no frozen
+    twin: the social force) or "frozen"."""
+    if cls.spec.time_term_of:
+        return "time term"
+    return "own law" if cls.time_term else "frozen"
 
 
 def write_dynamic_study(out, reports_dir, *, formats=("png",), dpi=150, animate=True,

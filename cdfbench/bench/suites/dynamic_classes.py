@@ -80,6 +80,10 @@ def oncoming(seed: int = 0, *, n_fields: int = 4, n_starts: int = 6,
     return scenes
 
 
+# what a crowd's disc may not cover at t = 0: the goal and the band of the starts
+AVOID = [np.array(GOAL), *(np.array([0.0, y]) for y in np.linspace(-0.3, 0.3, 13))]
+
+
 def _segment_gap(a, b, q) -> float:
     """The distance from q to the segment a -> b."""
     d = b - a
@@ -101,7 +105,8 @@ def crowd(seed: int = 0, *, n_fields: int = 4, n_starts: int = 6, speed: float =
     scenes = []
     for index in range(n_fields):
         rng = np.random.default_rng([seed, index])
-        ys = rng.uniform(-0.3, 0.3, n_starts)
+        # the starts from a stream of their own: the crowd does not depend on their number
+        ys = np.random.default_rng([seed, index, 1]).uniform(-0.3, 0.3, n_starts)
         starts = [np.array([0.0, float(y)]) for y in ys]
         people = []
         while len(people) < n_people:
@@ -113,10 +118,11 @@ def crowd(seed: int = 0, *, n_fields: int = 4, n_starts: int = 6, speed: float =
             when = point[0] / ROBOT_SPEED + float(rng.uniform(-1.0, 1.0))
             step = v * factor * direction
             centre = point - step * when
-            # clear of the starts and the goal at t = 0 at every speed (the centres of all
-            # speeds lie on one segment), so every speed draws the same crowd
+            # clear at t = 0, at every speed (the centres of all speeds lie on one segment),
+            # of the goal and of the whole band the starts are drawn from (points 0.05
+            # apart, 0.03 to spare): every speed and number of starts, the same crowd
             farthest = point - MAX_SPEED * ROBOT_SPEED * factor * direction * when
-            if all(_segment_gap(point, farthest, q) > r for q in (*starts, np.array(GOAL))):
+            if all(_segment_gap(point, farthest, q) > r + 0.03 for q in AVOID):
                 shape = Sphere(tuple(centre), r, r + SENSING_MARGIN)
                 people.append(Moving(shape, ConstantVelocity(step.tolist())))
         scenes.append(Scenario(name=f"crowd_s{seed}_f{index}_v{speed:g}",
