@@ -30,6 +30,43 @@ def _extent(scenario, runs, t_end: float):
     return (low[0], high[0]), (low[1], high[1])
 
 
+def plot_pairs(summary, title: str) -> Figure:
+    """Success against speed in small multiples: one panel per frozen controller with its
+    time term beside it (solid: frozen; dash-dot: with the term), and one for the others,
+    each line with its field-resampled 95% interval. ``summary``: rows of
+    :func:`cdfbench.report.robustness_tables.summarise` with ``reading`` and ``pair``."""
+    from cdfbench.report.study_figures import figure_legend
+
+    paired = sorted(set(summary.loc[summary["reading"] == "time term", "pair"]),
+                    key=list(dict.fromkeys(summary["controller"])).index)  # fmt: skip
+    panels = [[p, *summary.loc[(summary["pair"] == p) & (summary["controller"] != p),
+                               "controller"].unique()] for p in paired]  # fmt: skip
+    rest = [c for c in dict.fromkeys(summary["controller"]) if not any(c in g for g in panels)]
+    panels += [rest] if rest else []
+    fig = Figure(figsize=(2.6 * len(panels) + 0.6, 3.2), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(panels), sharey=True))
+    speeds = sorted(summary["speed"].unique())
+    for ax, group in zip(axes, panels):
+        for name in group:
+            g = summary[summary["controller"] == name].sort_values("speed")
+            mean = g["success"].to_numpy(float)
+            low = np.nan_to_num(mean - g["success_lo"].to_numpy(float))
+            high = np.nan_to_num(g["success_hi"].to_numpy(float) - mean)
+            if group is rest:
+                dash = controller_dash(name)
+            else:  # in a pair's panel: frozen solid, with the term dash-dot
+                dash = "-" if name == group[0] else "-."
+            ax.errorbar(g["speed"], mean, yerr=[low, high], marker="o", ms=3, capsize=2,
+                        color=controller_colour(name), ls=dash, label=name)  # fmt: skip
+        ax.set_title(group[0] if group is not rest else "without a twin", fontsize=8)
+        ax.set(xticks=speeds, xlabel="speed / bound", ylim=(-0.03, 1.03))
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("success rate")
+    fig.suptitle(title, fontsize=9)
+    figure_legend(fig)
+    return fig
+
+
 def plot_tracks(scenario, runs, title: str) -> Figure:
     """``runs``: (controller, Trajectory) pairs on ``scenario``. The obstacles drawn where
     they start (solid) and every :data:`MARK_EVERY` s after (outlines) until the last run

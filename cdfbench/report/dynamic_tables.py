@@ -15,9 +15,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cdfbench.report.dynamic_figures import plot_pairs
 from cdfbench.report.paired import cluster_mean_interval, cluster_signed_rank, holm
 from cdfbench.report.plots import save_figure
-from cdfbench.report.robustness_tables import plot_rates, summarise
+from cdfbench.report.robustness_tables import summarise
 from cdfbench.report.sections import write_section
 from cdfbench.report.study_tables import RESAMPLES, SEED, _num, _pct, _pp, fmt_p
 from cdfbench.sim.swap import BODY as SWAP_BODY
@@ -256,8 +257,11 @@ def write_dynamic_report(runs_csv, out: Path, *, figures=(), swap=None, formats=
     for name, group in runs.groupby("scene_class", sort=False):
         lines += [f"### {TITLES.get(name, name)}", "", *speed_matrix(group), ""]
         view = group.drop(columns=["scene_class", "reading", "pair"])
-        fig = plot_rates(summarise(view), f"{name}: success and collision against the "
-                         "obstacles' speed (times the robot's bound)")  # fmt: skip
+        summary = summarise(view)
+        kinds = group.groupby("controller")[["reading", "pair"]].first()
+        summary = summary.join(kinds, on="controller")
+        fig = plot_pairs(summary, f"{name}: success against the obstacles' speed, each "
+                         "method frozen beside its time term")  # fmt: skip
         stem = save_figure(fig, fig_dir, f"dynamic_{name}", formats, dpi)
         lines += [f"![{name} against speed](figures/{stem})", ""]
     table = buys(runs)

@@ -252,15 +252,33 @@ def _reading(cls) -> str:
     return "own law" if cls.time_term else "frozen"
 
 
+def write_dynamic_section(runs_csv, swap_csv, reports_dir, *, seed=None, formats=("png",),
+                          dpi=150, animate=True) -> Path:  # fmt: skip
+    """``reports_dir/dynamic.md`` from the study's CSVs, with the paths and tracks figure
+    (and, with ``animate``, a GIF) of one run per class, replayed."""
+    from cdfbench.report.dynamic_figures import animate_runs, plot_tracks
+    from cdfbench.report.dynamic_tables import write_dynamic_report
+    from cdfbench.report.plots import save_figure
+
+    fig_dir = Path(reports_dir) / "figures"
+    figures = []
+    for name, (scenario, pairs, speed) in replay_runs(runs_csv, seed=seed).items():
+        what = f"{name} at speed {speed:g}: field 0, start 0"
+        fig = plot_tracks(scenario, pairs, f"{what}; marks every second")
+        stem = save_figure(fig, fig_dir, f"dynamic_{name}_tracks", formats, dpi)
+        figures.append((f"Paths and tracks, {what}", stem))
+        if animate:
+            gif = animate_runs(scenario, pairs, fig_dir / f"dynamic_{name}.gif")
+            figures.append((f"Animation, {what}", gif.name))
+    return write_dynamic_report(runs_csv, Path(reports_dir) / "dynamic.md", figures=figures,
+                                swap=swap_csv, formats=formats, dpi=dpi)  # fmt: skip
+
+
 def write_dynamic_study(out, reports_dir, *, formats=("png",), dpi=150, animate=True,
                         **options) -> StudyOutput:  # fmt: skip
     """Run :func:`run_dynamic_study` and write its report section, ``reports_dir/dynamic.md``,
     with its figures: the paths with the obstacles' tracks and, with ``animate``, one GIF of
     the same runs per class."""
-    from cdfbench.report.dynamic_figures import animate_runs, plot_tracks
-    from cdfbench.report.dynamic_tables import write_dynamic_report
-    from cdfbench.report.plots import save_figure
-
     swap = options.pop("swap", True)
     swap_options = {k: options[k] for k in ("tuned", "jobs", "progress", "log") if k in options}
     swap_options["agents"] = options.pop("swap_agents", SWAP_AGENTS)
@@ -269,19 +287,17 @@ def write_dynamic_study(out, reports_dir, *, formats=("png",), dpi=150, animate=
     swap_options["instances"] = options.pop("swap_instances", SWAP_INSTANCES)
     paths = run_dynamic_study(out, **options)
     swap_path = run_swap_study(out, **swap_options) if swap else None
-    fig_dir = Path(reports_dir) / "figures"
-    figures = []
-    for name, (scenario, pairs, speed) in replay_runs(paths[0], seed=options.get("seed")).items():
-        what = f"{name} at speed {speed:g}: field 0, start 0"
-        fig = plot_tracks(scenario, pairs, f"{what}; marks every second")
-        stem = save_figure(fig, fig_dir, f"dynamic_{name}_tracks", formats, dpi)
-        figures.append((f"Paths and tracks, {what}", stem))
-        if animate:
-            gif = animate_runs(scenario, pairs, fig_dir / f"dynamic_{name}.gif")
-            figures.append((f"Animation, {what}", gif.name))
-    report = write_dynamic_report(paths[0], Path(reports_dir) / "dynamic.md", figures=figures,
-                                  swap=swap_path, formats=formats, dpi=dpi)  # fmt: skip
+    report = write_dynamic_section(paths[0], swap_path, reports_dir, seed=options.get("seed"),
+                                   formats=formats, dpi=dpi, animate=animate)  # fmt: skip
     return StudyOutput(report, [*paths, *([swap_path] if swap_path else [])])
 
 
-__all__ = ["CLASSES", "CONTROLLERS", "SPEEDS", "run_dynamic_study", "write_dynamic_study"]
+__all__ = [
+    "CLASSES",
+    "CONTROLLERS",
+    "SPEEDS",
+    "run_dynamic_study",
+    "run_swap_study",
+    "write_dynamic_section",
+    "write_dynamic_study",
+]
