@@ -61,12 +61,12 @@ def run_dynamic_study(
     ``results/dynamic/runs.csv`` (columns ``scene_class``, ``speed``, ``reading``: "frozen",
     "time term" or "own law", and ``pair``: the frozen controller a row is read against)."""
     from cdfbench.bench.suites import suite_scenarios
-    from cdfbench.controllers import is_applicable
     from cdfbench.controllers.registry import controller_class
     from cdfbench.exceptions import did_you_mean
     from cdfbench.studies.piece_runner import Piece
     from cdfbench.studies.pieces import PartStore, run_stored
     from cdfbench.studies.robustness import piece_rows, tuned_parameters, write_runs
+    from cdfbench.studies.scene_study import applicable_planar
     from cdfbench.studies.study import EVAL_SEED, with_features
 
     for name in classes:
@@ -77,13 +77,7 @@ def run_dynamic_study(
         suite_scenarios(classes[0], 0, n_fields=1, n_starts=1, speed=speed)
     classes_of = {name: controller_class(name) for name in controllers}
     probe = suite_scenarios(classes[0], 0, n_fields=1, n_starts=1)[0]
-    skipped = [c for c in controllers if not is_applicable(c, probe)]
-    controllers = [c for c in controllers if c not in skipped]
-    if not controllers:
-        raise CdfbenchError(f"none of {', '.join(skipped)} applies to the moving classes "
-                            "(single-integrator scenes)")  # fmt: skip
-    if skipped:
-        log(f"moving obstacles: {', '.join(skipped)} not applicable to single-integrator scenes")
+    controllers = applicable_planar(controllers, probe, "moving obstacles", log)
     seed = EVAL_SEED if seed is None else seed
     results = Path(out) / "results" if out else Path("results")
     chosen, where = tuned_parameters(results, tuned, "single_integrator")

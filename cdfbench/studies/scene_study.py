@@ -48,6 +48,21 @@ def _stderr(message: str) -> None:
     print(f"cdfbench: {message}", file=sys.stderr)
 
 
+def applicable_planar(controllers, probe, what: str, log) -> list[str]:
+    """The ``controllers`` defined on ``probe`` (a planar single-integrator scene of the
+    study ``what``); the others are named in the log, and none at all is an error."""
+    from cdfbench.controllers import is_applicable
+
+    skipped = [c for c in controllers if not is_applicable(c, probe)]
+    kept = [c for c in controllers if c not in skipped]
+    if not kept:
+        raise CdfbenchError(f"none of {', '.join(skipped)} applies to the {what} "
+                            "(single-integrator scenes)")  # fmt: skip
+    if skipped:
+        log(f"{what}: {', '.join(skipped)} not applicable to single-integrator scenes")
+    return kept
+
+
 def run_scene_study(
     out: str | Path | None = None,
     *,
@@ -88,18 +103,11 @@ def run_scene_study(
                 f"no scene class '{name}'{did_you_mean(name, CLASSES)}; the classes: "
                 f"{', '.join(CLASSES)}"
             )
-    from cdfbench.controllers import is_applicable
 
     for name in controllers:
         controller_class(name)
     probe = suite_scenarios(classes[0], 0, n_fields=1, n_starts=1)[0]  # planar scenes, all
-    skipped = [c for c in controllers if not is_applicable(c, probe)]
-    controllers = [c for c in controllers if c not in skipped]
-    if not controllers:
-        raise CdfbenchError(f"none of {', '.join(skipped)} applies to the scene classes "
-                            "(single-integrator scenes)")  # fmt: skip
-    if skipped:
-        log(f"scene classes: {', '.join(skipped)} not applicable to single-integrator scenes")
+    controllers = applicable_planar(controllers, probe, "scene classes", log)
     seed = EVAL_SEED if seed is None else seed
     results = Path(out) / "results" if out else Path("results")
     chosen, where = tuned_parameters(results, tuned, "single_integrator")
