@@ -58,3 +58,20 @@ def runs_batched(controller: str, solver: str | None, scenario) -> bool:
     if widest is not None and scenario.design_system.n_u > widest:
         return False  # e.g. the compiled small-QP solve takes at most 2 inputs
     return batchable and supports(scenario)
+
+
+def applicable_planar(controllers, probe, what: str, log) -> list[str]:
+    """The ``controllers`` defined on ``probe`` (a planar single-integrator scene of the
+    study ``what``); the others are named in the log, and none at all is an error."""
+    from cdfbench.controllers import is_applicable
+
+    skipped = [c for c in controllers if not is_applicable(c, probe)]
+    kept = [c for c in controllers if c not in skipped]
+    if not kept:
+        from cdfbench.exceptions import CdfbenchError
+
+        raise CdfbenchError(f"none of {', '.join(skipped)} applies to the {what} "
+                            "(single-integrator scenes)")  # fmt: skip
+    if skipped:
+        log(f"{what}: {', '.join(skipped)} not applicable to single-integrator scenes")
+    return kept

@@ -63,10 +63,10 @@ def run_dynamic_study(
     from cdfbench.bench.suites import suite_scenarios
     from cdfbench.controllers.registry import controller_class
     from cdfbench.exceptions import did_you_mean
+    from cdfbench.studies.defaults import applicable_planar
     from cdfbench.studies.piece_runner import Piece
     from cdfbench.studies.pieces import PartStore, run_stored
     from cdfbench.studies.robustness import piece_rows, tuned_parameters, write_runs
-    from cdfbench.studies.scene_study import applicable_planar
     from cdfbench.studies.study import EVAL_SEED, with_features
 
     for name in classes:

@@ -48,21 +48,6 @@ def _stderr(message: str) -> None:
     print(f"cdfbench: {message}", file=sys.stderr)
 
 
-def applicable_planar(controllers, probe, what: str, log) -> list[str]:
-    """The ``controllers`` defined on ``probe`` (a planar single-integrator scene of the
-    study ``what``); the others are named in the log, and none at all is an error."""
-    from cdfbench.controllers import is_applicable
-
-    skipped = [c for c in controllers if not is_applicable(c, probe)]
-    kept = [c for c in controllers if c not in skipped]
-    if not kept:
-        raise CdfbenchError(f"none of {', '.join(skipped)} applies to the {what} "
-                            "(single-integrator scenes)")  # fmt: skip
-    if skipped:
-        log(f"{what}: {', '.join(skipped)} not applicable to single-integrator scenes")
-    return kept
-
-
 def run_scene_study(
     out: str | Path | None = None,
     *,
@@ -87,6 +72,7 @@ def run_scene_study(
     from cdfbench.bench.suites import suite_scenarios
     from cdfbench.controllers.registry import controller_class
     from cdfbench.studies import dynamic_study
+    from cdfbench.studies.defaults import applicable_planar
     from cdfbench.studies.piece_runner import Piece
     from cdfbench.studies.pieces import PartStore, run_stored
     from cdfbench.studies.robustness import piece_rows, tuned_parameters, write_runs
