@@ -29,8 +29,9 @@ def cmd_list(args) -> int:
         )
         pairs = [f"{n} ({c.spec.time_term_of} + d/dt)" for n, c in CONTROLLERS.items()
                  if c.spec.time_term_of]  # fmt: skip
-        print("time term:   " + ", ".join(pairs) + " (the others: the frozen reading in a "
-              "moving scene)")  # fmt: skip
+        own = [n for n, c in CONTROLLERS.items() if c.time_term and not c.spec.time_term_of]
+        print("time term:   " + ", ".join(pairs) + (f"; its own law: {', '.join(own)}" if own
+              else "") + " (the others: the frozen reading in a moving scene)")  # fmt: skip
     if what == "controllers":  # every parameter with its default: suites and files share them
         from cdfbench.controllers import HeadingLaw
         from cdfbench.controllers.registry import (
