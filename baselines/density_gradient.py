@@ -93,7 +93,7 @@ class DensityGradient(Controller):
             self.reset(snapshot)
             return
         self._velocities = velocities
-        self.density = Density(snapshot.grown_obstacles, self.target, self.lqr.P, self.alpha)
+        self.density = self.density.moved(snapshot.grown_obstacles)
 
     def _record(self, spheres):
         centres, r2, rs2 = spheres

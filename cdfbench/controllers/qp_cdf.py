@@ -237,7 +237,7 @@ class QPCDF(QPController):
             return
         self.scenario = snapshot
         self._velocities = velocities if np.any(velocities) else None
-        self.density = Density(snapshot.grown_obstacles, self.target, self.P_V, self.alpha)
+        self.density = self.density.moved(snapshot.grown_obstacles)
 
     def _nominal_code(self) -> float:
         """The compiled step's HAS_NOMINAL: 0 none, 1 the LQR on u^0, 2 on every block."""

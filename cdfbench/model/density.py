@@ -7,6 +7,7 @@ All functions take states of shape (..., n).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import numpy as np
@@ -79,6 +80,13 @@ class Density:
         if not alpha > 0:
             raise ValueError(f"alpha must be > 0, got {alpha}")
         self.alpha = float(alpha)
+
+    def moved(self, obstacles: Sequence[Obstacle]) -> Density:
+        """This density with ``obstacles`` (the same shapes, moved: a snapshot a step of a
+        moving scene), without checking P and alpha again."""
+        moved = copy.copy(self)
+        moved.obstacles = tuple(obstacles)
+        return moved
 
     def V(self, x) -> np.ndarray:
         e = np.asarray(x, dtype=float) - self.target
