@@ -163,10 +163,16 @@ class Scenario:
         that knows no motion is given at each step (the "frozen" reading). The snapshot
         also carries :attr:`obstacle_velocities` at ``t``, which a controller with the time
         term reads (decision H23). Not checked again: an obstacle may cover a start by then."""
-        snapshot = copy.copy(self)
-        object.__setattr__(snapshot, "obstacles", tuple(at_time(ob, t) for ob in self.obstacles))
-        object.__setattr__(snapshot, "obstacle_velocities", self.velocities_at(t))
-        return snapshot
+        return self.snapshot([at_time(ob, t) for ob in self.obstacles], self.velocities_at(t))
+
+    def snapshot(self, obstacles, velocities) -> Scenario:
+        """This scenario with ``obstacles`` (its own, moved) moving at ``velocities``
+        (n_obstacles, n_x), not checked again: what a controller follows at one step
+        (:meth:`at`, the multi-agent swap)."""
+        found = copy.copy(self)
+        object.__setattr__(found, "obstacles", tuple(obstacles))
+        object.__setattr__(found, "obstacle_velocities", np.asarray(velocities, dtype=float))
+        return found
 
     def velocities_at(self, t: float) -> np.ndarray:
         """(n_obstacles, n_x): each obstacle's velocity at ``t`` in the state's coordinates

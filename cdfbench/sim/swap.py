@@ -89,17 +89,13 @@ def pair_clearance(x0, x1) -> float:
 
 
 def _snapshot(scene: Scenario, positions, velocities) -> Scenario:
-    """``scene`` with its circles at ``positions`` moving at ``velocities`` (no new checks:
-    a snapshot, as :meth:`Scenario.at`)."""
+    """``scene`` with its circles at ``positions`` moving at ``velocities``."""
     moved = []
     for ob, centre in zip(scene.obstacles, positions, strict=True):
         ob = copy.copy(ob)
         ob.center = np.array(centre, dtype=float)
         moved.append(ob)
-    snapshot = copy.copy(scene)
-    object.__setattr__(snapshot, "obstacles", tuple(moved))
-    object.__setattr__(snapshot, "obstacle_velocities", np.array(velocities, dtype=float))
-    return snapshot
+    return scene.snapshot(moved, velocities)
 
 
 def run_swap(make, n_agents: int, seed: int = 0, max_wall_time: float = MAX_WALL_TIME) -> SwapRun:
