@@ -41,7 +41,13 @@ from baselines.mpc_cbf_law import (
     make_work,
     new_handle,
 )
-from cdfbench.controllers.base import QPStatus, StepInfo, check_number, handover_radius
+from cdfbench.controllers.base import (
+    QPStatus,
+    StepInfo,
+    check_number,
+    handover_radius,
+    moved_centres,
+)
 from cdfbench.controllers.qp_base import QPController
 from cdfbench.controllers.spec import ControllerSpec
 from cdfbench.exceptions import CdfbenchError, ControllerError, InfeasibleQP, ParameterError
@@ -221,16 +227,11 @@ class MPCCBF(QPController):
         if self.solver == EXACT and self._compiled_rows:
             model = self._model
             width = model.centres.shape[1]
-            obstacles = snapshot.grown_obstacles
-            same = len(obstacles) == len(model.centres) and all(
-                type(ob) is Sphere and ob.dims == tuple(range(width)) and ob.radius**2 == r2
-                for ob, r2 in zip(obstacles, model.r2)
-            )
-            if not same:
+            centres = moved_centres(snapshot, width, model.r2)
+            if centres is None:
                 self.reset(snapshot)
                 return
-            for k, ob in enumerate(obstacles):
-                model.centres[k] = ob.center
+            model.centres[:] = centres
             model.step[:] = self._steps(snapshot, width)
         self.scenario = snapshot
 

@@ -177,23 +177,32 @@ class Controller:
         return direct_record()
 
 
+def moved_centres(snapshot, width: int, r2, rs2=None) -> np.ndarray | None:
+    """The centres (n, width) of ``snapshot``'s (grown) obstacles if they are as many circles
+    on the first ``width`` coordinates as ``r2`` holds, with those squared radii (and the
+    squared sensing radii ``rs2``): a snapshot of the scene they were packed from; else
+    None."""
+    from cdfbench.model.obstacles import Sphere
+
+    obstacles = snapshot.grown_obstacles
+    if len(obstacles) != len(r2):
+        return None
+    for k, ob in enumerate(obstacles):
+        if not (type(ob) is Sphere and ob.dims == tuple(range(width)) and ob.radius**2 == r2[k]
+                and (rs2 is None or ob.sensing_radius**2 == rs2[k])):  # fmt: skip
+            return None
+    return np.array([ob.center for ob in obstacles], dtype=float).reshape(-1, width)
+
+
 def move_packed(obs, snapshot, vel=None, velocities=None) -> bool:
     """Write the centres of ``snapshot``'s (grown) obstacles into the packed rows ``obs``
     ([centre (w), r^2, r_s^2]) and ``velocities`` (w columns) into ``vel``, in place. False,
-    with nothing written, unless they are as many circles on the first w coordinates with
-    the radii packed there (a snapshot of the scene the rows were packed from)."""
-    from cdfbench.model.obstacles import Sphere
-
-    obstacles, width = snapshot.grown_obstacles, obs.shape[1] - 2
-    if len(obstacles) != obs.shape[0]:
+    with nothing written, unless :func:`moved_centres` finds them."""
+    width = obs.shape[1] - 2
+    centres = moved_centres(snapshot, width, obs[:, width], obs[:, width + 1])
+    if centres is None:
         return False
-    for k, ob in enumerate(obstacles):
-        if not (type(ob) is Sphere and ob.dims == tuple(range(width))
-                and ob.radius**2 == obs[k, width]
-                and ob.sensing_radius**2 == obs[k, width + 1]):  # fmt: skip
-            return False
-    for k, ob in enumerate(obstacles):
-        obs[k, :width] = ob.center
+    obs[:, :width] = centres
     if vel is not None:
         vel[:] = velocities
     return True
