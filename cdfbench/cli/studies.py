@@ -17,6 +17,7 @@ from cdfbench.cli.types import (
     _positive_int,
     _seed,
     _tuned_run_options,
+    _whole_numbers_in,
     _workers,
     exit_for_errors,
     run_rows,
@@ -257,12 +258,12 @@ def _agent_counts(text: str) -> list[int]:
 
     from cdfbench.sim.swap import MAX_AGENTS
 
-    parts = _csv(text)
-    if not parts or not all(p.isdigit() and 2 <= int(p) <= MAX_AGENTS for p in parts):
+    numbers = _whole_numbers_in(text, 2, MAX_AGENTS)
+    if numbers is None:
         raise argparse.ArgumentTypeError(
             f"expected comma-separated agent counts in 2..{MAX_AGENTS}, got {text!r}"
         )
-    return sorted({int(p) for p in parts})
+    return sorted(set(numbers))
 
 
 def _speeds(text: str) -> list[float]:

@@ -27,14 +27,23 @@ def _names(text: str) -> str:
     return text
 
 
+def _whole_numbers_in(text: str, low: int, high: int) -> list[int] | None:
+    """The comma-separated whole numbers of ``text`` if there is one and each is in
+    low..high, else None."""
+    parts = _csv(text)
+    if not parts or not all(p.isdigit() and low <= int(p) <= high for p in parts):
+        return None
+    return [int(p) for p in parts]
+
+
 def _dims(text: str) -> str:
     """An argparse type for the scaling family's dimensions: integers in 2..10, no repeats."""
-    parts = _csv(text)
-    if not parts or not all(p.isdigit() and 2 <= int(p) <= 10 for p in parts):
+    numbers = _whole_numbers_in(text, 2, 10)
+    if numbers is None:
         raise argparse.ArgumentTypeError(
             f"expected dimensions in 2..10, e.g. 2,3,5,10, got {text!r}"
         )
-    if len(set(map(int, parts))) < len(parts):
+    if len(set(numbers)) < len(numbers):
         raise argparse.ArgumentTypeError(f"a dimension is repeated in {text!r}")
     return text
 
